@@ -1,0 +1,144 @@
+"""One robot's control law, pure: state and neighbour knowledge in, input out (3.42).
+
+    u_i = argmin ||u - u_nom||^2  s.t. walls and obstacles (3.40), neighbours (3.41),
+                                        the input polytope;   u_nom from (3.43).
+
+If the QP is infeasible or fails, the robot applies the scenario's `control.fallback` and
+says so in `ControlOutput.status` (and `fallback`): "relaxed", the least-violation input of
+`qp.RelaxedQP` (braking if even that fails), or "brake", `qp.braking_input`. It never
+falls back to the nominal input.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from agents import hocbf
+from agents.estimators import InputEstimator, PeerState, make_estimator
+from agents.geometry import ObstacleArrays
+from agents.nominal import keep_right_bias, pd_nominal
+from agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input
+
+Array = npt.NDArray[np.float64]
+STATIC_ROW_WEIGHT = 100.0  # relaxed fallback: a wall or obstacle row outweighs a neighbour's
+
+
+@dataclass(frozen=True)
+class NeighbourAssumption:
+    """What robot i assumed of neighbour j in (3.41), reported to the world."""
+
+    id: int
+    u_hat: Array
+    age_s: float  # now - the stamp of the message the estimate came from
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    u: Array
+    u_nom: Array
+    status: QPStatus
+    solve_time_s: float
+    neighbours: tuple[NeighbourAssumption, ...]
+    fallback: str | None = None  # None when the QP was solved; else "relaxed" or "brake"
+
+
+class RobotController:
+    """Robot `robot_id` of a scenario: builds the HOCBF rows and solves its QP each step."""
+
+    def __init__(self, scenario, robot_id: int, estimator: InputEstimator | None = None) -> None:
+        if not 0 <= robot_id < scenario.n_robots:
+            raise ValueError(f"robot_id must be in [0, {scenario.n_robots}). Got: {robot_id}")
+        self.id = robot_id
+        self.dim = scenario.dim
+        robots, control = scenario.robots, scenario.control
+        self.goal = np.asarray(robots.goal[robot_id], dtype=float)
+        # The robots keep a margin beyond what the world certifies: the HOCBF guarantee is for
+        # continuous time, while inputs are held for a control period and states are stale.
+        self.d_safe = robots.d_safe + control.margin
+        self.r_safe = robots.r_safe + control.margin
+        self.u_max = robots.u_max
+        self.sensing_radius = robots.sensing_radius
+        self.gamma, self.kp, self.kv = control.gamma, control.kp, control.kv
+        self.dt_s = 1.0 / control.rate_hz
+        self.inter_robot = control.inter_robot
+        self.max_neighbours = min(control.max_neighbours, scenario.n_robots - 1)
+        self.obstacles = ObstacleArrays.from_obstacles(scenario.obstacles, self.dim)
+        self.walls = scenario.workspace.walls
+        self.lower = np.asarray(scenario.workspace.lower, dtype=float)
+        self.upper = np.asarray(scenario.workspace.upper, dtype=float)
+        n_static = len(self.obstacles) + (2 * self.dim if self.walls else 0)
+        self.qp = SafetyQP(
+            self.dim,
+            max(1, n_static + self.max_neighbours),
+            self.u_max,
+            control.polygon_sides,
+        )
+        self.estimator = estimator or make_estimator(scenario.estimator)
+        self.keep_right_gain = control.keep_right_gain
+        self.keep_right_radius = control.keep_right_radius
+        self.fallback = control.fallback
+        self.relaxed = (RelaxedQP(self.dim, self.qp.max_rows, self.qp.normals, self.qp.polytope_offset)
+                        if self.fallback == "relaxed" else None)
+
+    def static_rows(self, p: Array, v: Array) -> hocbf.Rows:
+        """Rows for walls, boxes and circles (3.40); they depend on robot i alone."""
+        parts = []
+        if self.walls:
+            parts.append(hocbf.wall_barrier(p, v, self.lower, self.upper, self.r_safe))
+        o = self.obstacles
+        if len(o.box_lower):
+            parts.append(hocbf.box_barrier(p, v, o.box_lower, o.box_upper, self.r_safe))
+        if len(o.circle_centre):
+            parts.append(hocbf.circle_barrier(p, v, o.circle_centre, o.circle_radius, self.r_safe))
+        if not parts:
+            return hocbf.Rows(np.zeros((0, self.dim)), np.zeros(0))
+        rows = [hocbf.hocbf_rows(b, self.gamma) for b in parts]
+        return hocbf.Rows(np.concatenate([r.A for r in rows]), np.concatenate([r.b for r in rows]))
+
+    def neighbours(self, p: Array, peers: list[PeerState]) -> list[PeerState]:
+        """Robots within the sensing radius R, the closest `max_neighbours` of them."""
+        if not peers or not self.inter_robot or self.max_neighbours == 0:
+            return []
+        dist = np.array([np.linalg.norm(peer.p - p) for peer in peers])
+        order = [k for k in np.argsort(dist) if dist[k] <= self.sensing_radius]
+        return [peers[k] for k in order[: self.max_neighbours]]
+
+    def step(self, p: Array, v: Array, peers: list[PeerState], now_s: float) -> ControlOutput:
+        p = np.asarray(p, dtype=float)
+        v = np.asarray(v, dtype=float)
+        u_nom = pd_nominal(p, v, self.goal, self.kp, self.kv)
+        static = self.static_rows(p, v)
+        near = self.neighbours(p, peers)
+        if near and self.keep_right_gain > 0:
+            u_nom = u_nom + keep_right_bias(p, np.array([q.p for q in near]), self.goal,
+                                            self.keep_right_gain, self.keep_right_radius, self.d_safe)
+        assumptions = tuple(
+            NeighbourAssumption(q.id, np.asarray(self.estimator.estimate(q, now_s), dtype=float),
+                                now_s - q.stamp_s)
+            for q in near
+        )
+        if near:
+            pair = hocbf.pair_rows(
+                p, v,
+                np.array([q.p for q in near]), np.array([q.v for q in near]),
+                np.array([a.u_hat for a in assumptions]),
+                self.d_safe, self.gamma,
+            )
+            A = np.concatenate([static.A, pair.A])
+            b = np.concatenate([static.b, pair.b])
+        else:
+            A, b = static
+        result = self.qp.solve(u_nom, A, b)
+        if result.status is QPStatus.SOLVED:
+            return ControlOutput(result.u, u_nom, result.status, result.solve_time_s, assumptions)
+        weights = np.ones(len(b))
+        weights[: len(static.b)] = STATIC_ROW_WEIGHT
+        u = self.relaxed.solve(u_nom, result.A_n, result.b_n, weights) if self.relaxed else None
+        fallback = "relaxed"
+        if u is None:
+            u = braking_input(v, self.u_max, self.dt_s, shrink=self.qp.polytope_offset / self.u_max)
+            fallback = "brake"
+        return ControlOutput(u, u_nom, result.status, result.solve_time_s, assumptions, fallback)

@@ -1,0 +1,236 @@
+"""The per-robot safety QP (3.42), solved with OSQP, set up once and updated in place.
+
+    min_u ||u - u_nom||^2   s.t.   A_hocbf u >= b_hocbf   (3.40), (3.41)
+                                   n_k . u <= a            (inscribed polytope of ||u|| <= u_max)
+
+The norm bound (4.21) is a cone, so it is replaced by a polytope that lies inside the ball:
+in R^2 the regular M-gon with apothem u_max cos(pi/M); in R^3 a polytope whose facet
+normals are a Fibonacci sphere of M points and whose offset is u_max cos(rho), rho being
+the covering radius of those normals (measured once, with a safety factor), so every
+vertex has norm <= u_max.
+
+The number of HOCBF rows is fixed at setup (`max_rows`); unused rows are zero with
+l = -inf. Each row is normalised to a unit gradient before it enters the solver so that
+OSQP's tolerances mean the same thing for every barrier. A solution is accepted only if it
+satisfies every row to `feasibility_tol`; otherwise the QP is reported infeasible or failed
+and the caller applies a fallback, never the nominal input: either `braking_input`, or
+(the default) `RelaxedQP`, the least-violation input
+
+    min_{u,s} w ||u - u_nom||^2 + sum_k c_k s_k^2   s.t.  A_n u + s >= b_n,  s >= 0,  polytope,
+
+which is always feasible and, with w = 1e-4, spends the input authority on the constraints
+first: it keeps pushing away from every barrier instead of ignoring them all. The caller
+weighs rows with c_k: the controller gives walls and obstacles 100 times the weight of
+neighbours, since a neighbour also avoids, a wall does not.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+import numpy.typing as npt
+import osqp
+from scipy import sparse
+
+Array = npt.NDArray[np.float64]
+
+
+class QPStatus(str, Enum):
+    SOLVED = "solved"
+    INFEASIBLE = "infeasible"  # OSQP certified primal infeasibility
+    FAILED = "failed"  # no certificate, but no solution that satisfies the rows either
+
+
+@dataclass(frozen=True)
+class QPResult:
+    u: Array
+    status: QPStatus
+    solve_time_s: float
+    iterations: int
+    A_n: Array | None = None  # the normalised rows, for a fallback to reuse
+    b_n: Array | None = None
+
+
+def input_polytope(dim: int, u_max: float, sides: int) -> tuple[Array, float]:
+    """Facet normals N (M, dim) and offset a with {u : N u <= a} inside ||u|| <= u_max."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3. Got: {dim}")
+    if sides < (3 if dim == 2 else 8):
+        raise ValueError(f"polygon sides must be >= {3 if dim == 2 else 8}. Got: {sides}")
+    if dim == 2:
+        angles = 2.0 * np.pi * np.arange(sides) / sides
+        normals = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        return normals, u_max * float(np.cos(np.pi / sides))
+    normals = _fibonacci_sphere(sides)
+    probes = _fibonacci_sphere(20000)
+    covering = float(np.arccos(np.clip((probes @ normals.T).max(axis=1), -1, 1)).max())
+    return normals, u_max * float(np.cos(min(1.1 * covering, np.pi / 2 - 1e-3)))
+
+
+def _fibonacci_sphere(n: int) -> Array:
+    k = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * k / n
+    r = np.sqrt(1.0 - z * z)
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * k
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def braking_input(v: Array, u_max: float, dt_s: float, shrink: float = 1.0) -> Array:
+    """The fallback: maximal braking along -v, no harder than stopping within one step dt_s.
+
+    `shrink` (<= 1) keeps the result inside the input polytope."""
+    speed = float(np.linalg.norm(v))
+    if speed == 0.0:
+        return np.zeros_like(v)
+    magnitude = min(u_max * shrink, speed / dt_s)
+    return -v / speed * magnitude
+
+
+class SafetyQP:
+    """One robot's QP (3.42), set up once; `solve` updates it in place and warm-starts."""
+
+    def __init__(
+        self,
+        dim: int,
+        max_rows: int,
+        u_max: float,
+        polygon_sides: int = 16,
+        feasibility_tol: float = 1e-4,
+        eps: float = 1e-6,
+        max_iter: int = 4000,
+    ) -> None:
+        if max_rows < 1:
+            raise ValueError(f"max_rows must be >= 1. Got: {max_rows}")
+        if not u_max > 0:
+            raise ValueError(f"u_max must be > 0. Got: {u_max}")
+        self.dim = dim
+        self.max_rows = max_rows
+        self.u_max = u_max
+        self.feasibility_tol = feasibility_tol
+        self.normals, self.polytope_offset = input_polytope(dim, u_max, polygon_sides)
+        n_poly = len(self.normals)
+        self._A = np.zeros((max_rows + n_poly, dim))
+        self._A[max_rows:] = self.normals
+        self._l = np.full(max_rows + n_poly, -np.inf)
+        self._u = np.full(max_rows + n_poly, np.inf)
+        self._u[max_rows:] = self.polytope_offset
+        # A dense sparsity pattern, explicit zeros kept, so that Ax can be updated in place.
+        rows = np.tile(np.arange(len(self._A)), dim)
+        cols = np.repeat(np.arange(dim), len(self._A))
+        a_sparse = sparse.csc_matrix(
+            (self._A.ravel(order="F"), (rows, cols)), shape=self._A.shape
+        )
+        a_sparse.data[:] = self._A.ravel(order="F")  # keep structural zeros
+        p_sparse = sparse.csc_matrix(2.0 * np.eye(dim))
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            p_sparse,
+            np.zeros(dim),
+            a_sparse,
+            self._l,
+            self._u,
+            verbose=False,
+            polishing=False,
+            warm_starting=True,
+            eps_abs=eps,
+            eps_rel=eps,
+            max_iter=max_iter,
+            scaling=0,  # rows are normalised here; setup-time scaling of zeros is meaningless
+        )
+        assert a_sparse.nnz == self._A.size, "the constraint pattern must stay dense"
+
+    def solve(self, u_nom: Array, A: Array, b: Array) -> QPResult:
+        """Minimise ||u - u_nom||^2 subject to A u >= b and the input polytope."""
+        k = len(b)
+        if k > self.max_rows:
+            raise ValueError(f"{k} HOCBF rows exceed max_rows={self.max_rows}")
+        start = time.perf_counter()
+        norms = np.linalg.norm(A, axis=1) if k else np.zeros(0)
+        active = norms > 1e-12
+        A_n = np.zeros((k, self.dim))
+        b_n = np.full(k, -np.inf)
+        A_n[active] = A[active] / norms[active, None]
+        b_n[active] = b[active] / norms[active]
+        self._A[:k] = A_n
+        self._A[k : self.max_rows] = 0.0
+        self._l[:k] = b_n
+        self._l[k : self.max_rows] = -np.inf
+        self._solver.update(q=-2.0 * np.asarray(u_nom, dtype=float), l=self._l, Ax=self._A.ravel(order="F"))
+        result = self._solver.solve(raise_error=False)
+        elapsed = time.perf_counter() - start
+        iterations = int(result.info.iter)
+        # A row with zero gradient and b > 0 (e.g. a robot inside an obstacle) is infeasible
+        # whatever OSQP says about the rest.
+        degenerate_infeasible = bool(np.any(~active & (b > self.feasibility_tol)))
+        status_val = result.info.status_val
+        if status_val in (
+            osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
+            osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
+        ) or degenerate_infeasible:
+            return QPResult(np.full(self.dim, np.nan), QPStatus.INFEASIBLE, elapsed, iterations, A_n, b_n)
+        u = np.asarray(result.x, dtype=float)
+        if not np.all(np.isfinite(u)) or not self.satisfies(u, A_n, b_n):
+            return QPResult(np.full(self.dim, np.nan), QPStatus.FAILED, elapsed, iterations, A_n, b_n)
+        return QPResult(u, QPStatus.SOLVED, elapsed, iterations)
+
+    def satisfies(self, u: Array, A_n: Array, b_n: Array) -> bool:
+        tol = self.feasibility_tol
+        rows_ok = bool(np.all(A_n @ u >= b_n - tol)) if len(b_n) else True
+        return rows_ok and bool(np.all(self.normals @ u <= self.polytope_offset + tol))
+
+
+class RelaxedQP:
+    """The least-violation fallback for an infeasible (3.42): rows may be relaxed by slacks
+    s >= 0 at cost ||s||^2, the deviation from u_nom costs only `nominal_weight`."""
+
+    def __init__(self, dim: int, max_rows: int, normals: Array, offset: float,
+                 nominal_weight: float = 1e-4, eps: float = 1e-7, max_iter: int = 10000) -> None:
+        self.dim, self.max_rows = dim, max_rows
+        self.normals, self.offset = normals, offset
+        self.nominal_weight = nominal_weight
+        n_var = dim + max_rows
+        n_poly = len(normals)
+        # Constraint rows: [A_n I] (max_rows), [0 I] (s >= 0), [N 0] (polytope).
+        self._A = np.zeros((2 * max_rows + n_poly, n_var))
+        self._A[:max_rows, dim:] = np.eye(max_rows)
+        self._A[max_rows:2 * max_rows, dim:] = np.eye(max_rows)
+        self._A[2 * max_rows:, :dim] = normals
+        self._pattern = self._A != 0
+        self._pattern[:max_rows, :dim] = True  # where A_n goes
+        self._l = np.concatenate([np.full(max_rows, -np.inf), np.zeros(max_rows), np.full(n_poly, -np.inf)])
+        self._u = np.concatenate([np.full(2 * max_rows, np.inf), np.full(n_poly, offset)])
+        P = sparse.diags(np.concatenate([np.full(dim, 2.0 * nominal_weight), np.full(max_rows, 2.0)])).tocsc()
+        rows, cols = np.nonzero(self._pattern.T)  # column-major order of the pattern
+        a_sparse = sparse.csc_matrix((self._A.T[self._pattern.T], (cols, rows)), shape=self._A.shape)
+        a_sparse.sort_indices()
+        self._order = np.nonzero(self._pattern.T.ravel())[0]
+        self._solver = osqp.OSQP()
+        self._solver.setup(P, np.zeros(n_var), a_sparse, self._l, self._u, verbose=False,
+                           polishing=False, warm_starting=True, eps_abs=eps, eps_rel=eps,
+                           max_iter=max_iter, scaling=0)
+
+    def solve(self, u_nom: Array, A_n: Array, b_n: Array, weights: Array | None = None) -> Array | None:
+        """The least-violation input, or None if even this problem fails (then brake)."""
+        k = len(b_n)
+        diag = np.full(self.dim + self.max_rows, 2.0)
+        diag[: self.dim] = 2.0 * self.nominal_weight
+        if weights is not None:
+            diag[self.dim : self.dim + k] = 2.0 * np.asarray(weights, dtype=float)
+        self._A[:k, : self.dim] = A_n
+        self._A[k : self.max_rows, : self.dim] = 0.0
+        self._l[:k] = b_n
+        self._l[k : self.max_rows] = -np.inf
+        q = np.zeros(self.dim + self.max_rows)
+        q[: self.dim] = -2.0 * self.nominal_weight * np.asarray(u_nom, dtype=float)
+        self._solver.update(q=q, l=self._l, Ax=self._A.T.ravel()[self._order], Px=diag)
+        result = self._solver.solve(raise_error=False)
+        u = np.asarray(result.x[: self.dim], dtype=float)
+        if result.info.status_val not in (osqp.SolverStatus.OSQP_SOLVED,
+                                          osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
+            return None
+        if not np.all(np.isfinite(u)) or np.any(self.normals @ u > self.offset + 1e-4):
+            return None
+        return u

@@ -1,0 +1,42 @@
+"""Key expressions, all scoped under a run id so that swarms can run side by side.
+
+    swarm/<run>/sense/<i>   world -> robot i      its own true state, the step and time
+    swarm/<run>/act/<i>     robot i -> world      u_i, QP status, solve time, u_hat_j used
+    swarm/<run>/share/<i>   robot i -> robots     id, seq, time stamp, p, v, u
+    swarm/<run>/hello/<i>   robot i -> world      "I am up and subscribed" (repeated until sensed)
+    swarm/<run>/ctl         world -> all          stop
+"""
+
+from __future__ import annotations
+
+import re
+
+ROOT = "swarm"
+_RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+CHANNELS = ("sense", "act", "share", "hello")
+
+
+def check_run_id(run_id: str) -> str:
+    if not _RUN_ID.match(run_id):
+        raise ValueError(f"run id must be 1-64 of [A-Za-z0-9_-]. Got: {run_id!r}")
+    return run_id
+
+
+def robot_key(run_id: str, channel: str, robot_id: int) -> str:
+    if channel not in CHANNELS:
+        raise ValueError(f"channel must be one of {CHANNELS}. Got: {channel!r}")
+    return f"{ROOT}/{check_run_id(run_id)}/{channel}/{int(robot_id)}"
+
+
+def channel_wildcard(run_id: str, channel: str) -> str:
+    return f"{ROOT}/{check_run_id(run_id)}/{channel}/*"
+
+
+def control_key(run_id: str) -> str:
+    return f"{ROOT}/{check_run_id(run_id)}/ctl"
+
+
+def id_from_key(key: str) -> int | None:
+    """The robot id a key expression names (its last chunk), or None if it names none."""
+    last = key.rsplit("/", 1)[-1]
+    return int(last) if last.isdigit() and len(last) <= 6 else None

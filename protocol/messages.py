@@ -1,0 +1,249 @@
+"""Message schemas and the msgpack codec with validation.
+
+Every message is a msgpack map with `schema` (the version, `SCHEMA_VERSION`) and `kind`.
+Decoding untrusted bytes checks, in order: total size, msgpack limits (strings, arrays,
+maps, no bin/ext), the exact key set of the kind, each value's type, vector lengths
+(the scenario's dimension), that every float is finite, and that the `id` inside matches
+the key expression it arrived on. Anything else raises `Rejected` with a short reason;
+the receiver counts it (`RejectCounter`) and drops it.
+
+Times are world time in seconds (the world's clock, carried by sensing messages), so ages
+are meaningful across processes and hosts without synchronised wall clocks.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import msgpack
+import numpy as np
+import numpy.typing as npt
+
+Array = npt.NDArray[np.float64]
+SCHEMA_VERSION = 1
+MAX_MESSAGE_BYTES = 8192
+MAX_NEIGHBOURS_IN_MESSAGE = 128
+MAX_ROBOT_ID = 100_000
+QP_STATUSES = ("solved", "infeasible", "failed")
+log = logging.getLogger("protocol")
+
+
+class Rejected(ValueError):
+    """A message that must not be applied; `reason` is a short, countable label."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Sense:
+    id: int
+    step: int
+    t: float
+    p: Array
+    v: Array
+
+
+@dataclass(frozen=True)
+class Assumed:
+    id: int  # neighbour j
+    u_hat: Array
+    age_s: float
+
+
+@dataclass(frozen=True)
+class Actuation:
+    id: int
+    seq: int
+    t: float
+    u: Array
+    status: str
+    solve_us: float
+    nbrs: tuple[Assumed, ...]
+
+
+@dataclass(frozen=True)
+class Share:
+    id: int
+    seq: int
+    t: float
+    p: Array
+    v: Array
+    u: Array
+
+
+@dataclass(frozen=True)
+class Hello:
+    id: int
+    pid: int
+    host: str
+
+
+@dataclass(frozen=True)
+class Stop:
+    reason: str
+
+
+Message = Sense | Actuation | Share | Hello | Stop
+_KIND = {Sense: "sense", Actuation: "act", Share: "share", Hello: "hello", Stop: "stop"}
+
+
+def encode(msg: Message) -> bytes:
+    """The msgpack bytes of a message (arrays as lists of floats)."""
+    body: dict[str, Any] = {"schema": SCHEMA_VERSION, "kind": _KIND[type(msg)]}
+    for name, value in vars(msg).items():
+        body[name] = _plain(value)
+    return msgpack.packb(body, use_bin_type=True)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return [float(x) for x in value]
+    if isinstance(value, tuple):
+        return [{"id": a.id, "u_hat": _plain(a.u_hat), "age_s": float(a.age_s)} for a in value]
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return value
+
+
+# -- validation --------------------------------------------------------------------------
+
+def _int(value: Any, name: str, lo: int = 0, hi: int = 2**53) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise Rejected("bad_type", f"{name} must be an integer")
+    if not lo <= value <= hi:
+        raise Rejected("out_of_range", f"{name}={value}")
+    return value
+
+
+def _float(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise Rejected("bad_type", f"{name} must be a number")
+    if not math.isfinite(value):
+        raise Rejected("not_finite", name)
+    return float(value)
+
+
+def _vec(value: Any, name: str, dim: int) -> Array:
+    if not isinstance(value, list):
+        raise Rejected("bad_type", f"{name} must be an array")
+    if len(value) != dim:
+        raise Rejected("bad_length", f"{name} has {len(value)} components, expected {dim}")
+    return np.array([_float(x, name) for x in value], dtype=float)
+
+
+def _str(value: Any, name: str, max_len: int = 128) -> str:
+    if not isinstance(value, str):
+        raise Rejected("bad_type", f"{name} must be a string")
+    if len(value) > max_len:
+        raise Rejected("too_long", name)
+    return value
+
+
+def _fields(body: dict, names: tuple[str, ...]) -> None:
+    expected = {"schema", "kind", *names}
+    if set(body) != expected:
+        missing = sorted(expected - set(body))
+        extra = sorted(set(body) - expected)
+        raise Rejected("bad_fields", f"missing {missing} extra {extra}")
+
+
+def _sense(b: dict, dim: int) -> Sense:
+    _fields(b, ("id", "step", "t", "p", "v"))
+    return Sense(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["step"], "step"),
+                 _float(b["t"], "t"), _vec(b["p"], "p", dim), _vec(b["v"], "v", dim))
+
+
+def _assumed(item: Any, dim: int) -> Assumed:
+    if not isinstance(item, dict) or set(item) != {"id", "u_hat", "age_s"}:
+        raise Rejected("bad_fields", "nbrs items are {id, u_hat, age_s}")
+    return Assumed(_int(item["id"], "nbrs.id", hi=MAX_ROBOT_ID), _vec(item["u_hat"], "nbrs.u_hat", dim),
+                   _float(item["age_s"], "nbrs.age_s"))
+
+
+def _act(b: dict, dim: int) -> Actuation:
+    _fields(b, ("id", "seq", "t", "u", "status", "solve_us", "nbrs"))
+    status = _str(b["status"], "status")
+    if status not in QP_STATUSES:
+        raise Rejected("bad_value", f"status={status!r}")
+    nbrs = b["nbrs"]
+    if not isinstance(nbrs, list) or len(nbrs) > MAX_NEIGHBOURS_IN_MESSAGE:
+        raise Rejected("bad_type", "nbrs must be a short array")
+    return Actuation(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["seq"], "seq"), _float(b["t"], "t"),
+                     _vec(b["u"], "u", dim), status, _float(b["solve_us"], "solve_us"),
+                     tuple(_assumed(x, dim) for x in nbrs))
+
+
+def _share(b: dict, dim: int) -> Share:
+    _fields(b, ("id", "seq", "t", "p", "v", "u"))
+    return Share(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["seq"], "seq"), _float(b["t"], "t"),
+                 _vec(b["p"], "p", dim), _vec(b["v"], "v", dim), _vec(b["u"], "u", dim))
+
+
+def _hello(b: dict, dim: int) -> Hello:
+    _fields(b, ("id", "pid", "host"))
+    return Hello(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["pid"], "pid", hi=2**31), _str(b["host"], "host"))
+
+
+def _stop(b: dict, dim: int) -> Stop:
+    _fields(b, ("reason",))
+    return Stop(_str(b["reason"], "reason"))
+
+
+_DECODERS: dict[str, Callable[[dict, int], Message]] = {
+    "sense": _sense, "act": _act, "share": _share, "hello": _hello, "stop": _stop,
+}
+
+
+def decode(data: bytes, kind: str, dim: int, key_id: int | None = None) -> Message:
+    """Validate and decode untrusted bytes expected to be a message of `kind`.
+
+    `key_id` is the robot id named by the key expression the bytes arrived on; the id
+    inside the message must equal it. Raises `Rejected`.
+    """
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise Rejected("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
+    try:
+        body = msgpack.unpackb(
+            data, raw=False, strict_map_key=True, use_list=True,
+            max_str_len=256, max_bin_len=0, max_ext_len=0, max_array_len=512, max_map_len=32,
+        )
+    except Exception as exc:  # msgpack raises several unrelated types for malformed input
+        raise Rejected("malformed", type(exc).__name__) from None
+    if not isinstance(body, dict):
+        raise Rejected("bad_type", "message must be a map")
+    if body.get("schema") != SCHEMA_VERSION:
+        raise Rejected("schema_version", f"schema={body.get('schema')!r}, expected {SCHEMA_VERSION}")
+    if body.get("kind") != kind:
+        raise Rejected("wrong_kind", f"kind={body.get('kind')!r}, expected {kind!r}")
+    msg = _DECODERS[kind](body, dim)
+    if key_id is not None and getattr(msg, "id", key_id) != key_id:
+        raise Rejected("id_mismatch", f"id {msg.id} arrived on the key of robot {key_id}")
+    return msg
+
+
+class RejectCounter:
+    """Counts rejected messages by channel and reason; logs the first few of each reason."""
+
+    def __init__(self, logger: logging.Logger = log, log_first: int = 5) -> None:
+        self.counts: Counter[str] = Counter()
+        self._logger = logger
+        self._log_first = log_first
+
+    def reject(self, channel: str, key: str, err: Rejected) -> None:
+        label = f"{channel}:{err.reason}"
+        self.counts[label] += 1
+        if self.counts[label] <= self._log_first:
+            self._logger.warning("rejected %s message on %s: %s", channel, key, err)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(sorted(self.counts.items()))

@@ -1,0 +1,86 @@
+"""Zenoh session set-up with explicit endpoints, following zenoh's own examples' flags.
+
+Defaults (documented in the README): multicast scouting off; the world opens a session in
+`router` mode listening on one TCP endpoint on loopback (the embedded router: no separate
+zenohd is needed), and every robot opens a `client` session that connects to it. Passing
+`--connect tcp/host:7447` to every process makes them use an external router instead.
+
+Quality of service per channel, chosen on purpose:
+- sense, act, share: latest-value streams. Congestion control DROP (a stale state is worth
+  less than a fresh one, and a blocked publisher would stall a control loop), `express`
+  (no batching delay), priority REAL_TIME for sensing and actuation, INTERACTIVE_HIGH for
+  peer shares.
+- hello, ctl: rare and important. Congestion control BLOCK, priority DATA.
+Subscribers always use `RingChannel` handlers drained by the process loop: a `FifoChannel`
+that fills up blocks Zenoh's own threads (seen here: it stalls the router for everyone).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from typing import Any
+
+import zenoh
+
+QOS: dict[str, dict[str, Any]] = {
+    "sense": dict(congestion_control=zenoh.CongestionControl.DROP, express=True,
+                  priority=zenoh.Priority.REAL_TIME),
+    "act": dict(congestion_control=zenoh.CongestionControl.DROP, express=True,
+                priority=zenoh.Priority.REAL_TIME),
+    "share": dict(congestion_control=zenoh.CongestionControl.DROP, express=True,
+                  priority=zenoh.Priority.INTERACTIVE_HIGH),
+    "hello": dict(congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.DATA),
+    "ctl": dict(congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.DATA),
+}
+
+
+def add_zenoh_args(parser: argparse.ArgumentParser, default_mode: str) -> None:
+    """The flags of zenoh's examples: --mode, --connect, --listen, --config, --cfg."""
+    group = parser.add_argument_group("zenoh")
+    group.add_argument("--mode", "-m", choices=["peer", "client", "router"], default=default_mode,
+                       help=f"zenoh session mode (default: {default_mode})")
+    group.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    group.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    group.add_argument("--config", "-c", metavar="FILE", help="a zenoh JSON5 configuration file")
+    group.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE",
+                       help="a zenoh configuration key and JSON5 value, e.g. "
+                            "'scouting/multicast/enabled:true' (repeatable)")
+
+
+def zenoh_config(mode: str, connect: list[str], listen: list[str],
+                 config_file: str | None = None, cfg: list[str] | None = None) -> zenoh.Config:
+    """A zenoh.Config with explicit endpoints and multicast scouting off unless asked."""
+    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    if not config_file:
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(listen))
+    for item in cfg or []:
+        key, sep, value = item.partition(":")
+        if not sep:
+            raise ValueError(f"--cfg expects KEY:VALUE. Got: {item!r}")
+        conf.insert_json5(key, value)
+    return conf
+
+
+def config_from_args(args: argparse.Namespace) -> zenoh.Config:
+    return zenoh_config(args.mode, args.connect, args.listen, args.config, args.cfg)
+
+
+def open_session(conf: zenoh.Config, timeout_s: float = 30.0) -> zenoh.Session:
+    """Open a session, retrying while the router it connects to is not up yet."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)

@@ -1,0 +1,1 @@
+"""Built-in scenario files (TOML); `swarm run NAME` finds them by name."""

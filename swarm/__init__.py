@@ -1,0 +1,1 @@
+"""Orchestration: scenario files, the `swarm` command, launching and benchmarks."""

@@ -1,0 +1,67 @@
+"""`swarm bench qp`: time of one robot's QP (update + solve) on the issue's reference problem.
+
+The problem: robot 0 with 5 neighbours within R, 2 box obstacles and 4 walls (11 HOCBF rows
+plus the 16-gon input bound), in R^2. States follow a slowly moving trajectory, as in a
+control loop, so warm starting does what it does in a run. Prints p50/p99 of the QP alone
+and of the whole control step (rows + QP).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from agents.controller import RobotController
+from agents.estimators import PeerState
+from swarm.scenario import from_dict
+
+
+def reference_scenario():
+    return from_dict({
+        "name": "bench_qp",
+        "workspace": {"lower": [0.0, 0.0], "upper": [10.0, 10.0]},
+        "robots": {
+            "start": [[5.0, 5.0], [4.0, 5.5], [6.0, 5.5], [5.0, 6.2], [4.2, 4.2], [5.8, 4.2]],
+            "goal": [[9.0, 9.0]] * 6,
+            "sensing_radius": 5.0,
+        },
+        "obstacles": [
+            {"kind": "box", "lower": [2.0, 6.5], "upper": [3.5, 8.0]},
+            {"kind": "box", "lower": [6.5, 2.0], "upper": [8.0, 3.5]},
+        ],
+    })
+
+
+def bench_qp(iterations: int = 5000, seed: int = 0) -> dict[str, float]:
+    s = reference_scenario()
+    ctrl = RobotController(s, 0)
+    rng = np.random.default_rng(seed)
+    start = np.asarray(s.robots.start, dtype=float)
+    qp_times, step_times, statuses = [], [], {}
+    for k in range(iterations):
+        phase = 2 * np.pi * k / 500.0
+        p = start + 0.3 * np.stack([np.cos(phase + np.arange(6)), np.sin(phase + np.arange(6))], axis=1)
+        v = 0.5 * rng.standard_normal((6, 2))
+        peers = [PeerState(j, k, 0.0, p[j], v[j], 0.3 * rng.standard_normal(2)) for j in range(1, 6)]
+        t0 = time.perf_counter()
+        out = ctrl.step(p[0], v[0], peers, 0.0)
+        step_times.append(time.perf_counter() - t0)
+        qp_times.append(out.solve_time_s)
+        statuses[out.status.value] = statuses.get(out.status.value, 0) + 1
+        assert len(out.neighbours) == 5
+    qp = np.asarray(qp_times[100:]) * 1e6
+    st = np.asarray(step_times[100:]) * 1e6
+    return {"iterations": iterations, "rows": 11, "qp_p50_us": float(np.percentile(qp, 50)),
+            "qp_p99_us": float(np.percentile(qp, 99)), "step_p50_us": float(np.percentile(st, 50)),
+            "step_p99_us": float(np.percentile(st, 99)), **{f"status_{k}": v for k, v in statuses.items()}}
+
+
+def main_qp(iterations: int) -> int:
+    r = bench_qp(iterations)
+    print("per-robot QP, 5 neighbours + 2 boxes + 4 walls (11 HOCBF rows) + 16-gon, R^2")
+    print(f"  iterations        {r['iterations']}")
+    print(f"  QP update+solve   p50 {r['qp_p50_us']:7.1f} us   p99 {r['qp_p99_us']:7.1f} us   (target p50 <= 80 us)")
+    print(f"  whole control step p50 {r['step_p50_us']:6.1f} us   p99 {r['step_p99_us']:7.1f} us")
+    print(f"  statuses          {({k[7:]: v for k, v in r.items() if k.startswith('status_')})}")
+    return 0

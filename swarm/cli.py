@@ -1,0 +1,109 @@
+"""The `swarm` command.
+
+    swarm run [SCENARIO] [--out DIR] [--set KEY=VALUE ...]   launch a whole swarm
+    swarm world --scenario FILE --run-id ID --out DIR [zenoh flags]   one world process
+    swarm agent --id I --scenario FILE --run-id ID [zenoh flags]      one robot process
+    swarm check [SCENARIO] [--set ...]                        validate and print a scenario
+    swarm plot RUN_DIR                                        redraw a run's figures
+    swarm bench qp [--iterations N]                           time the per-robot QP
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from swarm import scenario as scen
+
+
+def _scenario_args(p: argparse.ArgumentParser, positional: bool) -> None:
+    if positional:
+        p.add_argument("scenario", nargs="?", default=None,
+                       help="scenario TOML file or built-in name (default: the chapter 3 case study)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key by dotted path, e.g. --set robots.d_safe=0.4 (repeatable)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from protocol.session import add_zenoh_args
+
+    parser = argparse.ArgumentParser(prog="swarm", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="launch the world and every robot as separate processes")
+    _scenario_args(run, positional=True)
+    run.add_argument("--out", type=Path, default=None,
+                     help="run directory (default: runs/<time>-<scenario>/ under the current directory)")
+    run.add_argument("--quiet", action="store_true", help="no progress and no summary on the terminal")
+
+    world = sub.add_parser("world", help="run the world process alone")
+    world.add_argument("--scenario", required=True, help="scenario file (TOML, or a run's scenario.json)")
+    _scenario_args(world, positional=False)
+    world.add_argument("--run-id", required=True, help="key-expression scope shared by the run's processes")
+    world.add_argument("--out", type=Path, required=True, help="run directory to write")
+    add_zenoh_args(world, default_mode="router")
+
+    agent = sub.add_parser("agent", help="run one robot process")
+    agent.add_argument("--id", type=int, required=True, help="robot index in the scenario (0-based)")
+    agent.add_argument("--scenario", required=True, help="scenario file (TOML, or a run's scenario.json)")
+    _scenario_args(agent, positional=False)
+    agent.add_argument("--run-id", required=True, help="key-expression scope shared by the run's processes")
+    add_zenoh_args(agent, default_mode="client")
+
+    check = sub.add_parser("check", help="validate a scenario and print it resolved, as JSON")
+    _scenario_args(check, positional=True)
+
+    plot = sub.add_parser("plot", help="redraw the figures of a run directory")
+    plot.add_argument("run_dir", type=Path)
+
+    bench = sub.add_parser("bench", help="benchmarks (timing, not tests)")
+    bench_sub = bench.add_subparsers(dest="bench", required=True)
+    qp = bench_sub.add_parser("qp", help="per-robot QP update+solve time, 5 neighbours, 2 boxes, 4 walls")
+    qp.add_argument("--iterations", type=int, default=5000)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s",
+                        stream=sys.stderr)
+    try:
+        if args.command == "bench":
+            from swarm.bench import main_qp
+
+            return main_qp(args.iterations)
+        if args.command == "plot":
+            from world.figures import plot_run
+
+            s = scen.load(args.run_dir / "scenario.json")
+            for path in plot_run(args.run_dir, s):
+                print(path)
+            return 0
+        s = scen.load(args.scenario, args.overrides)
+    except scen.ScenarioError as exc:
+        print(f"error: scenario: {exc}", file=sys.stderr)
+        return 2
+    if args.command == "check":
+        print(json.dumps(s.to_dict(), indent=2))
+        return 0
+    if args.command == "run":
+        from swarm.launcher import run_swarm
+
+        return run_swarm(s, args.out, quiet=args.quiet)
+    from protocol.session import config_from_args
+
+    conf = config_from_args(args)
+    if args.command == "world":
+        from world.process import run_world
+
+        return run_world(s, args.run_id, args.out, conf)
+    from agents.process import run_agent
+
+    if not 0 <= args.id < s.n_robots:
+        print(f"error: --id must be in [0, {s.n_robots}) for this scenario. Got: {args.id}", file=sys.stderr)
+        return 2
+    return run_agent(s, args.id, args.run_id, conf)

@@ -1,0 +1,210 @@
+"""`swarm run`: start the world and every robot as separate OS processes and supervise them.
+
+The world opens the embedded router on a free loopback port; robots are started once the
+port accepts connections and connect to it as clients. Each child's output goes to
+`<run>/logs/<role>.log`; the world's progress lines are echoed as a progress bar. The run
+ends when the world exits (robots get its stop message); stragglers are terminated. On
+Ctrl-C every child gets SIGINT, the world finishes its run directory (status
+"interrupted"), and the launcher exits with 130. The exit status is non-zero if any
+process failed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from datetime import datetime
+from pathlib import Path
+from typing import IO
+
+from swarm.scenario import Scenario
+from world.process import write_json_atomic
+
+ROBOT_GRACE_S = 10.0
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def wait_for_port(port: int, proc: subprocess.Popen, timeout_s: float = 20.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return True
+        except OSError:
+            time.sleep(0.05)
+    return False
+
+
+def default_run_dir(scenario: Scenario) -> Path:
+    return Path("runs") / f"{datetime.now().strftime('%Y%m%d-%H%M%S')}-{scenario.name}"
+
+
+class Progress:
+    """Echo the world's PROGRESS lines as one updating line (or sparse lines without a TTY)."""
+
+    def __init__(self, stream: IO[str], quiet: bool) -> None:
+        self.stream, self.quiet = stream, quiet
+        self.tty = stream.isatty()
+        self._last_print = 0.0
+
+    def line(self, text: str) -> None:
+        if self.quiet:
+            return
+        if text.startswith("READY"):
+            self.stream.write(f"world: {text[6:]}; clock started\n")
+        elif text.startswith("PROGRESS"):
+            parts = text.split()
+            t, total = float(parts[1]), float(parts[2])
+            width = 30
+            filled = int(width * min(1.0, t / total)) if total > 0 else width
+            bar = f"[{'#' * filled}{'.' * (width - filled)}] {t:6.1f}/{total:.1f} s  {' '.join(parts[3:])}"
+            if self.tty:
+                self.stream.write("\r" + bar)
+            elif time.monotonic() - self._last_print > 5.0 or t >= total:
+                self.stream.write(bar + "\n")
+                self._last_print = time.monotonic()
+        self.stream.flush()
+
+    def done(self) -> None:
+        if self.tty and not self.quiet:
+            self.stream.write("\n")
+
+
+def _pump(pipe: IO[str], log: IO[str], progress: Progress) -> None:
+    for line in pipe:
+        log.write(line)
+        log.flush()
+        progress.line(line.strip())
+
+
+def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = False) -> int:
+    out_dir = Path(out_dir) if out_dir else default_run_dir(scenario)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    logs = out_dir / "logs"
+    logs.mkdir(exist_ok=True)
+    scenario_file = out_dir / "scenario.json"
+    write_json_atomic(scenario_file, scenario.to_dict())
+    run_id = f"r{uuid.uuid4().hex[:10]}"
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    python = [sys.executable, "-m", "swarm"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    progress = Progress(sys.stderr, quiet)
+    if not quiet:
+        print(f"run {run_id}: {scenario.name}, {scenario.n_robots} robots, {scenario.duration_s:g} s "
+              f"-> {out_dir}", file=sys.stderr)
+    world_log = open(logs / "world.log", "w")
+    world = subprocess.Popen(
+        [*python, "world", "--scenario", str(scenario_file), "--run-id", run_id, "--out", str(out_dir),
+         "--mode", "router", "--listen", endpoint],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+    )
+    pump = threading.Thread(target=_pump, args=(world.stdout, world_log, progress), daemon=True)
+    pump.start()
+    robots: list[subprocess.Popen] = []
+    robot_logs = []
+    interrupted = False
+    try:
+        if not wait_for_port(port, world):
+            print(f"error: the world did not open {endpoint}; see {logs / 'world.log'}", file=sys.stderr)
+        else:
+            for i in range(scenario.n_robots):
+                f = open(logs / f"robot-{i}.log", "w")
+                robot_logs.append(f)
+                robots.append(subprocess.Popen(
+                    [*python, "agent", "--id", str(i), "--scenario", str(scenario_file), "--run-id", run_id,
+                     "--mode", "client", "--connect", endpoint],
+                    stdout=f, stderr=subprocess.STDOUT, env=env,
+                ))
+        limit = scenario.duration_s + scenario.world.connect_timeout_s + 120.0
+        start = time.monotonic()
+        while world.poll() is None:
+            if time.monotonic() - start > limit:
+                print("error: the world overran its time limit; stopping it", file=sys.stderr)
+                world.send_signal(signal.SIGINT)
+                break
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        interrupted = True
+        for proc in [world, *robots]:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+    finally:
+        _wait(world, 60.0)
+        for proc in robots:
+            _wait(proc, ROBOT_GRACE_S)
+        pump.join(timeout=5.0)
+        progress.done()
+        world_log.close()
+        for f in robot_logs:
+            f.close()
+    codes = _merge_processes(out_dir, world, robots)
+    if not quiet:
+        print_summary(out_dir)
+    if interrupted:
+        return 130
+    return 0 if all(code == 0 for code in codes) and robots else 1
+
+
+def _wait(proc: subprocess.Popen, timeout_s: float) -> None:
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _merge_processes(out_dir: Path, world: subprocess.Popen, robots: list[subprocess.Popen]) -> list[int]:
+    """Add every child's exit code to summary.json (writing one if the world left none)."""
+    path = out_dir / "summary.json"
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        summary = {"status": "world_failed"}
+    codes = [world.returncode] + [r.returncode for r in robots]
+    processes = [{"role": "world", "id": None, "pid": world.pid, "exit_code": world.returncode}]
+    processes += [{"role": "robot", "id": i, "pid": r.pid, "exit_code": r.returncode}
+                  for i, r in enumerate(robots)]
+    reported = {(p.get("role"), p.get("id")): p.get("pid") for p in summary.get("processes", [])}
+    for entry in processes:
+        entry["seen_by_world"] = reported.get((entry["role"], entry["id"])) == entry["pid"]
+    summary["processes"] = processes
+    summary["launcher_pid"] = os.getpid()
+    write_json_atomic(path, summary)
+    return codes
+
+
+SUMMARY_KEYS = ("status", "robots", "collisions", "min_h_robot", "min_h_obstacle", "min_h_wall",
+                "violation_time_s", "goals_reached", "time_to_goal_s", "qp_infeasible_steps",
+                "u_hat_error", "command_timeouts", "rejected_messages")
+
+
+def print_summary(out_dir: Path) -> None:
+    try:
+        summary = json.loads((out_dir / "summary.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        print(f"no summary in {out_dir}: {exc}", file=sys.stderr)
+        return
+    print(f"summary ({out_dir / 'summary.json'}):")
+    for key in SUMMARY_KEYS:
+        if key in summary:
+            print(f"  {key:22s} {json.dumps(summary[key])}")
+    procs = summary.get("processes", [])
+    print(f"  {'processes':22s} {len(procs)} ({len({p['pid'] for p in procs})} distinct pids), exit codes "
+          f"{[p['exit_code'] for p in procs]}")

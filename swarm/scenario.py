@@ -1,0 +1,372 @@
+"""Scenario files: TOML, validated on load, every error naming the key and the bad value.
+
+A scenario is a tree of frozen dataclasses. Each field's type says how its value is checked
+(floats must be finite numbers, vectors have the workspace's dimension, ...), each class's
+`check` adds the rules between fields, and unknown keys are errors. `--set KEY=VALUE`
+overrides any key by its dotted path before validation (`robots.d_safe=0.4`,
+`obstacles.0.upper=[5, 7]`); VALUE is read as a TOML value, or as a string if it is not one.
+
+Units: metres, seconds, m/s, m/s^2, Hz, as the key names and comments in
+`scenarios/case_study.toml` say.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import math
+import sys
+import types
+import typing
+from dataclasses import dataclass, field, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any, Union, get_args, get_origin, get_type_hints
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+import numpy as np
+
+from agents.estimators import ESTIMATORS
+from agents.geometry import obstacle_h, wall_h
+
+DEFAULT_SCENARIO = "case_study"
+Vector = tuple[float, ...]
+Points = tuple[Vector, ...]
+
+
+class ScenarioError(ValueError):
+    """A scenario file or override is invalid; the message names the key and the value."""
+
+
+def _fail(path: str, message: str, value: Any = dataclasses.MISSING) -> typing.NoReturn:
+    got = "" if value is dataclasses.MISSING else f" (got {value!r})"
+    raise ScenarioError(f"{path}: {message}{got}")
+
+
+@dataclass(frozen=True)
+class Workspace:
+    lower: Vector  # m, corner of the box W
+    upper: Vector  # m
+    walls: bool = True  # the box's faces are virtual wall obstacles
+
+    def check(self, path: str, dim: int) -> None:
+        _check_len(self.lower, dim, path + "lower")
+        _check_len(self.upper, dim, path + "upper")
+        if any(lo >= hi for lo, hi in zip(self.lower, self.upper)):
+            _fail(path + "upper", f"must exceed workspace.lower={list(self.lower)}", list(self.upper))
+
+
+@dataclass(frozen=True)
+class Robots:
+    start: Points  # m, one initial position per robot (robots start at rest)
+    goal: Points  # m, one goal p_i^des per robot
+    d_safe: float = 0.4  # m, minimum centre-to-centre distance (3.29)
+    r_safe: float = 0.2  # m, minimum distance to obstacles and walls (3.30), (3.39)
+    u_max: float = 2.0  # m/s^2, bound on ||u_i|| (4.21)
+    sensing_radius: float = 3.0  # m, R: j is a neighbour of i iff ||p_i - p_j|| <= R
+    goal_tolerance: float = 0.1  # m, a robot within this distance of its goal has reached it
+
+    def check(self, path: str, dim: int) -> None:
+        if len(self.start) < 1:
+            _fail(path + "start", "needs at least one robot", list(self.start))
+        if len(self.goal) != len(self.start):
+            _fail(path + "goal", f"needs one goal per robot ({len(self.start)})", len(self.goal))
+        for key in ("start", "goal"):
+            for i, point in enumerate(getattr(self, key)):
+                _check_len(point, dim, f"{path}{key}.{i}")
+        for key in ("d_safe", "u_max", "sensing_radius", "goal_tolerance"):
+            _check_positive(getattr(self, key), path + key)
+        if self.r_safe < 0:
+            _fail(path + "r_safe", "must be >= 0", self.r_safe)
+        for i in range(len(self.start)):
+            for j in range(i + 1, len(self.start)):
+                gap = math.dist(self.start[i], self.start[j])
+                if gap <= self.d_safe:
+                    _fail(
+                        path + "start",
+                        f"robots {i} and {j} start {gap:.3f} m apart, not more than d_safe={self.d_safe}",
+                        [list(self.start[i]), list(self.start[j])],
+                    )
+
+
+@dataclass(frozen=True)
+class Control:
+    rate_hz: float = 50.0  # each robot's control loop rate (robots are not synchronised)
+    gamma: float = 1.5  # 1/s, alpha_1(s) = alpha_2(s) = gamma*s
+    kp: float = 1.0  # 1/s^2, PD gain (3.43)
+    kv: float = 2.0  # 1/s, PD gain (3.43); kv = 2 sqrt(kp) is critically damped
+    polygon_sides: int = 16  # sides of the polygon inscribed in ||u|| <= u_max
+    inter_robot: bool = True  # false switches the pair constraints off (for monitor tests)
+    max_neighbours: int = 8  # pair rows per QP; the closest neighbours within R are kept
+    fallback: str = "relaxed"  # when (3.42) is infeasible: "relaxed" (least violation) or "brake"
+    margin: float = 0.02  # m, added to d_safe and r_safe in the robots' barriers (not the world's)
+    keep_right_gain: float = 0.0  # m/s^2, sidestep added to u_nom near neighbours ahead; 0 = pure (3.43)
+    keep_right_radius: float = 1.5  # m, neighbours closer than this (and ahead) trigger the sidestep
+
+    def check(self, path: str, dim: int) -> None:
+        for key in ("rate_hz", "gamma", "kp", "kv"):
+            _check_positive(getattr(self, key), path + key)
+        if self.polygon_sides < (3 if dim == 2 else 8):
+            _fail(path + "polygon_sides", f"must be >= {3 if dim == 2 else 8}", self.polygon_sides)
+        if self.max_neighbours < 0:
+            _fail(path + "max_neighbours", "must be >= 0", self.max_neighbours)
+        if self.keep_right_gain < 0:
+            _fail(path + "keep_right_gain", "must be >= 0", self.keep_right_gain)
+        _check_positive(self.keep_right_radius, path + "keep_right_radius")
+        if self.margin < 0:
+            _fail(path + "margin", "must be >= 0", self.margin)
+        if self.fallback not in ("relaxed", "brake"):
+            _fail(path + "fallback", "must be 'relaxed' or 'brake'", self.fallback)
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    physics_dt_s: float = 0.002  # exact ZOH integration step of the true dynamics
+    sensing_rate_hz: float = 100.0  # rate of world -> robot state messages
+    command_timeout_s: float = 0.25  # a robot silent this long is braked, and that is logged
+    connect_timeout_s: float = 60.0  # how long the world waits for every robot to say hello
+    progress_period_s: float = 1.0  # wall-clock period of progress lines
+
+    def check(self, path: str, dim: int) -> None:
+        for key in ("physics_dt_s", "sensing_rate_hz", "command_timeout_s", "connect_timeout_s",
+                    "progress_period_s"):
+            _check_positive(getattr(self, key), path + key)
+        if self.physics_dt_s > 0.05:
+            _fail(path + "physics_dt_s", "must be <= 0.05 s", self.physics_dt_s)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    kind: str  # "box" (axis-aligned, lower/upper) or "circle" (centre/radius; a sphere in 3-D)
+    lower: Vector | None = None  # m, box corner
+    upper: Vector | None = None  # m
+    centre: Vector | None = None  # m, circle centre
+    radius: float | None = None  # m
+
+    def check(self, path: str, dim: int) -> None:
+        wanted = {"box": ("lower", "upper"), "circle": ("centre", "radius")}
+        if self.kind not in wanted:
+            _fail(path + "kind", f"must be one of {sorted(wanted)}", self.kind)
+        for key in ("lower", "upper", "centre", "radius"):
+            value = getattr(self, key)
+            if key in wanted[self.kind] and value is None:
+                _fail(path + key, f"is required for a {self.kind}")
+            if key not in wanted[self.kind] and value is not None:
+                _fail(path + key, f"does not apply to a {self.kind}", value)
+        if self.kind == "box":
+            _check_len(self.lower, dim, path + "lower")
+            _check_len(self.upper, dim, path + "upper")
+            if any(lo >= hi for lo, hi in zip(self.lower, self.upper)):
+                _fail(path + "upper", f"must exceed lower={list(self.lower)}", list(self.upper))
+        else:
+            _check_len(self.centre, dim, path + "centre")
+            _check_positive(self.radius, path + "radius")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    robots: Robots
+    workspace: Workspace
+    name: str = "unnamed"
+    description: str = ""
+    dim: int = 2  # 2 or 3
+    duration_s: float = 30.0  # simulated (and, in realtime mode, wall-clock) duration
+    seed: int = 0
+    estimator: str = "last"  # how robot i estimates u_j in (3.41); see agents/estimators.py
+    control: Control = field(default_factory=Control)
+    world: WorldConfig = field(default_factory=WorldConfig)
+    obstacles: tuple[Obstacle, ...] = ()
+
+    def check(self, path: str, dim: int) -> None:
+        if self.dim not in (2, 3):
+            _fail("dim", "must be 2 or 3", self.dim)
+        _check_positive(self.duration_s, "duration_s")
+        if self.estimator not in ESTIMATORS:
+            _fail("estimator", f"must be one of {sorted(ESTIMATORS)}", self.estimator)
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.robots.start)
+
+    def to_dict(self) -> dict[str, Any]:
+        return _plain(dataclasses.asdict(self))
+
+
+def _plain(value: Any) -> Any:
+    """Tuples to lists and None-valued keys dropped, so the dict is valid TOML/JSON input."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _check_len(vector: Vector | None, dim: int, path: str) -> None:
+    if vector is None or len(vector) != dim:
+        _fail(path, f"must have {dim} components (dim = {dim})", None if vector is None else list(vector))
+
+
+def _check_positive(value: float | None, path: str) -> None:
+    if value is None or not value > 0:
+        _fail(path, "must be > 0", value)
+
+
+def _coerce(tp: Any, value: Any, path: str, dim: int) -> Any:
+    origin = get_origin(tp)
+    if origin in (Union, types.UnionType):
+        options = [a for a in get_args(tp) if a is not type(None)]
+        return None if value is None else _coerce(options[0], value, path, dim)
+    if tp is bool:
+        if not isinstance(value, bool):
+            _fail(path, "must be true or false", value)
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            _fail(path, "must be an integer", value)
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            _fail(path, "must be a number", value)
+        if not math.isfinite(value):
+            _fail(path, "must be finite", value)
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            _fail(path, "must be a string", value)
+        return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            _fail(path, "must be an array", value)
+        item_type = get_args(tp)[0]
+        return tuple(_coerce(item_type, v, f"{path}.{i}", dim) for i, v in enumerate(value))
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, path + ".", dim)
+    raise TypeError(f"unsupported scenario field type {tp!r} at {path}")  # a bug, not input
+
+
+def _build(cls: type, data: Any, prefix: str, dim: int) -> Any:
+    where = prefix.rstrip(".") or "scenario"
+    if not isinstance(data, dict):
+        _fail(where, "must be a table", data)
+    hints = get_type_hints(cls)
+    names = [f.name for f in fields(cls)]
+    for key in data:
+        if key not in names:
+            _fail(prefix + key, f"unknown key; known keys here: {', '.join(names)}", data[key])
+    kwargs = {}
+    for f in fields(cls):
+        if f.name in data:
+            kwargs[f.name] = _coerce(hints[f.name], data[f.name], prefix + f.name, dim)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            _fail(prefix + f.name, "missing required key")
+    obj = cls(**kwargs)
+    obj.check(prefix, dim)
+    return obj
+
+
+def from_dict(data: dict[str, Any]) -> Scenario:
+    """Validate a scenario tree (as read from TOML or JSON) into a `Scenario`."""
+    dim = data.get("dim", 2)
+    if isinstance(dim, bool) or dim not in (2, 3):
+        _fail("dim", "must be 2 or 3", dim)
+    scenario = _build(Scenario, data, "", dim)
+    _check_clear_start(scenario)
+    return scenario
+
+
+def _check_clear_start(s: Scenario) -> None:
+    """Robots must start strictly inside the safe set, or no HOCBF can hold (Theorem 3.4)."""
+    p = np.asarray(s.robots.start, dtype=float)
+    h_obs = obstacle_h(p, s.obstacles, s.robots.r_safe)
+    for i, k in zip(*np.nonzero(h_obs <= 0)):
+        _fail(f"robots.start.{i}", f"is within r_safe={s.robots.r_safe} of obstacles.{k}",
+              list(s.robots.start[i]))
+    if s.workspace.walls:
+        h_wall = wall_h(p, np.asarray(s.workspace.lower), np.asarray(s.workspace.upper), s.robots.r_safe)
+        for i, _ in zip(*np.nonzero(h_wall <= 0)):
+            _fail(f"robots.start.{i}", f"is within r_safe={s.robots.r_safe} of a workspace wall",
+                  list(s.robots.start[i]))
+
+
+def read_file(path: str | Path) -> dict[str, Any]:
+    """Read a scenario tree from TOML (or JSON, as written into run directories)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read scenario file ({exc.strerror})") from None
+    try:
+        return json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
+        raise ScenarioError(f"{path}: not valid {path.suffix.lstrip('.').upper() or 'TOML'}: {exc}") from None
+
+
+def builtin_path(name: str) -> Path:
+    return Path(str(resources.files("scenarios").joinpath(f"{name}.toml")))
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply `KEY=VALUE` overrides by dotted path; numeric parts index arrays."""
+    data = copy.deepcopy(data)
+    for item in overrides:
+        if "=" not in item:
+            raise ScenarioError(f"--set {item!r}: expected KEY=VALUE")
+        key, raw = item.split("=", 1)
+        key = key.strip()
+        parts = key.split(".")
+        if not key or not all(parts):
+            raise ScenarioError(f"--set {item!r}: bad key {key!r}")
+        value = _parse_value(raw.strip())
+        node: Any = data
+        for depth, part in enumerate(parts[:-1]):
+            node = _child(node, part, ".".join(parts[: depth + 1]), create=True)
+        last = parts[-1]
+        if isinstance(node, list):
+            index = _index(node, last, key)
+            node[index] = value
+        elif isinstance(node, dict):
+            node[last] = value
+        else:
+            raise ScenarioError(f"--set {key}: {'.'.join(parts[:-1])} is not a table")
+    return data
+
+
+def _child(node: Any, part: str, path: str, create: bool) -> Any:
+    if isinstance(node, list):
+        return node[_index(node, part, path)]
+    if not isinstance(node, dict):
+        raise ScenarioError(f"--set {path}: parent is not a table")
+    if part not in node and create:
+        node[part] = {}
+    return node[part]
+
+
+def _index(node: list, part: str, path: str) -> int:
+    if not part.isdigit() or int(part) >= len(node):
+        raise ScenarioError(f"--set {path}: index {part!r} out of range (the array has {len(node)} items)")
+    return int(part)
+
+
+def _parse_value(raw: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw
+
+
+def load(source: str | Path | None = None, overrides: list[str] | None = None) -> Scenario:
+    """Load a scenario file (or the built-in default when `source` is None), apply
+    overrides, validate. A bare name such as `crossing` finds a built-in scenario."""
+    if source is None:
+        path = builtin_path(DEFAULT_SCENARIO)
+    else:
+        path = Path(source)
+        if not path.exists() and builtin_path(str(source)).exists():
+            path = builtin_path(str(source))
+    data = read_file(path)
+    return from_dict(apply_overrides(data, overrides or []))

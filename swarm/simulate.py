@@ -1,0 +1,66 @@
+"""An in-process run of a scenario: no processes, no Zenoh, one thread.
+
+Every robot's controller runs at `control.rate_hz`. By default it is the thesis's ideal:
+all robots update together on the true states, with u_hat_j the u_j of the previous
+update. `phase_steps` gives each robot its own phase (in physics steps), and
+`peer_states="shared"` makes robots see each other's states only as last published
+(stale by up to a control period), which is closer to the multi-process runs. It is the
+reference the multi-process runs are compared with, and a fast way to tune a scenario.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.controller import RobotController
+from agents.estimators import PeerState
+from world.monitor import SafetyMonitor
+from world.physics import step_double_integrator
+
+
+@dataclass
+class SimResult:
+    t: np.ndarray
+    p: np.ndarray  # (T, N, d)
+    u: np.ndarray
+    monitor: SafetyMonitor
+    not_solved: int
+
+
+def simulate(s, phase_steps: list[int] | None = None, peer_states: str = "true") -> SimResult:
+    n, d = s.n_robots, s.dim
+    ctrls = [RobotController(s, i) for i in range(n)]
+    dt = s.world.physics_dt_s
+    every = max(1, int(round(1.0 / (s.control.rate_hz * dt))))
+    phase = phase_steps or [0] * n
+    n_steps = int(round(s.duration_s / dt))
+    p = np.asarray(s.robots.start, dtype=float).copy()
+    v = np.zeros((n, d))
+    u = np.zeros((n, d))
+    shared = [PeerState(j, 0, 0.0, p[j].copy(), v[j].copy(), u[j].copy()) for j in range(n)]
+    monitor = SafetyMonitor.for_scenario(s)
+    ts, ps, us = [], [], []
+    not_solved = 0
+    for k in range(n_steps):
+        t = k * dt
+        due = [i for i in range(n) if (k - phase[i]) % every == 0 and k >= phase[i]]
+        if due:
+            if peer_states == "true":
+                view = [PeerState(j, k, t, p[j].copy(), v[j].copy(), shared[j].u) for j in range(n)]
+            else:
+                view = list(shared)
+            new_u = u.copy()
+            for i in due:
+                out = ctrls[i].step(p[i], v[i], [q for q in view if q.id != i], t)
+                new_u[i] = out.u
+                not_solved += out.status.value != "solved"
+            for i in due:
+                shared[i] = PeerState(i, k, t, p[i].copy(), v[i].copy(), new_u[i].copy())
+            u = new_u
+        monitor.observe(t, p, u)
+        ts.append(t), ps.append(p.copy()), us.append(u.copy())
+        p, v = step_double_integrator(p, v, u, dt)
+    monitor.observe(n_steps * dt, p, u)
+    return SimResult(np.array(ts), np.array(ps), np.array(us), monitor, not_solved)

@@ -1,0 +1,138 @@
+"""The msgpack codec: round trips, and rejection of malformed or hostile messages."""
+
+from __future__ import annotations
+
+import msgpack
+import numpy as np
+import pytest
+
+from protocol import keys
+from protocol.messages import (
+    MAX_MESSAGE_BYTES, Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Share, Stop,
+    decode, encode,
+)
+
+SHARE = Share(3, 17, 1.25, np.array([1.0, 2.0]), np.array([0.1, -0.2]), np.array([0.5, 0.0]))
+ACT = Actuation(2, 5, 0.5, np.array([0.1, 0.2]), "solved", 42.0,
+                (Assumed(1, np.array([0.3, 0.4]), 0.02), Assumed(4, np.array([0.0, -1.0]), 0.03)))
+
+
+def raw(**fields):
+    body = {"schema": 1, "kind": "share", "id": 3, "seq": 17, "t": 1.25, "p": [1.0, 2.0],
+            "v": [0.1, -0.2], "u": [0.5, 0.0]}
+    body.update(fields)
+    return msgpack.packb({k: v for k, v in body.items() if v is not ...})
+
+
+def assert_rejected(data, reason, kind="share", dim=2, key_id=3):
+    with pytest.raises(Rejected) as err:
+        decode(data, kind, dim, key_id)
+    assert err.value.reason == reason
+
+
+def test_share_round_trip():
+    msg = decode(encode(SHARE), "share", 2, 3)
+    assert (msg.id, msg.seq, msg.t) == (3, 17, 1.25)
+    np.testing.assert_array_equal(msg.p, SHARE.p)
+    np.testing.assert_array_equal(msg.u, SHARE.u)
+
+
+def test_actuation_round_trip_keeps_the_assumptions():
+    msg = decode(encode(ACT), "act", 2, 2)
+    assert msg.status == "solved" and msg.solve_us == 42.0
+    assert [a.id for a in msg.nbrs] == [1, 4]
+    np.testing.assert_array_equal(msg.nbrs[1].u_hat, [0.0, -1.0])
+
+
+@pytest.mark.parametrize("msg,kind,key_id", [
+    (Sense(1, 10, 0.02, np.array([1.0, 2.0, 3.0]), np.zeros(3)), "sense", 1),
+    (Hello(4, 1234, "host-a"), "hello", 4),
+    (Stop("completed"), "stop", None),
+])
+def test_other_messages_round_trip(msg, kind, key_id):
+    dim = 3 if kind == "sense" else 2
+    assert decode(encode(msg), kind, dim, key_id).__class__ is msg.__class__
+
+
+def test_truncated_messages_are_rejected():
+    data = encode(SHARE)
+    for cut in range(1, len(data)):
+        with pytest.raises(Rejected):
+            decode(data[:cut], "share", 2, 3)
+
+
+def test_wrong_types_are_rejected():
+    assert_rejected(raw(seq="17"), "bad_type")
+    assert_rejected(raw(seq=True), "bad_type")
+    assert_rejected(raw(p="1,2"), "bad_type")
+    assert_rejected(raw(t=[1.0]), "bad_type")
+    assert_rejected(msgpack.packb([1, 2, 3]), "bad_type")
+
+
+def test_non_finite_numbers_are_rejected():
+    assert_rejected(raw(p=[float("nan"), 0.0]), "not_finite")
+    assert_rejected(raw(u=[0.0, float("inf")]), "not_finite")
+    assert_rejected(raw(t=float("-inf")), "not_finite")
+
+
+def test_wrong_lengths_and_fields_are_rejected():
+    assert_rejected(raw(p=[1.0, 2.0, 3.0]), "bad_length")
+    assert_rejected(raw(extra=1), "bad_fields")
+    assert_rejected(raw(u=...), "bad_fields")
+
+
+def test_oversized_messages_are_rejected():
+    assert_rejected(b"\x00" * (MAX_MESSAGE_BYTES + 1), "oversized")
+    assert_rejected(raw(p=[0.0] * 5000), "malformed")  # beyond msgpack's array limit... or
+    assert_rejected(msgpack.packb({"schema": 1, "kind": "share", "x" * 300: 1}), "malformed")
+
+
+def test_an_id_that_does_not_match_its_key_is_rejected():
+    assert_rejected(encode(SHARE), "id_mismatch", key_id=2)
+
+
+def test_schema_version_and_kind_are_checked():
+    assert_rejected(raw(schema=2), "schema_version")
+    assert_rejected(raw(kind="act"), "wrong_kind")
+    assert_rejected(encode(SHARE), "wrong_kind", kind="act")
+
+
+def test_binary_and_extension_types_are_rejected():
+    assert_rejected(msgpack.packb({"schema": 1, "kind": "share", "p": b"\x00" * 8}, use_bin_type=True),
+                    "malformed")
+    assert_rejected(msgpack.packb(msgpack.ExtType(1, b"abc")), "malformed")
+
+
+def test_random_bytes_never_raise_anything_but_rejected(rng):
+    base = encode(ACT)
+    for _ in range(3000):
+        data = bytearray(base)
+        for _ in range(int(rng.integers(1, 6))):
+            data[int(rng.integers(0, len(data)))] = int(rng.integers(0, 256))
+        try:
+            msg = decode(bytes(data), "act", 2, 2)
+        except Rejected:
+            continue
+        assert all(np.all(np.isfinite(x)) for x in (msg.u, msg.t, msg.solve_us))
+    for _ in range(500):
+        with pytest.raises(Rejected):
+            decode(rng.bytes(int(rng.integers(0, 64))), "share", 2, 3)
+
+
+def test_reject_counter_counts_by_channel_and_reason():
+    counter = RejectCounter()
+    for _ in range(7):
+        counter.reject("share", "swarm/x/share/1", Rejected("not_finite"))
+    counter.reject("act", "swarm/x/act/9", Rejected("unknown_sender"))
+    assert counter.as_dict() == {"act:unknown_sender": 1, "share:not_finite": 7}
+    assert counter.total == 8
+
+
+def test_keys_are_scoped_by_run_and_carry_the_robot_id():
+    assert keys.robot_key("run1", "share", 4) == "swarm/run1/share/4"
+    assert keys.id_from_key("swarm/run1/share/4") == 4
+    assert keys.id_from_key("swarm/run1/share/x") is None
+    with pytest.raises(ValueError):
+        keys.robot_key("bad/run", "share", 1)
+    with pytest.raises(ValueError):
+        keys.robot_key("run", "shares", 1)

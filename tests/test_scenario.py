@@ -1,0 +1,95 @@
+"""Scenario loading: defaults, overrides, and errors that name the key and the value."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from swarm import scenario as scen
+
+
+def write(tmp_path, text):
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return path
+
+
+MINIMAL = """
+[workspace]
+lower = [0.0, 0.0]
+upper = [10.0, 10.0]
+[robots]
+start = [[1.0, 1.0], [3.0, 1.0]]
+goal = [[9.0, 9.0], [8.0, 2.0]]
+"""
+
+
+def test_the_default_scenario_is_the_case_study():
+    s = scen.load()
+    assert s.name == "case_study" and s.n_robots == 5 and s.dim == 2
+    assert sum(o.kind == "box" for o in s.obstacles) == 2
+    assert s.workspace.walls and s.workspace.lower == (0.0, 0.0) and s.workspace.upper == (10.0, 10.0)
+    assert all(x < 5 and y < 5 for x, y in s.robots.start)  # lower left
+
+
+def test_builtin_scenarios_load_by_name():
+    assert scen.load("crossing").name == "crossing"
+
+
+def test_minimal_file_gets_documented_defaults(tmp_path):
+    s = scen.load(write(tmp_path, MINIMAL))
+    assert s.robots.d_safe == 0.4 and s.control.rate_hz == 50.0 and s.estimator == "last"
+
+
+def test_set_overrides_by_dotted_path():
+    s = scen.load(None, ["robots.d_safe=0.3", "control.inter_robot=false", "obstacles.0.upper=[5.0, 7.6]",
+                         "name=renamed"])
+    assert s.robots.d_safe == 0.3 and s.control.inter_robot is False
+    assert s.obstacles[0].upper == (5.0, 7.6) and s.name == "renamed"
+
+
+@pytest.mark.parametrize("override,needle", [
+    (["robots.d_safe=-1"], "robots.d_safe: must be > 0 (got -1"),
+    (["robots.dsafe=0.3"], "robots.dsafe: unknown key"),
+    (["control.rate_hz=fast"], "control.rate_hz: must be a number (got 'fast')"),
+    (["control.inter_robot=1"], "control.inter_robot: must be true or false (got 1)"),
+    (["estimator=magic"], "estimator: must be one of"),
+    (["obstacles.0.kind=blob"], "obstacles.0.kind: must be one of ['box', 'circle'] (got 'blob')"),
+    (["obstacles.7.kind=box"], "index '7' out of range"),
+    (["robots.start.0=[1.0]"], "robots.start.0: must have 2 components"),
+    (["robots.start.1=[1.1, 1.1]"], "robots 0 and 1 start"),
+    (["robots.start.0=[4.0, 6.0]"], "robots.start.0: is within r_safe=0.2 of obstacles.0"),
+    (["robots.start.0=[0.1, 5.0]"], "of a workspace wall"),
+    (["workspace.upper=[0.0, 10.0]"], "workspace.upper: must exceed"),
+    (["dim=4"], "dim: must be 2 or 3 (got 4)"),
+    (["duration_s=nan"], "duration_s: must be finite"),
+    (["robots.goal=[[1.0, 1.0]]"], "robots.goal: needs one goal per robot"),
+    (["noequals"], "expected KEY=VALUE"),
+])
+def test_errors_name_the_key_and_the_value(override, needle):
+    with pytest.raises(scen.ScenarioError) as err:
+        scen.load(None, override)
+    assert needle in str(err.value)
+
+
+def test_unknown_top_level_key_in_a_file_is_an_error(tmp_path):
+    with pytest.raises(scen.ScenarioError, match=r"durration_s: unknown key.*\(got 5\)"):
+        scen.load(write(tmp_path, "durration_s = 5\n" + MINIMAL))
+
+
+def test_invalid_toml_names_the_file(tmp_path):
+    with pytest.raises(scen.ScenarioError, match="not valid TOML"):
+        scen.load(write(tmp_path, "[robots\n"))
+
+
+def test_a_missing_required_key_is_named(tmp_path):
+    with pytest.raises(scen.ScenarioError, match="robots.goal: missing required key"):
+        scen.load(write(tmp_path, MINIMAL.replace("goal = [[9.0, 9.0], [8.0, 2.0]]", "")))
+
+
+def test_the_resolved_scenario_round_trips_through_json(tmp_path):
+    s = scen.load(None, ["robots.u_max=3.0"])
+    path = tmp_path / "scenario.json"
+    path.write_text(json.dumps(s.to_dict()))
+    assert scen.load(path) == s

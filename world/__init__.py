@@ -1,0 +1,1 @@
+"""The world: true physics, the safety and assumption monitors, and the run recorder."""

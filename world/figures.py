@@ -1,0 +1,119 @@
+"""PNG figures of a run, after the thesis's Figs. 3.1-3.6, drawn from the run directory.
+
+fig3_1_positions.png        initial (hollow) and final (filled) positions, obstacles, walls
+fig3_2_trajectories.png     every robot's path, start to goal
+fig3_3_min_h_robot.png      min_ij h_ij(t), with the zero line dashed
+fig3_4_min_h_obstacle.png   min h_obs(t) over obstacles (and walls), zero line dashed
+fig3_5_goal_distance.png    ||p_i(t) - p_i^des|| per robot
+fig3_6_control_effort.png   ||u_i(t)|| per robot, with u_max
+Plots are of the first two coordinates in 3-D.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; never a window
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Circle, Rectangle  # noqa: E402
+
+from world.recorder import load_safety, load_trajectories  # noqa: E402
+
+
+def _workspace(ax, scenario) -> None:
+    lo, hi = scenario.workspace.lower, scenario.workspace.upper
+    ax.add_patch(Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], fill=False, lw=2.5, ec="0.3"))
+    for o in scenario.obstacles:
+        if o.kind == "box":
+            ax.add_patch(Rectangle(o.lower[:2], o.upper[0] - o.lower[0], o.upper[1] - o.lower[1],
+                                   fc="0.75", ec="0.4", hatch="//"))
+        else:
+            ax.add_patch(Circle(o.centre[:2], o.radius, fc="0.75", ec="0.4", hatch="//"))
+    pad = 0.3
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+
+
+def plot_run(run_dir: Path, scenario) -> list[Path]:
+    """Write the six figures into run_dir and return their paths."""
+    run_dir = Path(run_dir)
+    traj = load_trajectories(run_dir)
+    safety = load_safety(run_dir)
+    t, p, u = traj["t"], traj["p"], traj["u"]
+    n = p.shape[1]
+    goals = np.asarray(scenario.robots.goal)
+    colours = plt.cm.tab10(np.arange(n) % 10)
+    paths = []
+
+    def save(fig, name: str) -> None:
+        path = run_dir / name
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        paths.append(path)
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    _workspace(ax, scenario)
+    for i in range(n):
+        ax.plot(*p[0, i, :2], "o", mfc="none", mec=colours[i], ms=10, mew=2)
+        ax.plot(*p[-1, i, :2], "o", color=colours[i], ms=10, label=f"robot {i}")
+        ax.plot(*goals[i, :2], "x", color=colours[i], ms=9, mew=2)
+    ax.set_title("Initial (hollow) and final (filled) positions; goals x")
+    ax.legend(loc="upper left", fontsize=8)
+    save(fig, "fig3_1_positions.png")
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    _workspace(ax, scenario)
+    for i in range(n):
+        ax.plot(p[:, i, 0], p[:, i, 1], color=colours[i], lw=1.5, label=f"robot {i}")
+        ax.plot(*p[0, i, :2], "o", mfc="none", mec=colours[i])
+        ax.plot(*goals[i, :2], "x", color=colours[i], ms=9, mew=2)
+    ax.set_title("Trajectories")
+    ax.legend(loc="upper left", fontsize=8)
+    save(fig, "fig3_2_trajectories.png")
+
+    for key, title, name in (
+        ("min_h_robot", r"min$_{i<j}$ $h_{ij}(t)$ [m$^2$]", "fig3_3_min_h_robot.png"),
+        ("min_h_obstacle", r"min $h_{obs}(t)$ [m$^2$]", "fig3_4_min_h_obstacle.png"),
+    ):
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        values = safety[key]
+        if np.all(np.isinf(values)):
+            ax.text(0.5, 0.5, "no such barrier in this scenario", transform=ax.transAxes, ha="center")
+        else:
+            ax.plot(safety["t_s"], values, lw=1.5, label=key.replace("_", " "))
+        if key == "min_h_obstacle" and not np.all(np.isinf(safety["min_h_wall"])):
+            ax.plot(safety["t_s"], safety["min_h_wall"], lw=1.2, alpha=0.7, label="min h wall")
+        ax.axhline(0.0, ls="--", color="k", lw=1)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(title)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        save(fig, name)
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for i in range(n):
+        ax.plot(t, np.linalg.norm(p[:, i] - goals[i], axis=1), color=colours[i], label=f"robot {i}")
+    ax.axhline(scenario.robots.goal_tolerance, ls=":", color="k", lw=1, label="goal tolerance")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(r"$\|p_i - p_i^{des}\|$ [m]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    save(fig, "fig3_5_goal_distance.png")
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for i in range(n):
+        ax.plot(t, np.linalg.norm(u[:, i], axis=1), color=colours[i], lw=1, label=f"robot {i}")
+    ax.axhline(scenario.robots.u_max, ls="--", color="k", lw=1, label=r"$u_{max}$")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(r"$\|u_i\|$ [m/s$^2$]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    save(fig, "fig3_6_control_effort.png")
+    return paths

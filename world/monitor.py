@@ -1,0 +1,166 @@
+"""Monitors on the true states, fed once per physics step; pure apart from their tallies.
+
+SafetyMonitor: min h_ij over pairs (3.29), min h over obstacles (3.39) and walls, steps and
+time with any violation (h < 0), and collision events: a robot pair closer than d_safe, or
+a robot closer than r_safe to an obstacle or wall, counted once per contact episode. An
+episode ends only when h has recovered to `REARM_FRACTION` of the safety distance squared,
+so a robot grazing h = 0 for a while is one collision, not hundreds.
+It also tracks distance to goal and time to goal, control effort and input-bound breaches.
+
+AssumptionMonitor: for each actuation of robot i, the error ||u_j - u_hat_j|| between the
+input j really had applied at that moment and the estimate i used in (3.41).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from agents.geometry import ObstacleArrays, obstacle_h, pair_h, wall_h
+
+Array = npt.NDArray[np.float64]
+MAX_EVENTS = 200
+REARM_FRACTION = 0.01
+
+
+@dataclass(frozen=True)
+class StepSafety:
+    min_h_robot: float
+    min_h_obstacle: float
+    min_h_wall: float
+
+
+@dataclass
+class SafetyMonitor:
+    n: int
+    d_safe: float
+    r_safe: float
+    u_max: float
+    goals: Array
+    goal_tolerance: float
+    obstacles: ObstacleArrays
+    lower: Array
+    upper: Array
+    walls: bool
+    dt_s: float
+    min_h_robot: float = np.inf
+    min_h_obstacle: float = np.inf
+    min_h_wall: float = np.inf
+    violation_steps: int = 0
+    steps: int = 0
+    input_bound_breaches: int = 0
+    events: list[dict] = field(default_factory=list)
+    robot_collisions: int = 0
+    obstacle_collisions: int = 0
+    wall_collisions: int = 0
+
+    def __post_init__(self) -> None:
+        self._pair_i, self._pair_j = np.triu_indices(self.n, k=1)
+        self._in_pair = np.zeros(len(self._pair_i), dtype=bool)
+        self._in_obs = np.zeros((self.n, len(self.obstacles)), dtype=bool)
+        self._in_wall = np.zeros((self.n, 2 * len(self.lower)), dtype=bool)
+        self.goal_since = np.full(self.n, np.nan)  # time of the last entry into the goal ball
+        self.effort_integral = np.zeros(self.n)  # int ||u||^2 dt
+
+    @classmethod
+    def for_scenario(cls, s) -> "SafetyMonitor":
+        return cls(
+            n=s.n_robots, d_safe=s.robots.d_safe, r_safe=s.robots.r_safe, u_max=s.robots.u_max,
+            goals=np.asarray(s.robots.goal, dtype=float), goal_tolerance=s.robots.goal_tolerance,
+            obstacles=ObstacleArrays.from_obstacles(s.obstacles, s.dim),
+            lower=np.asarray(s.workspace.lower, dtype=float),
+            upper=np.asarray(s.workspace.upper, dtype=float),
+            walls=s.workspace.walls, dt_s=s.world.physics_dt_s,
+        )
+
+    def observe(self, t: float, p: Array, u: Array) -> StepSafety:
+        """Check the true positions p (N, d) at time t; u (N, d) is the input held from t."""
+        h_pair = pair_h(p, self.d_safe)
+        h_obs = obstacle_h(p, self.obstacles, self.r_safe) if len(self.obstacles) else np.zeros((self.n, 0))
+        h_wall = wall_h(p, self.lower, self.upper, self.r_safe) if self.walls else np.zeros((self.n, 0))
+        step = StepSafety(
+            float(h_pair.min()) if h_pair.size else np.inf,
+            float(h_obs.min()) if h_obs.size else np.inf,
+            float(h_wall.min()) if h_wall.size else np.inf,
+        )
+        self.min_h_robot = min(self.min_h_robot, step.min_h_robot)
+        self.min_h_obstacle = min(self.min_h_obstacle, step.min_h_obstacle)
+        self.min_h_wall = min(self.min_h_wall, step.min_h_wall)
+        self.steps += 1
+        if min(step.min_h_robot, step.min_h_obstacle, step.min_h_wall) < 0:
+            self.violation_steps += 1
+        self._contacts(t, h_pair, h_obs, h_wall)
+        self._goals(t, p)
+        norms = np.linalg.norm(u, axis=1)
+        self.effort_integral += norms**2 * self.dt_s
+        self.input_bound_breaches += int(np.count_nonzero(norms > self.u_max * (1 + 1e-9)))
+        return step
+
+    def _contacts(self, t: float, h_pair: Array, h_obs: Array, h_wall: Array) -> None:
+        rearm_pair = REARM_FRACTION * self.d_safe**2
+        rearm_obs = REARM_FRACTION * max(self.r_safe, 1e-3) ** 2
+        new = (h_pair < 0) & ~self._in_pair
+        for k in np.nonzero(new)[0]:
+            self.robot_collisions += 1
+            self._event(t, "robot", int(self._pair_i[k]), int(self._pair_j[k]), float(h_pair[k]))
+        self._in_pair = (self._in_pair | new) & (h_pair < rearm_pair)
+        if h_obs.size:
+            new = (h_obs < 0) & ~self._in_obs
+            for i, k in zip(*np.nonzero(new)):
+                self.obstacle_collisions += 1
+                self._event(t, "obstacle", int(i), int(k), float(h_obs[i, k]))
+            self._in_obs = (self._in_obs | new) & (h_obs < rearm_obs)
+        if h_wall.size:
+            new = (h_wall < 0) & ~self._in_wall
+            for i, k in zip(*np.nonzero(new)):
+                self.wall_collisions += 1
+                self._event(t, "wall", int(i), int(k), float(h_wall[i, k]))
+            self._in_wall = (self._in_wall | new) & (h_wall < rearm_obs)
+
+    def _event(self, t: float, kind: str, i: int, other: int, h: float) -> None:
+        if len(self.events) < MAX_EVENTS:
+            self.events.append({"t_s": round(t, 4), "kind": kind, "robot": i, "other": other, "h": h})
+
+    def _goals(self, t: float, p: Array) -> None:
+        inside = np.linalg.norm(p - self.goals, axis=1) <= self.goal_tolerance
+        self.goal_since = np.where(inside, np.where(np.isnan(self.goal_since), t, self.goal_since), np.nan)
+
+    @property
+    def collisions(self) -> int:
+        return self.robot_collisions + self.obstacle_collisions + self.wall_collisions
+
+    @property
+    def violation_time_s(self) -> float:
+        return self.violation_steps * self.dt_s
+
+
+class AssumptionMonitor:
+    """Errors ||u_j - u_hat_j|| of the estimates used in (3.41), against the world's truth."""
+
+    def __init__(self) -> None:
+        self.errors: list[float] = []
+        self.ages: list[float] = []
+        self.rows: list[tuple[float, int, int, float, float]] = []
+
+    def observe(self, t: float, i: int, assumed, applied: Array) -> None:
+        for a in assumed:
+            if 0 <= a.id < len(applied) and a.id != i:
+                err = float(np.linalg.norm(applied[a.id] - a.u_hat))
+                self.errors.append(err)
+                self.ages.append(a.age_s)
+                self.rows.append((t, i, a.id, err, a.age_s))
+
+    def summary(self) -> dict[str, float | int | None]:
+        if not self.errors:
+            return {"samples": 0, "p50": None, "p95": None, "max": None}
+        e = np.asarray(self.errors)
+        return {"samples": len(e), "p50": float(np.percentile(e, 50)),
+                "p95": float(np.percentile(e, 95)), "max": float(e.max())}
+
+    def age_summary(self) -> dict[str, float | None]:
+        if not self.ages:
+            return {"p50": None, "p95": None, "max": None}
+        a = np.asarray(self.ages)
+        return {"p50": float(np.percentile(a, 50)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}

@@ -1,0 +1,119 @@
+"""The run directory's time series, written as Parquet parts so a crash loses little.
+
+    timeseries/part-NNNNN.parquet   one row per (physics step, robot): step, t_s, robot,
+                                    p_x, p_y[, p_z], v_*, u_* (the input held over the step),
+                                    qp_status (0 solved, 1 infeasible, 2 failed), braked
+    safety/part-NNNNN.parquet       one row per physics step: min_h_robot, min_h_obstacle,
+                                    min_h_wall
+    assumptions.parquet             one row per (actuation, neighbour): t_s, robot, neighbour,
+                                    u_hat_error, age_s
+
+Each part is written to a temporary name and renamed, so a reader never sees half a file.
+Load a folder with one call: `pyarrow.parquet.read_table(dir)` or `pandas.read_parquet(dir)`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+Array = npt.NDArray[np.float64]
+AXES = "xyz"
+STATUS_CODES = {"solved": 0, "infeasible": 1, "failed": 2}
+
+
+def write_table_atomic(table: pa.Table, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    pq.write_table(table, tmp)
+    os.replace(tmp, path)
+
+
+class Recorder:
+    def __init__(self, run_dir: Path, n: int, dim: int, chunk_steps: int = 2500) -> None:
+        self.n, self.dim, self.chunk = n, dim, chunk_steps
+        self.ts_dir = run_dir / "timeseries"
+        self.safety_dir = run_dir / "safety"
+        self.ts_dir.mkdir(parents=True, exist_ok=True)
+        self.safety_dir.mkdir(parents=True, exist_ok=True)
+        self.run_dir = run_dir
+        self._part = 0
+        self._reset()
+
+    def _reset(self) -> None:
+        c, n, d = self.chunk, self.n, self.dim
+        self._k = 0
+        self._step = np.zeros(c, dtype=np.int64)
+        self._t = np.zeros(c)
+        self._p = np.zeros((c, n, d))
+        self._v = np.zeros((c, n, d))
+        self._u = np.zeros((c, n, d))
+        self._status = np.zeros((c, n), dtype=np.int8)
+        self._braked = np.zeros((c, n), dtype=bool)
+        self._h = np.zeros((c, 3))
+
+    def append(self, step: int, t: float, p: Array, v: Array, u: Array, status: Array,
+               braked: Array, min_h: tuple[float, float, float]) -> None:
+        k = self._k
+        self._step[k], self._t[k] = step, t
+        self._p[k], self._v[k], self._u[k] = p, v, u
+        self._status[k], self._braked[k] = status, braked
+        self._h[k] = min_h
+        self._k += 1
+        if self._k == self.chunk:
+            self.flush()
+
+    def flush(self) -> None:
+        k, n = self._k, self.n
+        if k == 0:
+            return
+        cols: dict[str, np.ndarray] = {
+            "step": np.repeat(self._step[:k], n),
+            "t_s": np.repeat(self._t[:k], n),
+            "robot": np.tile(np.arange(n, dtype=np.int32), k),
+        }
+        for name, arr in (("p", self._p), ("v", self._v), ("u", self._u)):
+            for a in range(self.dim):
+                cols[f"{name}_{AXES[a]}"] = arr[:k, :, a].ravel()
+        cols["qp_status"] = self._status[:k].ravel()
+        cols["braked"] = self._braked[:k].ravel()
+        name = f"part-{self._part:05d}.parquet"
+        write_table_atomic(pa.table(cols), self.ts_dir / name)
+        h = self._h[:k]
+        write_table_atomic(pa.table({
+            "step": self._step[:k], "t_s": self._t[:k],
+            "min_h_robot": h[:, 0], "min_h_obstacle": h[:, 1], "min_h_wall": h[:, 2],
+        }), self.safety_dir / name)
+        self._part += 1
+        self._reset()
+
+    def write_assumptions(self, rows: list[tuple[float, int, int, float, float]]) -> None:
+        arr = np.array(rows, dtype=float).reshape(-1, 5)
+        write_table_atomic(pa.table({
+            "t_s": arr[:, 0], "robot": arr[:, 1].astype(np.int32), "neighbour": arr[:, 2].astype(np.int32),
+            "u_hat_error": arr[:, 3], "age_s": arr[:, 4],
+        }), self.run_dir / "assumptions.parquet")
+
+
+def load_trajectories(run_dir: Path) -> dict[str, np.ndarray]:
+    """The time series as arrays: t (T,), p, v, u (T, N, d), qp_status (T, N)."""
+    table = pq.read_table(Path(run_dir) / "timeseries").sort_by([("step", "ascending"), ("robot", "ascending")])
+    robots = table.column("robot").to_numpy()
+    n = int(robots.max()) + 1
+    steps = len(robots) // n
+    dim = sum(1 for a in AXES if f"p_{a}" in table.column_names)
+    out: dict[str, np.ndarray] = {"t": table.column("t_s").to_numpy()[::n]}
+    for name in ("p", "v", "u"):
+        out[name] = np.stack([table.column(f"{name}_{AXES[a]}").to_numpy().reshape(steps, n)
+                              for a in range(dim)], axis=2)
+    out["qp_status"] = table.column("qp_status").to_numpy().reshape(steps, n)
+    return out
+
+
+def load_safety(run_dir: Path) -> dict[str, np.ndarray]:
+    table = pq.read_table(Path(run_dir) / "safety").sort_by("step")
+    return {name: table.column(name).to_numpy() for name in table.column_names}

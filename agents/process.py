@@ -17,13 +17,14 @@ import signal
 import socket
 import time
 
-import numpy as np
 import zenoh
 
 from agents.controller import RobotController
 from agents.estimators import PeerState
 from protocol import keys
-from protocol.messages import Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Share, Stop, decode, encode
+from protocol.messages import (
+    Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Share, Stop, check_input_bound, decode, encode,
+)
 from protocol.session import QOS, open_session
 
 log = logging.getLogger("agent")
@@ -87,6 +88,7 @@ def run_agent(scenario, robot_id: int, run_id: str, conf: zenoh.Config) -> int:
                     if sender is None or sender >= n:
                         raise Rejected("unknown_sender", key)
                     msg = decode(sample.payload.to_bytes(), "share", dim, sender)
+                    check_input_bound(msg.u, scenario.robots.u_max)
                 except Rejected as err:
                     rejects.reject("share", key, err)
                     continue

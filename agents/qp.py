@@ -116,7 +116,9 @@ class SafetyQP:
         self._A[max_rows:] = self.normals
         self._l = np.full(max_rows + n_poly, -np.inf)
         self._u = np.full(max_rows + n_poly, np.inf)
-        self._u[max_rows:] = self.polytope_offset
+        # The solver sees the polytope shrunk by the acceptance tolerance, so that an accepted
+        # solution (rows met to feasibility_tol) is inside the true polytope and ||u|| <= u_max.
+        self._u[max_rows:] = self.polytope_offset - feasibility_tol
         # A dense sparsity pattern, explicit zeros kept, so that Ax can be updated in place.
         rows = np.tile(np.arange(len(self._A)), dim)
         cols = np.repeat(np.arange(dim), len(self._A))
@@ -179,7 +181,7 @@ class SafetyQP:
     def satisfies(self, u: Array, A_n: Array, b_n: Array) -> bool:
         tol = self.feasibility_tol
         rows_ok = bool(np.all(A_n @ u >= b_n - tol)) if len(b_n) else True
-        return rows_ok and bool(np.all(self.normals @ u <= self.polytope_offset + tol))
+        return rows_ok and bool(np.all(self.normals @ u <= self.polytope_offset))
 
 
 class RelaxedQP:
@@ -201,7 +203,7 @@ class RelaxedQP:
         self._pattern = self._A != 0
         self._pattern[:max_rows, :dim] = True  # where A_n goes
         self._l = np.concatenate([np.full(max_rows, -np.inf), np.zeros(max_rows), np.full(n_poly, -np.inf)])
-        self._u = np.concatenate([np.full(2 * max_rows, np.inf), np.full(n_poly, offset)])
+        self._u = np.concatenate([np.full(2 * max_rows, np.inf), np.full(n_poly, offset - 1e-4)])
         P = sparse.diags(np.concatenate([np.full(dim, 2.0 * nominal_weight), np.full(max_rows, 2.0)])).tocsc()
         rows, cols = np.nonzero(self._pattern.T)  # column-major order of the pattern
         a_sparse = sparse.csc_matrix((self._A.T[self._pattern.T], (cols, rows)), shape=self._A.shape)
@@ -231,6 +233,6 @@ class RelaxedQP:
         if result.info.status_val not in (osqp.SolverStatus.OSQP_SOLVED,
                                           osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
             return None
-        if not np.all(np.isfinite(u)) or np.any(self.normals @ u > self.offset + 1e-4):
+        if not np.all(np.isfinite(u)) or np.any(self.normals @ u > self.offset):
             return None
         return u

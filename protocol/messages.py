@@ -200,6 +200,13 @@ _DECODERS: dict[str, Callable[[dict, int], Message]] = {
 }
 
 
+def check_input_bound(u: Array, u_max: float) -> None:
+    """Reject an input beyond the scenario's ||u|| <= u_max: finite but absurd commands
+    (1e308) would otherwise pass every type check."""
+    if float(np.linalg.norm(u)) > u_max * (1.0 + 1e-6):
+        raise Rejected("input_bound", f"||u|| = {np.linalg.norm(u):.4g} > u_max = {u_max}")
+
+
 def decode(data: bytes, kind: str, dim: int, key_id: int | None = None) -> Message:
     """Validate and decode untrusted bytes expected to be a message of `kind`.
 

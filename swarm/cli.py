@@ -39,6 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=None,
                      help="run directory (default: runs/<time>-<scenario>/ under the current directory)")
     run.add_argument("--quiet", action="store_true", help="no progress and no summary on the terminal")
+    run.add_argument("--run-id", default=None, help="key-expression scope (default: a fresh random id)")
+    run.add_argument("--listen", default=None, metavar="ENDPOINT",
+                     help="the world's router endpoint (default: tcp/127.0.0.1:<free port>)")
 
     world = sub.add_parser("world", help="run the world process alone")
     world.add_argument("--scenario", required=True, help="scenario file (TOML, or a run's scenario.json)")
@@ -93,7 +96,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "run":
         from swarm.launcher import run_swarm
 
-        return run_swarm(s, args.out, quiet=args.quiet)
+        from protocol.keys import check_run_id
+        from swarm.launcher import loopback_port
+
+        try:  # check the flags here, so a bug inside the run is never mistaken for bad input
+            if args.run_id:
+                check_run_id(args.run_id)
+            if args.listen:
+                loopback_port(args.listen)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        return run_swarm(s, args.out, quiet=args.quiet, run_id=args.run_id, listen=args.listen)
     from protocol.session import config_from_args
 
     conf = config_from_args(args)

@@ -24,6 +24,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import IO
 
+from protocol import keys
 from swarm.scenario import Scenario
 from world.process import write_json_atomic
 
@@ -45,6 +46,14 @@ def wait_for_port(port: int, proc: subprocess.Popen, timeout_s: float = 20.0) ->
         except OSError:
             time.sleep(0.05)
     return False
+
+
+def loopback_port(endpoint: str) -> int:
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if proto != "tcp" or host not in ("127.0.0.1", "localhost") or not port.isdigit():
+        raise ValueError(f"--listen must be tcp/127.0.0.1:PORT for a local run. Got: {endpoint!r}")
+    return int(port)
 
 
 def default_run_dir(scenario: Scenario) -> Path:
@@ -89,16 +98,18 @@ def _pump(pipe: IO[str], log: IO[str], progress: Progress) -> None:
         progress.line(line.strip())
 
 
-def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = False) -> int:
+def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = False,
+              run_id: str | None = None, listen: str | None = None) -> int:
+    """Launch one world and `n_robots` robot processes; return the exit status."""
     out_dir = Path(out_dir) if out_dir else default_run_dir(scenario)
     out_dir.mkdir(parents=True, exist_ok=True)
     logs = out_dir / "logs"
     logs.mkdir(exist_ok=True)
     scenario_file = out_dir / "scenario.json"
     write_json_atomic(scenario_file, scenario.to_dict())
-    run_id = f"r{uuid.uuid4().hex[:10]}"
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
+    run_id = keys.check_run_id(run_id) if run_id else f"r{uuid.uuid4().hex[:10]}"
+    endpoint = listen or f"tcp/127.0.0.1:{free_port()}"
+    port = loopback_port(endpoint)
     python = [sys.executable, "-m", "swarm"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     progress = Progress(sys.stderr, quiet)

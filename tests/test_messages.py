@@ -83,7 +83,8 @@ def test_wrong_lengths_and_fields_are_rejected():
 
 def test_oversized_messages_are_rejected():
     assert_rejected(b"\x00" * (MAX_MESSAGE_BYTES + 1), "oversized")
-    assert_rejected(raw(p=[0.0] * 5000), "malformed")  # beyond msgpack's array limit... or
+    assert_rejected(raw(p=[0.0] * 5000), "oversized")
+    assert_rejected(raw(p=[0] * 600), "malformed")  # small in bytes, beyond the array limit
     assert_rejected(msgpack.packb({"schema": 1, "kind": "share", "x" * 300: 1}), "malformed")
 
 

@@ -28,7 +28,9 @@ import numpy as np
 import zenoh
 
 from protocol import keys
-from protocol.messages import Actuation, Hello, Rejected, RejectCounter, Sense, Stop, decode, encode
+from protocol.messages import (
+    Actuation, Hello, Rejected, RejectCounter, Sense, Stop, check_input_bound, decode, encode,
+)
 from protocol.session import QOS, open_session
 from world.monitor import AssumptionMonitor, SafetyMonitor
 from world.physics import brake_command, step_double_integrator
@@ -245,6 +247,7 @@ def _drain_actuation(world: World, act_sub, rejects: RejectCounter) -> None:
             if rid is None or rid >= n:
                 raise Rejected("unknown_sender", key)
             msg = decode(sample.payload.to_bytes(), "act", dim, rid)
+            check_input_bound(msg.u, world.s.robots.u_max)
         except Rejected as err:
             rejects.reject("act", key, err)
             continue

@@ -150,38 +150,56 @@ class SafetyQP:
         if k > self.max_rows:
             raise ValueError(f"{k} HOCBF rows exceed max_rows={self.max_rows}")
         start = time.perf_counter()
-        norms = np.linalg.norm(A, axis=1) if k else np.zeros(0)
+        norms = np.sqrt(np.einsum("kd,kd->k", A, A))
         active = norms > 1e-12
-        A_n = np.zeros((k, self.dim))
-        b_n = np.full(k, -np.inf)
-        A_n[active] = A[active] / norms[active, None]
-        b_n[active] = b[active] / norms[active]
-        self._A[:k] = A_n
+        A_n = self._A[:k]
+        b_n = self._l[:k]
+        if active.all():
+            np.divide(A, norms[:, None], out=A_n)
+            np.divide(b, norms, out=b_n)
+        else:
+            A_n[:] = 0.0
+            b_n[:] = -np.inf
+            A_n[active] = A[active] / norms[active, None]
+            b_n[active] = b[active] / norms[active]
         self._A[k : self.max_rows] = 0.0
-        self._l[:k] = b_n
         self._l[k : self.max_rows] = -np.inf
         self._solver.update(q=-2.0 * np.asarray(u_nom, dtype=float), l=self._l, Ax=self._A.ravel(order="F"))
-        result = self._solver.solve(raise_error=False)
+        x, status_val, iterations = self._run_solver()
         elapsed = time.perf_counter() - start
-        iterations = int(result.info.iter)
+        A_n, b_n = A_n.copy(), b_n.copy()
         # A row with zero gradient and b > 0 (e.g. a robot inside an obstacle) is infeasible
         # whatever OSQP says about the rest.
-        degenerate_infeasible = bool(np.any(~active & (b > self.feasibility_tol)))
-        status_val = result.info.status_val
-        if status_val in (
+        degenerate_infeasible = not active.all() and bool(np.any(~active & (b > self.feasibility_tol)))
+        if degenerate_infeasible or status_val in (
             osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
             osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
-        ) or degenerate_infeasible:
+        ):
             return QPResult(np.full(self.dim, np.nan), QPStatus.INFEASIBLE, elapsed, iterations, A_n, b_n)
-        u = np.asarray(result.x, dtype=float)
-        if not np.all(np.isfinite(u)) or not self.satisfies(u, A_n, b_n):
+        u = np.array(x, dtype=float)
+        if not self.satisfies(u):
             return QPResult(np.full(self.dim, np.nan), QPStatus.FAILED, elapsed, iterations, A_n, b_n)
-        return QPResult(u, QPStatus.SOLVED, elapsed, iterations)
+        return QPResult(u, QPStatus.SOLVED, elapsed, iterations, A_n, b_n)
 
-    def satisfies(self, u: Array, A_n: Array, b_n: Array) -> bool:
-        tol = self.feasibility_tol
-        rows_ok = bool(np.all(A_n @ u >= b_n - tol)) if len(b_n) else True
-        return rows_ok and bool(np.all(self.normals @ u <= self.polytope_offset))
+    def _run_solver(self) -> tuple[Array, int, int]:
+        # osqp's public solve() copies every info field into a new namespace on each call,
+        # which costs as much as the solve itself; read the same C objects directly when the
+        # installed osqp has them (1.x), through the public API otherwise.
+        inner = getattr(self._solver, "_solver", None)
+        if inner is not None and hasattr(inner, "solution"):
+            inner.solve()
+            return inner.solution.x, inner.info.status_val, inner.info.iter
+        result = self._solver.solve(raise_error=False)
+        return result.x, result.info.status_val, int(result.info.iter)
+
+    def satisfies(self, u: Array) -> bool:
+        """Every HOCBF row met to feasibility_tol, and u inside the true polytope."""
+        if not np.all(np.isfinite(u)):
+            return False
+        r = self._A @ u
+        m = self.max_rows
+        return bool((r[:m] >= self._l[:m] - self.feasibility_tol).all()
+                    and (r[m:] <= self.polytope_offset).all())
 
 
 class RelaxedQP:

@@ -22,13 +22,14 @@ def reference_scenario():
         "name": "bench_qp",
         "workspace": {"lower": [0.0, 0.0], "upper": [10.0, 10.0]},
         "robots": {
-            "start": [[5.0, 5.0], [4.0, 5.5], [6.0, 5.5], [5.0, 6.2], [4.2, 4.2], [5.8, 4.2]],
+            # Robot 0 at the centre, its five neighbours 1.2-1.6 m away, all within R.
+            "start": [[5.0, 5.0], [3.6, 5.4], [6.4, 5.6], [5.2, 6.5], [4.0, 3.9], [6.1, 4.0]],
             "goal": [[9.0, 9.0]] * 6,
             "sensing_radius": 5.0,
         },
         "obstacles": [
-            {"kind": "box", "lower": [2.0, 6.5], "upper": [3.5, 8.0]},
-            {"kind": "box", "lower": [6.5, 2.0], "upper": [8.0, 3.5]},
+            {"kind": "box", "lower": [2.0, 6.2], "upper": [3.5, 8.0]},
+            {"kind": "box", "lower": [6.8, 2.0], "upper": [8.5, 3.2]},
         ],
     })
 
@@ -40,10 +41,17 @@ def bench_qp(iterations: int = 5000, seed: int = 0) -> dict[str, float]:
     start = np.asarray(s.robots.start, dtype=float)
     qp_times, step_times, statuses = [], [], {}
     for k in range(iterations):
-        phase = 2 * np.pi * k / 500.0
-        p = start + 0.3 * np.stack([np.cos(phase + np.arange(6)), np.sin(phase + np.arange(6))], axis=1)
-        v = 0.5 * rng.standard_normal((6, 2))
-        peers = [PeerState(j, k, 0.0, p[j], v[j], 0.3 * rng.standard_normal(2)) for j in range(1, 6)]
+        # Each robot circles its start point (radius 0.2 m, period 4 s: 0.31 m/s, 0.49 m/s^2),
+        # sampled as a 50 Hz control loop would: consecutive problems are close, as warm
+        # starting expects.
+        omega = 2 * np.pi / 4.0
+        phase = omega * k / 50.0 + np.arange(6)
+        ring = np.stack([np.cos(phase), np.sin(phase)], axis=1)
+        p = start + 0.2 * ring
+        v = 0.2 * omega * np.stack([-np.sin(phase), np.cos(phase)], axis=1)
+        u_peers = -0.2 * omega**2 * ring
+        peers = [PeerState(j, k, 0.0, p[j], v[j], u_peers[j] + 0.05 * rng.standard_normal(2))
+                 for j in range(1, 6)]
         t0 = time.perf_counter()
         out = ctrl.step(p[0], v[0], peers, 0.0)
         step_times.append(time.perf_counter() - t0)

@@ -39,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=None,
                      help="run directory (default: runs/<time>-<scenario>/ under the current directory)")
     run.add_argument("--quiet", action="store_true", help="no progress and no summary on the terminal")
+    run.add_argument("--rerun", default=None, metavar="FILE.rrd|spawn",
+                     help="record a rerun view to FILE.rrd, or spawn a viewer (needs the viz extra)")
     run.add_argument("--run-id", default=None, help="key-expression scope (default: a fresh random id)")
     run.add_argument("--listen", default=None, metavar="ENDPOINT",
                      help="the world's router endpoint (default: tcp/127.0.0.1:<free port>)")
@@ -48,6 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(world, positional=False)
     world.add_argument("--run-id", required=True, help="key-expression scope shared by the run's processes")
     world.add_argument("--out", type=Path, required=True, help="run directory to write")
+    world.add_argument("--rerun", default=None, metavar="FILE.rrd|spawn",
+                       help="record a rerun view to FILE.rrd, or spawn a viewer (needs the viz extra)")
     add_zenoh_args(world, default_mode="router")
 
     agent = sub.add_parser("agent", help="run one robot process")
@@ -104,17 +108,23 @@ def main(argv: list[str] | None = None) -> int:
                 check_run_id(args.run_id)
             if args.listen:
                 loopback_port(args.listen)
+            if args.rerun:
+                import importlib.util
+
+                if importlib.util.find_spec("rerun") is None:
+                    raise ValueError("--rerun needs rerun-sdk: pip install -e '.[viz]'")
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        return run_swarm(s, args.out, quiet=args.quiet, run_id=args.run_id, listen=args.listen)
+        return run_swarm(s, args.out, quiet=args.quiet, run_id=args.run_id, listen=args.listen,
+                         rerun=args.rerun)
     from protocol.session import config_from_args
 
     conf = config_from_args(args)
     if args.command == "world":
         from world.process import run_world
 
-        return run_world(s, args.run_id, args.out, conf)
+        return run_world(s, args.run_id, args.out, conf, rerun=args.rerun)
     from agents.process import run_agent
 
     if not 0 <= args.id < s.n_robots:

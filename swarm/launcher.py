@@ -99,7 +99,7 @@ def _pump(pipe: IO[str], log: IO[str], progress: Progress) -> None:
 
 
 def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = False,
-              run_id: str | None = None, listen: str | None = None) -> int:
+              run_id: str | None = None, listen: str | None = None, rerun: str | None = None) -> int:
     """Launch one world and `n_robots` robot processes; return the exit status."""
     out_dir = Path(out_dir) if out_dir else default_run_dir(scenario)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -119,7 +119,7 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
     world_log = open(logs / "world.log", "w")
     world = subprocess.Popen(
         [*python, "world", "--scenario", str(scenario_file), "--run-id", run_id, "--out", str(out_dir),
-         "--mode", "router", "--listen", endpoint],
+         "--mode", "router", "--listen", endpoint, *(["--rerun", rerun] if rerun else [])],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
     )
     pump = threading.Thread(target=_pump, args=(world.stdout, world_log, progress), daemon=True)

@@ -212,3 +212,14 @@ def test_a_bad_scenario_fails_fast_naming_the_key_and_value(tmp_path):
     assert proc.returncode == 2
     assert "robots.u_max: must be > 0 (got -2" in proc.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_a_run_can_be_recorded_for_the_rerun_viewer(tmp_path):
+    out = tmp_path / "run"
+    rrd = tmp_path / "view.rrd"
+    proc = swarm_run(out, "crossing", "--set", "duration_s=3.0", "--rerun", str(rrd))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    data = rrd.read_bytes()
+    assert data[:4] == b"RRF2"  # rerun's file magic
+    for entity in (b"world/robots", b"world/goals", b"world/workspace", b"safety/min_h_robot"):
+        assert entity in data, entity

@@ -60,8 +60,9 @@ def _finite_or_none(x: float) -> float | None:
 class World:
     """The state of the true system and its monitors; no I/O beyond the recorder."""
 
-    def __init__(self, scenario, run_dir: Path) -> None:
+    def __init__(self, scenario, run_dir: Path, view=None) -> None:
         self.s = scenario
+        self.view = view  # an optional world.live.RerunView
         n, d = scenario.n_robots, scenario.dim
         self.dt = scenario.world.physics_dt_s
         self.n_steps = int(round(scenario.duration_s / self.dt))
@@ -117,8 +118,10 @@ class World:
         self.braked = timed_out
         u = self.applied_inputs()
         safe = self.monitor.observe(self.t, self.p, u)
-        self.recorder.append(self.step, self.t, self.p, self.v, u, self.status, self.braked,
-                             (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall))
+        min_h = (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall)
+        self.recorder.append(self.step, self.t, self.p, self.v, u, self.status, self.braked, min_h)
+        if self.view is not None:
+            self.view.log(self.t, self.p, min_h)
         self.p, self.v = step_double_integrator(self.p, self.v, u, self.dt)
         self.step += 1
 
@@ -172,13 +175,15 @@ class _StopFlag:
         self.reason = "interrupted"
 
 
-def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config) -> int:
+def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: str | None = None) -> int:
     """Run the world for one scenario; returns the exit code (0 also when unsafe)."""
+    from world.live import make_view
+
     stop = _StopFlag()
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(run_dir / "scenario.json", scenario.to_dict())
-    world = World(scenario, run_dir)
+    world = World(scenario, run_dir, make_view(rerun, run_id, scenario))
     n, dim = scenario.n_robots, scenario.dim
     rejects = RejectCounter(log)
     processes = [{"role": "world", "id": None, "pid": os.getpid()}]
@@ -292,6 +297,8 @@ def _run_clock(world: World, act_sub, sense_pubs, rejects: RejectCounter, stop: 
 
 
 def _finish(world: World, run_dir: Path, status: str, rejects: RejectCounter, processes: list[dict]) -> None:
+    if world.view is not None:
+        world.view.close()
     try:
         world.recorder.flush()
         world.recorder.write_assumptions(world.assumptions.rows)

@@ -1,0 +1,64 @@
+"""An optional rerun view of a run (needs the `viz` extra: pip install -e '.[viz]').
+
+`swarm run --rerun runs/x.rrd` records to a file (open it with `rerun runs/x.rrd`);
+`--rerun spawn` opens a viewer. Off by default and whenever RERUN=off. Logged on the
+`sim_time` timeline at `RATE_HZ`: robot positions and goals, obstacles and the workspace
+(static), and min h_ij, min h_obs, min h_wall as scalar series.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+RATE_HZ = 25.0
+
+
+class RerunView:
+    def __init__(self, target: str, run_id: str, scenario) -> None:
+        import rerun as rr  # optional dependency, imported only when asked for
+
+        self.rr = rr
+        self.rec = rr.RecordingStream("hocbf-swarm", recording_id=run_id)
+        if target == "spawn":
+            self.rec.spawn()
+        else:
+            self.rec.save(target)
+        self.radius = scenario.robots.d_safe / 2
+        self.next_t = 0.0
+        lo, hi = np.asarray(scenario.workspace.lower), np.asarray(scenario.workspace.upper)
+        self.rec.log("world/workspace", rr.Boxes2D(mins=[lo[:2]], sizes=[(hi - lo)[:2]]), static=True)
+        boxes = [o for o in scenario.obstacles if o.kind == "box"]
+        if boxes:
+            self.rec.log("world/obstacles/boxes", rr.Boxes2D(
+                mins=[o.lower[:2] for o in boxes],
+                sizes=[np.subtract(o.upper, o.lower)[:2] for o in boxes]), static=True)
+        circles = [o for o in scenario.obstacles if o.kind == "circle"]
+        if circles:
+            self.rec.log("world/obstacles/circles", rr.Points2D(
+                [o.centre[:2] for o in circles], radii=[o.radius for o in circles]), static=True)
+        goals = np.asarray(scenario.robots.goal)[:, :2]
+        self.rec.log("world/goals", rr.Points2D(goals, radii=0.08,
+                                                labels=[f"goal {i}" for i in range(len(goals))]), static=True)
+
+    def log(self, t: float, p: np.ndarray, min_h: tuple[float, float, float]) -> None:
+        if t + 1e-12 < self.next_t:
+            return
+        self.next_t = t + 1.0 / RATE_HZ
+        rr = self.rr
+        self.rec.set_time("sim_time", duration=t)
+        self.rec.log("world/robots", rr.Points2D(p[:, :2], radii=self.radius,
+                                                 labels=[str(i) for i in range(len(p))]))
+        for name, value in zip(("min_h_robot", "min_h_obstacle", "min_h_wall"), min_h):
+            if np.isfinite(value):
+                self.rec.log(f"safety/{name}", rr.Scalars(value))
+
+    def close(self) -> None:
+        self.rec.flush()
+
+
+def make_view(target: str | None, run_id: str, scenario) -> RerunView | None:
+    if not target or os.environ.get("RERUN", "").lower() == "off":
+        return None
+    return RerunView(target, run_id, scenario)

@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents import hocbf
-from agents.estimators import InputEstimator, PeerState, make_estimator
+from agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
 from agents.geometry import ObstacleArrays
 from agents.nominal import keep_right_bias, pd_nominal
 from agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input
@@ -48,7 +48,7 @@ class ControlOutput:
 class RobotController:
     """Robot `robot_id` of a scenario: builds the HOCBF rows and solves its QP each step."""
 
-    def __init__(self, scenario, robot_id: int, estimator: InputEstimator | None = None) -> None:
+    def __init__(self, scenario, robot_id: int, estimator: Estimator | None = None) -> None:
         if not 0 <= robot_id < scenario.n_robots:
             raise ValueError(f"robot_id must be in [0, {scenario.n_robots}). Got: {robot_id}")
         self.id = robot_id
@@ -77,6 +77,7 @@ class RobotController:
             control.polygon_sides,
         )
         self.estimator = estimator or make_estimator(scenario.estimator)
+        self.neighbour_timeout_s = scenario.network.neighbour_timeout
         self.keep_right_gain = control.keep_right_gain
         self.keep_right_radius = control.keep_right_radius
         self.fallback = control.fallback
@@ -106,26 +107,33 @@ class RobotController:
         order = [k for k in np.argsort(dist) if dist[k] <= self.sensing_radius]
         return [peers[k] for k in order[: self.max_neighbours]]
 
+    def estimate(self, peer: PeerState, now_s: float, p: Array) -> NeighbourEstimate:
+        """The estimator's view of a neighbour, or its reachable set if it has gone silent."""
+        if now_s - peer.stamp_s > self.neighbour_timeout_s:
+            return silent_neighbour(peer, now_s, p, self.u_max)
+        return self.estimator.estimate(peer, now_s, p, self.u_max)
+
     def step(self, p: Array, v: Array, peers: list[PeerState], now_s: float) -> ControlOutput:
         p = np.asarray(p, dtype=float)
         v = np.asarray(v, dtype=float)
         u_nom = pd_nominal(p, v, self.goal, self.kp, self.kv)
         static = self.static_rows(p, v)
         near = self.neighbours(p, peers)
+        estimates = [self.estimate(q, now_s, p) for q in near]
         if near and self.keep_right_gain > 0:
-            u_nom = u_nom + keep_right_bias(p, np.array([q.p for q in near]), self.goal,
+            u_nom = u_nom + keep_right_bias(p, np.array([e.p for e in estimates]), self.goal,
                                             self.keep_right_gain, self.keep_right_radius, self.d_safe)
         assumptions = tuple(
-            NeighbourAssumption(q.id, np.asarray(self.estimator.estimate(q, now_s), dtype=float),
-                                now_s - q.stamp_s)
-            for q in near
+            NeighbourAssumption(q.id, np.asarray(e.u_hat, dtype=float), now_s - q.input_stamp_s)
+            for q, e in zip(near, estimates)
         )
         if near:
             pair = hocbf.pair_rows(
                 p, v,
-                np.array([q.p for q in near]), np.array([q.v for q in near]),
-                np.array([a.u_hat for a in assumptions]),
-                self.d_safe, self.gamma,
+                np.array([e.p for e in estimates]), np.array([e.v for e in estimates]),
+                np.array([e.u_hat for e in estimates]),
+                self.d_safe + np.array([e.margin_m for e in estimates]), self.gamma,
+                share=np.array([e.share for e in estimates]),
             )
             A = np.concatenate([static.A, pair.A])
             b = np.concatenate([static.b, pair.b])

@@ -66,16 +66,20 @@ def pair_barrier(p_i: Array, v_i: Array, p_j: Array, v_j: Array, d_safe: float) 
 
 
 def pair_rows(
-    p_i: Array, v_i: Array, p_j: Array, v_j: Array, u_hat_j: Array, d_safe: float, gamma: float
+    p_i: Array, v_i: Array, p_j: Array, v_j: Array, u_hat_j: Array, d_safe: float | Array,
+    gamma: float, share: float | Array = 1.0,
 ) -> Rows:
     """Decentralised inter-robot HOCBF rows (3.41): u_j replaced by the estimate u_hat_j.
 
     h'' = drift + 2 dp . u_i - 2 dp . u_j, so the term -L_gj psi_1 u_hat_j = 2 dp . u_hat_j
-    moves to the right-hand side.
+    moves to the right-hand side. With `share` < 1 robot i enforces only that fraction of
+    the u-free part of psi_2 (reciprocal responsibility: two robots with share 1/2 and
+    u_hat = 0 together enforce the whole constraint). `d_safe` may differ per neighbour.
     """
     bar = pair_barrier(p_i, v_i, p_j, v_j, d_safe)
     neighbour_term = np.einsum("kd,kd->k", bar.grad_u, u_hat_j)  # = 2 dp . u_hat_j
-    return hocbf_rows(bar, gamma, offset=neighbour_term)
+    rows = hocbf_rows(bar, gamma)
+    return Rows(rows.A, np.asarray(share) * rows.b + neighbour_term)
 
 
 def circle_barrier(p: Array, v: Array, centres: Array, radii: Array, r_safe: float) -> Barrier:

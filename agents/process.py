@@ -1,12 +1,22 @@
-"""The robot process: one robot's asynchronous control loop over Zenoh.
+"""The robot process: one robot's control loop over Zenoh.
 
 Lifecycle: open a session, declare subscribers (own sensing, peers' shares, control), then
 say hello to the world every 0.1 s until the first sensing message arrives (so nothing is
-published into the void). From then on, at `control.rate_hz` on its own clock: drain the
-inbound channels, validate every message (rejects are counted, logged, never applied), run
-`RobotController.step`, publish actuation to the world and a share to the neighbours.
-It ends on the world's stop message, on SIGINT/SIGTERM, or when the world has been silent
-for `WORLD_SILENCE_S`.
+published into the void). Every inbound message goes through the robot's `FaultInjector`
+(the receiving end of its links: loss, delay, duplication, corruption, partitions), then
+is validated (rejects are counted, logged, never applied) and sequence-checked (stale and
+duplicate messages are discarded, gaps counted). Then:
+
+- realtime: at `control.rate_hz` on its own clock, run `RobotController.step` on the latest
+  state and neighbour knowledge; publish actuation to the world and a share to the peers;
+- lockstep: wait for the world's tick (a sensing message for step k), wait until the shares
+  of step k-1 from every robot alive at k-1 have arrived, release what the injector has due
+  by virtual time t_k, compute, publish.
+
+World time: each robot estimates the world's clock from the raw sensing stream (before
+fault injection: the clock is a service, not data), and stamps and ages everything in it.
+The run ends on the world's stop message (the robot then sends its link statistics), on
+SIGINT/SIGTERM, or when the world has been silent for `WORLD_SILENCE_S`.
 """
 
 from __future__ import annotations
@@ -17,13 +27,16 @@ import signal
 import socket
 import time
 
+import numpy as np
 import zenoh
 
 from agents.controller import RobotController
 from agents.estimators import PeerState
 from protocol import keys
+from protocol.faults import WORLD, FaultInjector, SequenceTracker
 from protocol.messages import (
-    Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Share, Stop, check_input_bound, decode, encode,
+    Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Share, Stats, Stop, check_input_bound,
+    decode, encode,
 )
 from protocol.session import QOS, open_session
 
@@ -42,101 +55,264 @@ class _StopFlag:
         self.set = True
 
 
+class RobotNode:
+    """A robot's inbound links, its knowledge of the world, and its outbound messages."""
+
+    def __init__(self, scenario, robot_id: int, run_id: str, session: zenoh.Session) -> None:
+        self.s, self.id, self.run_id = scenario, robot_id, run_id
+        self.dim, self.n = scenario.dim, scenario.n_robots
+        self.lockstep = scenario.time.mode == "lockstep"
+        self.controller = RobotController(scenario, robot_id)
+        self.injector = FaultInjector(scenario.network.model(scenario.seed), robot_id)
+        self.rejects = RejectCounter(log)
+        self.share_seq = SequenceTracker()
+        self.sense_seq = SequenceTracker(count_gaps=False)  # sensing carries the physics step
+        self.delays_ms = {"share": [], "sense": []}
+        self.sent = {"share": 0, "act": 0}
+        self.peers: dict[int, PeerState] = {}
+        self.sense: Sense | None = None  # the latest released (possibly delayed) sensing
+        self.tick: Sense | None = None  # the latest raw sensing: the clock, and lockstep's tick
+        self.tick_mono = 0.0
+        self.raw_share_seq: dict[int, int] = {}  # lockstep: the newest seq seen on the wire
+        self.seq = 0
+        self.non_solved = 0
+        self.stopped = False
+        self.sense_sub = session.declare_subscriber(keys.robot_key(run_id, "sense", robot_id),
+                                                    zenoh.handlers.RingChannel(64))
+        self.share_sub = session.declare_subscriber(keys.channel_wildcard(run_id, "share"),
+                                                    zenoh.handlers.RingChannel(1024))
+        self.ctl_sub = session.declare_subscriber(keys.control_key(run_id), zenoh.handlers.RingChannel(8))
+        self.act_pub = session.declare_publisher(keys.robot_key(run_id, "act", robot_id), **QOS["act"])
+        self.share_pub = session.declare_publisher(keys.robot_key(run_id, "share", robot_id), **QOS["share"])
+        self.hello_pub = session.declare_publisher(keys.robot_key(run_id, "hello", robot_id), **QOS["hello"])
+        self.stats_pub = session.declare_publisher(keys.robot_key(run_id, "stats", robot_id), **QOS["hello"])
+
+    # -- time ------------------------------------------------------------------------------
+    def world_time(self) -> float:
+        """Virtual time of the current tick (lockstep) or the estimated world clock."""
+        if self.tick is None:
+            return 0.0
+        if self.lockstep:
+            return self.tick.t
+        return self.tick.t + (time.monotonic() - self.tick_mono)
+
+    # -- inbound ---------------------------------------------------------------------------
+    def pump(self) -> None:
+        """Move arrived messages into the injector; release and apply what is due."""
+        while (sample := self.ctl_sub.try_recv()) is not None:
+            try:
+                if isinstance(decode(sample.payload.to_bytes(), "stop", self.dim), Stop):
+                    self.stopped = True
+            except Rejected as err:
+                self.rejects.reject("ctl", str(sample.key_expr), err)
+        while (sample := self.sense_sub.try_recv()) is not None:
+            data = sample.payload.to_bytes()
+            sent = self._clock(data)
+            # Lockstep: a message's fate is decided in virtual time from when it was sent, so
+            # it does not depend on when the wire happened to deliver it.
+            self.injector.receive("sense", WORLD, data, sent if self.lockstep and sent is not None
+                                  else self.world_time())
+        while (sample := self.share_sub.try_recv()) is not None:
+            key = str(sample.key_expr)
+            sender = keys.id_from_key(key)
+            if sender is None or sender >= self.n:
+                self.rejects.reject("share", key, Rejected("unknown_sender", key))
+                continue
+            if sender == self.id:
+                continue
+            data = sample.payload.to_bytes()
+            sent = self._note_raw_seq(sender, data) if self.lockstep else None
+            self.injector.receive("share", sender, data, self.world_time() if sent is None else sent)
+        self.release()
+
+    def release(self) -> None:
+        now = self.world_time()
+        for channel, sender, data in self.injector.release(now):
+            if channel == "sense":
+                self._apply_sense(data, now)
+            else:
+                self._apply_share(sender, data, now)
+
+    def _clock(self, data: bytes) -> float | None:
+        """Track the world's clock from raw sensing; returns the message's send time."""
+        try:
+            msg = decode(data, "sense", self.dim, self.id)
+        except Rejected:
+            return None  # counted when the same bytes are released as data
+        if self.tick is None or msg.step > self.tick.step:
+            self.tick, self.tick_mono = msg, time.monotonic()
+        return msg.t
+
+    def _note_raw_seq(self, sender: int, data: bytes) -> float | None:
+        """Lockstep: note which step a peer has reached; returns the share's send time."""
+        try:
+            msg = decode(data, "share", self.dim, sender)
+        except Rejected:
+            return None
+        self.raw_share_seq[sender] = max(self.raw_share_seq.get(sender, -1), msg.seq)
+        return msg.t_sent
+
+    def _apply_sense(self, data: bytes, now: float) -> None:
+        try:
+            msg = decode(data, "sense", self.dim, self.id)
+        except Rejected as err:
+            self.rejects.reject("sense", "sense", err)
+            return
+        if not self.sense_seq.accept(WORLD, msg.step):
+            return
+        self.delays_ms["sense"].append((now - msg.t) * 1e3)
+        self.sense = msg
+        if self.s.network.neighbour_states == "sensed":
+            for nb in msg.nbrs:
+                if nb.id != self.id and 0 <= nb.id < self.n:
+                    known = self.peers.get(nb.id)
+                    u = known.u if known else np.zeros(self.dim)
+                    u_stamp = known.input_stamp_s if known else msg.t
+                    seq = known.seq if known else 0
+                    self.peers[nb.id] = PeerState(nb.id, seq, msg.t, nb.p, nb.v, u, u_stamp)
+
+    def _apply_share(self, sender: int, data: bytes, now: float) -> None:
+        key = keys.robot_key(self.run_id, "share", sender)
+        try:
+            msg = decode(data, "share", self.dim, sender)
+            check_input_bound(msg.u, self.s.robots.u_max)
+        except Rejected as err:
+            self.rejects.reject("share", key, err)
+            return
+        if not self.share_seq.accept(sender, msg.seq):
+            return
+        self.delays_ms["share"].append((now - msg.t_sent) * 1e3)
+        if self.s.network.neighbour_states == "sensed" and sender in self.peers:
+            known = self.peers[sender]  # keep the fresh sensed state, take the input
+            self.peers[sender] = PeerState(sender, msg.seq, known.stamp_s, known.p, known.v, msg.u, msg.t)
+        elif self.s.network.neighbour_states == "shared":
+            self.peers[sender] = PeerState(sender, msg.seq, msg.t, msg.p, msg.v, msg.u)
+        else:  # sensed mode, not sensed yet: its input only, at the state it reported
+            self.peers[sender] = PeerState(sender, msg.seq, msg.t, msg.p, msg.v, msg.u)
+
+    # -- outbound --------------------------------------------------------------------------
+    def control_step(self, seq: int) -> None:
+        """Compute and publish this robot's input from what it knows now."""
+        assert self.sense is not None
+        now = self.world_time()
+        out = self.controller.step(self.sense.p, self.sense.v, list(self.peers.values()), now)
+        if out.status.value != "solved":
+            self.non_solved += 1
+            if self.non_solved <= 5 or self.non_solved % 100 == 0:
+                log.warning("robot %d t=%.2f: QP %s (%d so far), fallback %s", self.id, now,
+                            out.status.value, self.non_solved, out.fallback)
+        self.seq = seq
+        self.act_pub.put(encode(Actuation(
+            self.id, seq, now, out.u, out.status.value, out.solve_time_s * 1e6,
+            tuple(Assumed(a.id, a.u_hat, a.age_s) for a in out.neighbours),
+        )))
+        self.share_pub.put(encode(Share(self.id, seq, self.sense.t, self.sense.p, self.sense.v, out.u, now)))
+        self.sent["act"] += 1
+        self.sent["share"] += 1
+
+    def stats(self) -> Stats:
+        links: dict[str, dict[str, float]] = {}
+        for channel, tracker in (("share", self.share_seq), ("sense", self.sense_seq)):
+            inj = self.injector.stats[channel]
+            delays = self.delays_ms[channel]
+            links[channel] = {
+                "received": inj.received, "dropped_loss": inj.dropped_loss,
+                "dropped_partition": inj.dropped_partition, "duplicated": inj.duplicated,
+                "corrupted": inj.corrupted, "released": inj.released,
+                "rejected": sum(v for k, v in self.rejects.counts.items() if k.startswith(channel + ":")),
+                "stale": tracker.counts["stale"], "duplicate": tracker.counts["duplicate"],
+                "gap_messages": tracker.counts["gap_messages"], "accepted": tracker.counts["accepted"],
+                "delay_ms_sum": float(np.sum(delays)) if delays else 0.0,
+                "delay_ms_count": len(delays), "delay_ms_max": float(np.max(delays)) if delays else 0.0,
+            }
+        return Stats(self.id, dict(self.sent), links)
+
+
 def run_agent(scenario, robot_id: int, run_id: str, conf: zenoh.Config) -> int:
     """Run robot `robot_id` until the world stops the run. Returns the exit code."""
     stop = _StopFlag()
-    controller = RobotController(scenario, robot_id)
-    dim, n = scenario.dim, scenario.n_robots
-    period_s = 1.0 / scenario.control.rate_hz
-    rejects = RejectCounter(log)
-    peers: dict[int, PeerState] = {}
-    sense: Sense | None = None
-    sense_mono = 0.0
-    seq = 0
-    non_solved = 0
     with open_session(conf, timeout_s=scenario.world.connect_timeout_s) as session:
-        sense_sub = session.declare_subscriber(keys.robot_key(run_id, "sense", robot_id),
-                                               zenoh.handlers.RingChannel(4))
-        share_sub = session.declare_subscriber(keys.channel_wildcard(run_id, "share"),
-                                               zenoh.handlers.RingChannel(256))
-        ctl_sub = session.declare_subscriber(keys.control_key(run_id), zenoh.handlers.RingChannel(8))
-        act_pub = session.declare_publisher(keys.robot_key(run_id, "act", robot_id), **QOS["act"])
-        share_pub = session.declare_publisher(keys.robot_key(run_id, "share", robot_id), **QOS["share"])
-        hello_pub = session.declare_publisher(keys.robot_key(run_id, "hello", robot_id), **QOS["hello"])
+        node = RobotNode(scenario, robot_id, run_id, session)
         hello = encode(Hello(robot_id, os.getpid(), socket.gethostname()))
-        started_mono = time.monotonic()
-        next_hello = 0.0
-        next_tick = time.monotonic()
-        log.info("robot %d up (pid %d), waiting for the world", robot_id, os.getpid())
-        while not stop.set:
-            # Inbound: latest own state, peers' shares, the world's stop.
-            while (sample := sense_sub.try_recv()) is not None:
-                try:
-                    msg = decode(sample.payload.to_bytes(), "sense", dim, robot_id)
-                except Rejected as err:
-                    rejects.reject("sense", str(sample.key_expr), err)
-                    continue
-                if sense is None or msg.step > sense.step:
-                    sense, sense_mono = msg, time.monotonic()
-            if _stopped(ctl_sub, dim, rejects):
-                log.info("robot %d: stop received", robot_id)
-                break
-            while (sample := share_sub.try_recv()) is not None:
-                key = str(sample.key_expr)
-                sender = keys.id_from_key(key)
-                try:
-                    if sender is None or sender >= n:
-                        raise Rejected("unknown_sender", key)
-                    msg = decode(sample.payload.to_bytes(), "share", dim, sender)
-                    check_input_bound(msg.u, scenario.robots.u_max)
-                except Rejected as err:
-                    rejects.reject("share", key, err)
-                    continue
-                known = peers.get(sender)
-                if sender != robot_id and (known is None or msg.seq > known.seq):
-                    peers[sender] = PeerState(sender, msg.seq, msg.t, msg.p, msg.v, msg.u)
-            now = time.monotonic()
-            if sense is None:
-                if now >= next_hello:
-                    hello_pub.put(hello)
-                    next_hello = now + HELLO_PERIOD_S
-                if now - started_mono > scenario.world.connect_timeout_s + WORLD_SILENCE_S:
-                    log.error("robot %d: no sensing from the world, giving up", robot_id)
-                    return 2
-                time.sleep(0.005)
-                continue
-            if now - sense_mono > WORLD_SILENCE_S:
-                log.error("robot %d: the world has been silent for %.1f s", robot_id, now - sense_mono)
-                return 3
-            # Control step, at this robot's own rate.
-            if now < next_tick:
-                time.sleep(min(next_tick - now, 0.005))
-                continue
-            next_tick = max(next_tick + period_s, now)  # skip missed ticks, do not burst
-            now_world = sense.t + (now - sense_mono)
-            out = controller.step(sense.p, sense.v, list(peers.values()), now_world)
-            if out.status.value != "solved":
-                non_solved += 1
-                if non_solved <= 5 or non_solved % 100 == 0:
-                    log.warning("robot %d t=%.2f: QP %s (%d so far), braking", robot_id, now_world,
-                                out.status.value, non_solved)
-            seq += 1
-            act_pub.put(encode(Actuation(
-                robot_id, seq, now_world, out.u, out.status.value, out.solve_time_s * 1e6,
-                tuple(Assumed(a.id, a.u_hat, a.age_s) for a in out.neighbours),
-            )))
-            share_pub.put(encode(Share(robot_id, seq, sense.t, sense.p, sense.v, out.u)))
-    if rejects.total:
-        log.warning("robot %d rejected messages: %s", robot_id, rejects.as_dict())
-    log.info("robot %d done: %d steps, %d not solved", robot_id, seq, non_solved)
+        log.info("robot %d up (pid %d, %s), waiting for the world", robot_id, os.getpid(), scenario.time.mode)
+        loop = _lockstep_loop if node.lockstep else _realtime_loop
+        code = loop(node, hello, stop)
+        if node.stopped:
+            node.stats_pub.put(encode(node.stats()))
+            time.sleep(0.05)  # let the reliable stats message leave before the session closes
+    if node.rejects.total:
+        log.warning("robot %d rejected messages: %s", robot_id, node.rejects.as_dict())
+    log.info("robot %d done: %d steps, %d not solved, links %s", robot_id, node.seq, node.non_solved,
+             node.injector.summary())
+    return code
+
+
+def _await_start(node: RobotNode, hello: bytes, stop: _StopFlag) -> bool:
+    started = time.monotonic()
+    next_hello = 0.0
+    while not stop.set and not node.stopped and node.tick is None:
+        node.pump()
+        now = time.monotonic()
+        if now >= next_hello:
+            node.hello_pub.put(hello)
+            next_hello = now + HELLO_PERIOD_S
+        if now - started > node.s.world.connect_timeout_s + WORLD_SILENCE_S:
+            log.error("robot %d: no sensing from the world, giving up", node.id)
+            return False
+        time.sleep(0.005)
+    return node.tick is not None
+
+
+def _realtime_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
+    if not _await_start(node, hello, stop):
+        return 0 if (stop.set or node.stopped) else 2
+    period_s = 1.0 / node.s.control.rate_hz
+    next_tick = time.monotonic()
+    seq = 0
+    while not stop.set and not node.stopped:
+        node.pump()
+        now = time.monotonic()
+        if now - node.tick_mono > WORLD_SILENCE_S:
+            log.error("robot %d: the world has been silent for %.1f s", node.id, now - node.tick_mono)
+            return 3
+        if now < next_tick or node.sense is None:
+            time.sleep(min(max(next_tick - now, 0.0), 0.002) or 0.001)
+            continue
+        next_tick = max(next_tick + period_s, now)  # skip missed ticks, do not burst
+        seq += 1
+        node.control_step(seq)
     return 0
 
 
-def _stopped(ctl_sub: zenoh.Subscriber, dim: int, rejects: RejectCounter) -> bool:
-    while (sample := ctl_sub.try_recv()) is not None:
-        try:
-            if isinstance(decode(sample.payload.to_bytes(), "stop", dim), Stop):
-                return True
-        except Rejected as err:
-            rejects.reject("ctl", str(sample.key_expr), err)
-    return False
+def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
+    """Answer each tick k exactly once, after the shares of k-1 from the living have come."""
+    if not _await_start(node, hello, stop):
+        return 0 if (stop.set or node.stopped) else 2
+    answered = -1
+    deadline_s = node.s.time.deadline_s
+    last_progress = time.monotonic()
+    while not stop.set and not node.stopped:
+        node.pump()
+        tick = node.tick
+        if tick is None or tick.step <= answered:
+            if time.monotonic() - last_progress > WORLD_SILENCE_S + deadline_s:
+                log.error("robot %d: no tick from the world for %.1f s", node.id, time.monotonic() - last_progress)
+                return 3
+            time.sleep(0.0001)
+            continue
+        k = tick.step
+        waiting_since = time.monotonic()
+        others = [j for j in tick.alive if j != node.id]
+        # The shares of step k-1 (seq == k when a step's seq is k+1) must all be on the wire.
+        while not all(node.raw_share_seq.get(j, 0) >= k for j in others):
+            if stop.set or node.stopped or time.monotonic() - waiting_since > deadline_s:
+                break
+            time.sleep(0.0001)
+            node.pump()
+        node.release()
+        if node.sense is None:  # the first sensing may itself be delayed by injected faults
+            node.sense = tick
+        node.control_step(k + 1)
+        answered = k
+        last_progress = time.monotonic()
+    return 0

@@ -4,6 +4,7 @@
     swarm/<run>/act/<i>     robot i -> world      u_i, QP status, solve time, u_hat_j used
     swarm/<run>/share/<i>   robot i -> robots     id, seq, time stamp, p, v, u
     swarm/<run>/hello/<i>   robot i -> world      "I am up and subscribed" (repeated until sensed)
+    swarm/<run>/stats/<i>   robot i -> world      its link statistics, once, after the stop
     swarm/<run>/ctl         world -> all          stop
 """
 
@@ -13,7 +14,7 @@ import re
 
 ROOT = "swarm"
 _RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
-CHANNELS = ("sense", "act", "share", "hello")
+CHANNELS = ("sense", "act", "share", "hello", "stats")
 
 
 def check_run_id(run_id: str) -> str:

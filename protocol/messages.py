@@ -1,7 +1,9 @@
 """Message schemas and the msgpack codec with validation.
 
-Every message is a msgpack map with `schema` (the version, `SCHEMA_VERSION`) and `kind`.
-Decoding untrusted bytes checks, in order: total size, msgpack limits (strings, arrays,
+Every message is a msgpack map with `schema` (the version, `SCHEMA_VERSION`) and `kind`,
+followed by a 4-byte CRC-32 of the map (little endian): a flipped byte would otherwise often
+leave a valid message with a wrong number in it. Decoding untrusted bytes checks, in order:
+total size, the checksum, msgpack limits (strings, arrays,
 maps, no bin/ext), the exact key set of the kind, each value's type, vector lengths
 (the scenario's dimension), that every float is finite, and that the `id` inside matches
 the key expression it arrived on. Anything else raises `Rejected` with a short reason;
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
+import zlib
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -41,12 +44,23 @@ class Rejected(ValueError):
 
 
 @dataclass(frozen=True)
+class Sensed:
+    """A neighbour's true state, when the world senses neighbours for the robots."""
+
+    id: int
+    p: Array
+    v: Array
+
+
+@dataclass(frozen=True)
 class Sense:
     id: int
     step: int
     t: float
     p: Array
     v: Array
+    nbrs: tuple[Sensed, ...] = ()
+    alive: tuple[int, ...] = ()  # lockstep: robots that answered the previous step
 
 
 @dataclass(frozen=True)
@@ -71,10 +85,20 @@ class Actuation:
 class Share:
     id: int
     seq: int
-    t: float
+    t: float  # world time at which p and v were sensed
     p: Array
     v: Array
     u: Array
+    t_sent: float  # the sender's world-time estimate when it published
+
+
+@dataclass(frozen=True)
+class Stats:
+    """A robot's link statistics, sent to the world once at the end of a run."""
+
+    id: int
+    sent: dict[str, int]
+    links: dict[str, dict[str, float]]
 
 
 @dataclass(frozen=True)
@@ -89,8 +113,12 @@ class Stop:
     reason: str
 
 
-Message = Sense | Actuation | Share | Hello | Stop
-_KIND = {Sense: "sense", Actuation: "act", Share: "share", Hello: "hello", Stop: "stop"}
+Message = Sense | Actuation | Share | Hello | Stop | Stats
+_KIND = {Sense: "sense", Actuation: "act", Share: "share", Hello: "hello", Stop: "stop", Stats: "stats"}
+STAT_CHANNELS = ("share", "sense", "act")
+STAT_COUNTERS = ("received", "dropped_loss", "dropped_partition", "duplicated", "corrupted", "released",
+                 "rejected", "stale", "duplicate", "gap_messages", "accepted", "delay_ms_sum",
+                 "delay_ms_count", "delay_ms_max", "age_ms_sum")
 
 
 def encode(msg: Message) -> bytes:
@@ -98,17 +126,28 @@ def encode(msg: Message) -> bytes:
     body: dict[str, Any] = {"schema": SCHEMA_VERSION, "kind": _KIND[type(msg)]}
     for name, value in vars(msg).items():
         body[name] = _plain(value)
-    return msgpack.packb(body, use_bin_type=True)
+    packed = msgpack.packb(body, use_bin_type=True)
+    return packed + zlib.crc32(packed).to_bytes(4, "little")
 
 
 def _plain(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return [float(x) for x in value]
     if isinstance(value, tuple):
-        return [{"id": a.id, "u_hat": _plain(a.u_hat), "age_s": float(a.age_s)} for a in value]
+        return [_plain_item(a) for a in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
     if isinstance(value, (np.floating, np.integer)):
         return value.item()
     return value
+
+
+def _plain_item(item: Any) -> Any:
+    if isinstance(item, Assumed):
+        return {"id": item.id, "u_hat": _plain(item.u_hat), "age_s": float(item.age_s)}
+    if isinstance(item, Sensed):
+        return {"id": item.id, "p": _plain(item.p), "v": _plain(item.v)}
+    return _plain(item)
 
 
 # -- validation --------------------------------------------------------------------------
@@ -153,10 +192,25 @@ def _fields(body: dict, names: tuple[str, ...]) -> None:
         raise Rejected("bad_fields", f"missing {missing} extra {extra}")
 
 
+def _list(value: Any, name: str, max_len: int = MAX_NEIGHBOURS_IN_MESSAGE) -> list:
+    if not isinstance(value, list) or len(value) > max_len:
+        raise Rejected("bad_type", f"{name} must be an array of at most {max_len} items")
+    return value
+
+
+def _sensed(item: Any, dim: int) -> Sensed:
+    if not isinstance(item, dict) or set(item) != {"id", "p", "v"}:
+        raise Rejected("bad_fields", "nbrs items are {id, p, v}")
+    return Sensed(_int(item["id"], "nbrs.id", hi=MAX_ROBOT_ID), _vec(item["p"], "nbrs.p", dim),
+                  _vec(item["v"], "nbrs.v", dim))
+
+
 def _sense(b: dict, dim: int) -> Sense:
-    _fields(b, ("id", "step", "t", "p", "v"))
+    _fields(b, ("id", "step", "t", "p", "v", "nbrs", "alive"))
     return Sense(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["step"], "step"),
-                 _float(b["t"], "t"), _vec(b["p"], "p", dim), _vec(b["v"], "v", dim))
+                 _float(b["t"], "t"), _vec(b["p"], "p", dim), _vec(b["v"], "v", dim),
+                 tuple(_sensed(x, dim) for x in _list(b["nbrs"], "nbrs")),
+                 tuple(_int(x, "alive", hi=MAX_ROBOT_ID) for x in _list(b["alive"], "alive", 1024)))
 
 
 def _assumed(item: Any, dim: int) -> Assumed:
@@ -180,9 +234,31 @@ def _act(b: dict, dim: int) -> Actuation:
 
 
 def _share(b: dict, dim: int) -> Share:
-    _fields(b, ("id", "seq", "t", "p", "v", "u"))
+    _fields(b, ("id", "seq", "t", "p", "v", "u", "t_sent"))
     return Share(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["seq"], "seq"), _float(b["t"], "t"),
-                 _vec(b["p"], "p", dim), _vec(b["v"], "v", dim), _vec(b["u"], "u", dim))
+                 _vec(b["p"], "p", dim), _vec(b["v"], "v", dim), _vec(b["u"], "u", dim),
+                 _float(b["t_sent"], "t_sent"))
+
+
+def _counters(value: Any, allowed: tuple[str, ...], name: str) -> dict[str, float]:
+    if not isinstance(value, dict) or len(value) > len(allowed):
+        raise Rejected("bad_type", f"{name} must be a small map")
+    out = {}
+    for key, number in value.items():
+        if key not in allowed:
+            raise Rejected("bad_fields", f"{name}.{key}")
+        out[key] = _float(number, f"{name}.{key}")
+    return out
+
+
+def _stats(b: dict, dim: int) -> Stats:
+    _fields(b, ("id", "sent", "links"))
+    links = b["links"]
+    if not isinstance(links, dict) or not set(links) <= set(STAT_CHANNELS):
+        raise Rejected("bad_fields", "links must map channels to counters")
+    return Stats(_int(b["id"], "id", hi=MAX_ROBOT_ID),
+                 {k: int(v) for k, v in _counters(b["sent"], STAT_CHANNELS, "sent").items()},
+                 {c: _counters(links[c], STAT_COUNTERS, f"links.{c}") for c in links})
 
 
 def _hello(b: dict, dim: int) -> Hello:
@@ -196,7 +272,7 @@ def _stop(b: dict, dim: int) -> Stop:
 
 
 _DECODERS: dict[str, Callable[[dict, int], Message]] = {
-    "sense": _sense, "act": _act, "share": _share, "hello": _hello, "stop": _stop,
+    "sense": _sense, "act": _act, "share": _share, "hello": _hello, "stop": _stop, "stats": _stats,
 }
 
 
@@ -215,10 +291,12 @@ def decode(data: bytes, kind: str, dim: int, key_id: int | None = None) -> Messa
     """
     if len(data) > MAX_MESSAGE_BYTES:
         raise Rejected("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
+    if len(data) < 5 or zlib.crc32(data[:-4]) != int.from_bytes(data[-4:], "little"):
+        raise Rejected("checksum", f"{len(data)} bytes")
     try:
         body = msgpack.unpackb(
-            data, raw=False, strict_map_key=True, use_list=True,
-            max_str_len=256, max_bin_len=0, max_ext_len=0, max_array_len=512, max_map_len=32,
+            data[:-4], raw=False, strict_map_key=True, use_list=True,
+            max_str_len=256, max_bin_len=0, max_ext_len=0, max_array_len=1024, max_map_len=32,
         )
     except Exception as exc:  # msgpack raises several unrelated types for malformed input
         raise Rejected("malformed", type(exc).__name__) from None

@@ -37,6 +37,52 @@ from agents.geometry import obstacle_h, wall_h
 DEFAULT_SCENARIO = "case_study"
 Vector = tuple[float, ...]
 Points = tuple[Vector, ...]
+IdGroups = tuple[tuple[int, ...], ...]
+
+
+class Seconds(float):
+    """A duration: a number of seconds, or a string with a unit: "50ms", "0.2s", "1500us"."""
+
+
+class Fraction(float):
+    """A probability in [0, 1]: a number, or a percentage string: "20%"."""
+
+
+_TIME_UNITS = {"us": 1e-6, "ms": 1e-3, "s": 1.0, "min": 60.0}
+
+
+def parse_seconds(value: Any, path: str) -> float:
+    if isinstance(value, str):
+        text = value.strip().lower()
+        for unit in sorted(_TIME_UNITS, key=len, reverse=True):
+            if text.endswith(unit):
+                try:
+                    number = float(text[: -len(unit)])
+                except ValueError:
+                    break
+                return _finite_nonnegative(number * _TIME_UNITS[unit], path, value)
+        _fail(path, "must be a duration such as 50ms, 0.2s or 0.05", value)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        _fail(path, "must be a duration such as 50ms, 0.2s or 0.05", value)
+    return _finite_nonnegative(float(value), path, value)
+
+
+def parse_fraction(value: Any, path: str) -> float:
+    original = value
+    if isinstance(value, str) and value.strip().endswith("%"):
+        try:
+            value = float(value.strip()[:-1]) / 100.0
+        except ValueError:
+            _fail(path, "must be a probability such as 0.2 or 20%", original)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+        _fail(path, "must be a probability in [0, 1], such as 0.2 or 20%", original)
+    return float(value)
+
+
+def _finite_nonnegative(x: float, path: str, original: Any) -> float:
+    if not math.isfinite(x) or x < 0:
+        _fail(path, "must be a finite duration >= 0", original)
+    return x
 
 
 class ScenarioError(ValueError):
@@ -168,6 +214,130 @@ class Obstacle:
             _check_positive(self.radius, path + "radius")
 
 
+_FAULT_KEYS = ("delay", "jitter", "jitter_distribution", "loss", "loss_model", "ge_p", "ge_r", "ge_1_h",
+               "ge_1_k", "duplicate", "reorder", "corrupt")
+_CHANNELS = ("share", "sense", "act")
+
+
+def _check_channels(channels: tuple[str, ...], path: str) -> None:
+    for c in channels:
+        if c not in _CHANNELS:
+            _fail(path, f"channels must be among {list(_CHANNELS)}", list(channels))
+
+
+def _check_fault_choices(obj: Any, path: str) -> None:
+    if getattr(obj, "jitter_distribution", None) not in (None, "uniform", "normal", "pareto"):
+        _fail(path + "jitter_distribution", "must be uniform, normal or pareto", obj.jitter_distribution)
+    if getattr(obj, "loss_model", None) not in (None, "bernoulli", "gilbert_elliott"):
+        _fail(path + "loss_model", "must be bernoulli or gilbert_elliott", obj.loss_model)
+
+
+@dataclass(frozen=True)
+class PartitionConfig:
+    start_s: Seconds  # the links are cut from start_s ...
+    end_s: Seconds  # ... until end_s (world time)
+    groups: IdGroups  # robot ids; links between different groups are cut (-1 is the world)
+    channels: tuple[str, ...] = ("share",)
+
+    def check(self, path: str, dim: int) -> None:
+        if self.end_s <= self.start_s:
+            _fail(path + "end_s", f"must exceed start_s={self.start_s}", self.end_s)
+        if len(self.groups) < 2:
+            _fail(path + "groups", "needs at least two groups", [list(g) for g in self.groups])
+        _check_channels(self.channels, path + "channels")
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """Faults for one directed link (or all links from `src`, or to `dst`); unset keys
+    take the [network] values."""
+
+    src: int | None = None  # sender id (-1 = the world); unset = any
+    dst: int | None = None  # receiver id (-1 = the world); unset = any
+    channels: tuple[str, ...] | None = None
+    delay: Seconds | None = None
+    jitter: Seconds | None = None
+    jitter_distribution: str | None = None
+    loss: Fraction | None = None
+    loss_model: str | None = None
+    ge_p: Fraction | None = None
+    ge_r: Fraction | None = None
+    ge_1_h: Fraction | None = None
+    ge_1_k: Fraction | None = None
+    duplicate: Fraction | None = None
+    reorder: Fraction | None = None
+    corrupt: Fraction | None = None
+
+    def check(self, path: str, dim: int) -> None:
+        if self.channels is not None:
+            _check_channels(self.channels, path + "channels")
+        _check_fault_choices(self, path)
+
+
+@dataclass(frozen=True)
+class Network:
+    """Faults injected on receipt (protocol/faults.py), and how robots know neighbours."""
+
+    delay: Seconds = 0.0  # constant one-way delay
+    jitter: Seconds = 0.0  # jitter amplitude (uniform: +-jitter; normal: sigma; pareto: mean)
+    jitter_distribution: str = "uniform"  # uniform | normal | pareto
+    loss: Fraction = 0.0  # Bernoulli loss probability
+    loss_model: str = "bernoulli"  # bernoulli | gilbert_elliott (netem gemodel p r 1-h 1-k)
+    ge_p: Fraction = 0.0  # P(good -> bad)
+    ge_r: Fraction = 1.0  # P(bad -> good)
+    ge_1_h: Fraction = 1.0  # loss probability in the bad state
+    ge_1_k: Fraction = 0.0  # loss probability in the good state
+    duplicate: Fraction = 0.0
+    reorder: Fraction = 0.0  # probability a message skips its delay
+    corrupt: Fraction = 0.0  # probability one byte is flipped
+    channels: tuple[str, ...] = ("share",)  # where the faults above apply: share, sense, act
+    neighbour_states: str = "shared"  # "shared": from peer messages; "sensed": fresh, from the world
+    neighbour_timeout: Seconds = 0.5  # a neighbour silent longer is treated by its reachable set
+    partitions: tuple[PartitionConfig, ...] = ()
+    links: tuple[LinkConfig, ...] = ()
+
+    def check(self, path: str, dim: int) -> None:
+        _check_channels(self.channels, path + "channels")
+        _check_fault_choices(self, path)
+        if self.neighbour_states not in ("shared", "sensed"):
+            _fail(path + "neighbour_states", "must be 'shared' or 'sensed'", self.neighbour_states)
+        if self.neighbour_timeout <= 0:
+            _fail(path + "neighbour_timeout", "must be > 0", self.neighbour_timeout)
+
+    def model(self, seed: int):
+        """The protocol.faults.NetworkModel this configuration describes."""
+        from protocol.faults import Faults, LinkRule, NetworkModel, Partition
+
+        def faults(source: Any, base: Network | None = None) -> Faults:
+            def get(key: str) -> Any:
+                value = getattr(source, key)
+                return getattr(base, key) if value is None and base is not None else value
+            return Faults(delay_s=get("delay"), jitter_s=get("jitter"),
+                          jitter_distribution=get("jitter_distribution"), loss=get("loss"),
+                          loss_model=get("loss_model"), ge_p=get("ge_p"), ge_r=get("ge_r"),
+                          ge_1_h=get("ge_1_h"), ge_1_k=get("ge_1_k"), duplicate=get("duplicate"),
+                          reorder=get("reorder"), corrupt=get("corrupt"))
+
+        rules = [LinkRule(faults(self), None, None, self.channels)]
+        rules += [LinkRule(faults(link, self), link.src, link.dst,
+                           link.channels if link.channels is not None else self.channels)
+                  for link in self.links]
+        partitions = tuple(Partition(p.start_s, p.end_s, p.groups, p.channels) for p in self.partitions)
+        return NetworkModel(tuple(rules), partitions, seed)
+
+
+@dataclass(frozen=True)
+class TimeConfig:
+    mode: str = "realtime"  # realtime: asynchronous robots on their own clocks; lockstep: virtual clock
+    deadline_s: Seconds = 2.0  # lockstep: wall-clock wait for a robot's answer before it counts as dead
+
+    def check(self, path: str, dim: int) -> None:
+        if self.mode not in ("realtime", "lockstep"):
+            _fail(path + "mode", "must be 'realtime' or 'lockstep'", self.mode)
+        if self.deadline_s <= 0:
+            _fail(path + "deadline_s", "must be > 0", self.deadline_s)
+
+
 @dataclass(frozen=True)
 class Scenario:
     robots: Robots
@@ -181,6 +351,8 @@ class Scenario:
     control: Control = field(default_factory=Control)
     world: WorldConfig = field(default_factory=WorldConfig)
     obstacles: tuple[Obstacle, ...] = ()
+    network: Network = field(default_factory=Network)
+    time: TimeConfig = field(default_factory=TimeConfig)
 
     def check(self, path: str, dim: int) -> None:
         if self.dim not in (2, 3):
@@ -221,6 +393,10 @@ def _coerce(tp: Any, value: Any, path: str, dim: int) -> Any:
     if origin in (Union, types.UnionType):
         options = [a for a in get_args(tp) if a is not type(None)]
         return None if value is None else _coerce(options[0], value, path, dim)
+    if tp is Seconds:
+        return parse_seconds(value, path)
+    if tp is Fraction:
+        return parse_fraction(value, path)
     if tp is bool:
         if not isinstance(value, bool):
             _fail(path, "must be true or false", value)

@@ -17,6 +17,8 @@ import time
 import uuid
 from pathlib import Path
 
+import zlib
+
 import msgpack
 import numpy as np
 import pyarrow.parquet as pq
@@ -41,6 +43,12 @@ def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         return sock.getsockname()[1]
+
+
+def framed(obj) -> bytes:
+    """A hostile message with a valid checksum, so it reaches the deeper validation."""
+    body = msgpack.packb(obj)
+    return body + zlib.crc32(body).to_bytes(4, "little")
 
 
 def no_process_left(run_id: str) -> bool:
@@ -100,17 +108,17 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
     proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--run-id", run_id,
                              "--listen", endpoint], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
-    nan_share = msgpack.packb({"schema": 1, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
+    nan_share = framed({"schema": 1, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
                                "p": [float("nan"), 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0]})
-    huge_act = msgpack.packb({"schema": 1, "kind": "act", "id": 1, "seq": 10**9, "t": 0.0, "u": [1e308, 1e308],
+    huge_act = framed({"schema": 1, "kind": "act", "id": 1, "seq": 10**9, "t": 0.0, "u": [1e308, 1e308],
                               "status": "solved", "solve_us": 1.0, "nbrs": []})
-    wrong_id_act = msgpack.packb({"schema": 1, "kind": "act", "id": 2, "seq": 10**9, "t": 0.0,
+    wrong_id_act = framed({"schema": 1, "kind": "act", "id": 2, "seq": 10**9, "t": 0.0,
                                   "u": [1.0, 0.0], "status": "solved", "solve_us": 1.0, "nbrs": []})
-    bogus_status = msgpack.packb({"schema": 1, "kind": "act", "id": 0, "seq": 10**9, "t": 0.0,
+    bogus_status = framed({"schema": 1, "kind": "act", "id": 0, "seq": 10**9, "t": 0.0,
                                   "u": [1.0, 0.0], "status": "bogus", "solve_us": 1.0, "nbrs": []})
-    wrong_id_share = msgpack.packb({"schema": 1, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
+    wrong_id_share = framed({"schema": 1, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
                                     "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0]})
-    huge_share = msgpack.packb({"schema": 1, "kind": "share", "id": 2, "seq": 10**9, "t": 0.0,
+    huge_share = framed({"schema": 1, "kind": "share", "id": 2, "seq": 10**9, "t": 0.0,
                                 "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [1e300, 0.0]})
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
@@ -138,6 +146,7 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
             session.put(f"{base}/share/2", huge_share)          # absurd neighbour input
             session.put(f"{base}/act/77", huge_act)             # no such robot
             session.put(f"{base}/hello/3", b"")
+            session.put(f"{base}/act/2", msgpack.packb({"schema": 1}))  # no checksum
             sent += 1
             time.sleep(0.05)
     stdout, stderr = proc.communicate(timeout=120)
@@ -145,7 +154,7 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
     assert sent > 50
     s = summary(out)
     rejected = s["rejected_messages"]
-    for reason in ("act:id_mismatch", "act:unknown_sender", "act:input_bound", "act:bad_value"):
+    for reason in ("act:id_mismatch", "act:unknown_sender", "act:input_bound", "act:bad_value", "act:checksum"):
         assert rejected.get(reason, 0) >= 1, (reason, rejected)
     # The absurd-but-finite command must never have been applied: inputs stay within u_max.
     table = pq.read_table(out / "timeseries")
@@ -153,7 +162,7 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
     assert np.all(np.isfinite(u)) and u.max() <= 2.0 + 1e-9
     assert s["collisions"] == 0 and s["status"] == "completed"
     logs = "".join((out / "logs" / f"robot-{i}.log").read_text() for i in range(3))
-    for reason in ("share:not_finite", "share:malformed", "share:id_mismatch", "share:input_bound"):
+    for reason in ("share:not_finite", "share:checksum", "share:id_mismatch", "share:input_bound"):
         assert reason in logs, reason
 
 

@@ -2,26 +2,37 @@
 
 from __future__ import annotations
 
+import zlib
+
 import msgpack
 import numpy as np
 import pytest
 
 from protocol import keys
 from protocol.messages import (
-    MAX_MESSAGE_BYTES, Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Share, Stop,
+    MAX_MESSAGE_BYTES, Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Sensed, Share, Stats, Stop,
     decode, encode,
 )
 
-SHARE = Share(3, 17, 1.25, np.array([1.0, 2.0]), np.array([0.1, -0.2]), np.array([0.5, 0.0]))
+SHARE = Share(3, 17, 1.25, np.array([1.0, 2.0]), np.array([0.1, -0.2]), np.array([0.5, 0.0]), 1.26)
 ACT = Actuation(2, 5, 0.5, np.array([0.1, 0.2]), "solved", 42.0,
                 (Assumed(1, np.array([0.3, 0.4]), 0.02), Assumed(4, np.array([0.0, -1.0]), 0.03)))
 
 
+def framed(body_bytes: bytes) -> bytes:
+    """msgpack bytes with the codec's CRC-32 trailer, to test what lies behind the checksum."""
+    return body_bytes + zlib.crc32(body_bytes).to_bytes(4, "little")
+
+
+def packed(obj, **kw) -> bytes:
+    return framed(msgpack.packb(obj, **kw))
+
+
 def raw(**fields):
     body = {"schema": 1, "kind": "share", "id": 3, "seq": 17, "t": 1.25, "p": [1.0, 2.0],
-            "v": [0.1, -0.2], "u": [0.5, 0.0]}
+            "v": [0.1, -0.2], "u": [0.5, 0.0], "t_sent": 1.26}
     body.update(fields)
-    return msgpack.packb({k: v for k, v in body.items() if v is not ...})
+    return packed({k: v for k, v in body.items() if v is not ...})
 
 
 def assert_rejected(data, reason, kind="share", dim=2, key_id=3):
@@ -45,13 +56,17 @@ def test_actuation_round_trip_keeps_the_assumptions():
 
 
 @pytest.mark.parametrize("msg,kind,key_id", [
-    (Sense(1, 10, 0.02, np.array([1.0, 2.0, 3.0]), np.zeros(3)), "sense", 1),
+    (Sense(1, 10, 0.02, np.array([1.0, 2.0, 3.0]), np.zeros(3),
+           (Sensed(2, np.ones(3), np.zeros(3)),), (0, 1, 2)), "sense", 1),
+    (Stats(2, {"share": 10, "act": 10}, {"share": {"received": 9.0, "dropped_loss": 3.0}}), "stats", 2),
     (Hello(4, 1234, "host-a"), "hello", 4),
     (Stop("completed"), "stop", None),
 ])
 def test_other_messages_round_trip(msg, kind, key_id):
     dim = 3 if kind == "sense" else 2
-    assert decode(encode(msg), kind, dim, key_id).__class__ is msg.__class__
+    back = decode(encode(msg), kind, dim, key_id)
+    assert back.__class__ is msg.__class__
+    assert encode(back) == encode(msg)
 
 
 def test_truncated_messages_are_rejected():
@@ -66,7 +81,7 @@ def test_wrong_types_are_rejected():
     assert_rejected(raw(seq=True), "bad_type")
     assert_rejected(raw(p="1,2"), "bad_type")
     assert_rejected(raw(t=[1.0]), "bad_type")
-    assert_rejected(msgpack.packb([1, 2, 3]), "bad_type")
+    assert_rejected(packed([1, 2, 3]), "bad_type")
 
 
 def test_non_finite_numbers_are_rejected():
@@ -83,9 +98,10 @@ def test_wrong_lengths_and_fields_are_rejected():
 
 def test_oversized_messages_are_rejected():
     assert_rejected(b"\x00" * (MAX_MESSAGE_BYTES + 1), "oversized")
+    assert_rejected(msgpack.packb({"schema": 1}), "checksum")  # no trailer
     assert_rejected(raw(p=[0.0] * 5000), "oversized")
-    assert_rejected(raw(p=[0] * 600), "malformed")  # small in bytes, beyond the array limit
-    assert_rejected(msgpack.packb({"schema": 1, "kind": "share", "x" * 300: 1}), "malformed")
+    assert_rejected(raw(p=[0] * 1100), "malformed")  # small in bytes, beyond the array limit
+    assert_rejected(packed({"schema": 1, "kind": "share", "x" * 300: 1}), "malformed")
 
 
 def test_an_id_that_does_not_match_its_key_is_rejected():
@@ -99,25 +115,35 @@ def test_schema_version_and_kind_are_checked():
 
 
 def test_binary_and_extension_types_are_rejected():
-    assert_rejected(msgpack.packb({"schema": 1, "kind": "share", "p": b"\x00" * 8}, use_bin_type=True),
+    assert_rejected(packed({"schema": 1, "kind": "share", "p": b"\x00" * 8}, use_bin_type=True),
                     "malformed")
-    assert_rejected(msgpack.packb(msgpack.ExtType(1, b"abc")), "malformed")
+    assert_rejected(packed(msgpack.ExtType(1, b"abc")), "malformed")
+
+
+def test_every_single_flipped_byte_is_caught(rng):
+    data = encode(ACT)
+    for k in range(len(data)):
+        for _ in range(3):
+            flipped = bytearray(data)
+            flipped[k] ^= int(rng.integers(1, 256))
+            with pytest.raises(Rejected):
+                decode(bytes(flipped), "act", 2, 2)
 
 
 def test_random_bytes_never_raise_anything_but_rejected(rng):
-    base = encode(ACT)
+    base = encode(ACT)[:-4]  # mutate the body, then frame it: the parser sees every mutation
     for _ in range(3000):
         data = bytearray(base)
         for _ in range(int(rng.integers(1, 6))):
             data[int(rng.integers(0, len(data)))] = int(rng.integers(0, 256))
         try:
-            msg = decode(bytes(data), "act", 2, 2)
+            msg = decode(framed(bytes(data)), "act", 2, 2)
         except Rejected:
             continue
         assert all(np.all(np.isfinite(x)) for x in (msg.u, msg.t, msg.solve_us))
     for _ in range(500):
         with pytest.raises(Rejected):
-            decode(rng.bytes(int(rng.integers(0, 64))), "share", 2, 3)
+            decode(framed(rng.bytes(int(rng.integers(0, 64)))), "share", 2, 3)
 
 
 def test_reject_counter_counts_by_channel_and_reason():
@@ -137,3 +163,11 @@ def test_keys_are_scoped_by_run_and_carry_the_robot_id():
         keys.robot_key("bad/run", "share", 1)
     with pytest.raises(ValueError):
         keys.robot_key("run", "shares", 1)
+
+
+def test_stats_reject_unknown_counters_and_channels():
+    good = {"schema": 1, "kind": "stats", "id": 1, "sent": {"share": 3}, "links": {"share": {"received": 2}}}
+    assert decode(packed(good), "stats", 2, 1).links["share"]["received"] == 2.0
+    for bad in ({"links": {"share": {"bogus": 1}}}, {"links": {"radio": {}}}, {"sent": {"share": "x"}}):
+        with pytest.raises(Rejected):
+            decode(packed({**good, **bad}), "stats", 2, 1)

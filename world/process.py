@@ -5,10 +5,17 @@ Lifecycle:
    actuation and hello subscribers and the sensing publishers;
 2. wait until every robot has said hello (each robot says it only after its own
    subscribers exist), so the clock starts with everyone listening;
-3. run the physics in real time: every `physics_dt_s` step applies each robot's latest
-   command (zero-order hold), brakes robots whose commands are older than
-   `command_timeout_s`, checks safety on the true states and records them; sensing goes
-   out at `sensing_rate_hz`; a progress line (`PROGRESS ...`) is printed every second;
+3. run the physics, in one of two time modes:
+   - realtime: every `physics_dt_s` step of the wall clock applies each robot's latest
+     command (zero-order hold); sensing goes out at `sensing_rate_hz`;
+   - lockstep: a virtual clock. For control step k the world sends every live robot its
+     sensing (the tick, listing who answered step k-1), waits until each has answered
+     (or `time.deadline_s` of wall time has passed: it is then dead and braked), and
+     integrates the physics over the control period. Same scenario and seed, same
+     trajectory, bit for bit (`trajectory_sha256` in the summary);
+   in both, robots whose commands are older than `command_timeout_s` are braked, safety is
+   checked on the true states at every physics step and everything is recorded; actuation
+   passes through the world's `FaultInjector`; a progress line is printed every second;
 4. at the end, on SIGINT/SIGTERM, or on an error: publish stop, flush the records, write
    `summary.json` (with `status`) and the figures. Files are written atomically, so the
    run directory is consistent whenever the process ends.
@@ -16,6 +23,7 @@ Lifecycle:
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
@@ -28,8 +36,10 @@ import numpy as np
 import zenoh
 
 from protocol import keys
+from protocol.faults import WORLD, FaultInjector
 from protocol.messages import (
-    Actuation, Hello, Rejected, RejectCounter, Sense, Stop, check_input_bound, decode, encode,
+    Actuation, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop, check_input_bound, decode,
+    encode,
 )
 from protocol.session import QOS, open_session
 from world.monitor import AssumptionMonitor, SafetyMonitor
@@ -82,25 +92,39 @@ class World:
         self.solve_us: list[float] = []
         self.timeouts = np.zeros(n, dtype=np.int64)  # entries into the braked state
         self.stale_commands = 0
+        self.injector = FaultInjector(scenario.network.model(scenario.seed), WORLD)
+        self.act_delays_ms: list[float] = []
+        self.sent_sense = 0
+        self.robot_stats: dict[int, Stats] = {}
+        self.hash = hashlib.sha256()
+        self.dead: set[int] = set()  # lockstep: robots that missed a deadline
+        self.wall_s = 0.0
 
     @property
     def t(self) -> float:
         return self.step * self.dt
 
-    def apply_command(self, msg: Actuation) -> None:
+    def apply_commands(self, msgs: list[Actuation]) -> None:
+        """Apply the commands released together, then check each one's assumptions against
+        what its neighbours now apply (so the order they arrived in does not matter)."""
+        applied = [m for m in msgs if self._apply(m)]
+        u_now = self.applied_inputs()
+        for msg in applied:
+            self.assumptions.observe(self.t, msg.id, msg.nbrs, u_now)
+
+    def _apply(self, msg: Actuation) -> bool:
         i = msg.id
         if msg.seq <= self.last_seq[i]:
             self.stale_commands += 1
-            return
+            return False
         self.last_seq[i] = msg.seq
-        # The assumption monitor compares u_hat_j with what j has applied right now.
-        self.assumptions.observe(self.t, i, msg.nbrs, self.applied_inputs())
         self.u_cmd[i] = msg.u
         self.status[i] = STATUS_CODES[msg.status]
         self.last_cmd_t[i] = self.t
         self.commands[i] += 1
         self.qp_counts[msg.status][i] += 1
         self.solve_us.append(msg.solve_us)
+        return True
 
     def applied_inputs(self) -> np.ndarray:
         u = self.u_cmd.copy()
@@ -123,7 +147,52 @@ class World:
         if self.view is not None:
             self.view.log(self.t, self.p, min_h)
         self.p, self.v = step_double_integrator(self.p, self.v, u, self.dt)
+        self.hash.update(self.p.tobytes())
+        self.hash.update(self.v.tobytes())
         self.step += 1
+
+    def sense_message(self, i: int, alive: tuple[int, ...] = ()) -> Sense:
+        """Robot i's sensing: its own true state, and its neighbours' if the world senses them."""
+        nbrs: tuple[Sensed, ...] = ()
+        if self.s.network.neighbour_states == "sensed":
+            dist = np.linalg.norm(self.p - self.p[i], axis=1)
+            nbrs = tuple(Sensed(j, self.p[j], self.v[j]) for j in np.nonzero(dist <= self.s.robots.sensing_radius)[0]
+                         if j != i)
+        self.sent_sense += 1
+        return Sense(i, self.step, self.t, self.p[i], self.v[i], nbrs, alive)
+
+    def network_summary(self) -> dict[str, Any]:
+        """Per channel: sent, what the receivers saw, and the measured loss and delay."""
+        out: dict[str, Any] = {}
+        sent = {"share": sum(st.sent.get("share", 0) for st in self.robot_stats.values()),
+                "act": sum(st.sent.get("act", 0) for st in self.robot_stats.values()),
+                "sense": self.sent_sense}
+        for channel in ("share", "sense", "act"):
+            if channel == "act":
+                inj = self.injector.stats["act"]
+                totals = {"received": inj.received, "dropped_loss": inj.dropped_loss,
+                          "dropped_partition": inj.dropped_partition, "duplicated": inj.duplicated,
+                          "corrupted": inj.corrupted, "released": inj.released,
+                          "delay_ms_sum": float(np.sum(self.act_delays_ms)),
+                          "delay_ms_count": len(self.act_delays_ms),
+                          "delay_ms_max": float(np.max(self.act_delays_ms)) if self.act_delays_ms else 0.0}
+            else:
+                totals: dict[str, float] = {}
+                for st in self.robot_stats.values():
+                    for key, value in st.links.get(channel, {}).items():
+                        totals[key] = max(totals.get(key, 0.0), value) if key == "delay_ms_max" else \
+                            totals.get(key, 0.0) + value
+            received = totals.get("received", 0)
+            count = totals.get("delay_ms_count", 0)
+            out[channel] = {
+                "sent": sent[channel],
+                **{k: int(v) for k, v in totals.items() if not k.startswith("delay_ms")},
+                "loss_measured": round(totals.get("dropped_loss", 0) / received, 6) if received else None,
+                "delay_ms_mean": round(totals["delay_ms_sum"] / count, 4) if count else None,
+                "delay_ms_max": round(totals.get("delay_ms_max", 0.0), 4) if count else None,
+            }
+        out["robots_reporting"] = sorted(self.robot_stats)
+        return out
 
     def summary(self, status: str, rejects: RejectCounter, processes: list[dict]) -> dict[str, Any]:
         s, m = self.s, self.monitor
@@ -161,6 +230,14 @@ class World:
             "u_hat_age_s": self.assumptions.age_summary(),
             "rejected_messages": rejects.as_dict(),
             "collision_events": m.events,
+            "time_mode": s.time.mode,
+            "estimator": s.estimator,
+            "seed": s.seed,
+            "trajectory_sha256": self.hash.hexdigest(),
+            "wall_s": round(self.wall_s, 3),
+            "speed_x": round(self.t / self.wall_s, 3) if self.wall_s > 0 else None,
+            "dead_robots": sorted(self.dead),
+            "network": self.network_summary(),
             "processes": processes,
         }
 
@@ -194,6 +271,8 @@ def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: s
                                              zenoh.handlers.RingChannel(4096))
         hello_sub = session.declare_subscriber(keys.channel_wildcard(run_id, "hello"),
                                                zenoh.handlers.RingChannel(256))
+        stats_sub = session.declare_subscriber(keys.channel_wildcard(run_id, "stats"),
+                                               zenoh.handlers.RingChannel(256))
         sense_pubs = [session.declare_publisher(keys.robot_key(run_id, "sense", i), **QOS["sense"])
                       for i in range(n)]
         ctl_pub = session.declare_publisher(keys.control_key(run_id), **QOS["ctl"])
@@ -205,7 +284,10 @@ def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: s
             processes += [{"role": "robot", "id": i, "pid": hellos[i].pid, "host": hellos[i].host}
                           for i in range(n)]
             print(f"READY {n} robots connected", flush=True)
-            _run_clock(world, act_sub, sense_pubs, rejects, stop)
+            if scenario.time.mode == "lockstep":
+                _run_lockstep(world, act_sub, sense_pubs, rejects, stop)
+            else:
+                _run_clock(world, act_sub, sense_pubs, rejects, stop)
             status = stop.reason or "completed"
             return 130 if stop.reason else 0
         except Exception:
@@ -215,6 +297,7 @@ def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: s
         finally:
             for _ in range(3):  # BLOCK + reliable, repeated in case a robot is reconnecting
                 ctl_pub.put(encode(Stop(status)))
+            _collect_stats(world, stats_sub, rejects, timeout_s=2.0 if len(processes) > 1 else 0.0)
             _finish(world, run_dir, status, rejects, processes)
 
 
@@ -243,25 +326,67 @@ def _await_robots(hello_sub, n: int, dim: int, timeout_s: float, rejects: Reject
     return hellos
 
 
-def _drain_actuation(world: World, act_sub, rejects: RejectCounter) -> None:
+def _drain_actuation(world: World, act_sub, rejects: RejectCounter) -> dict[int, int]:
+    """Raw actuation into the world's injector; returns the newest seq seen per robot."""
     n, dim = world.s.n_robots, world.s.dim
+    lockstep = world.s.time.mode == "lockstep"
+    newest: dict[int, int] = {}
     while (sample := act_sub.try_recv()) is not None:
         key = str(sample.key_expr)
         rid = keys.id_from_key(key)
+        if rid is None or rid >= n:
+            rejects.reject("act", key, Rejected("unknown_sender", key))
+            continue
+        data = sample.payload.to_bytes()
+        sent = world.t
+        if lockstep:  # decide its fate from when it was sent, not when the wire delivered it
+            try:
+                msg = decode(data, "act", dim, rid)
+                newest[rid] = max(newest.get(rid, 0), msg.seq)
+                sent = msg.t
+            except Rejected:
+                pass  # counted on release
+        world.injector.receive("act", rid, data, sent)
+    return newest
+
+
+def _apply_released(world: World, rejects: RejectCounter) -> None:
+    dim = world.s.dim
+    msgs = []
+    for _, rid, data in world.injector.release(world.t + 1e-12):
         try:
-            if rid is None or rid >= n:
-                raise Rejected("unknown_sender", key)
-            msg = decode(sample.payload.to_bytes(), "act", dim, rid)
+            msg = decode(data, "act", dim, rid)
             check_input_bound(msg.u, world.s.robots.u_max)
         except Rejected as err:
-            rejects.reject("act", key, err)
+            rejects.reject("act", keys.robot_key("x", "act", rid), err)
             continue
-        world.apply_command(msg)
+        world.act_delays_ms.append((world.t - msg.t) * 1e3)
+        msgs.append(msg)
+    if msgs:
+        world.apply_commands(msgs)
 
 
-def _publish_sensing(world: World, sense_pubs) -> None:
+def _collect_stats(world: World, stats_sub, rejects: RejectCounter, timeout_s: float) -> None:
+    """Wait briefly for every robot's link statistics after the stop."""
+    n = world.s.n_robots
+    deadline = time.monotonic() + timeout_s
+    while len(world.robot_stats) < n - len(world.dead) and time.monotonic() < deadline:
+        while (sample := stats_sub.try_recv()) is not None:
+            key = str(sample.key_expr)
+            rid = keys.id_from_key(key)
+            try:
+                if rid is None or rid >= n:
+                    raise Rejected("unknown_sender", key)
+                world.robot_stats[rid] = decode(sample.payload.to_bytes(), "stats", world.s.dim, rid)
+            except Rejected as err:
+                rejects.reject("stats", key, err)
+        time.sleep(0.01)
+
+
+def _publish_sensing(world: World, sense_pubs, alive: tuple[int, ...] = ()) -> None:
     for i, pub in enumerate(sense_pubs):
-        pub.put(encode(Sense(i, world.step, world.t, world.p[i], world.v[i])))
+        if i not in world.dead:
+            pub.put(encode(world.sense_message(i, alive)))
 
 
 def _run_clock(world: World, act_sub, sense_pubs, rejects: RejectCounter, stop: _StopFlag) -> None:
@@ -279,8 +404,9 @@ def _run_clock(world: World, act_sub, sense_pubs, rejects: RejectCounter, stop: 
         if target <= world.step:
             time.sleep(max(0.0, (world.step + 1) * world.dt - elapsed))
             continue
+        _drain_actuation(world, act_sub, rejects)
         while world.step < target:
-            _drain_actuation(world, act_sub, rejects)
+            _apply_released(world, rejects)
             world.advance()
         if world.t + 1e-12 >= next_sense_t:
             _publish_sensing(world, sense_pubs)
@@ -290,7 +416,54 @@ def _run_clock(world: World, act_sub, sense_pubs, rejects: RejectCounter, stop: 
             print(f"PROGRESS {world.t:.2f} {s.duration_s:.2f} collisions={m.collisions} "
                   f"min_h_robot={m.min_h_robot:.3f} min_h_obstacle={m.min_h_obstacle:.3f}", flush=True)
             next_progress += s.world.progress_period_s
-    # The final state, so the records end at t = duration.
+    world.wall_s = time.monotonic() - t0
+    _final_record(world)
+
+
+def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, stop: _StopFlag) -> None:
+    """Virtual time: tick, wait for every live robot's answer, integrate a control period."""
+    s = world.s
+    per_control = max(1, int(round(1.0 / (s.control.rate_hz * world.dt))))
+    n = s.n_robots
+    alive = tuple(range(n))
+    k = 0
+    start = time.monotonic()
+    next_progress = 0.0
+    seen: dict[int, int] = {}
+    while world.step < world.n_steps and not stop.reason:
+        _publish_sensing(world, sense_pubs, alive)
+        deadline = time.monotonic() + s.time.deadline_s
+        # Robot i answers tick k with seq k + 1.
+        while not all(seen.get(i, 0) >= k + 1 for i in alive) and not stop.reason:
+            for rid, seq in _drain_actuation(world, act_sub, rejects).items():
+                seen[rid] = max(seen.get(rid, 0), seq)
+            if time.monotonic() > deadline:
+                late = [i for i in alive if seen.get(i, 0) < k + 1]
+                log.error("lockstep step %d: robots %s missed the %.1f s deadline; counted dead", k, late,
+                          s.time.deadline_s)
+                world.dead.update(late)
+                alive = tuple(i for i in alive if i not in world.dead)
+                break
+            time.sleep(0.00005)
+        for _ in range(per_control):
+            if world.step >= world.n_steps:
+                break
+            _apply_released(world, rejects)
+            world.advance()
+        k += 1
+        elapsed = time.monotonic() - start
+        if elapsed >= next_progress:
+            m = world.monitor
+            print(f"PROGRESS {world.t:.2f} {s.duration_s:.2f} collisions={m.collisions} "
+                  f"min_h_robot={m.min_h_robot:.3f} min_h_obstacle={m.min_h_obstacle:.3f} "
+                  f"speed={world.t / max(elapsed, 1e-9):.1f}x", flush=True)
+            next_progress += s.world.progress_period_s
+    world.wall_s = time.monotonic() - start
+    _final_record(world)
+
+
+def _final_record(world: World) -> None:
+    """The final state, so the records end at t = duration."""
     safe = world.monitor.observe(world.t, world.p, world.applied_inputs())
     world.recorder.append(world.step, world.t, world.p, world.v, world.applied_inputs(), world.status,
                           world.braked, (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall))

@@ -1,0 +1,256 @@
+"""Network fault injection, applied on receipt, per directed link and per channel.
+
+The model follows Linux netem, whose parameter names it keeps:
+
+- delay: a constant plus jitter drawn from `uniform` (+-jitter), `normal` (sigma = jitter)
+  or `pareto` (shape 3, scaled so its mean is `jitter`); a negative draw is clipped to 0;
+- loss: `bernoulli` with probability `loss`, or `gilbert_elliott` with netem's gemodel
+  parameters p (good -> bad), r (bad -> good), 1-h (loss probability in the bad state) and
+  1-k (loss probability in the good state);
+- duplicate: with probability `duplicate` a message is delivered twice;
+- reorder: with probability `reorder` a message skips its delay (netem's "sent
+  immediately"), so it overtakes earlier ones;
+- corrupt: with probability `corrupt` one random byte is flipped (the codec must then
+  reject the message);
+- partitions: time windows during which links between different groups are cut.
+
+Every random draw comes from a generator seeded by (seed, channel, sender, receiver), so a
+link's fate does not depend on the traffic of other links and runs are reproducible.
+Times are whatever clock the caller passes: wall-clock seconds in `realtime` mode, virtual
+seconds in `lockstep` mode.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+WORLD = -1  # the world's id on links; robots are 0..N-1
+CHANNELS = ("share", "sense", "act")
+
+
+@dataclass(frozen=True)
+class Faults:
+    """The faults of one link (or the default for every link)."""
+
+    delay_s: float = 0.0
+    jitter_s: float = 0.0
+    jitter_distribution: str = "uniform"
+    loss: float = 0.0
+    loss_model: str = "bernoulli"
+    ge_p: float = 0.0
+    ge_r: float = 1.0
+    ge_1_h: float = 1.0
+    ge_1_k: float = 0.0
+    duplicate: float = 0.0
+    reorder: float = 0.0
+    corrupt: float = 0.0
+
+    @property
+    def is_clean(self) -> bool:
+        return (self.delay_s == 0 and self.jitter_s == 0 and self.duplicate == 0 and self.reorder == 0
+                and self.corrupt == 0 and (self.loss == 0 if self.loss_model == "bernoulli" else
+                                           self.ge_1_h == 0 and self.ge_1_k == 0))
+
+    def expected_loss(self) -> float:
+        """The long-run loss probability (for gilbert_elliott: the stationary mix)."""
+        if self.loss_model == "bernoulli":
+            return self.loss
+        pi_bad = self.ge_p / (self.ge_p + self.ge_r) if self.ge_p + self.ge_r > 0 else 0.0
+        return pi_bad * self.ge_1_h + (1 - pi_bad) * self.ge_1_k
+
+
+@dataclass(frozen=True)
+class Partition:
+    start_s: float
+    end_s: float
+    groups: tuple[tuple[int, ...], ...]  # robot ids; WORLD (-1) may appear too
+    channels: tuple[str, ...] = CHANNELS
+
+    def cuts(self, channel: str, sender: int, receiver: int, t: float) -> bool:
+        if not (self.start_s <= t < self.end_s) or channel not in self.channels:
+            return False
+        side = {member: g for g, group in enumerate(self.groups) for member in group}
+        return sender in side and receiver in side and side[sender] != side[receiver]
+
+
+@dataclass(frozen=True)
+class LinkRule:
+    """Faults for the links matching `src` -> `dst` (None matches any end)."""
+
+    faults: Faults
+    src: int | None = None
+    dst: int | None = None
+    channels: tuple[str, ...] = ("share",)
+
+
+@dataclass(frozen=True)
+class NetworkModel:
+    """Which faults apply where: rules are tried in order, the last match wins."""
+
+    rules: tuple[LinkRule, ...] = ()
+    partitions: tuple[Partition, ...] = ()
+    seed: int = 0
+
+    def faults_for(self, channel: str, sender: int, receiver: int) -> Faults:
+        chosen = Faults()
+        for rule in self.rules:
+            if channel in rule.channels and rule.src in (None, sender) and rule.dst in (None, receiver):
+                chosen = rule.faults
+        return chosen
+
+    @property
+    def is_clean(self) -> bool:
+        return not self.partitions and all(r.faults.is_clean for r in self.rules)
+
+
+def _link_seed(seed: int, channel: str, sender: int, receiver: int) -> int:
+    digest = hashlib.sha256(f"{seed}/{channel}/{sender}/{receiver}".encode()).digest()
+    return int.from_bytes(digest[:8], "little")
+
+
+@dataclass
+class _Link:
+    faults: Faults
+    rng: np.random.Generator
+    ge_bad: bool = False
+
+    def lost(self) -> bool:
+        f = self.faults
+        if f.loss_model == "bernoulli":
+            return f.loss > 0 and self.rng.random() < f.loss
+        # Gilbert-Elliott: move the two-state chain, then lose with the state's probability.
+        if self.ge_bad:
+            self.ge_bad = not (self.rng.random() < f.ge_r)
+        else:
+            self.ge_bad = self.rng.random() < f.ge_p
+        return self.rng.random() < (f.ge_1_h if self.ge_bad else f.ge_1_k)
+
+    def delay(self) -> float:
+        f = self.faults
+        if f.reorder > 0 and self.rng.random() < f.reorder:
+            return 0.0
+        extra = 0.0
+        if f.jitter_s > 0:
+            if f.jitter_distribution == "uniform":
+                extra = self.rng.uniform(-f.jitter_s, f.jitter_s)
+            elif f.jitter_distribution == "normal":
+                extra = self.rng.normal(0.0, f.jitter_s)
+            else:  # pareto, shape 3: mean of (x_m / U^(1/3)) - x_m is x_m / 2, so x_m = 2 jitter
+                extra = 2.0 * f.jitter_s * (self.rng.random() ** (-1.0 / 3.0) - 1.0)
+        return max(0.0, f.delay_s + extra)
+
+
+@dataclass
+class ChannelStats:
+    received: int = 0  # arrived on the wire, before injection
+    dropped_loss: int = 0
+    dropped_partition: int = 0
+    duplicated: int = 0
+    corrupted: int = 0
+    released: int = 0  # handed on to the application after injection
+    delays_s: list[float] = field(default_factory=list)  # the injected delays
+
+    def as_dict(self) -> dict[str, object]:
+        d = np.asarray(self.delays_s) if self.delays_s else np.zeros(0)
+        return {
+            "received": self.received, "dropped_loss": self.dropped_loss,
+            "dropped_partition": self.dropped_partition, "duplicated": self.duplicated,
+            "corrupted": self.corrupted, "released": self.released,
+            "injected_loss": round(self.dropped_loss / self.received, 6) if self.received else None,
+            "injected_delay_ms_mean": round(float(d.mean()) * 1e3, 4) if d.size else None,
+        }
+
+
+class FaultInjector:
+    """The receiving end of every link into one process (`receiver`): decide each arriving
+    message's fate, hold delayed ones, release them when due."""
+
+    def __init__(self, model: NetworkModel, receiver: int) -> None:
+        self.model = model
+        self.receiver = receiver
+        self._links: dict[tuple[str, int], _Link] = {}
+        self._queue: list[tuple[float, int, str, int, bytes]] = []
+        self._counter = 0
+        self.stats: dict[str, ChannelStats] = {c: ChannelStats() for c in CHANNELS}
+
+    def _link(self, channel: str, sender: int) -> _Link:
+        key = (channel, sender)
+        if key not in self._links:
+            faults = self.model.faults_for(channel, sender, self.receiver)
+            rng = np.random.default_rng(_link_seed(self.model.seed, channel, sender, self.receiver))
+            self._links[key] = _Link(faults, rng)
+        return self._links[key]
+
+    def receive(self, channel: str, sender: int, payload: bytes, now_s: float) -> None:
+        """A message arrived at now_s: drop it, corrupt it, duplicate it and/or delay it."""
+        stats = self.stats[channel]
+        stats.received += 1
+        if any(p.cuts(channel, sender, self.receiver, now_s) for p in self.model.partitions):
+            stats.dropped_partition += 1
+            return
+        link = self._link(channel, sender)
+        if link.faults.is_clean:
+            self._push(now_s, channel, sender, payload)
+            stats.delays_s.append(0.0)
+            return
+        if link.lost():
+            stats.dropped_loss += 1
+            return
+        copies = 2 if link.faults.duplicate > 0 and link.rng.random() < link.faults.duplicate else 1
+        stats.duplicated += copies - 1
+        for _ in range(copies):
+            data = payload
+            if link.faults.corrupt > 0 and link.rng.random() < link.faults.corrupt and data:
+                flipped = bytearray(data)
+                flipped[int(link.rng.integers(len(flipped)))] ^= int(link.rng.integers(1, 256))
+                data = bytes(flipped)
+                stats.corrupted += 1
+            delay = link.delay()
+            stats.delays_s.append(delay)
+            self._push(now_s + delay, channel, sender, data)
+
+    def _push(self, due_s: float, channel: str, sender: int, payload: bytes) -> None:
+        self._counter += 1  # ties keep arrival order
+        heapq.heappush(self._queue, (due_s, self._counter, channel, sender, payload))
+
+    def release(self, now_s: float) -> list[tuple[str, int, bytes]]:
+        """Every held message due by now_s, in due order."""
+        out = []
+        while self._queue and self._queue[0][0] <= now_s:
+            _, _, channel, sender, payload = heapq.heappop(self._queue)
+            self.stats[channel].released += 1
+            out.append((channel, sender, payload))
+        return out
+
+    @property
+    def pending(self) -> int:
+        return len(self._queue)
+
+    def summary(self) -> dict[str, dict[str, object]]:
+        return {c: s.as_dict() for c, s in self.stats.items() if s.received}
+
+
+class SequenceTracker:
+    """Per-sender sequence numbers at a receiver: stale and duplicate messages are discarded,
+    gaps are counted (they are losses or reorderings upstream)."""
+
+    def __init__(self, count_gaps: bool = True) -> None:
+        self.last: dict[int, int] = {}
+        self.counts: Counter[str] = Counter()
+        self.count_gaps = count_gaps  # off for counters that are not consecutive (a physics step)
+
+    def accept(self, sender: int, seq: int) -> bool:
+        last = self.last.get(sender)
+        if last is not None and seq <= last:
+            self.counts["duplicate" if seq == last else "stale"] += 1
+            return False
+        if self.count_gaps and last is not None and seq > last + 1:
+            self.counts["gap_messages"] += seq - last - 1
+        self.last[sender] = seq
+        self.counts["accepted"] += 1
+        return True

@@ -1,7 +1,8 @@
 """Obstacles as arrays, and the barrier values h on true positions (3.29), (3.30), (3.39).
 
 Used by the robots (to build rows) and by the world (to check the truth): one definition
-of every h. Vectorised over robots: positions have shape (N, d).
+of every h. Vectorised over robots, positions of shape (N, d), and over any leading batch
+axes, e.g. (T, N, d) for T physics steps at once.
 """
 
 from __future__ import annotations
@@ -47,20 +48,22 @@ class ObstacleArrays:
 
 def pair_h(p: Array, d_safe: float) -> Array:
     """h_ij = ||p_i - p_j||^2 - d_safe^2 for all i < j, in np.triu_indices order (3.29)."""
-    i, j = np.triu_indices(len(p), k=1)
-    diff = p[i] - p[j]
-    return np.einsum("kd,kd->k", diff, diff) - d_safe**2
+    i, j = np.triu_indices(p.shape[-2], k=1)
+    diff = p[..., i, :] - p[..., j, :]
+    return np.einsum("...kd,...kd->...k", diff, diff) - d_safe**2
 
 
 def box_distance(p: Array, lower: Array, upper: Array) -> Array:
-    """Euclidean distance from each robot (N, d) to each box (B, d): shape (N, B)."""
-    e = p[:, None, :] - np.clip(p[:, None, :], lower[None], upper[None])
-    return np.linalg.norm(e, axis=2)
+    """Euclidean distance from each robot (..., N, d) to each box (B, d): shape (..., N, B)."""
+    q = p[..., :, None, :]
+    e = q - np.clip(q, lower, upper)
+    return np.sqrt(np.einsum("...d,...d->...", e, e))
 
 
 def circle_distance(p: Array, centre: Array, radius: Array) -> Array:
-    """Distance from each robot to each circle's boundary, 0 inside: shape (N, C)."""
-    return np.maximum(np.linalg.norm(p[:, None, :] - centre[None], axis=2) - radius[None], 0.0)
+    """Distance from each robot to each circle's boundary, 0 inside: shape (..., N, C)."""
+    e = p[..., :, None, :] - centre
+    return np.maximum(np.sqrt(np.einsum("...d,...d->...", e, e)) - radius, 0.0)
 
 
 def obstacle_h(p: Array, obstacles: ObstacleArrays | Iterable[Any], r_safe: float) -> Array:
@@ -72,21 +75,21 @@ def obstacle_h(p: Array, obstacles: ObstacleArrays | Iterable[Any], r_safe: floa
     """
     p = np.atleast_2d(np.asarray(p, dtype=float))
     if not isinstance(obstacles, ObstacleArrays):
-        obstacles = ObstacleArrays.from_obstacles(obstacles, p.shape[1])
+        obstacles = ObstacleArrays.from_obstacles(obstacles, p.shape[-1])
     dist = np.concatenate(
         [
             box_distance(p, obstacles.box_lower, obstacles.box_upper),
             circle_distance(p, obstacles.circle_centre, obstacles.circle_radius),
         ],
-        axis=1,
+        axis=-1,
     )
     h = np.empty_like(dist)
-    h[:, list(obstacles.order)] = dist**2 - r_safe**2
+    h[..., list(obstacles.order)] = dist**2 - r_safe**2
     return h
 
 
 def wall_h(p: Array, lower: Array, upper: Array, r_safe: float) -> Array:
     """e|e| - r_safe^2 for the signed distance e to each wall, lower walls first: (N, 2d)."""
     p = np.atleast_2d(np.asarray(p, dtype=float))
-    e = np.concatenate([p - lower, upper - p], axis=1)
+    e = np.concatenate([p - lower, upper - p], axis=-1)
     return e * np.abs(e) - r_safe**2

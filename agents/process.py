@@ -38,7 +38,8 @@ from protocol.messages import (
     Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Share, Stats, Stop, check_input_bound,
     decode, encode,
 )
-from protocol.session import QOS, open_session
+from protocol.inbox import Doorbell, Inbox
+from protocol.session import QOS, open_session, qos
 
 log = logging.getLogger("agent")
 HELLO_PERIOD_S = 0.1
@@ -77,13 +78,14 @@ class RobotNode:
         self.seq = 0
         self.non_solved = 0
         self.stopped = False
-        self.sense_sub = session.declare_subscriber(keys.robot_key(run_id, "sense", robot_id),
-                                                    zenoh.handlers.RingChannel(64))
-        self.share_sub = session.declare_subscriber(keys.channel_wildcard(run_id, "share"),
-                                                    zenoh.handlers.RingChannel(1024))
-        self.ctl_sub = session.declare_subscriber(keys.control_key(run_id), zenoh.handlers.RingChannel(8))
-        self.act_pub = session.declare_publisher(keys.robot_key(run_id, "act", robot_id), **QOS["act"])
-        self.share_pub = session.declare_publisher(keys.robot_key(run_id, "share", robot_id), **QOS["share"])
+        self.lag_s = self.peer_wait_s = self.compute_s = 0.0  # lockstep timing, for the log
+        self.doorbell = Doorbell()
+        self.sense_sub = Inbox(session, keys.robot_key(run_id, "sense", robot_id), self.doorbell, 64)
+        self.share_sub = Inbox(session, keys.channel_wildcard(run_id, "share"), self.doorbell, 1024)
+        self.ctl_sub = Inbox(session, keys.control_key(run_id), self.doorbell, 8)
+        mode = scenario.time.mode
+        self.act_pub = session.declare_publisher(keys.robot_key(run_id, "act", robot_id), **qos("act", mode))
+        self.share_pub = session.declare_publisher(keys.robot_key(run_id, "share", robot_id), **qos("share", mode))
         self.hello_pub = session.declare_publisher(keys.robot_key(run_id, "hello", robot_id), **QOS["hello"])
         self.stats_pub = session.declare_publisher(keys.robot_key(run_id, "stats", robot_id), **QOS["hello"])
 
@@ -98,66 +100,67 @@ class RobotNode:
 
     # -- inbound ---------------------------------------------------------------------------
     def pump(self) -> None:
-        """Move arrived messages into the injector; release and apply what is due."""
+        """Move arrived messages into the injector; release and apply what is due.
+
+        Each message is validated once, on arrival (a rejected one never enters the link);
+        only a copy the injector corrupted is decoded again when released."""
         while (sample := self.ctl_sub.try_recv()) is not None:
             try:
-                if isinstance(decode(sample.payload.to_bytes(), "stop", self.dim), Stop):
+                if isinstance(decode(sample.data, "stop", self.dim), Stop):
                     self.stopped = True
             except Rejected as err:
-                self.rejects.reject("ctl", str(sample.key_expr), err)
+                self.rejects.reject("ctl", sample.key, err)
         while (sample := self.sense_sub.try_recv()) is not None:
-            data = sample.payload.to_bytes()
-            sent = self._clock(data)
+            try:
+                msg = decode(sample.data, "sense", self.dim, self.id)
+            except Rejected as err:
+                self.rejects.reject("sense", sample.key, err)
+                continue
+            if self.tick is None or msg.step > self.tick.step:  # the clock: raw, before faults
+                self.tick, self.tick_mono = msg, time.monotonic()
             # Lockstep: a message's fate is decided in virtual time from when it was sent, so
             # it does not depend on when the wire happened to deliver it.
-            self.injector.receive("sense", WORLD, data, sent if self.lockstep and sent is not None
-                                  else self.world_time())
+            self.injector.receive("sense", WORLD, sample.data, msg.t if self.lockstep else self.world_time(),
+                                  msg)
         while (sample := self.share_sub.try_recv()) is not None:
-            key = str(sample.key_expr)
-            sender = keys.id_from_key(key)
-            if sender is None or sender >= self.n:
-                self.rejects.reject("share", key, Rejected("unknown_sender", key))
-                continue
+            sender = keys.id_from_key(sample.key)
             if sender == self.id:
                 continue
-            data = sample.payload.to_bytes()
-            sent = self._note_raw_seq(sender, data) if self.lockstep else None
-            self.injector.receive("share", sender, data, self.world_time() if sent is None else sent)
+            try:
+                if sender is None or sender >= self.n:
+                    raise Rejected("unknown_sender", sample.key)
+                msg = decode(sample.data, "share", self.dim, sender)
+                check_input_bound(msg.u, self.s.robots.u_max)
+            except Rejected as err:
+                self.rejects.reject("share", sample.key, err)
+                continue
+            if self.lockstep:
+                self.raw_share_seq[sender] = max(self.raw_share_seq.get(sender, -1), msg.seq)
+            self.injector.receive("share", sender, sample.data, msg.t_sent if self.lockstep else self.world_time(),
+                                  msg)
         self.release()
 
     def release(self) -> None:
         now = self.world_time()
-        for channel, sender, data in self.injector.release(now):
+        # Lockstep: what was sent at this very tick (by robots computing alongside this one)
+        # is never visible in it, whether or not it has already arrived: release strictly
+        # before now, so the outcome does not depend on the race.
+        cutoff = now - 1e-9 if self.lockstep else now
+        for channel, sender, data, msg in self.injector.release(cutoff):
+            if msg is None:  # a copy the injector corrupted: the codec must catch it
+                try:
+                    msg = decode(data, channel, self.dim, self.id if channel == "sense" else sender)
+                    if channel == "share":
+                        check_input_bound(msg.u, self.s.robots.u_max)
+                except Rejected as err:
+                    self.rejects.reject(channel, f"{channel}/{sender}", err)
+                    continue
             if channel == "sense":
-                self._apply_sense(data, now)
+                self._apply_sense(msg, now)
             else:
-                self._apply_share(sender, data, now)
+                self._apply_share(sender, msg, now)
 
-    def _clock(self, data: bytes) -> float | None:
-        """Track the world's clock from raw sensing; returns the message's send time."""
-        try:
-            msg = decode(data, "sense", self.dim, self.id)
-        except Rejected:
-            return None  # counted when the same bytes are released as data
-        if self.tick is None or msg.step > self.tick.step:
-            self.tick, self.tick_mono = msg, time.monotonic()
-        return msg.t
-
-    def _note_raw_seq(self, sender: int, data: bytes) -> float | None:
-        """Lockstep: note which step a peer has reached; returns the share's send time."""
-        try:
-            msg = decode(data, "share", self.dim, sender)
-        except Rejected:
-            return None
-        self.raw_share_seq[sender] = max(self.raw_share_seq.get(sender, -1), msg.seq)
-        return msg.t_sent
-
-    def _apply_sense(self, data: bytes, now: float) -> None:
-        try:
-            msg = decode(data, "sense", self.dim, self.id)
-        except Rejected as err:
-            self.rejects.reject("sense", "sense", err)
-            return
+    def _apply_sense(self, msg: Sense, now: float) -> None:
         if not self.sense_seq.accept(WORLD, msg.step):
             return
         self.delays_ms["sense"].append((now - msg.t) * 1e3)
@@ -171,14 +174,7 @@ class RobotNode:
                     seq = known.seq if known else 0
                     self.peers[nb.id] = PeerState(nb.id, seq, msg.t, nb.p, nb.v, u, u_stamp)
 
-    def _apply_share(self, sender: int, data: bytes, now: float) -> None:
-        key = keys.robot_key(self.run_id, "share", sender)
-        try:
-            msg = decode(data, "share", self.dim, sender)
-            check_input_bound(msg.u, self.s.robots.u_max)
-        except Rejected as err:
-            self.rejects.reject("share", key, err)
-            return
+    def _apply_share(self, sender: int, msg: Share, now: float) -> None:
         if not self.share_seq.accept(sender, msg.seq):
             return
         self.delays_ms["share"].append((now - msg.t_sent) * 1e3)
@@ -244,6 +240,9 @@ def run_agent(scenario, robot_id: int, run_id: str, conf: zenoh.Config) -> int:
         log.warning("robot %d rejected messages: %s", robot_id, node.rejects.as_dict())
     log.info("robot %d done: %d steps, %d not solved, links %s", robot_id, node.seq, node.non_solved,
              node.injector.summary())
+    if node.lockstep:
+        log.info("robot %d lockstep timing: %.2f s from tick to noticing it, %.2f s waiting for peers, "
+                 "%.2f s computing and publishing", robot_id, node.lag_s, node.peer_wait_s, node.compute_s)
     return code
 
 
@@ -259,7 +258,7 @@ def _await_start(node: RobotNode, hello: bytes, stop: _StopFlag) -> bool:
         if now - started > node.s.world.connect_timeout_s + WORLD_SILENCE_S:
             log.error("robot %d: no sensing from the world, giving up", node.id)
             return False
-        time.sleep(0.005)
+        node.doorbell.wait(0.005)
     return node.tick is not None
 
 
@@ -276,7 +275,7 @@ def _realtime_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
             log.error("robot %d: the world has been silent for %.1f s", node.id, now - node.tick_mono)
             return 3
         if now < next_tick or node.sense is None:
-            time.sleep(min(max(next_tick - now, 0.0), 0.002) or 0.001)
+            node.doorbell.wait(min(max(next_tick - now, 0.0), 0.002) or 0.001)
             continue
         next_tick = max(next_tick + period_s, now)  # skip missed ticks, do not burst
         seq += 1
@@ -290,29 +289,37 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
         return 0 if (stop.set or node.stopped) else 2
     answered = -1
     deadline_s = node.s.time.deadline_s
+    # Sensing carries the physics step; the control step k is what robots count in.
+    per_control = max(1, int(round(1.0 / (node.s.control.rate_hz * node.s.world.physics_dt_s))))
     last_progress = time.monotonic()
     while not stop.set and not node.stopped:
         node.pump()
         tick = node.tick
-        if tick is None or tick.step <= answered:
+        if tick is None or tick.step // per_control <= answered:
             if time.monotonic() - last_progress > WORLD_SILENCE_S + deadline_s:
                 log.error("robot %d: no tick from the world for %.1f s", node.id, time.monotonic() - last_progress)
                 return 3
-            time.sleep(0.0001)
+            node.doorbell.wait(0.05)
             continue
-        k = tick.step
+        k = tick.step // per_control
         waiting_since = time.monotonic()
+        node.lag_s += waiting_since - node.tick_mono
         others = [j for j in tick.alive if j != node.id]
         # The shares of step k-1 (seq == k when a step's seq is k+1) must all be on the wire.
+        # Wait at most half the world's deadline, so that one dead peer does not make this
+        # robot miss the world's deadline too.
         while not all(node.raw_share_seq.get(j, 0) >= k for j in others):
-            if stop.set or node.stopped or time.monotonic() - waiting_since > deadline_s:
+            if stop.set or node.stopped or time.monotonic() - waiting_since > deadline_s / 2:
                 break
-            time.sleep(0.0001)
+            node.doorbell.wait(0.01)
             node.pump()
+        t_peers = time.monotonic()
+        node.peer_wait_s += t_peers - waiting_since
         node.release()
         if node.sense is None:  # the first sensing may itself be delayed by injected faults
             node.sense = tick
         node.control_step(k + 1)
+        node.compute_s += time.monotonic() - t_peers
         answered = k
         last_progress = time.monotonic()
     return 0

@@ -99,7 +99,7 @@ class SafetyQP:
         u_max: float,
         polygon_sides: int = 16,
         feasibility_tol: float = 1e-4,
-        eps: float = 1e-6,
+        eps: float = 1e-5,
         max_iter: int = 4000,
     ) -> None:
         if max_rows < 1:

@@ -26,6 +26,7 @@ import hashlib
 import heapq
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -174,7 +175,7 @@ class FaultInjector:
         self.model = model
         self.receiver = receiver
         self._links: dict[tuple[str, int], _Link] = {}
-        self._queue: list[tuple[float, int, str, int, bytes]] = []
+        self._queue: list[tuple[float, int, str, int, bytes, Any]] = []
         self._counter = 0
         self.stats: dict[str, ChannelStats] = {c: ChannelStats() for c in CHANNELS}
 
@@ -186,8 +187,11 @@ class FaultInjector:
             self._links[key] = _Link(faults, rng)
         return self._links[key]
 
-    def receive(self, channel: str, sender: int, payload: bytes, now_s: float) -> None:
-        """A message arrived at now_s: drop it, corrupt it, duplicate it and/or delay it."""
+    def receive(self, channel: str, sender: int, payload: bytes, now_s: float, meta: Any = None) -> None:
+        """A message arrived at now_s: drop it, corrupt it, duplicate it and/or delay it.
+
+        `meta` (e.g. the already decoded message) travels with the bytes and is released
+        with them, except with a corrupted copy, whose meta is None: decode it again."""
         stats = self.stats[channel]
         stats.received += 1
         if any(p.cuts(channel, sender, self.receiver, now_s) for p in self.model.partitions):
@@ -195,7 +199,7 @@ class FaultInjector:
             return
         link = self._link(channel, sender)
         if link.faults.is_clean:
-            self._push(now_s, channel, sender, payload)
+            self._push(now_s, channel, sender, payload, meta)
             stats.delays_s.append(0.0)
             return
         if link.lost():
@@ -204,28 +208,31 @@ class FaultInjector:
         copies = 2 if link.faults.duplicate > 0 and link.rng.random() < link.faults.duplicate else 1
         stats.duplicated += copies - 1
         for _ in range(copies):
-            data = payload
+            data, data_meta = payload, meta
             if link.faults.corrupt > 0 and link.rng.random() < link.faults.corrupt and data:
                 flipped = bytearray(data)
                 flipped[int(link.rng.integers(len(flipped)))] ^= int(link.rng.integers(1, 256))
-                data = bytes(flipped)
+                data, data_meta = bytes(flipped), None
                 stats.corrupted += 1
             delay = link.delay()
             stats.delays_s.append(delay)
-            self._push(now_s + delay, channel, sender, data)
+            self._push(now_s + delay, channel, sender, data, data_meta)
 
-    def _push(self, due_s: float, channel: str, sender: int, payload: bytes) -> None:
+    def _push(self, due_s: float, channel: str, sender: int, payload: bytes, meta: Any) -> None:
         self._counter += 1  # ties keep arrival order
-        heapq.heappush(self._queue, (due_s, self._counter, channel, sender, payload))
+        heapq.heappush(self._queue, (due_s, self._counter, channel, sender, payload, meta))
 
-    def release(self, now_s: float) -> list[tuple[str, int, bytes]]:
-        """Every held message due by now_s, in due order."""
+    def release(self, now_s: float) -> list[tuple[str, int, bytes, Any]]:
+        """Every held message due by now_s, in due order: (channel, sender, bytes, meta)."""
         out = []
         while self._queue and self._queue[0][0] <= now_s:
-            _, _, channel, sender, payload = heapq.heappop(self._queue)
+            _, _, channel, sender, payload, meta = heapq.heappop(self._queue)
             self.stats[channel].released += 1
-            out.append((channel, sender, payload))
+            out.append((channel, sender, payload, meta))
         return out
+
+    def next_due(self) -> float | None:
+        return self._queue[0][0] if self._queue else None
 
     @property
     def pending(self) -> int:

@@ -36,6 +36,17 @@ QOS: dict[str, dict[str, Any]] = {
 }
 
 
+def qos(channel: str, time_mode: str = "realtime") -> dict[str, Any]:
+    """Publisher options for a channel. In lockstep every message of sense, act and share
+    counts (the world and the robots wait for them), so they BLOCK instead of DROP; faults
+    are injected by the receivers, never by the transport."""
+    options = dict(QOS[channel])
+    if time_mode == "lockstep" and channel in ("sense", "act", "share"):
+        options["congestion_control"] = zenoh.CongestionControl.BLOCK
+        options["reliability"] = zenoh.Reliability.RELIABLE
+    return options
+
+
 def add_zenoh_args(parser: argparse.ArgumentParser, default_mode: str) -> None:
     """The flags of zenoh's examples: --mode, --connect, --listen, --config, --cfg."""
     group = parser.add_argument_group("zenoh")

@@ -98,6 +98,35 @@ class SafetyMonitor:
         self.input_bound_breaches += int(np.count_nonzero(norms > self.u_max * (1 + 1e-9)))
         return step
 
+    def observe_batch(self, ts: Array, P: Array, u: Array) -> tuple[Array, Array, Array]:
+        """`observe` for T consecutive physics steps with one held input u: positions P of
+        shape (T, N, d) at times ts (T,). Returns the per-step min h (robot, obstacle, wall)."""
+        T = len(ts)
+        h_pair = pair_h(P, self.d_safe)
+        h_obs = obstacle_h(P, self.obstacles, self.r_safe) if len(self.obstacles) else np.zeros((T, self.n, 0))
+        h_wall = wall_h(P, self.lower, self.upper, self.r_safe) if self.walls else np.zeros((T, self.n, 0))
+        inf = np.full(T, np.inf)
+        mins = (h_pair.min(axis=1) if h_pair.shape[1] else inf,
+                h_obs.reshape(T, -1).min(axis=1) if h_obs.size else inf,
+                h_wall.reshape(T, -1).min(axis=1) if h_wall.size else inf)
+        self.min_h_robot = min(self.min_h_robot, float(mins[0].min()))
+        self.min_h_obstacle = min(self.min_h_obstacle, float(mins[1].min()))
+        self.min_h_wall = min(self.min_h_wall, float(mins[2].min()))
+        self.steps += T
+        self.violation_steps += int(np.count_nonzero(np.minimum(np.minimum(mins[0], mins[1]), mins[2]) < 0))
+        rearm = REARM_FRACTION * min(self.d_safe, max(self.r_safe, 1e-3)) ** 2
+        if min(m.min() for m in mins) < rearm or self._in_pair.any() or self._in_obs.any() or self._in_wall.any():
+            for k in range(T):  # contact bookkeeping is sequential; needed only near contact
+                self._contacts(float(ts[k]), h_pair[k], h_obs[k], h_wall[k])
+        dist = np.linalg.norm(P - self.goals, axis=2)
+        if np.any(dist <= self.goal_tolerance) or not np.all(np.isnan(self.goal_since)):
+            for k in range(T):
+                self._goals(float(ts[k]), P[k])
+        norms = np.linalg.norm(u, axis=1)
+        self.effort_integral += norms**2 * self.dt_s * T
+        self.input_bound_breaches += T * int(np.count_nonzero(norms > self.u_max * (1 + 1e-9)))
+        return mins
+
     def _contacts(self, t: float, h_pair: Array, h_obs: Array, h_wall: Array) -> None:
         rearm_pair = REARM_FRACTION * self.d_safe**2
         rearm_obs = REARM_FRACTION * max(self.r_safe, 1e-3) ** 2

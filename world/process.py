@@ -30,7 +30,7 @@ import os
 import signal
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import zenoh
@@ -41,7 +41,8 @@ from protocol.messages import (
     Actuation, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop, check_input_bound, decode,
     encode,
 )
-from protocol.session import QOS, open_session
+from protocol.inbox import Doorbell, Inbox
+from protocol.session import QOS, open_session, qos
 from world.monitor import AssumptionMonitor, SafetyMonitor
 from world.physics import brake_command, step_double_integrator
 from world.recorder import STATUS_CODES, Recorder
@@ -99,6 +100,7 @@ class World:
         self.hash = hashlib.sha256()
         self.dead: set[int] = set()  # lockstep: robots that missed a deadline
         self.wall_s = 0.0
+        self.doorbell: Doorbell | None = None
 
     @property
     def t(self) -> float:
@@ -150,6 +152,38 @@ class World:
         self.hash.update(self.p.tobytes())
         self.hash.update(self.v.tobytes())
         self.step += 1
+
+    def can_batch(self, m: int) -> bool:
+        """True if the next m steps hold every input constant: nothing braked, nothing timing
+        out, no command due for release inside the window."""
+        t_end = self.t + (m - 1) * self.dt
+        if self.braked.any() or self.view is not None:
+            return False
+        if np.any(t_end - self.last_cmd_t > self.s.world.command_timeout_s):
+            return False
+        due = self.injector.next_due()
+        return due is None or due > t_end + 1e-12
+
+    def advance_batch(self, m: int) -> Callable[[], None]:
+        """m physics steps at once with constant inputs (see `can_batch`): the same exact
+        ZOH solution, evaluated in closed form at every step. The state moves on at once;
+        the returned function checks and records the m steps, so that the caller can do
+        that while the robots compute (lockstep overlaps the two)."""
+        u = self.u_cmd.copy()
+        status, braked = self.status.copy(), self.braked.copy()
+        tau = (np.arange(m + 1) * self.dt)[:, None, None]
+        P = self.p + self.v * tau + 0.5 * u * tau**2
+        V = self.v + u * tau
+        step0 = self.step
+        ts = (step0 + np.arange(m)) * self.dt
+        self.hash.update(np.ascontiguousarray(np.concatenate([P[1:], V[1:]], axis=1)).tobytes())
+        self.p, self.v = P[m].copy(), V[m].copy()
+        self.step += m
+
+        def check_and_record() -> None:
+            mins = self.monitor.observe_batch(ts, P[:m], u)
+            self.recorder.append_many(step0, ts, P[:m], V[:m], u, status, braked, mins)
+        return check_and_record
 
     def sense_message(self, i: int, alive: tuple[int, ...] = ()) -> Sense:
         """Robot i's sensing: its own true state, and its neighbours' if the world senses them."""
@@ -267,14 +301,13 @@ def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: s
     status = "failed"
     write_json_atomic(run_dir / "summary.json", world.summary("running", rejects, processes))
     with open_session(conf, timeout_s=10.0) as session:
-        act_sub = session.declare_subscriber(keys.channel_wildcard(run_id, "act"),
-                                             zenoh.handlers.RingChannel(4096))
-        hello_sub = session.declare_subscriber(keys.channel_wildcard(run_id, "hello"),
-                                               zenoh.handlers.RingChannel(256))
-        stats_sub = session.declare_subscriber(keys.channel_wildcard(run_id, "stats"),
-                                               zenoh.handlers.RingChannel(256))
-        sense_pubs = [session.declare_publisher(keys.robot_key(run_id, "sense", i), **QOS["sense"])
-                      for i in range(n)]
+        doorbell = Doorbell()
+        act_sub = Inbox(session, keys.channel_wildcard(run_id, "act"), doorbell, 4096)
+        hello_sub = Inbox(session, keys.channel_wildcard(run_id, "hello"), doorbell, 256)
+        stats_sub = Inbox(session, keys.channel_wildcard(run_id, "stats"), doorbell, 256)
+        world.doorbell = doorbell
+        sense_pubs = [session.declare_publisher(keys.robot_key(run_id, "sense", i),
+                                                **qos("sense", scenario.time.mode)) for i in range(n)]
         ctl_pub = session.declare_publisher(keys.control_key(run_id), **QOS["ctl"])
         try:
             hellos = _await_robots(hello_sub, n, dim, scenario.world.connect_timeout_s, rejects, stop)
@@ -310,12 +343,12 @@ def _await_robots(hello_sub, n: int, dim: int, timeout_s: float, rejects: Reject
             log.error("robots missing after %.1f s: %s", timeout_s, sorted(set(range(n)) - set(hellos)))
             return None
         while (sample := hello_sub.try_recv()) is not None:
-            key = str(sample.key_expr)
+            key = sample.key
             rid = keys.id_from_key(key)
             try:
                 if rid is None or rid >= n:
                     raise Rejected("unknown_sender", key)
-                msg = decode(sample.payload.to_bytes(), "hello", dim, rid)
+                msg = decode(sample.data, "hello", dim, rid)
             except Rejected as err:
                 rejects.reject("hello", key, err)
                 continue
@@ -327,39 +360,37 @@ def _await_robots(hello_sub, n: int, dim: int, timeout_s: float, rejects: Reject
 
 
 def _drain_actuation(world: World, act_sub, rejects: RejectCounter) -> dict[int, int]:
-    """Raw actuation into the world's injector; returns the newest seq seen per robot."""
+    """Validate arrived actuation and pass it into the world's injector; returns the newest
+    seq seen per robot (lockstep waits on it)."""
     n, dim = world.s.n_robots, world.s.dim
     lockstep = world.s.time.mode == "lockstep"
     newest: dict[int, int] = {}
     while (sample := act_sub.try_recv()) is not None:
-        key = str(sample.key_expr)
-        rid = keys.id_from_key(key)
-        if rid is None or rid >= n:
-            rejects.reject("act", key, Rejected("unknown_sender", key))
+        rid = keys.id_from_key(sample.key)
+        try:
+            if rid is None or rid >= n:
+                raise Rejected("unknown_sender", sample.key)
+            msg = decode(sample.data, "act", dim, rid)
+            check_input_bound(msg.u, world.s.robots.u_max)
+        except Rejected as err:
+            rejects.reject("act", sample.key, err)
             continue
-        data = sample.payload.to_bytes()
-        sent = world.t
-        if lockstep:  # decide its fate from when it was sent, not when the wire delivered it
-            try:
-                msg = decode(data, "act", dim, rid)
-                newest[rid] = max(newest.get(rid, 0), msg.seq)
-                sent = msg.t
-            except Rejected:
-                pass  # counted on release
-        world.injector.receive("act", rid, data, sent)
+        newest[rid] = max(newest.get(rid, 0), msg.seq)
+        # Lockstep decides a message's fate from when it was sent, not when it arrived.
+        world.injector.receive("act", rid, sample.data, msg.t if lockstep else world.t, msg)
     return newest
 
 
 def _apply_released(world: World, rejects: RejectCounter) -> None:
-    dim = world.s.dim
     msgs = []
-    for _, rid, data in world.injector.release(world.t + 1e-12):
-        try:
-            msg = decode(data, "act", dim, rid)
-            check_input_bound(msg.u, world.s.robots.u_max)
-        except Rejected as err:
-            rejects.reject("act", keys.robot_key("x", "act", rid), err)
-            continue
+    for _, rid, data, msg in world.injector.release(world.t + 1e-12):
+        if msg is None:  # a copy the injector corrupted
+            try:
+                msg = decode(data, "act", world.s.dim, rid)
+                check_input_bound(msg.u, world.s.robots.u_max)
+            except Rejected as err:
+                rejects.reject("act", f"act/{rid}", err)
+                continue
         world.act_delays_ms.append((world.t - msg.t) * 1e3)
         msgs.append(msg)
     if msgs:
@@ -372,12 +403,12 @@ def _collect_stats(world: World, stats_sub, rejects: RejectCounter, timeout_s: f
     deadline = time.monotonic() + timeout_s
     while len(world.robot_stats) < n - len(world.dead) and time.monotonic() < deadline:
         while (sample := stats_sub.try_recv()) is not None:
-            key = str(sample.key_expr)
+            key = sample.key
             rid = keys.id_from_key(key)
             try:
                 if rid is None or rid >= n:
                     raise Rejected("unknown_sender", key)
-                world.robot_stats[rid] = decode(sample.payload.to_bytes(), "stats", world.s.dim, rid)
+                world.robot_stats[rid] = decode(sample.data, "stats", world.s.dim, rid)
             except Rejected as err:
                 rejects.reject("stats", key, err)
         time.sleep(0.01)
@@ -430,8 +461,14 @@ def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, sto
     start = time.monotonic()
     next_progress = 0.0
     seen: dict[int, int] = {}
+    wait_s = physics_s = 0.0
+    pending: Callable[[], None] | None = None
     while world.step < world.n_steps and not stop.reason:
+        t_tick = time.monotonic()
         _publish_sensing(world, sense_pubs, alive)
+        if pending is not None:  # check and record the last period while the robots compute
+            pending()
+            pending = None
         deadline = time.monotonic() + s.time.deadline_s
         # Robot i answers tick k with seq k + 1.
         while not all(seen.get(i, 0) >= k + 1 for i in alive) and not stop.reason:
@@ -444,13 +481,18 @@ def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, sto
                 world.dead.update(late)
                 alive = tuple(i for i in alive if i not in world.dead)
                 break
-            time.sleep(0.00005)
-        for _ in range(per_control):
-            if world.step >= world.n_steps:
-                break
+            world.doorbell.wait(0.01)
+        t_answered = time.monotonic()
+        wait_s += t_answered - t_tick
+        end = min(world.n_steps, world.step + per_control)
+        while world.step < end:
             _apply_released(world, rejects)
-            world.advance()
+            if end - world.step > 1 and world.can_batch(end - world.step):
+                pending = world.advance_batch(end - world.step)
+            else:
+                world.advance()
         k += 1
+        physics_s += time.monotonic() - t_answered
         elapsed = time.monotonic() - start
         if elapsed >= next_progress:
             m = world.monitor
@@ -458,7 +500,11 @@ def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, sto
                   f"min_h_robot={m.min_h_robot:.3f} min_h_obstacle={m.min_h_obstacle:.3f} "
                   f"speed={world.t / max(elapsed, 1e-9):.1f}x", flush=True)
             next_progress += s.world.progress_period_s
+    if pending is not None:
+        pending()
     world.wall_s = time.monotonic() - start
+    log.info("lockstep: %d steps in %.2f s wall: %.2f s waiting for robots, %.2f s physics and records",
+             k, world.wall_s, wait_s, physics_s)
     _final_record(world)
 
 

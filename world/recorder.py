@@ -67,6 +67,13 @@ class Recorder:
         if self._k == self.chunk:
             self.flush()
 
+    def append_many(self, step0: int, ts: Array, P: Array, V: Array, u: Array, status: Array,
+                    braked: Array, mins: tuple[Array, Array, Array]) -> None:
+        """len(ts) consecutive steps from step0 with one held input u."""
+        for k in range(len(ts)):
+            self.append(step0 + k, float(ts[k]), P[k], V[k], u, status, braked,
+                        (mins[0][k], mins[1][k], mins[2][k]))
+
     def flush(self) -> None:
         k, n = self._k, self.n
         if k == 0:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -64,6 +65,20 @@ def build_parser() -> argparse.ArgumentParser:
     check = sub.add_parser("check", help="validate a scenario and print it resolved, as JSON")
     _scenario_args(check, positional=True)
 
+    sweep = sub.add_parser("sweep", help="run a grid of swarms side by side; one table row per run",
+                           description="Run a grid of scenario variants (see swarm/sweep.py).")
+    sweep.add_argument("scenario", nargs="?", default=None,
+                       help="scenario file or built-in name (default: swap_circle)")
+    sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+                       help="a dotted scenario key and its values (repeatable; default: delay x loss x "
+                            "estimator)")
+    sweep.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per cell (default 1)")
+    sweep.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2),
+                       help="swarms run side by side (default: half the CPUs)")
+    sweep.add_argument("--out", type=Path, default=None, help="sweep directory (default: sweeps/<time>/)")
+    sweep.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                       help="fixed overrides for every cell (default with the default grid: time.mode=lockstep)")
+
     plot = sub.add_parser("plot", help="redraw the figures of a run directory")
     plot.add_argument("run_dir", type=Path)
 
@@ -83,6 +98,16 @@ def main(argv: list[str] | None = None) -> int:
             from swarm.bench import main_qp
 
             return main_qp(args.iterations)
+        if args.command == "sweep":
+            from datetime import datetime
+
+            from swarm.sweep import run_sweep
+
+            if args.seeds < 1 or args.jobs < 1:
+                print("error: --seeds and --jobs must be >= 1", file=sys.stderr)
+                return 2
+            out = args.out or Path("sweeps") / datetime.now().strftime("%Y%m%d-%H%M%S")
+            return run_sweep(args.scenario, args.grid, args.seeds, args.jobs, out, args.overrides)
         if args.command == "plot":
             from world.figures import plot_run
 

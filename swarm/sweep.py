@@ -1,0 +1,263 @@
+"""`swarm sweep`: a grid of runs, several swarms side by side, one table row per run.
+
+    swarm sweep [SCENARIO] --grid KEY=V1,V2,... [--grid ...] [--seeds N] [--jobs J] [--out DIR]
+
+KEY is any dotted scenario key (`network.delay`, `network.loss`, `estimator`, `time.mode`,
+`seed`, `control.gamma`, ...); values are what `--set KEY=VALUE` takes (`50ms`, `20%`).
+Without --grid the default is the question this project exists for: network.delay =
+0, 50, 100, 200 ms x network.loss = 0, 20, 50 % x the five estimators, on the
+`swap_circle` scenario in lockstep time (deterministic and faster than real time).
+
+Each cell is a complete `swarm run` in `DIR/runs/<cell>/` (its own processes, run id and
+port, so cells run side by side). A cell whose run directory already holds a completed
+summary is not run again: an interrupted sweep resumes where it stopped. After every cell
+`DIR/results.csv` and `DIR/results.parquet` are rewritten (one row per run: the grid
+values as resolved in the scenario, the seed, and the metrics), and at the end the figures:
+per estimator, heatmaps of min_h_robot and of collisions over delay x loss, and min_h_robot
+against delay at the smallest loss, one line per estimator.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import itertools
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm.scenario import ScenarioError, load
+
+DEFAULT_SCENARIO = "swap_circle"
+DEFAULT_GRID = [
+    "network.delay=0ms,50ms,100ms,200ms",
+    "network.loss=0%,20%,50%",
+    "estimator=last,zero,split,robust,predict",
+]
+DEFAULT_SETS = ["time.mode=lockstep"]
+METRICS = ("status", "collisions", "robot_collisions", "min_h_robot", "min_h_obstacle", "min_h_wall",
+           "violation_time_s", "qp_infeasible_steps", "goals_reached", "time_to_goal_max_s",
+           "time_to_goal_mean_s", "u_hat_error_p50", "u_hat_error_p95", "share_loss_measured",
+           "share_delay_ms_mean", "command_timeouts", "dead_robots", "trajectory_sha256", "wall_s",
+           "speed_x")
+
+
+def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
+    grid = []
+    for item in items:
+        key, sep, values = item.partition("=")
+        if not sep or not key.strip() or not values.strip():
+            raise ScenarioError(f"--grid {item!r}: expected KEY=V1,V2,...")
+        grid.append((key.strip(), [v.strip() for v in values.split(",") if v.strip()]))
+    keys = [k for k, _ in grid]
+    if len(set(keys)) != len(keys):
+        raise ScenarioError(f"--grid: a key appears twice in {keys}")
+    return grid
+
+
+def cells(grid: list[tuple[str, list[str]]], seeds: int) -> list[dict[str, str]]:
+    if "seed" not in [k for k, _ in grid]:
+        grid = grid + [("seed", [str(s) for s in range(seeds)])]
+    keys = [k for k, _ in grid]
+    return [dict(zip(keys, combo)) for combo in itertools.product(*[v for _, v in grid])]
+
+
+def cell_name(cell: dict[str, str]) -> str:
+    label = "_".join(f"{k.split('.')[-1]}-{v}" for k, v in cell.items())
+    safe = "".join(c if c.isalnum() or c in "-_." else "-" for c in label)
+    digest = hashlib.sha1(json.dumps(cell, sort_keys=True).encode()).hexdigest()[:6]
+    return f"{safe[:80]}_{digest}"
+
+
+def _dotted(data: Any, key: str) -> Any:
+    for part in key.split("."):
+        data = data[int(part)] if isinstance(data, list) else data.get(part)
+    return data
+
+
+def row_for(cell: dict[str, str], run_dir: Path) -> dict[str, Any]:
+    summary = json.loads((run_dir / "summary.json").read_text())
+    scenario = json.loads((run_dir / "scenario.json").read_text())
+    row: dict[str, Any] = {"cell": run_dir.name}
+    for key in cell:
+        row[key] = _dotted(scenario, key)
+    times = [t for t in summary.get("time_to_goal_s", []) if t is not None]
+    share = summary.get("network", {}).get("share", {})
+    derived = {
+        "time_to_goal_max_s": max(times) if times and len(times) == summary.get("robots") else None,
+        "time_to_goal_mean_s": float(np.mean(times)) if times else None,
+        "u_hat_error_p50": summary.get("u_hat_error", {}).get("p50"),
+        "u_hat_error_p95": summary.get("u_hat_error", {}).get("p95"),
+        "share_loss_measured": share.get("loss_measured"),
+        "share_delay_ms_mean": share.get("delay_ms_mean"),
+        "command_timeouts": sum(summary.get("command_timeouts", [])),
+        "dead_robots": len(summary.get("dead_robots", [])),
+    }
+    for metric in METRICS:
+        row[metric] = derived[metric] if metric in derived else summary.get(metric)
+    return row
+
+
+def write_results(rows: list[dict[str, Any]], out: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    if not rows:
+        return
+    columns = list(rows[0])
+    tmp = out / "results.csv.tmp"
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, out / "results.csv")
+    table = pa.Table.from_pylist(rows)
+    pq.write_table(table, out / "results.parquet.tmp")
+    os.replace(out / "results.parquet.tmp", out / "results.parquet")
+
+
+def _run_cell(scenario: str, cell: dict[str, str], sets: list[str], run_dir: Path) -> int:
+    args = [sys.executable, "-m", "swarm", "run", scenario, "--out", str(run_dir), "--quiet"]
+    for item in [*sets, *(f"{k}={v}" for k, v in cell.items())]:
+        args += ["--set", item]
+    with open(run_dir.parent / f"{run_dir.name}.log", "w") as log:
+        return subprocess.run(args, stdout=log, stderr=subprocess.STDOUT).returncode
+
+
+def _done(run_dir: Path) -> bool:
+    try:
+        return json.loads((run_dir / "summary.json").read_text()).get("status") == "completed"
+    except (OSError, json.JSONDecodeError):
+        return False
+
+
+def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int, out: Path,
+              sets: list[str]) -> int:
+    scenario = scenario or DEFAULT_SCENARIO
+    grid = parse_grid(grid_items or DEFAULT_GRID)
+    sets = sets if sets else (DEFAULT_SETS if not grid_items else [])
+    todo = cells(grid, seeds)
+    # Validate every cell's scenario before starting anything: a typo fails fast.
+    for cell in todo:
+        load(scenario, [*sets, *(f"{k}={v}" for k, v in cell.items())])
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "runs").mkdir(exist_ok=True)
+    (out / "sweep.json").write_text(json.dumps({"scenario": scenario, "grid": grid, "seeds": seeds,
+                                                "sets": sets, "cells": len(todo)}, indent=2))
+    dirs = [out / "runs" / cell_name(c) for c in todo]
+    pending = [(c, d) for c, d in zip(todo, dirs) if not _done(d)]
+    print(f"sweep: {len(todo)} runs of {scenario} ({len(todo) - len(pending)} already done), "
+          f"{jobs} at a time -> {out}", file=sys.stderr)
+    failed = 0
+    start = time.monotonic()
+    finished = 0
+    try:
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            futures = {pool.submit(_run_cell, scenario, c, sets, d): (c, d) for c, d in pending}
+            for future in as_completed(futures):
+                cell, run_dir = futures[future]
+                code = future.result()
+                finished += 1
+                failed += code != 0 or not _done(run_dir)
+                rows = [row_for(c, d) for c, d in zip(todo, dirs) if (d / "summary.json").exists()]
+                write_results(rows, out)
+                elapsed = time.monotonic() - start
+                eta = elapsed / finished * (len(pending) - finished)
+                print(f"[{finished + len(todo) - len(pending):4d}/{len(todo)}] {run_dir.name[:60]:60s} "
+                      f"exit {code}  elapsed {elapsed:6.0f} s  eta {eta:6.0f} s", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("sweep interrupted; re-run the same command to resume", file=sys.stderr)
+        return 130
+    rows = [row_for(c, d) for c, d in zip(todo, dirs) if (d / "summary.json").exists()]
+    write_results(rows, out)
+    figures = plot_sweep(rows, out)
+    print_table(rows)
+    print(f"results: {out / 'results.csv'}, {out / 'results.parquet'}; figures: "
+          f"{', '.join(p.name for p in figures)}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _grouped(rows: list[dict[str, Any]], metric: str) -> tuple[list, list, list, dict]:
+    estimators = sorted({r.get("estimator") for r in rows}, key=str)
+    delays = sorted({r.get("network.delay") or 0.0 for r in rows})
+    losses = sorted({r.get("network.loss") or 0.0 for r in rows})
+    table: dict[tuple, list[float]] = {}
+    for r in rows:
+        value = r.get(metric)
+        if value is None:
+            continue
+        key = (r.get("estimator"), r.get("network.delay") or 0.0, r.get("network.loss") or 0.0)
+        table.setdefault(key, []).append(value)
+    return estimators, delays, losses, {k: float(np.mean(v)) for k, v in table.items()}
+
+
+def plot_sweep(rows: list[dict[str, Any]], out: Path) -> list[Path]:
+    """Heatmaps per estimator over delay x loss, and min h vs delay at the smallest loss."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not rows:
+        return []
+    paths = []
+    for metric, cmap in (("min_h_robot", "RdYlGn"), ("collisions", "Reds")):
+        estimators, delays, losses, mean = _grouped(rows, metric)
+        fig, axes = plt.subplots(1, len(estimators), figsize=(3.2 * len(estimators), 3.2), squeeze=False)
+        values = [v for v in mean.values() if math.isfinite(v)]
+        vmin, vmax = (min(values), max(values)) if values else (0, 1)
+        if metric == "min_h_robot":
+            bound = max(abs(vmin), abs(vmax), 1e-9)
+            vmin, vmax = -bound, bound  # zero (the safety boundary) in the middle of the colours
+        for ax, est in zip(axes[0], estimators):
+            grid = np.array([[mean.get((est, d, l), np.nan) for d in delays] for l in losses])
+            im = ax.imshow(grid, origin="lower", cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto")
+            ax.set_xticks(range(len(delays)), [f"{d * 1e3:g}" for d in delays])
+            ax.set_yticks(range(len(losses)), [f"{l * 100:g}" for l in losses])
+            ax.set_xlabel("delay [ms]")
+            ax.set_title(str(est))
+            for (yi, xi), value in np.ndenumerate(grid):
+                if np.isfinite(value):
+                    ax.text(xi, yi, f"{value:.2g}", ha="center", va="center", fontsize=7)
+        axes[0][0].set_ylabel("loss [%]")
+        fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label=metric)
+        path = out / f"fig_heatmap_{metric}.png"
+        fig.savefig(path, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        paths.append(path)
+    estimators, delays, losses, mean = _grouped(rows, "min_h_robot")
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for est in estimators:
+        ax.plot([d * 1e3 for d in delays], [mean.get((est, d, losses[0]), np.nan) for d in delays], "o-", label=est)
+    ax.axhline(0.0, ls="--", color="k", lw=1)
+    ax.set_xlabel("delay [ms]")
+    ax.set_ylabel(r"min $h_{ij}$ [m$^2$]")
+    ax.set_title(f"min h_ij vs delay at loss {losses[0] * 100:g}%")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    path = out / "fig_min_h_vs_delay.png"
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return paths + [path]
+
+
+def print_table(rows: list[dict[str, Any]]) -> None:
+    keys = [k for k in rows[0] if k not in METRICS and k != "cell"] if rows else []
+    shown = ("collisions", "min_h_robot", "violation_time_s", "goals_reached", "u_hat_error_p95",
+             "share_loss_measured")
+    header = keys + list(shown)
+    print(" | ".join(f"{h:>14s}" for h in header))
+    for r in rows:
+        cells_ = []
+        for h in header:
+            v = r.get(h)
+            cells_.append(f"{v:14.4g}" if isinstance(v, float) else f"{str(v):>14s}")
+        print(" | ".join(cells_))

@@ -1,0 +1,204 @@
+"""Fault injection: each fault measured, in the injector and on a real Zenoh wire."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from protocol.faults import WORLD, FaultInjector, Faults, LinkRule, NetworkModel, Partition, SequenceTracker
+from protocol.messages import Rejected, Share, decode, encode
+from swarm.scenario import ScenarioError, load
+
+
+def share(seq: int, t: float = 0.0) -> bytes:
+    return encode(Share(1, seq, t, np.zeros(2), np.zeros(2), np.zeros(2), t))
+
+
+def injector(faults: Faults, seed: int = 0, **model) -> FaultInjector:
+    return FaultInjector(NetworkModel((LinkRule(faults, channels=("share",)),), seed=seed, **model), receiver=0)
+
+
+def feed(inj: FaultInjector, n: int, period_s: float = 0.01) -> list[tuple[float, int]]:
+    """Send n messages at a fixed period; return (release time, seq) of what comes out."""
+    out = []
+    for k in range(n):
+        now = k * period_s
+        inj.receive("share", 1, share(k + 1, now), now)
+        out += [(now, decode(d, "share", 2, 1).seq) for _, _, d, _ in inj.release(now)]
+    out += [(n * period_s + 10, decode(d, "share", 2, 1).seq) for _, _, d, _ in inj.release(n * period_s + 10)]
+    return out
+
+
+def test_bernoulli_loss_30_percent_is_measured_within_3_points():
+    inj = injector(Faults(loss=0.3))
+    got = feed(inj, 5000)
+    assert abs(1 - len(got) / 5000 - 0.3) < 0.03
+    assert inj.stats["share"].dropped_loss == 5000 - len(got)
+
+
+def test_gilbert_elliott_loss_matches_its_stationary_rate_and_comes_in_bursts():
+    f = Faults(loss_model="gilbert_elliott", ge_p=0.05, ge_r=0.25, ge_1_h=0.9, ge_1_k=0.01)
+    inj = injector(f)
+    got = {seq for _, seq in feed(inj, 20000)}
+    lost = np.array([k + 1 not in got for k in range(20000)])
+    assert abs(lost.mean() - f.expected_loss()) < 0.02
+    # Bursty: P(lost | previous lost) far above the overall rate.
+    assert lost[1:][lost[:-1]].mean() > 2 * lost.mean()
+
+
+@pytest.mark.parametrize("dist", ["uniform", "normal", "pareto"])
+def test_delay_mean_and_jitter_match(dist):
+    inj = injector(Faults(delay_s=0.05, jitter_s=0.01, jitter_distribution=dist))
+    for k in range(4000):
+        inj.receive("share", 1, share(k + 1), 0.0)
+    d = np.array(inj.stats["share"].delays_s)
+    expected_mean = 0.05 + (0.01 if dist == "pareto" else 0.0)
+    assert d.mean() == pytest.approx(expected_mean, abs=0.001)
+    expected_sd = {"uniform": 0.01 / np.sqrt(3), "normal": 0.01}.get(dist)
+    if expected_sd:
+        assert d.std() == pytest.approx(expected_sd, rel=0.08)
+    assert d.min() >= 0
+    released = inj.release(0.05 + 1e-9)  # nothing due much before the constant delay
+    assert (dist == "pareto") or 0 < len(released) < 4000
+
+
+def test_duplicates_are_delivered_and_then_discarded_by_sequence_numbers():
+    inj = injector(Faults(duplicate=0.2))
+    got = feed(inj, 3000)
+    assert len(got) - 3000 == inj.stats["share"].duplicated
+    assert abs(inj.stats["share"].duplicated / 3000 - 0.2) < 0.03
+    tracker = SequenceTracker()
+    accepted = [seq for _, seq in got if tracker.accept(1, seq)]
+    assert accepted == list(range(1, 3001)) and tracker.counts["duplicate"] == inj.stats["share"].duplicated
+
+
+def test_reordering_lets_messages_overtake_and_stale_ones_are_discarded():
+    inj = injector(Faults(delay_s=0.05, reorder=0.25))
+    got = [seq for _, seq in feed(inj, 2000)]
+    assert sorted(got) == list(range(1, 2001))
+    assert got != sorted(got)
+    tracker = SequenceTracker()
+    for seq in got:
+        tracker.accept(1, seq)
+    assert tracker.counts["stale"] > 100 and tracker.counts["accepted"] + tracker.counts["stale"] == 2000
+
+
+def test_corrupted_messages_are_all_rejected_by_the_codec():
+    inj = injector(Faults(corrupt=0.3))
+    for k in range(2000):
+        inj.receive("share", 1, share(k + 1), 0.0, meta="decoded")
+    rejected = ok = 0
+    for _, _, data, meta in inj.release(1.0):
+        if meta is None:  # the injector corrupted this copy: decode it again
+            with pytest.raises(Rejected):
+                decode(data, "share", 2, 1)
+            rejected += 1
+        else:
+            decode(data, "share", 2, 1)
+            ok += 1
+    assert rejected == inj.stats["share"].corrupted and abs(rejected / 2000 - 0.3) < 0.03
+
+
+def test_a_partition_cuts_exactly_its_links_for_exactly_its_window():
+    part = Partition(5.0, 8.0, ((0, 1), (2, 3, 4)), ("share",))
+    model = NetworkModel(partitions=(part,))
+    at = {r: FaultInjector(model, r) for r in range(5)}
+    times = np.arange(0.0, 12.0, 0.02)
+    for t in times:
+        for sender in range(5):
+            for receiver in range(5):
+                if sender != receiver:
+                    at[receiver].receive("share", sender, b"x", float(t))
+    in_window = int(np.count_nonzero((times >= 5.0) & (times < 8.0)))
+    # 0 and 1 each miss 3 senders, 2..4 each miss 2, for every instant of the window.
+    assert [at[r].stats["share"].dropped_partition for r in range(5)] == [3 * in_window] * 2 + [2 * in_window] * 3
+    assert not part.cuts("share", 0, 1, 6.0) and not part.cuts("sense", 0, 2, 6.0)
+    assert part.cuts("share", 0, 2, 5.0) and not part.cuts("share", 0, 2, 8.0)
+
+
+def test_faults_are_reproducible_per_seed_and_independent_per_link():
+    def fate(seed: int, others: bool) -> list[int]:
+        inj = injector(Faults(loss=0.5), seed=seed)
+        kept = []
+        for k in range(300):
+            if others:  # traffic on another link must not change this link's fate
+                inj.receive("share", 2, share(k + 1), 0.0)
+            inj.receive("share", 1, share(k + 1), 0.0)
+        return [decode(d, "share", 2, s).seq for _, s, d, _ in inj.release(1.0) if s == 1]
+
+    assert fate(7, False) == fate(7, True)
+    assert fate(7, False) != fate(8, False)
+
+
+def test_link_overrides_and_channels_come_from_the_scenario():
+    s = load(None, ["network.loss=10%", "network.links=[{src=0, dst=1, loss=0.5, delay=\"20ms\"}]",
+                    "network.channels=[\"share\", \"act\"]"])
+    m = s.network.model(s.seed)
+    assert m.faults_for("share", 0, 1).loss == 0.5 and m.faults_for("share", 0, 1).delay_s == 0.02
+    assert m.faults_for("share", 2, 1).loss == 0.1
+    assert m.faults_for("act", 3, WORLD).loss == 0.1 and m.faults_for("sense", WORLD, 3).is_clean
+
+
+@pytest.mark.parametrize("value,expected", [("50ms", 0.05), ("0.2s", 0.2), ("1500us", 0.0015), (0.03, 0.03)])
+def test_durations_take_units(value, expected):
+    assert load(None, [f"network.delay={json.dumps(value)}"]).network.delay == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("override,needle", [
+    ("network.delay=fast", "network.delay: must be a duration"),
+    ("network.loss=120%", "network.loss: must be a probability in [0, 1]"),
+    ("network.loss_model=markov", "network.loss_model: must be bernoulli or gilbert_elliott"),
+    ("network.channels=[\"radio\"]", "network.channels: channels must be among"),
+    ("time.mode=warp", "time.mode: must be 'realtime' or 'lockstep'"),
+    ("network.partitions=[{start_s=5, end_s=4, groups=[[0],[1]]}]", "network.partitions.0.end_s: must exceed"),
+])
+def test_bad_network_values_name_the_key(override, needle):
+    with pytest.raises(ScenarioError) as err:
+        load(None, [override])
+    assert needle in str(err.value)
+
+
+def test_injected_loss_and_delay_measured_on_a_real_zenoh_wire():
+    """Publisher and receiver in two Zenoh sessions over TCP loopback; the receiver injects."""
+    import socket
+
+    import zenoh
+
+    from protocol.session import open_session, zenoh_config
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    endpoint = f"tcp/127.0.0.1:{port}"
+    inj = injector(Faults(delay_s=0.03, jitter_s=0.005, loss=0.3))
+    n = 1500
+    arrivals: list[tuple[float, int]] = []
+    with open_session(zenoh_config("router", [], [endpoint])) as rx, \
+            open_session(zenoh_config("client", [endpoint], [])) as tx:
+        sub = rx.declare_subscriber("test/share/1", zenoh.handlers.RingChannel(4096))
+        pub = tx.declare_publisher("test/share/1", congestion_control=zenoh.CongestionControl.BLOCK)
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        sent_at = {}
+        for k in range(n):
+            sent_at[k + 1] = time.monotonic() - t0
+            pub.put(share(k + 1, sent_at[k + 1]))
+            time.sleep(0.001)
+            while (sample := sub.try_recv()) is not None:
+                inj.receive("share", 1, sample.payload.to_bytes(), time.monotonic() - t0)
+            for _, _, data, _ in inj.release(time.monotonic() - t0):
+                arrivals.append((time.monotonic() - t0, decode(data, "share", 2, 1).seq))
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            while (sample := sub.try_recv()) is not None:
+                inj.receive("share", 1, sample.payload.to_bytes(), time.monotonic() - t0)
+            for _, _, data, _ in inj.release(time.monotonic() - t0):
+                arrivals.append((time.monotonic() - t0, decode(data, "share", 2, 1).seq))
+            time.sleep(0.002)
+    assert inj.stats["share"].received == n  # the wire itself lost nothing
+    assert abs(1 - len(arrivals) / n - 0.3) < 0.04
+    delays = np.array([t - sent_at[seq] for t, seq in arrivals])
+    assert 0.03 <= np.median(delays) < 0.045  # 30 ms injected, plus the wire and the polling

@@ -220,6 +220,7 @@ class RobotNode:
                 "gap_messages": tracker.counts["gap_messages"], "accepted": tracker.counts["accepted"],
                 "delay_ms_sum": float(np.sum(delays)) if delays else 0.0,
                 "delay_ms_count": len(delays), "delay_ms_max": float(np.max(delays)) if delays else 0.0,
+                "held": self.injector.held(channel)[0], "held_corrupted": self.injector.held(channel)[1],
             }
         return Stats(self.id, dict(self.sent), links)
 

@@ -231,6 +231,11 @@ class FaultInjector:
             out.append((channel, sender, payload, meta))
         return out
 
+    def held(self, channel: str) -> tuple[int, int]:
+        """Messages of a channel still held (not yet due), and how many of them are corrupted."""
+        entries = [e for e in self._queue if e[2] == channel]
+        return len(entries), sum(1 for e in entries if e[5] is None)
+
     def next_due(self) -> float | None:
         return self._queue[0][0] if self._queue else None
 

@@ -118,7 +118,7 @@ _KIND = {Sense: "sense", Actuation: "act", Share: "share", Hello: "hello", Stop:
 STAT_CHANNELS = ("share", "sense", "act")
 STAT_COUNTERS = ("received", "dropped_loss", "dropped_partition", "duplicated", "corrupted", "released",
                  "rejected", "stale", "duplicate", "gap_messages", "accepted", "delay_ms_sum",
-                 "delay_ms_count", "delay_ms_max", "age_ms_sum")
+                 "delay_ms_count", "delay_ms_max", "age_ms_sum", "held", "held_corrupted")
 
 
 def encode(msg: Message) -> bytes:

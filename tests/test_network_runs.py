@@ -1,0 +1,103 @@
+"""Integration: real processes over real Zenoh with injected faults, lockstep time, sweeps."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+pytestmark = pytest.mark.integration
+SWARM = [sys.executable, "-m", "swarm"]
+LOCKSTEP = ["--set", "time.mode=lockstep"]
+
+
+def run(out: Path, scenario: str, *sets: str, timeout: float = 240) -> dict:
+    args = [*SWARM, "run", scenario, "--out", str(out), "--quiet", *LOCKSTEP]
+    for item in sets:
+        args += ["--set", item]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout, start_new_session=True)
+    assert proc.returncode == 0, (out / "logs" / "world.log").read_text()[-3000:] if (out / "logs").exists() else proc.stderr
+    return json.loads((out / "summary.json").read_text())
+
+
+FAULTS = ("network.delay=60ms", "network.jitter=20ms", "network.loss=30%", "network.duplicate=5%",
+          "network.reorder=10%", "network.corrupt=2%", "duration_s=6.0")
+
+
+def test_lockstep_is_bit_identical_per_seed_and_differs_across_seeds(tmp_path):
+    a = run(tmp_path / "a", "crossing", *FAULTS)
+    b = run(tmp_path / "b", "crossing", *FAULTS)
+    c = run(tmp_path / "c", "crossing", *FAULTS, "seed=1")
+    assert a["time_mode"] == "lockstep" and a["dead_robots"] == []
+    assert a["trajectory_sha256"] == b["trajectory_sha256"]
+    for key in ("dropped_loss", "duplicated", "corrupted", "released"):
+        assert a["network"]["share"][key] == b["network"]["share"][key], key
+    assert c["trajectory_sha256"] != a["trajectory_sha256"]
+    # Lockstep runs faster than real time even with 3 robots and faults.
+    assert a["speed_x"] > 1.0
+
+
+def test_measured_loss_and_delay_match_the_configured_faults(tmp_path):
+    s = run(tmp_path / "r", "crossing", "network.delay=40ms", "network.loss=30%", "network.corrupt=5%",
+            "duration_s=8.0")
+    share = s["network"]["share"]
+    assert share["received"] >= 0.95 * 2 * share["sent"]  # each share reaches the 2 other robots
+    assert abs(share["loss_measured"] - 0.30) < 0.03
+    # Every corrupted copy released was caught by the codec (some may still be in flight).
+    assert share["corrupted"] > 0 and share["rejected"] == share["corrupted"] - share["held_corrupted"]
+    assert 40.0 <= share["delay_ms_mean"] <= 60.0  # 40 ms injected, quantised to control steps
+    assert s["network"]["act"]["dropped_loss"] == 0  # faults were on the share channel only
+
+
+def test_a_partition_cuts_exactly_its_links_for_exactly_its_window(tmp_path):
+    s = run(tmp_path / "r", "crossing", "duration_s=4.0",
+            "network.partitions=[{start_s=1.0, end_s=2.0, groups=[[0], [1, 2]]}]")
+    share = s["network"]["share"]
+    # 50 control steps in [1, 2): robot 0 misses 2 senders, robots 1 and 2 miss robot 0.
+    assert share["dropped_partition"] == 50 * 2 + 50 * 2
+    assert share["dropped_loss"] == 0
+
+
+@pytest.mark.parametrize("estimator", ["last", "zero", "split", "robust", "predict"])
+def test_every_estimator_is_safe_without_faults(tmp_path, estimator):
+    s = run(tmp_path / "r", "swap_circle", f"estimator={estimator}", "duration_s=10.0")
+    assert s["collisions"] == 0 and s["min_h_robot"] > 0, s["collision_events"][:3]
+
+
+def test_heavy_delay_breaks_the_thesis_rule_and_robust_estimators_hold(tmp_path):
+    delayed = ("network.delay=200ms", "duration_s=10.0")
+    last = run(tmp_path / "last", "swap_circle", "estimator=last", *delayed)
+    assert last["collisions"] > 0 and last["min_h_robot"] < 0 and last["violation_time_s"] > 0
+    for estimator in ("robust", "predict"):
+        s = run(tmp_path / estimator, "swap_circle", f"estimator={estimator}", *delayed)
+        assert s["collisions"] == 0 and s["min_h_robot"] > 0, (estimator, s["collision_events"][:3])
+
+
+def test_sweep_writes_a_row_per_run_and_resumes(tmp_path):
+    out = tmp_path / "sweep"
+    args = [*SWARM, "sweep", "crossing", "--grid", "network.delay=0ms,100ms", "--grid", "estimator=last,predict",
+            "--set", "time.mode=lockstep", "--set", "duration_s=3.0", "--jobs", "2", "--out", str(out)]
+    first = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr[-3000:]
+    table = pq.read_table(out / "results.parquet").to_pylist()
+    assert len(table) == 4
+    assert {(r["network.delay"], r["estimator"]) for r in table} == {(0.0, "last"), (0.0, "predict"),
+                                                                       (0.1, "last"), (0.1, "predict")}
+    assert all(r["status"] == "completed" and r["min_h_robot"] is not None for r in table)
+    assert (out / "results.csv").read_text().count("\n") == 5
+    for fig in ("fig_heatmap_min_h_robot.png", "fig_heatmap_collisions.png", "fig_min_h_vs_delay.png"):
+        assert (out / fig).stat().st_size > 5000
+    again = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and "4 already done" in again.stderr
+    assert len(pq.read_table(out / "results.parquet")) == 4
+
+
+def test_a_bad_grid_key_fails_before_anything_runs(tmp_path):
+    proc = subprocess.run([*SWARM, "sweep", "--grid", "network.dealy=0ms,50ms", "--out", str(tmp_path / "s")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "network.dealy: unknown key" in proc.stderr
+    assert not (tmp_path / "s").exists()

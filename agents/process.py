@@ -36,7 +36,7 @@ from protocol import keys
 from protocol.faults import WORLD, FaultInjector, SequenceTracker
 from protocol.messages import (
     Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Share, Stats, Stop, check_input_bound,
-    decode, encode,
+    decode, decode_from_robot, encode,
 )
 from protocol.inbox import Doorbell, Inbox
 from protocol.session import QOS, open_session, qos
@@ -123,13 +123,10 @@ class RobotNode:
             self.injector.receive("sense", WORLD, sample.data, msg.t if self.lockstep else self.world_time(),
                                   msg)
         while (sample := self.share_sub.try_recv()) is not None:
-            sender = keys.id_from_key(sample.key)
-            if sender == self.id:
-                continue
+            if keys.id_from_key(sample.key) == self.id:
+                continue  # its own share, echoed by the wildcard subscription
             try:
-                if sender is None or sender >= self.n:
-                    raise Rejected("unknown_sender", sample.key)
-                msg = decode(sample.data, "share", self.dim, sender)
+                sender, msg = decode_from_robot(sample.key, sample.data, "share", self.dim, self.n)
                 check_input_bound(msg.u, self.s.robots.u_max)
             except Rejected as err:
                 self.rejects.reject("share", sample.key, err)

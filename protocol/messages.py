@@ -144,9 +144,9 @@ def _plain(value: Any) -> Any:
 
 def _plain_item(item: Any) -> Any:
     if isinstance(item, Assumed):
-        return {"id": item.id, "u_hat": _plain(item.u_hat), "age_s": float(item.age_s)}
+        return {"id": int(item.id), "u_hat": _plain(item.u_hat), "age_s": float(item.age_s)}
     if isinstance(item, Sensed):
-        return {"id": item.id, "p": _plain(item.p), "v": _plain(item.v)}
+        return {"id": int(item.id), "p": _plain(item.p), "v": _plain(item.v)}
     return _plain(item)
 
 
@@ -310,6 +310,17 @@ def decode(data: bytes, kind: str, dim: int, key_id: int | None = None) -> Messa
     if key_id is not None and getattr(msg, "id", key_id) != key_id:
         raise Rejected("id_mismatch", f"id {msg.id} arrived on the key of robot {key_id}")
     return msg
+
+
+def decode_from_robot(key: str, data: bytes, kind: str, dim: int, n_robots: int) -> tuple[int, Message]:
+    """Decode a message that arrived on a robot's key (`.../<kind>/<i>`): the key must name
+    a robot of the run, and the message's id must match it. Raises `Rejected`."""
+    from protocol.keys import id_from_key
+
+    rid = id_from_key(key)
+    if rid is None or rid >= n_robots:
+        raise Rejected("unknown_sender", key)
+    return rid, decode(data, kind, dim, rid)
 
 
 class RejectCounter:

@@ -1,14 +1,24 @@
-"""`swarm bench qp`: time of one robot's QP (update + solve) on the issue's reference problem.
+"""Benchmarks (timing, not tests).
+
+`swarm bench qp`: time of one robot's QP (update + solve) on the issue's reference problem.
 
 The problem: robot 0 with 5 neighbours within R, 2 box obstacles and 4 walls (11 HOCBF rows
 plus the 16-gon input bound), in R^2. States follow a slowly moving trajectory, as in a
 control loop, so warm starting does what it does in a run. Prints p50/p99 of the QP alone
 and of the whole control step (rows + QP).
+
+`swarm bench lockstep`: simulated seconds per wall-clock second of complete lockstep runs
+(one world and N robot processes over Zenoh) of N robots swapping across a circle.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -73,3 +83,52 @@ def main_qp(iterations: int) -> int:
     print(f"  whole control step p50 {r['step_p50_us']:6.1f} us   p99 {r['step_p99_us']:7.1f} us")
     print(f"  statuses          {({k[7:]: v for k, v in r.items() if k.startswith('status_')})}")
     return 0
+
+
+def ring_swap_scenario(n: int, duration_s: float) -> dict:
+    """n robots on a circle (radius grows with n) swapping to the antipodes, +6 degrees."""
+    radius = max(3.5, 0.25 * n)
+    side = 2 * radius + 3.0
+    c = side / 2
+    a = 2 * np.pi * np.arange(n) / n
+    b = a + np.pi + np.deg2rad(6)
+    start = np.round(c + radius * np.stack([np.cos(a), np.sin(a)], 1), 4).tolist()
+    goal = np.round(c + radius * np.stack([np.cos(b), np.sin(b)], 1), 4).tolist()
+    return {
+        "name": f"ring_swap_{n}", "duration_s": duration_s,
+        "workspace": {"lower": [0.0, 0.0], "upper": [side, side]},
+        "robots": {"start": start, "goal": goal, "d_safe": 0.4, "sensing_radius": 4.0},
+        "control": {"gamma": 2.0, "keep_right_gain": 0.5, "max_neighbours": 6},
+        "time": {"mode": "lockstep"},
+    }
+
+
+def bench_lockstep(robot_counts: list[int], duration_s: float) -> list[dict]:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in robot_counts:
+            path = Path(tmp) / f"ring_{n}.json"
+            path.write_text(json.dumps(ring_swap_scenario(n, duration_s)))
+            out = Path(tmp) / f"run_{n}"
+            start = time.monotonic()
+            proc = subprocess.run([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet"],
+                                  capture_output=True, text=True)
+            total = time.monotonic() - start
+            summary = json.loads((out / "summary.json").read_text())
+            rows.append({"robots": n, "exit": proc.returncode, "simulated_s": summary["simulated_s"],
+                         "clock_wall_s": summary["wall_s"], "speed_x": summary["speed_x"],
+                         "total_wall_s": round(total, 2), "collisions": summary["collisions"],
+                         "dead_robots": len(summary["dead_robots"])})
+    return rows
+
+
+def main_lockstep(robot_counts: list[int], duration_s: float) -> int:
+    rows = bench_lockstep(robot_counts, duration_s)
+    print("lockstep speed: N robots swapping across a circle, one process each, over Zenoh")
+    print(f"{'robots':>7s} {'simulated s':>12s} {'clock wall s':>13s} {'speed x':>8s} {'with start-up s':>16s} "
+          f"{'collisions':>11s} {'dead':>5s}")
+    for r in rows:
+        print(f"{r['robots']:7d} {r['simulated_s']:12.1f} {r['clock_wall_s']:13.2f} {r['speed_x']:8.2f} "
+              f"{r['total_wall_s']:16.2f} {r['collisions']:11d} {r['dead_robots']:5d}")
+    print("speed x = simulated seconds per wall-clock second of the lockstep clock (target: >= 10 for 5 robots)")
+    return 0 if all(r["exit"] == 0 for r in rows) else 1

@@ -86,6 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench_sub = bench.add_subparsers(dest="bench", required=True)
     qp = bench_sub.add_parser("qp", help="per-robot QP update+solve time, 5 neighbours, 2 boxes, 4 walls")
     qp.add_argument("--iterations", type=int, default=5000)
+    ls = bench_sub.add_parser("lockstep", help="lockstep speed (simulated s per wall s) for N robots")
+    ls.add_argument("--robots", default="5,20", help="comma-separated robot counts (default 5,20)")
+    ls.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
     return parser
 
 
@@ -95,8 +98,10 @@ def main(argv: list[str] | None = None) -> int:
                         stream=sys.stderr)
     try:
         if args.command == "bench":
-            from swarm.bench import main_qp
+            from swarm.bench import main_lockstep, main_qp
 
+            if args.bench == "lockstep":
+                return main_lockstep([int(x) for x in args.robots.split(",")], args.duration)
             return main_qp(args.iterations)
         if args.command == "sweep":
             from datetime import datetime

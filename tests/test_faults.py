@@ -122,7 +122,6 @@ def test_a_partition_cuts_exactly_its_links_for_exactly_its_window():
 def test_faults_are_reproducible_per_seed_and_independent_per_link():
     def fate(seed: int, others: bool) -> list[int]:
         inj = injector(Faults(loss=0.5), seed=seed)
-        kept = []
         for k in range(300):
             if others:  # traffic on another link must not change this link's fate
                 inj.receive("share", 2, share(k + 1), 0.0)

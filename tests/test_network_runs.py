@@ -101,3 +101,12 @@ def test_a_bad_grid_key_fails_before_anything_runs(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "network.dealy: unknown key" in proc.stderr
     assert not (tmp_path / "s").exists()
+
+
+def test_sensed_neighbour_states_separate_stale_inputs_from_stale_states(tmp_path):
+    """With 200 ms on the peer link, `last` collides when states come from peers (above) but
+    not when the world senses neighbours' states: then only u_hat_j is stale."""
+    s = run(tmp_path / "r", "swap_circle", "estimator=last", "network.delay=200ms", "duration_s=10.0",
+            "network.neighbour_states=sensed")
+    assert s["collisions"] == 0 and s["min_h_robot"] > 0
+    assert s["u_hat_age_s"]["p50"] >= 0.2  # the inputs used were still 200 ms old

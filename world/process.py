@@ -39,7 +39,7 @@ from protocol import keys
 from protocol.faults import WORLD, FaultInjector
 from protocol.messages import (
     Actuation, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop, check_input_bound, decode,
-    encode,
+    decode_from_robot, encode,
 )
 from protocol.inbox import Doorbell, Inbox
 from protocol.session import QOS, open_session, qos
@@ -190,8 +190,8 @@ class World:
         nbrs: tuple[Sensed, ...] = ()
         if self.s.network.neighbour_states == "sensed":
             dist = np.linalg.norm(self.p - self.p[i], axis=1)
-            nbrs = tuple(Sensed(j, self.p[j], self.v[j]) for j in np.nonzero(dist <= self.s.robots.sensing_radius)[0]
-                         if j != i)
+            nbrs = tuple(Sensed(int(j), self.p[j], self.v[j])
+                         for j in np.nonzero(dist <= self.s.robots.sensing_radius)[0] if j != i)
         self.sent_sense += 1
         return Sense(i, self.step, self.t, self.p[i], self.v[i], nbrs, alive)
 
@@ -343,14 +343,10 @@ def _await_robots(hello_sub, n: int, dim: int, timeout_s: float, rejects: Reject
             log.error("robots missing after %.1f s: %s", timeout_s, sorted(set(range(n)) - set(hellos)))
             return None
         while (sample := hello_sub.try_recv()) is not None:
-            key = sample.key
-            rid = keys.id_from_key(key)
             try:
-                if rid is None or rid >= n:
-                    raise Rejected("unknown_sender", key)
-                msg = decode(sample.data, "hello", dim, rid)
+                rid, msg = decode_from_robot(sample.key, sample.data, "hello", dim, n)
             except Rejected as err:
-                rejects.reject("hello", key, err)
+                rejects.reject("hello", sample.key, err)
                 continue
             if rid not in hellos:
                 log.info("robot %d connected (pid %d on %s)", rid, msg.pid, msg.host)
@@ -366,11 +362,8 @@ def _drain_actuation(world: World, act_sub, rejects: RejectCounter) -> dict[int,
     lockstep = world.s.time.mode == "lockstep"
     newest: dict[int, int] = {}
     while (sample := act_sub.try_recv()) is not None:
-        rid = keys.id_from_key(sample.key)
         try:
-            if rid is None or rid >= n:
-                raise Rejected("unknown_sender", sample.key)
-            msg = decode(sample.data, "act", dim, rid)
+            rid, msg = decode_from_robot(sample.key, sample.data, "act", dim, n)
             check_input_bound(msg.u, world.s.robots.u_max)
         except Rejected as err:
             rejects.reject("act", sample.key, err)
@@ -403,14 +396,11 @@ def _collect_stats(world: World, stats_sub, rejects: RejectCounter, timeout_s: f
     deadline = time.monotonic() + timeout_s
     while len(world.robot_stats) < n - len(world.dead) and time.monotonic() < deadline:
         while (sample := stats_sub.try_recv()) is not None:
-            key = sample.key
-            rid = keys.id_from_key(key)
             try:
-                if rid is None or rid >= n:
-                    raise Rejected("unknown_sender", key)
-                world.robot_stats[rid] = decode(sample.data, "stats", world.s.dim, rid)
+                rid, msg = decode_from_robot(sample.key, sample.data, "stats", world.s.dim, n)
+                world.robot_stats[rid] = msg
             except Rejected as err:
-                rejects.reject("stats", key, err)
+                rejects.reject("stats", sample.key, err)
         time.sleep(0.01)
 
 

@@ -80,7 +80,8 @@ class RobotNode:
         self.stopped = False
         self.lag_s = self.peer_wait_s = self.compute_s = 0.0  # lockstep timing, for the log
         self.doorbell = Doorbell()
-        self.sense_sub = Inbox(session, keys.robot_key(run_id, "sense", robot_id), self.doorbell, 64)
+        self.sense_sub = Inbox(session, keys.robot_key(run_id, "sense", robot_id), self.doorbell, 64,
+                               blocking=self.lockstep)
         self.share_sub = Inbox(session, keys.channel_wildcard(run_id, "share"), self.doorbell, 1024)
         self.ctl_sub = Inbox(session, keys.control_key(run_id), self.doorbell, 8)
         mode = scenario.time.mode
@@ -297,7 +298,7 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
             if time.monotonic() - last_progress > WORLD_SILENCE_S + deadline_s:
                 log.error("robot %d: no tick from the world for %.1f s", node.id, time.monotonic() - last_progress)
                 return 3
-            node.doorbell.wait(0.05)
+            node.doorbell.wait(0.02)  # woken by the tick itself
             continue
         k = tick.step // per_control
         waiting_since = time.monotonic()
@@ -309,7 +310,7 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
         while not all(node.raw_share_seq.get(j, 0) >= k for j in others):
             if stop.set or node.stopped or time.monotonic() - waiting_since > deadline_s / 2:
                 break
-            node.doorbell.wait(0.01)
+            node.doorbell.wait(0.0002)
             node.pump()
         t_peers = time.monotonic()
         node.peer_wait_s += t_peers - waiting_since

@@ -109,7 +109,7 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
                              "--listen", endpoint], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     nan_share = framed({"schema": 1, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
-                               "p": [float("nan"), 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0]})
+                               "p": [float("nan"), 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0], "t_sent": 0.0})
     huge_act = framed({"schema": 1, "kind": "act", "id": 1, "seq": 10**9, "t": 0.0, "u": [1e308, 1e308],
                               "status": "solved", "solve_us": 1.0, "nbrs": []})
     wrong_id_act = framed({"schema": 1, "kind": "act", "id": 2, "seq": 10**9, "t": 0.0,
@@ -117,9 +117,9 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
     bogus_status = framed({"schema": 1, "kind": "act", "id": 0, "seq": 10**9, "t": 0.0,
                                   "u": [1.0, 0.0], "status": "bogus", "solve_us": 1.0, "nbrs": []})
     wrong_id_share = framed({"schema": 1, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
-                                    "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0]})
+                                    "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0], "t_sent": 0.0})
     huge_share = framed({"schema": 1, "kind": "share", "id": 2, "seq": 10**9, "t": 0.0,
-                                "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [1e300, 0.0]})
+                                "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [1e300, 0.0], "t_sent": 0.0})
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))

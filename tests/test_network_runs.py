@@ -20,8 +20,19 @@ def run(out: Path, scenario: str, *sets: str, timeout: float = 240) -> dict:
     for item in sets:
         args += ["--set", item]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout, start_new_session=True)
-    assert proc.returncode == 0, (out / "logs" / "world.log").read_text()[-3000:] if (out / "logs").exists() else proc.stderr
+    assert proc.returncode == 0, diagnosis(out, proc)
     return json.loads((out / "summary.json").read_text())
+
+
+def diagnosis(out: Path, proc: subprocess.CompletedProcess) -> str:
+    """What to read when a run fails: exit codes and the end of every log."""
+    parts = [f"exit {proc.returncode}", proc.stderr[-2000:]]
+    if (out / "summary.json").exists():
+        summary = json.loads((out / "summary.json").read_text())
+        parts.append(f"status {summary.get('status')} processes {summary.get('processes')}")
+    for log in sorted((out / "logs").glob("*.log")) if (out / "logs").exists() else []:
+        parts.append(f"--- {log.name}\n" + "\n".join(log.read_text().splitlines()[-8:]))
+    return "\n".join(parts)
 
 
 FAULTS = ("network.delay=60ms", "network.jitter=20ms", "network.loss=30%", "network.duplicate=5%",

@@ -302,7 +302,8 @@ def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: s
     write_json_atomic(run_dir / "summary.json", world.summary("running", rejects, processes))
     with open_session(conf, timeout_s=10.0) as session:
         doorbell = Doorbell()
-        act_sub = Inbox(session, keys.channel_wildcard(run_id, "act"), doorbell, 4096)
+        act_sub = Inbox(session, keys.channel_wildcard(run_id, "act"), doorbell, 4096,
+                        blocking=False)
         hello_sub = Inbox(session, keys.channel_wildcard(run_id, "hello"), doorbell, 256)
         stats_sub = Inbox(session, keys.channel_wildcard(run_id, "stats"), doorbell, 256)
         world.doorbell = doorbell
@@ -471,7 +472,7 @@ def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, sto
                 world.dead.update(late)
                 alive = tuple(i for i in alive if i not in world.dead)
                 break
-            world.doorbell.wait(0.01)
+            world.doorbell.wait(0.0002)
         t_answered = time.monotonic()
         wait_s += t_answered - t_tick
         end = min(world.n_steps, world.step + per_control)

@@ -78,6 +78,12 @@ class RobotController:
         )
         self.estimator = estimator or make_estimator(scenario.estimator)
         self.neighbour_timeout_s = scenario.network.neighbour_timeout
+        self.formation = scenario.formation
+        if self.formation is not None:
+            # Formation edges at robot i, as (neighbour j, edge index, sign of delta_ij).
+            self.formation_edges = [(b if a == robot_id else a, k, 1.0 if a == robot_id else -1.0)
+                                    for k, (a, b) in enumerate(self.formation.edge_list()) if robot_id in (a, b)]
+            self.centre_goal = np.asarray(self.formation.centre_goal, dtype=float)
         self.keep_right_gain = control.keep_right_gain
         self.keep_right_radius = control.keep_right_radius
         self.fallback = control.fallback
@@ -107,6 +113,40 @@ class RobotController:
         order = [k for k in np.argsort(dist) if dist[k] <= self.sensing_radius]
         return [peers[k] for k in order[: self.max_neighbours]]
 
+    def formation_target(self, p: Array, v: Array, peers: list[PeerState], now_s: float) -> Array:
+        """The input that minimises (4.19) made to depend on u_i.
+
+        u_des is the PD (3.43) towards robot i's slot at the centre goal, g + Gamma(t) c_i(t).
+        The formation term lambda sum_j ||p_i - p_j - delta_ij||^2 is evaluated on the
+        positions predicted over the horizon tau, p + v tau + u tau^2 / 2 (j's with its last
+        input), so it is a quadratic in u_i; an edge whose error exceeds epsilon (4.20) gets
+        `relaxed_weight` instead of lambda (the soft form of the tolerance). Both terms are
+        isotropic quadratics, so their minimiser u* has a closed form, and the safety QP (3.42)
+        is solved with u_nom = u*: min ||u - u*||^2 has the same minimiser over any set.
+        """
+        from agents.formation import desired_offsets, formation_slots
+
+        f = self.formation
+        slot = formation_slots(f, now_s, self.dim)[self.id]
+        u_des = pd_nominal(p, v, self.centre_goal + slot, self.kp, self.kv)
+        known = {q.id: q for q in peers}
+        tau = f.horizon_s
+        c = 0.5 * tau**2
+        delta_now = desired_offsets(f, now_s, self.dim)
+        delta_ahead = desired_offsets(f, now_s + tau, self.dim)
+        pull = np.zeros(self.dim)
+        total = 0.0
+        for j, k, sign in self.formation_edges:
+            q = known.get(j)
+            if q is None:
+                continue
+            error_now = p - q.p - sign * delta_now[k]
+            weight = f.weight if np.linalg.norm(error_now) <= f.tolerance else f.relaxed_weight
+            a = (p + v * tau) - (q.p + q.v * tau + 0.5 * q.u * tau**2) - sign * delta_ahead[k]
+            pull += weight * a
+            total += weight
+        return (u_des - 2.0 * c * pull) / (1.0 + 2.0 * c**2 * total)
+
     def estimate(self, peer: PeerState, now_s: float, p: Array) -> NeighbourEstimate:
         """The estimator's view of a neighbour, or its reachable set if it has gone silent."""
         if now_s - peer.stamp_s > self.neighbour_timeout_s:
@@ -116,7 +156,10 @@ class RobotController:
     def step(self, p: Array, v: Array, peers: list[PeerState], now_s: float) -> ControlOutput:
         p = np.asarray(p, dtype=float)
         v = np.asarray(v, dtype=float)
-        u_nom = pd_nominal(p, v, self.goal, self.kp, self.kv)
+        if self.formation is not None:
+            u_nom = self.formation_target(p, v, peers, now_s)
+        else:
+            u_nom = pd_nominal(p, v, self.goal, self.kp, self.kv)
         static = self.static_rows(p, v)
         near = self.neighbours(p, peers)
         estimates = [self.estimate(q, now_s, p) for q in near]

@@ -132,3 +132,41 @@ def morphed_offsets(delta_1: Array, delta_2: Array, beta: float) -> Array:
 def formation_errors(p: Array, edges: Iterable[Edge], delta: Array) -> Array:
     """||p_i - p_j - delta_ij|| per edge."""
     return np.linalg.norm(offsets(np.asarray(p, dtype=float), edges) - delta, axis=1)
+
+
+def _shape(config, n: int) -> Array:
+    return shape_points(config.kind, n, radius=config.radius, length=config.length, width=config.width,
+                        height=config.height, points=config.points, angle=config.angle)
+
+
+def formation_transform(formation, t: float) -> tuple[float, float, float]:
+    """(scale, angle, beta) of a scenario's [formation] at time t."""
+    d, m = formation.deformation, formation.morph
+    if d.kind == "linear":
+        scale, theta = linear_schedule(t, d.scale_rate, d.turn_rate)
+    elif d.kind == "sigmoid":
+        scale, theta = sigmoid_schedule(t, d.rate, d.midpoint_s, d.s0, d.s1, d.theta0, d.turn)
+    else:
+        scale, theta = 1.0, 0.0
+    beta = 0.0
+    if m.to is not None:
+        beta = morph_weight(t, m.transition, m.duration_s, m.rate, m.midpoint_s, m.start_s, m.end_s)
+    return scale, theta, beta
+
+
+def formation_slots(formation, t: float, dim: int = 2) -> Array:
+    """Each robot's desired position relative to the formation centre at time t:
+    Gamma(t) [(1 - beta) c^{Sh1} + beta c^{Sh2}], shape (n, dim) (4.24), (4.25)."""
+    n = formation.count
+    scale, theta, beta = formation_transform(formation, t)
+    base = _shape(formation.shape, n)
+    if formation.morph.to is not None:
+        base = morphed_offsets(base, _shape(formation.morph.to, n), beta)
+    if dim == 3:
+        base = np.concatenate([base, np.zeros((n, 1))], axis=1)
+    return base @ deformation(scale, theta, dim).T
+
+
+def desired_offsets(formation, t: float, dim: int = 2) -> Array:
+    """delta_ij(t) for the formation graph's edges (4.8), (4.25)."""
+    return offsets(formation_slots(formation, t, dim), formation.edge_list())

@@ -109,8 +109,8 @@ class Workspace:
 
 @dataclass(frozen=True)
 class Robots:
-    start: Points  # m, one initial position per robot (robots start at rest)
-    goal: Points  # m, one goal p_i^des per robot
+    start: Points = ()  # m, one initial position per robot (at rest); from [formation] if unset
+    goal: Points = ()  # m, one goal p_i^des per robot; from [formation] if unset
     d_safe: float = 0.4  # m, minimum centre-to-centre distance (3.29)
     r_safe: float = 0.2  # m, minimum distance to obstacles and walls (3.30), (3.39)
     u_max: float = 2.0  # m/s^2, bound on ||u_i|| (4.21)
@@ -212,6 +212,122 @@ class Obstacle:
         else:
             _check_len(self.centre, dim, path + "centre")
             _check_positive(self.radius, path + "radius")
+
+
+@dataclass(frozen=True)
+class ShapeConfig:
+    """A formation shape (agents/formation.py): robots spread on it, centred on its mean."""
+
+    kind: str = "circle"  # circle | polygon | line | triangle | rectangle | points
+    radius: float = 2.0  # m: circle, polygon, triangle (circumradius)
+    length: float = 4.0  # m: line
+    width: float = 4.0  # m: rectangle
+    height: float = 2.0  # m: rectangle
+    angle: float = 0.0  # rad, rotates the shape
+    points: Points | None = None  # m, kind = "points": one per robot
+
+    def check(self, path: str, dim: int) -> None:
+        from agents.formation import SHAPES
+
+        if self.kind not in SHAPES:
+            _fail(path + "kind", f"must be one of {list(SHAPES)}", self.kind)
+        for key in ("radius", "length", "width", "height"):
+            _check_positive(getattr(self, key), path + key)
+        if self.kind == "points" and not self.points:
+            _fail(path + "points", "is required for kind = points")
+
+
+@dataclass(frozen=True)
+class DeformationConfig:
+    """Gamma(t) = s(t) R(theta(t)) (4.24)."""
+
+    kind: str = "none"  # none | linear (s = 1 + scale_rate t, theta = turn_rate t) | sigmoid
+    scale_rate: float = 0.0  # 1/s, linear
+    turn_rate: float = 0.0  # rad/s, linear
+    rate: float = 1.0  # 1/s, sigmoid steepness
+    midpoint_s: float = 5.0  # s, sigmoid midpoint t0
+    s0: float = 1.0  # sigmoid: scale before ...
+    s1: float = 1.0  # ... and after
+    theta0: float = 0.0  # rad, sigmoid: angle before
+    turn: float = 0.0  # rad, sigmoid: added angle after
+
+    def check(self, path: str, dim: int) -> None:
+        if self.kind not in ("none", "linear", "sigmoid"):
+            _fail(path + "kind", "must be none, linear or sigmoid", self.kind)
+        if self.kind == "sigmoid" and (self.s0 <= 0 or self.s1 <= 0):
+            _fail(path + "s1", "scales must stay > 0 (Gamma invertible, Remark 4.3)", [self.s0, self.s1])
+
+
+@dataclass(frozen=True)
+class MorphConfig:
+    """Shape morphing (4.25): from the formation's shape to `to`, with beta(t) of Remark 4.4."""
+
+    to: ShapeConfig | None = None  # the target shape; unset = no morph
+    transition: str = "linear"  # linear: min{1, t / duration_s}; sigmoid: between start_s and end_s
+    duration_s: float = 5.0
+    rate: float = 1.0  # 1/s, sigmoid
+    midpoint_s: float = 5.0
+    start_s: float = 0.0
+    end_s: float = 10.0
+
+    def check(self, path: str, dim: int) -> None:
+        if self.transition not in ("linear", "sigmoid"):
+            _fail(path + "transition", "must be linear or sigmoid", self.transition)
+        _check_positive(self.duration_s, path + "duration_s")
+        if self.end_s <= self.start_s:
+            _fail(path + "end_s", f"must exceed start_s={self.start_s}", self.end_s)
+
+
+@dataclass(frozen=True)
+class Formation:
+    """A formation travelling from centre_start to centre_goal (thesis ch. 4)."""
+
+    count: int  # number of robots
+    centre_start: Vector  # m
+    centre_goal: Vector  # m
+    graph: str = "complete"  # complete | ring | edges (then `edges`)
+    edges: IdGroups = ()  # explicit formation graph, pairs of robot ids
+    shape: ShapeConfig = field(default_factory=ShapeConfig)
+    deformation: DeformationConfig = field(default_factory=DeformationConfig)
+    morph: MorphConfig = field(default_factory=MorphConfig)
+    weight: float = 5.0  # lambda of (4.19), on the predicted edge errors
+    horizon_s: float = 0.5  # tau: (4.19) is evaluated on p + v tau + u tau^2 / 2
+    tolerance: float = 0.3  # m, epsilon of (4.20), enforced softly
+    relaxed_weight: float = 50.0  # lambda on an edge whose error exceeds epsilon
+
+    def check(self, path: str, dim: int) -> None:
+        from agents import graph as g
+
+        if self.count < 1:
+            _fail(path + "count", "must be >= 1", self.count)
+        _check_len(self.centre_start, dim, path + "centre_start")
+        _check_len(self.centre_goal, dim, path + "centre_goal")
+        if self.graph not in ("complete", "ring", "edges"):
+            _fail(path + "graph", "must be complete, ring or edges", self.graph)
+        if self.shape.kind == "points" and len(self.shape.points or ()) != self.count:
+            _fail(path + "shape.points", f"needs {self.count} points", self.shape.points)
+        try:
+            A = g.adjacency(self.count, self.edge_list())
+        except ValueError as exc:
+            _fail(path + "edges", str(exc), [list(e) for e in self.edges])
+        if self.count > 1 and not g.is_connected(A):
+            _fail(path + ("edges" if self.graph == "edges" else "graph"),
+                  f"the formation graph must be connected (lambda_2 = {g.algebraic_connectivity(A):.3g}, "
+                  "Theorem 2.1)", [list(e) for e in self.edge_list()])
+        for key in ("weight", "relaxed_weight"):
+            if getattr(self, key) < 0:
+                _fail(path + key, "must be >= 0", getattr(self, key))
+        for key in ("horizon_s", "tolerance"):
+            _check_positive(getattr(self, key), path + key)
+
+    def edge_list(self) -> list[tuple[int, int]]:
+        from agents import graph as g
+
+        if self.graph == "complete":
+            return g.complete_edges(self.count)
+        if self.graph == "ring":
+            return g.ring_edges(self.count)
+        return [tuple(e) for e in self.edges]
 
 
 _FAULT_KEYS = ("delay", "jitter", "jitter_distribution", "loss", "loss_model", "ge_p", "ge_r", "ge_1_h",
@@ -353,6 +469,7 @@ class Scenario:
     obstacles: tuple[Obstacle, ...] = ()
     network: Network = field(default_factory=Network)
     time: TimeConfig = field(default_factory=TimeConfig)
+    formation: Formation | None = None
 
     def check(self, path: str, dim: int) -> None:
         if self.dim not in (2, 3):
@@ -450,9 +567,28 @@ def from_dict(data: dict[str, Any]) -> Scenario:
     dim = data.get("dim", 2)
     if isinstance(dim, bool) or dim not in (2, 3):
         _fail("dim", "must be 2 or 3", dim)
+    if isinstance(data.get("formation"), dict):
+        data = _with_formation_slots(data, dim)
     scenario = _build(Scenario, data, "", dim)
     _check_clear_start(scenario)
     return scenario
+
+
+def _with_formation_slots(data: dict[str, Any], dim: int) -> dict[str, Any]:
+    """Fill robots.start / robots.goal from [formation] when the file leaves them out: the
+    shape at the start centre, and the final shape (deformed and morphed) at the goal."""
+    from agents.formation import formation_slots
+
+    formation = _build(Formation, data["formation"], "formation.", dim)
+    robots = dict(data.get("robots", {}))
+    if "start" not in robots:
+        robots["start"] = (np.asarray(formation.centre_start) + formation_slots(formation, 0.0, dim)).tolist()
+    if "goal" not in robots:
+        end = float(data.get("duration_s", 30.0))
+        robots["goal"] = (np.asarray(formation.centre_goal) + formation_slots(formation, end, dim)).tolist()
+    if len(robots["start"]) != formation.count:
+        _fail("formation.count", f"robots.start has {len(robots['start'])} robots", formation.count)
+    return {**data, "robots": robots}
 
 
 def _check_clear_start(s: Scenario) -> None:

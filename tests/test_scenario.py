@@ -84,7 +84,7 @@ def test_invalid_toml_names_the_file(tmp_path):
 
 
 def test_a_missing_required_key_is_named(tmp_path):
-    with pytest.raises(scen.ScenarioError, match="robots.goal: missing required key"):
+    with pytest.raises(scen.ScenarioError, match="robots.goal: needs one goal per robot"):
         scen.load(write(tmp_path, MINIMAL.replace("goal = [[9.0, 9.0], [8.0, 2.0]]", "")))
 
 

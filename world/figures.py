@@ -6,6 +6,11 @@ fig3_3_min_h_robot.png      min_ij h_ij(t), with the zero line dashed
 fig3_4_min_h_obstacle.png   min h_obs(t) over obstacles (and walls), zero line dashed
 fig3_5_goal_distance.png    ||p_i(t) - p_i^des|| per robot
 fig3_6_control_effort.png   ||u_i(t)|| per robot, with u_max
+With a [formation] (thesis Figs. 4.1-4.9):
+fig4_formation_initial.png  initial formation with the formation graph's edges
+fig4_formation_final.png    final formation with its edges, and the desired final slots
+fig4_trajectories.png       trajectories with the formation drawn every few seconds
+fig4_formation_error.png    max and RMS edge error ||p_i - p_j - delta_ij(t)|| vs time, with epsilon
 Plots are of the first two coordinates in 3-D.
 """
 
@@ -116,4 +121,62 @@ def plot_run(run_dir: Path, scenario) -> list[Path]:
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     save(fig, "fig3_6_control_effort.png")
+    return paths
+
+
+def plot_formation(run_dir: Path, scenario, t_err: np.ndarray, errors: np.ndarray) -> list[Path]:
+    """The chapter-4 figures: formation with its graph, trajectories, edge errors."""
+    from agents.formation import formation_slots
+
+    run_dir = Path(run_dir)
+    traj = load_trajectories(run_dir)
+    t, p = traj["t"], traj["p"]
+    n = p.shape[1]
+    edges = scenario.formation.edge_list()
+    colours = plt.cm.tab10(np.arange(n) % 10)
+    paths = []
+
+    def draw(ax, q, style="-", alpha=1.0):
+        for i, j in edges:
+            ax.plot([q[i, 0], q[j, 0]], [q[i, 1], q[j, 1]], style, color="0.4", lw=1, alpha=alpha)
+        ax.scatter(q[:, 0], q[:, 1], c=colours, s=60, zorder=3, alpha=alpha)
+
+    def save(fig, name):
+        path = run_dir / name
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        paths.append(path)
+
+    for name, k, title in (("fig4_formation_initial.png", 0, "Initial formation"),
+                           ("fig4_formation_final.png", -1, "Final formation")):
+        fig, ax = plt.subplots(figsize=(6, 6))
+        _workspace(ax, scenario)
+        draw(ax, p[k])
+        if k == -1:
+            want = np.asarray(scenario.formation.centre_goal) + formation_slots(scenario.formation, float(t[-1]),
+                                                                                scenario.dim)
+            ax.scatter(want[:, 0], want[:, 1], marker="x", c="k", s=50, zorder=4, label="desired")
+            ax.legend(fontsize=8)
+        ax.set_title(title + " (formation graph edges)")
+        save(fig, name)
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    _workspace(ax, scenario)
+    for i in range(n):
+        ax.plot(p[:, i, 0], p[:, i, 1], color=colours[i], lw=1.2)
+    for k in np.linspace(0, len(t) - 1, 6).astype(int):
+        draw(ax, p[k], "--", alpha=0.6)
+    ax.set_title("Trajectories, formation every 1/5 of the run")
+    save(fig, "fig4_trajectories.png")
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(t_err, errors.max(axis=1), label="max over edges")
+    ax.plot(t_err, np.sqrt(np.mean(errors**2, axis=1)), label="RMS over edges")
+    ax.axhline(scenario.formation.tolerance, ls="--", color="k", lw=1, label=r"tolerance $\varepsilon$")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(r"$\|p_i - p_j - \delta_{ij}(t)\|$ [m]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    save(fig, "fig4_formation_error.png")
     return paths

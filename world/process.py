@@ -515,10 +515,23 @@ def _finish(world: World, run_dir: Path, status: str, rejects: RejectCounter, pr
     finally:
         summary = world.summary(status, rejects, processes)
         write_json_atomic(run_dir / "summary.json", summary)
+    errors = None
+    if world.s.formation is not None and world.step > 1:
+        from world.formation_metrics import formation_metrics
+        from world.recorder import load_trajectories
+
+        traj = load_trajectories(run_dir)
+        every = max(1, int(round(0.01 / world.dt)))  # edges checked every 10 ms of the record
+        metrics = formation_metrics(world.s, traj["t"][::every], traj["p"][::every])
+        errors = (traj["t"][::every], metrics.pop("_errors"))
+        summary.update(metrics)
+        write_json_atomic(run_dir / "summary.json", summary)
     if world.step > 1:
         try:
-            from world.figures import plot_run
+            from world.figures import plot_formation, plot_run
 
             plot_run(run_dir, world.s)
+            if errors is not None:
+                plot_formation(run_dir, world.s, *errors)
         except Exception:  # figures are a convenience; the data and summary are already safe
             log.exception("could not draw the figures")

@@ -1,0 +1,54 @@
+"""What the world measures of a formation (thesis ch. 4), from the recorded true states.
+
+Per edge (i, j) of the formation graph and per recorded step, the error
+||p_i - p_j - delta_ij(t)|| against the desired offsets at that time (deformed and
+morphed as the scenario says); its maximum and RMS over the run and over edges, the final
+value, the centre's distance to its goal, how many physics steps had any edge beyond the
+tolerance epsilon (4.20) (the soft constraint relaxed), and the deformation actually
+achieved: the scale and rotation that best map the initial shape onto the final one
+(least squares, Procrustes), next to the desired ones.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from agents.formation import desired_offsets, formation_slots, formation_transform
+
+
+def formation_metrics(scenario, t: np.ndarray, p: np.ndarray) -> dict[str, Any]:
+    """t (T,), p (T, N, d): the recorded trajectory."""
+    f = scenario.formation
+    edges = np.array(f.edge_list(), dtype=int).reshape(-1, 2)
+    delta = np.stack([desired_offsets(f, float(tk), scenario.dim) for tk in t])  # (T, E, d)
+    errors = np.linalg.norm(p[:, edges[:, 0]] - p[:, edges[:, 1]] - delta, axis=2)  # (T, E)
+    centre = p[-1].mean(axis=0)
+    scale, angle = achieved_deformation(formation_slots(f, 0.0, scenario.dim), p[-1] - centre)
+    want_scale, want_angle, beta = formation_transform(f, float(t[-1]))
+    return {
+        "formation_error_final": float(errors[-1].max()),
+        "formation_error_max": float(errors.max()),
+        "formation_error_rms": float(np.sqrt(np.mean(errors**2))),
+        "formation_error_final_per_edge": [round(float(e), 5) for e in errors[-1]],
+        "centre_goal_error": float(np.linalg.norm(centre - np.asarray(f.centre_goal))),
+        "tolerance_relaxed_steps": int(np.count_nonzero(errors.max(axis=1) > f.tolerance)),
+        "formation_tolerance_m": f.tolerance,
+        "deformation_final": {"scale": round(scale, 4), "angle_rad": round(angle, 4),
+                              "desired_scale": round(want_scale, 4), "desired_angle_rad": round(want_angle, 4),
+                              "morph_beta": round(beta, 4)},
+        "_errors": errors,  # for the figure; dropped from summary.json
+    }
+
+
+def achieved_deformation(reference: np.ndarray, current: np.ndarray) -> tuple[float, float]:
+    """Scale s and angle theta minimising ||current - s R(theta) reference|| (both centred),
+    in the horizontal plane."""
+    a, b = reference[:, :2] - reference[:, :2].mean(axis=0), current[:, :2] - current[:, :2].mean(axis=0)
+    dot = float(np.sum(a * b))
+    cross = float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
+    norm = float(np.sum(a * a))
+    if norm == 0.0:
+        return 1.0, 0.0
+    return float(np.hypot(dot, cross) / norm), float(np.arctan2(cross, dot))

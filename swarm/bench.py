@@ -132,3 +132,48 @@ def main_lockstep(robot_counts: list[int], duration_s: float) -> int:
               f"{r['total_wall_s']:16.2f} {r['collisions']:11d} {r['dead_robots']:5d}")
     print("speed x = simulated seconds per wall-clock second of the lockstep clock (target: >= 10 for 5 robots)")
     return 0 if all(r["exit"] == 0 for r in rows) else 1
+
+
+def bench_central(robot_counts: list[int], steps: int = 30) -> list[dict]:
+    """Per control step, in one process: the centralized QP (4.15)-(4.18) over all robots
+    against the N per-robot QPs (3.42) of the distributed controller, on ring swaps."""
+    from agents.centralized import CentralizedController
+    from swarm.scenario import from_dict
+
+    rows = []
+    for n in robot_counts:
+        s = from_dict(ring_swap_scenario(n, 10.0))
+        rng = np.random.default_rng(n)
+        p = np.asarray(s.robots.start, dtype=float)
+        central = CentralizedController(s)
+        robots = [RobotController(s, i) for i in range(n)]
+        c_times, d_times = [], []
+        u = np.zeros_like(p)
+        for k in range(steps):
+            p = p + 0.01 * rng.standard_normal(p.shape)
+            v = 0.2 * rng.standard_normal(p.shape)
+            t0 = time.perf_counter()
+            central.step(p, v, u, 0.02 * k)
+            c_times.append(time.perf_counter() - t0)
+            peers = [PeerState(j, k, 0.0, p[j], v[j], u[j]) for j in range(n)]
+            t0 = time.perf_counter()
+            for i, ctrl in enumerate(robots):
+                ctrl.step(p[i], v[i], [q for q in peers if q.id != i], 0.02 * k)
+            d_times.append(time.perf_counter() - t0)
+        rows.append({"robots": n, "pairs": n * (n - 1) // 2,
+                     "central_ms": float(np.median(c_times[3:]) * 1e3),
+                     "distributed_total_ms": float(np.median(d_times[3:]) * 1e3),
+                     "distributed_per_robot_ms": float(np.median(d_times[3:]) * 1e3 / n)})
+    return rows
+
+
+def main_central(robot_counts: list[int]) -> int:
+    rows = bench_central(robot_counts)
+    print("time per control step (median), one process, no network; ring swap of N robots")
+    print(f"{'robots':>7s} {'pairs':>6s} {'centralized ms':>15s} {'distributed, all N ms':>22s} "
+          f"{'distributed, per robot ms':>26s}")
+    for r in rows:
+        print(f"{r['robots']:7d} {r['pairs']:6d} {r['central_ms']:15.2f} {r['distributed_total_ms']:22.2f} "
+              f"{r['distributed_per_robot_ms']:26.3f}")
+    print("per robot = what each robot's own process spends; the centralized QP grows with all pairs")
+    return 0

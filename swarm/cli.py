@@ -86,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench_sub = bench.add_subparsers(dest="bench", required=True)
     qp = bench_sub.add_parser("qp", help="per-robot QP update+solve time, 5 neighbours, 2 boxes, 4 walls")
     qp.add_argument("--iterations", type=int, default=5000)
+    central = bench_sub.add_parser("central", help="centralized QP vs distributed per-robot QPs, per step")
+    central.add_argument("--robots", default="5,20,50,100", help="comma-separated robot counts")
     ls = bench_sub.add_parser("lockstep", help="lockstep speed (simulated s per wall s) for N robots")
     ls.add_argument("--robots", default="5,20", help="comma-separated robot counts (default 5,20)")
     ls.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
@@ -98,8 +100,10 @@ def main(argv: list[str] | None = None) -> int:
                         stream=sys.stderr)
     try:
         if args.command == "bench":
-            from swarm.bench import main_lockstep, main_qp
+            from swarm.bench import main_central, main_lockstep, main_qp
 
+            if args.bench == "central":
+                return main_central([int(x) for x in args.robots.split(",")])
             if args.bench == "lockstep":
                 return main_lockstep([int(x) for x in args.robots.split(",")], args.duration)
             return main_qp(args.iterations)

@@ -29,9 +29,16 @@ class SimResult:
     not_solved: int
 
 
-def simulate(s, phase_steps: list[int] | None = None, peer_states: str = "true") -> SimResult:
+def simulate(s, phase_steps: list[int] | None = None, peer_states: str = "true",
+             controller: str = "distributed") -> SimResult:
+    """`controller="centralized"` solves (4.15)-(4.18) for all robots at once instead."""
     n, d = s.n_robots, s.dim
     ctrls = [RobotController(s, i) for i in range(n)]
+    central = None
+    if controller == "centralized":
+        from agents.centralized import CentralizedController
+
+        central = CentralizedController(s)
     dt = s.world.physics_dt_s
     every = max(1, int(round(1.0 / (s.control.rate_hz * dt))))
     phase = phase_steps or [0] * n
@@ -46,6 +53,10 @@ def simulate(s, phase_steps: list[int] | None = None, peer_states: str = "true")
     for k in range(n_steps):
         t = k * dt
         due = [i for i in range(n) if (k - phase[i]) % every == 0 and k >= phase[i]]
+        if central is not None and k % every == 0:
+            u, status, _ = central.step(p, v, u, t)
+            not_solved += status != "solved"
+            due = []
         if due:
             if peer_states == "true":
                 view = [PeerState(j, k, t, p[j].copy(), v[j].copy(), shared[j].u) for j in range(n)]

@@ -53,3 +53,17 @@ def test_a_neighbour_seen_too_late_is_hit_and_the_world_says_so():
     safe = simulate(load(None, ["robots.start=[[2.0, 5.0], [8.0, 5.1]]", "robots.goal=[[8.0, 5.0], [2.0, 5.0]]",
                                 "obstacles=[]", "duration_s=10.0", "robots.sensing_radius=10.0"]))
     assert safe.monitor.robot_collisions == 0
+
+
+def test_distributed_and_centralized_formations_are_both_safe_and_close():
+    s = load("formation_rigid", ["duration_s=12.0"])
+    distributed = simulate(s)
+    centralized = simulate(s, controller="centralized")
+    assert distributed.monitor.collisions == 0 and centralized.monitor.collisions == 0
+    assert centralized.not_solved == 0
+    assert np.linalg.norm(distributed.p - centralized.p, axis=2).max() < 0.05  # metres, whole run
+
+
+def test_the_centralized_qp_keeps_crossing_robots_apart():
+    r = simulate(load("crossing"), controller="centralized")
+    assert r.monitor.collisions == 0 and r.monitor.min_h_robot > 0 and r.not_solved == 0

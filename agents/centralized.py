@@ -23,7 +23,6 @@ from scipy import sparse
 
 from agents import hocbf
 from agents.controller import RobotController
-from agents.estimators import PeerState
 from agents.qp import braking_input
 
 Array = npt.NDArray[np.float64]
@@ -85,7 +84,6 @@ class CentralizedController:
         braking for every robot if the problem is infeasible."""
         start = time.perf_counter()
         n, d = self.n, self.d
-        peers_all = [PeerState(j, 0, now_s, p[j], v[j], u_prev[j]) for j in range(n)]
         u_des = np.zeros((n, d))
         for i, ctrl in enumerate(self.robots):
             if self.s.formation is not None:

@@ -127,13 +127,17 @@ class RobotController:
         from agents.formation import desired_offsets, formation_slots
 
         f = self.formation
-        slot = formation_slots(f, now_s, self.dim)[self.id]
-        u_des = pd_nominal(p, v, self.centre_goal + slot, self.kp, self.kv)
         known = {q.id: q for q in peers}
+        scale = None
+        if f.deformation.kind == "obstacles":
+            scale = self.obstacle_scale(p, v, known)
+        self.last_scale = scale
+        slot = formation_slots(f, now_s, self.dim, scale)[self.id]
+        u_des = pd_nominal(p, v, self.centre_goal + slot, self.kp, self.kv)
         tau = f.horizon_s
         c = 0.5 * tau**2
-        delta_now = desired_offsets(f, now_s, self.dim)
-        delta_ahead = desired_offsets(f, now_s + tau, self.dim)
+        delta_now = desired_offsets(f, now_s, self.dim, scale)
+        delta_ahead = desired_offsets(f, now_s + tau, self.dim, scale)
         pull = np.zeros(self.dim)
         total = 0.0
         for j, k, sign in self.formation_edges:
@@ -146,6 +150,15 @@ class RobotController:
             pull += weight * a
             total += weight
         return (u_des - 2.0 * c * pull) / (1.0 + 2.0 * c**2 * total)
+
+    def obstacle_scale(self, p: Array, v: Array, known: dict[int, PeerState]) -> float:
+        """The obstacle-driven scale, from the formation centre as this robot knows it (the
+        mean of itself and every robot it has heard of; all of them on a complete graph)."""
+        from agents.formation import obstacle_scale
+
+        ps = [p] + [q.p for q in known.values()]
+        vs = [v] + [q.v for q in known.values()]
+        return obstacle_scale(np.mean(ps, axis=0), np.mean(vs, axis=0), self.obstacles, self.formation)
 
     def estimate(self, peer: PeerState, now_s: float, p: Array) -> NeighbourEstimate:
         """The estimator's view of a neighbour, or its reachable set if it has gone silent."""

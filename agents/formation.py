@@ -154,11 +154,39 @@ def formation_transform(formation, t: float) -> tuple[float, float, float]:
     return scale, theta, beta
 
 
-def formation_slots(formation, t: float, dim: int = 2) -> Array:
+def obstacle_scale(centre: Array, velocity: Array, obstacles, formation) -> float:
+    """The scale the obstacles allow (deformation kind "obstacles", §4.2.3): the formation's
+    nominal radius must fit into the clearance around its centre, looked up along where the
+    centre is heading over `lookahead_s`:
+
+        s = clip((min clearance - clearance_margin) / nominal radius, min_scale, 1).
+
+    A deterministic function of the centre's state and the (static, known) obstacles, so
+    every robot that knows the centre computes the same s, and s returns to 1 once the
+    obstacles are behind."""
+    from agents.geometry import box_distance, circle_distance
+
+    d = formation.deformation
+    radius = float(np.linalg.norm(_shape(formation.shape, formation.count), axis=1).max())
+    samples = np.asarray(centre)[None, :] + np.linspace(0.0, 1.0, 6)[:, None] * np.asarray(velocity) * d.lookahead_s
+    parts = []
+    if len(obstacles.box_lower):
+        parts.append(box_distance(samples, obstacles.box_lower, obstacles.box_upper))
+    if len(obstacles.circle_centre):
+        parts.append(circle_distance(samples, obstacles.circle_centre, obstacles.circle_radius))
+    if not parts or radius == 0.0:
+        return 1.0
+    clearance = float(np.concatenate(parts, axis=1).min())
+    return float(np.clip((clearance - d.clearance_margin) / radius, d.min_scale, 1.0))
+
+
+def formation_slots(formation, t: float, dim: int = 2, scale: float | None = None) -> Array:
     """Each robot's desired position relative to the formation centre at time t:
-    Gamma(t) [(1 - beta) c^{Sh1} + beta c^{Sh2}], shape (n, dim) (4.24), (4.25)."""
+    Gamma(t) [(1 - beta) c^{Sh1} + beta c^{Sh2}], shape (n, dim) (4.24), (4.25).
+    `scale` overrides s(t) (the obstacle-driven deformation)."""
     n = formation.count
-    scale, theta, beta = formation_transform(formation, t)
+    s_t, theta, beta = formation_transform(formation, t)
+    scale = s_t if scale is None else scale
     base = _shape(formation.shape, n)
     if formation.morph.to is not None:
         base = morphed_offsets(base, _shape(formation.morph.to, n), beta)
@@ -167,6 +195,6 @@ def formation_slots(formation, t: float, dim: int = 2) -> Array:
     return base @ deformation(scale, theta, dim).T
 
 
-def desired_offsets(formation, t: float, dim: int = 2) -> Array:
+def desired_offsets(formation, t: float, dim: int = 2, scale: float | None = None) -> Array:
     """delta_ij(t) for the formation graph's edges (4.8), (4.25)."""
-    return offsets(formation_slots(formation, t, dim), formation.edge_list())
+    return offsets(formation_slots(formation, t, dim, scale), formation.edge_list())

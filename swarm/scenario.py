@@ -241,7 +241,7 @@ class ShapeConfig:
 class DeformationConfig:
     """Gamma(t) = s(t) R(theta(t)) (4.24)."""
 
-    kind: str = "none"  # none | linear (s = 1 + scale_rate t, theta = turn_rate t) | sigmoid
+    kind: str = "none"  # none | linear (s = 1 + scale_rate t, theta = turn_rate t) | sigmoid | obstacles
     scale_rate: float = 0.0  # 1/s, linear
     turn_rate: float = 0.0  # rad/s, linear
     rate: float = 1.0  # 1/s, sigmoid steepness
@@ -250,10 +250,15 @@ class DeformationConfig:
     s1: float = 1.0  # ... and after
     theta0: float = 0.0  # rad, sigmoid: angle before
     turn: float = 0.0  # rad, sigmoid: added angle after
+    lookahead_s: float = 1.5  # obstacles: clearance looked up along the centre's next lookahead_s
+    min_scale: float = 0.25  # obstacles: never shrink below this
+    clearance_margin: float = 0.4  # m, obstacles: kept between the shrunk formation and obstacles
 
     def check(self, path: str, dim: int) -> None:
-        if self.kind not in ("none", "linear", "sigmoid"):
-            _fail(path + "kind", "must be none, linear or sigmoid", self.kind)
+        if self.kind not in ("none", "linear", "sigmoid", "obstacles"):
+            _fail(path + "kind", "must be none, linear, sigmoid or obstacles", self.kind)
+        if not 0 < self.min_scale <= 1:
+            _fail(path + "min_scale", "must be in (0, 1]", self.min_scale)
         if self.kind == "sigmoid" and (self.s0 <= 0 or self.s1 <= 0):
             _fail(path + "s1", "scales must stay > 0 (Gamma invertible, Remark 4.3)", [self.s0, self.s1])
 

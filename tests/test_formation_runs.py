@@ -44,6 +44,19 @@ def test_formation_examples_arrive_safe_and_in_shape(tmp_path, scenario, time_mo
         assert d["scale"] == pytest.approx(0.6, abs=0.01) and d["angle_rad"] == pytest.approx(1.0, abs=0.01)
 
 
+@pytest.mark.integration
+def test_the_formation_shrinks_through_the_gap_and_recovers(tmp_path):
+    s = run(tmp_path / "r", "formation_gap", "time.mode=lockstep")
+    assert s["collisions"] == 0 and s["min_h_robot"] > 0 and s["min_h_obstacle"] > 0
+    assert s["scale_achieved_min"] < 0.5  # the 4 m pentagon had to shrink for a 2.4 m gap ...
+    assert s["deformation_final"]["scale"] == pytest.approx(1.0, abs=0.01)  # ... and recovered
+    assert s["formation_error_final"] < 0.05 and s["centre_goal_error"] < 0.1
+    series = s["scale_over_time"]
+    assert len(series["t_s"]) == len(series["achieved"]) == len(series["desired"]) > 10
+    assert min(x for x in series["desired"] if x is not None) < 0.5
+    assert (tmp_path / "r" / "fig4_scale.png").stat().st_size > 10_000
+
+
 def test_formation_scenarios_fill_starts_and_goals_from_the_shape():
     s = load("formation_rigid")
     assert s.n_robots == 5

@@ -124,7 +124,7 @@ def plot_run(run_dir: Path, scenario) -> list[Path]:
     return paths
 
 
-def plot_formation(run_dir: Path, scenario, t_err: np.ndarray, errors: np.ndarray) -> list[Path]:
+def plot_formation(run_dir: Path, scenario, t_err: np.ndarray, errors: np.ndarray, scales=None) -> list[Path]:
     """The chapter-4 figures: formation with its graph, trajectories, edge errors."""
     from agents.formation import formation_slots
 
@@ -179,4 +179,16 @@ def plot_formation(run_dir: Path, scenario, t_err: np.ndarray, errors: np.ndarra
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     save(fig, "fig4_formation_error.png")
+
+    if scales is not None:
+        achieved, desired = scales
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        ax.plot(t_err, achieved, label="achieved (best fit to the initial shape)")
+        if any(x is not None for x in desired):
+            ax.plot(t_err, [np.nan if x is None else x for x in desired], "--", label="desired (from the obstacles)")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("formation scale s(t)")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        save(fig, "fig4_scale.png")
     return paths

@@ -15,18 +15,31 @@ from typing import Any
 
 import numpy as np
 
-from agents.formation import desired_offsets, formation_slots, formation_transform
+from agents.formation import desired_offsets, formation_slots, formation_transform, obstacle_scale
+from agents.geometry import ObstacleArrays
 
 
-def formation_metrics(scenario, t: np.ndarray, p: np.ndarray) -> dict[str, Any]:
-    """t (T,), p (T, N, d): the recorded trajectory."""
+def formation_metrics(scenario, t: np.ndarray, p: np.ndarray, v: np.ndarray | None = None) -> dict[str, Any]:
+    """t (T,), p and v (T, N, d): the recorded trajectory. With an obstacle-driven
+    deformation, the desired scale at each time is the one the obstacles allow at the true
+    centre (the same function the robots evaluate on what they know)."""
     f = scenario.formation
     edges = np.array(f.edge_list(), dtype=int).reshape(-1, 2)
-    delta = np.stack([desired_offsets(f, float(tk), scenario.dim) for tk in t])  # (T, E, d)
+    scales: list[float | None] = [None] * len(t)
+    if f.deformation.kind == "obstacles":
+        obstacles = ObstacleArrays.from_obstacles(scenario.obstacles, scenario.dim)
+        vel = v if v is not None else np.zeros_like(p)
+        scales = [obstacle_scale(p[k].mean(axis=0), vel[k].mean(axis=0), obstacles, f) for k in range(len(t))]
+    delta = np.stack([desired_offsets(f, float(tk), scenario.dim, sk) for tk, sk in zip(t, scales)])  # (T, E, d)
     errors = np.linalg.norm(p[:, edges[:, 0]] - p[:, edges[:, 1]] - delta, axis=2)  # (T, E)
     centre = p[-1].mean(axis=0)
-    scale, angle = achieved_deformation(formation_slots(f, 0.0, scenario.dim), p[-1] - centre)
+    reference = formation_slots(f, 0.0, scenario.dim)
+    scale, angle = achieved_deformation(reference, p[-1] - centre)
     want_scale, want_angle, beta = formation_transform(f, float(t[-1]))
+    if scales[-1] is not None:
+        want_scale = scales[-1]
+    achieved = np.array([achieved_deformation(reference, p[k] - p[k].mean(axis=0))[0] for k in range(len(t))])
+    every = max(1, len(t) // 60)
     return {
         "formation_error_final": float(errors[-1].max()),
         "formation_error_max": float(errors.max()),
@@ -38,7 +51,12 @@ def formation_metrics(scenario, t: np.ndarray, p: np.ndarray) -> dict[str, Any]:
         "deformation_final": {"scale": round(scale, 4), "angle_rad": round(angle, 4),
                               "desired_scale": round(want_scale, 4), "desired_angle_rad": round(want_angle, 4),
                               "morph_beta": round(beta, 4)},
+        "scale_achieved_min": round(float(achieved.min()), 4),
+        "scale_over_time": {"t_s": [round(float(x), 3) for x in t[::every]],
+                            "achieved": [round(float(x), 4) for x in achieved[::every]],
+                            "desired": [None if x is None else round(float(x), 4) for x in scales[::every]]},
         "_errors": errors,  # for the figure; dropped from summary.json
+        "_scales": (achieved, scales),
     }
 
 

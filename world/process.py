@@ -522,8 +522,8 @@ def _finish(world: World, run_dir: Path, status: str, rejects: RejectCounter, pr
 
         traj = load_trajectories(run_dir)
         every = max(1, int(round(0.01 / world.dt)))  # edges checked every 10 ms of the record
-        metrics = formation_metrics(world.s, traj["t"][::every], traj["p"][::every])
-        errors = (traj["t"][::every], metrics.pop("_errors"))
+        metrics = formation_metrics(world.s, traj["t"][::every], traj["p"][::every], traj["v"][::every])
+        errors = (traj["t"][::every], metrics.pop("_errors"), metrics.pop("_scales"))
         summary.update(metrics)
         write_json_atomic(run_dir / "summary.json", summary)
     if world.step > 1:

@@ -19,6 +19,7 @@ import math
 import sys
 import types
 import typing
+import warnings
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
@@ -319,11 +320,29 @@ class Formation:
             _fail(path + ("edges" if self.graph == "edges" else "graph"),
                   f"the formation graph must be connected (lambda_2 = {g.algebraic_connectivity(A):.3g}, "
                   "Theorem 2.1)", [list(e) for e in self.edge_list()])
+        self._warn_if_flexible(path, dim)
         for key in ("weight", "relaxed_weight"):
             if getattr(self, key) < 0:
                 _fail(path + key, "must be >= 0", getattr(self, key))
         for key in ("horizon_s", "tolerance"):
             _check_positive(getattr(self, key), path + key)
+
+    def _warn_if_flexible(self, path: str, dim: int) -> None:
+        """Offsets delta_ij fix a shape on any connected graph, but the same graph with
+        distances only ||p_i - p_j|| = ||delta_ij|| fixes it only if the framework is
+        infinitesimally rigid (rank 2n - 3, §2.4.3): say so when it is not."""
+        from agents import graph as g
+        from agents.formation import shape_points
+
+        if self.count < 3 or self.shape.kind == "line":
+            return
+        pts = shape_points(self.shape.kind, self.count, self.shape.radius, self.shape.length, self.shape.width,
+                           self.shape.height, self.shape.points, self.shape.angle)
+        if not g.is_infinitesimally_rigid(pts, self.edge_list()):
+            rank = g.rigidity_rank(pts, self.edge_list())
+            warnings.warn(f"{path}graph: as a distance-only specification this formation graph is not "
+                          f"infinitesimally rigid (rigidity rank {rank} < 2n - 3 = {2 * self.count - 3}); "
+                          "the displacement offsets used here still define the shape", stacklevel=2)
 
     def edge_list(self) -> list[tuple[int, int]]:
         from agents import graph as g

@@ -76,3 +76,20 @@ def test_morph_weights_of_remark_4_4():
     triangle = F.offsets(F.shape_points("triangle", 5, radius=2.0), ring_edges(5))
     np.testing.assert_allclose(F.morphed_offsets(circle, triangle, 0.0), circle)
     np.testing.assert_allclose(F.morphed_offsets(circle, triangle, 1.0), triangle)
+
+
+def test_slots_in_three_dimensions_rotate_about_the_vertical_axis():
+    from swarm.scenario import load
+
+    s = load("formation_scale_rotate")
+    slots_2d = F.formation_slots(s.formation, 30.0, dim=2)
+    slots_3d = F.formation_slots(s.formation, 30.0, dim=3)
+    np.testing.assert_allclose(slots_3d[:, :2], slots_2d)
+    np.testing.assert_allclose(slots_3d[:, 2], 0.0)
+
+
+def test_a_ring_graph_warns_that_distances_alone_would_not_be_rigid():
+    from swarm.scenario import load
+
+    with pytest.warns(UserWarning, match="not infinitesimally rigid"):
+        load("formation_rigid", ["formation.graph=ring"])

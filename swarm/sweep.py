@@ -46,7 +46,8 @@ DEFAULT_SETS = ["time.mode=lockstep"]
 METRICS = ("status", "collisions", "robot_collisions", "min_h_robot", "min_h_obstacle", "min_h_wall",
            "violation_time_s", "qp_infeasible_steps", "goals_reached", "time_to_goal_max_s",
            "time_to_goal_mean_s", "u_hat_error_p50", "u_hat_error_p95", "share_loss_measured",
-           "share_delay_ms_mean", "command_timeouts", "dead_robots", "trajectory_sha256", "wall_s",
+           "share_delay_ms_mean", "command_timeouts", "dead_robots", "formation_error_final",
+           "formation_error_max", "formation_error_rms", "centre_goal_error", "trajectory_sha256", "wall_s",
            "speed_x")
 
 

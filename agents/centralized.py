@@ -23,6 +23,7 @@ from scipy import sparse
 
 from agents import hocbf
 from agents.controller import RobotController
+from agents.formation import desired_offsets, formation_slots
 from agents.qp import braking_input
 
 Array = npt.NDArray[np.float64]
@@ -85,18 +86,13 @@ class CentralizedController:
         start = time.perf_counter()
         n, d = self.n, self.d
         u_des = np.zeros((n, d))
+        slots = formation_slots(self.s.formation, now_s, d) if self.s.formation is not None else None
         for i, ctrl in enumerate(self.robots):
-            if self.s.formation is not None:
-                f = self.s.formation
-                from agents.formation import formation_slots
-                slot = formation_slots(f, now_s, d)[i]
-                u_des[i] = -ctrl.kp * (p[i] - ctrl.centre_goal - slot) - ctrl.kv * v[i]
-            else:
-                u_des[i] = -ctrl.kp * (p[i] - ctrl.goal) - ctrl.kv * v[i]
+            target = ctrl.goal if slots is None else ctrl.centre_goal + slots[i]
+            u_des[i] = -ctrl.kp * (p[i] - target) - ctrl.kv * v[i]
         q = -u_des.copy()
         Pd = np.eye(n * d)
         if self.s.formation is not None and len(self.edges):
-            from agents.formation import desired_offsets
             f = self.s.formation
             tau = f.horizon_s
             c = 0.5 * tau**2

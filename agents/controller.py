@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from agents import hocbf
 from agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
+from agents.formation import desired_offsets, formation_slots, obstacle_scale
 from agents.geometry import ObstacleArrays
 from agents.nominal import keep_right_bias, pd_nominal
 from agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input
@@ -124,8 +125,6 @@ class RobotController:
         isotropic quadratics, so their minimiser u* has a closed form, and the safety QP (3.42)
         is solved with u_nom = u*: min ||u - u*||^2 has the same minimiser over any set.
         """
-        from agents.formation import desired_offsets, formation_slots
-
         f = self.formation
         known = {q.id: q for q in peers}
         scale = None
@@ -154,8 +153,6 @@ class RobotController:
     def obstacle_scale(self, p: Array, v: Array, known: dict[int, PeerState]) -> float:
         """The obstacle-driven scale, from the formation centre as this robot knows it (the
         mean of itself and every robot it has heard of; all of them on a complete graph)."""
-        from agents.formation import obstacle_scale
-
         ps = [p] + [q.p for q in known.values()]
         vs = [v] + [q.v for q in known.values()]
         return obstacle_scale(np.mean(ps, axis=0), np.mean(vs, axis=0), self.obstacles, self.formation)

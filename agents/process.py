@@ -179,9 +179,7 @@ class RobotNode:
         if self.s.network.neighbour_states == "sensed" and sender in self.peers:
             known = self.peers[sender]  # keep the fresh sensed state, take the input
             self.peers[sender] = PeerState(sender, msg.seq, known.stamp_s, known.p, known.v, msg.u, msg.t)
-        elif self.s.network.neighbour_states == "shared":
-            self.peers[sender] = PeerState(sender, msg.seq, msg.t, msg.p, msg.v, msg.u)
-        else:  # sensed mode, not sensed yet: its input only, at the state it reported
+        else:  # shared states, or sensed mode before the world has sensed this neighbour
             self.peers[sender] = PeerState(sender, msg.seq, msg.t, msg.p, msg.v, msg.u)
 
     # -- outbound --------------------------------------------------------------------------

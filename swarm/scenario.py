@@ -354,8 +354,6 @@ class Formation:
         return [tuple(e) for e in self.edges]
 
 
-_FAULT_KEYS = ("delay", "jitter", "jitter_distribution", "loss", "loss_model", "ge_p", "ge_r", "ge_1_h",
-               "ge_1_k", "duplicate", "reorder", "corrupt")
 _CHANNELS = ("share", "sense", "act")
 
 

@@ -45,6 +45,14 @@ def _workspace(ax, scenario) -> None:
     ax.set_ylabel("y [m]")
 
 
+def _finish_time_axes(ax, ylabel: str) -> None:
+    """The common dressing of every figure against time."""
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+
 def plot_run(run_dir: Path, scenario) -> list[Path]:
     """Write the six figures into run_dir and return their paths."""
     run_dir = Path(run_dir)
@@ -96,30 +104,21 @@ def plot_run(run_dir: Path, scenario) -> list[Path]:
         if key == "min_h_obstacle" and not np.all(np.isinf(safety["min_h_wall"])):
             ax.plot(safety["t_s"], safety["min_h_wall"], lw=1.2, alpha=0.7, label="min h wall")
         ax.axhline(0.0, ls="--", color="k", lw=1)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(title)
-        ax.legend(fontsize=8)
-        ax.grid(alpha=0.3)
+        _finish_time_axes(ax, title)
         save(fig, name)
 
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for i in range(n):
         ax.plot(t, np.linalg.norm(p[:, i] - goals[i], axis=1), color=colours[i], label=f"robot {i}")
     ax.axhline(scenario.robots.goal_tolerance, ls=":", color="k", lw=1, label="goal tolerance")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(r"$\|p_i - p_i^{des}\|$ [m]")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+    _finish_time_axes(ax, r"$\|p_i - p_i^{des}\|$ [m]")
     save(fig, "fig3_5_goal_distance.png")
 
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for i in range(n):
         ax.plot(t, np.linalg.norm(u[:, i], axis=1), color=colours[i], lw=1, label=f"robot {i}")
     ax.axhline(scenario.robots.u_max, ls="--", color="k", lw=1, label=r"$u_{max}$")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(r"$\|u_i\|$ [m/s$^2$]")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+    _finish_time_axes(ax, r"$\|u_i\|$ [m/s$^2$]")
     save(fig, "fig3_6_control_effort.png")
     return paths
 
@@ -174,10 +173,7 @@ def plot_formation(run_dir: Path, scenario, t_err: np.ndarray, errors: np.ndarra
     ax.plot(t_err, errors.max(axis=1), label="max over edges")
     ax.plot(t_err, np.sqrt(np.mean(errors**2, axis=1)), label="RMS over edges")
     ax.axhline(scenario.formation.tolerance, ls="--", color="k", lw=1, label=r"tolerance $\varepsilon$")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(r"$\|p_i - p_j - \delta_{ij}(t)\|$ [m]")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+    _finish_time_axes(ax, r"$\|p_i - p_j - \delta_{ij}(t)\|$ [m]")
     save(fig, "fig4_formation_error.png")
 
     if scales is not None:
@@ -186,9 +182,6 @@ def plot_formation(run_dir: Path, scenario, t_err: np.ndarray, errors: np.ndarra
         ax.plot(t_err, achieved, label="achieved (best fit to the initial shape)")
         if any(x is not None for x in desired):
             ax.plot(t_err, [np.nan if x is None else x for x in desired], "--", label="desired (from the obstacles)")
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("formation scale s(t)")
-        ax.legend(fontsize=8)
-        ax.grid(alpha=0.3)
+        _finish_time_axes(ax, "formation scale s(t)")
         save(fig, "fig4_scale.png")
     return paths

@@ -140,11 +140,12 @@ class RobotNode:
 
     def release(self) -> None:
         now = self.world_time()
-        # Lockstep: what was sent at this very tick (by robots computing alongside this one)
-        # is never visible in it, whether or not it has already arrived: release strictly
-        # before now, so the outcome does not depend on the race.
-        cutoff = now - 1e-9 if self.lockstep else now
-        for channel, sender, data, msg in self.injector.release(cutoff):
+        # Lockstep: a share sent at this very tick (by a robot computing alongside this one)
+        # is never visible in it, whether or not it has already arrived: shares are released
+        # strictly before now, so the outcome does not depend on the race. The tick's own
+        # sensing is due now and is used now, as in realtime.
+        strict = ("share",) if self.lockstep else ()
+        for channel, sender, data, msg in self.injector.release(now, strictly_before=strict):
             if msg is None:  # a copy the injector corrupted: the codec must catch it
                 try:
                     msg = decode(data, channel, self.dim, self.id if channel == "sense" else sender)

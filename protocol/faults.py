@@ -32,6 +32,7 @@ import numpy as np
 
 WORLD = -1  # the world's id on links; robots are 0..N-1
 CHANNELS = ("share", "sense", "act")
+SAME_INSTANT_S = 1e-9  # two virtual times closer than this are one instant (lockstep ticks)
 
 
 @dataclass(frozen=True)
@@ -222,13 +223,21 @@ class FaultInjector:
         self._counter += 1  # ties keep arrival order
         heapq.heappush(self._queue, (due_s, self._counter, channel, sender, payload, meta))
 
-    def release(self, now_s: float) -> list[tuple[str, int, bytes, Any]]:
-        """Every held message due by now_s, in due order: (channel, sender, bytes, meta)."""
-        out = []
+    def release(self, now_s: float, strictly_before: tuple[str, ...] = ()) -> list[tuple[str, int, bytes, Any]]:
+        """Every held message due by now_s, in due order: (channel, sender, bytes, meta).
+        Messages of the channels in `strictly_before` must be due before now_s (by more than
+        `SAME_INSTANT_S`); those due at now_s itself stay held."""
+        out, kept = [], []
         while self._queue and self._queue[0][0] <= now_s:
-            _, _, channel, sender, payload, meta = heapq.heappop(self._queue)
+            entry = heapq.heappop(self._queue)
+            due_s, _, channel, sender, payload, meta = entry
+            if channel in strictly_before and due_s > now_s - SAME_INSTANT_S:
+                kept.append(entry)
+                continue
             self.stats[channel].released += 1
             out.append((channel, sender, payload, meta))
+        for entry in kept:
+            heapq.heappush(self._queue, entry)
         return out
 
     def held(self, channel: str) -> tuple[int, int]:

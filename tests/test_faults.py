@@ -201,3 +201,15 @@ def test_injected_loss_and_delay_measured_on_a_real_zenoh_wire():
     assert abs(1 - len(arrivals) / n - 0.3) < 0.04
     delays = np.array([t - sent_at[seq] for t, seq in arrivals])
     assert 0.03 <= np.median(delays) < 0.045  # 30 ms injected, plus the wire and the polling
+
+
+def test_strict_channels_are_released_only_after_the_instant_they_were_sent():
+    # Lockstep: a share sent at tick t is not visible at t (it raced the receiver's own
+    # computation), but the tick's own sensing is.
+    inj = FaultInjector(NetworkModel((), seed=0), receiver=0)
+    inj.receive("share", 1, share(1, 0.02), 0.02)
+    inj.receive("sense", WORLD, b"tick", 0.02)
+    assert [c for c, *_ in inj.release(0.02, strictly_before=("share",))] == ["sense"]
+    assert inj.pending == 1
+    assert [c for c, *_ in inj.release(0.04, strictly_before=("share",))] == ["share"]
+    assert inj.pending == 0

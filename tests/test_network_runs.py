@@ -71,6 +71,10 @@ def test_a_partition_cuts_exactly_its_links_for_exactly_its_window(tmp_path):
     # 50 control steps in [1, 2): robot 0 misses 2 senders, robots 1 and 2 miss robot 0.
     assert share["dropped_partition"] == 50 * 2 + 50 * 2
     assert share["dropped_loss"] == 0
+    # Without injected delay a robot computes tick k from tick k's own sensing, and from the
+    # shares its peers sent at tick k-1, one control period (20 ms) earlier.
+    assert s["network"]["sense"]["delay_ms_mean"] == 0.0
+    assert s["network"]["share"]["delay_ms_mean"] == pytest.approx(20.0)
 
 
 @pytest.mark.parametrize("estimator", ["last", "zero", "split", "robust", "predict"])

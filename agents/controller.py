@@ -107,11 +107,15 @@ class RobotController:
         return hocbf.Rows(np.concatenate([r.A for r in rows]), np.concatenate([r.b for r in rows]))
 
     def neighbours(self, p: Array, peers: list[PeerState]) -> list[PeerState]:
-        """Robots within the sensing radius R, the closest `max_neighbours` of them."""
+        """Robots within the sensing radius R, the closest `max_neighbours` of them, nearest
+        first and equidistant ones by id: the QP's rows must not depend on the order in which
+        messages happened to arrive (symmetric layouts tie exactly, and a different row order
+        changes the solution in its last bits, which lockstep's bit-identity would expose)."""
         if not peers or not self.inter_robot or self.max_neighbours == 0:
             return []
         dist = np.array([np.linalg.norm(peer.p - p) for peer in peers])
-        order = [k for k in np.argsort(dist) if dist[k] <= self.sensing_radius]
+        ids = np.array([peer.id for peer in peers])
+        order = [k for k in np.lexsort((ids, dist)) if dist[k] <= self.sensing_radius]
         return [peers[k] for k in order[: self.max_neighbours]]
 
     def formation_target(self, p: Array, v: Array, peers: list[PeerState], now_s: float) -> Array:
@@ -153,8 +157,9 @@ class RobotController:
     def obstacle_scale(self, p: Array, v: Array, known: dict[int, PeerState]) -> float:
         """The obstacle-driven scale, from the formation centre as this robot knows it (the
         mean of itself and every robot it has heard of; all of them on a complete graph)."""
-        ps = [p] + [q.p for q in known.values()]
-        vs = [v] + [q.v for q in known.values()]
+        heard = [known[j] for j in sorted(known)]  # a fixed order: sums in floating point depend on it
+        ps = [p] + [q.p for q in heard]
+        vs = [v] + [q.v for q in heard]
         return obstacle_scale(np.mean(ps, axis=0), np.mean(vs, axis=0), self.obstacles, self.formation)
 
     def estimate(self, peer: PeerState, now_s: float, p: Array) -> NeighbourEstimate:

@@ -109,7 +109,7 @@ class World:
     def apply_commands(self, msgs: list[Actuation]) -> None:
         """Apply the commands released together, then check each one's assumptions against
         what its neighbours now apply (so the order they arrived in does not matter)."""
-        applied = [m for m in msgs if self._apply(m)]
+        applied = [m for m in sorted(msgs, key=lambda m: (m.id, m.seq)) if self._apply(m)]
         u_now = self.applied_inputs()
         for msg in applied:
             self.assumptions.observe(self.t, msg.id, msg.nbrs, u_now)

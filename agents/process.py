@@ -80,8 +80,10 @@ class RobotNode:
         self.stopped = False
         self.lag_s = self.peer_wait_s = self.compute_s = 0.0  # lockstep timing, for the log
         self.doorbell = Doorbell()
+        # Lockstep waits for the tick: spinning polls it, sleeping needs a thread parked in recv().
+        self.spin = self.lockstep and scenario.time.spins(scenario.n_robots + 1)
         self.sense_sub = Inbox(session, keys.robot_key(run_id, "sense", robot_id), self.doorbell, 64,
-                               blocking=self.lockstep)
+                               blocking=self.lockstep and not self.spin)
         self.share_sub = Inbox(session, keys.channel_wildcard(run_id, "share"), self.doorbell, 1024)
         self.ctl_sub = Inbox(session, keys.control_key(run_id), self.doorbell, 8)
         mode = scenario.time.mode
@@ -281,6 +283,11 @@ def _realtime_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
     return 0
 
 
+def _spin_wait(timeout_s: float) -> None:
+    """Busy-waiting that gives the CPU to any process with work (`time.wait = "spin"`)."""
+    os.sched_yield()
+
+
 def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
     """Answer each tick k exactly once, after the shares of k-1 from the living have come."""
     if not _await_start(node, hello, stop):
@@ -290,6 +297,7 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
     # Sensing carries the physics step; the control step k is what robots count in.
     per_control = max(1, int(round(1.0 / (node.s.control.rate_hz * node.s.world.physics_dt_s))))
     last_progress = time.monotonic()
+    wait = _spin_wait if node.spin else node.doorbell.wait
     while not stop.set and not node.stopped:
         node.pump()
         tick = node.tick
@@ -297,7 +305,7 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
             if time.monotonic() - last_progress > WORLD_SILENCE_S + deadline_s:
                 log.error("robot %d: no tick from the world for %.1f s", node.id, time.monotonic() - last_progress)
                 return 3
-            node.doorbell.wait(0.02)  # woken by the tick itself
+            wait(0.02)  # a sleeping robot is woken by the tick itself
             continue
         k = tick.step // per_control
         waiting_since = time.monotonic()
@@ -309,7 +317,7 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
         while not all(node.raw_share_seq.get(j, 0) >= k for j in others):
             if stop.set or node.stopped or time.monotonic() - waiting_since > deadline_s / 2:
                 break
-            node.doorbell.wait(0.0002)
+            wait(0.0002)
             node.pump()
         t_peers = time.monotonic()
         node.peer_wait_s += t_peers - waiting_since

@@ -16,7 +16,6 @@ are meaningful across processes and hosts without synchronised wall clocks.
 from __future__ import annotations
 
 import logging
-import math
 import zlib
 from collections import Counter
 from dataclasses import dataclass
@@ -132,7 +131,7 @@ def encode(msg: Message) -> bytes:
 
 def _plain(value: Any) -> Any:
     if isinstance(value, np.ndarray):
-        return [float(x) for x in value]
+        return (value if value.dtype == np.float64 else value.astype(np.float64)).tolist()
     if isinstance(value, tuple):
         return [_plain_item(a) for a in value]
     if isinstance(value, dict):
@@ -152,8 +151,14 @@ def _plain_item(item: Any) -> Any:
 
 # -- validation --------------------------------------------------------------------------
 
+_EXPECTED: dict[tuple[str, ...], frozenset[str]] = {}
+
+# msgpack gives exactly int, float, str, list, dict, bool and None; `type(x) is int` leaves
+# bool out. The checks are written out (no helper per number) because every robot decodes a
+# handful of these per control step.
+
 def _int(value: Any, name: str, lo: int = 0, hi: int = 2**53) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
+    if type(value) is not int:
         raise Rejected("bad_type", f"{name} must be an integer")
     if not lo <= value <= hi:
         raise Rejected("out_of_range", f"{name}={value}")
@@ -161,19 +166,29 @@ def _int(value: Any, name: str, lo: int = 0, hi: int = 2**53) -> int:
 
 
 def _float(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise Rejected("bad_type", f"{name} must be a number")
-    if not math.isfinite(value):
-        raise Rejected("not_finite", name)
-    return float(value)
+    kind = type(value)
+    if kind is float:
+        if value - value != 0.0:  # nan or +-inf
+            raise Rejected("not_finite", name)
+        return value
+    if kind is int:
+        return float(value)
+    raise Rejected("bad_type", f"{name} must be a number")
 
 
 def _vec(value: Any, name: str, dim: int) -> Array:
-    if not isinstance(value, list):
+    if type(value) is not list:
         raise Rejected("bad_type", f"{name} must be an array")
     if len(value) != dim:
         raise Rejected("bad_length", f"{name} has {len(value)} components, expected {dim}")
-    return np.array([_float(x, name) for x in value], dtype=float)
+    for x in value:
+        kind = type(x)
+        if kind is float:
+            if x - x != 0.0:
+                raise Rejected("not_finite", name)
+        elif kind is not int:
+            raise Rejected("bad_type", f"{name} must be a number")
+    return np.array(value, dtype=float)
 
 
 def _str(value: Any, name: str, max_len: int = 128) -> str:
@@ -185,8 +200,10 @@ def _str(value: Any, name: str, max_len: int = 128) -> str:
 
 
 def _fields(body: dict, names: tuple[str, ...]) -> None:
-    expected = {"schema", "kind", *names}
-    if set(body) != expected:
+    expected = _EXPECTED.get(names)
+    if expected is None:
+        expected = _EXPECTED[names] = frozenset({"schema", "kind", *names})
+    if body.keys() != expected:
         missing = sorted(expected - set(body))
         extra = sorted(set(body) - expected)
         raise Rejected("bad_fields", f"missing {missing} extra {extra}")

@@ -44,7 +44,8 @@ def reference_scenario():
     })
 
 
-def bench_qp(iterations: int = 5000, seed: int = 0) -> dict[str, float]:
+def bench_qp(iterations: int = 5000, seed: int = 0, idle_s: float = 0.0) -> dict[str, float]:
+    """`idle_s` > 0 sleeps that long before each step, as a lockstep robot does between ticks."""
     s = reference_scenario()
     ctrl = RobotController(s, 0)
     rng = np.random.default_rng(seed)
@@ -62,6 +63,8 @@ def bench_qp(iterations: int = 5000, seed: int = 0) -> dict[str, float]:
         u_peers = -0.2 * omega**2 * ring
         peers = [PeerState(j, k, 0.0, p[j], v[j], u_peers[j] + 0.05 * rng.standard_normal(2))
                  for j in range(1, 6)]
+        if idle_s:
+            time.sleep(idle_s)
         t0 = time.perf_counter()
         out = ctrl.step(p[0], v[0], peers, 0.0)
         step_times.append(time.perf_counter() - t0)
@@ -81,6 +84,9 @@ def main_qp(iterations: int) -> int:
     print(f"  iterations        {r['iterations']}")
     print(f"  QP update+solve   p50 {r['qp_p50_us']:7.1f} us   p99 {r['qp_p99_us']:7.1f} us   (target p50 <= 80 us)")
     print(f"  whole control step p50 {r['step_p50_us']:6.1f} us   p99 {r['step_p99_us']:7.1f} us")
+    idle = bench_qp(min(iterations, 1000), idle_s=0.001)
+    print(f"  after 1 ms idle    p50 {idle['step_p50_us']:6.1f} us   p99 {idle['step_p99_us']:7.1f} us"
+          f"   (x{idle['step_p50_us'] / r['step_p50_us']:.2f}: why lockstep spins; see time.wait)")
     print(f"  statuses          {({k[7:]: v for k, v in r.items() if k.startswith('status_')})}")
     return 0
 

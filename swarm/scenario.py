@@ -16,6 +16,7 @@ import copy
 import dataclasses
 import json
 import math
+import os
 import sys
 import types
 import typing
@@ -36,6 +37,7 @@ from agents.estimators import ESTIMATORS
 from agents.geometry import obstacle_h, wall_h
 
 DEFAULT_SCENARIO = "case_study"
+SPIN_PROCESSES_PER_CPU = 3  # time.wait = "auto": measured, 6 processes on 2 CPUs gain, 21 lose
 Vector = tuple[float, ...]
 Points = tuple[Vector, ...]
 IdGroups = tuple[tuple[int, ...], ...]
@@ -468,10 +470,23 @@ class Network:
 class TimeConfig:
     mode: str = "realtime"  # realtime: asynchronous robots on their own clocks; lockstep: virtual clock
     deadline_s: Seconds = 2.0  # lockstep: wall-clock wait for a robot's answer before it counts as dead
+    # lockstep: how a process waits for the next message. "spin" keeps its CPU busy (yielding
+    # it to any process with work): on this project's 2-vCPU machines a control step computed
+    # after even 0.1 ms idle costs 1.4-1.6x the CPU of one computed hot. "sleep" blocks.
+    # "auto" spins while the swarm has at most SPIN_PROCESSES_PER_CPU processes per CPU.
+    wait: str = "auto"
 
     def check(self, path: str, dim: int) -> None:
         if self.mode not in ("realtime", "lockstep"):
             _fail(path + "mode", "must be 'realtime' or 'lockstep'", self.mode)
+        if self.wait not in ("auto", "spin", "sleep"):
+            _fail(path + "wait", "must be 'auto', 'spin' or 'sleep'", self.wait)
+
+    def spins(self, n_processes: int) -> bool:
+        """Whether lockstep processes of a swarm of n_processes busy-wait (see `wait`)."""
+        if self.wait != "auto":
+            return self.wait == "spin"
+        return n_processes <= SPIN_PROCESSES_PER_CPU * (os.cpu_count() or 1)
         if self.deadline_s <= 0:
             _fail(path + "deadline_s", "must be > 0", self.deadline_s)
 

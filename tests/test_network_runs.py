@@ -102,7 +102,8 @@ def test_sweep_writes_a_row_per_run_and_resumes(tmp_path):
     assert len(table) == 4
     assert {(r["network.delay"], r["estimator"]) for r in table} == {(0.0, "last"), (0.0, "predict"),
                                                                        (0.1, "last"), (0.1, "predict")}
-    assert all(r["status"] == "completed" and r["min_h_robot"] is not None for r in table)
+    assert all(r["status"] == "completed" and r["min_h_robot"] is not None for r in table), \
+        [(r["cell"], r["status"], r["min_h_robot"], r["dead_robots"]) for r in table]
     assert (out / "results.csv").read_text().count("\n") == 5
     for fig in ("fig_heatmap_min_h_robot.png", "fig_heatmap_collisions.png", "fig_min_h_vs_delay.png"):
         assert (out / fig).stat().st_size > 5000

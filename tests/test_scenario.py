@@ -66,6 +66,7 @@ def test_set_overrides_by_dotted_path():
     (["duration_s=nan"], "duration_s: must be finite"),
     (["robots.goal=[[1.0, 1.0]]"], "robots.goal: needs one goal per robot"),
     (["noequals"], "expected KEY=VALUE"),
+    (["time.wait=busy"], "time.wait: must be 'auto', 'spin' or 'sleep' (got 'busy')"),
 ])
 def test_errors_name_the_key_and_the_value(override, needle):
     with pytest.raises(scen.ScenarioError) as err:
@@ -93,3 +94,11 @@ def test_the_resolved_scenario_round_trips_through_json(tmp_path):
     path = tmp_path / "scenario.json"
     path.write_text(json.dumps(s.to_dict()))
     assert scen.load(path) == s
+
+
+def test_lockstep_spins_only_while_the_swarm_fits_the_cpus(monkeypatch):
+    monkeypatch.setattr(scen.os, "cpu_count", lambda: 2)
+    auto = scen.TimeConfig(mode="lockstep")
+    assert auto.spins(6) and not auto.spins(7)  # 5 robots and the world on 2 CPUs spin; 6 do not
+    assert scen.TimeConfig(wait="sleep").spins(2) is False
+    assert scen.TimeConfig(wait="spin").spins(100) is True

@@ -453,6 +453,7 @@ def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, sto
     next_progress = 0.0
     seen: dict[int, int] = {}
     wait_s = physics_s = 0.0
+    spin = s.time.spins(n + 1)
     pending: Callable[[], None] | None = None
     while world.step < world.n_steps and not stop.reason:
         t_tick = time.monotonic()
@@ -472,7 +473,10 @@ def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, sto
                 world.dead.update(late)
                 alive = tuple(i for i in alive if i not in world.dead)
                 break
-            world.doorbell.wait(0.0002)
+            if spin:
+                os.sched_yield()  # see time.wait: a CPU that goes idle comes back slower
+            else:
+                world.doorbell.wait(0.0002)
         t_answered = time.monotonic()
         wait_s += t_answered - t_tick
         end = min(world.n_steps, world.step + per_control)
@@ -494,8 +498,8 @@ def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, sto
     if pending is not None:
         pending()
     world.wall_s = time.monotonic() - start
-    log.info("lockstep: %d steps in %.2f s wall: %.2f s waiting for robots, %.2f s physics and records",
-             k, world.wall_s, wait_s, physics_s)
+    log.info("lockstep (%s): %d steps in %.2f s wall: %.2f s waiting for robots, %.2f s physics and records",
+             "spinning" if spin else "sleeping", k, world.wall_s, wait_s, physics_s)
     _final_record(world)
 
 

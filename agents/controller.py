@@ -113,7 +113,8 @@ class RobotController:
         changes the solution in its last bits, which lockstep's bit-identity would expose)."""
         if not peers or not self.inter_robot or self.max_neighbours == 0:
             return []
-        dist = np.array([np.linalg.norm(peer.p - p) for peer in peers])
+        rel = np.array([peer.p for peer in peers]) - p
+        dist = np.sqrt(np.einsum("kd,kd->k", rel, rel))
         ids = np.array([peer.id for peer in peers])
         order = [k for k in np.lexsort((ids, dist)) if dist[k] <= self.sensing_radius]
         return [peers[k] for k in order[: self.max_neighbours]]
@@ -178,9 +179,10 @@ class RobotController:
         static = self.static_rows(p, v)
         near = self.neighbours(p, peers)
         estimates = [self.estimate(q, now_s, p) for q in near]
+        p_near = np.array([e.p for e in estimates])
         if near and self.keep_right_gain > 0:
-            u_nom = u_nom + keep_right_bias(p, np.array([e.p for e in estimates]), self.goal,
-                                            self.keep_right_gain, self.keep_right_radius, self.d_safe)
+            u_nom = u_nom + keep_right_bias(p, p_near, self.goal, self.keep_right_gain, self.keep_right_radius,
+                                            self.d_safe)
         assumptions = tuple(
             NeighbourAssumption(q.id, np.asarray(e.u_hat, dtype=float), now_s - q.input_stamp_s)
             for q, e in zip(near, estimates)
@@ -188,7 +190,7 @@ class RobotController:
         if near:
             pair = hocbf.pair_rows(
                 p, v,
-                np.array([e.p for e in estimates]), np.array([e.v for e in estimates]),
+                p_near, np.array([e.v for e in estimates]),
                 np.array([e.u_hat for e in estimates]),
                 self.d_safe + np.array([e.margin_m for e in estimates]), self.gamma,
                 share=np.array([e.share for e in estimates]),

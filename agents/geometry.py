@@ -7,6 +7,8 @@ axes, e.g. (T, N, d) for T physics steps at once.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 from dataclasses import dataclass
 from typing import Any, Iterable
 
@@ -46,9 +48,17 @@ class ObstacleArrays:
         return len(self.order)
 
 
+@lru_cache(maxsize=16)
+def pair_indices(n: int) -> tuple[Array, Array]:
+    """np.triu_indices(n, k=1), computed once per swarm size (the monitor asks every step)."""
+    i, j = np.triu_indices(n, k=1)
+    i.flags.writeable = j.flags.writeable = False
+    return i, j
+
+
 def pair_h(p: Array, d_safe: float) -> Array:
     """h_ij = ||p_i - p_j||^2 - d_safe^2 for all i < j, in np.triu_indices order (3.29)."""
-    i, j = np.triu_indices(p.shape[-2], k=1)
+    i, j = pair_indices(p.shape[-2])
     diff = p[..., i, :] - p[..., j, :]
     return np.einsum("...kd,...kd->...k", diff, diff) - d_safe**2
 

@@ -16,6 +16,7 @@ last axis). Rows are returned unnormalised; `qp.SafetyQP` normalises them.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -108,6 +109,15 @@ def box_barrier(p: Array, v: Array, lower: Array, upper: Array, r_safe: float) -
     return Barrier(h, h_dot, drift, 2.0 * e)
 
 
+@lru_cache(maxsize=4)
+def _wall_directions(d: int) -> Array:
+    """The inward normals of the 2d walls, lower walls first (a constant per dimension)."""
+    eye = np.eye(d)
+    out = np.concatenate([eye, -eye])
+    out.flags.writeable = False
+    return out
+
+
 def wall_barrier(p: Array, v: Array, lower: Array, upper: Array, r_safe: float) -> Barrier:
     """The workspace walls as virtual obstacles: 2d barriers, the lower walls first.
 
@@ -116,10 +126,8 @@ def wall_barrier(p: Array, v: Array, lower: Array, upper: Array, r_safe: float) 
     stays negative (and pushing inwards) for a robot that has left the workspace.
     h' = 2|e| e',  h'' = 2 sign(e) e'^2 + 2|e| e''.
     """
-    d = p.shape[0]
-    eye = np.eye(d)
+    direction = _wall_directions(p.shape[0])  # de/dp, shape (2d, d)
     e = np.concatenate([p - lower, upper - p])  # signed distances, shape (2d,)
-    direction = np.concatenate([eye, -eye])  # de/dp, shape (2d, d)
     e_dot = direction @ v
     abs_e = np.abs(e)
     h = e * abs_e - r_safe**2

@@ -128,14 +128,21 @@ def bench_lockstep(robot_counts: list[int], duration_s: float) -> list[dict]:
     return rows
 
 
-def main_lockstep(robot_counts: list[int], duration_s: float) -> int:
-    rows = bench_lockstep(robot_counts, duration_s)
+def main_lockstep(robot_counts: list[int], duration_s: float, repeat: int = 1) -> int:
+    """Each robot count `repeat` times, interleaved (this machine's speed drifts by +-10 %
+    from minute to minute, so one run of each is not a comparison); the median is printed."""
+    rows = [r for _ in range(repeat) for r in bench_lockstep(robot_counts, duration_s)]
     print("lockstep speed: N robots swapping across a circle, one process each, over Zenoh")
     print(f"{'robots':>7s} {'simulated s':>12s} {'clock wall s':>13s} {'speed x':>8s} {'with start-up s':>16s} "
           f"{'collisions':>11s} {'dead':>5s}")
     for r in rows:
         print(f"{r['robots']:7d} {r['simulated_s']:12.1f} {r['clock_wall_s']:13.2f} {r['speed_x']:8.2f} "
               f"{r['total_wall_s']:16.2f} {r['collisions']:11d} {r['dead_robots']:5d}")
+    if repeat > 1:
+        for n in robot_counts:
+            speeds = [r["speed_x"] for r in rows if r["robots"] == n]
+            print(f"{n} robots: median {np.median(speeds):.2f}x real time (min {min(speeds):.2f}, max {max(speeds):.2f}, "
+                  f"{len(speeds)} runs)")
     print("speed x = simulated seconds per wall-clock second of the lockstep clock (target: >= 10 for 5 robots)")
     return 0 if all(r["exit"] == 0 for r in rows) else 1
 

@@ -89,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     central = bench_sub.add_parser("central", help="centralized QP vs distributed per-robot QPs, per step")
     central.add_argument("--robots", default="5,20,50,100", help="comma-separated robot counts")
     ls = bench_sub.add_parser("lockstep", help="lockstep speed (simulated s per wall s) for N robots")
+    ls.add_argument("--repeat", type=int, default=1, help="runs of each robot count, interleaved; prints the median")
     ls.add_argument("--robots", default="5,20", help="comma-separated robot counts (default 5,20)")
     ls.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
     return parser
@@ -105,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.bench == "central":
                 return main_central([int(x) for x in args.robots.split(",")])
             if args.bench == "lockstep":
-                return main_lockstep([int(x) for x in args.robots.split(",")], args.duration)
+                return main_lockstep([int(x) for x in args.robots.split(",")], args.duration, args.repeat)
             return main_qp(args.iterations)
         if args.command == "sweep":
             from datetime import datetime

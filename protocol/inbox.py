@@ -5,13 +5,16 @@ Zenoh's (Rust) side without taking Python's GIL, the oldest dropped when it is f
 full FifoChannel would block Zenoh's threads and stall the router for everyone). The loop
 drains inboxes with `try_recv()`.
 
-A `blocking` inbox also has a thread parked in the handler's `recv()` (which releases the
-GIL), moving each sample into a deque and ringing the `Doorbell`; the loop sleeps in
-`Doorbell.wait(timeout)` and wakes the moment it arrives, using no CPU while idle. It is
-for the one channel a loop waits on (the tick in lockstep, the answers at the world): idle
-polling of six processes on two cores cost more CPU than the control itself. Python
-callbacks on every subscription were tried and were slower still: each waits for the GIL
-while the loop computes.
+A `blocking` inbox instead has Zenoh call back into Python on its network thread
+(`indirect=False`) for each sample: the callback moves it into a deque and rings the
+`Doorbell`, so the loop sleeps in `Doorbell.wait(timeout)` and wakes the moment it arrives,
+using no CPU while idle. It is for the one channel a loop sleeps on (the tick, in lockstep
+when not spinning). A thread of ours parked in the handler's blocking `recv()` did the same
+until it was found to abort the process now and then at exit ("FATAL: exception not
+rethrown": a daemon thread still inside Zenoh when the interpreter finalises), turning
+finished runs into failed ones; the subscriber cannot be undeclared from another thread while
+`recv()` holds it either. Python callbacks on every subscription were tried and were slower:
+each waits for the GIL while the loop computes.
 """
 
 from __future__ import annotations
@@ -47,22 +50,23 @@ class Doorbell:
 class Inbox:
     def __init__(self, session: zenoh.Session, key_expr: str, doorbell: Doorbell, capacity: int = 1024,
                  blocking: bool = False) -> None:
-        self._subscriber = session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity))
         self._items: deque[Received] | None = None
         if blocking:
             self._items = deque(maxlen=capacity)
             self._doorbell = doorbell
-            threading.Thread(target=self._pump, name=f"inbox {key_expr}", daemon=True).start()
+            handler = zenoh.handlers.Callback(self._on_sample, indirect=False)
+        else:
+            handler = zenoh.handlers.RingChannel(capacity)
+        self._subscriber = session.declare_subscriber(key_expr, handler)
 
-    def _pump(self) -> None:
-        while True:
-            try:
-                sample = self._subscriber.recv()
-            except zenoh.ZError:  # the subscriber or session was closed: the loop is over
-                log.debug("inbox closed")
-                return
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        # On Zenoh's network thread: do the least (a deque append is atomic), never raise.
+        try:
             self._items.append(Received(str(sample.key_expr), sample.payload.to_bytes()))
-            self._doorbell.ring()
+        except Exception:
+            log.exception("inbox callback failed")
+            return
+        self._doorbell.ring()
 
     def try_recv(self) -> Received | None:
         if self._items is not None:

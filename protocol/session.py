@@ -9,10 +9,11 @@ Quality of service per channel, chosen on purpose:
 - sense, act, share: latest-value streams. Congestion control DROP (a stale state is worth
   less than a fresh one, and a blocked publisher would stall a control loop), `express`
   (no batching delay), priority REAL_TIME for sensing and actuation, INTERACTIVE_HIGH for
-  peer shares.
+  peer shares. In lockstep they BLOCK, are reliable and are batched instead (see `qos`).
 - hello, ctl: rare and important. Congestion control BLOCK, priority DATA.
-Subscribers always use `RingChannel` handlers drained by the process loop: a `FifoChannel`
-that fills up blocks Zenoh's own threads (seen here: it stalls the router for everyone).
+Subscribers use `RingChannel` handlers drained by the process loop (a `FifoChannel` that
+fills up blocks Zenoh's own threads; seen here: it stalls the router for everyone), or a
+callback into a deque (`inbox.Inbox`, blocking).
 """
 
 from __future__ import annotations
@@ -39,11 +40,14 @@ QOS: dict[str, dict[str, Any]] = {
 def qos(channel: str, time_mode: str = "realtime") -> dict[str, Any]:
     """Publisher options for a channel. In lockstep every message of sense, act and share
     counts (the world and the robots wait for them), so they BLOCK instead of DROP; faults
-    are injected by the receivers, never by the transport."""
+    are injected by the receivers, never by the transport. Lockstep also lets Zenoh batch
+    them (not `express`): wall-clock latency is not part of the experiment there, CPU is,
+    and the router's fan-out of shares batches (measured: 5 robots ~10 % faster)."""
     options = dict(QOS[channel])
     if time_mode == "lockstep" and channel in ("sense", "act", "share"):
         options["congestion_control"] = zenoh.CongestionControl.BLOCK
         options["reliability"] = zenoh.Reliability.RELIABLE
+        options["express"] = False
     return options
 
 

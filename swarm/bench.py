@@ -91,8 +91,10 @@ def main_qp(iterations: int) -> int:
     return 0
 
 
-def ring_swap_scenario(n: int, duration_s: float) -> dict:
-    """n robots on a circle (radius grows with n) swapping to the antipodes, +6 degrees."""
+def ring_swap_scenario(n: int, duration_s: float, max_neighbours: int | None = None) -> dict:
+    """n robots on a circle (radius grows with n) swapping to the antipodes, +6 degrees.
+    Every robot within R enters the QP unless `max_neighbours` caps it: with the closest 6
+    only, 20 robots collide (4-6 contacts; the world reports them), with all of them none do."""
     radius = max(3.5, 0.25 * n)
     side = 2 * radius + 3.0
     c = side / 2
@@ -104,7 +106,8 @@ def ring_swap_scenario(n: int, duration_s: float) -> dict:
         "name": f"ring_swap_{n}", "duration_s": duration_s,
         "workspace": {"lower": [0.0, 0.0], "upper": [side, side]},
         "robots": {"start": start, "goal": goal, "d_safe": 0.4, "sensing_radius": 4.0},
-        "control": {"gamma": 2.0, "keep_right_gain": 0.5, "max_neighbours": 6},
+        "control": {"gamma": 2.0, "keep_right_gain": 0.5,
+                    "max_neighbours": n - 1 if max_neighbours is None else max_neighbours},
         "time": {"mode": "lockstep"},
     }
 
@@ -155,7 +158,7 @@ def bench_central(robot_counts: list[int], steps: int = 30) -> list[dict]:
 
     rows = []
     for n in robot_counts:
-        s = from_dict(ring_swap_scenario(n, 10.0))
+        s = from_dict(ring_swap_scenario(n, 10.0, max_neighbours=6))  # QP sizes as in the README table
         rng = np.random.default_rng(n)
         p = np.asarray(s.robots.start, dtype=float)
         central = CentralizedController(s)

@@ -80,7 +80,7 @@ class RobotNode:
         self.stopped = False
         self.lag_s = self.peer_wait_s = self.compute_s = 0.0  # lockstep timing, for the log
         self.doorbell = Doorbell()
-        # Lockstep waits for the tick: spinning polls it, sleeping needs a thread parked in recv().
+        # Lockstep waits for the tick: spinning polls it; sleeping has Zenoh ring the doorbell.
         self.spin = self.lockstep and scenario.time.spins(scenario.n_robots + 1)
         self.sense_sub = Inbox(session, keys.robot_key(run_id, "sense", robot_id), self.doorbell, 64,
                                blocking=self.lockstep and not self.spin)

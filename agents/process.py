@@ -84,7 +84,8 @@ class RobotNode:
         self.spin = self.lockstep and scenario.time.spins(scenario.n_robots + 1)
         self.sense_sub = Inbox(session, keys.robot_key(run_id, "sense", robot_id), self.doorbell, 64,
                                blocking=self.lockstep and not self.spin)
-        self.share_sub = Inbox(session, keys.channel_wildcard(run_id, "share"), self.doorbell, 1024)
+        self.share_sub = Inbox(session, keys.channel_wildcard(run_id, "share"), self.doorbell, 1024,
+                               remote_only=True)
         self.ctl_sub = Inbox(session, keys.control_key(run_id), self.doorbell, 8)
         mode = scenario.time.mode
         self.act_pub = session.declare_publisher(keys.robot_key(run_id, "act", robot_id), **qos("act", mode))
@@ -126,10 +127,10 @@ class RobotNode:
             self.injector.receive("sense", WORLD, sample.data, msg.t if self.lockstep else self.world_time(),
                                   msg)
         while (sample := self.share_sub.try_recv()) is not None:
-            if keys.id_from_key(sample.key) == self.id:
-                continue  # its own share, echoed by the wildcard subscription
             try:
                 sender, msg = decode_from_robot(sample.key, sample.data, "share", self.dim, self.n)
+                if sender == self.id:  # its own shares are not delivered back: someone forged one
+                    raise Rejected("own_id", f"a share in robot {self.id}'s name from another session")
                 check_input_bound(msg.u, self.s.robots.u_max)
             except Rejected as err:
                 self.rejects.reject("share", sample.key, err)

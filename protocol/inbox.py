@@ -49,7 +49,7 @@ class Doorbell:
 
 class Inbox:
     def __init__(self, session: zenoh.Session, key_expr: str, doorbell: Doorbell, capacity: int = 1024,
-                 blocking: bool = False) -> None:
+                 blocking: bool = False, remote_only: bool = False) -> None:
         self._items: deque[Received] | None = None
         if blocking:
             self._items = deque(maxlen=capacity)
@@ -57,7 +57,9 @@ class Inbox:
             handler = zenoh.handlers.Callback(self._on_sample, indirect=False)
         else:
             handler = zenoh.handlers.RingChannel(capacity)
-        self._subscriber = session.declare_subscriber(key_expr, handler)
+        # remote_only: not this session's own publications (a robot's wildcard over all shares).
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        self._subscriber = session.declare_subscriber(key_expr, handler, allowed_origin=origin)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # On Zenoh's network thread: do the least (a deque append is atomic), never raise.

@@ -16,6 +16,7 @@ are meaningful across processes and hosts without synchronised wall clocks.
 from __future__ import annotations
 
 import logging
+import math
 import zlib
 from collections import Counter
 from dataclasses import dataclass
@@ -296,8 +297,9 @@ _DECODERS: dict[str, Callable[[dict, int], Message]] = {
 def check_input_bound(u: Array, u_max: float) -> None:
     """Reject an input beyond the scenario's ||u|| <= u_max: finite but absurd commands
     (1e308) would otherwise pass every type check."""
-    if float(np.linalg.norm(u)) > u_max * (1.0 + 1e-6):
-        raise Rejected("input_bound", f"||u|| = {np.linalg.norm(u):.4g} > u_max = {u_max}")
+    norm = math.sqrt(float(np.dot(u, u)))  # overflows to inf for absurd inputs: still rejected
+    if not norm <= u_max * (1.0 + 1e-6):
+        raise Rejected("input_bound", f"||u|| = {norm:.4g} > u_max = {u_max}")
 
 
 def decode(data: bytes, kind: str, dim: int, key_id: int | None = None) -> Message:

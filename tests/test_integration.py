@@ -118,6 +118,10 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
                                   "u": [1.0, 0.0], "status": "bogus", "solve_us": 1.0, "nbrs": []})
     wrong_id_share = framed({"schema": 1, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
                                     "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0], "t_sent": 0.0})
+    # Valid, in robot 0's name, from another session: robot 0 knows it never sent it. (Its
+    # seq of 1 makes it stale for the others once robot 0 has really spoken.)
+    forged_own_share = framed({"schema": 1, "kind": "share", "id": 0, "seq": 1, "t": 0.0,
+                                      "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0], "t_sent": 0.0})
     huge_share = framed({"schema": 1, "kind": "share", "id": 2, "seq": 10**9, "t": 0.0,
                                 "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [1e300, 0.0], "t_sent": 0.0})
     conf = zenoh.Config()
@@ -144,6 +148,7 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
             session.put(f"{base}/act/0", wrong_id_act)          # id 2 on robot 0's key
             session.put(f"{base}/act/0", bogus_status)          # not a QP status
             session.put(f"{base}/share/2", huge_share)          # absurd neighbour input
+            session.put(f"{base}/share/0", forged_own_share)    # robot 0's name, not robot 0
             session.put(f"{base}/act/77", huge_act)             # no such robot
             session.put(f"{base}/hello/3", b"")
             session.put(f"{base}/act/2", msgpack.packb({"schema": 1}))  # no checksum
@@ -164,6 +169,7 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
     logs = "".join((out / "logs" / f"robot-{i}.log").read_text() for i in range(3))
     for reason in ("share:not_finite", "share:checksum", "share:id_mismatch", "share:input_bound"):
         assert reason in logs, reason
+    assert "share:own_id" in (out / "logs" / "robot-0.log").read_text()
 
 
 def test_ctrl_c_leaves_a_consistent_run_directory(tmp_path):

@@ -174,12 +174,15 @@ class AssumptionMonitor:
         self.rows: list[tuple[float, int, int, float, float]] = []
 
     def observe(self, t: float, i: int, assumed, applied: Array) -> None:
-        for a in assumed:
-            if 0 <= a.id < len(applied) and a.id != i:
-                err = float(np.linalg.norm(applied[a.id] - a.u_hat))
-                self.errors.append(err)
-                self.ages.append(a.age_s)
-                self.rows.append((t, i, a.id, err, a.age_s))
+        valid = [a for a in assumed if 0 <= a.id < len(applied) and a.id != i]
+        if not valid:
+            return
+        diff = applied[[a.id for a in valid]] - np.array([a.u_hat for a in valid])
+        errors = np.sqrt(np.einsum("kd,kd->k", diff, diff)).tolist()  # one array op per command
+        for a, err in zip(valid, errors):
+            self.errors.append(err)
+            self.ages.append(a.age_s)
+            self.rows.append((t, i, a.id, err, a.age_s))
 
     def summary(self) -> dict[str, float | int | None]:
         if not self.errors:

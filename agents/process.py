@@ -38,7 +38,7 @@ from protocol.messages import (
     Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Share, Stats, Stop, check_input_bound,
     decode, decode_from_robot, encode,
 )
-from protocol.inbox import Doorbell, Inbox
+from protocol.inbox import Doorbell, Inbox, spin_wait
 from protocol.session import QOS, open_session, qos
 
 log = logging.getLogger("agent")
@@ -284,11 +284,6 @@ def _realtime_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
     return 0
 
 
-def _spin_wait(timeout_s: float) -> None:
-    """Busy-waiting that gives the CPU to any process with work (`time.wait = "spin"`)."""
-    os.sched_yield()
-
-
 def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
     """Answer each tick k exactly once, after the shares of k-1 from the living have come."""
     if not _await_start(node, hello, stop):
@@ -298,7 +293,7 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
     # Sensing carries the physics step; the control step k is what robots count in.
     per_control = max(1, int(round(1.0 / (node.s.control.rate_hz * node.s.world.physics_dt_s))))
     last_progress = time.monotonic()
-    wait = _spin_wait if node.spin else node.doorbell.wait
+    wait = spin_wait if node.spin else node.doorbell.wait
     while not stop.set and not node.stopped:
         node.pump()
         tick = node.tick

@@ -20,6 +20,7 @@ each waits for the GIL while the loop computes.
 from __future__ import annotations
 
 import logging
+import os
 import threading
 from collections import deque
 from typing import NamedTuple
@@ -45,6 +46,13 @@ class Doorbell:
         """Sleep until a blocking inbox receives something, or timeout_s passes."""
         self._event.wait(timeout_s)
         self._event.clear()
+
+
+def spin_wait(timeout_s: float = 0.0) -> None:
+    """`Doorbell.wait`'s busy counterpart (scenario `time.wait = "spin"`): give the CPU to any
+    process with work and come straight back, so that it never goes idle. `timeout_s` is
+    ignored: the caller polls again at once."""
+    os.sched_yield()
 
 
 class Inbox:

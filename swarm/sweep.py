@@ -147,12 +147,11 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
     sets = sets if sets else (DEFAULT_SETS if not grid_items else [])
     todo = cells(grid, seeds)
     # Validate every cell's scenario before starting anything: a typo fails fast.
-    for cell in todo:
-        first = load(scenario, [*sets, *(f"{k}={v}" for k, v in cell.items())])
+    resolved = [load(scenario, [*sets, *(f"{k}={v}" for k, v in cell.items())]) for cell in todo]
     # Swarms side by side share the CPUs: time.wait = "auto" must count all their processes.
-    if jobs > 1 and not any(item.startswith("time.wait=") for item in sets) and "time.wait" not in dict(grid):
-        if first.time.wait == "auto" and not first.time.spins(jobs * (first.n_robots + 1)):
-            sets = [*sets, "time.wait=sleep"]
+    biggest = max(s.n_robots for s in resolved)
+    if all(s.time.wait == "auto" for s in resolved) and not resolved[0].time.spins(jobs * (biggest + 1)):
+        sets = [*sets, "time.wait=sleep"]
     out.mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(exist_ok=True)
     (out / "sweep.json").write_text(json.dumps({"scenario": scenario, "grid": grid, "seeds": seeds,

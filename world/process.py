@@ -41,7 +41,7 @@ from protocol.messages import (
     Actuation, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop, check_input_bound, decode,
     decode_from_robot, encode,
 )
-from protocol.inbox import Doorbell, Inbox
+from protocol.inbox import Doorbell, Inbox, spin_wait
 from protocol.session import QOS, open_session, qos
 from world.monitor import AssumptionMonitor, SafetyMonitor
 from world.physics import brake_command, step_double_integrator
@@ -454,6 +454,7 @@ def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, sto
     seen: dict[int, int] = {}
     wait_s = physics_s = 0.0
     spin = s.time.spins(n + 1)
+    wait = spin_wait if spin else world.doorbell.wait  # see time.wait: an idle CPU comes back slower
     pending: Callable[[], None] | None = None
     while world.step < world.n_steps and not stop.reason:
         t_tick = time.monotonic()
@@ -473,10 +474,7 @@ def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, sto
                 world.dead.update(late)
                 alive = tuple(i for i in alive if i not in world.dead)
                 break
-            if spin:
-                os.sched_yield()  # see time.wait: a CPU that goes idle comes back slower
-            else:
-                world.doorbell.wait(0.0002)
+            wait(0.0002)
         t_answered = time.monotonic()
         wait_s += t_answered - t_tick
         end = min(world.n_steps, world.step + per_control)

@@ -42,6 +42,7 @@ from protocol.messages import (
 from protocol.inbox import Doorbell, Inbox, spin_wait
 from protocol.windows import SEQ_SLACK_S, check_seq, check_sense_step, check_stamp
 from protocol.session import QOS, inbox_capacity, open_session, qos
+from protocol.stats import Running
 
 log = logging.getLogger("agent")
 HELLO_PERIOD_S = 0.1
@@ -72,7 +73,7 @@ class RobotNode:
         self.rejects = RejectCounter(log)
         self.share_seq = SequenceTracker()
         self.sense_seq = SequenceTracker(count_gaps=False)  # sensing carries the physics step
-        self.delays_ms = {"share": [], "sense": []}
+        self.delays_ms = {"share": Running(), "sense": Running()}  # streaming: constant memory
         self.sent = {"share": 0, "act": 0}
         self.peers: dict[int, PeerState] = {}
         self.sense: Sense | None = None  # the latest released (possibly delayed) sensing
@@ -196,7 +197,7 @@ class RobotNode:
     def _apply_sense(self, msg: Sense, now: float) -> None:
         if not self.sense_seq.accept(WORLD, msg.step):
             return
-        self.delays_ms["sense"].append((now - msg.t) * 1e3)
+        self.delays_ms["sense"].add((now - msg.t) * 1e3)
         self.sense = msg
         if self.s.network.neighbour_states == "sensed":
             for nb in msg.nbrs:
@@ -210,7 +211,7 @@ class RobotNode:
     def _apply_share(self, sender: int, msg: Share, now: float) -> None:
         if not self.share_seq.accept(sender, msg.seq):
             return
-        self.delays_ms["share"].append((now - msg.t_sent) * 1e3)
+        self.delays_ms["share"].add((now - msg.t_sent) * 1e3)
         if self.s.network.neighbour_states == "sensed" and sender in self.peers:
             known = self.peers[sender]  # keep the fresh sensed state, take the input
             self.peers[sender] = PeerState(sender, msg.seq, known.stamp_s, known.p, known.v, msg.u, msg.t)
@@ -258,8 +259,8 @@ class RobotNode:
                 "rejected": sum(v for k, v in self.rejects.counts.items() if k.startswith(channel + ":")),
                 "stale": tracker.counts["stale"], "duplicate": tracker.counts["duplicate"],
                 "gap_messages": tracker.counts["gap_messages"], "accepted": tracker.counts["accepted"],
-                "delay_ms_sum": float(np.sum(delays)) if delays else 0.0,
-                "delay_ms_count": len(delays), "delay_ms_max": float(np.max(delays)) if delays else 0.0,
+                "delay_ms_sum": delays.total, "delay_ms_count": delays.count,
+                "delay_ms_max": delays.max if delays.count else 0.0,
                 "held": self.injector.held(channel)[0], "held_corrupted": self.injector.held(channel)[1],
             }
         c = self.controller

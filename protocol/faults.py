@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from protocol.stats import Running
+
 WORLD = -1  # the world's id on links; robots are 0..N-1
 CHANNELS = ("share", "sense", "act")
 SAME_INSTANT_S = 1e-9  # two virtual times closer than this are one instant (lockstep ticks)
@@ -155,16 +157,16 @@ class ChannelStats:
     duplicated: int = 0
     corrupted: int = 0
     released: int = 0  # handed on to the application after injection
-    delays_s: list[float] = field(default_factory=list)  # the injected delays
+    delays: Running = field(default_factory=Running)  # the injected delays, s (streaming)
 
     def as_dict(self) -> dict[str, object]:
-        d = np.asarray(self.delays_s) if self.delays_s else np.zeros(0)
+        mean = self.delays.mean
         return {
             "received": self.received, "dropped_loss": self.dropped_loss,
             "dropped_partition": self.dropped_partition, "duplicated": self.duplicated,
             "corrupted": self.corrupted, "released": self.released,
             "injected_loss": round(self.dropped_loss / self.received, 6) if self.received else None,
-            "injected_delay_ms_mean": round(float(d.mean()) * 1e3, 4) if d.size else None,
+            "injected_delay_ms_mean": round(mean * 1e3, 4) if mean is not None else None,
         }
 
 
@@ -201,7 +203,7 @@ class FaultInjector:
         link = self._link(channel, sender)
         if link.faults.is_clean:
             self._push(now_s, channel, sender, payload, meta)
-            stats.delays_s.append(0.0)
+            stats.delays.add(0.0)
             return
         if link.lost():
             stats.dropped_loss += 1
@@ -216,7 +218,7 @@ class FaultInjector:
                 data, data_meta = bytes(flipped), None
                 stats.corrupted += 1
             delay = link.delay()
-            stats.delays_s.append(delay)
+            stats.delays.add(delay)
             self._push(now_s + delay, channel, sender, data, data_meta)
 
     def _push(self, due_s: float, channel: str, sender: int, payload: bytes, meta: Any) -> None:

@@ -9,6 +9,7 @@
     swarm certs DIR --robots N                                a CA and certificates, for --tls DIR
     swarm config router --run-id ID --credentials DIR --robots N   an external zenohd's config
     swarm plot RUN_DIR                                        redraw a run's figures
+    swarm summarize RUN_DIR                                   rebuild summary.json from the record
     swarm bench qp [--iterations N]                           time the per-robot QP
 """
 
@@ -116,6 +117,10 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                        help="fixed overrides for every cell (default with the default grid: time.mode=lockstep)")
 
+    summ = sub.add_parser("summarize", help="rebuild a run's summary.json from its record (after a crash)")
+    summ.add_argument("run_dir", type=Path)
+    summ.add_argument("--status", default="crashed", help="the status to record (default: crashed)")
+
     plot = sub.add_parser("plot", help="redraw the figures of a run directory")
     plot.add_argument("run_dir", type=Path)
 
@@ -174,6 +179,13 @@ def main(argv: list[str] | None = None) -> int:
             return run_sweep(args.scenario, args.grid, args.seeds or 1, args.jobs, out, args.overrides)
         if args.command in ("credentials", "certs", "config"):
             return _security_command(args)
+        if args.command == "summarize":
+            from world.summarize import summarize
+
+            out = summarize(args.run_dir, args.status)
+            print(json.dumps({k: out[k] for k in ("status", "simulated_s", "collisions", "min_h_robot",
+                                                  "goals_reached", "rebuilt")}, indent=2))
+            return 0
         if args.command == "plot":
             from world.figures import plot_run
 

@@ -91,11 +91,21 @@ class Progress:
             self.stream.write("\n")
 
 
-def _pump(pipe: IO[str], log: IO[str], progress: Progress) -> None:
-    for line in pipe:
-        log.write(line)
-        log.flush()
-        progress.line(line.strip())
+def _follow(path: Path, progress: Progress, stop: threading.Event) -> None:
+    """Echo the progress lines the world writes to its log, as `tail -f` would."""
+    with open(path) as f:
+        pending = ""
+        while True:
+            chunk = f.readline()
+            if not chunk:
+                if stop.is_set():
+                    return
+                time.sleep(0.1)
+                continue
+            pending += chunk
+            if pending.endswith("\n"):
+                progress.line(pending.strip())
+                pending = ""
 
 
 def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = False,
@@ -118,13 +128,16 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
     if not quiet:
         print(f"run {run_id}: {scenario.name}, {scenario.n_robots} robots, {scenario.duration_s:g} s "
               f"-> {out_dir}", file=sys.stderr)
+    # Every child writes its own log file (not a pipe of ours): if the launcher dies, the world
+    # still finishes and writes its summary. Progress comes from following the world's log.
     world_log = open(logs / "world.log", "w")
     world = subprocess.Popen(
         [*python, "world", "--scenario", str(scenario_file), "--run-id", run_id, "--out", str(out_dir),
          "--mode", "router", "--listen", endpoint, *(["--rerun", rerun] if rerun else []), *world_auth],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+        stdout=world_log, stderr=subprocess.STDOUT, env=env,
     )
-    pump = threading.Thread(target=_pump, args=(world.stdout, world_log, progress), daemon=True)
+    follow_stop = threading.Event()
+    pump = threading.Thread(target=_follow, args=(logs / "world.log", progress, follow_stop), daemon=True)
     pump.start()
     robots: list[subprocess.Popen] = []
     robot_logs = []
@@ -158,6 +171,7 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
         _wait(world, 60.0)
         for proc in robots:
             _wait(proc, ROBOT_GRACE_S)
+        follow_stop.set()
         pump.join(timeout=5.0)
         progress.done()
         world_log.close()
@@ -205,16 +219,30 @@ def _wait(proc: subprocess.Popen, timeout_s: float) -> None:
 
 
 def _merge_processes(out_dir: Path, world: subprocess.Popen, robots: list[subprocess.Popen]) -> list[int]:
-    """Add every child's exit code to summary.json (writing one if the world left none)."""
+    """Add every child's exit status (and the signal that ended it) to summary.json. A world
+    that left no final summary (killed: the placeholder says "running") crashed: the summary
+    is rebuilt from its record (`swarm summarize`)."""
     path = out_dir / "summary.json"
     try:
         summary = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
-        summary = {"status": "world_failed"}
+        summary = {"status": "running"}
+    if summary.get("status") == "running":
+        from world.summarize import rebuild_summary
+
+        try:
+            summary = rebuild_summary(out_dir, "crashed")
+        except Exception as exc:  # even the record is unreadable: say so, keep the exit codes
+            summary = {"status": "crashed", "rebuilt": f"failed: {type(exc).__name__}: {exc}"}
     codes = [world.returncode] + [r.returncode for r in robots]
-    processes = [{"role": "world", "id": None, "pid": world.pid, "exit_code": world.returncode}]
-    processes += [{"role": "robot", "id": i, "pid": r.pid, "exit_code": r.returncode}
-                  for i, r in enumerate(robots)]
+
+    def entry(role: str, i: int | None, proc: subprocess.Popen) -> dict:
+        out = {"role": role, "id": i, "pid": proc.pid, "exit_code": proc.returncode}
+        if proc.returncode is not None and proc.returncode < 0:
+            out["signal"] = signal.Signals(-proc.returncode).name
+        return out
+
+    processes = [entry("world", None, world)] + [entry("robot", i, r) for i, r in enumerate(robots)]
     reported = {(p.get("role"), p.get("id")): p.get("pid") for p in summary.get("processes", [])}
     for entry in processes:
         entry["seen_by_world"] = reported.get((entry["role"], entry["id"])) == entry["pid"]

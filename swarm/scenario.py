@@ -231,10 +231,11 @@ class WorldConfig:
     command_timeout_s: float = 0.25  # a robot silent this long is braked, and that is logged
     connect_timeout_s: float = 60.0  # how long the world waits for every robot to say hello
     progress_period_s: float = 1.0  # wall-clock period of progress lines
+    record_period_s: float = 1.0  # simulated seconds between Parquet parts: what a kill -9 can lose
 
     def check(self, path: str, dim: int) -> None:
         for key in ("physics_dt_s", "sensing_rate_hz", "command_timeout_s", "connect_timeout_s",
-                    "progress_period_s"):
+                    "progress_period_s", "record_period_s"):
             _check_positive(getattr(self, key), path + key)
         if self.physics_dt_s > 0.05:
             _fail(path + "physics_dt_s", "must be <= 0.05 s", self.physics_dt_s)

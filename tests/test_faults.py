@@ -54,13 +54,14 @@ def test_delay_mean_and_jitter_match(dist):
     inj = injector(Faults(delay_s=0.05, jitter_s=0.01, jitter_distribution=dist))
     for k in range(4000):
         inj.receive("share", 1, share(k + 1), 0.0)
-    d = np.array(inj.stats["share"].delays_s)
+    d = inj.stats["share"].delays  # streaming: count, mean, std, min, max
+    assert d.count == 4000
     expected_mean = 0.05 + (0.01 if dist == "pareto" else 0.0)
-    assert d.mean() == pytest.approx(expected_mean, abs=0.001)
+    assert d.mean == pytest.approx(expected_mean, abs=0.001)
     expected_sd = {"uniform": 0.01 / np.sqrt(3), "normal": 0.01}.get(dist)
     if expected_sd:
-        assert d.std() == pytest.approx(expected_sd, rel=0.08)
-    assert d.min() >= 0
+        assert d.std == pytest.approx(expected_sd, rel=0.08)
+    assert d.min >= 0
     released = inj.release(0.05 + 1e-9)  # nothing due much before the constant delay
     assert (dist == "pareto") or 0 < len(released) < 4000
 

@@ -67,7 +67,22 @@ def test_assumption_monitor_measures_the_error_against_what_was_applied():
     applied = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]])
     a.observe(0.5, 0, [Assumed(1, np.array([1.0, 0.0]), 0.02), Assumed(2, np.zeros(2), 0.04)], applied)
     s = a.summary()
-    assert s["samples"] == 2 and s["max"] == pytest.approx(2.0) and s["p50"] == pytest.approx(1.0)
+    assert s["samples"] == 2 and s["max"] == pytest.approx(2.0)
     assert a.age_summary()["max"] == pytest.approx(0.04)
+    assert [row[2:4] for row in a.take_rows()] == [(1, 0.0), (2, 2.0)] and a.pending == []
     a.observe(0.6, 0, [Assumed(0, np.zeros(2), 0.0), Assumed(9, np.zeros(2), 0.0)], applied)
     assert a.summary()["samples"] == 2  # itself and unknown ids are ignored
+
+
+def test_assumption_quantiles_come_from_a_fixed_size_histogram_to_within_four_percent(rng):
+    a = AssumptionMonitor()
+    errors = rng.uniform(0.1, 1.0, 5000)
+    applied = np.zeros((2, 2))
+    for e in errors:
+        a.observe(0.0, 0, [Assumed(1, np.array([e, 0.0]), 0.02)], applied)
+        a.take_rows()
+    s = a.summary()
+    assert s["samples"] == 5000 and s["max"] == pytest.approx(errors.max())
+    for q, key in ((0.5, "p50"), (0.95, "p95")):
+        assert s[key] == pytest.approx(np.quantile(errors, q), rel=0.04)
+    assert a.errors.counts.size < 1000  # the memory does not grow with the samples

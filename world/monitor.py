@@ -8,7 +8,7 @@ so a robot grazing h = 0 for a while is one collision, not hundreds.
 It also tracks distance to goal and time to goal, control effort and input-bound breaches.
 
 AssumptionMonitor: for each actuation of robot i, the error ||u_j - u_hat_j|| between the
-input j really had applied at that moment and the estimate i used in (3.41).
+input j really had applied at that moment and the estimate i used in (3.41), in constant memory.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents.geometry import ObstacleArrays, obstacle_h, pair_h, wall_h
+from protocol.stats import LogHistogram
 
 Array = npt.NDArray[np.float64]
 MAX_EVENTS = 200
@@ -166,33 +167,40 @@ class SafetyMonitor:
 
 
 class AssumptionMonitor:
-    """Errors ||u_j - u_hat_j|| of the estimates used in (3.41), against the world's truth."""
+    """Errors ||u_j - u_hat_j|| of the estimates used in (3.41), against the world's truth.
+
+    In constant memory: quantiles come from log-spaced histograms (to within 3.7 %; the max is
+    exact), and the rows (t, i, j, error, age) wait in `pending` only until the recorder
+    writes them out with the next part of the time series."""
 
     def __init__(self) -> None:
-        self.errors: list[float] = []
-        self.ages: list[float] = []
-        self.rows: list[tuple[float, int, int, float, float]] = []
+        self.errors = LogHistogram(1e-6, 1e2)
+        self.ages = LogHistogram(1e-4, 1e2)
+        self.pending: list[tuple[float, int, int, float, float]] = []
 
     def observe(self, t: float, i: int, assumed, applied: Array) -> None:
         valid = [a for a in assumed if 0 <= a.id < len(applied) and a.id != i]
         if not valid:
             return
         diff = applied[[a.id for a in valid]] - np.array([a.u_hat for a in valid])
-        errors = np.sqrt(np.einsum("kd,kd->k", diff, diff)).tolist()  # one array op per command
-        for a, err in zip(valid, errors):
-            self.errors.append(err)
-            self.ages.append(a.age_s)
-            self.rows.append((t, i, a.id, err, a.age_s))
+        errors = np.sqrt(np.einsum("kd,kd->k", diff, diff))  # one array op per command
+        ages = np.array([a.age_s for a in valid])
+        self.errors.add_many(errors)
+        self.ages.add_many(ages)
+        self.pending.extend((t, i, a.id, float(err), a.age_s) for a, err in zip(valid, errors))
+
+    def take_rows(self) -> list[tuple[float, int, int, float, float]]:
+        rows, self.pending = self.pending, []
+        return rows
 
     def summary(self) -> dict[str, float | int | None]:
-        if not self.errors:
+        e = self.errors
+        if e.count == 0:
             return {"samples": 0, "p50": None, "p95": None, "max": None}
-        e = np.asarray(self.errors)
-        return {"samples": len(e), "p50": float(np.percentile(e, 50)),
-                "p95": float(np.percentile(e, 95)), "max": float(e.max())}
+        return {"samples": e.count, "p50": e.quantile(0.5), "p95": e.quantile(0.95), "max": e.max}
 
     def age_summary(self) -> dict[str, float | None]:
-        if not self.ages:
+        a = self.ages
+        if a.count == 0:
             return {"p50": None, "p95": None, "max": None}
-        a = np.asarray(self.ages)
-        return {"p50": float(np.percentile(a, 50)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
+        return {"p50": a.quantile(0.5), "p95": a.quantile(0.95), "max": a.max}

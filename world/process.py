@@ -44,6 +44,7 @@ from protocol.messages import (
 from protocol.inbox import Doorbell, Inbox, spin_wait
 from protocol.windows import check_seq, check_stamp
 from protocol.session import QOS, inbox_capacity, open_session, qos
+from protocol.stats import LogHistogram, Running
 from world.monitor import AssumptionMonitor, SafetyMonitor
 from world.physics import brake_command, step_double_integrator
 from world.recorder import STATUS_CODES, Recorder
@@ -88,14 +89,14 @@ class World:
         self.step = 0
         self.monitor = SafetyMonitor.for_scenario(scenario)
         self.assumptions = AssumptionMonitor()
-        self.recorder = Recorder(run_dir, n, d)
+        self.recorder = Recorder(run_dir, n, d, max(1, int(round(scenario.world.record_period_s / self.dt))))
         self.commands = np.zeros(n, dtype=np.int64)
         self.qp_counts = {name: np.zeros(n, dtype=np.int64) for name in STATUS_CODES}
-        self.solve_us: list[float] = []
+        self.solve_us = LogHistogram(1.0, 1e6)  # µs, streaming: constant memory
         self.timeouts = np.zeros(n, dtype=np.int64)  # entries into the braked state
         self.stale_commands = 0
         self.injector = FaultInjector(scenario.network.model(scenario.seed), WORLD)
-        self.act_delays_ms: list[float] = []
+        self.act_delays_ms = Running()
         self.sent_sense = 0
         self.robot_stats: dict[int, Stats] = {}
         self.hash = hashlib.sha256()
@@ -114,6 +115,7 @@ class World:
         u_now = self.applied_inputs()
         for msg in applied:
             self.assumptions.observe(self.t, msg.id, msg.nbrs, u_now)
+        self.recorder.add_assumptions(self.assumptions.take_rows())
 
     def _apply(self, msg: Actuation) -> bool:
         i = msg.id
@@ -126,7 +128,7 @@ class World:
         self.last_cmd_t[i] = self.t
         self.commands[i] += 1
         self.qp_counts[msg.status][i] += 1
-        self.solve_us.append(msg.solve_us)
+        self.solve_us.add(msg.solve_us)
         return True
 
     def applied_inputs(self) -> np.ndarray:
@@ -208,9 +210,9 @@ class World:
                 totals = {"received": inj.received, "dropped_loss": inj.dropped_loss,
                           "dropped_partition": inj.dropped_partition, "duplicated": inj.duplicated,
                           "corrupted": inj.corrupted, "released": inj.released,
-                          "delay_ms_sum": float(np.sum(self.act_delays_ms)),
-                          "delay_ms_count": len(self.act_delays_ms),
-                          "delay_ms_max": float(np.max(self.act_delays_ms)) if self.act_delays_ms else 0.0}
+                          "delay_ms_sum": self.act_delays_ms.total,
+                          "delay_ms_count": self.act_delays_ms.count,
+                          "delay_ms_max": self.act_delays_ms.max if self.act_delays_ms.count else 0.0}
             else:
                 totals: dict[str, float] = {}
                 for st in self.robot_stats.values():
@@ -245,37 +247,15 @@ class World:
 
     def summary(self, status: str, rejects: RejectCounter, processes: list[dict]) -> dict[str, Any]:
         s, m = self.s, self.monitor
-        dist = np.linalg.norm(self.p - np.asarray(s.robots.goal), axis=1)
-        reached = dist <= s.robots.goal_tolerance
-        solve = np.asarray(self.solve_us) if self.solve_us else np.zeros(1)
         return {
-            "status": status,
-            "scenario": s.name,
-            "robots": s.n_robots,
-            "duration_s": s.duration_s,
-            "simulated_s": round(self.t, 6),
-            "collisions": m.collisions,
-            "robot_collisions": m.robot_collisions,
-            "obstacle_collisions": m.obstacle_collisions,
-            "wall_collisions": m.wall_collisions,
-            "min_h_robot": _finite_or_none(m.min_h_robot),
-            "min_h_obstacle": _finite_or_none(m.min_h_obstacle),
-            "min_h_wall": _finite_or_none(m.min_h_wall),
-            "min_distance_robot_m": _finite_or_none(np.sqrt(max(m.min_h_robot + s.robots.d_safe**2, 0.0))),
-            "violation_steps": m.violation_steps,
-            "violation_time_s": m.violation_time_s,
-            "goals_reached": int(reached.sum()),
-            "time_to_goal_s": [None if np.isnan(x) else round(float(x), 4) for x in m.goal_since],
-            "final_goal_distance_m": [round(float(x), 4) for x in dist],
+            **safety_summary(s, m, status, self.t, self.p),
             "qp_infeasible_steps": int(self.qp_counts["infeasible"].sum() + self.qp_counts["failed"].sum()),
             "qp_backup_steps": int(self.qp_counts["backup"].sum()),
             "qp_status_counts": {k: v.tolist() for k, v in self.qp_counts.items()},
-            "qp_solve_us": {"p50": float(np.percentile(solve, 50)), "p99": float(np.percentile(solve, 99))},
+            "qp_solve_us": {"p50": self.solve_us.quantile(0.5), "p99": self.solve_us.quantile(0.99)},
             "commands_received": self.commands.tolist(),
             "stale_commands": self.stale_commands,
             "command_timeouts": self.timeouts.tolist(),
-            "input_bound_breaches": m.input_bound_breaches,
-            "control_effort": [round(float(x), 4) for x in m.effort_integral],
             "controller": self.controller_summary(),
             "u_hat_error": self.assumptions.summary(),
             "u_hat_age_s": self.assumptions.age_summary(),
@@ -283,10 +263,6 @@ class World:
             "rejected_from": rejects.senders(),
             "rejected_by_robots": {str(i): {"reasons": st.rejects, "from": st.rejects_from}
                                    for i, st in sorted(self.robot_stats.items()) if st.rejects},
-            "collision_events": m.events,
-            "time_mode": s.time.mode,
-            "estimator": s.estimator,
-            "seed": s.seed,
             "trajectory_sha256": self.hash.hexdigest(),
             "wall_s": round(self.wall_s, 3),
             "speed_x": round(self.t / self.wall_s, 3) if self.wall_s > 0 else None,
@@ -294,6 +270,38 @@ class World:
             "network": self.network_summary(),
             "processes": processes,
         }
+
+
+def safety_summary(s, m: SafetyMonitor, status: str, t: float, p: np.ndarray) -> dict[str, Any]:
+    """What the safety monitor and the final positions say: the part of summary.json that
+    `swarm summarize` can rebuild from the record alone (world/summarize.py)."""
+    dist = np.linalg.norm(p - np.asarray(s.robots.goal), axis=1)
+    return {
+        "status": status,
+        "scenario": s.name,
+        "robots": s.n_robots,
+        "duration_s": s.duration_s,
+        "simulated_s": round(t, 6),
+        "collisions": m.collisions,
+        "robot_collisions": m.robot_collisions,
+        "obstacle_collisions": m.obstacle_collisions,
+        "wall_collisions": m.wall_collisions,
+        "min_h_robot": _finite_or_none(m.min_h_robot),
+        "min_h_obstacle": _finite_or_none(m.min_h_obstacle),
+        "min_h_wall": _finite_or_none(m.min_h_wall),
+        "min_distance_robot_m": _finite_or_none(np.sqrt(max(m.min_h_robot + s.robots.d_safe**2, 0.0))),
+        "violation_steps": m.violation_steps,
+        "violation_time_s": m.violation_time_s,
+        "goals_reached": int((dist <= s.robots.goal_tolerance).sum()),
+        "time_to_goal_s": [None if np.isnan(x) else round(float(x), 4) for x in m.goal_since],
+        "final_goal_distance_m": [round(float(x), 4) for x in dist],
+        "input_bound_breaches": m.input_bound_breaches,
+        "control_effort": [round(float(x), 4) for x in m.effort_integral],
+        "collision_events": m.events,
+        "time_mode": s.time.mode,
+        "estimator": s.estimator,
+        "seed": s.seed,
+    }
 
 
 class _StopFlag:
@@ -407,7 +415,7 @@ def _apply_released(world: World, rejects: RejectCounter) -> None:
             except Rejected as err:
                 rejects.reject("act", f"act/{rid}", err)
                 continue
-        world.act_delays_ms.append((world.t - msg.t) * 1e3)
+        world.act_delays_ms.add((world.t - msg.t) * 1e3)
         msgs.append(msg)
     if msgs:
         world.apply_commands(msgs)
@@ -535,7 +543,6 @@ def _finish(world: World, run_dir: Path, status: str, rejects: RejectCounter, pr
         world.view.close()
     try:
         world.recorder.flush()
-        world.recorder.write_assumptions(world.assumptions.rows)
     finally:
         summary = world.summary(status, rejects, processes)
         write_json_atomic(run_dir / "summary.json", summary)

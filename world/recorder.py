@@ -1,15 +1,17 @@
-"""The run directory's time series, written as Parquet parts so a crash loses little.
+"""The run directory's record, written as Parquet parts so that a crash loses little.
 
     timeseries/part-NNNNN.parquet   one row per (physics step, robot): step, t_s, robot,
                                     p_x, p_y[, p_z], v_*, u_* (the input held over the step),
                                     qp_status (0 solved, 1 infeasible, 2 failed, 3 backup), braked
     safety/part-NNNNN.parquet       one row per physics step: min_h_robot, min_h_obstacle,
                                     min_h_wall
-    assumptions.parquet             one row per (actuation, neighbour): t_s, robot, neighbour,
+    assumptions/part-NNNNN.parquet  one row per (actuation, neighbour): t_s, robot, neighbour,
                                     u_hat_error, age_s
 
-Each part is written to a temporary name and renamed, so a reader never sees half a file.
-Load a folder with one call: `pyarrow.parquet.read_table(dir)` or `pandas.read_parquet(dir)`.
+A part is written every `world.record_period_s` of simulated time (1 s) and on every stop
+path, to a temporary name and renamed: a reader never sees half a file, and a world killed
+with SIGKILL loses at most the last period. Load a folder with one call:
+`pyarrow.parquet.read_table(dir)` or `pandas.read_parquet(dir)`.
 """
 
 from __future__ import annotations
@@ -34,14 +36,16 @@ def write_table_atomic(table: pa.Table, path: Path) -> None:
 
 
 class Recorder:
-    def __init__(self, run_dir: Path, n: int, dim: int, chunk_steps: int = 2500) -> None:
+    def __init__(self, run_dir: Path, n: int, dim: int, chunk_steps: int = 500) -> None:
         self.n, self.dim, self.chunk = n, dim, chunk_steps
         self.ts_dir = run_dir / "timeseries"
         self.safety_dir = run_dir / "safety"
-        self.ts_dir.mkdir(parents=True, exist_ok=True)
-        self.safety_dir.mkdir(parents=True, exist_ok=True)
+        self.assumptions_dir = run_dir / "assumptions"
+        for d in (self.ts_dir, self.safety_dir, self.assumptions_dir):
+            d.mkdir(parents=True, exist_ok=True)
         self.run_dir = run_dir
         self._part = 0
+        self._assumptions: list[tuple[float, int, int, float, float]] = []
         self._reset()
 
     def _reset(self) -> None:
@@ -74,6 +78,10 @@ class Recorder:
             self.append(step0 + k, float(ts[k]), P[k], V[k], u, status, braked,
                         (mins[0][k], mins[1][k], mins[2][k]))
 
+    def add_assumptions(self, rows: list[tuple[float, int, int, float, float]]) -> None:
+        """Rows of the AssumptionMonitor, written with the next part."""
+        self._assumptions.extend(rows)
+
     def flush(self) -> None:
         k, n = self._k, self.n
         if k == 0:
@@ -95,15 +103,15 @@ class Recorder:
             "step": self._step[:k], "t_s": self._t[:k],
             "min_h_robot": h[:, 0], "min_h_obstacle": h[:, 1], "min_h_wall": h[:, 2],
         }), self.safety_dir / name)
+        if self._assumptions:
+            arr = np.array(self._assumptions, dtype=float).reshape(-1, 5)
+            write_table_atomic(pa.table({
+                "t_s": arr[:, 0], "robot": arr[:, 1].astype(np.int32), "neighbour": arr[:, 2].astype(np.int32),
+                "u_hat_error": arr[:, 3], "age_s": arr[:, 4],
+            }), self.assumptions_dir / name)
+            self._assumptions = []
         self._part += 1
         self._reset()
-
-    def write_assumptions(self, rows: list[tuple[float, int, int, float, float]]) -> None:
-        arr = np.array(rows, dtype=float).reshape(-1, 5)
-        write_table_atomic(pa.table({
-            "t_s": arr[:, 0], "robot": arr[:, 1].astype(np.int32), "neighbour": arr[:, 2].astype(np.int32),
-            "u_hat_error": arr[:, 3], "age_s": arr[:, 4],
-        }), self.run_dir / "assumptions.parquet")
 
 
 def load_trajectories(run_dir: Path) -> dict[str, np.ndarray]:

@@ -1,0 +1,81 @@
+"""Streaming statistics: per-message figures in constant memory, however long a run lasts.
+
+`Running` keeps count, sum, min, max and a running variance. `LogHistogram` keeps counts in log-spaced bins between
+`lo` and `hi` (values outside land in the end bins, and the exact min and max are kept), so
+quantiles come back to within one bin's width: with 64 bins per decade, 3.7 %.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class Running:
+    """Count, mean, standard deviation (Welford's update, stable over long runs), min, max."""
+
+    __slots__ = ("count", "total", "min", "max", "_mean", "_m2")
+
+    def __init__(self) -> None:
+        self.count, self.total = 0, 0.0
+        self.min, self.max = math.inf, -math.inf
+        self._mean, self._m2 = 0.0, 0.0
+
+    def add(self, x: float) -> None:
+        self.count += 1
+        self.total += x
+        if x > self.max:
+            self.max = x
+        if x < self.min:
+            self.min = x
+        delta = x - self._mean
+        self._mean += delta / self.count
+        self._m2 += delta * (x - self._mean)
+
+    @property
+    def mean(self) -> float | None:
+        return self.total / self.count if self.count else None
+
+    @property
+    def std(self) -> float | None:
+        """Population standard deviation."""
+        return math.sqrt(self._m2 / self.count) if self.count else None
+
+
+class LogHistogram:
+    def __init__(self, lo: float, hi: float, bins_per_decade: int = 64) -> None:
+        if not 0 < lo < hi:
+            raise ValueError(f"need 0 < lo < hi. Got: lo={lo}, hi={hi}")
+        self.lo, self.hi = lo, hi
+        self.edges = np.logspace(math.log10(lo), math.log10(hi), int(bins_per_decade * math.log10(hi / lo)) + 1)
+        self.counts = np.zeros(len(self.edges) + 1, dtype=np.int64)  # [<lo], bins..., [>=hi]
+        self.count = 0
+        self.min, self.max = math.inf, -math.inf
+
+    def add(self, x: float) -> None:
+        self.counts[int(np.searchsorted(self.edges, x, side="right"))] += 1
+        self.count += 1
+        self.min, self.max = min(self.min, x), max(self.max, x)
+
+    def add_many(self, xs: np.ndarray) -> None:
+        xs = np.asarray(xs, dtype=float)
+        if xs.size == 0:
+            return
+        np.add.at(self.counts, np.searchsorted(self.edges, xs, side="right"), 1)
+        self.count += xs.size
+        self.min, self.max = min(self.min, float(xs.min())), max(self.max, float(xs.max()))
+
+    def quantile(self, q: float) -> float | None:
+        """The q-quantile to within a bin: the geometric middle of the bin it falls in,
+        clipped to the exact [min, max]."""
+        if self.count == 0:
+            return None
+        k = int(np.searchsorted(np.cumsum(self.counts), q * self.count, side="left"))
+        if k == 0:
+            value = self.min
+        elif k >= len(self.edges):
+            value = self.max
+        else:
+            value = math.sqrt(self.edges[k - 1] * self.edges[k])
+        return float(min(max(value, self.min), self.max))

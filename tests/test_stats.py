@@ -1,0 +1,42 @@
+"""Streaming statistics against numpy on the same samples."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from protocol.stats import LogHistogram, Running
+
+
+@given(st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=1, max_size=200))
+def test_running_matches_numpy(xs):
+    r = Running()
+    for x in xs:
+        r.add(x)
+    a = np.asarray(xs)
+    assert r.count == a.size and r.min == a.min() and r.max == a.max()
+    assert r.mean == pytest.approx(a.mean(), rel=1e-9, abs=1e-6)
+    assert r.std == pytest.approx(a.std(), rel=1e-6, abs=1e-3)
+
+
+def test_running_empty_has_no_mean():
+    r = Running()
+    assert r.mean is None and r.std is None and r.count == 0
+
+
+@settings(max_examples=50)
+@given(st.lists(st.floats(1e-5, 10.0), min_size=1, max_size=500), st.floats(0.0, 1.0))
+def test_histogram_quantile_within_one_bin(xs, q):
+    h = LogHistogram(1e-6, 100.0)
+    h.add_many(np.asarray(xs))
+    got = h.quantile(q)
+    a = np.sort(np.asarray(xs))
+    # The true q-quantile (lower) and its neighbour bracket the answer within one bin (3.7 %).
+    k = max(int(np.ceil(q * a.size)) - 1, 0)
+    assert a[0] <= got <= a[-1]
+    assert got == pytest.approx(a[k], rel=0.04)
+
+
+def test_histogram_rejects_bad_range():
+    with pytest.raises(ValueError, match="0 < lo < hi"):
+        LogHistogram(1.0, 0.5)

@@ -43,10 +43,15 @@ from protocol.inbox import Doorbell, Inbox, spin_wait
 from protocol.windows import SEQ_SLACK_S, check_seq, check_sense_step, check_stamp
 from protocol.session import QOS, inbox_capacity, open_session, qos
 from protocol.stats import Running
+from world.physics import brake_command  # pure: the braking law the world also applies
 
 log = logging.getLogger("agent")
 HELLO_PERIOD_S = 0.1
-WORLD_SILENCE_S = 5.0
+WORLD_SILENCE_S = 5.0  # a world silent this long (wall time) has gone: the robot exits
+# Exit statuses of `swarm agent` (README, "Exit statuses"):
+EXIT_OK = 0  # the world's stop arrived, or the world's clock had reached duration_s (it finished)
+EXIT_NO_WORLD = 2  # no sensing ever came
+EXIT_WORLD_VANISHED = 3  # the world went silent mid-run for WORLD_SILENCE_S
 
 
 class _StopFlag:
@@ -85,6 +90,10 @@ class RobotNode:
         self.non_solved = 0
         self.candidates_max = self.rows_max = 0
         self.last_u = np.zeros(self.dim)  # the input this robot last commanded
+        self.braking_steps = 0  # control steps spent braking for a silent world
+        # The clock estimate runs at most this far past the world's latest tick (two sensing
+        # or control periods, whichever is longer): robots never compute ahead of the world.
+        self.clock_lead_s = 2.0 / min(scenario.world.sensing_rate_hz, scenario.control.rate_hz)
         self.stopped = False
         self.lag_s = self.peer_wait_s = self.compute_s = 0.0  # lockstep timing, for the log
         self.doorbell = Doorbell()
@@ -108,7 +117,8 @@ class RobotNode:
             return 0.0
         if self.lockstep:
             return self.tick.t
-        return self.tick.t + (time.monotonic() - self.tick_mono)
+        # Never ahead of the world by more than CLOCK_LEAD_S: a stalled world stops the clock.
+        return self.tick.t + min(time.monotonic() - self.tick_mono, self.clock_lead_s)
 
     # -- inbound ---------------------------------------------------------------------------
     def pump(self) -> None:
@@ -239,13 +249,27 @@ class RobotNode:
                 log.warning("robot %d t=%.2f: QP %s (%d so far), fallback %s", self.id, now,
                             out.status.value, self.non_solved, out.fallback)
         self.seq = seq
+        # The share first: in lockstep both go in one queue (protocol/session.py), so an
+        # actuation the world holds implies the share has left.
+        self.share_pub.put(encode(Share(self.id, seq, self.sense.t, self.sense.p, self.sense.v, out.u, now)))
         self.act_pub.put(encode(Actuation(
             self.id, seq, now, out.u, out.status.value, out.solve_time_s * 1e6,
             tuple(Assumed(a.id, a.u_hat, a.age_s) for a in out.neighbours),
         )))
-        self.share_pub.put(encode(Share(self.id, seq, self.sense.t, self.sense.p, self.sense.v, out.u, now)))
         self.sent["act"] += 1
         self.sent["share"] += 1
+
+    def brake_step(self, seq: int) -> None:
+        """The world is silent (stalled or gone): command the hardest braking for the last
+        sensed velocity instead of a QP on a stale state. A stalled world integrates nothing,
+        so that velocity is still the true one when it resumes and applies this command."""
+        assert self.sense is not None
+        u = brake_command(self.sense.v, self.s.robots.u_max, 1.0 / self.s.control.rate_hz)
+        self.last_u = u
+        self.seq = seq
+        self.braking_steps += 1
+        self.act_pub.put(encode(Actuation(self.id, seq, self.world_time(), u, "braking", 0.0, ())))
+        self.sent["act"] += 1
 
     def stats(self) -> Stats:
         links: dict[str, dict[str, float]] = {}
@@ -266,7 +290,8 @@ class RobotNode:
         c = self.controller
         control = {"steps": self.seq, "not_solved": self.non_solved, "cap_exceeded_steps": c.cap_exceeded_steps,
                    "candidates_max": self.candidates_max, "rows_max": self.rows_max,
-                   "detours": c.deadlock.detours if c.deadlock is not None else 0}
+                   "detours": c.deadlock.detours if c.deadlock is not None else 0,
+                   "braking_steps": self.braking_steps}
         return Stats(self.id, dict(self.sent), links, control, self.rejects.as_dict(), self.rejects.senders())
 
 
@@ -310,29 +335,54 @@ def _await_start(node: RobotNode, hello: bytes, stop: _StopFlag) -> bool:
 
 def _realtime_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
     if not _await_start(node, hello, stop):
-        return 0 if (stop.set or node.stopped) else 2
+        return EXIT_OK if (stop.set or node.stopped) else EXIT_NO_WORLD
     period_s = 1.0 / node.s.control.rate_hz
     next_tick = time.monotonic()
     seq = 0
     while not stop.set and not node.stopped:
         node.pump()
         now = time.monotonic()
-        if now - node.tick_mono > WORLD_SILENCE_S:
-            log.error("robot %d: the world has been silent for %.1f s", node.id, now - node.tick_mono)
-            return 3
+        silent_s = now - node.tick_mono
+        if silent_s > WORLD_SILENCE_S:
+            return _world_silent(node, silent_s)
         if now < next_tick or node.sense is None:
             node.doorbell.wait(min(max(next_tick - now, 0.0), 0.002) or 0.001)
             continue
         next_tick = max(next_tick + period_s, now)  # skip missed ticks, do not burst
         seq += 1
-        node.control_step(seq)
-    return 0
+        if silent_s > node.s.world.command_timeout_s:  # the world's own rule, mirrored
+            if node.braking_steps == 0 or silent_s - period_s <= node.s.world.command_timeout_s:
+                log.warning("robot %d: no sensing for %.2f s at world t=%.2f: braking", node.id, silent_s,
+                            node.tick.t)
+            node.brake_step(seq)
+        else:
+            node.control_step(seq)
+    return EXIT_OK
+
+
+def world_finished(t_last_s: float, duration_s: float, control_period_s: float) -> bool:
+    """Whether a world whose last tick was at t_last_s had finished its run: its last tick
+    comes within one control period of the end."""
+    return t_last_s >= duration_s - control_period_s - 1e-9
+
+
+def _world_silent(node: RobotNode, silent_s: float) -> int:
+    """A silent world that had reached its duration finished (its stop was lost or late):
+    exit 0. One that went silent mid-run vanished: exit 3."""
+    t_last = node.tick.t if node.tick is not None else 0.0
+    if world_finished(t_last, node.s.duration_s, 1.0 / node.s.control.rate_hz):
+        log.info("robot %d: the world reached t=%.3f of %.3f s and went quiet: it finished", node.id, t_last,
+                 node.s.duration_s)
+        return EXIT_OK
+    log.error("robot %d: the world has been silent for %.1f s since t=%.3f (of %.3f s): it vanished", node.id,
+              silent_s, t_last, node.s.duration_s)
+    return EXIT_WORLD_VANISHED
 
 
 def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
     """Answer each tick k exactly once, after the shares of k-1 from the living have come."""
     if not _await_start(node, hello, stop):
-        return 0 if (stop.set or node.stopped) else 2
+        return EXIT_OK if (stop.set or node.stopped) else EXIT_NO_WORLD
     answered = -1
     deadline_s = node.s.time.deadline_s
     # Sensing carries the physics step; the control step k is what robots count in.
@@ -344,8 +394,7 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
         tick = node.tick
         if tick is None or tick.step // per_control <= answered:
             if time.monotonic() - last_progress > WORLD_SILENCE_S + deadline_s:
-                log.error("robot %d: no tick from the world for %.1f s", node.id, time.monotonic() - last_progress)
-                return 3
+                return _world_silent(node, time.monotonic() - last_progress)
             wait(0.02)  # a sleeping robot is woken by the tick itself
             continue
         k = tick.step // per_control
@@ -369,4 +418,4 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
         node.compute_s += time.monotonic() - t_peers
         answered = k
         last_progress = time.monotonic()
-    return 0
+    return EXIT_OK

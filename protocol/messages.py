@@ -31,7 +31,7 @@ SCHEMA_VERSION = 1
 MAX_MESSAGE_BYTES = 8192
 MAX_NEIGHBOURS_IN_MESSAGE = 128
 MAX_ROBOT_ID = 100_000
-QP_STATUSES = ("solved", "infeasible", "failed", "backup")
+QP_STATUSES = ("solved", "infeasible", "failed", "backup", "braking")  # braking: the world is silent
 log = logging.getLogger("protocol")
 
 
@@ -132,7 +132,8 @@ STAT_COUNTERS = ("received", "dropped_loss", "dropped_partition", "duplicated", 
                  "rejected", "stale", "duplicate", "gap_messages", "accepted", "delay_ms_sum",
                  "delay_ms_count", "delay_ms_max", "age_ms_sum", "held", "held_corrupted")
 # What a robot's controller counted over the run (agents/process.py, RobotNode.stats).
-CONTROL_COUNTERS = ("steps", "not_solved", "cap_exceeded_steps", "candidates_max", "rows_max", "detours")
+CONTROL_COUNTERS = ("steps", "not_solved", "cap_exceeded_steps", "candidates_max", "rows_max", "detours",
+                    "braking_steps")
 
 
 def encode(msg: Message) -> bytes:

@@ -60,6 +60,10 @@ def qos(channel: str, time_mode: str = "realtime") -> dict[str, Any]:
         options["congestion_control"] = zenoh.CongestionControl.BLOCK
         options["reliability"] = zenoh.Reliability.RELIABLE
         options["express"] = False
+        # One priority, one queue: a robot's share of step k leaves before its actuation of
+        # step k, so a world that has the actuation knows the share is on the wire (a process
+        # fault killing the robot then never races its last share; world/process_faults.py).
+        options["priority"] = zenoh.Priority.REAL_TIME
     return options
 
 

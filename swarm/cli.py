@@ -11,6 +11,7 @@
     swarm plot RUN_DIR                                        redraw a run's figures
     swarm summarize RUN_DIR                                   rebuild summary.json from the record
     swarm bench qp [--iterations N]                           time the per-robot QP
+    swarm bench soak [--minutes M]                            memory and CPU of a long run
 """
 
 from __future__ import annotations
@@ -133,6 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
     flood = bench_sub.add_parser("flood", help="a default run with one extra session flooding junk (auth on/off)")
     flood.add_argument("--rates", default="0,2000,10000,40000", help="junk messages per second (comma-separated)")
     flood.add_argument("--duration", type=float, default=15.0, help="simulated seconds per run (default 15)")
+    soak = bench_sub.add_parser("soak", help="a long default run: RSS and CPU of every process over time")
+    soak.add_argument("--minutes", type=float, default=10.0, help="wall (= simulated) minutes (default 10)")
+    soak.add_argument("--every", type=float, default=60.0, help="seconds between RSS readings (default 60)")
     ls = bench_sub.add_parser("lockstep", help="lockstep speed (simulated s per wall s) for N robots")
     ls.add_argument("--repeat", type=int, default=1, help="runs of each robot count, interleaved; prints the median")
     ls.add_argument("--robots", default="5,20", help="comma-separated robot counts (default 5,20)")
@@ -148,6 +152,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "bench":
             from swarm.bench import main_central, main_flood, main_lockstep, main_qp
 
+            if args.bench == "soak":
+                from swarm.soak import main_soak
+
+                return main_soak(args.minutes, args.every)
             if args.bench == "flood":
                 return main_flood([float(x) for x in args.rates.split(",")], args.duration)
             if args.bench == "central":

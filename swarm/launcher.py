@@ -6,7 +6,8 @@ port accepts connections and connect to it as clients. Each child's output goes 
 ends when the world exits (robots get its stop message); stragglers are terminated. On
 Ctrl-C every child gets SIGINT, the world finishes its run directory (status
 "interrupted"), and the launcher exits with 130. The exit status is non-zero if any
-process failed.
+process failed, except robots that the scenario's `[[faults.process]]` signalled (they get
+SIGCONT at the end, so that a stopped one can finish).
 """
 
 from __future__ import annotations
@@ -169,6 +170,10 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
                 proc.send_signal(signal.SIGINT)
     finally:
         _wait(world, 60.0)
+        faulted = {f.robot for f in scenario.faults.process}
+        for i in faulted & set(range(len(robots))):  # a robot a fault stopped must be able to end
+            if robots[i].poll() is None:
+                robots[i].send_signal(signal.SIGCONT)
         for proc in robots:
             _wait(proc, ROBOT_GRACE_S)
         follow_stop.set()
@@ -177,12 +182,14 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
         world_log.close()
         for f in robot_logs:
             f.close()
-    codes = _merge_processes(out_dir, world, robots)
+    codes = _merge_processes(out_dir, world, robots, faulted)
     if not quiet:
         print_summary(out_dir)
     if interrupted:
         return 130
-    return 0 if all(code == 0 for code in codes) and robots else 1
+    # A robot the scenario's [[faults.process]] signalled may end any way: that is the experiment.
+    judged = [codes[0]] + [c for i, c in enumerate(codes[1:]) if i not in faulted]
+    return 0 if all(code == 0 for code in judged) and robots else 1
 
 
 def _security(scenario: Scenario, out_dir: Path, tls: Path | None, quiet: bool):
@@ -218,7 +225,8 @@ def _wait(proc: subprocess.Popen, timeout_s: float) -> None:
             proc.wait()
 
 
-def _merge_processes(out_dir: Path, world: subprocess.Popen, robots: list[subprocess.Popen]) -> list[int]:
+def _merge_processes(out_dir: Path, world: subprocess.Popen, robots: list[subprocess.Popen],
+                     faulted: set[int] = frozenset()) -> list[int]:
     """Add every child's exit status (and the signal that ended it) to summary.json. A world
     that left no final summary (killed: the placeholder says "running") crashed: the summary
     is rebuilt from its record (`swarm summarize`)."""
@@ -240,6 +248,8 @@ def _merge_processes(out_dir: Path, world: subprocess.Popen, robots: list[subpro
         out = {"role": role, "id": i, "pid": proc.pid, "exit_code": proc.returncode}
         if proc.returncode is not None and proc.returncode < 0:
             out["signal"] = signal.Signals(-proc.returncode).name
+        if role == "robot" and i in faulted:
+            out["process_fault"] = True  # its end does not count against the run
         return out
 
     processes = [entry("world", None, world)] + [entry("robot", i, r) for i, r in enumerate(robots)]

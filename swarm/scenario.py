@@ -232,10 +232,14 @@ class WorldConfig:
     connect_timeout_s: float = 60.0  # how long the world waits for every robot to say hello
     progress_period_s: float = 1.0  # wall-clock period of progress lines
     record_period_s: float = 1.0  # simulated seconds between Parquet parts: what a kill -9 can lose
+    # realtime: the most the world catches up on by running physics steps back to back when it
+    # falls behind the wall clock; beyond it, its clock slips (it slows, and robots, whose clock
+    # is the world's sensing stream, follow). Lag and slips are reported in summary.json.
+    max_lag_s: float = 0.1
 
     def check(self, path: str, dim: int) -> None:
         for key in ("physics_dt_s", "sensing_rate_hz", "command_timeout_s", "connect_timeout_s",
-                    "progress_period_s", "record_period_s"):
+                    "progress_period_s", "record_period_s", "max_lag_s"):
             _check_positive(getattr(self, key), path + key)
         if self.physics_dt_s > 0.05:
             _fail(path + "physics_dt_s", "must be <= 0.05 s", self.physics_dt_s)
@@ -521,7 +525,9 @@ class Network:
 @dataclass(frozen=True)
 class TimeConfig:
     mode: str = "realtime"  # realtime: asynchronous robots on their own clocks; lockstep: virtual clock
-    deadline_s: Seconds = 2.0  # lockstep: wall-clock wait for a robot's answer before it counts as dead
+    # lockstep: wall-clock wait for a robot's answer before it counts as dead; realtime: the world
+    # time a robot's commands may stop before it counts as dead (it counts alive again if they resume)
+    deadline_s: Seconds = 2.0
     # lockstep: how a process waits for the next message. "spin" keeps its CPU busy (yielding
     # it to any process with work): on this project's 2-vCPU machines a control step computed
     # after even 0.1 ms idle costs 1.4-1.6x the CPU of one computed hot. "sleep" blocks.
@@ -557,6 +563,34 @@ class SecurityConfig:
             _fail(path + "mode", "must be 'auth' or 'off'", self.mode)
 
 
+PROCESS_ACTIONS = ("kill", "stop", "cont")  # SIGKILL, SIGSTOP, SIGCONT
+
+
+@dataclass(frozen=True)
+class ProcessFault:
+    """A signal sent to one robot's process at a world time (world/process_faults.py)."""
+
+    robot: int
+    at_s: Seconds  # world time; in lockstep the signal goes out before the tick of that step
+    action: str  # kill | stop | cont
+
+    def check(self, path: str, dim: int) -> None:
+        if isinstance(self.robot, bool) or not isinstance(self.robot, int) or self.robot < 0:
+            _fail(path + "robot", "must be a robot id (an integer >= 0)", self.robot)
+        if self.action not in PROCESS_ACTIONS:
+            _fail(path + "action", f"must be one of {list(PROCESS_ACTIONS)}", self.action)
+
+
+@dataclass(frozen=True)
+class FaultsConfig:
+    """Faults other than the network's: `[[faults.process]]` signals robots' processes."""
+
+    process: tuple[ProcessFault, ...] = ()
+
+    def check(self, path: str, dim: int) -> None:
+        pass
+
+
 @dataclass(frozen=True)
 class Scenario:
     robots: Robots
@@ -574,6 +608,7 @@ class Scenario:
     time: TimeConfig = field(default_factory=TimeConfig)
     formation: Formation | None = None
     security: SecurityConfig = field(default_factory=SecurityConfig)
+    faults: FaultsConfig = field(default_factory=FaultsConfig)
 
     def check(self, path: str, dim: int) -> None:
         if self.dim not in (2, 3):
@@ -581,6 +616,12 @@ class Scenario:
         _check_positive(self.duration_s, "duration_s")
         if self.estimator not in ESTIMATORS:
             _fail("estimator", f"must be one of {sorted(ESTIMATORS)}", self.estimator)
+        for k, fault in enumerate(self.faults.process):
+            where = f"faults.process.{k}."
+            if fault.robot >= self.n_robots:
+                _fail(where + "robot", f"must be below the {self.n_robots} robots", fault.robot)
+            if not 0 <= fault.at_s < self.duration_s:
+                _fail(where + "at_s", f"must be in [0, duration_s={self.duration_s:g})", fault.at_s)
 
     @property
     def n_robots(self) -> int:

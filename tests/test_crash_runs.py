@@ -106,3 +106,71 @@ def test_a_killed_launcher_leaves_the_run_to_finish_and_no_process_behind(tmp_pa
     while time.monotonic() < deadline and any(alive(p) for p in pids):
         time.sleep(0.2)
     assert not any(alive(p) for p in pids)
+
+
+def run_summary(out: Path, *sets: str, scenario: str = "case_study", timeout_s: float = 180.0) -> tuple[int, dict]:
+    args = [x for item in sets for x in ("--set", item)]
+    proc = subprocess.run([*SWARM, "run", scenario, "--out", str(out), "--quiet", *args], capture_output=True,
+                          text=True, timeout=timeout_s)
+    return proc.returncode, json.loads((out / "summary.json").read_text())
+
+
+def test_a_process_fault_kills_a_robot_at_the_same_virtual_instant_every_time(tmp_path):
+    kill = 'faults.process=[{robot=2, at_s=5, action="kill"}]'
+    runs = [run_summary(tmp_path / name, "time.mode=lockstep", "duration_s=8", kill) for name in ("a", "b")]
+    for code, s in runs:
+        assert code == 0  # the robot's death is the experiment, not a failure of the run
+        assert s["status"] == "completed" and s["dead_robots"] == [2]
+        assert s["dead_at_s"] == {"2": 5.0}  # it missed the tick of t = 5 s exactly
+        assert s["process_faults"] == [{"robot": 2, "action": "kill", "at_s": 5.0, "t_s": 5.0}]
+        robot2 = [p for p in s["processes"] if p["role"] == "robot" and p["id"] == 2][0]
+        assert robot2["signal"] == "SIGKILL" and robot2["process_fault"] is True
+        others = [p["exit_code"] for p in s["processes"] if p["role"] == "robot" and p["id"] != 2]
+        assert others == [0, 0, 0, 0]
+    assert runs[0][1]["trajectory_sha256"] == runs[1][1]["trajectory_sha256"]
+
+
+def test_a_stalled_world_slips_its_clock_and_the_robots_brake_meanwhile(tmp_path):
+    out = tmp_path / "r"
+    proc = subprocess.Popen([*SWARM, "run", "case_study", "--out", str(out), "--quiet", "--set", "duration_s=10"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wait_for_progress(out / "logs" / "world.log", 3.0, proc)
+    world = pid_of(f"swarm world .*--out {out}")
+    os.kill(world, signal.SIGSTOP)  # the world stalls: no physics, no sensing
+    time.sleep(1.5)
+    os.kill(world, signal.SIGCONT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-2000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "completed"
+    rt = s["realtime"]
+    assert rt["realtime_lag_s"]["max"] >= 1.4 and rt["clock_slip_s"] >= 1.3  # slowed, said so
+    assert all(n >= 10 for n in s["controller"]["braking_steps"])  # >= 1.25 s at 50 Hz: braked, not stale QPs
+    assert all(p["exit_code"] == 0 for p in s["processes"])  # the world finished: nobody says "vanished"
+    assert s["collisions"] == 0
+
+
+def test_an_overloaded_host_is_reported_and_parked_robots_stay_parked(tmp_path):
+    import numpy as np
+
+    from swarm.scenario import load
+    from world.recorder import load_trajectories
+
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2 * (os.cpu_count() or 1))]
+    try:
+        code, s = run_summary(tmp_path / "r")
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+    assert code == 0 and s["status"] == "completed"
+    lag = s["realtime"]["realtime_lag_s"]
+    assert lag["max"] is not None and lag["max"] > 0 and lag["p99"] <= lag["max"]
+    scenario = load(tmp_path / "r" / "scenario.json")
+    traj = load_trajectories(tmp_path / "r")
+    tolerance = scenario.robots.goal_tolerance
+    reached = [(i, t) for i, t in enumerate(s["time_to_goal_s"]) if t is not None]
+    assert len(reached) >= 4
+    for i, t_goal in reached:  # once within the tolerance, no fallback pushes it back out
+        d = np.linalg.norm(traj["p"][traj["t"] >= t_goal, i] - np.asarray(scenario.robots.goal[i]), axis=1)
+        assert d.max() <= tolerance + 0.02, (i, float(d.max()))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -160,3 +161,22 @@ def test_every_stress_scenario_loads_and_needs_no_more_sensing_radius_than_it_ha
             for sets in ([], ["network.delay=100ms"]):
                 s = scen.load(f"stress/{name}", sets)
                 assert s.time.mode == "lockstep" and s.robots.start_jitter > 0, name
+
+
+@pytest.mark.parametrize("item, key, fragment", [
+    ('faults.process=[{robot=9, at_s=5, action="kill"}]', "faults.process.0.robot", "below the 5 robots"),
+    ('faults.process=[{robot=1, at_s=5, action="nuke"}]', "faults.process.0.action", "'kill', 'stop', 'cont'"),
+    ('faults.process=[{robot=1, at_s=50, action="kill"}]', "faults.process.0.at_s", "duration_s=20"),
+    ('faults.process=[{robot=1, action="kill"}]', "faults.process.0.at_s", "missing"),
+    ('faults.process=[{robot=true, at_s=1, action="kill"}]', "faults.process.0.robot", "an integer"),
+])
+def test_a_bad_process_fault_names_the_key_and_the_value(item, key, fragment):
+    with pytest.raises(scen.ScenarioError, match=re.escape(key)) as err:
+        scen.load(None, [item])
+    assert fragment in str(err.value)
+
+
+def test_process_faults_load_with_units_and_sweep_by_index():
+    s = scen.load(None, ['faults.process=[{robot=2, at_s="1500ms", action="stop"}, {robot=2, at_s=4, action="cont"}]',
+                    "faults.process.0.at_s=2s"])
+    assert [(f.robot, f.at_s, f.action) for f in s.faults.process] == [(2, 2.0, "stop"), (2, 4.0, "cont")]

@@ -47,9 +47,11 @@ from protocol.session import QOS, inbox_capacity, open_session, qos
 from protocol.stats import LogHistogram, Running
 from world.monitor import AssumptionMonitor, SafetyMonitor
 from world.physics import brake_command, step_double_integrator
+from world.process_faults import ProcessFaults
 from world.recorder import STATUS_CODES, Recorder
 
 log = logging.getLogger("world")
+LATE_S = 0.01  # realtime: a physics step run more than this after its wall-clock time is late
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
@@ -100,7 +102,15 @@ class World:
         self.sent_sense = 0
         self.robot_stats: dict[int, Stats] = {}
         self.hash = hashlib.sha256()
-        self.dead: set[int] = set()  # lockstep: robots that missed a deadline
+        self.dead: set[int] = set()  # lockstep: missed a deadline; realtime: silent > time.deadline_s now
+        self.dead_at: dict[int, float] = {}  # world time each robot was first noticed dead
+        self.revived_at: dict[int, float] = {}  # realtime: a dead robot's commands came back
+        self.process_faults = ProcessFaults.for_scenario(scenario)
+        # realtime overload: how far the world's clock was behind the wall clock (s), physics
+        # steps run more than LATE_S late, and the time its clock slipped (see max_lag_s)
+        self.lag = LogHistogram(1e-5, 1e3)
+        self.late_steps = 0
+        self.clock_slip_s = 0.0
         self.wall_s = 0.0
         self.doorbell: Doorbell | None = None
 
@@ -234,10 +244,11 @@ class World:
     def controller_summary(self) -> dict[str, Any]:
         """What the robots' controllers counted, per robot (None for a robot that did not
         report): steps at which the neighbour cap left a robot within R out of the QP, the
-        most robots within R and the most barrier rows in one QP, deadlock detours."""
+        most robots within R and the most barrier rows in one QP, deadlock detours, control
+        steps spent braking because the world was silent."""
         n = self.s.n_robots
         out: dict[str, Any] = {}
-        for key in ("cap_exceeded_steps", "candidates_max", "rows_max", "detours"):
+        for key in ("cap_exceeded_steps", "candidates_max", "rows_max", "detours", "braking_steps"):
             out[key] = [int(self.robot_stats[i].control.get(key, 0)) if i in self.robot_stats else None
                         for i in range(n)]
         c = self.s.control
@@ -267,9 +278,27 @@ class World:
             "wall_s": round(self.wall_s, 3),
             "speed_x": round(self.t / self.wall_s, 3) if self.wall_s > 0 else None,
             "dead_robots": sorted(self.dead),
+            "dead_at_s": {str(i): round(t, 6) for i, t in sorted(self.dead_at.items())},
+            "revived_at_s": {str(i): round(t, 6) for i, t in sorted(self.revived_at.items())},
+            "process_faults": self.process_faults.events,
+            **({"realtime": self.realtime_summary()} if s.time.mode == "realtime" else {}),
             "network": self.network_summary(),
             "processes": processes,
         }
+
+
+    def realtime_summary(self) -> dict[str, Any]:
+        """How well the world kept real time (realtime mode): its lag behind the wall clock,
+        late physics steps, and the clock slip beyond world.max_lag_s."""
+        return {"realtime_lag_s": {"p50": self.lag.quantile(0.5), "p99": self.lag.quantile(0.99),
+                                   "max": self.lag.max if self.lag.count else None},
+                "late_steps": self.late_steps, "clock_slip_s": round(self.clock_slip_s, 6),
+                "max_lag_s": self.s.world.max_lag_s}
+
+    def note_deaths(self, dead: list[int]) -> None:
+        for i in dead:
+            self.dead.add(i)
+            self.dead_at.setdefault(i, self.t)
 
 
 def safety_summary(s, m: SafetyMonitor, status: str, t: float, p: np.ndarray) -> dict[str, Any]:
@@ -345,6 +374,7 @@ def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: s
                 return 130 if stop.reason else 4
             processes += [{"role": "robot", "id": i, "pid": hellos[i].pid, "host": hellos[i].host}
                           for i in range(n)]
+            world.process_faults.pids = {i: (hellos[i].pid, hellos[i].host) for i in range(n)}
             print(f"READY {n} robots connected", flush=True)
             if scenario.time.mode == "lockstep":
                 _run_lockstep(world, act_sub, sense_pubs, rejects, stop)
@@ -436,16 +466,24 @@ def _collect_stats(world: World, stats_sub, rejects: RejectCounter, timeout_s: f
 
 
 def _publish_sensing(world: World, sense_pubs, alive: tuple[int, ...] = ()) -> None:
+    """Lockstep ticks only the living; in realtime a robot counted dead may come back."""
+    lockstep = world.s.time.mode == "lockstep"
     for i, pub in enumerate(sense_pubs):
-        if i not in world.dead:
+        if not (lockstep and i in world.dead):
             pub.put(encode(world.sense_message(i, alive)))
 
 
 def _run_clock(world: World, act_sub, sense_pubs, rejects: RejectCounter, stop: _StopFlag) -> None:
+    """Realtime: physics step k is due at wall time t0 + k dt. A world that falls behind runs
+    the steps it owes back to back, up to world.max_lag_s of them; beyond that its clock slips
+    (t0 moves on): it slows instead of skipping physics, and the robots, whose clock is the
+    sensing stream, follow it. Lag, late steps and slip are counted for summary.json."""
     s = world.s
     sense_period = 1.0 / s.world.sensing_rate_hz
+    max_lag = s.world.max_lag_s
     next_sense_t = 0.0
     next_progress = 0.0
+    period_lag = 0.0
     world.last_cmd_t[:] = 0.0
     _publish_sensing(world, sense_pubs)
     next_sense_t += sense_period
@@ -456,20 +494,50 @@ def _run_clock(world: World, act_sub, sense_pubs, rejects: RejectCounter, stop: 
         if target <= world.step:
             time.sleep(max(0.0, (world.step + 1) * world.dt - elapsed))
             continue
+        lag = elapsed - (world.step + 1) * world.dt  # behind the due time of the next step
+        world.lag.add(max(lag, 0.0))
+        period_lag = max(period_lag, lag)
+        if lag > max_lag:
+            slip = lag - max_lag
+            t0 += slip
+            world.clock_slip_s += slip
+            target = min(world.n_steps, int((elapsed - slip) / world.dt))
+        if lag > LATE_S:  # the steps run now were due more than LATE_S ago
+            world.late_steps += target - world.step
+        world.process_faults.fire_due(world.t)
         _drain_actuation(world, act_sub, rejects)
         while world.step < target:
             _apply_released(world, rejects)
             world.advance()
+        _note_silent(world)
         if world.t + 1e-12 >= next_sense_t:
             _publish_sensing(world, sense_pubs)
             next_sense_t = (np.floor(world.t / sense_period) + 1) * sense_period
         if elapsed >= next_progress:
             m = world.monitor
+            warn = f" LAGGING slip={world.clock_slip_s:.2f}s" if period_lag > max_lag else ""
             print(f"PROGRESS {world.t:.2f} {s.duration_s:.2f} collisions={m.collisions} "
-                  f"min_h_robot={m.min_h_robot:.3f} min_h_obstacle={m.min_h_obstacle:.3f}", flush=True)
+                  f"min_h_robot={m.min_h_robot:.3f} min_h_obstacle={m.min_h_obstacle:.3f} "
+                  f"lag={max(period_lag, 0.0) * 1e3:.0f}ms{warn}", flush=True)
             next_progress += s.world.progress_period_s
-    world.wall_s = time.monotonic() - t0
+            period_lag = 0.0
+    world.wall_s = time.monotonic() - t0 + world.clock_slip_s
     _final_record(world)
+
+
+def _note_silent(world: World) -> None:
+    """Realtime: a robot whose commands stopped for time.deadline_s of world time is counted
+    dead when noticed; one whose commands come back is counted revived."""
+    silent = world.t - world.last_cmd_t > world.s.time.deadline_s
+    for i in np.nonzero(silent)[0]:
+        if int(i) not in world.dead:
+            log.error("robot %d: no command for %.2f s at t=%.3f; counted dead", i, world.t - world.last_cmd_t[i],
+                      world.t)
+            world.note_deaths([int(i)])
+    for i in [i for i in world.dead if not silent[i]]:
+        log.warning("robot %d: commands again at t=%.3f; counted alive", i, world.t)
+        world.dead.discard(i)
+        world.revived_at.setdefault(i, world.t)
 
 
 def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, stop: _StopFlag) -> None:
@@ -488,6 +556,7 @@ def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, sto
     pending: Callable[[], None] | None = None
     while world.step < world.n_steps and not stop.reason:
         t_tick = time.monotonic()
+        world.process_faults.fire_due(world.t)  # before the tick: exact in virtual time
         _publish_sensing(world, sense_pubs, alive)
         if pending is not None:  # check and record the last period while the robots compute
             pending()
@@ -501,7 +570,7 @@ def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, sto
                 late = [i for i in alive if seen.get(i, 0) < k + 1]
                 log.error("lockstep step %d: robots %s missed the %.1f s deadline; counted dead", k, late,
                           s.time.deadline_s)
-                world.dead.update(late)
+                world.note_deaths(late)
                 alive = tuple(i for i in alive if i not in world.dead)
                 break
             wait(0.0002)

@@ -26,7 +26,7 @@ import pyarrow.parquet as pq
 
 Array = npt.NDArray[np.float64]
 AXES = "xyz"
-STATUS_CODES = {"solved": 0, "infeasible": 1, "failed": 2, "backup": 3}
+STATUS_CODES = {"solved": 0, "infeasible": 1, "failed": 2, "backup": 3, "braking": 4}
 
 
 def write_table_atomic(table: pa.Table, path: Path) -> None:

@@ -1,0 +1,63 @@
+"""Process faults (`[[faults.process]]`): the world signals a robot's process at a world time.
+
+Why the world and not the launcher: the world owns the clock. It sends the signal from its
+own loop at the first physics step with t >= at_s (lockstep: before it publishes that
+step's tick), so a lockstep crash experiment happens at the same virtual instant every time
+and the trajectory hash repeats. The pid is the one the robot gave in its hello; a robot on
+another host (its hello names a different host) cannot be signalled, and the event is
+recorded as `skipped` instead.
+
+Robots publish their share before their actuation at the same priority in lockstep
+(protocol/session.py), so when the world has a robot's answer to step k-1 its share of k-1
+has already left: a kill before tick k never races the last share.
+
+Actions: kill = SIGKILL, stop = SIGSTOP, cont = SIGCONT. What the world then observes (a
+missed lockstep deadline, commands that stop coming) is reported like any other death:
+`dead_robots` and `dead_at_s` in summary.json.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+from dataclasses import dataclass, field
+from typing import Any
+
+log = logging.getLogger("world")
+
+SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "cont": signal.SIGCONT}
+
+
+@dataclass
+class ProcessFaults:
+    """The scenario's process faults, in time order, fired once each."""
+
+    faults: list[Any]  # swarm.scenario.ProcessFault
+    pids: dict[int, tuple[int, str]] = field(default_factory=dict)  # robot -> (pid, host)
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+    @classmethod
+    def for_scenario(cls, scenario) -> "ProcessFaults":
+        return cls(sorted(scenario.faults.process, key=lambda f: (f.at_s, f.robot)))
+
+    def fire_due(self, t: float) -> list[dict[str, Any]]:
+        """Send every signal due by world time t; returns the events fired now."""
+        fired = []
+        while self.faults and self.faults[0].at_s <= t + 1e-9:
+            fault = self.faults.pop(0)
+            event = {"robot": fault.robot, "action": fault.action, "at_s": fault.at_s, "t_s": round(t, 6)}
+            pid, host = self.pids.get(fault.robot, (None, None))
+            if pid is None or host != socket.gethostname():
+                event["skipped"] = "no local pid" if pid is None else f"robot on host {host!r}"
+                log.error("process fault %s: skipped (%s)", event, event["skipped"])
+            else:
+                try:
+                    os.kill(pid, SIGNALS[fault.action])
+                    log.warning("process fault: %s robot %d (pid %d) at t=%.3f", fault.action, fault.robot, pid, t)
+                except ProcessLookupError:
+                    event["skipped"] = "process already gone"
+            self.events.append(event)
+            fired.append(event)
+        return fired

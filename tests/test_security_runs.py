@@ -211,3 +211,41 @@ def test_a_run_on_an_external_router_with_the_printed_config(tmp_path):
     assert s["status"] == "completed" and s["simulated_s"] == pytest.approx(3.0) and s["dead_robots"] == []
     assert codes == [0, 0, 0]
     assert sorted(s["network"]["robots_reporting"]) == [0, 1, 2]  # the stats came through the router too
+
+
+def test_a_junk_flood_from_an_insider_is_rejected_and_counted_and_an_outsider_gets_no_session(tmp_path):
+    """A default secure realtime run while robot 1's credentials flood junk at a rate this
+    machine sustains (swarm bench flood measures higher ones), and a stranger tries too."""
+    port = free_port()
+    out = tmp_path / "flooded"
+    run_id = "flooded"
+    proc = subprocess.Popen([*SWARM, "run", "case_study", "--out", str(out), "--quiet", "--run-id", run_id,
+                             "--listen", f"tcp/127.0.0.1:{port}", "--set", "duration_s=14"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    creds = out / "secrets" / "robot-1.json"
+    deadline = time.monotonic() + 60
+    while not creds.exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(2.0)  # the robots are up
+    flood = [sys.executable, "-m", "swarm.flood", "--connect", f"tcp/127.0.0.1:{port}", "--run-id", run_id,
+             "--rate", "1000", "--seconds", "8"]
+    insider = subprocess.run([*flood, "--credentials", str(creds), "--channels", "share,act,hello"],
+                             capture_output=True, text=True, timeout=60)
+    outsider = subprocess.run([*flood, "--seconds", "1"], capture_output=True, text=True, timeout=60)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-2000:]
+    inside, outside = json.loads(insider.stdout.splitlines()[-1]), json.loads(outsider.stdout.splitlines()[-1])
+    assert inside["session"] and inside["sent"] > 4000
+    assert not outside["session"] and outside["sent"] == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "completed" and s["collisions"] == 0
+    assert all(p["exit_code"] == 0 for p in s["processes"])  # nothing crashed
+    # Round-robin over 15 keys, of which the ACL passes robot 1's own three: act/1 junk reaches
+    # the world, share/1 junk the four other robots (hello/1 is not read once the run is on).
+    # Counted, allowing for ring slots a burst overwrote before the loop drained them.
+    per_key = inside["sent"] / 15
+    world_rejects = sum(s["rejected_messages"].values())
+    robot_rejects = sum(sum(r["reasons"].values()) for r in s["rejected_by_robots"].values())
+    assert world_rejects >= 0.5 * per_key and robot_rejects >= 0.5 * 4 * per_key, (world_rejects, robot_rejects)
+    # ... and only on robot 1's keys: the ACL let nothing onto anyone else's.
+    assert s["rejected_from"] and all(key.endswith("/1") for key in s["rejected_from"])

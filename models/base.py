@@ -1,0 +1,107 @@
+"""The `RobotModel` interface, and the registry that is the one source of model names.
+
+A model owns:
+- its state layout (`state_names`, the time-series columns) and input layout;
+- its true dynamics for the world, `step(x, u, dt)`: exact where a closed form exists, else
+  a fixed-step integrator whose error against a fine reference is tested;
+- its *safety output* y (the point whose distance to others and to obstacles the barriers
+  constrain) with y's derivative of order `relative_degree` written affinely in the input,
+  `y^(r) = drift(x) + gain(x) u` (the rows of a HOCBF chain of degree r, Definition 3.14);
+- its input set, a polytope `A u <= b` (wheel-speed boxes, not discs);
+- braking: an admissible input that brings it to rest.
+
+Why a safety output and not always the centre: for a kinematic unicycle the centre's
+velocity v e(theta) holds v but not omega, so a barrier on the centre can only brake, never
+steer. A look-ahead point q = p + l e(theta) has q' = R(theta) diag(1, l) [v, omega]: both
+inputs at the first derivative (relative degree 1), at the price of an offset l that the
+safety distances absorb (||p_i - p_j|| >= ||q_i - q_j|| - 2 l).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+Array = npt.NDArray[np.float64]
+
+
+class RobotModel(Protocol):
+    name: str
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    relative_degree: int  # of the safety output y in the input
+    output_offset_m: float  # max ||y - p||: added to the safety distances when y is not p
+
+    def step(self, x: Array, u: Array, dt_s: float) -> Array:
+        """True dynamics: x (N, nx) after dt_s with u (N, nu) held."""
+        ...
+
+    def position(self, x: Array) -> Array:
+        """The centre p (N, 2 or 3): what the world certifies."""
+        ...
+
+    def output(self, x: Array) -> tuple[Array, ...]:
+        """y, y', ..., y^(r-1): the safety output and its derivatives below the input's order."""
+        ...
+
+    def output_affine(self, x: Array) -> tuple[Array, Array]:
+        """(drift (N, d), gain (N, d, nu)) with y^(r) = drift + gain @ u."""
+        ...
+
+    def input_polytope(self) -> tuple[Array, Array]:
+        """(A (m, nu), b (m,)): the inputs the controller may choose, A u <= b: the true input
+        set where it is a polytope (wheel-speed boxes), an inner one where it is not (the
+        double integrator's disc ||u|| <= u_max, by an inscribed polygon)."""
+        ...
+
+    def admissible(self, u: Array, tol: float = 1e-9) -> Array:
+        """Which inputs (N,) lie in the true input set (braking must)."""
+        ...
+
+    def brake(self, x: Array, dt_s: float) -> Array:
+        """An admissible input that slows the robot towards rest without overshooting in dt_s."""
+        ...
+
+
+MODELS: dict[str, type] = {}
+
+
+def register(cls: type) -> type:
+    MODELS[cls.name] = cls
+    return cls
+
+
+def model_named(name: str, **params: float) -> RobotModel:
+    """A model by its registered name; unknown names list the known ones."""
+    import models.double_integrator  # noqa: F401  (registration)
+    import models.planar  # noqa: F401
+
+    if name not in MODELS:
+        raise ValueError(f"unknown robot model {name!r}; known: {sorted(MODELS)}")
+    return MODELS[name](**params)
+
+
+def box_polytope(lower: Array, upper: Array) -> tuple[Array, Array]:
+    """lower <= u <= upper as A u <= b."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    n = lower.size
+    return np.vstack([np.eye(n), -np.eye(n)]), np.concatenate([upper, -lower])
+
+
+def in_polytope(polytope: tuple[Array, Array], u: Array, tol: float) -> Array:
+    A, b = polytope
+    return np.all(u @ A.T <= b + tol, axis=1)
+
+
+def rk4(f, x: Array, u: Array, dt_s: float, substeps: int) -> Array:
+    """Classical Runge-Kutta, `substeps` steps over dt_s with u held."""
+    h = dt_s / substeps
+    for _ in range(substeps):
+        k1 = f(x, u)
+        k2 = f(x + 0.5 * h * k1, u)
+        k3 = f(x + 0.5 * h * k2, u)
+        k4 = f(x + h * k3, u)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x

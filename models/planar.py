@@ -1,0 +1,255 @@
+"""Planar wheeled robots: the kinematic unicycle (3.28), differential drive (2.4), the
+three-wheeled omnidirectional robot (2.6)-(2.7), and the dynamic unicycle.
+
+State x = [p_x, p_y, theta] (the dynamic unicycle adds the forward speed s).
+
+Relative degrees (h_ij = ||y_i - y_j||^2 - d^2 on the safety output y), and why:
+- kinematic unicycle, u = [v, omega]: at the centre p' = v e(theta) already holds v, so the
+  relative degree in v is 1, and omega enters only through theta at the second derivative.
+  The thesis's "r = 3" under (3.31) is wrong for this model. A first-order barrier at the
+  centre can only brake; so the safety output is the look-ahead point q = p + l e(theta),
+  q' = R(theta) diag(1, l) u: relative degree 1 in both inputs, offset l.
+- differential drive, u = [w_L, w_R] (rad/s): v = r (w_R + w_L) / 2, omega = r (w_R - w_L) / L,
+  the unicycle through a constant invertible map, so the same: relative degree 1 at q. (The
+  thesis's (2.4) has omega = r (w_L - w_R) / l: with that sign a faster right wheel turns the
+  robot clockwise; we use the usual counter-clockwise-positive convention.)
+- omnidirectional (kiwi drive), u = wheel rim speeds [v_1, v_2, v_3] (m/s), wheels at body
+  angles a_k = 0, 2pi/3, 4pi/3 at radius l, each rolling perpendicular to its axle. Each wheel's
+  speed is the robot's velocity along its rolling direction plus l omega:
+  v_k = -sin(theta + a_k) x' + cos(theta + a_k) y' + l theta', i.e. u = W(theta) [x', y', theta'].
+  The forward kinematics is W^-1 = (2/3) [[-sin], [cos], [1/(2l)]] (rows over k), not W^T as
+  (2.6) has it (that overstates the speed by 3/2 and the turn rate by 3). The centre itself has
+  relative degree 1 in every wheel: p' = G(theta) u. Offset 0.
+- dynamic unicycle, x = [p, theta, s], u = [a, omega]: p'' = a e(theta) + s omega e_perp(theta):
+  relative degree 2 at the centre, both inputs (omega drops out at s = 0, where only braking
+  and accelerating act; the look-ahead point q = p + l e then gives q'' with both inputs).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.base import Array, box_polytope, in_polytope, register, rk4
+
+
+def heading(theta: Array) -> tuple[Array, Array]:
+    """e(theta) and e_perp(theta) = e(theta + pi/2), each (N, 2)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([c, s], axis=-1), np.stack([-s, c], axis=-1)
+
+
+def unicycle_step(x: Array, v: Array, omega: Array, dt_s: float) -> Array:
+    """Exact: constant v and omega trace an arc (a line when omega = 0)."""
+    p, theta = x[:, :2], x[:, 2]
+    theta1 = theta + omega * dt_s
+    small = np.abs(omega * dt_s) < 1e-9
+    safe_w = np.where(small, 1.0, omega)
+    arc = np.stack([(np.sin(theta1) - np.sin(theta)) / safe_w, (np.cos(theta) - np.cos(theta1)) / safe_w], axis=-1)
+    mid = theta + 0.5 * omega * dt_s  # the omega -> 0 limit, second order accurate
+    line = dt_s * np.stack([np.cos(mid), np.sin(mid)], axis=-1)
+    disp = np.where(small[:, None], line, arc) * v[:, None]
+    return np.concatenate([p + disp, theta1[:, None]], axis=1)
+
+
+def _lookahead_affine(x: Array, lookahead_m: float) -> tuple[Array, Array]:
+    e, e_perp = heading(x[:, 2])
+    gain = np.stack([e, lookahead_m * e_perp], axis=-1)  # (N, 2, 2): q' = [e, l e_perp] [v, omega]
+    return np.zeros((x.shape[0], 2)), gain
+
+
+@register
+@dataclass(frozen=True)
+class Unicycle:
+    """Kinematic unicycle (3.28): p' = v e(theta), theta' = omega; |v| <= v_max, |omega| <= omega_max."""
+
+    name = "unicycle"
+    state_names = ("p_x", "p_y", "theta")
+    input_names = ("v", "omega")
+    relative_degree = 1
+    v_max: float = 0.2  # m/s
+    omega_max: float = 3.6  # rad/s
+    lookahead_m: float = 0.05  # m, the safety output q = p + l e(theta)
+
+    @property
+    def output_offset_m(self) -> float:
+        return self.lookahead_m
+
+    def twist(self, x: Array, u: Array) -> tuple[Array, Array]:
+        return u[:, 0], u[:, 1]
+
+    def step(self, x: Array, u: Array, dt_s: float) -> Array:
+        return unicycle_step(x, *self.twist(x, u), dt_s)
+
+    def derivative(self, x: Array, u: Array) -> Array:
+        v, omega = self.twist(x, u)
+        e, _ = heading(x[:, 2])
+        return np.concatenate([v[:, None] * e, omega[:, None]], axis=1)
+
+    def position(self, x: Array) -> Array:
+        return x[:, :2]
+
+    def output(self, x: Array) -> tuple[Array, ...]:
+        return (x[:, :2] + self.lookahead_m * heading(x[:, 2])[0],)
+
+    def output_affine(self, x: Array) -> tuple[Array, Array]:
+        return _lookahead_affine(x, self.lookahead_m)
+
+    def input_polytope(self) -> tuple[Array, Array]:
+        return box_polytope([-self.v_max, -self.omega_max], [self.v_max, self.omega_max])
+
+    def admissible(self, u: Array, tol: float = 1e-9) -> Array:
+        return in_polytope(self.input_polytope(), u, tol)
+
+    def brake(self, x: Array, dt_s: float) -> Array:
+        return np.zeros((x.shape[0], 2))  # kinematic: zero input is rest
+
+
+@register
+@dataclass(frozen=True)
+class DiffDrive(Unicycle):
+    """Differential drive (2.4), u = [w_L, w_R] wheel speeds (rad/s), |w| <= wheel_max.
+
+    Defaults: the Robotarium's GRITSbot as its simulator publishes it
+    (robotarium/robotarium_python_simulator, rps/robotarium_abc.py: wheel_radius = 0.016,
+    base_length = 0.105, max_linear_velocity = 0.2, max_wheel_velocity = 0.2 / 0.016 = 12.5
+    rad/s; its _diff_to_uni has omega = r / l (w_R - w_L), as here). The look-ahead 0.025 m
+    is its collision_offset."""
+
+    name = "diff_drive"
+    input_names = ("w_L", "w_R")
+    wheel_radius_m: float = 0.016
+    track_m: float = 0.105  # distance between the wheels (the thesis's l)
+    wheel_max: float = 12.5  # rad/s
+    lookahead_m: float = 0.025
+
+    def wheel_map(self) -> Array:
+        """M with [v, omega] = M [w_L, w_R]."""
+        r, L = self.wheel_radius_m, self.track_m
+        return np.array([[r / 2, r / 2], [-r / L, r / L]])
+
+    def twist(self, x: Array, u: Array) -> tuple[Array, Array]:
+        vw = u @ self.wheel_map().T
+        return vw[:, 0], vw[:, 1]
+
+    def output_affine(self, x: Array) -> tuple[Array, Array]:
+        drift, gain = _lookahead_affine(x, self.lookahead_m)
+        return drift, gain @ self.wheel_map()
+
+    def input_polytope(self) -> tuple[Array, Array]:
+        return box_polytope([-self.wheel_max] * 2, [self.wheel_max] * 2)
+
+
+WHEEL_ANGLES = np.array([0.0, 2 * np.pi / 3, 4 * np.pi / 3])
+
+
+@register
+@dataclass(frozen=True)
+class Omni:
+    """Three-wheeled omnidirectional robot (2.6)-(2.7), corrected (module docstring)."""
+
+    name = "omni"
+    state_names = ("p_x", "p_y", "theta")
+    input_names = ("v_1", "v_2", "v_3")
+    relative_degree = 1
+    output_offset_m = 0.0
+    wheel_radius_m: float = 0.15  # l: centre to wheel
+    wheel_speed_max: float = 1.0  # m/s, rim speed
+
+    def inverse_kinematics(self, theta: Array) -> Array:
+        """W(theta) (N, 3, 3): wheel speeds = W [x', y', theta']."""
+        a = theta[:, None] + WHEEL_ANGLES[None, :]
+        ones = np.full_like(a, self.wheel_radius_m)
+        return np.stack([-np.sin(a), np.cos(a), ones], axis=-1)
+
+    def forward_kinematics(self, theta: Array) -> Array:
+        """W(theta)^-1 (N, 3, 3), in closed form: (2/3) [[-sin a_k], [cos a_k], [1/(2l)]]."""
+        a = theta[:, None] + WHEEL_ANGLES[None, :]
+        return (2.0 / 3.0) * np.stack([-np.sin(a), np.cos(a), np.full_like(a, 0.5 / self.wheel_radius_m)], axis=1)
+
+    def derivative(self, x: Array, u: Array) -> Array:
+        return np.einsum("nij,nj->ni", self.forward_kinematics(x[:, 2]), u)
+
+    def step(self, x: Array, u: Array, dt_s: float) -> Array:
+        """Exact: constant wheel speeds are a constant body twist (W(theta)^-1 rotates with
+        theta), so the robot moves along an arc: the SE(2) exponential of that twist."""
+        body = np.einsum("nij,nj->ni", self.forward_kinematics(np.zeros(x.shape[0])), u)  # at theta = 0
+        speed_fwd, speed_side, omega = body[:, 0], body[:, 1], body[:, 2]
+        theta = x[:, 2]
+        # In the world frame the body velocity [sx, sy] turns with theta: integrate like a
+        # unicycle whose velocity points at theta + atan2(sy, sx).
+        speed = np.hypot(speed_fwd, speed_side)
+        offset = np.arctan2(speed_side, speed_fwd)
+        shifted = np.stack([x[:, 0], x[:, 1], theta + offset], axis=1)
+        out = unicycle_step(shifted, speed, omega, dt_s)
+        out[:, 2] -= offset
+        return out
+
+    def position(self, x: Array) -> Array:
+        return x[:, :2]
+
+    def output(self, x: Array) -> tuple[Array, ...]:
+        return (x[:, :2],)
+
+    def output_affine(self, x: Array) -> tuple[Array, Array]:
+        g = self.forward_kinematics(x[:, 2])[:, :2, :]  # p' = G(theta) u
+        return np.zeros((x.shape[0], 2)), g
+
+    def input_polytope(self) -> tuple[Array, Array]:
+        return box_polytope([-self.wheel_speed_max] * 3, [self.wheel_speed_max] * 3)
+
+    def admissible(self, u: Array, tol: float = 1e-9) -> Array:
+        return in_polytope(self.input_polytope(), u, tol)
+
+    def brake(self, x: Array, dt_s: float) -> Array:
+        return np.zeros((x.shape[0], 3))
+
+
+@register
+@dataclass(frozen=True)
+class DynamicUnicycle:
+    """x = [p, theta, s], u = [a, omega]: p' = s e(theta), theta' = omega, s' = a.
+
+    No elementary closed form (constant a and omega give Fresnel-type integrals), so the
+    world integrates it with RK4 at `substeps` per step; tests bound its error against a
+    fine reference."""
+
+    name = "unicycle_dynamic"
+    state_names = ("p_x", "p_y", "theta", "s")
+    input_names = ("a", "omega")
+    relative_degree = 2
+    output_offset_m = 0.0
+    a_max: float = 1.0  # m/s^2
+    omega_max: float = 3.6  # rad/s
+    substeps: int = 4
+
+    def derivative(self, x: Array, u: Array) -> Array:
+        e, _ = heading(x[:, 2])
+        return np.concatenate([x[:, 3:4] * e, u[:, 1:2], u[:, 0:1]], axis=1)
+
+    def step(self, x: Array, u: Array, dt_s: float) -> Array:
+        return rk4(self.derivative, x, u, dt_s, self.substeps)
+
+    def position(self, x: Array) -> Array:
+        return x[:, :2]
+
+    def output(self, x: Array) -> tuple[Array, ...]:
+        e, _ = heading(x[:, 2])
+        return x[:, :2], x[:, 3:4] * e
+
+    def output_affine(self, x: Array) -> tuple[Array, Array]:
+        e, e_perp = heading(x[:, 2])
+        gain = np.stack([e, x[:, 3:4] * e_perp], axis=-1)  # p'' = [e, s e_perp] [a, omega]
+        return np.zeros((x.shape[0], 2)), gain
+
+    def input_polytope(self) -> tuple[Array, Array]:
+        return box_polytope([-self.a_max, -self.omega_max], [self.a_max, self.omega_max])
+
+    def admissible(self, u: Array, tol: float = 1e-9) -> Array:
+        return in_polytope(self.input_polytope(), u, tol)
+
+    def brake(self, x: Array, dt_s: float) -> Array:
+        s = x[:, 3]
+        a = -np.sign(s) * np.minimum(self.a_max, np.abs(s) / dt_s)
+        return np.stack([a, np.zeros_like(a)], axis=1)

@@ -127,3 +127,58 @@ def test_braking_is_admissible_and_does_not_speed_up(name):
     assert np.all(m.admissible(u))
     speed = lambda z: np.linalg.norm(m.derivative(z, np.zeros_like(u))[:, :2], axis=1)  # noqa: E731
     assert np.all(speed(m.step(x, u, 0.02)) <= speed(x) + 1e-12)
+
+
+# -- pair rows for any model -----------------------------------------------------------------
+
+from agents.hocbf import pair_rows  # noqa: E402
+from models.pair_rows import pair_rows_for_model  # noqa: E402
+
+
+def world_frame(model, x, u):
+    """What robot j shares: y, y', and y'' under its input (for the finite-difference truth)."""
+    outs = model.output(x)
+    drift, gain = model.output_affine(x)
+    top = drift + np.einsum("nij,nj->ni", gain, u)
+    if model.relative_degree == 1:
+        return outs[0], top, None
+    return outs[0], outs[1], top
+
+
+def test_double_integrator_rows_are_the_thesis_rows_exactly():
+    m = model_named("double_integrator")
+    rng = np.random.default_rng(8)
+    p_i, v_i = rng.normal(size=2), rng.normal(size=2)
+    p_j, v_j, u_j = rng.normal(size=(4, 2)), rng.normal(size=(4, 2)), rng.normal(size=(4, 2))
+    ours = pair_rows_for_model(m, np.concatenate([p_i, v_i]), p_j, v_j, u_j, 0.4, 1.5, 0.5)
+    thesis = pair_rows(p_i, v_i, p_j, v_j, u_j, 0.4, 1.5, 0.5)
+    assert np.allclose(ours.A, thesis.A, rtol=0, atol=1e-12) and np.allclose(ours.b, thesis.b, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name_i", NAMES)
+@pytest.mark.parametrize("name_j", ["double_integrator", "unicycle", "omni"])
+def test_pair_rows_hold_psi_along_the_true_flow_of_both_robots(name_i, name_j):
+    """A u_i - b = psi_r (h' + gamma h, or h'' + 2 gamma h' + gamma^2 h), with the true u_j as
+    the estimate, against finite differences of h along both robots' true dynamics."""
+    mi, mj = model_named(name_i), model_named(name_j)
+    rng = np.random.default_rng(9)
+    gamma, d = 1.3, 0.3
+    for _ in range(5):
+        xi, ui = random_state(mi, rng, 1), random_input(mi, rng, 1)
+        xj, uj = random_state(mj, rng, 1), random_input(mj, rng, 1)
+        y_j, y_j_dot, y_j_top = world_frame(mj, xj, uj)
+        if mi.relative_degree == 2 and y_j_top is None:  # j's y'' from its y' (a first-order model)
+            eps = 1e-6
+            y_j_top = (world_frame(mj, mj.step(xj, uj, eps), uj)[1] - world_frame(mj, mj.step(xj, uj, -eps), uj)[1]) / (2 * eps)
+        rows = pair_rows_for_model(mi, xi[0], y_j, y_j_dot, y_j_top, d, gamma)
+        psi = rows.A @ ui[0] - rows.b
+
+        def h(t):
+            a, b = mi.output(mi.step(xi, ui, t))[0], mj.output(mj.step(xj, uj, t))[0]
+            return float(np.sum((a - b) ** 2) - d**2)
+
+        e = 1e-4
+        h0, hp, hm = h(0.0), h(e), h(-e)
+        h_dot, h_ddot = (hp - hm) / (2 * e), (hp - 2 * h0 + hm) / e**2
+        truth = h_dot + gamma * h0 if mi.relative_degree == 1 else h_ddot + 2 * gamma * h_dot + gamma**2 * h0
+        assert psi[0] == pytest.approx(truth, rel=1e-4, abs=1e-4)

@@ -102,7 +102,10 @@ class SafetyQP:
         feasibility_tol: float = 1e-4,
         eps: float = 1e-5,
         max_iter: int = 4000,
+        polytope: tuple[Array, Array] | None = None,
     ) -> None:
+        """`polytope` = (A, b): the input set A u <= b of a robot model (models/), in place
+        of the polygon inscribed in ||u|| <= u_max; `dim` is then the number of inputs."""
         if max_rows < 1:
             raise ValueError(f"max_rows must be >= 1. Got: {max_rows}")
         if not u_max > 0:
@@ -111,7 +114,12 @@ class SafetyQP:
         self.max_rows = max_rows
         self.u_max = u_max
         self.feasibility_tol = feasibility_tol
-        self.normals, self.polytope_offset = input_polytope(dim, u_max, polygon_sides)
+        if polytope is None:
+            self.normals, self.polytope_offset = input_polytope(dim, u_max, polygon_sides)
+        else:
+            A_poly, b_poly = (np.asarray(a, dtype=float) for a in polytope)
+            scale = np.linalg.norm(A_poly, axis=1)
+            self.normals, self.polytope_offset = A_poly / scale[:, None], b_poly / scale
         n_poly = len(self.normals)
         self._A = np.zeros((max_rows + n_poly, dim))
         self._A[max_rows:] = self.normals
@@ -145,6 +153,15 @@ class SafetyQP:
         )
         assert a_sparse.nnz == self._A.size, "the constraint pattern must stay dense"
 
+    def set_polytope(self, A: Array, b: Array) -> None:
+        """Replace the input polytope A u <= b (same number of facets), e.g. a model's box
+        seen through a state-dependent change of variables (models/simulate.py)."""
+        scale = np.linalg.norm(A, axis=1)
+        self.normals, self.polytope_offset = A / scale[:, None], b / scale
+        self._A[self.max_rows:] = self.normals
+        self._u[self.max_rows:] = self.polytope_offset - self.feasibility_tol
+        self._polytope_changed = True
+
     def solve(self, u_nom: Array, A: Array, b: Array) -> QPResult:
         """Minimise ||u - u_nom||^2 subject to A u >= b and the input polytope."""
         k = len(b)
@@ -165,7 +182,12 @@ class SafetyQP:
             b_n[active] = b[active] / norms[active]
         self._A[k : self.max_rows] = 0.0
         self._l[k : self.max_rows] = -np.inf
-        self._solver.update(q=-2.0 * np.asarray(u_nom, dtype=float), l=self._l, Ax=self._A.ravel(order="F"))
+        if getattr(self, "_polytope_changed", False):
+            self._solver.update(q=-2.0 * np.asarray(u_nom, dtype=float), l=self._l, u=self._u,
+                                Ax=self._A.ravel(order="F"))
+            self._polytope_changed = False
+        else:
+            self._solver.update(q=-2.0 * np.asarray(u_nom, dtype=float), l=self._l, Ax=self._A.ravel(order="F"))
         x, status_val, iterations = self._run_solver()
         elapsed = time.perf_counter() - start
         A_n, b_n = A_n.copy(), b_n.copy()

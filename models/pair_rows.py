@@ -25,8 +25,13 @@ from models.base import Array
 
 
 def pair_rows_for_model(model, x_i: Array, y_j: Array, y_j_dot: Array, y_j_ddot_hat: Array | None,
-                        d_safe: float | Array, gamma: float, share: float | Array = 1.0) -> Rows:
-    """Rows of robot i (state x_i, shape (nx,)) against k neighbours (y_j, y_j_dot: (k, d))."""
+                        d_safe: float | Array, gamma: float, share: float | Array = 1.0,
+                        moving: Array | None = None) -> Rows:
+    """Rows of robot i (state x_i, shape (nx,)) against k neighbours (y_j, y_j_dot: (k, d)).
+
+    `moving` (k, d) of 0/1 marks the axes along which dy moves with y_i (all of them for a
+    pair or a circle; for a box through its closest point, only the clipped axes): h'' then
+    has 2 sum(moving dy'^2) where a pair has 2 ||dy'||^2 (agents/hocbf.box_barrier)."""
     x = x_i[None, :]
     outputs = model.output(x)
     drift, gain = model.output_affine(x)
@@ -42,8 +47,20 @@ def pair_rows_for_model(model, x_i: Array, y_j: Array, y_j_dot: Array, y_j_ddot_
             raise ValueError("a relative-degree-2 model needs the neighbours' estimated accelerations")
         ddy = outputs[1] - y_j_dot
         h_dot = 2.0 * np.einsum("kd,kd->k", dy, ddy)
-        drift_h = 2.0 * np.einsum("kd,kd->k", ddy, ddy) + 2.0 * np.einsum("kd,kd->k", dy, drift)
+        weight = ddy if moving is None else moving * ddy
+        drift_h = 2.0 * np.einsum("kd,kd->k", weight, ddy) + 2.0 * np.einsum("kd,kd->k", dy, drift)
         neighbour = 2.0 * np.einsum("kd,kd->k", dy, y_j_ddot_hat)
         b = -(drift_h + 2.0 * gamma * h_dot + gamma**2 * h)
         return Rows(A, np.asarray(share) * b + neighbour)
     raise ValueError(f"relative degree {model.relative_degree} is not supported (1 or 2)")
+
+
+def box_rows_for_model(model, x_i: Array, lower: Array, upper: Array, clearance_m: float, gamma: float) -> Rows:
+    """h = dist(y_i, box)^2 - clearance^2 through the closest point (3.39) for any model: a
+    pair row against the (static) closest point, with only the clipped axes moving."""
+    y = model.output(x_i[None, :])[0][0]
+    lower, upper = np.atleast_2d(lower), np.atleast_2d(upper)
+    closest = np.clip(y[None, :], lower, upper)
+    moving = ((y[None, :] < lower) | (y[None, :] > upper)).astype(float)
+    zeros = np.zeros_like(closest)
+    return pair_rows_for_model(model, x_i, closest, zeros, zeros, clearance_m, gamma, moving=moving)

@@ -182,3 +182,31 @@ def test_pair_rows_hold_psi_along_the_true_flow_of_both_robots(name_i, name_j):
         h_dot, h_ddot = (hp - hm) / (2 * e), (hp - 2 * h0 + hm) / e**2
         truth = h_dot + gamma * h0 if mi.relative_degree == 1 else h_ddot + 2 * gamma * h_dot + gamma**2 * h0
         assert psi[0] == pytest.approx(truth, rel=1e-4, abs=1e-4)
+
+
+def test_the_qp_over_a_model_polytope_matches_brute_force():
+    """SafetyQP with a wheel-speed box (and after set_polytope) against a dense grid."""
+    from agents.qp import QPStatus, SafetyQP
+
+    rng = np.random.default_rng(10)
+    m = model_named("diff_drive")
+    A_poly, b_poly = m.input_polytope()
+    qp = SafetyQP(2, 3, 1.0, polytope=(A_poly, b_poly))
+    g = np.linspace(-m.wheel_max, m.wheel_max, 801)
+    grid = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    for trial in range(20):
+        if trial == 10:  # a state-dependent polytope: the box seen through a rotation
+            R = np.array([[0.8, -0.6], [0.6, 0.8]])
+            A_poly = A_poly @ R.T
+            qp.set_polytope(A_poly, b_poly)
+            grid = grid @ R.T
+        A, b = rng.normal(size=(3, 2)), rng.normal(size=3) * 5
+        u_nom = rng.normal(size=2) * 10
+        result = qp.solve(u_nom, A, b)
+        ok = np.all(grid @ A.T >= b, axis=1) & np.all(grid @ A_poly.T <= b_poly + 1e-9, axis=1)
+        if not ok.any():
+            continue
+        best = np.min(np.sum((grid[ok] - u_nom) ** 2, axis=1))
+        assert result.status is QPStatus.SOLVED
+        assert np.all(A @ result.u >= b - 1e-3) and np.all(A_poly @ result.u <= b_poly + 1e-6)
+        assert np.sum((result.u - u_nom) ** 2) <= best + 1e-2 * max(1.0, best) ** 0.5

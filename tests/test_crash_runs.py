@@ -174,3 +174,15 @@ def test_an_overloaded_host_is_reported_and_parked_robots_stay_parked(tmp_path):
     for i, t_goal in reached:  # once within the tolerance, no fallback pushes it back out
         d = np.linalg.norm(traj["p"][traj["t"] >= t_goal, i] - np.asarray(scenario.robots.goal[i]), axis=1)
         assert d.max() <= tolerance + 0.02, (i, float(d.max()))
+
+
+def test_a_realtime_robot_killed_is_noticed_dead_after_the_deadline_and_the_run_goes_on(tmp_path):
+    code, s = run_summary(tmp_path / "r", "duration_s=9", 'faults.process=[{robot=1, at_s=3, action="kill"}]')
+    assert code == 0 and s["status"] == "completed"
+    deadline = 2.0  # time.deadline_s: commands silent this long (world time) = dead
+    # its last command left up to a control period (20 ms) before the kill
+    assert s["dead_robots"] == [1] and 3.0 + deadline - 0.03 <= s["dead_at_s"]["1"] <= 3.0 + deadline + 0.5
+    assert s["process_faults"][0]["robot"] == 1 and 3.0 <= s["process_faults"][0]["t_s"] < 3.1
+    assert s["command_timeouts"][1] == 1  # braked once, never revived
+    assert s["revived_at_s"] == {}
+    assert [p["exit_code"] for p in s["processes"] if p["role"] == "robot" and p["id"] != 1] == [0, 0, 0, 0]

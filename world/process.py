@@ -5,7 +5,7 @@ Lifecycle:
    actuation and hello subscribers and the sensing publishers;
 2. wait until every robot has said hello (each robot says it only after its own
    subscribers exist), so the clock starts with everyone listening;
-3. run the physics, in one of two time modes:
+3. run the physics (world/clock.py), in one of two time modes:
    - realtime: every `physics_dt_s` step of the wall clock applies each robot's latest
      command (zero-order hold); sensing goes out at `sensing_rate_hz`;
    - lockstep: a virtual clock. For control step k the world sends every live robot its
@@ -38,20 +38,18 @@ import zenoh
 from protocol import keys
 from protocol.faults import WORLD, FaultInjector
 from protocol.messages import (
-    Actuation, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop, check_input_bound, decode,
-    decode_from_robot, encode,
+    Actuation, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop, decode_from_robot, encode,
 )
-from protocol.inbox import Doorbell, Inbox, spin_wait
-from protocol.windows import check_seq, check_stamp
+from protocol.inbox import Doorbell, Inbox
 from protocol.session import QOS, inbox_capacity, open_session, qos
 from protocol.stats import LogHistogram, Running
+from world.clock import run_clock, run_lockstep
 from world.monitor import AssumptionMonitor, SafetyMonitor
 from world.physics import brake_command, step_double_integrator
 from world.process_faults import ProcessFaults
 from world.recorder import STATUS_CODES, Recorder
 
 log = logging.getLogger("world")
-LATE_S = 0.01  # realtime: a physics step run more than this after its wall-clock time is late
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
@@ -107,7 +105,7 @@ class World:
         self.revived_at: dict[int, float] = {}  # realtime: a dead robot's commands came back
         self.process_faults = ProcessFaults.for_scenario(scenario)
         # realtime overload: how far the world's clock was behind the wall clock (s), physics
-        # steps run more than LATE_S late, and the time its clock slipped (see max_lag_s)
+        # steps run more than world.clock.LATE_S late, and the time its clock slipped (max_lag_s)
         self.lag = LogHistogram(1e-5, 1e3)
         self.late_steps = 0
         self.clock_slip_s = 0.0
@@ -377,9 +375,9 @@ def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: s
             world.process_faults.pids = {i: (hellos[i].pid, hellos[i].host) for i in range(n)}
             print(f"READY {n} robots connected", flush=True)
             if scenario.time.mode == "lockstep":
-                _run_lockstep(world, act_sub, sense_pubs, rejects, stop)
+                run_lockstep(world, act_sub, sense_pubs, rejects, stop)
             else:
-                _run_clock(world, act_sub, sense_pubs, rejects, stop)
+                run_clock(world, act_sub, sense_pubs, rejects, stop)
             status = stop.reason or "completed"
             return 130 if stop.reason else 0
         except Exception:
@@ -414,43 +412,6 @@ def _await_robots(hello_sub, n: int, dim: int, timeout_s: float, rejects: Reject
     return hellos
 
 
-def _drain_actuation(world: World, act_sub, rejects: RejectCounter) -> dict[int, int]:
-    """Validate arrived actuation and pass it into the world's injector; returns the newest
-    seq seen per robot (lockstep waits on it)."""
-    n, dim = world.s.n_robots, world.s.dim
-    lockstep = world.s.time.mode == "lockstep"
-    newest: dict[int, int] = {}
-    while (sample := act_sub.try_recv()) is not None:
-        try:
-            rid, msg = decode_from_robot(sample.key, sample.data, "act", dim, n)
-            check_input_bound(msg.u, world.s.robots.u_max)
-            check_seq(msg.seq, world.t, world.s.control.rate_hz)  # protocol/windows.py
-            check_stamp(msg.t, world.t)
-        except Rejected as err:
-            rejects.reject("act", sample.key, err)
-            continue
-        newest[rid] = max(newest.get(rid, 0), msg.seq)
-        # Lockstep decides a message's fate from when it was sent, not when it arrived.
-        world.injector.receive("act", rid, sample.data, msg.t if lockstep else world.t, msg)
-    return newest
-
-
-def _apply_released(world: World, rejects: RejectCounter) -> None:
-    msgs = []
-    for _, rid, data, msg in world.injector.release(world.t + 1e-12):
-        if msg is None:  # a copy the injector corrupted
-            try:
-                msg = decode(data, "act", world.s.dim, rid)
-                check_input_bound(msg.u, world.s.robots.u_max)
-            except Rejected as err:
-                rejects.reject("act", f"act/{rid}", err)
-                continue
-        world.act_delays_ms.add((world.t - msg.t) * 1e3)
-        msgs.append(msg)
-    if msgs:
-        world.apply_commands(msgs)
-
-
 def _collect_stats(world: World, stats_sub, rejects: RejectCounter, timeout_s: float) -> None:
     """Wait briefly for every robot's link statistics after the stop."""
     n = world.s.n_robots
@@ -463,148 +424,6 @@ def _collect_stats(world: World, stats_sub, rejects: RejectCounter, timeout_s: f
             except Rejected as err:
                 rejects.reject("stats", sample.key, err)
         time.sleep(0.01)
-
-
-def _publish_sensing(world: World, sense_pubs, alive: tuple[int, ...] = ()) -> None:
-    """Lockstep ticks only the living; in realtime a robot counted dead may come back."""
-    lockstep = world.s.time.mode == "lockstep"
-    for i, pub in enumerate(sense_pubs):
-        if not (lockstep and i in world.dead):
-            pub.put(encode(world.sense_message(i, alive)))
-
-
-def _run_clock(world: World, act_sub, sense_pubs, rejects: RejectCounter, stop: _StopFlag) -> None:
-    """Realtime: physics step k is due at wall time t0 + k dt. A world that falls behind runs
-    the steps it owes back to back, up to world.max_lag_s of them; beyond that its clock slips
-    (t0 moves on): it slows instead of skipping physics, and the robots, whose clock is the
-    sensing stream, follow it. Lag, late steps and slip are counted for summary.json."""
-    s = world.s
-    sense_period = 1.0 / s.world.sensing_rate_hz
-    max_lag = s.world.max_lag_s
-    next_sense_t = 0.0
-    next_progress = 0.0
-    period_lag = 0.0
-    world.last_cmd_t[:] = 0.0
-    _publish_sensing(world, sense_pubs)
-    next_sense_t += sense_period
-    t0 = time.monotonic()
-    while world.step < world.n_steps and not stop.reason:
-        elapsed = time.monotonic() - t0
-        target = min(world.n_steps, int(elapsed / world.dt))
-        if target <= world.step:
-            time.sleep(max(0.0, (world.step + 1) * world.dt - elapsed))
-            continue
-        lag = elapsed - (world.step + 1) * world.dt  # behind the due time of the next step
-        world.lag.add(max(lag, 0.0))
-        period_lag = max(period_lag, lag)
-        if lag > max_lag:
-            slip = lag - max_lag
-            t0 += slip
-            world.clock_slip_s += slip
-            target = min(world.n_steps, int((elapsed - slip) / world.dt))
-        if lag > LATE_S:  # the steps run now were due more than LATE_S ago
-            world.late_steps += target - world.step
-        world.process_faults.fire_due(world.t)
-        _drain_actuation(world, act_sub, rejects)
-        while world.step < target:
-            _apply_released(world, rejects)
-            world.advance()
-        _note_silent(world)
-        if world.t + 1e-12 >= next_sense_t:
-            _publish_sensing(world, sense_pubs)
-            next_sense_t = (np.floor(world.t / sense_period) + 1) * sense_period
-        if elapsed >= next_progress:
-            m = world.monitor
-            warn = f" LAGGING slip={world.clock_slip_s:.2f}s" if period_lag > max_lag else ""
-            print(f"PROGRESS {world.t:.2f} {s.duration_s:.2f} collisions={m.collisions} "
-                  f"min_h_robot={m.min_h_robot:.3f} min_h_obstacle={m.min_h_obstacle:.3f} "
-                  f"lag={max(period_lag, 0.0) * 1e3:.0f}ms{warn}", flush=True)
-            next_progress += s.world.progress_period_s
-            period_lag = 0.0
-    world.wall_s = time.monotonic() - t0 + world.clock_slip_s
-    _final_record(world)
-
-
-def _note_silent(world: World) -> None:
-    """Realtime: a robot whose commands stopped for time.deadline_s of world time is counted
-    dead when noticed; one whose commands come back is counted revived."""
-    silent = world.t - world.last_cmd_t > world.s.time.deadline_s
-    for i in np.nonzero(silent)[0]:
-        if int(i) not in world.dead:
-            log.error("robot %d: no command for %.2f s at t=%.3f; counted dead", i, world.t - world.last_cmd_t[i],
-                      world.t)
-            world.note_deaths([int(i)])
-    for i in [i for i in world.dead if not silent[i]]:
-        log.warning("robot %d: commands again at t=%.3f; counted alive", i, world.t)
-        world.dead.discard(i)
-        world.revived_at.setdefault(i, world.t)
-
-
-def _run_lockstep(world: World, act_sub, sense_pubs, rejects: RejectCounter, stop: _StopFlag) -> None:
-    """Virtual time: tick, wait for every live robot's answer, integrate a control period."""
-    s = world.s
-    per_control = max(1, int(round(1.0 / (s.control.rate_hz * world.dt))))
-    n = s.n_robots
-    alive = tuple(range(n))
-    k = 0
-    start = time.monotonic()
-    next_progress = 0.0
-    seen: dict[int, int] = {}
-    wait_s = physics_s = 0.0
-    spin = s.time.spins(n + 1)
-    wait = spin_wait if spin else world.doorbell.wait  # see time.wait: an idle CPU comes back slower
-    pending: Callable[[], None] | None = None
-    while world.step < world.n_steps and not stop.reason:
-        t_tick = time.monotonic()
-        world.process_faults.fire_due(world.t)  # before the tick: exact in virtual time
-        _publish_sensing(world, sense_pubs, alive)
-        if pending is not None:  # check and record the last period while the robots compute
-            pending()
-            pending = None
-        deadline = time.monotonic() + s.time.deadline_s
-        # Robot i answers tick k with seq k + 1.
-        while not all(seen.get(i, 0) >= k + 1 for i in alive) and not stop.reason:
-            for rid, seq in _drain_actuation(world, act_sub, rejects).items():
-                seen[rid] = max(seen.get(rid, 0), seq)
-            if time.monotonic() > deadline:
-                late = [i for i in alive if seen.get(i, 0) < k + 1]
-                log.error("lockstep step %d: robots %s missed the %.1f s deadline; counted dead", k, late,
-                          s.time.deadline_s)
-                world.note_deaths(late)
-                alive = tuple(i for i in alive if i not in world.dead)
-                break
-            wait(0.0002)
-        t_answered = time.monotonic()
-        wait_s += t_answered - t_tick
-        end = min(world.n_steps, world.step + per_control)
-        while world.step < end:
-            _apply_released(world, rejects)
-            if end - world.step > 1 and world.can_batch(end - world.step):
-                pending = world.advance_batch(end - world.step)
-            else:
-                world.advance()
-        k += 1
-        physics_s += time.monotonic() - t_answered
-        elapsed = time.monotonic() - start
-        if elapsed >= next_progress:
-            m = world.monitor
-            print(f"PROGRESS {world.t:.2f} {s.duration_s:.2f} collisions={m.collisions} "
-                  f"min_h_robot={m.min_h_robot:.3f} min_h_obstacle={m.min_h_obstacle:.3f} "
-                  f"speed={world.t / max(elapsed, 1e-9):.1f}x", flush=True)
-            next_progress += s.world.progress_period_s
-    if pending is not None:
-        pending()
-    world.wall_s = time.monotonic() - start
-    log.info("lockstep (%s): %d steps in %.2f s wall: %.2f s waiting for robots, %.2f s physics and records",
-             "spinning" if spin else "sleeping", k, world.wall_s, wait_s, physics_s)
-    _final_record(world)
-
-
-def _final_record(world: World) -> None:
-    """The final state, so the records end at t = duration."""
-    safe = world.monitor.observe(world.t, world.p, world.applied_inputs())
-    world.recorder.append(world.step, world.t, world.p, world.v, world.applied_inputs(), world.status,
-                          world.braked, (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall))
 
 
 def _finish(world: World, run_dir: Path, status: str, rejects: RejectCounter, processes: list[dict]) -> None:

@@ -117,7 +117,7 @@ class RobotNode:
             return 0.0
         if self.lockstep:
             return self.tick.t
-        # Never ahead of the world by more than CLOCK_LEAD_S: a stalled world stops the clock.
+        # Never ahead of the world by more than clock_lead_s: a stalled world stops the clock.
         return self.tick.t + min(time.monotonic() - self.tick_mono, self.clock_lead_s)
 
     # -- inbound ---------------------------------------------------------------------------

@@ -50,7 +50,7 @@ def initial_state(model, start: Array, goal: Array) -> Array:
     return x
 
 
-def _nominal(model, x: Array, goal: Array, kp: float, kv: float) -> Array:
+def _nominal(model, x: Array, goal: Array, kp: float, kv: float, polytope: tuple[Array, Array]) -> Array:
     outs = model.output(x[None, :])
     drift, gain = model.output_affine(x[None, :])
     if model.relative_degree == 1:
@@ -60,7 +60,7 @@ def _nominal(model, x: Array, goal: Array, kp: float, kv: float) -> Array:
     u = np.linalg.pinv(gain[0]) @ (desired - drift[0])
     # Scale, do not clip: an input beyond the polytope keeps its direction in y (clipping a
     # unicycle's omega alone would turn it the wrong way round an obstacle).
-    A, b = model.input_polytope()
+    A, b = polytope  # the model's, computed once per run
     load = A @ u
     scale = min(1.0, float(np.min(np.where(load > 1e-12, b / np.maximum(load, 1e-12), np.inf))))
     return scale * u
@@ -130,7 +130,7 @@ def simulate_models(s, model, duration_s: float | None = None, gamma: float | No
                             rows_b.append(r.b)
                 A = np.vstack(rows_A)
                 b = np.concatenate(rows_b)
-                u_nom = _nominal(model, x[i], goal[i], kp, kv)
+                u_nom = _nominal(model, x[i], goal[i], kp, kv, (A_poly, b_poly))
                 G = gain[i]
                 if G.shape[0] == G.shape[1] and abs(np.linalg.det(G)) > 1e-9:
                     # Solve for w = y' (or y'') = G u: the least change of the output's motion,

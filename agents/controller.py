@@ -61,7 +61,7 @@ class ControlOutput:
 class RobotController:
     """Robot `robot_id` of a scenario: builds the HOCBF rows and solves its QP each step."""
 
-    def __init__(self, scenario, robot_id: int, estimator: Estimator | None = None) -> None:
+    def __init__(self, scenario, robot_id: int, estimator: Estimator | None = None, models: list | None = None) -> None:
         if not 0 <= robot_id < scenario.n_robots:
             raise ValueError(f"robot_id must be in [0, {scenario.n_robots}). Got: {robot_id}")
         self.id = robot_id
@@ -112,6 +112,10 @@ class RobotController:
         self.keep_right_radius = control.keep_right_radius
         self.cap_exceeded_steps = 0  # steps at which the cap left a robot within R out
         self.deadlock = DeadlockBreaker.from_control(control, robots.goal_tolerance, self.u_max)
+        # In a mixed swarm (models/), neighbour j's position is its safety output, up to l_j
+        # from its centre: the pair distance grows by l_j (None: all double integrators).
+        offsets = np.array([m.output_offset_m for m in (models or scenario.robot_models())])
+        self.neighbour_offsets = offsets if offsets.any() else None
 
     def _build_qp(self, max_rows: int) -> None:
         self.qp = SafetyQP(self.dim, max(1, max_rows), self.u_max, self.polygon_sides)
@@ -270,7 +274,8 @@ class RobotController:
             for q, e in zip(near, estimates)
         )
         if near:
-            pair = self.pair_rows(p, v, p_near, estimates)
+            offsets = None if self.neighbour_offsets is None else self.neighbour_offsets[[q.id for q in near]]
+            pair = self.pair_rows(p, v, p_near, estimates, offsets)
             A = np.concatenate([static.A, pair.A])
             b = np.concatenate([static.b, pair.b])
         else:
@@ -343,9 +348,11 @@ class RobotController:
         return backup.dcbf_rows(both.h[:k], after, u_b, self.dt_s, self.backup_gamma, np.where(split, share, 1.0),
                                 floor_slack=split)
 
-    def pair_rows(self, p: Array, v: Array, p_near: Array, estimates: list[NeighbourEstimate]) -> hocbf.Rows:
+    def pair_rows(self, p: Array, v: Array, p_near: Array, estimates: list[NeighbourEstimate],
+                  offsets: Array | None = None) -> hocbf.Rows:
         """The rows of the neighbours in the QP: (3.41) on the chosen barrier, with each
-        estimate's u_hat_j and share, and its margin (fixed, or derived: `margins`)."""
+        estimate's u_hat_j and share, and its margin (fixed, or derived: `margins`);
+        `offsets`: the neighbours' output offsets l_j (robot models, HOCBF only)."""
         v_near = np.array([e.v for e in estimates])
         u_hat = np.array([e.u_hat for e in estimates])
         share = np.array([e.share for e in estimates])
@@ -366,4 +373,6 @@ class RobotController:
             dist = braking.worst_case(braking.pair_distance(p, v, p_near, v_near), pos_err, vel_err)
             return braking.braking_rows(dist, self.d_safe, 2 * self.alpha, self.braking_gamma, share, u_hat)
         clearance = self.d_safe + pos_err + vel_err / self.gamma
+        if offsets is not None:
+            clearance = clearance + offsets
         return hocbf.pair_rows(p, v, p_near, v_near, u_hat, clearance, self.gamma, share=share)

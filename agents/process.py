@@ -33,10 +33,11 @@ import zenoh
 
 from agents.controller import RobotController
 from agents.estimators import PeerState
+from agents.model_controller import ModelController
 from protocol import keys
 from protocol.faults import WORLD, FaultInjector, SequenceTracker
 from protocol.messages import (
-    Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Share, Stats, Stop, check_input_bound,
+    Actuation, Assumed, Dims, Hello, Rejected, RejectCounter, Sense, Share, Stats, Stop, check_input_bound,
     decode, decode_from_robot, encode,
 )
 from protocol.inbox import Doorbell, Inbox, spin_wait
@@ -73,7 +74,15 @@ class RobotNode:
         self.lockstep = scenario.time.mode == "lockstep"
         self.per_control = max(1, int(round(1.0 / (scenario.control.rate_hz * scenario.world.physics_dt_s))))
         self.n_steps = int(round(scenario.duration_s / scenario.world.physics_dt_s))
-        self.controller = RobotController(scenario, robot_id)
+        models = scenario.robot_models()
+        self.model = models[robot_id]
+        self.is_double_integrator = self.model.name == "double_integrator"
+        # Shares are world-frame (protocol/messages.py): their u is the sender's y'', bounded
+        # by its model's accel_bound (u_max for a double integrator).
+        self.share_bounds = [m.accel_bound for m in models]
+        self.sense_dims = Dims(self.dim, len(self.model.input_names), len(self.model.extra_names))
+        self.controller = (RobotController(scenario, robot_id, models=models) if self.is_double_integrator
+                           else ModelController(scenario, robot_id, models))
         self.injector = FaultInjector(scenario.network.model(scenario.seed), robot_id)
         self.rejects = RejectCounter(log)
         self.share_seq = SequenceTracker()
@@ -134,7 +143,7 @@ class RobotNode:
                 self.rejects.reject("ctl", sample.key, err)
         while (sample := self.sense_sub.try_recv()) is not None:
             try:
-                msg = decode(sample.data, "sense", self.dim, self.id)
+                msg = decode(sample.data, "sense", self.sense_dims, self.id)
                 self._check_sense(msg)
             except Rejected as err:
                 self.rejects.reject("sense", sample.key, err)
@@ -150,7 +159,7 @@ class RobotNode:
                 sender, msg = decode_from_robot(sample.key, sample.data, "share", self.dim, self.n)
                 if sender == self.id:  # its own shares are not delivered back: someone forged one
                     raise Rejected("own_id", f"a share in robot {self.id}'s name from another session")
-                check_input_bound(msg.u, self.s.robots.u_max)
+                check_input_bound(msg.u, self.share_bounds[sender])
                 self._check_share(msg)
             except Rejected as err:
                 self.rejects.reject("share", sample.key, err)
@@ -193,9 +202,10 @@ class RobotNode:
         for channel, sender, data, msg in self.injector.release(now, strictly_before=strict):
             if msg is None:  # a copy the injector corrupted: the codec must catch it
                 try:
-                    msg = decode(data, channel, self.dim, self.id if channel == "sense" else sender)
+                    msg = decode(data, channel, self.sense_dims if channel == "sense" else self.dim,
+                                 self.id if channel == "sense" else sender)
                     if channel == "share":
-                        check_input_bound(msg.u, self.s.robots.u_max)
+                        check_input_bound(msg.u, self.share_bounds[sender])
                 except Rejected as err:
                     self.rejects.reject(channel, f"{channel}/{sender}", err)
                     continue
@@ -232,6 +242,8 @@ class RobotNode:
     def control_step(self, seq: int) -> None:
         """Compute and publish this robot's input from what it knows now."""
         assert self.sense is not None
+        if not self.is_double_integrator:
+            return self._model_step(seq)
         now = self.world_time()
         p, v = self.sense.p, self.sense.v
         if self.controller.auto_margin and now > self.sense.t:
@@ -240,6 +252,17 @@ class RobotNode:
             age = now - self.sense.t
             p, v = p + v * age + 0.5 * self.last_u * age**2, v + self.last_u * age
         out = self.controller.step(p, v, list(self.peers.values()), now)
+        self._publish(seq, now, out, self.sense.p, self.sense.v, out.u)
+
+    def _model_step(self, seq: int) -> None:
+        """control_step for a robot model other than the double integrator: its full state
+        from sensing (p and the model's extra state), its world-frame share."""
+        now = self.world_time()
+        x = self.model.state_from(self.sense.p, self.sense.v, self.sense.x)
+        out = self.controller.step(x, list(self.peers.values()), now)
+        self._publish(seq, now, out, *self.controller.shared(x, out.u))
+
+    def _publish(self, seq: int, now: float, out, share_p, share_v, share_u) -> None:
         self.last_u = out.u
         self.candidates_max = max(self.candidates_max, out.candidates)
         self.rows_max = max(self.rows_max, out.rows)
@@ -251,7 +274,7 @@ class RobotNode:
         self.seq = seq
         # The share first: in lockstep both go in one queue (protocol/session.py), so an
         # actuation the world holds implies the share has left.
-        self.share_pub.put(encode(Share(self.id, seq, self.sense.t, self.sense.p, self.sense.v, out.u, now)))
+        self.share_pub.put(encode(Share(self.id, seq, self.sense.t, share_p, share_v, share_u, now)))
         self.act_pub.put(encode(Actuation(
             self.id, seq, now, out.u, out.status.value, out.solve_time_s * 1e6,
             tuple(Assumed(a.id, a.u_hat, a.age_s) for a in out.neighbours),
@@ -264,7 +287,12 @@ class RobotNode:
         sensed velocity instead of a QP on a stale state. A stalled world integrates nothing,
         so that velocity is still the true one when it resumes and applies this command."""
         assert self.sense is not None
-        u = brake_command(self.sense.v, self.s.robots.u_max, 1.0 / self.s.control.rate_hz)
+        period_s = 1.0 / self.s.control.rate_hz
+        if self.is_double_integrator:
+            u = brake_command(self.sense.v, self.s.robots.u_max, period_s)
+        else:
+            x = self.model.state_from(self.sense.p, self.sense.v, self.sense.x)
+            u = self.model.brake(x[None, :], period_s)[0]
         self.last_u = u
         self.seq = seq
         self.braking_steps += 1

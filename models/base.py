@@ -64,6 +64,31 @@ class RobotModel(Protocol):
         """An admissible input that slows the robot towards rest without overshooting in dt_s."""
         ...
 
+    # -- what crosses the network (protocol/messages.py) -----------------------------------
+    extra_names: tuple[str, ...]  # state beyond what sensing's p and v carry (theta, s)
+    accel_bound: float  # max ||y''|| under an admissible held input: bounds a share's u
+
+    def state_from(self, p: Array, v: Array, extra: Array) -> Array:
+        """The full state from sensing: the centre p, its velocity v, the `extra_names`."""
+        ...
+
+    def extra(self, x: Array) -> Array:
+        """The `extra_names` part of x (..., len(extra_names))."""
+        ...
+
+    def centre_velocity(self, x: Array, u: Array) -> Array:
+        """p' under u (N, d): what the world reports as v."""
+        ...
+
+    def output_velocity(self, x: Array, u: Array) -> Array:
+        """y' under u (N, d): what a robot shares as its velocity."""
+        ...
+
+    def output_accel(self, x: Array, u: Array) -> Array:
+        """y'' under u held (N, d): what a robot shares as its input, the u_j of (3.41) in
+        world-frame terms, so that the estimators stay model-agnostic."""
+        ...
+
 
 MODELS: dict[str, type] = {}
 
@@ -81,6 +106,21 @@ def model_named(name: str, **params: float) -> RobotModel:
     if name not in MODELS:
         raise ValueError(f"unknown robot model {name!r}; known: {sorted(MODELS)}")
     return MODELS[name](**params)
+
+
+def own_rows(model: RobotModel, x: Array, gamma: float) -> tuple[Array, Array] | None:
+    """A model's constraints on its own state (the dynamic unicycle's speed limit), A u >= b,
+    or None."""
+    rows = getattr(model, "own_rows", None)
+    return None if rows is None else rows(x, gamma)
+
+
+def model_fields(name: str) -> tuple[str, ...]:
+    """The parameters a model takes (its dataclass fields): what robots.model_params may set."""
+    import dataclasses
+
+    model_named(name)  # registers, and names the known models if `name` is not one
+    return tuple(f.name for f in dataclasses.fields(MODELS[name]))
 
 
 def box_polytope(lower: Array, upper: Array) -> tuple[Array, Array]:

@@ -65,3 +65,24 @@ class DoubleIntegrator:
 
     def brake(self, x: Array, dt_s: float) -> Array:
         return brake_command(x[:, self.dim:], self.u_max, dt_s)
+
+    extra_names = ()  # sensing's p and v are the whole state
+
+    @property
+    def accel_bound(self) -> float:
+        return self.u_max
+
+    def state_from(self, p: Array, v: Array, extra: Array) -> Array:
+        return np.concatenate([p, v], axis=-1)
+
+    def extra(self, x: Array) -> Array:
+        return x[..., :0]
+
+    def centre_velocity(self, x: Array, u: Array) -> Array:
+        return x[:, self.dim:]
+
+    def output_velocity(self, x: Array, u: Array) -> Array:
+        return x[:, self.dim:]
+
+    def output_accel(self, x: Array, u: Array) -> Array:
+        return u

@@ -68,13 +68,31 @@ class Unicycle:
     state_names = ("p_x", "p_y", "theta")
     input_names = ("v", "omega")
     relative_degree = 1
-    v_max: float = 0.2  # m/s
-    omega_max: float = 3.6  # rad/s
-    lookahead_m: float = 0.05  # m, the safety output q = p + l e(theta)
+    v_max: float = 1.0  # m/s
+    omega_max: float = 4.0  # rad/s
+    lookahead_m: float = 0.1  # m, the safety output q = p + l e(theta)
 
     @property
     def output_offset_m(self) -> float:
         return self.lookahead_m
+
+    def speed_bounds(self) -> tuple[float, float]:
+        """(|v| max, |omega| max) the input set allows."""
+        return self.v_max, self.omega_max
+
+    @property
+    def speed_bound(self) -> float:
+        """max ||q'||: |v| and l |omega| at their limits together (a box's corner)."""
+        v, w = self.speed_bounds()
+        return float(np.hypot(v, self.lookahead_m * w))
+
+    @property
+    def accel_bound(self) -> float:
+        """max ||q''|| under a held input: q'' = omega J q' (see `output_accel`)."""
+        return self.speed_bounds()[1] * self.speed_bound
+
+    def turn_rate(self, x: Array, u: Array) -> Array:
+        return self.twist(x, u)[1]
 
     def twist(self, x: Array, u: Array) -> tuple[Array, Array]:
         return u[:, 0], u[:, 1]
@@ -105,24 +123,54 @@ class Unicycle:
     def brake(self, x: Array, dt_s: float) -> Array:
         return np.zeros((x.shape[0], 2))  # kinematic: zero input is rest
 
+    def centre_velocity(self, x: Array, u: Array) -> Array:
+        return self.derivative(x, u)[:, :2]
+
+    def state_from(self, p: Array, v: Array, extra: Array) -> Array:
+        """The full state from what sensing carries: the centre and the `extra_names`."""
+        return np.concatenate([p, extra], axis=-1)
+
+    extra_names = ("theta",)
+
+    def extra(self, x: Array) -> Array:
+        return x[..., 2:3]
+
+    def output_velocity(self, x: Array, u: Array) -> Array:
+        drift, gain = self.output_affine(x)
+        return drift + np.einsum("nij,nj->ni", gain, u)
+
+    def output_accel(self, x: Array, u: Array) -> Array:
+        """y'' while u is held: y' = G(theta) u turns with theta, y'' = omega J y'."""
+        return _turn(self.output_velocity(x, u), self.turn_rate(x, u))
+
+
+def _turn(velocity: Array, omega: Array) -> Array:
+    """omega J velocity, J the rotation by +pi/2."""
+    return omega[:, None] * np.stack([-velocity[:, 1], velocity[:, 0]], axis=-1)
+
 
 @register
 @dataclass(frozen=True)
 class DiffDrive(Unicycle):
     """Differential drive (2.4), u = [w_L, w_R] wheel speeds (rad/s), |w| <= wheel_max.
 
-    Defaults: the Robotarium's GRITSbot as its simulator publishes it
-    (robotarium/robotarium_python_simulator, rps/robotarium_abc.py: wheel_radius = 0.016,
-    base_length = 0.105, max_linear_velocity = 0.2, max_wheel_velocity = 0.2 / 0.016 = 12.5
-    rad/s; its _diff_to_uni has omega = r / l (w_R - w_L), as here). The look-ahead 0.025 m
-    is its collision_offset."""
+    Defaults: a metre-class robot for the case-study arena (v up to 1 m/s). The Robotarium's
+    GRITSbot, as its simulator publishes it (robotarium/robotarium_python_simulator,
+    rps/robotarium_abc.py: wheel_radius = 0.016, base_length = 0.105, max_linear_velocity =
+    0.2, max_wheel_velocity = 0.2 / 0.016 = 12.5 rad/s; its _diff_to_uni has
+    omega = r / l (w_R - w_L), as here; look-ahead = its collision_offset 0.025 m) is
+    scenarios/robotarium_like.toml."""
 
     name = "diff_drive"
     input_names = ("w_L", "w_R")
-    wheel_radius_m: float = 0.016
-    track_m: float = 0.105  # distance between the wheels (the thesis's l)
-    wheel_max: float = 12.5  # rad/s
-    lookahead_m: float = 0.025
+    wheel_radius_m: float = 0.05
+    track_m: float = 0.3  # distance between the wheels (the thesis's l)
+    wheel_max: float = 20.0  # rad/s
+    lookahead_m: float = 0.1
+
+    def speed_bounds(self) -> tuple[float, float]:
+        r, L, w = self.wheel_radius_m, self.track_m, self.wheel_max
+        return r * w, 2 * r * w / L
 
     def wheel_map(self) -> Array:
         """M with [v, omega] = M [w_L, w_R]."""
@@ -156,6 +204,40 @@ class Omni:
     output_offset_m = 0.0
     wheel_radius_m: float = 0.15  # l: centre to wheel
     wheel_speed_max: float = 1.0  # m/s, rim speed
+    extra_names = ("theta",)
+
+    @property
+    def speed_bound(self) -> float:
+        """max ||p'||: ||(2/3) sum_k v_k r_k|| over |v_k| <= v_max, r_k unit rolling directions
+        120 degrees apart: at most (2/3) v_max (1 + 2 cos 60deg) = (4/3) v_max."""
+        return 4.0 / 3.0 * self.wheel_speed_max
+
+    @property
+    def omega_bound(self) -> float:
+        return self.wheel_speed_max / self.wheel_radius_m  # (2/3)(3 v_max)/(2 l)
+
+    @property
+    def accel_bound(self) -> float:
+        return self.omega_bound * self.speed_bound
+
+    def turn_rate(self, x: Array, u: Array) -> Array:
+        return self.derivative(x, u)[:, 2]
+
+    def centre_velocity(self, x: Array, u: Array) -> Array:
+        return self.derivative(x, u)[:, :2]
+
+    def state_from(self, p: Array, v: Array, extra: Array) -> Array:
+        return np.concatenate([p, extra], axis=-1)
+
+    def extra(self, x: Array) -> Array:
+        return x[..., 2:3]
+
+    def output_velocity(self, x: Array, u: Array) -> Array:
+        return self.centre_velocity(x, u)
+
+    def output_accel(self, x: Array, u: Array) -> Array:
+        """p'' while the wheel speeds are held: the body velocity turns with theta."""
+        return _turn(self.output_velocity(x, u), self.turn_rate(x, u))
 
     def inverse_kinematics(self, theta: Array) -> Array:
         """W(theta) (N, 3, 3): wheel speeds = W [x', y', theta']."""
@@ -221,8 +303,40 @@ class DynamicUnicycle:
     relative_degree = 2
     output_offset_m = 0.0
     a_max: float = 1.0  # m/s^2
-    omega_max: float = 3.6  # rad/s
+    omega_max: float = 4.0  # rad/s
+    s_max: float = 1.0  # m/s, |s| <= s_max: a barrier row of its own (`own_rows`)
     substeps: int = 4
+    extra_names = ("theta", "s")
+
+    @property
+    def speed_bound(self) -> float:
+        return self.s_max
+
+    @property
+    def accel_bound(self) -> float:
+        """||p''|| = ||[a, s omega]|| at the limits."""
+        return float(np.hypot(self.a_max, self.s_max * self.omega_max))
+
+    def centre_velocity(self, x: Array, u: Array) -> Array:
+        return self.derivative(x, u)[:, :2]
+
+    def state_from(self, p: Array, v: Array, extra: Array) -> Array:
+        return np.concatenate([p, extra], axis=-1)
+
+    def extra(self, x: Array) -> Array:
+        return x[..., 2:4]
+
+    def output_velocity(self, x: Array, u: Array) -> Array:
+        return self.output(x)[1]
+
+    def output_accel(self, x: Array, u: Array) -> Array:
+        drift, gain = self.output_affine(x)
+        return drift + np.einsum("nij,nj->ni", gain, u)
+
+    def own_rows(self, x: Array, gamma: float) -> tuple[Array, Array]:
+        """The speed limit as a first-order CBF: h = s_max^2 - s^2, h' = -2 s a >= -gamma h."""
+        s = float(x[3])
+        return np.array([[-2.0 * s, 0.0]]), np.array([-gamma * (self.s_max**2 - s**2)])
 
     def derivative(self, x: Array, u: Array) -> Array:
         e, _ = heading(x[:, 2])

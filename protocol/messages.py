@@ -9,6 +9,13 @@ maps, no bin/ext), the exact key set of the kind, each value's type, vector leng
 the key expression it arrived on. Anything else raises `Rejected` with a short reason;
 the receiver counts it (`RejectCounter`) and drops it.
 
+Schema 2 (2026-12-14) carries any robot model (models/): sensing adds `x`, the robot's state
+beyond p and v (theta, and the dynamic unicycle's speed s; empty for a double integrator),
+and an actuation's `u` has the sender's model's number of inputs (wheel speeds, [v, omega]).
+Shares stay world-frame whatever the model: p, v, u are the sender's safety output, its
+velocity and its acceleration (models/base.py), so receivers need no model of the sender
+to use them, and the estimators stay model-agnostic. `Dims` says what lengths to expect.
+
 Times are world time in seconds (the world's clock, carried by sensing messages), so ages
 are meaningful across processes and hosts without synchronised wall clocks.
 """
@@ -19,15 +26,15 @@ import logging
 import math
 import zlib
 from collections import Counter
-from dataclasses import dataclass
-from typing import Any, Callable
+from dataclasses import dataclass, field
+from typing import Any, Callable, NamedTuple
 
 import msgpack
 import numpy as np
 import numpy.typing as npt
 
 Array = npt.NDArray[np.float64]
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 MAX_MESSAGE_BYTES = 8192
 MAX_NEIGHBOURS_IN_MESSAGE = 128
 MAX_ROBOT_ID = 100_000
@@ -52,6 +59,23 @@ class Rejected(ValueError):
         self.reason = reason
 
 
+class Dims(NamedTuple):
+    """Vector lengths a receiver expects: the scenario's dimension d, the sender's number of
+    inputs (an actuation's u), and the length of its state beyond p and v (sensing's x)."""
+
+    dim: int
+    nu: int
+    extra: int = 0
+
+    @classmethod
+    def of(cls, dims: "int | Dims") -> "Dims":
+        return dims if isinstance(dims, Dims) else cls(dims, dims, 0)
+
+
+def _no_extra() -> Array:
+    return np.zeros(0)
+
+
 @dataclass(frozen=True)
 class Sensed:
     """A neighbour's true state, when the world senses neighbours for the robots."""
@@ -68,8 +92,9 @@ class Sense:
     t: float
     p: Array
     v: Array
-    nbrs: tuple[Sensed, ...] = ()
+    nbrs: tuple[Sensed, ...] = ()  # neighbours' safety outputs y_j and velocities y_j'
     alive: tuple[int, ...] = ()  # lockstep: robots that answered the previous step
+    x: Array = field(default_factory=_no_extra)  # the model's state beyond p and v (theta, s)
 
 
 @dataclass(frozen=True)
@@ -239,12 +264,14 @@ def _sensed(item: Any, dim: int) -> Sensed:
                   _vec(item["v"], "nbrs.v", dim))
 
 
-def _sense(b: dict, dim: int) -> Sense:
-    _fields(b, ("id", "step", "t", "p", "v", "nbrs", "alive"))
+def _sense(b: dict, dims: Dims) -> Sense:
+    _fields(b, ("id", "step", "t", "p", "v", "nbrs", "alive", "x"))
+    dim = dims.dim
     return Sense(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["step"], "step"),
                  _float(b["t"], "t"), _vec(b["p"], "p", dim), _vec(b["v"], "v", dim),
                  tuple(_sensed(x, dim) for x in _list(b["nbrs"], "nbrs")),
-                 tuple(_int(x, "alive", hi=MAX_ROBOT_ID) for x in _list(b["alive"], "alive", 1024)))
+                 tuple(_int(x, "alive", hi=MAX_ROBOT_ID) for x in _list(b["alive"], "alive", 1024)),
+                 _vec(b["x"], "x", dims.extra))
 
 
 def _assumed(item: Any, dim: int) -> Assumed:
@@ -254,7 +281,7 @@ def _assumed(item: Any, dim: int) -> Assumed:
                    _float(item["age_s"], "nbrs.age_s"))
 
 
-def _act(b: dict, dim: int) -> Actuation:
+def _act(b: dict, dims: Dims) -> Actuation:
     _fields(b, ("id", "seq", "t", "u", "status", "solve_us", "nbrs"))
     status = _str(b["status"], "status")
     if status not in QP_STATUSES:
@@ -263,11 +290,12 @@ def _act(b: dict, dim: int) -> Actuation:
     if not isinstance(nbrs, list) or len(nbrs) > MAX_NEIGHBOURS_IN_MESSAGE:
         raise Rejected("bad_type", "nbrs must be a short array")
     return Actuation(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["seq"], "seq"), _float(b["t"], "t"),
-                     _vec(b["u"], "u", dim), status, _float(b["solve_us"], "solve_us"),
-                     tuple(_assumed(x, dim) for x in nbrs))
+                     _vec(b["u"], "u", dims.nu), status, _float(b["solve_us"], "solve_us"),
+                     tuple(_assumed(x, dims.dim) for x in nbrs))
 
 
-def _share(b: dict, dim: int) -> Share:
+def _share(b: dict, dims: Dims) -> Share:
+    dim = dims.dim
     _fields(b, ("id", "seq", "t", "p", "v", "u", "t_sent"))
     return Share(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["seq"], "seq"), _float(b["t"], "t"),
                  _vec(b["p"], "p", dim), _vec(b["v"], "v", dim), _vec(b["u"], "u", dim),
@@ -288,7 +316,7 @@ def _counters(value: Any, allowed: tuple[str, ...] | frozenset[str], name: str) 
 REJECT_LABELS = frozenset(f"{c}:{r}" for c in REJECT_CHANNELS for r in REJECT_REASONS)
 
 
-def _stats(b: dict, dim: int) -> Stats:
+def _stats(b: dict, dims: Dims) -> Stats:
     _fields(b, ("id", "sent", "links", "control", "rejects", "rejects_from"))
     links = b["links"]
     if not isinstance(links, dict) or not set(links) <= set(STAT_CHANNELS):
@@ -312,17 +340,17 @@ def _senders(value: Any) -> dict[str, float]:
     return out
 
 
-def _hello(b: dict, dim: int) -> Hello:
+def _hello(b: dict, dims: Dims) -> Hello:
     _fields(b, ("id", "pid", "host"))
     return Hello(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["pid"], "pid", hi=2**31), _str(b["host"], "host"))
 
 
-def _stop(b: dict, dim: int) -> Stop:
+def _stop(b: dict, dims: Dims) -> Stop:
     _fields(b, ("reason",))
     return Stop(_str(b["reason"], "reason"))
 
 
-_DECODERS: dict[str, Callable[[dict, int], Message]] = {
+_DECODERS: dict[str, Callable[[dict, Dims], Message]] = {
     "sense": _sense, "act": _act, "share": _share, "hello": _hello, "stop": _stop, "stats": _stats,
 }
 
@@ -335,9 +363,11 @@ def check_input_bound(u: Array, u_max: float) -> None:
         raise Rejected("input_bound", f"||u|| = {norm:.4g} > u_max = {u_max}")
 
 
-def decode(data: bytes, kind: str, dim: int, key_id: int | None = None) -> Message:
+def decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -> Message:
     """Validate and decode untrusted bytes expected to be a message of `kind`.
 
+    `dim`: the scenario's dimension (a double integrator's message), or the `Dims` of the
+    sender's model (an actuation) or of the receiver's (a sensing message).
     `key_id` is the robot id named by the key expression the bytes arrived on; the id
     inside the message must equal it. Raises `Rejected`.
     """
@@ -360,7 +390,7 @@ def decode(data: bytes, kind: str, dim: int, key_id: int | None = None) -> Messa
     if body.get("kind") != kind:
         raise Rejected("wrong_kind", f"kind={body.get('kind')!r}, expected {kind!r}")
     try:
-        msg = _DECODERS[kind](body, dim)
+        msg = _DECODERS[kind](body, Dims.of(dim))
     except Rejected:
         raise
     except (TypeError, ValueError, KeyError, AttributeError, OverflowError) as exc:
@@ -373,15 +403,17 @@ def decode(data: bytes, kind: str, dim: int, key_id: int | None = None) -> Messa
     return msg
 
 
-def decode_from_robot(key: str, data: bytes, kind: str, dim: int, n_robots: int) -> tuple[int, Message]:
+def decode_from_robot(key: str, data: bytes, kind: str, dim: int | Dims, n_robots: int,
+                      dims_of: Callable[[int], Dims] | None = None) -> tuple[int, Message]:
     """Decode a message that arrived on a robot's key (`.../<kind>/<i>`): the key must name
-    a robot of the run, and the message's id must match it. Raises `Rejected`."""
+    a robot of the run, and the message's id must match it; `dims_of(i)`, when given, is
+    robot i's `Dims` (its model's input count). Raises `Rejected`."""
     from protocol.keys import id_from_key
 
     rid = id_from_key(key)
     if rid is None or rid >= n_robots:
         raise Rejected("unknown_sender", key)
-    return rid, decode(data, kind, dim, rid)
+    return rid, decode(data, kind, dim if dims_of is None else dims_of(rid), rid)
 
 
 class RejectCounter:

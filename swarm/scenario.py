@@ -53,6 +53,10 @@ class Fraction(float):
     """A probability in [0, 1]: a number, or a percentage string: "20%"."""
 
 
+class ModelParams(dict):
+    """robots.model_params: a table of parameter tables by model name (models/config.py)."""
+
+
 class Margin(float):
     """A safety margin in metres (a number >= 0), or "auto": derived from the bounds
     (agents/margins.py). Stored as a float, or as the string "auto"."""
@@ -139,6 +143,11 @@ class Robots:
     sensing_radius: float = 3.0  # m, R: j is a neighbour of i iff ||p_i - p_j|| <= R
     goal_tolerance: float = 0.1  # m, a robot within this distance of its goal has reached it
     start_jitter: float = 0.0  # m, each start moved by a uniform draw from [-j, j]^d seeded by `seed`
+    # The robots' dynamics (models/): every robot's, or one per robot in `models`, with
+    # parameters per model name in [robots.model_params.<name>] (models/config.py).
+    model: str = "double_integrator"
+    models: tuple[str, ...] = ()
+    model_params: ModelParams = field(default_factory=ModelParams)
 
     def check(self, path: str, dim: int) -> None:
         if len(self.start) < 1:
@@ -611,8 +620,14 @@ class Scenario:
     faults: FaultsConfig = field(default_factory=FaultsConfig)
 
     def check(self, path: str, dim: int) -> None:
+        from models import config as model_config
+
         if self.dim not in (2, 3):
             _fail("dim", "must be 2 or 3", self.dim)
+        try:
+            model_config.check(self.robots, self.n_robots, self.dim, self.control.barrier)
+        except model_config.ModelConfigError as err:
+            _fail(err.path, err.message, err.value)
         _check_positive(self.duration_s, "duration_s")
         if self.estimator not in ESTIMATORS:
             _fail("estimator", f"must be one of {sorted(ESTIMATORS)}", self.estimator)
@@ -626,6 +641,18 @@ class Scenario:
     @property
     def n_robots(self) -> int:
         return len(self.robots.start)
+
+    def robot_models(self) -> list:
+        """Robot i's model object (models/), for every i."""
+        from models import config as model_config
+
+        return model_config.build(self.robots, self.n_robots, self.dim, self.control.polygon_sides)
+
+    @property
+    def all_double_integrators(self) -> bool:
+        from models import config as model_config
+
+        return set(model_config.model_names(self.robots, self.n_robots)) == {model_config.DOUBLE_INTEGRATOR}
 
     @property
     def starts(self) -> np.ndarray:
@@ -671,6 +698,10 @@ def _coerce(tp: Any, value: Any, path: str, dim: int) -> Any:
         return parse_fraction(value, path)
     if tp is Margin:
         return parse_margin(value, path)
+    if tp is ModelParams:
+        if not isinstance(value, dict) or not all(isinstance(v, dict) for v in value.values()):
+            _fail(path, "must be a table of tables: [robots.model_params.<model>]", value)
+        return ModelParams({k: dict(v) for k, v in value.items()})
     if tp is bool:
         if not isinstance(value, bool):
             _fail(path, "must be true or false", value)

@@ -31,12 +31,22 @@ def arena():
     })
 
 
+# Robotarium-sized robots: the GRITSbot's limits (rps/robotarium_abc.py) and the same scale
+# for the others.
+ARENA_PARAMS = {
+    "unicycle": {"v_max": 0.2, "omega_max": 3.6, "lookahead_m": 0.05},
+    "diff_drive": {"wheel_radius_m": 0.016, "track_m": 0.105, "wheel_max": 12.5, "lookahead_m": 0.025},
+    "omni": {"wheel_radius_m": 0.15, "wheel_speed_max": 1.0},
+    "unicycle_dynamic": {"a_max": 1.0, "omega_max": 3.6, "s_max": 0.5},
+}
+
+
 @pytest.mark.parametrize("name", ["unicycle", "diff_drive", "omni", "unicycle_dynamic"])
 def test_each_model_crosses_the_arena_safely_and_reaches_every_goal(name):
     with warnings.catch_warnings():  # R = 1 m is short of the double integrator's braking rule
         warnings.simplefilter("ignore", scen.ScenarioWarning)
         s = arena()
-    result = simulate_models(s, model_named(name))
+    result = simulate_models(s, model_named(name, **ARENA_PARAMS[name]))
     m = result.monitor
     assert m.collisions == 0 and m.min_h_robot >= 0 and m.min_h_obstacle >= 0 and m.min_h_wall >= 0
     final = np.linalg.norm(result.p[-1] - np.asarray(s.robots.goal), axis=1)

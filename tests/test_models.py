@@ -11,6 +11,8 @@ from models.base import rk4
 from world.physics import step_double_integrator
 
 NAMES = ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"]
+# The Robotarium simulator's GRITSbot (rps/robotarium_abc.py), as scenarios/robotarium_like.toml
+GRITSBOT = {"wheel_radius_m": 0.016, "track_m": 0.105, "wheel_max": 12.5, "lookahead_m": 0.025}
 
 
 def random_state(model, rng, n=16):
@@ -101,7 +103,7 @@ def test_omni_forward_kinematics_inverts_the_wheel_map():
 
 
 def test_diff_drive_wheel_limits_are_exact_in_v_and_omega():
-    m = model_named("diff_drive", wheel_radius_m=0.016, track_m=0.105, wheel_max=12.5)
+    m = model_named("diff_drive", **GRITSBOT)
     A, b = m.input_polytope()
     corners = np.array([[12.5, 12.5], [-12.5, 12.5], [12.5, -12.5]])
     assert np.all(corners @ A.T <= b + 1e-12)
@@ -189,7 +191,7 @@ def test_the_qp_over_a_model_polytope_matches_brute_force():
     from agents.qp import QPStatus, SafetyQP
 
     rng = np.random.default_rng(10)
-    m = model_named("diff_drive")
+    m = model_named("diff_drive", **GRITSBOT)
     A_poly, b_poly = m.input_polytope()
     qp = SafetyQP(2, 3, 1.0, polytope=(A_poly, b_poly))
     g = np.linspace(-m.wheel_max, m.wheel_max, 801)

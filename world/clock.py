@@ -20,7 +20,7 @@ from typing import Callable
 import numpy as np
 
 from protocol.inbox import spin_wait
-from protocol.messages import Rejected, RejectCounter, check_input_bound, decode, decode_from_robot, encode
+from protocol.messages import Rejected, RejectCounter, decode, decode_from_robot, encode
 from protocol.windows import check_seq, check_stamp
 
 log = logging.getLogger("world")
@@ -35,8 +35,8 @@ def _drain_actuation(world, act_sub, rejects: RejectCounter) -> dict[int, int]:
     newest: dict[int, int] = {}
     while (sample := act_sub.try_recv()) is not None:
         try:
-            rid, msg = decode_from_robot(sample.key, sample.data, "act", dim, n)
-            check_input_bound(msg.u, world.s.robots.u_max)
+            rid, msg = decode_from_robot(sample.key, sample.data, "act", dim, n, world.dims_of)
+            world.check_command(rid, msg.u)
             check_seq(msg.seq, world.t, world.s.control.rate_hz)  # protocol/windows.py
             check_stamp(msg.t, world.t)
         except Rejected as err:
@@ -53,8 +53,8 @@ def _apply_released(world, rejects: RejectCounter) -> None:
     for _, rid, data, msg in world.injector.release(world.t + 1e-12):
         if msg is None:  # a copy the injector corrupted
             try:
-                msg = decode(data, "act", world.s.dim, rid)
-                check_input_bound(msg.u, world.s.robots.u_max)
+                msg = decode(data, "act", world.dims_of(rid), rid)
+                world.check_command(rid, msg.u)
             except Rejected as err:
                 rejects.reject("act", f"act/{rid}", err)
                 continue

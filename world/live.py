@@ -3,7 +3,8 @@
 `swarm run --rerun runs/x.rrd` records to a file (open it with `rerun runs/x.rrd`);
 `--rerun spawn` opens a viewer. Off by default and whenever RERUN=off. Logged on the
 `sim_time` timeline at `RATE_HZ`: robot positions and goals, obstacles and the workspace
-(static), and min h_ij, min h_obs, min h_wall as scalar series.
+(static), and min h_ij, min h_obs, min h_wall as scalar series; robots with a heading
+(robot models with theta) get an arrow along it.
 """
 
 from __future__ import annotations
@@ -42,7 +43,9 @@ class RerunView:
         self.rec.log("world/goals", rr.Points2D(goals, radii=0.08,
                                                 labels=[f"goal {i}" for i in range(len(goals))]), static=True)
 
-    def log(self, t: float, p: np.ndarray, min_h: tuple[float, float, float]) -> None:
+    def log(self, t: float, p: np.ndarray, min_h: tuple[float, float, float],
+            extras: np.ndarray | None = None) -> None:
+        """`extras`: (N, k) of the models' extra state, theta first (NaN for no heading)."""
         if t + 1e-12 < self.next_t:
             return
         self.next_t = t + 1.0 / RATE_HZ
@@ -50,6 +53,11 @@ class RerunView:
         self.rec.set_time("sim_time", duration=t)
         self.rec.log("world/robots", rr.Points2D(p[:, :2], radii=self.radius,
                                                  labels=[str(i) for i in range(len(p))]))
+        if extras is not None and extras.shape[1] and np.isfinite(extras[:, 0]).any():
+            has = np.isfinite(extras[:, 0])
+            theta = extras[has, 0]
+            arrows = 2 * self.radius * np.stack([np.cos(theta), np.sin(theta)], axis=1)
+            self.rec.log("world/headings", rr.Arrows2D(origins=p[has, :2], vectors=arrows))
         for name, value in zip(("min_h_robot", "min_h_obstacle", "min_h_wall"), min_h):
             if np.isfinite(value):
                 self.rec.log(f"safety/{name}", rr.Scalars(value))

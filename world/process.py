@@ -37,8 +37,10 @@ import zenoh
 
 from protocol import keys
 from protocol.faults import WORLD, FaultInjector
+from models.fleet import Fleet
 from protocol.messages import (
-    Actuation, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop, decode_from_robot, encode,
+    Actuation, Dims, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop, check_input_bound,
+    decode_from_robot, encode,
 )
 from protocol.inbox import Doorbell, Inbox
 from protocol.session import QOS, inbox_capacity, open_session, qos
@@ -81,7 +83,13 @@ class World:
         self.n_steps = int(round(scenario.duration_s / self.dt))
         self.p = scenario.starts  # robots.start, moved by robots.start_jitter
         self.v = np.zeros((n, d))
-        self.u_cmd = np.zeros((n, d))  # the latest command of each robot
+        self.models = scenario.robot_models()
+        self.fleet = Fleet(self.models)
+        # Double integrators only: the state is p and v, stepped in closed form as always.
+        # Any other model: the full states in self.x (models/fleet.py), p and v derived.
+        self.pure = self.fleet.all_double_integrators
+        self.x = None if self.pure else self.fleet.initial_state(self.p, np.asarray(scenario.robots.goal, float))
+        self.u_cmd = np.zeros((n, d if self.pure else self.fleet.nu_max))  # the latest command of each robot
         self.status = np.zeros(n, dtype=np.int8)
         self.last_cmd_t = np.zeros(n)  # world time of each robot's latest command
         self.last_seq = np.zeros(n, dtype=np.int64)
@@ -89,7 +97,10 @@ class World:
         self.step = 0
         self.monitor = SafetyMonitor.for_scenario(scenario)
         self.assumptions = AssumptionMonitor()
-        self.recorder = Recorder(run_dir, n, d, max(1, int(round(scenario.world.record_period_s / self.dt))))
+        extra_columns = () if self.pure else self.fleet.extra_names + tuple(
+            f"input_{k}" for k in range(self.fleet.nu_max))
+        self.recorder = Recorder(run_dir, n, d, max(1, int(round(scenario.world.record_period_s / self.dt))),
+                                 extra_columns)
         self.commands = np.zeros(n, dtype=np.int64)
         self.qp_counts = {name: np.zeros(n, dtype=np.int64) for name in STATUS_CODES}
         self.solve_us = LogHistogram(1.0, 1e6)  # µs, streaming: constant memory
@@ -116,11 +127,24 @@ class World:
     def t(self) -> float:
         return self.step * self.dt
 
+    def dims_of(self, i: int) -> Dims:
+        """What robot i's actuation carries: its model's number of inputs."""
+        return Dims(self.s.dim, int(self.fleet.nu[i]), 0)
+
+    def check_command(self, i: int, u: np.ndarray) -> None:
+        """Reject a command outside robot i's input set (Rejected "input_bound"): ||u|| <= u_max
+        for a double integrator, the model's polytope (wheel-speed limits) otherwise."""
+        model = self.models[i]
+        if model.name == "double_integrator":
+            check_input_bound(u, self.s.robots.u_max)
+        elif not self.fleet.admissible(i, u, 1e-6):
+            raise Rejected("input_bound", f"u = {np.round(u, 4).tolist()} outside {model.name}'s input limits")
+
     def apply_commands(self, msgs: list[Actuation]) -> None:
         """Apply the commands released together, then check each one's assumptions against
         what its neighbours now apply (so the order they arrived in does not matter)."""
         applied = [m for m in sorted(msgs, key=lambda m: (m.id, m.seq)) if self._apply(m)]
-        u_now = self.applied_inputs()
+        u_now = self.world_frame_inputs(self.applied_inputs())
         for msg in applied:
             self.assumptions.observe(self.t, msg.id, msg.nbrs, u_now)
         self.recorder.add_assumptions(self.assumptions.take_rows())
@@ -131,7 +155,8 @@ class World:
             self.stale_commands += 1
             return False
         self.last_seq[i] = msg.seq
-        self.u_cmd[i] = msg.u
+        self.u_cmd[i] = 0.0
+        self.u_cmd[i, :len(msg.u)] = msg.u
         self.status[i] = STATUS_CODES[msg.status]
         self.last_cmd_t[i] = self.t
         self.commands[i] += 1
@@ -142,8 +167,16 @@ class World:
     def applied_inputs(self) -> np.ndarray:
         u = self.u_cmd.copy()
         if self.braked.any():
-            u[self.braked] = brake_command(self.v[self.braked], self.s.robots.u_max, self.dt)
+            if self.pure:
+                u[self.braked] = brake_command(self.v[self.braked], self.s.robots.u_max, self.dt)
+            else:
+                u[self.braked] = self.fleet.brake(self.x, self.dt)[self.braked]
         return u
+
+    def world_frame_inputs(self, u: np.ndarray) -> np.ndarray:
+        """Every robot's input as its safety output's acceleration y'' (the u_j of (3.41)
+        that neighbours estimate): the input itself for a double integrator."""
+        return u if self.pure else self.fleet.output_accel(self.x, u)
 
     def advance(self) -> None:
         """One physics step: timeouts, safety check and record at t, then integrate."""
@@ -154,6 +187,8 @@ class World:
                         self.t - self.last_cmd_t[i], self.t)
         self.braked = timed_out
         u = self.applied_inputs()
+        if not self.pure:
+            return self._advance_models(u)
         safe = self.monitor.observe(self.t, self.p, u)
         min_h = (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall)
         self.recorder.append(self.step, self.t, self.p, self.v, u, self.status, self.braked, min_h)
@@ -164,11 +199,29 @@ class World:
         self.hash.update(self.v.tobytes())
         self.step += 1
 
+    def _advance_models(self, u: np.ndarray) -> None:
+        """`advance` for a swarm with other models than the double integrator: the monitor
+        checks the centres (a model's inputs are checked against its own limits when its
+        command arrives, so the monitor's ||u|| <= u_max bound is the double integrators')."""
+        u_world = self.fleet.output_accel(self.x, u)
+        di = np.array([m.name == "double_integrator" for m in self.models])
+        safe = self.monitor.observe(self.t, self.p, np.where(di[:, None], u[:, :self.s.dim], 0.0))
+        min_h = (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall)
+        extra = np.concatenate([self.fleet.extras_table(self.x), u], axis=1)
+        self.recorder.append(self.step, self.t, self.p, self.v, u_world, self.status, self.braked, min_h, extra)
+        if self.view is not None:
+            self.view.log(self.t, self.p, min_h, self.fleet.extras_table(self.x))
+        self.x = self.fleet.step(self.x, u, self.dt)
+        self.p, self.v = self.fleet.centre(self.x), self.fleet.centre_velocity(self.x, u)
+        self.hash.update(self.x.tobytes())
+        self.step += 1
+
     def can_batch(self, m: int) -> bool:
         """True if the next m steps hold every input constant: nothing braked, nothing timing
-        out, no command due for release inside the window."""
+        out, no command due for release inside the window (double integrators only: the
+        closed form below is theirs)."""
         t_end = self.t + (m - 1) * self.dt
-        if self.braked.any() or self.view is not None:
+        if not self.pure or self.braked.any() or self.view is not None:
             return False
         if np.any(t_end - self.last_cmd_t > self.s.world.command_timeout_s):
             return False
@@ -201,10 +254,15 @@ class World:
         nbrs: tuple[Sensed, ...] = ()
         if self.s.network.neighbour_states == "sensed":
             dist = np.linalg.norm(self.p - self.p[i], axis=1)
-            nbrs = tuple(Sensed(int(j), self.p[j], self.v[j])
-                         for j in np.nonzero(dist <= self.s.robots.sensing_radius)[0] if j != i)
+            near = [int(j) for j in np.nonzero(dist <= self.s.robots.sensing_radius)[0] if j != i]
+            if self.pure:
+                nbrs = tuple(Sensed(j, self.p[j], self.v[j]) for j in near)
+            else:  # neighbours in world-frame terms: their safety outputs and velocities
+                y, y_dot = self.fleet.output(self.x), self.fleet.output_velocity(self.x, self.applied_inputs())
+                nbrs = tuple(Sensed(j, y[j], y_dot[j]) for j in near)
         self.sent_sense += 1
-        return Sense(i, self.step, self.t, self.p[i], self.v[i], nbrs, alive)
+        extra = np.zeros(0) if self.pure else self.fleet.extra(self.x, i)
+        return Sense(i, self.step, self.t, self.p[i], self.v[i], nbrs, alive, extra)
 
     def network_summary(self) -> dict[str, Any]:
         """Per channel: sent, what the receivers saw, and the measured loss and delay."""
@@ -273,6 +331,7 @@ class World:
             "rejected_by_robots": {str(i): {"reasons": st.rejects, "from": st.rejects_from}
                                    for i, st in sorted(self.robot_stats.items()) if st.rejects},
             "trajectory_sha256": self.hash.hexdigest(),
+            "model_params": {m.name: {k: v for k, v in vars(m).items()} for m in self.models},
             "wall_s": round(self.wall_s, 3),
             "speed_x": round(self.t / self.wall_s, 3) if self.wall_s > 0 else None,
             "dead_robots": sorted(self.dead),
@@ -326,6 +385,7 @@ def safety_summary(s, m: SafetyMonitor, status: str, t: float, p: np.ndarray) ->
         "control_effort": [round(float(x), 4) for x in m.effort_integral],
         "collision_events": m.events,
         "time_mode": s.time.mode,
+        "models": [m.name for m in s.robot_models()],
         "estimator": s.estimator,
         "seed": s.seed,
     }

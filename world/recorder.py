@@ -2,7 +2,9 @@
 
     timeseries/part-NNNNN.parquet   one row per (physics step, robot): step, t_s, robot,
                                     p_x, p_y[, p_z], v_*, u_* (the input held over the step),
-                                    qp_status (0 solved, 1 infeasible, 2 failed, 3 backup), braked
+                                    qp_status (0 solved, 1 infeasible, 2 failed, 3 backup), braked;
+                                    with robot models (models/): theta[, s], input_0..
+                                    (each model's own inputs; u_* = the output's y'')
     safety/part-NNNNN.parquet       one row per physics step: min_h_robot, min_h_obstacle,
                                     min_h_wall
     assumptions/part-NNNNN.parquet  one row per (actuation, neighbour): t_s, robot, neighbour,
@@ -36,8 +38,13 @@ def write_table_atomic(table: pa.Table, path: Path) -> None:
 
 
 class Recorder:
-    def __init__(self, run_dir: Path, n: int, dim: int, chunk_steps: int = 500) -> None:
+    def __init__(self, run_dir: Path, n: int, dim: int, chunk_steps: int = 500,
+                 extra_columns: tuple[str, ...] = ()) -> None:
+        """`extra_columns`: per-robot columns beyond p, v, u, for robot models with more state
+        (theta, s; NaN for a robot whose model has none) and their own inputs (input_k, the
+        model's input_names in order; u_* is then the safety output's acceleration y'')."""
         self.n, self.dim, self.chunk = n, dim, chunk_steps
+        self.extra_columns = extra_columns
         self.ts_dir = run_dir / "timeseries"
         self.safety_dir = run_dir / "safety"
         self.assumptions_dir = run_dir / "assumptions"
@@ -59,10 +66,13 @@ class Recorder:
         self._status = np.zeros((c, n), dtype=np.int8)
         self._braked = np.zeros((c, n), dtype=bool)
         self._h = np.zeros((c, 3))
+        self._extra = np.zeros((c, n, len(self.extra_columns)))
 
     def append(self, step: int, t: float, p: Array, v: Array, u: Array, status: Array,
-               braked: Array, min_h: tuple[float, float, float]) -> None:
+               braked: Array, min_h: tuple[float, float, float], extra: Array | None = None) -> None:
         k = self._k
+        if extra is not None:
+            self._extra[k] = extra
         self._step[k], self._t[k] = step, t
         self._p[k], self._v[k], self._u[k] = p, v, u
         self._status[k], self._braked[k] = status, braked
@@ -94,6 +104,8 @@ class Recorder:
         for name, arr in (("p", self._p), ("v", self._v), ("u", self._u)):
             for a in range(self.dim):
                 cols[f"{name}_{AXES[a]}"] = arr[:k, :, a].ravel()
+        for a, name in enumerate(self.extra_columns):
+            cols[name] = self._extra[:k, :, a].ravel()
         cols["qp_status"] = self._status[:k].ravel()
         cols["braked"] = self._braked[:k].ravel()
         name = f"part-{self._part:05d}.parquet"
@@ -126,6 +138,9 @@ def load_trajectories(run_dir: Path) -> dict[str, np.ndarray]:
         out[name] = np.stack([table.column(f"{name}_{AXES[a]}").to_numpy().reshape(steps, n)
                               for a in range(dim)], axis=2)
     out["qp_status"] = table.column("qp_status").to_numpy().reshape(steps, n)
+    for name in ("theta", "s"):  # robot models' extra state (NaN for robots without it)
+        if name in table.column_names:
+            out[name] = table.column(name).to_numpy().reshape(steps, n)
     return out
 
 

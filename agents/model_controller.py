@@ -1,0 +1,209 @@
+"""The control law (3.42) for a robot of any model (models/), pure: state in, input out.
+
+    u_i = argmin ||G_i (u - u_nom)||^2   s.t. pair rows (3.41) and obstacle rows (3.40) on
+                                          the safety output y_i, the model's own rows, and
+                                          the model's input polytope A u <= b.
+
+The double integrator keeps agents/controller.py (three barriers, derived margins); this is
+the HOCBF of models/pair_rows.py for every other model, of the degree the model's safety
+output really has (1 for kinematic robots at the look-ahead point, 2 for the dynamic
+unicycle). What it knows of neighbour j is world-frame only (a `PeerState` whose p, v, u are
+j's safety output y_j, y_j' and y_j''), so it sits in mixed swarms beside double integrators
+and runs the scenario's estimator unchanged.
+
+Choices (the thesis is silent; README "Robot models"):
+- Safety distances grow by the output offsets: a pair needs ||y_i - y_j|| >= d_safe + l_i +
+  l_j (the world certifies the centres, ||p_i - p_j|| >= ||y_i - y_j|| - l_i - l_j), an
+  obstacle r_safe + l_i; plus `control.margin`, and an estimator's own margin.
+- `control.margin = "auto"`: the distance the output can cover in one control period at its
+  top speed, T max||y'||, once for an obstacle and twice for a pair (both robots hold inputs).
+- Where the output gain G (y^(r) = drift + G u) is square and well conditioned the QP is
+  posed in w = G u, the output's motion, and u = G^-1 w: with u = [v, omega] in raw units the
+  least change is to stop rather than to turn, and unicycles freeze in front of obstacles.
+- Nominal: y's first-order law y' = y*' - k_p (y - y*) (relative degree 1) or the PD (3.43)
+  on y (degree 2), towards the goal or the robot's formation slot g + Gamma(t) c_i(t) (with
+  the slot's velocity), scaled (not clipped) into the input polytope so that it keeps its
+  direction in y.
+- Infeasible QP: the model's braking input (status "infeasible", fallback "brake").
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from agents.controller import ControlOutput, NeighbourAssumption
+from agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
+from agents.formation import formation_slots
+from agents.hocbf import Rows
+from agents.qp import QPStatus, SafetyQP
+from models.base import Array, own_rows
+from models.pair_rows import box_rows_for_model, pair_rows_for_model
+
+CONDITION_MAX = 1e6  # the output-space QP needs a G this well conditioned, else raw inputs
+SLOT_VELOCITY_DT_S = 1e-3  # the formation slot's velocity by a central difference of this step
+
+
+def nominal_input(model, x: Array, target: Array, target_vel: Array, kp: float, kv: float,
+                  polytope: tuple[Array, Array]) -> Array:
+    """u_nom: the output's law towards `target` (moving at `target_vel`), through G^+,
+    scaled into the input polytope (module docstring)."""
+    outs = model.output(x[None, :])
+    drift, gain = model.output_affine(x[None, :])
+    if model.relative_degree == 1:
+        desired = target_vel - kp * (outs[0][0] - target)
+    else:
+        desired = -kp * (outs[0][0] - target) - kv * (outs[1][0] - target_vel)
+    u = np.linalg.pinv(gain[0]) @ (desired - drift[0])
+    A, b = polytope
+    load = A @ u
+    scale = min(1.0, float(np.min(np.where(load > 1e-12, b / np.maximum(load, 1e-12), np.inf))))
+    return scale * u
+
+
+class ModelController:
+    """Robot `robot_id` of a scenario whose model is not the double integrator."""
+
+    def __init__(self, scenario, robot_id: int, models: list | None = None,
+                 estimator: Estimator | None = None) -> None:
+        models = models if models is not None else scenario.robot_models()
+        self.id = robot_id
+        self.model = models[robot_id]
+        self.offsets = np.array([m.output_offset_m for m in models])
+        self.accel_bounds = np.array([m.accel_bound for m in models])
+        robots, control = scenario.robots, scenario.control
+        self.goal = np.asarray(robots.goal[robot_id], dtype=float)
+        self.gamma, self.kp, self.kv = control.gamma, control.kp, control.kv
+        self.dt_s = 1.0 / control.rate_hz
+        self.sensing_radius = robots.sensing_radius
+        self.inter_robot = control.inter_robot
+        n_others = scenario.n_robots - 1
+        self.cap = min(control.max_neighbours, n_others) if control.max_neighbours > 0 else None
+        self.estimator = estimator or make_estimator(scenario.estimator)
+        self.neighbour_timeout_s = scenario.network.neighbour_timeout
+        self.polytope = self.model.input_polytope()
+        self.boxes = [(np.asarray(o.lower, float), np.asarray(o.upper, float))
+                      for o in scenario.obstacles if o.kind == "box"]
+        self.circles = [(np.asarray(o.centre, float), float(o.radius))
+                        for o in scenario.obstacles if o.kind == "circle"]
+        self.walls = scenario.workspace.walls
+        self.lower = np.asarray(scenario.workspace.lower, float)
+        self.upper = np.asarray(scenario.workspace.upper, float)
+        if control.margin == "auto":
+            reach = self.dt_s * float(getattr(self.model, "speed_bound", 0.0))
+            self.pair_margin, self.static_margin = 2.0 * reach, reach
+        else:
+            self.pair_margin = self.static_margin = float(control.margin)
+        self.r_obs = robots.r_safe + self.model.output_offset_m + self.static_margin
+        self.d_pair = robots.d_safe + self.model.output_offset_m + self.pair_margin  # + l_j per neighbour
+        own = own_rows(self.model, np.zeros(len(self.model.state_names)), self.gamma)
+        n_static = len(self.boxes) + len(self.circles) + (4 if self.walls else 0) + (0 if own is None else len(own[1]))
+        self.max_rows = n_static + (self.cap if self.cap is not None else n_others)
+        self.qp = SafetyQP(len(self.model.input_names), max(1, self.max_rows), 1.0, polytope=self.polytope)
+        self._raw_polytope = True
+        self.formation = scenario.formation
+        if self.formation is not None:
+            self.centre_goal = np.asarray(self.formation.centre_goal, dtype=float)
+        self.cap_exceeded_steps = 0
+        self.deadlock = None  # DeadlockBreaker is a double-integrator nominal (agents/nominal.py)
+
+    # -- what the robot tells others ----------------------------------------------------------
+    def shared(self, x: Array, u: Array) -> tuple[Array, Array, Array]:
+        """(y, y', y'') under the input just chosen: the world-frame share of (3.41)."""
+        xs, us = x[None, :], u[None, :]
+        return self.model.output(xs)[0][0], self.model.output_velocity(xs, us)[0], self.model.output_accel(xs, us)[0]
+
+    # -- the law --------------------------------------------------------------------------------
+    def target(self, now_s: float) -> tuple[Array, Array]:
+        """Where y should be now, and how fast that point moves."""
+        if self.formation is None:
+            return self.goal, np.zeros(2)
+        slot = lambda t: self.centre_goal + formation_slots(self.formation, t, 2)[self.id]  # noqa: E731
+        h = SLOT_VELOCITY_DT_S
+        return slot(now_s), (slot(now_s + h) - slot(max(0.0, now_s - h))) / (now_s + h - max(0.0, now_s - h))
+
+    def neighbours(self, y: Array, peers: list[PeerState]) -> tuple[list[PeerState], int]:
+        """Robots within R of y, nearest first (ties by id); with a cap, the nearest cap."""
+        if not peers or not self.inter_robot:
+            return [], 0
+        rel = np.array([q.p for q in peers]) - y
+        dist = np.sqrt(np.einsum("kd,kd->k", rel, rel))
+        ids = np.array([q.id for q in peers])
+        order = [k for k in np.lexsort((ids, dist)) if dist[k] <= self.sensing_radius]
+        if self.cap is not None and len(order) > self.cap:
+            self.cap_exceeded_steps += 1
+            return [peers[k] for k in order[: self.cap]], len(order)
+        return [peers[k] for k in order], len(order)
+
+    def estimate(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate:
+        bound = float(self.accel_bounds[peer.id])
+        if now_s - peer.stamp_s > self.neighbour_timeout_s:
+            return silent_neighbour(peer, now_s, y, bound)
+        return self.estimator.estimate(peer, now_s, y, bound)
+
+    def rows(self, x: Array, near: list[PeerState], estimates: list[NeighbourEstimate]) -> Rows:
+        m, g = self.model, self.gamma
+        parts: list[Rows] = []
+        if near:
+            ids = np.array([q.id for q in near])
+            d = self.d_pair + self.offsets[ids] + np.array([e.margin_m for e in estimates])
+            u_hat = np.array([e.u_hat for e in estimates]) if m.relative_degree == 2 else None
+            parts.append(pair_rows_for_model(m, x, np.array([e.p for e in estimates]),
+                                             np.array([e.v for e in estimates]), u_hat, d, g,
+                                             share=np.array([e.share for e in estimates])))
+        zero = np.zeros((1, 2))
+        for centre, radius in self.circles:
+            parts.append(pair_rows_for_model(m, x, centre[None, :], zero, zero, radius + self.r_obs, g))
+        for lo, hi in self.boxes:
+            parts.append(box_rows_for_model(m, x, lo, hi, self.r_obs, g))
+        if self.walls:
+            y = m.output(x[None, :])[0][0]
+            for axis in range(2):
+                for wall in (self.lower[axis], self.upper[axis]):
+                    point = y.copy()
+                    point[axis] = wall
+                    mask = np.zeros((1, 2))
+                    mask[0, axis] = 1.0
+                    parts.append(pair_rows_for_model(m, x, point[None, :], zero, zero, self.r_obs, g, moving=mask))
+        own = own_rows(m, x, g)
+        if own is not None:
+            parts.append(Rows(*own))
+        if not parts:
+            return Rows(np.zeros((0, len(m.input_names))), np.zeros(0))
+        return Rows(np.concatenate([r.A for r in parts]), np.concatenate([r.b for r in parts]))
+
+    def step(self, x: Array, peers: list[PeerState], now_s: float) -> ControlOutput:
+        x = np.asarray(x, dtype=float)
+        m = self.model
+        y = m.output(x[None, :])[0][0]
+        target, target_vel = self.target(now_s)
+        u_nom = nominal_input(m, x, target, target_vel, self.kp, self.kv, self.polytope)
+        near, candidates = self.neighbours(y, peers)
+        estimates = [self.estimate(q, now_s, y) for q in near]
+        assumptions = tuple(NeighbourAssumption(q.id, np.asarray(e.u_hat, dtype=float), now_s - q.input_stamp_s)
+                            for q, e in zip(near, estimates))
+        A, b = self.rows(x, near, estimates)
+        started = time.perf_counter()
+        G = m.output_affine(x[None, :])[1][0]
+        square = G.shape[0] == G.shape[1] and np.linalg.cond(G) < CONDITION_MAX
+        A_poly, b_poly = self.polytope
+        if square:
+            Ginv = np.linalg.inv(G)
+            self.qp.set_polytope(A_poly @ Ginv, b_poly)  # the box seen through G^-1
+            self._raw_polytope = False
+            # The model's own rows are in u as well; every row goes through G^-1.
+            result = self.qp.solve(G @ u_nom, A @ Ginv, b)
+            u = Ginv @ result.u
+        else:
+            if not self._raw_polytope:
+                self.qp.set_polytope(A_poly, b_poly)
+                self._raw_polytope = True
+            result = self.qp.solve(u_nom, A, b)
+            u = result.u
+        solve_s = time.perf_counter() - started
+        if result.status is QPStatus.SOLVED:
+            return ControlOutput(u, u_nom, result.status, solve_s, assumptions, candidates=candidates, rows=len(b))
+        u_b = m.brake(x[None, :], self.dt_s)[0]
+        return ControlOutput(u_b, u_nom, result.status, solve_s, assumptions, "brake", candidates=candidates,
+                             rows=len(b))

@@ -20,10 +20,11 @@ Choices (the thesis is silent; README "Robot models"):
 - Where the output gain G (y^(r) = drift + G u) is square and well conditioned the QP is
   posed in w = G u, the output's motion, and u = G^-1 w: with u = [v, omega] in raw units the
   least change is to stop rather than to turn, and unicycles freeze in front of obstacles.
-- Nominal: y's first-order law y' = y*' - k_p (y - y*) (relative degree 1) or the PD (3.43)
-  on y (degree 2), towards the goal or the robot's formation slot g + Gamma(t) c_i(t) (with
-  the slot's velocity), scaled (not clipped) into the input polytope so that it keeps its
-  direction in y.
+- Nominal: y's first-order law y' = y*' - k_p (p - y*) (relative degree 1) or the PD (3.43)
+  (degree 2), towards the goal or the robot's formation slot y* = g + Gamma(t) c_i(t) (with
+  the slot's velocity), on the error of the *centre* p (the look-ahead point drives the
+  centre onto the goal, not itself: goals and formations are judged on centres), scaled (not
+  clipped) into the input polytope so that it keeps its direction in y.
 - Infeasible QP: the model's braking input (status "infeasible", fallback "brake").
 """
 
@@ -39,9 +40,9 @@ from agents.formation import formation_slots
 from agents.hocbf import Rows
 from agents.qp import QPStatus, SafetyQP
 from models.base import Array, own_rows
-from models.pair_rows import box_rows_for_model, pair_rows_for_model
+from models.pair_rows import pair_rows_for_model
 
-CONDITION_MAX = 1e6  # the output-space QP needs a G this well conditioned, else raw inputs
+CONDITION_MAX = 1e6  # the output-space QP needs |det G| > ||G||_F^2 / this (about 1/cond), else raw inputs
 SLOT_VELOCITY_DT_S = 1e-3  # the formation slot's velocity by a central difference of this step
 
 
@@ -55,7 +56,12 @@ def nominal_input(model, x: Array, target: Array, target_vel: Array, kp: float, 
         desired = target_vel - kp * (outs[0][0] - target)
     else:
         desired = -kp * (outs[0][0] - target) - kv * (outs[1][0] - target_vel)
-    u = np.linalg.pinv(gain[0]) @ (desired - drift[0])
+    G = gain[0]
+    rhs = desired - drift[0]
+    try:
+        u = np.linalg.solve(G, rhs) if G.shape[0] == G.shape[1] else np.linalg.pinv(G) @ rhs
+    except np.linalg.LinAlgError:  # singular (a dynamic unicycle at rest): least squares
+        u = np.linalg.pinv(G) @ rhs
     A, b = polytope
     load = A @ u
     scale = min(1.0, float(np.min(np.where(load > 1e-12, b / np.maximum(load, 1e-12), np.inf))))
@@ -143,42 +149,79 @@ class ModelController:
         return self.estimator.estimate(peer, now_s, y, bound)
 
     def rows(self, x: Array, near: list[PeerState], estimates: list[NeighbourEstimate]) -> Rows:
+        """Every barrier row in one call of models/pair_rows.py: neighbours (their y_j, y_j',
+        y_j'' estimates, distances d_safe + l_i + l_j + margins, the estimator's share), then
+        circles, boxes (through the closest point) and walls (through the foot of the
+        perpendicular) as static points, then the model's own rows."""
         m, g = self.model, self.gamma
-        parts: list[Rows] = []
+        y = m.output(x[None, :])[0][0]
+        points, vel, acc, dist, share, moving = [], [], [], [], [], []
         if near:
             ids = np.array([q.id for q in near])
-            d = self.d_pair + self.offsets[ids] + np.array([e.margin_m for e in estimates])
-            u_hat = np.array([e.u_hat for e in estimates]) if m.relative_degree == 2 else None
-            parts.append(pair_rows_for_model(m, x, np.array([e.p for e in estimates]),
-                                             np.array([e.v for e in estimates]), u_hat, d, g,
-                                             share=np.array([e.share for e in estimates])))
-        zero = np.zeros((1, 2))
-        for centre, radius in self.circles:
-            parts.append(pair_rows_for_model(m, x, centre[None, :], zero, zero, radius + self.r_obs, g))
-        for lo, hi in self.boxes:
-            parts.append(box_rows_for_model(m, x, lo, hi, self.r_obs, g))
-        if self.walls:
-            y = m.output(x[None, :])[0][0]
-            for axis in range(2):
-                for wall in (self.lower[axis], self.upper[axis]):
-                    point = y.copy()
-                    point[axis] = wall
-                    mask = np.zeros((1, 2))
-                    mask[0, axis] = 1.0
-                    parts.append(pair_rows_for_model(m, x, point[None, :], zero, zero, self.r_obs, g, moving=mask))
+            points.append(np.array([e.p for e in estimates]))
+            vel.append(np.array([e.v for e in estimates]))
+            acc.append(np.array([e.u_hat for e in estimates]))
+            dist.append(self.d_pair + self.offsets[ids] + np.array([e.margin_m for e in estimates]))
+            share.append(np.array([e.share for e in estimates]))
+            moving.append(np.ones((len(near), 2)))
+        statics, radii, masks = self.static_points(y)
+        if len(statics):
+            points.append(statics)
+            vel.append(np.zeros_like(statics))
+            acc.append(np.zeros_like(statics))
+            dist.append(radii)
+            share.append(np.ones(len(statics)))
+            moving.append(masks)
+        parts: list[Rows] = []
+        if points:
+            P = np.concatenate(points)
+            parts.append(pair_rows_for_model(m, x, P, np.concatenate(vel), np.concatenate(acc), np.concatenate(dist),
+                                             g, share=np.concatenate(share), moving=np.concatenate(moving)))
         own = own_rows(m, x, g)
         if own is not None:
             parts.append(Rows(*own))
         if not parts:
             return Rows(np.zeros((0, len(m.input_names))), np.zeros(0))
+        if len(parts) == 1:
+            return parts[0]
         return Rows(np.concatenate([r.A for r in parts]), np.concatenate([r.b for r in parts]))
+
+    def static_points(self, y: Array) -> tuple[Array, Array, Array]:
+        """The obstacles as points y is kept from: (points (k, 2), distances (k,), moving
+        masks (k, 2)). A circle: its centre, radius + r; a box: its closest point, r, moving
+        along the clipped axes only (3.39); a wall: the foot on it, r, moving along its normal."""
+        pts, dist, masks = [], [], []
+        for centre, radius in self.circles:
+            pts.append(centre)
+            dist.append(radius + self.r_obs)
+            masks.append(np.ones(2))
+        for lo, hi in self.boxes:
+            pts.append(np.clip(y, lo, hi))
+            dist.append(self.r_obs)
+            masks.append(((y < lo) | (y > hi)).astype(float))
+        if self.walls:
+            for axis in range(2):
+                for wall in (self.lower[axis], self.upper[axis]):
+                    point = y.copy()
+                    point[axis] = wall
+                    pts.append(point)
+                    dist.append(self.r_obs)
+                    mask = np.zeros(2)
+                    mask[axis] = 1.0
+                    masks.append(mask)
+        if not pts:
+            return np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))
+        return np.array(pts), np.array(dist), np.array(masks)
 
     def step(self, x: Array, peers: list[PeerState], now_s: float) -> ControlOutput:
         x = np.asarray(x, dtype=float)
         m = self.model
         y = m.output(x[None, :])[0][0]
         target, target_vel = self.target(now_s)
-        u_nom = nominal_input(m, x, target, target_vel, self.kp, self.kv, self.polytope)
+        # The centre is what should arrive (the world checks goals on centres): the output's
+        # law runs on the centre's error, y - (target + y - p) = p - target.
+        p = m.position(x[None, :])[0]
+        u_nom = nominal_input(m, x, target + (y - p), target_vel, self.kp, self.kv, self.polytope)
         near, candidates = self.neighbours(y, peers)
         estimates = [self.estimate(q, now_s, y) for q in near]
         assumptions = tuple(NeighbourAssumption(q.id, np.asarray(e.u_hat, dtype=float), now_s - q.input_stamp_s)
@@ -186,7 +229,7 @@ class ModelController:
         A, b = self.rows(x, near, estimates)
         started = time.perf_counter()
         G = m.output_affine(x[None, :])[1][0]
-        square = G.shape[0] == G.shape[1] and np.linalg.cond(G) < CONDITION_MAX
+        square = G.shape == (2, 2) and abs(G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0]) > np.sum(G * G) / CONDITION_MAX
         A_poly, b_poly = self.polytope
         if square:
             Ginv = np.linalg.inv(G)

@@ -37,7 +37,10 @@ from models.base import Array, box_polytope, in_polytope, register, rk4
 def heading(theta: Array) -> tuple[Array, Array]:
     """e(theta) and e_perp(theta) = e(theta + pi/2), each (N, 2)."""
     c, s = np.cos(theta), np.sin(theta)
-    return np.stack([c, s], axis=-1), np.stack([-s, c], axis=-1)
+    e, e_perp = np.empty(c.shape + (2,)), np.empty(c.shape + (2,))  # (np.stack costs more than this)
+    e[..., 0], e[..., 1] = c, s
+    e_perp[..., 0], e_perp[..., 1] = -s, c
+    return e, e_perp
 
 
 def unicycle_step(x: Array, v: Array, omega: Array, dt_s: float) -> Array:
@@ -55,7 +58,8 @@ def unicycle_step(x: Array, v: Array, omega: Array, dt_s: float) -> Array:
 
 def _lookahead_affine(x: Array, lookahead_m: float) -> tuple[Array, Array]:
     e, e_perp = heading(x[:, 2])
-    gain = np.stack([e, lookahead_m * e_perp], axis=-1)  # (N, 2, 2): q' = [e, l e_perp] [v, omega]
+    gain = np.empty((x.shape[0], 2, 2))  # q' = [e, l e_perp] [v, omega]
+    gain[:, :, 0], gain[:, :, 1] = e, lookahead_m * e_perp
     return np.zeros((x.shape[0], 2)), gain
 
 

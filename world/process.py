@@ -221,7 +221,7 @@ class World:
         out, no command due for release inside the window (double integrators only: the
         closed form below is theirs)."""
         t_end = self.t + (m - 1) * self.dt
-        if not self.pure or self.braked.any() or self.view is not None:
+        if self.braked.any() or self.view is not None:
             return False
         if np.any(t_end - self.last_cmd_t > self.s.world.command_timeout_s):
             return False
@@ -233,6 +233,8 @@ class World:
         ZOH solution, evaluated in closed form at every step. The state moves on at once;
         the returned function checks and records the m steps, so that the caller can do
         that while the robots compute (lockstep overlaps the two)."""
+        if not self.pure:
+            return self._advance_models_batch(m)
         u = self.u_cmd.copy()
         status, braked = self.status.copy(), self.braked.copy()
         tau = (np.arange(m + 1) * self.dt)[:, None, None]
@@ -247,6 +249,35 @@ class World:
         def check_and_record() -> None:
             mins = self.monitor.observe_batch(ts, P[:m], u)
             self.recorder.append_many(step0, ts, P[:m], V[:m], u, status, braked, mins)
+        return check_and_record
+
+    def _advance_models_batch(self, m: int) -> Callable[[], None]:
+        """`advance_batch` for robot models: m steps of each model's own step with the inputs
+        held (the same arithmetic as m calls of `advance`, so the same trajectory), checked
+        and recorded together."""
+        u = self.u_cmd.copy()
+        status, braked = self.status.copy(), self.braked.copy()
+        n, d = self.s.n_robots, self.s.dim
+        X = np.empty((m, n, self.fleet.nx_max))
+        P, V, U = np.empty((m, n, d)), np.empty((m, n, d)), np.empty((m, n, d))
+        for k in range(m):
+            X[k], P[k], V[k] = self.x, self.p, self.v
+            U[k] = self.fleet.output_accel(self.x, u)
+            self.x = self.fleet.step(self.x, u, self.dt)
+            self.p, self.v = self.fleet.centre(self.x), self.fleet.centre_velocity(self.x, u)
+            self.hash.update(self.x.tobytes())
+        step0 = self.step
+        ts = (step0 + np.arange(m)) * self.dt
+        self.step += m
+        di = np.array([model.name == "double_integrator" for model in self.models])
+        u_monitor = np.where(di[:, None], u[:, :d], 0.0)
+
+        def check_and_record() -> None:
+            mins = self.monitor.observe_batch(ts, P, u_monitor)
+            extras = [np.concatenate([self.fleet.extras_table(X[k]), u], axis=1) for k in range(m)]
+            for k in range(m):
+                self.recorder.append(step0 + k, float(ts[k]), P[k], V[k], U[k], status, braked,
+                                     (mins[0][k], mins[1][k], mins[2][k]), extras[k])
         return check_and_record
 
     def sense_message(self, i: int, alive: tuple[int, ...] = ()) -> Sense:

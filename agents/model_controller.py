@@ -20,6 +20,9 @@ Choices (the thesis is silent; README "Robot models"):
 - Where the output gain G (y^(r) = drift + G u) is square and well conditioned the QP is
   posed in w = G u, the output's motion, and u = G^-1 w: with u = [v, omega] in raw units the
   least change is to stop rather than to turn, and unicycles freeze in front of obstacles.
+  Not for the dynamic unicycle (`qp_in_output_space = False`): its G = [e, s e_perp] is
+  singular at rest, and through G^-1 the QP near rest is ill-conditioned (it reported
+  infeasible at standstill in case_study); its QP is in [a, omega].
 - Nominal: y's first-order law y' = y*' - k_p (p - y*) (relative degree 1) or the PD (3.43)
   (degree 2), towards the goal or the robot's formation slot y* = g + Gamma(t) c_i(t) (with
   the slot's velocity), on the error of the *centre* p (the look-ahead point drives the
@@ -38,34 +41,62 @@ from agents.controller import ControlOutput, NeighbourAssumption
 from agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
 from agents.formation import formation_slots
 from agents.hocbf import Rows
+from agents.nominal import DeadlockBreaker
 from agents.qp import QPStatus, SafetyQP
 from models.base import Array, own_rows
 from models.pair_rows import pair_rows_for_model
 
-CONDITION_MAX = 1e6  # the output-space QP needs |det G| > ||G||_F^2 / this (about 1/cond), else raw inputs
+CONDITION_MAX = 1e3  # the output-space QP needs |det G| > ||G||_F^2 / this (about 1/cond), else raw inputs
 SLOT_VELOCITY_DT_S = 1e-3  # the formation slot's velocity by a central difference of this step
+
+
+def desired_output(model, x: Array, target: Array, target_vel: Array, kp: float, kv: float) -> Array:
+    """The nominal's y^(r): y' = y*' - k_p (y - y*) at relative degree 1, the PD (3.43)
+    y'' = -k_p (y - y*) - k_v (y' - y*') at degree 2."""
+    outs = model.output(x[None, :])
+    if model.relative_degree == 1:
+        return target_vel - kp * (outs[0][0] - target)
+    return -kp * (outs[0][0] - target) - kv * (outs[1][0] - target_vel)
+
+
+def input_for(model, x: Array, desired: Array, polytope: tuple[Array, Array]) -> Array:
+    """The input that gives y^(r) = desired: G^-1 (or G^+, or the model's own map where G can
+    be singular), scaled (not clipped) into the input polytope so that it keeps its direction
+    in y (clipping a unicycle's omega alone would turn it the wrong way round an obstacle)."""
+    drift, gain = model.output_affine(x[None, :])
+    G, rhs = gain[0], desired - drift[0]
+    own = getattr(model, "nominal_input", None)
+    if own is not None:
+        u = own(x, rhs)
+    elif G.shape[0] == G.shape[1]:
+        u = np.linalg.solve(G, rhs)
+    else:
+        u = np.linalg.pinv(G) @ rhs
+    A, b = polytope
+    load = A @ u
+    return min(1.0, float(np.min(np.where(load > 1e-12, b / np.maximum(load, 1e-12), np.inf)))) * u
 
 
 def nominal_input(model, x: Array, target: Array, target_vel: Array, kp: float, kv: float,
                   polytope: tuple[Array, Array]) -> Array:
-    """u_nom: the output's law towards `target` (moving at `target_vel`), through G^+,
-    scaled into the input polytope (module docstring)."""
-    outs = model.output(x[None, :])
-    drift, gain = model.output_affine(x[None, :])
-    if model.relative_degree == 1:
-        desired = target_vel - kp * (outs[0][0] - target)
-    else:
-        desired = -kp * (outs[0][0] - target) - kv * (outs[1][0] - target_vel)
-    G = gain[0]
-    rhs = desired - drift[0]
-    try:
-        u = np.linalg.solve(G, rhs) if G.shape[0] == G.shape[1] else np.linalg.pinv(G) @ rhs
-    except np.linalg.LinAlgError:  # singular (a dynamic unicycle at rest): least squares
-        u = np.linalg.pinv(G) @ rhs
-    A, b = polytope
-    load = A @ u
-    scale = min(1.0, float(np.min(np.where(load > 1e-12, b / np.maximum(load, 1e-12), np.inf))))
-    return scale * u
+    """u_nom towards `target` moving at `target_vel` (module docstring)."""
+    return input_for(model, x, desired_output(model, x, target, target_vel, kp, kv), polytope)
+
+
+class OutputPoint:
+    """A robot model seen as its safety output alone, a point mass: y^(r) = drift + w, the
+    gain replaced by the identity (the guide of `ModelController.guided_nominal`)."""
+
+    def __init__(self, model) -> None:
+        self.model = model
+        self.relative_degree = model.relative_degree
+
+    def output(self, x: Array) -> tuple[Array, ...]:
+        return self.model.output(x)
+
+    def output_affine(self, x: Array) -> tuple[Array, Array]:
+        drift, gain = self.model.output_affine(x)
+        return drift, np.broadcast_to(np.eye(gain.shape[1]), (gain.shape[0], gain.shape[1], gain.shape[1]))
 
 
 class ModelController:
@@ -108,11 +139,21 @@ class ModelController:
         self.max_rows = n_static + (self.cap if self.cap is not None else n_others)
         self.qp = SafetyQP(len(self.model.input_names), max(1, self.max_rows), 1.0, polytope=self.polytope)
         self._raw_polytope = True
+        # A model that cannot steer its output at rest gets its nominal from a point mass's
+        # safe choice (`guided_nominal`), within its acceleration bound.
+        self.guide = OutputPoint(self.model) if not getattr(self.model, "qp_in_output_space", True) else None
+        if self.guide is not None:
+            self.guide_qp = SafetyQP(2, max(1, self.max_rows), float(self.model.accel_bound), control.polygon_sides)
         self.formation = scenario.formation
         if self.formation is not None:
             self.centre_goal = np.asarray(self.formation.centre_goal, dtype=float)
         self.cap_exceeded_steps = 0
-        self.deadlock = None  # DeadlockBreaker is a double-integrator nominal (agents/nominal.py)
+        # The deadlock breaker (control.deadlock_after_s > 0) turns the nominal's y^(r), the
+        # same vector the double integrator's breaker turns (agents/nominal.py).
+        bound = float(self.model.accel_bound if self.model.relative_degree == 2 else self.model.speed_bound)
+        self.deadlock = DeadlockBreaker.from_control(control, robots.goal_tolerance, bound)
+        self.last_output_velocity = np.zeros(2)
+        self.now_s = 0.0
 
     # -- what the robot tells others ----------------------------------------------------------
     def shared(self, x: Array, u: Array) -> tuple[Array, Array, Array]:
@@ -148,12 +189,14 @@ class ModelController:
             return silent_neighbour(peer, now_s, y, bound)
         return self.estimator.estimate(peer, now_s, y, bound)
 
-    def rows(self, x: Array, near: list[PeerState], estimates: list[NeighbourEstimate]) -> Rows:
+    def rows(self, x: Array, near: list[PeerState], estimates: list[NeighbourEstimate], model=None) -> Rows:
         """Every barrier row in one call of models/pair_rows.py: neighbours (their y_j, y_j',
         y_j'' estimates, distances d_safe + l_i + l_j + margins, the estimator's share), then
         circles, boxes (through the closest point) and walls (through the foot of the
-        perpendicular) as static points, then the model's own rows."""
-        m, g = self.model, self.gamma
+        perpendicular) as static points, then the model's own rows. `model`: another view of
+        the robot (`OutputPoint`, for the guide), which has no own rows."""
+        g = self.gamma
+        m = self.model if model is None else model
         y = m.output(x[None, :])[0][0]
         points, vel, acc, dist, share, moving = [], [], [], [], [], []
         if near:
@@ -177,7 +220,7 @@ class ModelController:
             P = np.concatenate(points)
             parts.append(pair_rows_for_model(m, x, P, np.concatenate(vel), np.concatenate(acc), np.concatenate(dist),
                                              g, share=np.concatenate(share), moving=np.concatenate(moving)))
-        own = own_rows(m, x, g)
+        own = own_rows(self.model, x, g) if model is None else None
         if own is not None:
             parts.append(Rows(*own))
         if not parts:
@@ -213,6 +256,28 @@ class ModelController:
             return np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))
         return np.array(pts), np.array(dist), np.array(masks)
 
+    def guided_nominal(self, x: Array, y: Array, p: Array, target: Array, target_vel: Array,
+                       near: list[PeerState], estimates: list[NeighbourEstimate]) -> Array:
+        """u_nom of a model whose inputs cannot steer y at rest (the dynamic unicycle): the
+        output y'' a point mass would take here, the same rows' safe minimiser w* of
+        ||w - w_nom||^2, tracked through the model's own map (its `nominal_input`). Without
+        it the robot stops in front of an obstacle face it points at and stays (its rows do
+        not involve omega at rest, so no QP over u ever turns it)."""
+        w_nom = self._desired(x, y, p, target, target_vel)
+        A_w, b_w = self.rows(x, near, estimates, model=self.guide)
+        result = self.guide_qp.solve(w_nom, A_w, b_w) if len(b_w) else None
+        w = result.u if result is not None and result.status is QPStatus.SOLVED else w_nom
+        return input_for(self.model, x, w, self.polytope)
+
+    def _desired(self, x: Array, y: Array, p: Array, target: Array, target_vel: Array) -> Array:
+        """The nominal's y^(r) on the centre's error, turned by the deadlock breaker if on."""
+        desired = desired_output(self.model, x, target + (y - p), target_vel, self.kp, self.kv)
+        if self.deadlock is not None:
+            m = self.model
+            velocity = m.output(x[None, :])[1][0] if m.relative_degree == 2 else self.last_output_velocity
+            desired = self.deadlock.nominal(self.now_s, p, velocity, desired, target)
+        return desired
+
     def step(self, x: Array, peers: list[PeerState], now_s: float) -> ControlOutput:
         x = np.asarray(x, dtype=float)
         m = self.model
@@ -221,15 +286,20 @@ class ModelController:
         # The centre is what should arrive (the world checks goals on centres): the output's
         # law runs on the centre's error, y - (target + y - p) = p - target.
         p = m.position(x[None, :])[0]
-        u_nom = nominal_input(m, x, target + (y - p), target_vel, self.kp, self.kv, self.polytope)
         near, candidates = self.neighbours(y, peers)
         estimates = [self.estimate(q, now_s, y) for q in near]
         assumptions = tuple(NeighbourAssumption(q.id, np.asarray(e.u_hat, dtype=float), now_s - q.input_stamp_s)
                             for q, e in zip(near, estimates))
         A, b = self.rows(x, near, estimates)
         started = time.perf_counter()
+        self.now_s = now_s
+        if self.guide is None:
+            u_nom = input_for(m, x, self._desired(x, y, p, target, target_vel), self.polytope)
+        else:
+            u_nom = self.guided_nominal(x, y, p, target, target_vel, near, estimates)
         G = m.output_affine(x[None, :])[1][0]
-        square = G.shape == (2, 2) and abs(G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0]) > np.sum(G * G) / CONDITION_MAX
+        square = (getattr(m, "qp_in_output_space", True) and G.shape == (2, 2)
+                  and abs(G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0]) > np.sum(G * G) / CONDITION_MAX)
         A_poly, b_poly = self.polytope
         if square:
             Ginv = np.linalg.inv(G)
@@ -246,6 +316,7 @@ class ModelController:
             u = result.u
         solve_s = time.perf_counter() - started
         if result.status is QPStatus.SOLVED:
+            self.last_output_velocity = m.output_velocity(x[None, :], u[None, :])[0]
             return ControlOutput(u, u_nom, result.status, solve_s, assumptions, candidates=candidates, rows=len(b))
         u_b = m.brake(x[None, :], self.dt_s)[0]
         return ControlOutput(u_b, u_nom, result.status, solve_s, assumptions, "brake", candidates=candidates,

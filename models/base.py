@@ -116,11 +116,13 @@ def own_rows(model: RobotModel, x: Array, gamma: float) -> tuple[Array, Array] |
 
 
 def model_fields(name: str) -> tuple[str, ...]:
-    """The parameters a model takes (its dataclass fields): what robots.model_params may set."""
+    """The parameters a model takes (its `params`, else its dataclass fields): what
+    robots.model_params may set."""
     import dataclasses
 
     model_named(name)  # registers, and names the known models if `name` is not one
-    return tuple(f.name for f in dataclasses.fields(MODELS[name]))
+    cls = MODELS[name]
+    return tuple(getattr(cls, "params", None) or (f.name for f in dataclasses.fields(cls)))
 
 
 def box_polytope(lower: Array, upper: Array) -> tuple[Array, Array]:

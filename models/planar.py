@@ -72,6 +72,7 @@ class Unicycle:
     state_names = ("p_x", "p_y", "theta")
     input_names = ("v", "omega")
     relative_degree = 1
+    params = ("v_max", "omega_max", "lookahead_m")  # what robots.model_params may set
     v_max: float = 1.0  # m/s
     omega_max: float = 4.0  # rad/s
     lookahead_m: float = 0.1  # m, the safety output q = p + l e(theta)
@@ -94,6 +95,8 @@ class Unicycle:
     def accel_bound(self) -> float:
         """max ||q''|| under a held input: q'' = omega J q' (see `output_accel`)."""
         return self.speed_bounds()[1] * self.speed_bound
+
+    braking_accel = float("inf")  # kinematic: rest is one admissible input away
 
     def turn_rate(self, x: Array, u: Array) -> Array:
         return self.twist(x, u)[1]
@@ -159,14 +162,15 @@ class DiffDrive(Unicycle):
     """Differential drive (2.4), u = [w_L, w_R] wheel speeds (rad/s), |w| <= wheel_max.
 
     Defaults: a metre-class robot for the case-study arena (v up to 1 m/s). The Robotarium's
-    GRITSbot, as its simulator publishes it (robotarium/robotarium_python_simulator,
-    rps/robotarium_abc.py: wheel_radius = 0.016, base_length = 0.105, max_linear_velocity =
-    0.2, max_wheel_velocity = 0.2 / 0.016 = 12.5 rad/s; its _diff_to_uni has
-    omega = r / l (w_R - w_L), as here; look-ahead = its collision_offset 0.025 m) is
-    scenarios/robotarium_like.toml."""
+    GRITSbot is scenarios/robotarium_like.toml, with the parameters its simulator publishes
+    (robotarium/robotarium_python_simulator at b23069e, rps/robotarium_abc.py: WHEEL_RADIUS =
+    0.016, BASE_LENGTH = 0.11, MAX_LINEAR_VELOCITY = 0.2, MAX_WHEEL_VELOCITY = 0.2 / 0.016 =
+    12.5 rad/s, COLLISION_OFFSET = 0.025 as the look-ahead; its _diff_to_uni has
+    omega = r / l (w_R - w_L), as here)."""
 
     name = "diff_drive"
     input_names = ("w_L", "w_R")
+    params = ("wheel_radius_m", "track_m", "wheel_max", "lookahead_m")  # v and omega limits follow from the wheels
     wheel_radius_m: float = 0.05
     track_m: float = 0.3  # distance between the wheels (the thesis's l)
     wheel_max: float = 20.0  # rad/s
@@ -209,6 +213,8 @@ class Omni:
     wheel_radius_m: float = 0.15  # l: centre to wheel
     wheel_speed_max: float = 1.0  # m/s, rim speed
     extra_names = ("theta",)
+    braking_accel = float("inf")
+    params = ("wheel_radius_m", "wheel_speed_max")
 
     @property
     def speed_bound(self) -> float:
@@ -312,9 +318,15 @@ class DynamicUnicycle:
     substeps: int = 4
     extra_names = ("theta", "s")
 
+    params = ("a_max", "omega_max", "s_max", "substeps", "turn_speed_floor")
+
     @property
     def speed_bound(self) -> float:
         return self.s_max
+
+    @property
+    def braking_accel(self) -> float:
+        return self.a_max
 
     @property
     def accel_bound(self) -> float:
@@ -336,6 +348,17 @@ class DynamicUnicycle:
     def output_accel(self, x: Array, u: Array) -> Array:
         drift, gain = self.output_affine(x)
         return drift + np.einsum("nij,nj->ni", gain, u)
+
+    turn_speed_floor: float = 0.1  # m/s, the nominal's steering below this speed (`nominal_input`)
+    qp_in_output_space = False  # agents/model_controller.py: G is singular at rest
+
+    def nominal_input(self, x: Array, desired: Array) -> Array:
+        """[a, omega] for a desired p'': a = e . p''; omega = e_perp . p'' / max(|s|, floor).
+        G = [e, s e_perp] is singular at rest, where G^+ would never turn the robot: stopped
+        in front of an obstacle it would stay stopped; the floor turns it towards p''."""
+        e, e_perp = heading(x[2:3])
+        s = float(x[3])
+        return np.array([float(e[0] @ desired), float(e_perp[0] @ desired) / max(abs(s), self.turn_speed_floor)])
 
     def own_rows(self, x: Array, gamma: float) -> tuple[Array, Array]:
         """The speed limit as a first-order CBF: h = s_max^2 - s^2, h' = -2 s a >= -gamma h."""

@@ -851,7 +851,24 @@ def sensing_radius_needed(s: Scenario) -> tuple[float, float]:
     alpha = r.u_max * math.cos(math.pi / c.polygon_sides) if s.dim == 2 else r.u_max
     margin = c.margin if isinstance(c.margin, float) else 0.0
     reaction = 1.0 / c.rate_hz + s.network.delay + s.network.jitter
+    if not s.all_double_integrators:
+        return _needed_with_models(s, speed.max(axis=1), alpha, margin, reaction)
     return r.d_safe + margin + closing * reaction + closing**2 / (4.0 * alpha), closing
+
+
+def _needed_with_models(s: Scenario, di_peaks: np.ndarray, alpha: float, margin: float,
+                        reaction: float) -> tuple[float, float]:
+    """The same floor for robot models (models/): the two fastest robots head-on at their
+    speed limits (a double integrator at its nominal peak), braking at the two weakest
+    capabilities (a kinematic robot stops at once), the safety distance grown by the two
+    largest output offsets."""
+    models = s.robot_models()
+    caps = np.array([di_peaks[i] if m.name == "double_integrator" else m.speed_bound for i, m in enumerate(models)])
+    brakes = np.sort([alpha if m.name == "double_integrator" else m.braking_accel for m in models])
+    offsets = np.sort([m.output_offset_m for m in models])
+    closing = float(np.sort(caps)[-2:].sum())
+    brake = closing**2 / (2.0 * float(brakes[:2].sum())) if np.isfinite(brakes[:2]).all() else 0.0
+    return s.robots.d_safe + float(offsets[-2:].sum()) + margin + closing * reaction + brake, closing
 
 
 def _warn_if_blind(s: Scenario) -> None:

@@ -35,7 +35,7 @@ def arena():
 # for the others.
 ARENA_PARAMS = {
     "unicycle": {"v_max": 0.2, "omega_max": 3.6, "lookahead_m": 0.05},
-    "diff_drive": {"wheel_radius_m": 0.016, "track_m": 0.105, "wheel_max": 12.5, "lookahead_m": 0.025},
+    "diff_drive": {"wheel_radius_m": 0.016, "track_m": 0.11, "wheel_max": 12.5, "lookahead_m": 0.025},
     "omni": {"wheel_radius_m": 0.15, "wheel_speed_max": 1.0},
     "unicycle_dynamic": {"a_max": 1.0, "omega_max": 3.6, "s_max": 0.5},
 }

@@ -12,7 +12,7 @@ from world.physics import step_double_integrator
 
 NAMES = ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"]
 # The Robotarium simulator's GRITSbot (rps/robotarium_abc.py), as scenarios/robotarium_like.toml
-GRITSBOT = {"wheel_radius_m": 0.016, "track_m": 0.105, "wheel_max": 12.5, "lookahead_m": 0.025}
+GRITSBOT = {"wheel_radius_m": 0.016, "track_m": 0.11, "wheel_max": 12.5, "lookahead_m": 0.025}
 
 
 def random_state(model, rng, n=16):
@@ -109,7 +109,7 @@ def test_diff_drive_wheel_limits_are_exact_in_v_and_omega():
     assert np.all(corners @ A.T <= b + 1e-12)
     v, omega = m.twist(None, corners)
     assert v[0] == pytest.approx(0.016 * 12.5) and omega[0] == pytest.approx(0.0, abs=1e-12)
-    assert omega[1] == pytest.approx(0.016 * 25 / 0.105)  # right wheel forward: counter-clockwise
+    assert omega[1] == pytest.approx(0.016 * 25 / 0.11)  # right wheel forward: counter-clockwise
 
 
 def test_the_double_integrator_model_is_the_world_s_exact_step_bit_for_bit():

@@ -201,6 +201,4 @@ def run_lockstep(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> No
 
 def _final_record(world) -> None:
     """The final state, so the records end at t = duration."""
-    safe = world.monitor.observe(world.t, world.p, world.applied_inputs())
-    world.recorder.append(world.step, world.t, world.p, world.v, world.applied_inputs(), world.status,
-                          world.braked, (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall))
+    world.record_final()

@@ -37,6 +37,7 @@ import zenoh
 
 from protocol import keys
 from protocol.faults import WORLD, FaultInjector
+from models.base import model_fields
 from models.fleet import Fleet
 from protocol.messages import (
     Actuation, Dims, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop, check_input_bound,
@@ -88,6 +89,7 @@ class World:
         # Double integrators only: the state is p and v, stepped in closed form as always.
         # Any other model: the full states in self.x (models/fleet.py), p and v derived.
         self.pure = self.fleet.all_double_integrators
+        self._is_di = np.array([m.name == "double_integrator" for m in self.models])
         self.x = None if self.pure else self.fleet.initial_state(self.p, np.asarray(scenario.robots.goal, float))
         self.u_cmd = np.zeros((n, d if self.pure else self.fleet.nu_max))  # the latest command of each robot
         self.status = np.zeros(n, dtype=np.int8)
@@ -204,8 +206,7 @@ class World:
         checks the centres (a model's inputs are checked against its own limits when its
         command arrives, so the monitor's ||u|| <= u_max bound is the double integrators')."""
         u_world = self.fleet.output_accel(self.x, u)
-        di = np.array([m.name == "double_integrator" for m in self.models])
-        safe = self.monitor.observe(self.t, self.p, np.where(di[:, None], u[:, :self.s.dim], 0.0))
+        safe = self.monitor.observe(self.t, self.p, self._monitored_inputs(u))
         min_h = (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall)
         extra = np.concatenate([self.fleet.extras_table(self.x), u], axis=1)
         self.recorder.append(self.step, self.t, self.p, self.v, u_world, self.status, self.braked, min_h, extra)
@@ -215,6 +216,24 @@ class World:
         self.p, self.v = self.fleet.centre(self.x), self.fleet.centre_velocity(self.x, u)
         self.hash.update(self.x.tobytes())
         self.step += 1
+
+    def record_final(self) -> None:
+        """Check and record the state at the end (no step after it), so records end at t = duration."""
+        u = self.applied_inputs()
+        if self.pure:
+            safe = self.monitor.observe(self.t, self.p, u)
+            self.recorder.append(self.step, self.t, self.p, self.v, u, self.status, self.braked,
+                                 (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall))
+            return
+        safe = self.monitor.observe(self.t, self.p, self._monitored_inputs(u))
+        extra = np.concatenate([self.fleet.extras_table(self.x), u], axis=1)
+        self.recorder.append(self.step, self.t, self.p, self.v, self.fleet.output_accel(self.x, u), self.status,
+                             self.braked, (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall), extra)
+
+    def _monitored_inputs(self, u: np.ndarray) -> np.ndarray:
+        """What the monitor's ||u|| <= u_max check sees: the double integrators' inputs; zero
+        for other models (their commands were checked against their own limits on arrival)."""
+        return np.where(self._is_di[:, None], u[:, :self.s.dim], 0.0)
 
     def can_batch(self, m: int) -> bool:
         """True if the next m steps hold every input constant: nothing braked, nothing timing
@@ -269,8 +288,7 @@ class World:
         step0 = self.step
         ts = (step0 + np.arange(m)) * self.dt
         self.step += m
-        di = np.array([model.name == "double_integrator" for model in self.models])
-        u_monitor = np.where(di[:, None], u[:, :d], 0.0)
+        u_monitor = self._monitored_inputs(u)
 
         def check_and_record() -> None:
             mins = self.monitor.observe_batch(ts, P, u_monitor)
@@ -362,7 +380,7 @@ class World:
             "rejected_by_robots": {str(i): {"reasons": st.rejects, "from": st.rejects_from}
                                    for i, st in sorted(self.robot_stats.items()) if st.rejects},
             "trajectory_sha256": self.hash.hexdigest(),
-            "model_params": {m.name: {k: v for k, v in vars(m).items()} for m in self.models},
+            "model_params": {m.name: {k: getattr(m, k) for k in model_fields(m.name)} for m in self.models},
             "wall_s": round(self.wall_s, 3),
             "speed_x": round(self.t / self.wall_s, 3) if self.wall_s > 0 else None,
             "dead_robots": sorted(self.dead),

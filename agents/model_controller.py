@@ -33,8 +33,6 @@ Choices (the thesis is silent; README "Robot models"):
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from agents.controller import ControlOutput, NeighbourAssumption
@@ -266,6 +264,7 @@ class ModelController:
         w_nom = self._desired(x, y, p, target, target_vel)
         A_w, b_w = self.rows(x, near, estimates, model=self.guide)
         result = self.guide_qp.solve(w_nom, A_w, b_w) if len(b_w) else None
+        self.guide_solve_s = result.solve_time_s if result is not None else 0.0
         w = result.u if result is not None and result.status is QPStatus.SOLVED else w_nom
         return input_for(self.model, x, w, self.polytope)
 
@@ -291,8 +290,8 @@ class ModelController:
         assumptions = tuple(NeighbourAssumption(q.id, np.asarray(e.u_hat, dtype=float), now_s - q.input_stamp_s)
                             for q, e in zip(near, estimates))
         A, b = self.rows(x, near, estimates)
-        started = time.perf_counter()
         self.now_s = now_s
+        self.guide_solve_s = 0.0
         if self.guide is None:
             u_nom = input_for(m, x, self._desired(x, y, p, target, target_vel), self.polytope)
         else:
@@ -314,7 +313,7 @@ class ModelController:
                 self._raw_polytope = True
             result = self.qp.solve(u_nom, A, b)
             u = result.u
-        solve_s = time.perf_counter() - started
+        solve_s = result.solve_time_s + self.guide_solve_s  # update + solve, of both QPs when guided
         if result.status is QPStatus.SOLVED:
             self.last_output_velocity = m.output_velocity(x[None, :], u[None, :])[0]
             return ControlOutput(u, u_nom, result.status, solve_s, assumptions, candidates=candidates, rows=len(b))

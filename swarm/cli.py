@@ -10,7 +10,7 @@
     swarm config router --run-id ID --credentials DIR --robots N   an external zenohd's config
     swarm plot RUN_DIR                                        redraw a run's figures
     swarm summarize RUN_DIR                                   rebuild summary.json from the record
-    swarm bench qp [--iterations N]                           time the per-robot QP
+    swarm bench qp [--iterations N] [--model M|all]           time the per-robot QP (per robot model)
     swarm bench soak [--minutes M]                            memory and CPU of a long run
 """
 
@@ -129,6 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench_sub = bench.add_subparsers(dest="bench", required=True)
     qp = bench_sub.add_parser("qp", help="per-robot QP update+solve time, 5 neighbours, 2 boxes, 4 walls")
     qp.add_argument("--iterations", type=int, default=5000)
+    qp.add_argument("--model", default=None,
+                    help="robot model(s), comma-separated or 'all': the per-model table (models/) instead")
     central = bench_sub.add_parser("central", help="centralized QP vs distributed per-robot QPs, per step")
     central.add_argument("--robots", default="5,20,50,100", help="comma-separated robot counts")
     flood = bench_sub.add_parser("flood", help="a default run with one extra session flooding junk (auth on/off)")
@@ -162,6 +164,12 @@ def main(argv: list[str] | None = None) -> int:
                 return main_central([int(x) for x in args.robots.split(",")])
             if args.bench == "lockstep":
                 return main_lockstep([int(x) for x in args.robots.split(",")], args.duration, args.repeat)
+            if args.model:
+                from models.config import known_models
+                from swarm.bench_models import main_model_qp
+
+                names = known_models() if args.model == "all" else args.model.split(",")
+                return main_model_qp(names, min(args.iterations, 3000))
             return main_qp(args.iterations)
         if args.command == "sweep":
             from datetime import datetime

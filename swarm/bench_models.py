@@ -1,0 +1,81 @@
+"""`swarm bench qp --model M`: the per-robot QP of each robot model (agents/model_controller.py).
+
+The reference problem of `swarm bench qp` (robot 0 with five neighbours 1.2-1.6 m away, two
+boxes, four walls), every robot of model M. Everyone circles its start (radius 0.2 m, period
+4 s) sampled at 50 Hz, robot 0 facing along its motion, so consecutive QPs are close, as warm
+starting expects. Printed: the QP's update + solve (for the dynamic unicycle, its guide QP's
+too) and the whole control step (rows, estimator, nominal, QP), p50 and p99.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from agents.estimators import PeerState
+from agents.model_controller import ModelController
+from models.config import known_models
+
+TARGET_P50_US = 80.0
+
+
+def _scenario(model: str):
+    from swarm.bench import reference_scenario
+    from swarm.scenario import from_dict
+
+    data = reference_scenario().to_dict()
+    data["robots"]["model"] = model
+    return from_dict(data)
+
+
+def bench_model_qp(model: str, iterations: int = 3000) -> dict[str, float]:
+    s = _scenario(model)
+    if model == "double_integrator":
+        from swarm.bench import bench_qp
+
+        return bench_qp(iterations)
+    ctrl = ModelController(s, 0)
+    m = ctrl.model
+    start = np.asarray(s.robots.start, dtype=float)
+    omega = 2 * np.pi / 4.0
+    qp_times, step_times, statuses = [], [], {}
+    for k in range(iterations):
+        phase = omega * k / 50.0 + np.arange(len(start))
+        ring = np.stack([np.cos(phase), np.sin(phase)], axis=1)
+        p = start + 0.2 * ring
+        v = 0.2 * omega * np.stack([-np.sin(phase), np.cos(phase)], axis=1)
+        peers = [PeerState(j, k, 0.0, p[j], v[j], -0.2 * omega**2 * ring[j]) for j in range(1, len(start))]
+        x = np.zeros(len(m.state_names))
+        x[:2] = p[0]
+        x[2] = phase[0] + np.pi / 2  # facing along the circle
+        if len(x) > 3:
+            x[3] = 0.2 * omega
+        t0 = time.perf_counter()
+        out = ctrl.step(x, peers, 0.0)
+        step_times.append(time.perf_counter() - t0)
+        qp_times.append(out.solve_time_s)
+        statuses[out.status.value] = statuses.get(out.status.value, 0) + 1
+    qp = np.asarray(qp_times[100:]) * 1e6
+    st = np.asarray(step_times[100:]) * 1e6
+    return {"iterations": iterations, "qp_p50_us": float(np.percentile(qp, 50)),
+            "qp_p99_us": float(np.percentile(qp, 99)), "step_p50_us": float(np.percentile(st, 50)),
+            "step_p99_us": float(np.percentile(st, 99)), **{f"status_{k}": v for k, v in statuses.items()}}
+
+
+def main_model_qp(models: list[str], iterations: int) -> int:
+    known = known_models()
+    unknown = [m for m in models if m not in known]
+    if unknown:
+        print(f"error: unknown model(s) {unknown}; known: {known}")
+        return 2
+    print("per-robot QP by robot model: 5 neighbours + 2 boxes + 4 walls, the model's input polytope")
+    print(f"  {'model':18s} {'QP p50 us':>10s} {'QP p99 us':>10s} {'step p50 us':>12s} {'step p99 us':>12s}  "
+          f"target QP p50 <= {TARGET_P50_US:.0f} us   statuses")
+    for name in models:
+        r = bench_model_qp(name, iterations)
+        ok = "ok " if r["qp_p50_us"] <= TARGET_P50_US else "MISS"
+        statuses = {k[7:]: v for k, v in r.items() if k.startswith("status_")}
+        print(f"  {name:18s} {r['qp_p50_us']:10.1f} {r['qp_p99_us']:10.1f} {r['step_p50_us']:12.1f} "
+              f"{r['step_p99_us']:12.1f}  {ok}  {statuses}")
+    return 0

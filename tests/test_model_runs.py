@@ -1,0 +1,82 @@
+"""Robot models over real processes (issue 11): `swarm run` with unicycles, differential-drive,
+omnidirectional and dynamic-unicycle robots, a mixed swarm, GRITSbot-sized robots in the
+Robotarium's arena and a formation of unicycles. Each is a world and one process per robot
+over real Zenoh sessions, in lockstep; the world certifies the centres."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+pytestmark = pytest.mark.integration
+SWARM = [sys.executable, "-m", "swarm"]
+
+
+def run(out: Path, scenario: str, *sets: str, timeout: float = 300) -> dict:
+    args = [*SWARM, "run", scenario, "--out", str(out), "--quiet", "--set", "time.mode=lockstep"]
+    for s in sets:
+        args += ["--set", s]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=timeout, start_new_session=True)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads((out / "summary.json").read_text())
+
+
+def assert_safe_and_arrived(s: dict) -> None:
+    assert s["status"] == "completed"
+    assert s["collisions"] == 0 and s["violation_steps"] == 0, s["collision_events"]
+    assert s["min_h_robot"] >= 0 and s["min_h_obstacle"] >= 0 and s["min_h_wall"] >= 0
+    assert s["goals_reached"] == s["robots"], s["final_goal_distance_m"]
+    assert s["rejected_messages"] == {} and s["input_bound_breaches"] == 0
+    assert all(p["exit_code"] == 0 for p in s["processes"]), s["processes"]
+
+
+# The dynamic unicycle cannot turn away from an obstacle face it has stopped at (its inputs
+# act on the centre only through the speed at rest): it needs the deadlock breaker, and the
+# detours it takes need longer than the double integrator's 20 s.
+EXTRA = {"unicycle_dynamic": ("control.deadlock_after_s=1.0", "duration_s=30")}
+
+
+@pytest.mark.parametrize("model", ["unicycle", "diff_drive", "omni", "unicycle_dynamic"])
+def test_the_case_study_with_each_robot_model_is_safe_and_reaches_every_goal(tmp_path, model):
+    out = tmp_path / model
+    s = run(out, "case_study", f"robots.model={model}", *EXTRA.get(model, ()))
+    assert_safe_and_arrived(s)
+    assert s["models"] == [model] * 5 and model in s["model_params"]
+    table = pq.read_table(out / "timeseries")
+    assert "theta" in table.column_names and "input_0" in table.column_names
+    theta = table.column("theta").to_numpy()
+    assert np.isfinite(theta).all() and np.ptp(theta) > 0.1  # the robots turned
+
+
+def test_a_mixed_swarm_of_every_model_crosses_the_case_study_safely(tmp_path):
+    out = tmp_path / "mixed"
+    s = run(out, "heterogeneous")
+    assert_safe_and_arrived(s)
+    assert s["models"] == ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"]
+    table = pq.read_table(out / "timeseries").to_pandas()
+    # The double integrator has no heading (NaN); every other robot's is recorded.
+    by_robot = table.groupby("robot")["theta"].apply(lambda t: bool(np.isfinite(t).all()))
+    assert by_robot.tolist() == [False, True, True, True, True]
+    # The unicycles' look-ahead points kept the extra distance: the centres never came
+    # closer than d_safe (the world's check above), and the mixed pairs did meet.
+    assert s["min_distance_robot_m"] < 1.5
+
+
+def test_gritsbots_in_the_robotarium_arena_swap_places_safely(tmp_path):
+    s = run(tmp_path / "robotarium", "robotarium_like")
+    assert_safe_and_arrived(s)
+    assert s["models"] == ["diff_drive"] * 8
+    assert s["model_params"]["diff_drive"] == {"wheel_radius_m": 0.016, "track_m": 0.11, "wheel_max": 12.5,
+                                               "lookahead_m": 0.025}
+
+
+def test_a_formation_of_unicycles_holds_example_4_1(tmp_path):
+    s = run(tmp_path / "formation", "formation_rigid", "robots.model=unicycle")
+    assert_safe_and_arrived(s)
+    assert s["formation_error_final"] < 0.05

@@ -59,10 +59,13 @@ def test_a_mixed_swarm_of_every_model_crosses_the_case_study_safely(tmp_path):
     s = run(out, "heterogeneous")
     assert_safe_and_arrived(s)
     assert s["models"] == ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"]
-    table = pq.read_table(out / "timeseries").to_pandas()
+    table = pq.read_table(out / "timeseries")
+    robot, theta = table.column("robot").to_numpy(), table.column("theta").to_numpy()
     # The double integrator has no heading (NaN); every other robot's is recorded.
-    by_robot = table.groupby("robot")["theta"].apply(lambda t: bool(np.isfinite(t).all()))
-    assert by_robot.tolist() == [False, True, True, True, True]
+    assert [bool(np.isfinite(theta[robot == i]).all()) for i in range(5)] == [False, True, True, True, True]
+    assert np.isnan(theta[robot == 0]).all()
+    s_col = table.column("s").to_numpy()  # the dynamic unicycle's speed, and only its
+    assert np.isfinite(s_col[robot == 4]).all() and np.isnan(s_col[robot != 4]).all()
     # The unicycles' look-ahead points kept the extra distance: the centres never came
     # closer than d_safe (the world's check above), and the mixed pairs did meet.
     assert s["min_distance_robot_m"] < 1.5

@@ -11,7 +11,10 @@ fig4_formation_initial.png  initial formation with the formation graph's edges
 fig4_formation_final.png    final formation with its edges, and the desired final slots
 fig4_trajectories.png       trajectories with the formation drawn every few seconds
 fig4_formation_error.png    max and RMS edge error ||p_i - p_j - delta_ij(t)|| vs time, with epsilon
-Plots are of the first two coordinates in 3-D.
+Plots are of the first two coordinates in 3-D. Robots with a heading (robot models with theta,
+models/) get arrows along it: at the start and end in fig3_1, along the path in fig3_2; for
+them fig3_6 shows ||y_i''||, the safety output's acceleration (their inputs are wheel speeds or
+[v, omega], recorded as input_k).
 """
 
 from __future__ import annotations
@@ -53,12 +56,27 @@ def _finish_time_axes(ax, ylabel: str) -> None:
     ax.grid(alpha=0.3)
 
 
+def _headings(ax, p: np.ndarray, theta: np.ndarray | None, colours, at: np.ndarray, length: float) -> None:
+    """Arrows along each robot's heading theta at the time indices `at` (robots without a
+    heading, theta NaN, get none)."""
+    if theta is None:
+        return
+    for i in range(p.shape[1]):
+        th = theta[at, i]
+        if not np.isfinite(th).all():
+            continue
+        ax.quiver(p[at, i, 0], p[at, i, 1], np.cos(th), np.sin(th), color=colours[i], angles="xy",
+                  scale_units="xy", scale=1.0 / length, width=0.006, zorder=4)
+
+
 def plot_run(run_dir: Path, scenario) -> list[Path]:
     """Write the six figures into run_dir and return their paths."""
     run_dir = Path(run_dir)
     traj = load_trajectories(run_dir)
     safety = load_safety(run_dir)
     t, p, u = traj["t"], traj["p"], traj["u"]
+    theta = traj.get("theta")
+    arrow = scenario.robots.d_safe
     n = p.shape[1]
     goals = np.asarray(scenario.robots.goal)
     colours = plt.cm.tab10(np.arange(n) % 10)
@@ -77,6 +95,7 @@ def plot_run(run_dir: Path, scenario) -> list[Path]:
         ax.plot(*p[0, i, :2], "o", mfc="none", mec=colours[i], ms=10, mew=2)
         ax.plot(*p[-1, i, :2], "o", color=colours[i], ms=10, label=f"robot {i}")
         ax.plot(*goals[i, :2], "x", color=colours[i], ms=9, mew=2)
+    _headings(ax, p, theta, colours, np.array([0, len(t) - 1]), arrow)
     ax.set_title("Initial (hollow) and final (filled) positions; goals x")
     ax.legend(loc="upper left", fontsize=8)
     save(fig, "fig3_1_positions.png")
@@ -87,7 +106,8 @@ def plot_run(run_dir: Path, scenario) -> list[Path]:
         ax.plot(p[:, i, 0], p[:, i, 1], color=colours[i], lw=1.5, label=f"robot {i}")
         ax.plot(*p[0, i, :2], "o", mfc="none", mec=colours[i])
         ax.plot(*goals[i, :2], "x", color=colours[i], ms=9, mew=2)
-    ax.set_title("Trajectories")
+    _headings(ax, p, theta, colours, np.linspace(0, len(t) - 1, 12).astype(int), arrow)
+    ax.set_title("Trajectories" + (" (arrows: headings)" if theta is not None else ""))
     ax.legend(loc="upper left", fontsize=8)
     save(fig, "fig3_2_trajectories.png")
 
@@ -118,7 +138,8 @@ def plot_run(run_dir: Path, scenario) -> list[Path]:
     for i in range(n):
         ax.plot(t, np.linalg.norm(u[:, i], axis=1), color=colours[i], lw=1, label=f"robot {i}")
     ax.axhline(scenario.robots.u_max, ls="--", color="k", lw=1, label=r"$u_{max}$")
-    _finish_time_axes(ax, r"$\|u_i\|$ [m/s$^2$]")
+    _finish_time_axes(ax, r"$\|u_i\|$ [m/s$^2$]" if theta is None else
+                      r"$\|u_i\|$ (double integrators), $\|\ddot y_i\|$ (other models) [m/s$^2$]")
     save(fig, "fig3_6_control_effort.png")
     return paths
 

@@ -79,3 +79,44 @@ def main_model_qp(models: list[str], iterations: int) -> int:
         print(f"  {name:18s} {r['qp_p50_us']:10.1f} {r['qp_p99_us']:10.1f} {r['step_p50_us']:12.1f} "
               f"{r['step_p99_us']:12.1f}  {ok}  {statuses}")
     return 0
+
+
+# The runs of tests/test_model_runs.py, as a table: (label, scenario, overrides).
+MODEL_RUNS = [
+    ("case_study, unicycle", "case_study", ["robots.model=unicycle"]),
+    ("case_study, diff_drive", "case_study", ["robots.model=diff_drive"]),
+    ("case_study, omni", "case_study", ["robots.model=omni"]),
+    ("case_study, unicycle_dynamic (deadlock_after_s=1, 30 s)", "case_study",
+     ["robots.model=unicycle_dynamic", "control.deadlock_after_s=1.0", "duration_s=30"]),
+    ("heterogeneous (one of each model)", "heterogeneous", []),
+    ("robotarium_like (8 GRITSbots)", "robotarium_like", []),
+    ("formation_rigid, unicycle (Example 4.1)", "formation_rigid", ["robots.model=unicycle"]),
+]
+
+
+def main_model_runs(mode: str = "lockstep") -> int:
+    """Each run of MODEL_RUNS over real processes; one row each."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    print(f"robot-model runs over real processes ({mode}): world + one process per robot")
+    print(f"  {'run':58s} {'coll':>4s} {'goals':>6s} {'min h_robot':>11s} {'min h_obs':>9s} {'infeas':>6s} "
+          f"{'form err':>8s} {'wall s':>7s}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, (label, scenario, sets) in enumerate(MODEL_RUNS):
+            out = Path(tmp) / str(k)
+            args = [sys.executable, "-m", "swarm", "run", scenario, "--quiet", "--out", str(out),
+                    "--set", f"time.mode={mode}"]
+            for s in sets:
+                args += ["--set", s]
+            subprocess.run(args, capture_output=True, text=True, timeout=900)
+            s = json.loads((out / "summary.json").read_text())
+            form = s.get("formation_error_final")
+            print(f"  {label:58s} {s['collisions']:4d} {s['goals_reached']:>3d}/{s['robots']:<2d} "
+                  f"{s['min_h_robot']:11.4f} {s['min_h_obstacle'] if s['min_h_obstacle'] is not None else float('nan'):9.4f} "
+                  f"{s['qp_infeasible_steps']:6d} {'' if form is None else f'{form:.1e}':>8s} {s['wall_s']:7.1f}",
+                  flush=True)
+    return 0

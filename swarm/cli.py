@@ -11,6 +11,7 @@
     swarm plot RUN_DIR                                        redraw a run's figures
     swarm summarize RUN_DIR                                   rebuild summary.json from the record
     swarm bench qp [--iterations N] [--model M|all]           time the per-robot QP (per robot model)
+    swarm bench models [--mode lockstep|realtime]             the robot-model runs as a table
     swarm bench soak [--minutes M]                            memory and CPU of a long run
 """
 
@@ -139,6 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     soak = bench_sub.add_parser("soak", help="a long default run: RSS and CPU of every process over time")
     soak.add_argument("--minutes", type=float, default=10.0, help="wall (= simulated) minutes (default 10)")
     soak.add_argument("--every", type=float, default=60.0, help="seconds between RSS readings (default 60)")
+    bench_models = bench_sub.add_parser("models", help="the robot-model runs (tests/test_model_runs.py) as a table")
+    bench_models.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
     ls = bench_sub.add_parser("lockstep", help="lockstep speed (simulated s per wall s) for N robots")
     ls.add_argument("--repeat", type=int, default=1, help="runs of each robot count, interleaved; prints the median")
     ls.add_argument("--robots", default="5,20", help="comma-separated robot counts (default 5,20)")
@@ -158,6 +161,10 @@ def main(argv: list[str] | None = None) -> int:
                 from swarm.soak import main_soak
 
                 return main_soak(args.minutes, args.every)
+            if args.bench == "models":
+                from swarm.bench_models import main_model_runs
+
+                return main_model_runs(args.mode)
             if args.bench == "flood":
                 return main_flood([float(x) for x in args.rates.split(",")], args.duration)
             if args.bench == "central":

@@ -138,10 +138,31 @@ class RobotController:
             parts.append(hocbf.box_barrier(p, v, o.box_lower, o.box_upper, self.r_safe))
         if len(o.circle_centre):
             parts.append(hocbf.circle_barrier(p, v, o.circle_centre, o.circle_radius, self.r_safe))
-        if not parts:
+        if not parts and not o.others:
             return hocbf.Rows(np.zeros((0, self.dim)), np.zeros(0))
         rows = [hocbf.hocbf_rows(b, self.gamma) for b in parts]
+        if o.others:
+            rows.append(self.other_kind_rows(p, v))
         return hocbf.Rows(np.concatenate([r.A for r in rows]), np.concatenate([r.b for r in rows]))
+
+    def other_kind_rows(self, p: Array, v: Array) -> hocbf.Rows:
+        """(3.40) for obstacle kinds beyond boxes and circles (agents/obstacle_kinds.py): a
+        HOCBF row against each one's closest point, sliding with the robot as the kind says."""
+        from models.double_integrator import DoubleIntegrator
+        from models.pair_rows import pair_rows_for_model
+
+        points, radii, moving = [], [], []
+        for _, obstacle in self.obstacles.others:
+            from agents.obstacle_kinds import kind_of
+
+            point, extra, projection = kind_of(obstacle.kind).closest(p, obstacle)
+            points.append(point)
+            radii.append(extra + self.r_safe)
+            moving.append(projection)
+        points = np.array(points)
+        zero = np.zeros_like(points)
+        return pair_rows_for_model(DoubleIntegrator(self.u_max, self.dim), np.concatenate([p, v]), points, zero, zero,
+                                   np.array(radii), self.gamma, moving=np.array(moving))
 
     def static_backup_rows(self, p: Array, v: Array) -> hocbf.Rows:
         """Backup-barrier rows for walls, boxes and circles along the braking path, now and

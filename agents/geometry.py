@@ -15,25 +15,32 @@ from typing import Any, Iterable
 import numpy as np
 import numpy.typing as npt
 
+from agents.obstacle_kinds import groups
+
 Array = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class ObstacleArrays:
-    """Boxes (lower/upper corners) and circles (centres/radii); `order` maps each back to its
-    index in the scenario's obstacle list (boxes first, then circles)."""
+    """Boxes (lower/upper corners) and circles (centres/radii) as arrays, for the double
+    integrator's closed-form barriers; `others` every obstacle of another kind
+    (agents/obstacle_kinds.py), as (scenario index, obstacle); `order` maps each back to its
+    index in the scenario's obstacle list (boxes first, then circles, then the others)."""
 
     box_lower: Array  # (B, d)
     box_upper: Array  # (B, d)
     circle_centre: Array  # (C, d)
     circle_radius: Array  # (C,)
     order: tuple[int, ...]
+    others: tuple[tuple[int, Any], ...] = ()
+    kinds: tuple[tuple[Any, list[int], tuple[Array, ...]], ...] = ()  # obstacle_kinds.groups, packed once
 
     @classmethod
     def from_obstacles(cls, obstacles: Iterable[Any], dim: int) -> "ObstacleArrays":
         obstacles = list(obstacles)
         boxes = [k for k, o in enumerate(obstacles) if o.kind == "box"]
         circles = [k for k, o in enumerate(obstacles) if o.kind == "circle"]
+        others = [k for k, o in enumerate(obstacles) if o.kind not in ("box", "circle")]
         def stack(idx: list[int], attr: str) -> Array:
             return np.array([getattr(obstacles[k], attr) for k in idx], dtype=float).reshape(len(idx), dim)
         return cls(
@@ -41,7 +48,9 @@ class ObstacleArrays:
             stack(boxes, "upper"),
             stack(circles, "centre"),
             np.array([obstacles[k].radius for k in circles], dtype=float),
-            tuple(boxes + circles),
+            tuple(boxes + circles + others),
+            tuple((k, obstacles[k]) for k in others),
+            tuple(groups(obstacles)),
         )
 
     def __len__(self) -> int:
@@ -63,7 +72,7 @@ def pair_h(p: Array, d_safe: float) -> Array:
     return np.einsum("...kd,...kd->...k", diff, diff) - d_safe**2
 
 
-def box_distance(p: Array, lower: Array, upper: Array) -> Array:
+def box_distance(p: Array, lower: Array, upper: Array) -> Array:  # = obstacle_kinds.Box.distance, on arrays
     """Euclidean distance from each robot (..., N, d) to each box (B, d): shape (..., N, B)."""
     q = p[..., :, None, :]
     e = q - np.clip(q, lower, upper)
@@ -86,15 +95,9 @@ def obstacle_h(p: Array, obstacles: ObstacleArrays | Iterable[Any], r_safe: floa
     p = np.atleast_2d(np.asarray(p, dtype=float))
     if not isinstance(obstacles, ObstacleArrays):
         obstacles = ObstacleArrays.from_obstacles(obstacles, p.shape[-1])
-    dist = np.concatenate(
-        [
-            box_distance(p, obstacles.box_lower, obstacles.box_upper),
-            circle_distance(p, obstacles.circle_centre, obstacles.circle_radius),
-        ],
-        axis=-1,
-    )
-    h = np.empty_like(dist)
-    h[..., list(obstacles.order)] = dist**2 - r_safe**2
+    h = np.empty(p.shape[:-1] + (len(obstacles),))
+    for kind, idx, packed in obstacles.kinds:  # each kind's own distance (obstacle_kinds.py)
+        h[..., idx] = kind.distance(p, packed) ** 2 - r_safe**2
     return h
 
 

@@ -40,6 +40,7 @@ from agents.estimators import Estimator, NeighbourEstimate, PeerState, make_esti
 from agents.formation import formation_slots
 from agents.hocbf import Rows
 from agents.nominal import DeadlockBreaker
+from agents.obstacle_kinds import kind_of
 from agents.qp import QPStatus, SafetyQP
 from models.base import Array, own_rows
 from models.pair_rows import pair_rows_for_model
@@ -118,10 +119,7 @@ class ModelController:
         self.estimator = estimator or make_estimator(scenario.estimator)
         self.neighbour_timeout_s = scenario.network.neighbour_timeout
         self.polytope = self.model.input_polytope()
-        self.boxes = [(np.asarray(o.lower, float), np.asarray(o.upper, float))
-                      for o in scenario.obstacles if o.kind == "box"]
-        self.circles = [(np.asarray(o.centre, float), float(o.radius))
-                        for o in scenario.obstacles if o.kind == "circle"]
+        self.obstacles = [(kind_of(o.kind), o) for o in scenario.obstacles]
         self.walls = scenario.workspace.walls
         self.lower = np.asarray(scenario.workspace.lower, float)
         self.upper = np.asarray(scenario.workspace.upper, float)
@@ -133,7 +131,7 @@ class ModelController:
         self.r_obs = robots.r_safe + self.model.output_offset_m + self.static_margin
         self.d_pair = robots.d_safe + self.model.output_offset_m + self.pair_margin  # + l_j per neighbour
         own = own_rows(self.model, np.zeros(len(self.model.state_names)), self.gamma)
-        n_static = len(self.boxes) + len(self.circles) + (4 if self.walls else 0) + (0 if own is None else len(own[1]))
+        n_static = len(self.obstacles) + (4 if self.walls else 0) + (0 if own is None else len(own[1]))
         self.max_rows = n_static + (self.cap if self.cap is not None else n_others)
         self.qp = SafetyQP(len(self.model.input_names), max(1, self.max_rows), 1.0, polytope=self.polytope)
         self._raw_polytope = True
@@ -190,8 +188,8 @@ class ModelController:
     def rows(self, x: Array, near: list[PeerState], estimates: list[NeighbourEstimate], model=None) -> Rows:
         """Every barrier row in one call of models/pair_rows.py: neighbours (their y_j, y_j',
         y_j'' estimates, distances d_safe + l_i + l_j + margins, the estimator's share), then
-        circles, boxes (through the closest point) and walls (through the foot of the
-        perpendicular) as static points, then the model's own rows. `model`: another view of
+        the obstacles (each through its kind's closest point) and walls (through the foot of
+        the perpendicular) as static points, then the model's own rows. `model`: another view of
         the robot (`OutputPoint`, for the guide), which has no own rows."""
         g = self.gamma
         m = self.model if model is None else model
@@ -204,7 +202,7 @@ class ModelController:
             acc.append(np.array([e.u_hat for e in estimates]))
             dist.append(self.d_pair + self.offsets[ids] + np.array([e.margin_m for e in estimates]))
             share.append(np.array([e.share for e in estimates]))
-            moving.append(np.ones((len(near), 2)))
+            moving.append(np.broadcast_to(np.eye(2), (len(near), 2, 2)))
         statics, radii, masks = self.static_points(y)
         if len(statics):
             points.append(statics)
@@ -228,18 +226,16 @@ class ModelController:
         return Rows(np.concatenate([r.A for r in parts]), np.concatenate([r.b for r in parts]))
 
     def static_points(self, y: Array) -> tuple[Array, Array, Array]:
-        """The obstacles as points y is kept from: (points (k, 2), distances (k,), moving
-        masks (k, 2)). A circle: its centre, radius + r; a box: its closest point, r, moving
-        along the clipped axes only (3.39); a wall: the foot on it, r, moving along its normal."""
-        pts, dist, masks = [], [], []
-        for centre, radius in self.circles:
-            pts.append(centre)
-            dist.append(radius + self.r_obs)
-            masks.append(np.ones(2))
-        for lo, hi in self.boxes:
-            pts.append(np.clip(y, lo, hi))
-            dist.append(self.r_obs)
-            masks.append(((y < lo) | (y > hi)).astype(float))
+        """The obstacles as points y is kept from: (points (k, 2), distances (k,), projections
+        (k, 2, 2)), each obstacle's closest point as its kind defines it (agents/obstacle_kinds.py:
+        a circle's centre at radius + r, a box's closest point sliding along the unclipped axes
+        (3.39), ...), then each wall's foot, moving along its normal."""
+        pts, dist, proj = [], [], []
+        for kind, o in self.obstacles:
+            point, extra, projection = kind.closest(y, o)
+            pts.append(point)
+            dist.append(extra + self.r_obs)
+            proj.append(projection)
         if self.walls:
             for axis in range(2):
                 for wall in (self.lower[axis], self.upper[axis]):
@@ -247,12 +243,12 @@ class ModelController:
                     point[axis] = wall
                     pts.append(point)
                     dist.append(self.r_obs)
-                    mask = np.zeros(2)
-                    mask[axis] = 1.0
-                    masks.append(mask)
+                    normal = np.zeros((2, 2))
+                    normal[axis, axis] = 1.0
+                    proj.append(normal)
         if not pts:
-            return np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))
-        return np.array(pts), np.array(dist), np.array(masks)
+            return np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2, 2))
+        return np.array(pts), np.array(dist), np.array(proj)
 
     def guided_nominal(self, x: Array, y: Array, p: Array, target: Array, target_vel: Array,
                        near: list[PeerState], estimates: list[NeighbourEstimate]) -> Array:

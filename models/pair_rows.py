@@ -31,7 +31,9 @@ def pair_rows_for_model(model, x_i: Array, y_j: Array, y_j_dot: Array, y_j_ddot_
 
     `moving` (k, d) of 0/1 marks the axes along which dy moves with y_i (all of them for a
     pair or a circle; for a box through its closest point, only the clipped axes): h'' then
-    has 2 sum(moving dy'^2) where a pair has 2 ||dy'||^2 (agents/hocbf.box_barrier)."""
+    has 2 sum(moving dy'^2) where a pair has 2 ||dy'||^2 (agents/hocbf.box_barrier). Or
+    (k, d, d) projections P with dy' = P (y_i' - y_j') (a slanted wall's normal,
+    agents/obstacle_kinds.py): h'' has 2 ||P dy'||^2."""
     x = x_i[None, :]
     outputs = model.output(x)
     drift, gain = model.output_affine(x)
@@ -47,8 +49,14 @@ def pair_rows_for_model(model, x_i: Array, y_j: Array, y_j_dot: Array, y_j_ddot_
             raise ValueError("a relative-degree-2 model needs the neighbours' estimated accelerations")
         ddy = outputs[1] - y_j_dot
         h_dot = 2.0 * np.einsum("kd,kd->k", dy, ddy)
-        weight = ddy if moving is None else moving * ddy
-        drift_h = 2.0 * np.einsum("kd,kd->k", weight, ddy) + 2.0 * np.einsum("kd,kd->k", dy, drift)
+        if moving is None:
+            quad = np.einsum("kd,kd->k", ddy, ddy)
+        elif moving.ndim == 3:  # dy' = P ddy, and h' = 2 dy . ddy still as dy = P dy
+            projected = np.einsum("kij,kj->ki", moving, ddy)
+            quad = np.einsum("kd,kd->k", projected, projected)
+        else:
+            quad = np.einsum("kd,kd->k", moving * ddy, ddy)
+        drift_h = 2.0 * quad + 2.0 * np.einsum("kd,kd->k", dy, drift)
         neighbour = 2.0 * np.einsum("kd,kd->k", dy, y_j_ddot_hat)
         b = -(drift_h + 2.0 * gamma * h_dot + gamma**2 * h)
         return Rows(A, np.asarray(share) * b + neighbour)

@@ -256,30 +256,25 @@ class WorldConfig:
 
 @dataclass(frozen=True)
 class Obstacle:
-    kind: str  # "box" (axis-aligned, lower/upper) or "circle" (centre/radius; a sphere in 3-D)
+    # One of agents/obstacle_kinds.py's OBSTACLE_KINDS (the one list of kinds and their keys):
+    # "box" (axis-aligned, lower/upper), "circle" (centre/radius; a sphere in 3-D), "segment"
+    # (a wall between two `ends`, `radius` its half thickness).
+    kind: str
     lower: Vector | None = None  # m, box corner
     upper: Vector | None = None  # m
     centre: Vector | None = None  # m, circle centre
-    radius: float | None = None  # m
+    radius: float | None = None  # m, circle radius; a segment's half thickness
+    ends: Points | None = None  # m, a segment's two end points
 
     def check(self, path: str, dim: int) -> None:
-        wanted = {"box": ("lower", "upper"), "circle": ("centre", "radius")}
-        if self.kind not in wanted:
-            _fail(path + "kind", f"must be one of {sorted(wanted)}", self.kind)
-        for key in ("lower", "upper", "centre", "radius"):
-            value = getattr(self, key)
-            if key in wanted[self.kind] and value is None:
-                _fail(path + key, f"is required for a {self.kind}")
-            if key not in wanted[self.kind] and value is not None:
-                _fail(path + key, f"does not apply to a {self.kind}", value)
-        if self.kind == "box":
-            _check_len(self.lower, dim, path + "lower")
-            _check_len(self.upper, dim, path + "upper")
-            if any(lo >= hi for lo, hi in zip(self.lower, self.upper)):
-                _fail(path + "upper", f"must exceed lower={list(self.lower)}", list(self.upper))
-        else:
-            _check_len(self.centre, dim, path + "centre")
-            _check_positive(self.radius, path + "radius")
+        from agents.obstacle_kinds import ObstacleError, check_obstacle
+
+        try:
+            check_obstacle(self, dim)
+        except ObstacleError as err:
+            if err.value is None and err.message.startswith("is required"):
+                _fail(path + err.key, err.message)
+            _fail(path + err.key, err.message, err.value)
 
 
 @dataclass(frozen=True)
@@ -624,6 +619,11 @@ class Scenario:
 
         if self.dim not in (2, 3):
             _fail("dim", "must be 2 or 3", self.dim)
+        if self.control.barrier != "hocbf":  # braking, backup: closed forms for boxes and circles
+            for k, o in enumerate(self.obstacles):
+                if o.kind not in ("box", "circle"):
+                    _fail(f"obstacles.{k}.kind", f"the {self.control.barrier} barrier knows boxes and circles; "
+                          f"a {o.kind} needs control.barrier = \"hocbf\"", o.kind)
         try:
             model_config.check(self.robots, self.n_robots, self.dim, self.control.barrier)
         except model_config.ModelConfigError as err:

@@ -57,7 +57,7 @@ def test_set_overrides_by_dotted_path():
     (["control.rate_hz=fast"], "control.rate_hz: must be a number (got 'fast')"),
     (["control.inter_robot=1"], "control.inter_robot: must be true or false (got 1)"),
     (["estimator=magic"], "estimator: must be one of"),
-    (["obstacles.0.kind=blob"], "obstacles.0.kind: must be one of ['box', 'circle'] (got 'blob')"),
+    (["obstacles.0.kind=blob"], "obstacles.0.kind: must be one of ['box', 'circle', 'segment'] (got 'blob')"),
     (["obstacles.7.kind=box"], "index '7' out of range"),
     (["robots.start.0=[1.0]"], "robots.start.0: must have 2 components"),
     (["robots.start.1=[1.1, 1.1]"], "robots 0 and 1 start"),

@@ -26,7 +26,9 @@ import matplotlib
 matplotlib.use("Agg")  # files only; never a window
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.patches import Circle, Rectangle  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+from agents.obstacle_kinds import kind_of  # noqa: E402
 
 from world.recorder import load_safety, load_trajectories  # noqa: E402
 
@@ -35,11 +37,7 @@ def _workspace(ax, scenario) -> None:
     lo, hi = scenario.workspace.lower, scenario.workspace.upper
     ax.add_patch(Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], fill=False, lw=2.5, ec="0.3"))
     for o in scenario.obstacles:
-        if o.kind == "box":
-            ax.add_patch(Rectangle(o.lower[:2], o.upper[0] - o.lower[0], o.upper[1] - o.lower[1],
-                                   fc="0.75", ec="0.4", hatch="//"))
-        else:
-            ax.add_patch(Circle(o.centre[:2], o.radius, fc="0.75", ec="0.4", hatch="//"))
+        kind_of(o.kind).draw(ax, o)  # each kind draws itself (agents/obstacle_kinds.py)
     pad = 0.3
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
     ax.set_ylim(lo[1] - pad, hi[1] + pad)

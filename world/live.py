@@ -30,15 +30,12 @@ class RerunView:
         self.next_t = 0.0
         lo, hi = np.asarray(scenario.workspace.lower), np.asarray(scenario.workspace.upper)
         self.rec.log("world/workspace", rr.Boxes2D(mins=[lo[:2]], sizes=[(hi - lo)[:2]]), static=True)
-        boxes = [o for o in scenario.obstacles if o.kind == "box"]
-        if boxes:
-            self.rec.log("world/obstacles/boxes", rr.Boxes2D(
-                mins=[o.lower[:2] for o in boxes],
-                sizes=[np.subtract(o.upper, o.lower)[:2] for o in boxes]), static=True)
-        circles = [o for o in scenario.obstacles if o.kind == "circle"]
-        if circles:
-            self.rec.log("world/obstacles/circles", rr.Points2D(
-                [o.centre[:2] for o in circles], radii=[o.radius for o in circles]), static=True)
+        from agents.obstacle_kinds import OBSTACLE_KINDS
+
+        for name, kind in OBSTACLE_KINDS.items():  # each kind draws itself (agents/obstacle_kinds.py)
+            group = [o for o in scenario.obstacles if o.kind == name]
+            if group:
+                self.rec.log(f"world/obstacles/{name}", kind.rerun(rr, group), static=True)
         goals = np.asarray(scenario.robots.goal)[:, :2]
         self.rec.log("world/goals", rr.Points2D(goals, radii=0.08,
                                                 labels=[f"goal {i}" for i in range(len(goals))]), static=True)

@@ -1,0 +1,165 @@
+"""Obstacle kinds (agents/obstacle_kinds.py): one class per kind, used by the monitor, the
+robots' rows, the scenario's validation, the figures and the viewer. The segment kind is the
+proof that a new kind is one class: it reaches every part through the registry."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from agents.geometry import ObstacleArrays, obstacle_h
+from agents.obstacle_kinds import OBSTACLE_KINDS, distances
+from models import model_named
+from models.pair_rows import pair_rows_for_model
+from swarm import scenario as scen
+
+SEGMENT = SimpleNamespace(kind="segment", ends=((2.0, 1.0), (5.0, 3.0)), radius=0.15, lower=None, upper=None,
+                          centre=None)
+BOX = SimpleNamespace(kind="box", lower=(1.0, 4.0), upper=(2.0, 5.0), centre=None, radius=None, ends=None)
+CIRCLE = SimpleNamespace(kind="circle", centre=(6.0, 6.0), radius=0.5, lower=None, upper=None, ends=None)
+
+
+def brute_distance(p, o, samples=20001):
+    """Distance to the obstacle's set by dense sampling (of the segment's axis, the box's
+    boundary, the circle's rim)."""
+    if o.kind == "segment":
+        t = np.linspace(0, 1, samples)[:, None]
+        pts = np.asarray(o.ends[0]) + t * (np.subtract(o.ends[1], o.ends[0]))
+        return max(np.min(np.linalg.norm(pts - p, axis=1)) - o.radius, 0.0)
+    if o.kind == "circle":
+        return max(np.linalg.norm(p - np.asarray(o.centre)) - o.radius, 0.0)
+    return float(np.linalg.norm(p - np.clip(p, o.lower, o.upper)))
+
+
+def test_every_kind_s_distance_matches_brute_force():
+    rng = np.random.default_rng(0)
+    p = rng.uniform(0, 7, (200, 2))
+    obstacles = [BOX, SEGMENT, CIRCLE]
+    d = distances(p, obstacles)
+    for k, o in enumerate(obstacles):
+        truth = np.array([brute_distance(q, o) for q in p])
+        assert np.allclose(d[:, k], truth, atol=1e-3), o.kind
+    h = obstacle_h(p, ObstacleArrays.from_obstacles(obstacles, 2), 0.2)
+    assert np.allclose(h, d**2 - 0.04)  # columns in scenario order, whatever the kind
+
+
+@pytest.mark.parametrize("name", ["double_integrator", "unicycle", "unicycle_dynamic"])
+def test_the_segment_row_holds_psi_along_the_true_flow(name):
+    """h = dist(y, segment)^2 - D^2 through the closest point: A u - b = psi (h' + gamma h, or
+    h'' + 2 gamma h' + gamma^2 h) against finite differences of h along the model's flow, on
+    both sides of the segment's span and beyond its ends."""
+    m = model_named(name)
+    kind = OBSTACLE_KINDS["segment"]
+    rng = np.random.default_rng(3)
+    gamma, D = 1.4, 0.35
+    checked = 0
+    for _ in range(40):
+        x = np.zeros((1, len(m.state_names)))
+        x[0, :2] = rng.uniform(0.5, 6.5, 2)
+        if name == "double_integrator":
+            x[0, 2:] = rng.normal(0, 0.5, 2)
+        else:
+            x[0, 2] = rng.uniform(-np.pi, np.pi)
+            if len(m.state_names) > 3:
+                x[0, 3] = rng.uniform(-0.8, 0.8)
+        A_poly, b_poly = m.input_polytope()
+        u = rng.uniform(-1, 1, (1, A_poly.shape[1])) * np.min(b_poly) / np.sqrt(A_poly.shape[1])
+        y = m.output(x)[0][0]
+        point, extra, projection = kind.closest(y, SEGMENT)
+        if np.linalg.norm(y - point) < SEGMENT.radius + 0.05:  # inside the capsule, or at its axis
+            continue
+        zero = np.zeros((1, 2))
+        rows = pair_rows_for_model(m, x[0], point[None, :], zero, zero, extra + D, gamma, moving=projection[None])
+        psi = float((rows.A @ u[0])[0] - rows.b[0])
+
+        def h(t):
+            yt = m.output(m.step(x, u, t))[0]
+            return float(distances(yt, [SEGMENT])[0, 0] + SEGMENT.radius) ** 2 - (SEGMENT.radius + D) ** 2
+
+        e = 1e-4
+        h0, hp, hm = h(0.0), h(e), h(-e)
+        h_dot, h_ddot = (hp - hm) / (2 * e), (hp - 2 * h0 + hm) / e**2
+        truth = h_dot + gamma * h0 if m.relative_degree == 1 else h_ddot + 2 * gamma * h_dot + gamma**2 * h0
+        assert psi == pytest.approx(truth, rel=1e-3, abs=1e-3)
+        checked += 1
+    assert checked >= 20
+
+
+@pytest.mark.parametrize("table,key,value", [
+    ({"kind": "segment"}, "obstacles.0.ends", None),
+    ({"kind": "segment", "ends": [[1.0, 1.0], [1.0, 1.0]]}, "obstacles.0.ends", "[[1.0, 1.0], [1.0, 1.0]]"),
+    ({"kind": "segment", "ends": [[1.0, 1.0]]}, "obstacles.0.ends", "[[1.0, 1.0]]"),
+    ({"kind": "segment", "ends": [[1.0, 1.0], [2.0, 2.0]], "lower": [0.0, 0.0]}, "obstacles.0.lower", "[0.0, 0.0]"),
+    ({"kind": "segment", "ends": [[1.0, 1.0], [2.0, 2.0]], "radius": -0.1}, "obstacles.0.radius", "-0.1"),
+    ({"kind": "box", "lower": [1.0, 1.0], "upper": [2.0, 2.0], "ends": [[1.0, 1.0], [2.0, 2.0]]}, "obstacles.0.ends",
+     "does not apply to a box"),
+])
+def test_a_bad_obstacle_table_names_its_key(table, key, value):
+    data = scen.read_file(scen.builtin_path("case_study"))
+    data["obstacles"] = [table]
+    with pytest.raises(scen.ScenarioError) as err:
+        scen.from_dict(data)
+    assert str(err.value).startswith(key + ":"), err.value
+    if value is not None:
+        assert value in str(err.value)
+
+
+def test_the_double_integrator_s_closed_form_barriers_refuse_a_segment():
+    data = scen.read_file(scen.builtin_path("case_study"))
+    data["obstacles"] = [{"kind": "segment", "ends": [[4.0, 2.0], [6.0, 4.0]]}]
+    data["control"]["barrier"] = "backup"
+    with pytest.raises(scen.ScenarioError, match="obstacles.0.kind: the backup barrier knows boxes and circles"):
+        scen.from_dict(data)
+
+
+SLANTED_WALLS = """
+name = "slanted_walls"
+duration_s = 20.0
+[workspace]
+lower = [0.0, 0.0]
+upper = [10.0, 10.0]
+[robots]
+start = [[1.0, 1.0], [2.5, 1.0], [1.0, 2.5], [2.5, 2.5], [1.75, 1.75]]
+goal  = [[9.0, 9.0], [1.5, 9.0], [9.0, 1.5], [6.0, 9.0], [9.0, 5.5]]
+d_safe = 0.4
+r_safe = 0.2
+[control]
+gamma = 2.0
+max_neighbours = 4
+deadlock_after_s = 1.0
+[[obstacles]]
+kind = "segment"
+ends = [[3.5, 5.0], [5.0, 7.0]]
+radius = 0.1
+[[obstacles]]
+kind = "segment"
+ends = [[5.5, 3.5], [7.5, 2.5]]
+"""
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("model", ["double_integrator", "unicycle"])
+def test_a_swarm_crosses_slanted_walls_over_real_processes(tmp_path, model):
+    """The segment kind end to end: validated, kept by the robots' rows (the double
+    integrator's HOCBF and a unicycle's), certified by the world, drawn in the figures."""
+    path = tmp_path / "slanted.toml"
+    path.write_text(SLANTED_WALLS)
+    out = tmp_path / "run"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", scen.ScenarioWarning)
+        assert scen.load(path).obstacles[0].kind == "segment"
+    done = subprocess.run([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet",
+                           "--set", "time.mode=lockstep", "--set", f"robots.model={model}"],
+                          capture_output=True, text=True, timeout=300, start_new_session=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["collisions"] == 0 and s["min_h_obstacle"] >= 0, s["collision_events"]
+    assert s["goals_reached"] == 5, s["final_goal_distance_m"]
+    assert s["min_h_obstacle"] < 1.0  # the walls were in the way: the barrier acted
+    assert (out / "fig3_2_trajectories.png").stat().st_size > 10_000

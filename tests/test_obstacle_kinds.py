@@ -49,19 +49,30 @@ def test_every_kind_s_distance_matches_brute_force():
     assert np.allclose(h, d**2 - 0.04)  # columns in scenario order, whatever the kind
 
 
-@pytest.mark.parametrize("name", ["double_integrator", "unicycle", "unicycle_dynamic"])
-def test_the_segment_row_holds_psi_along_the_true_flow(name):
-    """h = dist(y, segment)^2 - D^2 through the closest point: A u - b = psi (h' + gamma h, or
-    h'' + 2 gamma h' + gamma^2 h) against finite differences of h along the model's flow, on
-    both sides of the segment's span and beyond its ends."""
+def true_h(y: np.ndarray, o, D: float) -> float:
+    """The barrier each kind's row enforces, from its geometry alone: ||y - c||^2 - (rho + D)^2
+    for a circle, dist(y, O)^2 - (thickness + D)^2 for the others."""
+    if o.kind == "circle":
+        return float(np.sum((y - np.asarray(o.centre)) ** 2) - (o.radius + D) ** 2)
+    half = (o.radius or 0.0) if o.kind == "segment" else 0.0
+    return float(distances(y[None, :], [o])[0, 0] + half) ** 2 - (half + D) ** 2
+
+
+@pytest.mark.parametrize("kind", ["box", "circle", "segment"])
+@pytest.mark.parametrize("name", ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"])
+def test_every_kind_s_row_holds_psi_along_every_model_s_true_flow(name, kind):
+    """Each kind's row through its closest point (models/pair_rows.py): A u - b = psi
+    (h' + gamma h at relative degree 1, h'' + 2 gamma h' + gamma^2 h at 2) against finite
+    differences of the kind's true h along the model's true dynamics, in and beyond the
+    obstacle's span."""
     m = model_named(name)
-    kind = OBSTACLE_KINDS["segment"]
+    obstacle = {"box": BOX, "circle": CIRCLE, "segment": SEGMENT}[kind]
     rng = np.random.default_rng(3)
     gamma, D = 1.4, 0.35
     checked = 0
-    for _ in range(40):
+    for _ in range(60):
         x = np.zeros((1, len(m.state_names)))
-        x[0, :2] = rng.uniform(0.5, 6.5, 2)
+        x[0, :2] = rng.uniform(0.0, 7.0, 2)
         if name == "double_integrator":
             x[0, 2:] = rng.normal(0, 0.5, 2)
         else:
@@ -71,16 +82,15 @@ def test_the_segment_row_holds_psi_along_the_true_flow(name):
         A_poly, b_poly = m.input_polytope()
         u = rng.uniform(-1, 1, (1, A_poly.shape[1])) * np.min(b_poly) / np.sqrt(A_poly.shape[1])
         y = m.output(x)[0][0]
-        point, extra, projection = kind.closest(y, SEGMENT)
-        if np.linalg.norm(y - point) < SEGMENT.radius + 0.05:  # inside the capsule, or at its axis
+        if distances(y[None, :], [obstacle])[0, 0] < 0.05:  # on or inside: h is not smooth there
             continue
+        point, extra, projection = OBSTACLE_KINDS[kind].closest(y, obstacle)
         zero = np.zeros((1, 2))
         rows = pair_rows_for_model(m, x[0], point[None, :], zero, zero, extra + D, gamma, moving=projection[None])
         psi = float((rows.A @ u[0])[0] - rows.b[0])
 
         def h(t):
-            yt = m.output(m.step(x, u, t))[0]
-            return float(distances(yt, [SEGMENT])[0, 0] + SEGMENT.radius) ** 2 - (SEGMENT.radius + D) ** 2
+            return true_h(m.output(m.step(x, u, t))[0][0], obstacle, D)
 
         e = 1e-4
         h0, hp, hm = h(0.0), h(e), h(-e)
@@ -88,7 +98,7 @@ def test_the_segment_row_holds_psi_along_the_true_flow(name):
         truth = h_dot + gamma * h0 if m.relative_degree == 1 else h_ddot + 2 * gamma * h_dot + gamma**2 * h0
         assert psi == pytest.approx(truth, rel=1e-3, abs=1e-3)
         checked += 1
-    assert checked >= 20
+    assert checked >= 30
 
 
 @pytest.mark.parametrize("table,key,value", [

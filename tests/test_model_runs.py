@@ -30,7 +30,8 @@ def run(out: Path, scenario: str, *sets: str, timeout: float = 300) -> dict:
 def assert_safe_and_arrived(s: dict) -> None:
     assert s["status"] == "completed"
     assert s["collisions"] == 0 and s["violation_steps"] == 0, s["collision_events"]
-    assert s["min_h_robot"] >= 0 and s["min_h_obstacle"] >= 0 and s["min_h_wall"] >= 0
+    for key in ("min_h_robot", "min_h_obstacle", "min_h_wall"):  # None: no such barrier in the scenario
+        assert s[key] is None or s[key] >= 0, (key, s[key])
     assert s["goals_reached"] == s["robots"], s["final_goal_distance_m"]
     assert s["rejected_messages"] == {} and s["input_bound_breaches"] == 0
     assert all(p["exit_code"] == 0 for p in s["processes"]), s["processes"]

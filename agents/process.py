@@ -38,7 +38,7 @@ from protocol import keys
 from protocol.faults import WORLD, FaultInjector, SequenceTracker
 from protocol.messages import (
     Actuation, Assumed, Dims, Hello, Rejected, RejectCounter, Sense, Share, Stats, Stop, check_input_bound,
-    decode, decode_from_robot, encode,
+    decode, decode_control, decode_from_robot, encode,
 )
 from protocol.inbox import Doorbell, Inbox, spin_wait
 from protocol.windows import SEQ_SLACK_S, check_seq, check_sense_step, check_stamp
@@ -49,6 +49,7 @@ from world.physics import brake_command  # pure: the braking law the world also 
 log = logging.getLogger("agent")
 HELLO_PERIOD_S = 0.1
 WORLD_SILENCE_S = 5.0  # a world silent this long (wall time) has gone: the robot exits
+PEER_WAIT_LIMIT_S = 60.0  # lockstep: the longest wait for a share the world's tick promises
 # Exit statuses of `swarm agent` (README, "Exit statuses"):
 EXIT_OK = 0  # the world's stop arrived, or the world's clock had reached duration_s (it finished)
 EXIT_NO_WORLD = 2  # no sensing ever came
@@ -104,6 +105,7 @@ class RobotNode:
         # or control periods, whichever is longer): robots never compute ahead of the world.
         self.clock_lead_s = 2.0 / min(scenario.world.sensing_rate_hz, scenario.control.rate_hz)
         self.stopped = False
+        self.world_heard_mono = 0.0  # lockstep: the world's last `Waiting` (it is alive, held up)
         self.lag_s = self.peer_wait_s = self.compute_s = 0.0  # lockstep timing, for the log
         self.doorbell = Doorbell()
         # Lockstep waits for the tick: spinning polls it; sleeping has Zenoh ring the doorbell.
@@ -137,10 +139,14 @@ class RobotNode:
         only a copy the injector corrupted is decoded again when released."""
         while (sample := self.ctl_sub.try_recv()) is not None:
             try:
-                if isinstance(decode(sample.data, "stop", self.dim), Stop):
-                    self.stopped = True
+                msg = decode_control(sample.data)
             except Rejected as err:
                 self.rejects.reject("ctl", sample.key, err)
+                continue
+            if isinstance(msg, Stop):
+                self.stopped = True
+            else:  # Waiting: the world is alive, held at a tick by a slow robot
+                self.world_heard_mono = time.monotonic()
         while (sample := self.sense_sub.try_recv()) is not None:
             try:
                 msg = decode(sample.data, "sense", self.sense_dims, self.id)
@@ -421,8 +427,9 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
         node.pump()
         tick = node.tick
         if tick is None or tick.step // per_control <= answered:
-            if time.monotonic() - last_progress > WORLD_SILENCE_S + deadline_s:
-                return _world_silent(node, time.monotonic() - last_progress)
+            quiet_s = time.monotonic() - max(last_progress, node.world_heard_mono)
+            if quiet_s > WORLD_SILENCE_S + deadline_s:
+                return _world_silent(node, quiet_s)
             wait(0.02)  # a sleeping robot is woken by the tick itself
             continue
         k = tick.step // per_control
@@ -430,10 +437,16 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
         node.lag_s += waiting_since - node.tick_mono
         others = [j for j in tick.alive if j != node.id]
         # The shares of step k-1 (seq == k when a step's seq is k+1) must all be on the wire.
-        # Wait at most half the world's deadline, so that one dead peer does not make this
-        # robot miss the world's deadline too.
+        # Every robot in the tick's `alive` answered k-1, and put its share of k-1 before that
+        # answer (one queue), so each of those shares has left: waiting for them is waiting for
+        # the wire, never for a dead peer, however slow the host. Computing without one would
+        # make the trajectory depend on the host's load. (PEER_WAIT_LIMIT_S only guards a bug.)
         while not all(node.raw_share_seq.get(j, 0) >= k for j in others):
-            if stop.set or node.stopped or time.monotonic() - waiting_since > deadline_s / 2:
+            if stop.set or node.stopped or time.monotonic() - waiting_since > PEER_WAIT_LIMIT_S:
+                if not (stop.set or node.stopped):
+                    log.error("robot %d step %d: shares of %s missing after %.0f s; computing without them",
+                              node.id, k, [j for j in others if node.raw_share_seq.get(j, 0) < k],
+                              PEER_WAIT_LIMIT_S)
                 break
             wait(0.0002)
             node.pump()

@@ -150,8 +150,19 @@ class Stop:
     reason: str
 
 
-Message = Sense | Actuation | Share | Hello | Stop | Stats
-_KIND = {Sense: "sense", Actuation: "act", Share: "share", Hello: "hello", Stop: "stop", Stats: "stats"}
+@dataclass(frozen=True)
+class Waiting:
+    """Lockstep: the world is still at tick `step`, waiting for the live but slow `robots`
+    (sent on the control key every time.deadline_s while it waits, so that the others do not
+    take its silence for a vanished world)."""
+
+    step: int
+    robots: tuple[int, ...]
+
+
+Message = Sense | Actuation | Share | Hello | Stop | Stats | Waiting
+_KIND = {Sense: "sense", Actuation: "act", Share: "share", Hello: "hello", Stop: "stop", Stats: "stats",
+         Waiting: "wait"}
 STAT_CHANNELS = ("share", "sense", "act")
 STAT_COUNTERS = ("received", "dropped_loss", "dropped_partition", "duplicated", "corrupted", "released",
                  "rejected", "stale", "duplicate", "gap_messages", "accepted", "delay_ms_sum",
@@ -350,9 +361,25 @@ def _stop(b: dict, dims: Dims) -> Stop:
     return Stop(_str(b["reason"], "reason"))
 
 
+def _wait(b: dict, dims: Dims) -> Waiting:
+    _fields(b, ("step", "robots"))
+    return Waiting(_int(b["step"], "step"), tuple(_int(x, "robots", hi=MAX_ROBOT_ID) for x in _list(b["robots"], "robots", 1024)))
+
+
 _DECODERS: dict[str, Callable[[dict, Dims], Message]] = {
     "sense": _sense, "act": _act, "share": _share, "hello": _hello, "stop": _stop, "stats": _stats,
+    "wait": _wait,
 }
+
+
+def decode_control(data: bytes) -> Stop | Waiting:
+    """A message on the control key: a stop, or (lockstep) the world's `Waiting`."""
+    try:
+        return decode(data, "stop", 0)
+    except Rejected as err:
+        if err.reason != "wrong_kind":
+            raise
+    return decode(data, "wait", 0)
 
 
 def check_input_bound(u: Array, u_max: float) -> None:

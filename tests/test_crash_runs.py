@@ -186,3 +186,33 @@ def test_a_realtime_robot_killed_is_noticed_dead_after_the_deadline_and_the_run_
     assert s["command_timeouts"][1] == 1  # braked once, never revived
     assert s["revived_at_s"] == {}
     assert [p["exit_code"] for p in s["processes"] if p["role"] == "robot" and p["id"] != 1] == [0, 0, 0, 0]
+
+
+def test_a_lockstep_robot_that_is_slow_not_dead_is_waited_for_and_the_trajectory_is_the_same(tmp_path):
+    """Determinism that does not depend on the host's load (issue 12, item 4): a robot held
+    far past time.deadline_s (here SIGSTOP for 4 s from outside the run, as an overloaded host
+    would) is alive, so the world waits for it instead of counting it dead, the others wait
+    too (the world's Waiting heartbeats tell them it has not vanished), and the trajectory is
+    bit for bit the one of an undisturbed run."""
+    sets = ["--set", "time.mode=lockstep", "--set", "duration_s=20", "--set", "time.deadline_s=1s",
+            "--set", "world.progress_period_s=0.1"]
+    clean = tmp_path / "clean"
+    done = subprocess.run([*SWARM, "run", "crossing", "--out", str(clean), "--quiet", *sets], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    out = tmp_path / "held"
+    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--quiet", *sets],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for_progress(out / "logs" / "world.log", 3.0, proc)
+    robot = pid_of(f"swarm agent --id 1 --scenario {out}/")
+    os.kill(robot, signal.SIGSTOP)
+    time.sleep(4.0)
+    os.kill(robot, signal.SIGCONT)
+    proc.communicate(timeout=120)
+    assert proc.returncode == 0
+    held, reference = (json.loads((d / "summary.json").read_text()) for d in (out, clean))
+    assert held["status"] == "completed" and held["dead_robots"] == []
+    assert held["lockstep"]["slow_waits"] >= 1 and held["lockstep"]["deterministic"] is True
+    assert [p["exit_code"] for p in held["processes"]] == [0, 0, 0, 0]
+    assert held["trajectory_sha256"] == reference["trajectory_sha256"]
+    assert held["wall_s"] >= reference["wall_s"] + 3.0  # it did wait

@@ -20,11 +20,14 @@ from typing import Callable
 import numpy as np
 
 from protocol.inbox import spin_wait
-from protocol.messages import Rejected, RejectCounter, decode, decode_from_robot, encode
+from protocol.messages import Rejected, RejectCounter, Waiting, decode, decode_from_robot, encode
 from protocol.windows import check_seq, check_stamp
 
 log = logging.getLogger("world")
 LATE_S = 0.01  # realtime: a physics step run more than this after its wall-clock time is late
+# lockstep: the longest the world waits for a robot whose process is alive but has not
+# answered (a slow, overloaded host); beyond it the run fails rather than count it dead
+STALL_LIMIT_S = 120.0
 
 
 def _drain_actuation(world, act_sub, rejects: RejectCounter) -> dict[int, int]:
@@ -139,6 +142,36 @@ def _note_silent(world) -> None:
         world.revived_at.setdefault(i, world.t)
 
 
+def _lockstep_deadline(world, k: int, late: list[int], t_tick: float, waited_before: bool) -> bool:
+    """Robots `late` have not answered tick k within time.deadline_s. A lockstep result must
+    be a function of scenario and seed, not of the host's load, so death is decided by the
+    process, not by the race: a robot whose process exited, or that a stop fault of the
+    scenario holds, is dead at tick k; one whose process is alive is slow and is waited for
+    (up to STALL_LIMIT_S, then the run fails loudly); one on another host cannot be asked and
+    is counted dead by the deadline, as `lockstep.deadline_deaths` says (such a run's hash may
+    depend on load). Returns True when no robot is left to wait for."""
+    verdicts = {i: world.process_faults.liveness(i) for i in late}
+    dead = [i for i, v in verdicts.items() if v != "alive"]
+    if dead:
+        log.error("lockstep step %d: robots %s missed the %.1f s deadline (%s); counted dead", k, dead,
+                  world.s.time.deadline_s, ", ".join(f"{i}: {verdicts[i]}" for i in dead))
+        world.note_deaths(dead)
+        world.deadline_deaths += sum(1 for i in dead if verdicts[i] == "unknown")
+    slow = [i for i, v in verdicts.items() if v == "alive"]
+    if not slow:
+        return True
+    waited = time.monotonic() - t_tick
+    if waited > STALL_LIMIT_S:
+        raise RuntimeError(f"lockstep step {k}: robots {slow} are alive but have not answered for {waited:.0f} s; "
+                           "failing rather than counting them dead (the result would depend on the host's load)")
+    if not waited_before:
+        world.slow_waits += 1
+        log.warning("lockstep step %d: robots %s are alive but slow (%.1f s); waiting for them", k, slow, waited)
+    if world.ctl_pub is not None:  # the others must not take this silence for a vanished world
+        world.ctl_pub.put(encode(Waiting(k, tuple(slow))))
+    return False
+
+
 def run_lockstep(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> None:
     """Virtual time: tick, wait for every live robot's answer, integrate a control period."""
     s = world.s
@@ -161,17 +194,19 @@ def run_lockstep(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> No
             pending()
             pending = None
         deadline = time.monotonic() + s.time.deadline_s
+        waited_for_slow = False
         # Robot i answers tick k with seq k + 1.
         while not all(seen.get(i, 0) >= k + 1 for i in alive) and not stop.reason:
             for rid, seq in _drain_actuation(world, act_sub, rejects).items():
                 seen[rid] = max(seen.get(rid, 0), seq)
             if time.monotonic() > deadline:
                 late = [i for i in alive if seen.get(i, 0) < k + 1]
-                log.error("lockstep step %d: robots %s missed the %.1f s deadline; counted dead", k, late,
-                          s.time.deadline_s)
-                world.note_deaths(late)
+                if _lockstep_deadline(world, k, late, t_tick, waited_for_slow):
+                    alive = tuple(i for i in alive if i not in world.dead)
+                    break
+                waited_for_slow = True
                 alive = tuple(i for i in alive if i not in world.dead)
-                break
+                deadline = time.monotonic() + s.time.deadline_s
             wait(0.0002)
         t_answered = time.monotonic()
         wait_s += t_answered - t_tick

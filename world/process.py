@@ -124,6 +124,11 @@ class World:
         self.clock_slip_s = 0.0
         self.wall_s = 0.0
         self.doorbell: Doorbell | None = None
+        # lockstep: ticks at which the world waited past time.deadline_s for a live robot, and
+        # robots counted dead by the deadline alone (on another host: liveness unknown)
+        self.slow_waits = 0
+        self.deadline_deaths = 0
+        self.ctl_pub = None  # the control key's publisher (run_world sets it)
 
     @property
     def t(self) -> float:
@@ -387,7 +392,9 @@ class World:
             "dead_at_s": {str(i): round(t, 6) for i, t in sorted(self.dead_at.items())},
             "revived_at_s": {str(i): round(t, 6) for i, t in sorted(self.revived_at.items())},
             "process_faults": self.process_faults.events,
-            **({"realtime": self.realtime_summary()} if s.time.mode == "realtime" else {}),
+            **({"realtime": self.realtime_summary()} if s.time.mode == "realtime" else
+               {"lockstep": {"slow_waits": self.slow_waits, "deadline_deaths": self.deadline_deaths,
+                             "deterministic": self.deadline_deaths == 0}}),
             "network": self.network_summary(),
             "processes": processes,
         }
@@ -474,6 +481,7 @@ def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: s
         sense_pubs = [session.declare_publisher(keys.robot_key(run_id, "sense", i),
                                                 **qos("sense", scenario.time.mode)) for i in range(n)]
         ctl_pub = session.declare_publisher(keys.control_key(run_id), **QOS["ctl"])
+        world.ctl_pub = ctl_pub
         try:
             hellos = _await_robots(hello_sub, n, dim, scenario.world.connect_timeout_s, rejects, stop)
             if hellos is None:

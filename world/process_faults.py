@@ -30,6 +30,25 @@ log = logging.getLogger("world")
 SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "cont": signal.SIGCONT}
 
 
+def process_state(pid: int) -> str | None:
+    """The state letter of a local process (/proc/<pid>/stat: R, S, D, T, Z, ...), or None if
+    it does not exist. Where /proc is missing, "R" for any process signal 0 reaches."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            stat = f.read().decode("ascii", "replace")
+        return stat[stat.rindex(")") + 2]  # the command name may hold spaces and parentheses
+    except FileNotFoundError:
+        return None
+    except OSError:
+        try:
+            os.kill(pid, 0)
+            return "R"
+        except ProcessLookupError:
+            return None
+        except PermissionError:
+            return "R"
+
+
 @dataclass
 class ProcessFaults:
     """The scenario's process faults, in time order, fired once each."""
@@ -41,6 +60,27 @@ class ProcessFaults:
     @classmethod
     def for_scenario(cls, scenario) -> "ProcessFaults":
         return cls(sorted(scenario.faults.process, key=lambda f: (f.at_s, f.robot)))
+
+    def liveness(self, robot: int) -> str:
+        """Why a lockstep robot has not answered: "gone" (its process exited), "stopped" (a
+        stop fault of the scenario holds it), "alive" (its process runs, or was stopped by
+        someone else: it is slow, and is waited for), or "unknown" (on another host)."""
+        pid, host = self.pids.get(robot, (None, None))
+        if pid is None or host != socket.gethostname():
+            return "unknown"
+        state = process_state(pid)
+        if state is None or state in "ZX":
+            return "gone"
+        if state in "Tt" and self.stopped_by_fault(robot):
+            return "stopped"
+        return "alive"
+
+    def stopped_by_fault(self, robot: int) -> bool:
+        """Whether the last stop/cont fault fired at this robot was a stop."""
+        for event in reversed(self.events):
+            if event["robot"] == robot and event["action"] in ("stop", "cont") and "skipped" not in event:
+                return event["action"] == "stop"
+        return False
 
     def fire_due(self, t: float) -> list[dict[str, Any]]:
         """Send every signal due by world time t; returns the events fired now."""

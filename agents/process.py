@@ -288,6 +288,23 @@ class RobotNode:
         self.sent["act"] += 1
         self.sent["share"] += 1
 
+    # -- lockstep (the Zenoh loop below and the in-process driver, swarm/inproc.py) ----------
+    def peers_promised(self, tick: Sense) -> list[int]:
+        """The robots whose shares of the previous step the tick promises (it lists them alive:
+        they answered it, and put their share first)."""
+        return [j for j in tick.alive if j != self.id]
+
+    def has_promised_shares(self, others: list[int], k: int) -> bool:
+        """Whether the shares of step k-1 (seq k) from `others` are on the wire."""
+        return all(self.raw_share_seq.get(j, 0) >= k for j in others)
+
+    def answer_tick(self, tick: Sense, k: int) -> None:
+        """Answer lockstep tick k: release what is due by it, compute, publish (seq k + 1)."""
+        self.release()
+        if self.sense is None:  # the first sensing may itself be delayed by injected faults
+            self.sense = tick
+        self.control_step(k + 1)
+
     def brake_step(self, seq: int) -> None:
         """The world is silent (stalled or gone): command the hardest braking for the last
         sensed velocity instead of a QP on a stale state. A stalled world integrates nothing,
@@ -435,13 +452,13 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
         k = tick.step // per_control
         waiting_since = time.monotonic()
         node.lag_s += waiting_since - node.tick_mono
-        others = [j for j in tick.alive if j != node.id]
+        others = node.peers_promised(tick)
         # The shares of step k-1 (seq == k when a step's seq is k+1) must all be on the wire.
         # Every robot in the tick's `alive` answered k-1, and put its share of k-1 before that
         # answer (one queue), so each of those shares has left: waiting for them is waiting for
         # the wire, never for a dead peer, however slow the host. Computing without one would
         # make the trajectory depend on the host's load. (PEER_WAIT_LIMIT_S only guards a bug.)
-        while not all(node.raw_share_seq.get(j, 0) >= k for j in others):
+        while not node.has_promised_shares(others, k):
             if stop.set or node.stopped or time.monotonic() - waiting_since > PEER_WAIT_LIMIT_S:
                 if not (stop.set or node.stopped):
                     log.error("robot %d step %d: shares of %s missing after %.0f s; computing without them",
@@ -452,10 +469,7 @@ def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
             node.pump()
         t_peers = time.monotonic()
         node.peer_wait_s += t_peers - waiting_since
-        node.release()
-        if node.sense is None:  # the first sensing may itself be delayed by injected faults
-            node.sense = tick
-        node.control_step(k + 1)
+        node.answer_tick(tick, k)
         node.compute_s += time.monotonic() - t_peers
         answered = k
         last_progress = time.monotonic()

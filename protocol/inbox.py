@@ -56,9 +56,15 @@ def spin_wait(timeout_s: float = 0.0) -> None:
 
 
 class Inbox:
+    """A subscription drained with `try_recv()`: over Zenoh, or on the in-process bus
+    (protocol/inproc.py), whose sessions fill a deque directly."""
+
     def __init__(self, session: zenoh.Session, key_expr: str, doorbell: Doorbell, capacity: int = 1024,
                  blocking: bool = False, remote_only: bool = False) -> None:
         self._items: deque[Received] | None = None
+        if hasattr(session, "subscribe_inproc"):  # protocol/inproc.py: the in-process bus
+            self._items = session.subscribe_inproc(key_expr, capacity, remote_only)
+            return
         if blocking:
             self._items = deque(maxlen=capacity)
             self._doorbell = doorbell

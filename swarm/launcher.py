@@ -112,11 +112,14 @@ def _follow(path: Path, progress: Progress, stop: threading.Event) -> None:
 def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = False,
               run_id: str | None = None, listen: str | None = None, rerun: str | None = None,
               tls: Path | None = None) -> int:
-    """Launch one world and `n_robots` robot processes; return the exit status."""
+    """Launch one world and `n_robots` robot processes; return the exit status. With
+    time.transport = "inproc", run them all in this process instead (swarm/inproc.py)."""
     out_dir = Path(out_dir) if out_dir else default_run_dir(scenario)
     out_dir.mkdir(parents=True, exist_ok=True)
     logs = out_dir / "logs"
     logs.mkdir(exist_ok=True)
+    if scenario.time.transport == "inproc":
+        return _run_inproc(scenario, out_dir, quiet, run_id)
     scenario_file = out_dir / "scenario.json"
     write_json_atomic(scenario_file, scenario.to_dict())
     run_id = keys.check_run_id(run_id) if run_id else f"r{uuid.uuid4().hex[:10]}"
@@ -190,6 +193,41 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
     # A robot the scenario's [[faults.process]] signalled may end any way: that is the experiment.
     judged = [codes[0]] + [c for i, c in enumerate(codes[1:]) if i not in faulted]
     return 0 if all(code == 0 for code in judged) and robots else 1
+
+
+def _run_inproc(scenario: Scenario, out_dir: Path, quiet: bool, run_id: str | None) -> int:
+    """The in-process transport: the world's output (progress lines, log) goes to
+    logs/world.log as a world process's would, and is followed the same way."""
+    import contextlib
+    import logging
+
+    from swarm.inproc import run_inproc
+
+    logs = out_dir / "logs"
+    progress = Progress(sys.stderr, quiet)
+    if not quiet:
+        print(f"run (in process): {scenario.name}, {scenario.n_robots} robots, {scenario.duration_s:g} s "
+              f"-> {out_dir}", file=sys.stderr)
+    follow_stop = threading.Event()
+    root = logging.getLogger()
+    with open(logs / "world.log", "w", buffering=1) as log_file:
+        handler = logging.StreamHandler(log_file)
+        handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+        saved = root.handlers[:]
+        root.handlers = [handler]
+        pump = threading.Thread(target=_follow, args=(logs / "world.log", progress, follow_stop), daemon=True)
+        pump.start()
+        try:
+            with contextlib.redirect_stdout(log_file):
+                code = run_inproc(scenario, out_dir, run_id)
+        finally:
+            root.handlers = saved
+            follow_stop.set()
+            pump.join(timeout=5.0)
+            progress.done()
+    if not quiet:
+        print_summary(out_dir)
+    return code
 
 
 def _security(scenario: Scenario, out_dir: Path, tls: Path | None, quiet: bool):

@@ -537,10 +537,19 @@ class TimeConfig:
     # after even 0.1 ms idle costs 1.4-1.6x the CPU of one computed hot. "sleep" blocks.
     # "auto" spins while the swarm has at most SPIN_PROCESSES_PER_CPU processes per CPU.
     wait: str = "auto"
+    # lockstep: "zenoh" runs the world and every robot as its own process over Zenoh; "inproc"
+    # runs the same node code in one process over an in-process bus (swarm/inproc.py): the
+    # same trajectory bit for bit, without the processes and the network stack.
+    transport: str = "zenoh"
 
     def check(self, path: str, dim: int) -> None:
         if self.mode not in ("realtime", "lockstep"):
             _fail(path + "mode", "must be 'realtime' or 'lockstep'", self.mode)
+        if self.transport not in ("zenoh", "inproc"):
+            _fail(path + "transport", "must be 'zenoh' or 'inproc'", self.transport)
+        if self.transport == "inproc" and self.mode != "lockstep":
+            _fail(path + "transport", "'inproc' runs lockstep only (set time.mode = \"lockstep\"): realtime "
+                  "needs processes", self.transport)
         if self.wait not in ("auto", "spin", "sleep"):
             _fail(path + "wait", "must be 'auto', 'spin' or 'sleep'", self.wait)
         if self.deadline_s <= 0:

@@ -172,8 +172,12 @@ def _lockstep_deadline(world, k: int, late: list[int], t_tick: float, waited_bef
     return False
 
 
-def run_lockstep(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> None:
-    """Virtual time: tick, wait for every live robot's answer, integrate a control period."""
+def run_lockstep(world, act_sub, sense_pubs, rejects: RejectCounter, stop, answer=None) -> None:
+    """Virtual time: tick, wait for every live robot's answer, integrate a control period.
+
+    `answer(k)`, when given, runs the robots' answers to tick k in this thread (the in-process
+    transport, swarm/inproc.py): their actuation is then already on the bus and nothing is
+    waited for."""
     s = world.s
     per_control = max(1, int(round(1.0 / (s.control.rate_hz * world.dt))))
     n = s.n_robots
@@ -193,10 +197,19 @@ def run_lockstep(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> No
         if pending is not None:  # check and record the last period while the robots compute
             pending()
             pending = None
+        if answer is not None:
+            answer(k)
+            for rid, seq in _drain_actuation(world, act_sub, rejects).items():
+                seen[rid] = max(seen.get(rid, 0), seq)
+            late = [i for i in alive if seen.get(i, 0) < k + 1]
+            if late:  # in process, only a robot a process fault took out does not answer
+                log.error("lockstep step %d: robots %s did not answer; counted dead", k, late)
+                world.note_deaths(late)
+                alive = tuple(i for i in alive if i not in world.dead)
         deadline = time.monotonic() + s.time.deadline_s
         waited_for_slow = False
         # Robot i answers tick k with seq k + 1.
-        while not all(seen.get(i, 0) >= k + 1 for i in alive) and not stop.reason:
+        while answer is None and not all(seen.get(i, 0) >= k + 1 for i in alive) and not stop.reason:
             for rid, seq in _drain_actuation(world, act_sub, rejects).items():
                 seen[rid] = max(seen.get(rid, 0), seq)
             if time.monotonic() > deadline:
@@ -230,7 +243,8 @@ def run_lockstep(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> No
         pending()
     world.wall_s = time.monotonic() - start
     log.info("lockstep (%s): %d steps in %.2f s wall: %.2f s waiting for robots, %.2f s physics and records",
-             "spinning" if spin else "sleeping", k, world.wall_s, wait_s, physics_s)
+             "in process" if answer is not None else "spinning" if spin else "sleeping", k, world.wall_s, wait_s,
+             physics_s)
     _final_record(world)
 
 

@@ -533,13 +533,15 @@ def _collect_stats(world: World, stats_sub, rejects: RejectCounter, timeout_s: f
     """Wait briefly for every robot's link statistics after the stop."""
     n = world.s.n_robots
     deadline = time.monotonic() + timeout_s
-    while len(world.robot_stats) < n - len(world.dead) and time.monotonic() < deadline:
+    while True:  # at least one pass: in process (timeout 0) the stats are already there
         while (sample := stats_sub.try_recv()) is not None:
             try:
                 rid, msg = decode_from_robot(sample.key, sample.data, "stats", world.s.dim, n)
                 world.robot_stats[rid] = msg
             except Rejected as err:
                 rejects.reject("stats", sample.key, err)
+        if len(world.robot_stats) >= n - len(world.dead) or time.monotonic() >= deadline:
+            return
         time.sleep(0.01)
 
 

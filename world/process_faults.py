@@ -56,6 +56,7 @@ class ProcessFaults:
     faults: list[Any]  # swarm.scenario.ProcessFault
     pids: dict[int, tuple[int, str]] = field(default_factory=dict)  # robot -> (pid, host)
     events: list[dict[str, Any]] = field(default_factory=list)
+    local_signal: Any = None  # (robot, action) -> None: the in-process transport's nodes (swarm/inproc.py)
 
     @classmethod
     def for_scenario(cls, scenario) -> "ProcessFaults":
@@ -89,7 +90,10 @@ class ProcessFaults:
             fault = self.faults.pop(0)
             event = {"robot": fault.robot, "action": fault.action, "at_s": fault.at_s, "t_s": round(t, 6)}
             pid, host = self.pids.get(fault.robot, (None, None))
-            if pid is None or host != socket.gethostname():
+            if self.local_signal is not None:
+                self.local_signal(fault.robot, fault.action)
+                log.warning("process fault: %s robot %d (in process) at t=%.3f", fault.action, fault.robot, t)
+            elif pid is None or host != socket.gethostname():
                 event["skipped"] = "no local pid" if pid is None else f"robot on host {host!r}"
                 log.error("process fault %s: skipped (%s)", event, event["skipped"])
             else:

@@ -1,0 +1,100 @@
+"""`time.transport = "inproc"`: the world and every robot node in one process, on the virtual
+clock of lockstep, over the in-process bus (protocol/inproc.py).
+
+The same node code runs as over Zenoh: `RobotNode` (its inbound links, fault injector,
+validation, sequence tracking, release rule, controller and outbound messages) and `World`
+with `run_lockstep` (tick out, answers in, physics, monitors, recorder); every message is
+encoded and decoded by the same codec; each link's fault injector has the same seed. Only the
+waiting is gone: at tick k the driver has each live robot, in id order, take in what the bus
+delivered and answer, and the world then finds every answer on the bus. The release rule makes
+the order irrelevant (a share sent at tick k is never visible in tick k), so the trajectory
+is the multi-process lockstep's, bit for bit (`trajectory_sha256`; tests/test_inproc.py).
+
+Process faults act on the nodes: `kill` and `stop` take a robot out (it never answers again,
+as a killed or stopped process in lockstep), `cont` is then moot. Lockstep only: realtime
+needs processes.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import uuid
+from pathlib import Path
+
+from agents.process import RobotNode
+from protocol import keys
+from protocol.inbox import Doorbell, Inbox
+from protocol.inproc import Bus, InprocSession
+from protocol.messages import RejectCounter, Stop, encode
+from protocol.session import QOS, inbox_capacity, qos
+from world.clock import run_lockstep
+from world.process import World, _collect_stats, _finish, _StopFlag, write_json_atomic
+
+log = logging.getLogger("world")
+
+
+def run_inproc(scenario, run_dir: Path, run_id: str | None = None) -> int:
+    """Run a lockstep scenario in this process; returns the world's exit code."""
+    if scenario.time.mode != "lockstep":
+        raise ValueError("time.transport = 'inproc' runs lockstep only (realtime needs processes)")
+    run_id = run_id or f"r{uuid.uuid4().hex[:10]}"
+    stop = _StopFlag()
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(run_dir / "scenario.json", scenario.to_dict())
+    n = scenario.n_robots
+    bus = Bus()
+    world_session = InprocSession(bus)
+    world = World(scenario, run_dir)
+    rejects = RejectCounter(log)
+    processes = [{"role": "world", "id": None, "pid": os.getpid(), "transport": "inproc"}]
+    write_json_atomic(run_dir / "summary.json", world.summary("running", rejects, processes))
+    doorbell = Doorbell()
+    capacity = inbox_capacity(n)
+    act_sub = Inbox(world_session, keys.channel_wildcard(run_id, "act"), doorbell, capacity)
+    stats_sub = Inbox(world_session, keys.channel_wildcard(run_id, "stats"), doorbell, capacity)
+    sense_pubs = [world_session.declare_publisher(keys.robot_key(run_id, "sense", i), **qos("sense", "lockstep"))
+                  for i in range(n)]
+    ctl_pub = world_session.declare_publisher(keys.control_key(run_id), **QOS["ctl"])
+    world.doorbell, world.ctl_pub = doorbell, ctl_pub
+    nodes = {i: RobotNode(scenario, i, run_id, InprocSession(bus)) for i in range(n)}
+    processes += [{"role": "robot", "id": i, "pid": os.getpid(), "transport": "inproc"} for i in range(n)]
+    out_of_run: set[int] = set()
+    world.process_faults.local_signal = lambda robot, action: out_of_run.add(robot) if action != "cont" else None
+    per_control = max(1, int(round(1.0 / (scenario.control.rate_hz * scenario.world.physics_dt_s))))
+
+    def answer(k: int) -> None:
+        for i, node in nodes.items():
+            if i in out_of_run:
+                continue
+            node.pump()
+            tick = node.tick
+            if tick is None or tick.step // per_control != k:
+                continue  # not ticked (counted dead by the world)
+            others = node.peers_promised(tick)
+            if not node.has_promised_shares(others, k):  # the bus is lossless: a bug if so
+                raise RuntimeError(f"robot {i} step {k}: promised shares missing on the in-process bus")
+            node.answer_tick(tick, k)
+
+    status, code = "failed", 1
+    try:
+        run_lockstep(world, act_sub, sense_pubs, rejects, stop, answer=answer)
+        status = stop.reason or "completed"
+        code = 130 if stop.reason else 0
+        return code
+    except Exception:
+        log.exception("in-process run failed at t=%.3f", world.t)
+        return 1
+    finally:
+        processes[0]["exit_code"] = code
+        for entry in processes[1:]:  # a node has no exit of its own; one a fault took out, none
+            entry["exit_code"] = None if entry["id"] in out_of_run else 0
+            entry["process_fault"] = entry["id"] in out_of_run
+        ctl_pub.put(encode(Stop(status)))
+        for i, node in nodes.items():
+            if i not in out_of_run:
+                node.pump()  # the stop
+                node.stats_pub.put(encode(node.stats()))
+        _collect_stats(world, stats_sub, rejects, timeout_s=0.0)
+        _finish(world, run_dir, status, rejects, processes)

@@ -174,42 +174,55 @@ def ring_swap_scenario(n: int, duration_s: float, max_neighbours: int | None = N
     }
 
 
-def bench_lockstep(robot_counts: list[int], duration_s: float) -> list[dict]:
+def bench_lockstep(robot_counts: list[int], duration_s: float, transports: tuple[str, ...] = ("zenoh",)) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for n in robot_counts:
-            path = Path(tmp) / f"ring_{n}.json"
-            path.write_text(json.dumps(ring_swap_scenario(n, duration_s)))
-            out = Path(tmp) / f"run_{n}"
+        for n, transport in ((n, t) for n in robot_counts for t in transports):
+            data = ring_swap_scenario(n, duration_s)
+            data["time"]["transport"] = transport
+            path = Path(tmp) / f"ring_{n}_{transport}.json"
+            path.write_text(json.dumps(data))
+            out = Path(tmp) / f"run_{n}_{transport}"
             start = time.monotonic()
             proc = subprocess.run([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet"],
                                   capture_output=True, text=True)
             total = time.monotonic() - start
             summary = json.loads((out / "summary.json").read_text())
-            rows.append({"robots": n, "exit": proc.returncode, "simulated_s": summary["simulated_s"],
+            rows.append({"robots": n, "transport": transport, "exit": proc.returncode,
+                         "simulated_s": summary["simulated_s"], "sha": summary["trajectory_sha256"][:12],
                          "clock_wall_s": summary["wall_s"], "speed_x": summary["speed_x"],
                          "total_wall_s": round(total, 2), "collisions": summary["collisions"],
                          "dead_robots": len(summary["dead_robots"])})
     return rows
 
 
-def main_lockstep(robot_counts: list[int], duration_s: float, repeat: int = 1) -> int:
-    """Each robot count `repeat` times, interleaved (this machine's speed drifts by +-10 %
-    from minute to minute, so one run of each is not a comparison); the median is printed."""
-    rows = [r for _ in range(repeat) for r in bench_lockstep(robot_counts, duration_s)]
-    print("lockstep speed: N robots swapping across a circle, one process each, over Zenoh")
-    print(f"{'robots':>7s} {'simulated s':>12s} {'clock wall s':>13s} {'speed x':>8s} {'with start-up s':>16s} "
-          f"{'collisions':>11s} {'dead':>5s}")
+def main_lockstep(robot_counts: list[int], duration_s: float, repeat: int = 1,
+                  transports: tuple[str, ...] = ("zenoh",)) -> int:
+    """Each robot count (and transport) `repeat` times, interleaved (this machine's speed
+    drifts by +-10 % from minute to minute, so one run of each is not a comparison); the
+    median is printed. With both transports the trajectory hashes are compared as well."""
+    rows = [r for _ in range(repeat) for r in bench_lockstep(robot_counts, duration_s, transports)]
+    print("lockstep speed: N robots swapping across a circle; zenoh: one process each over Zenoh, "
+          "inproc: one process, the in-process bus")
+    print(f"{'robots':>7s} {'transport':>9s} {'simulated s':>12s} {'clock wall s':>13s} {'speed x':>8s} "
+          f"{'with start-up s':>16s} {'collisions':>11s} {'dead':>5s}  trajectory")
     for r in rows:
-        print(f"{r['robots']:7d} {r['simulated_s']:12.1f} {r['clock_wall_s']:13.2f} {r['speed_x']:8.2f} "
-              f"{r['total_wall_s']:16.2f} {r['collisions']:11d} {r['dead_robots']:5d}")
-    if repeat > 1:
-        for n in robot_counts:
-            speeds = [r["speed_x"] for r in rows if r["robots"] == n]
-            print(f"{n} robots: median {np.median(speeds):.2f}x real time (min {min(speeds):.2f}, max {max(speeds):.2f}, "
-                  f"{len(speeds)} runs)")
-    print("speed x = simulated seconds per wall-clock second of the lockstep clock (target: >= 10 for 5 robots)")
-    return 0 if all(r["exit"] == 0 for r in rows) else 1
+        print(f"{r['robots']:7d} {r['transport']:>9s} {r['simulated_s']:12.1f} {r['clock_wall_s']:13.2f} "
+              f"{r['speed_x']:8.2f} {r['total_wall_s']:16.2f} {r['collisions']:11d} {r['dead_robots']:5d}  {r['sha']}")
+    same = True
+    for n in robot_counts:
+        for transport in transports:
+            speeds = [r["speed_x"] for r in rows if r["robots"] == n and r["transport"] == transport]
+            if repeat > 1:
+                print(f"{n} robots, {transport}: median {np.median(speeds):.2f}x real time (min {min(speeds):.2f}, "
+                      f"max {max(speeds):.2f}, {len(speeds)} runs)")
+        hashes = {r["sha"] for r in rows if r["robots"] == n}
+        same = same and len(hashes) == 1
+        if len(transports) > 1:
+            print(f"{n} robots: {'the same trajectory' if len(hashes) == 1 else 'DIFFERENT trajectories'} "
+                  f"over every transport and run ({', '.join(sorted(hashes))})")
+    print("speed x = simulated seconds per wall-clock second of the lockstep clock")
+    return 0 if all(r["exit"] == 0 for r in rows) and same else 1
 
 
 def bench_central(robot_counts: list[int], steps: int = 30) -> list[dict]:

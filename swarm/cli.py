@@ -116,6 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2),
                        help="swarms run side by side (default: half the CPUs)")
     sweep.add_argument("--out", type=Path, default=None, help="sweep directory (default: sweeps/<time>/)")
+    sweep.add_argument("--verify", type=float, default=0.0, metavar="F",
+                       help="after the sweep, re-run a random fraction F of its cells over processes (Zenoh "
+                            "lockstep) and fail if any trajectory differs (for cells run with time.transport=inproc)")
     sweep.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                        help="fixed overrides for every cell (default with the default grid: time.mode=lockstep)")
 
@@ -146,6 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
     ls.add_argument("--repeat", type=int, default=1, help="runs of each robot count, interleaved; prints the median")
     ls.add_argument("--robots", default="5,20", help="comma-separated robot counts (default 5,20)")
     ls.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
+    ls.add_argument("--transport", default="zenoh",
+                    help="zenoh, inproc or both (comma-separated): run each, side by side (default zenoh)")
     return parser
 
 
@@ -170,7 +175,11 @@ def main(argv: list[str] | None = None) -> int:
             if args.bench == "central":
                 return main_central([int(x) for x in args.robots.split(",")])
             if args.bench == "lockstep":
-                return main_lockstep([int(x) for x in args.robots.split(",")], args.duration, args.repeat)
+                transports = tuple(t for t in args.transport.split(",") if t)
+                if not set(transports) <= {"zenoh", "inproc"}:
+                    print(f"error: --transport takes zenoh and/or inproc, got {args.transport!r}", file=sys.stderr)
+                    return 2
+                return main_lockstep([int(x) for x in args.robots.split(",")], args.duration, args.repeat, transports)
             if args.model:
                 from models.config import known_models
                 from swarm.bench_models import main_model_qp
@@ -199,7 +208,10 @@ def main(argv: list[str] | None = None) -> int:
             if args.scenarios or args.networks or args.configs:
                 print("error: --scenarios, --networks and --configs go with --suite", file=sys.stderr)
                 return 2
-            return run_sweep(args.scenario, args.grid, args.seeds or 1, args.jobs, out, args.overrides)
+            if not 0.0 <= args.verify <= 1.0:
+                print("error: --verify takes a fraction in [0, 1]", file=sys.stderr)
+                return 2
+            return run_sweep(args.scenario, args.grid, args.seeds or 1, args.jobs, out, args.overrides, args.verify)
         if args.command in ("credentials", "certs", "config"):
             return _security_command(args)
         if args.command == "summarize":

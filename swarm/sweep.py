@@ -172,7 +172,7 @@ def _done(run_dir: Path) -> bool:
 
 
 def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int, out: Path,
-              sets: list[str]) -> int:
+              sets: list[str], verify: float = 0.0) -> int:
     scenario = scenario or DEFAULT_SCENARIO
     grid = parse_grid(grid_items or DEFAULT_GRID)
     sets = sets if sets else (DEFAULT_SETS if not grid_items else [])
@@ -205,7 +205,41 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
     print_table(rows)
     print(f"results: {out / 'results.csv'}, {out / 'results.parquet'}; figures: "
           f"{', '.join(p.name for p in figures)}", file=sys.stderr)
+    if verify > 0:
+        jobs_ = [(scenario, [*sets, *(f"{k}={v}" for k, v in c.items())], d) for c, d in zip(todo, dirs)]
+        differing = verify_cells(jobs_, verify, jobs, out / "verify")
+        if differing:
+            return 1
     return 1 if failed else 0
+
+
+VERIFY_SEED = 0  # which cells --verify picks: fixed, so a verification can be repeated
+
+
+def verify_cells(jobs_: list[tuple[str, list[str], Path]], fraction: float, jobs: int, out: Path) -> int:
+    """Re-run a random fraction of the cells over processes (time.transport=zenoh, lockstep)
+    into `out`, and compare each trajectory_sha256 with the cell's own. Returns the number of
+    cells whose trajectories differ (a missing or failed re-run counts as differing)."""
+    done = [j for j in jobs_ if _done(j[2])]
+    if not done:
+        return 0
+    rng = np.random.default_rng(VERIFY_SEED)
+    count = max(1, int(round(fraction * len(done))))
+    picked = [done[k] for k in sorted(rng.choice(len(done), size=min(count, len(done)), replace=False))]
+    again = [(scenario, [*sets, "time.transport=zenoh"], out / d.name) for scenario, sets, d in picked]
+    print(f"verify: re-running {len(again)} of {len(done)} cells over processes -> {out}", file=sys.stderr)
+    execute([j for j in again if not _done(j[2])], jobs, len(again), lambda: None)
+    differing = 0
+    for (_, _, original), (_, _, rerun) in zip(picked, again):
+        a = json.loads((original / "summary.json").read_text()).get("trajectory_sha256")
+        b = json.loads((rerun / "summary.json").read_text()).get("trajectory_sha256") if _done(rerun) else None
+        same = a is not None and a == b
+        differing += not same
+        print(f"  {original.name[:60]:60s} {'same' if same else 'DIFFERENT'}  {str(a)[:12]} {str(b)[:12]}",
+              file=sys.stderr)
+    print(f"verify: {len(picked) - differing} of {len(picked)} cells gave the same trajectory over processes",
+          file=sys.stderr)
+    return differing
 
 
 def _grouped(rows: list[dict[str, Any]], metric: str) -> tuple[list, list, list, dict]:

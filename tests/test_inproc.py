@@ -81,3 +81,22 @@ def test_in_process_and_multi_process_lockstep_give_the_same_trajectory(tmp_path
     assert inproc["network"]["share"]["dropped_loss"] == procs["network"]["share"]["dropped_loss"]
     assert {p["pid"] for p in inproc["processes"]} != {p["pid"] for p in procs["processes"]}
     assert len({p["pid"] for p in inproc["processes"]}) == 1  # one process: really in process
+
+
+@pytest.mark.integration
+def test_sweep_verify_reruns_cells_over_processes_and_catches_a_different_trajectory(tmp_path):
+    out = tmp_path / "sweep"
+    args = [*SWARM, "sweep", "crossing", "--grid", "estimator=last", "--set", "time.mode=lockstep",
+            "--set", "time.transport=inproc", "--set", "duration_s=4", "--jobs", "1", "--out", str(out),
+            "--verify", "1"]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "verify: 1 of 1 cells gave the same trajectory over processes" in done.stderr
+    (cell,) = [d for d in (out / "runs").iterdir() if d.is_dir()]
+    rerun = json.loads((out / "verify" / cell.name / "summary.json").read_text())
+    assert {p["pid"] for p in rerun["processes"]} != {rerun["processes"][0]["pid"]}  # really over processes
+    summary = json.loads((cell / "summary.json").read_text())
+    summary["trajectory_sha256"] = "0" * 64  # as if the in-process run had gone another way
+    (cell / "summary.json").write_text(json.dumps(summary))
+    again = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 1 and "DIFFERENT" in again.stderr

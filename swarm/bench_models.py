@@ -120,3 +120,64 @@ def main_model_runs(mode: str = "lockstep") -> int:
                   f"{s['qp_infeasible_steps']:6d} {'' if form is None else f'{form:.1e}':>8s} {s['wall_s']:7.1f}",
                   flush=True)
     return 0
+
+
+# The equivalence matrix of `swarm bench equivalence` (issue 12): every cell runs over
+# processes and in process, and the trajectories must be the same bit for bit.
+EQUIVALENCE_SCENARIOS = ["case_study", "swap_circle", "formation_rigid", "formation_gap"]
+EQUIVALENCE_NETWORKS = {
+    "none": [],
+    "delay_100ms": ["network.delay=100ms"],
+    "loss_30": ["network.loss=30%"],
+    "bursts": ["network.loss_model=gilbert_elliott", "network.ge_p=5%", "network.ge_r=20%", "network.ge_1_h=100%",
+               "network.ge_1_k=0%"],
+    "partition": ["network.partitions=[{start_s=1.0, end_s=3.0, groups=[[0, 1], [2, 3, 4]]}]"],
+}
+EQUIVALENCE_ESTIMATORS = ["last", "zero", "split", "robust", "predict"]
+
+
+def main_equivalence(duration_s: float = 6.0, jobs: int = 1) -> int:
+    """Every scenario x network x estimator, in process and over processes (lockstep)."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+    from pathlib import Path
+
+    cells = [(sc, net, est) for sc in EQUIVALENCE_SCENARIOS for net in EQUIVALENCE_NETWORKS
+             for est in EQUIVALENCE_ESTIMATORS]
+    print(f"equivalence: {len(cells)} cells ({len(EQUIVALENCE_SCENARIOS)} scenarios x {len(EQUIVALENCE_NETWORKS)} "
+          f"networks x {len(EQUIVALENCE_ESTIMATORS)} estimators), {duration_s:g} s each, lockstep, "
+          "time.transport = zenoh and inproc", flush=True)
+    same = 0
+    walls = {"zenoh": 0.0, "inproc": 0.0}
+    with tempfile.TemporaryDirectory() as tmp:
+        def run(cell, transport):
+            sc, net, est = cell
+            out = Path(tmp) / f"{sc}_{net}_{est}_{transport}"
+            args = [sys.executable, "-m", "swarm", "run", sc, "--quiet", "--out", str(out), "--set",
+                    "time.mode=lockstep", "--set", f"time.transport={transport}", "--set", f"duration_s={duration_s}",
+                    "--set", f"estimator={est}"]
+            for item in EQUIVALENCE_NETWORKS[net]:
+                args += ["--set", item]
+            start = time.monotonic()
+            subprocess.run(args, capture_output=True, text=True, timeout=900)
+            walls[transport] += time.monotonic() - start
+            try:
+                return json.loads((out / "summary.json").read_text()).get("trajectory_sha256")
+            except (OSError, ValueError):
+                return None
+
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            for k, cell in enumerate(cells):
+                a, b = pool.submit(run, cell, "zenoh"), pool.submit(run, cell, "inproc")
+                ha, hb = a.result(), b.result()
+                ok = ha is not None and ha == hb
+                same += ok
+                print(f"  [{k + 1:3d}/{len(cells)}] {cell[0]:16s} {cell[1]:12s} {cell[2]:8s} "
+                      f"{'same' if ok else 'DIFFERENT'}  {str(ha)[:12]} {str(hb)[:12]}", flush=True)
+    print(f"{same} of {len(cells)} cells: the same trajectory_sha256 in process and over processes; "
+          f"wall (with start-up): zenoh {walls['zenoh']:.0f} s, inproc {walls['inproc']:.0f} s")
+    return 0 if same == len(cells) else 1

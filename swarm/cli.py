@@ -11,7 +11,10 @@
     swarm plot RUN_DIR                                        redraw a run's figures
     swarm summarize RUN_DIR                                   rebuild summary.json from the record
     swarm bench qp [--iterations N] [--model M|all]           time the per-robot QP (per robot model)
+    swarm report SWEEP_DIR                                    per-cell statistics over seeds, figures
     swarm bench models [--mode lockstep|realtime]             the robot-model runs as a table
+    swarm bench equivalence [--duration S] [--jobs J]         inproc vs processes over 100 cells
+    swarm bench lockstep [--transport zenoh,inproc]           lockstep speed, by transport
     swarm bench soak [--minutes M]                            memory and CPU of a long run
 """
 
@@ -120,12 +123,15 @@ def build_parser() -> argparse.ArgumentParser:
                        help="after the sweep, re-run a random fraction F of its cells over processes (Zenoh "
                             "lockstep) and fail if any trajectory differs (for cells run with time.transport=inproc)")
     sweep.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                       help="fixed overrides for every cell (default with the default grid: time.mode=lockstep)")
+                       help="fixed overrides for every cell (default with the default grid: time.mode=lockstep, time.transport=inproc)")
 
     summ = sub.add_parser("summarize", help="rebuild a run's summary.json from its record (after a crash)")
     summ.add_argument("run_dir", type=Path)
     summ.add_argument("--status", default="crashed", help="the status to record (default: crashed)")
 
+    report = sub.add_parser("report", help="a sweep's per-cell statistics (collision probability with a 95 % "
+                            "interval over seeds) and figures, from its results alone")
+    report.add_argument("sweep_dir", type=Path)
     plot = sub.add_parser("plot", help="redraw the figures of a run directory")
     plot.add_argument("run_dir", type=Path)
 
@@ -143,6 +149,10 @@ def build_parser() -> argparse.ArgumentParser:
     soak = bench_sub.add_parser("soak", help="a long default run: RSS and CPU of every process over time")
     soak.add_argument("--minutes", type=float, default=10.0, help="wall (= simulated) minutes (default 10)")
     soak.add_argument("--every", type=float, default=60.0, help="seconds between RSS readings (default 60)")
+    equivalence = bench_sub.add_parser("equivalence", help="in process vs over processes: the same trajectory in "
+                                       "every scenario x network x estimator cell")
+    equivalence.add_argument("--duration", type=float, default=6.0, help="simulated seconds per run (default 6)")
+    equivalence.add_argument("--jobs", type=int, default=1, help="runs side by side (default 1)")
     bench_models = bench_sub.add_parser("models", help="the robot-model runs (tests/test_model_runs.py) as a table")
     bench_models.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
     ls = bench_sub.add_parser("lockstep", help="lockstep speed (simulated s per wall s) for N robots")
@@ -166,6 +176,10 @@ def main(argv: list[str] | None = None) -> int:
                 from swarm.soak import main_soak
 
                 return main_soak(args.minutes, args.every)
+            if args.bench == "equivalence":
+                from swarm.bench_models import main_equivalence
+
+                return main_equivalence(args.duration, args.jobs)
             if args.bench == "models":
                 from swarm.bench_models import main_model_runs
 
@@ -187,6 +201,10 @@ def main(argv: list[str] | None = None) -> int:
                 names = known_models() if args.model == "all" else args.model.split(",")
                 return main_model_qp(names, min(args.iterations, 3000))
             return main_qp(args.iterations)
+        if args.command == "report":
+            from swarm.report import report
+
+            return report(args.sweep_dir)
         if args.command == "sweep":
             from datetime import datetime
 

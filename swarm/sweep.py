@@ -6,7 +6,11 @@ KEY is any dotted scenario key (`network.delay`, `network.loss`, `estimator`, `t
 `seed`, `control.gamma`, ...); values are what `--set KEY=VALUE` takes (`50ms`, `20%`).
 Without --grid the default is the question this project exists for: network.delay =
 0, 50, 100, 200 ms x network.loss = 0, 20, 50 % x the five estimators, on the
-`swap_circle` scenario in lockstep time (deterministic and faster than real time).
+`swap_circle` scenario in lockstep time (deterministic and faster than real time), in process
+(`time.transport = "inproc"`: bit-identical to the processes, `--verify F` re-checks).
+With --seeds N every cell runs N seeds (every random draw of the faults, and the start
+perturbation `robots.start_jitter` where the scenario sets one); `cells.csv` then gives per
+cell the collision probability with a Wilson 95 % interval (swarm/report.py).
 
 Each cell is a complete `swarm run` in `DIR/runs/<cell>/` (its own processes, run id and
 port, so cells run side by side). A cell whose run directory already holds a completed
@@ -42,7 +46,9 @@ DEFAULT_GRID = [
     "network.loss=0%,20%,50%",
     "estimator=last,zero,split,robust,predict",
 ]
-DEFAULT_SETS = ["time.mode=lockstep"]
+# In process (swarm/inproc.py): the same trajectories as over processes (`--verify F` checks a
+# fraction of the cells), without starting n + 1 processes per cell.
+DEFAULT_SETS = ["time.mode=lockstep", "time.transport=inproc"]
 METRICS = ("status", "collisions", "robot_collisions", "min_h_robot", "min_h_obstacle", "min_h_wall",
            "violation_time_s", "control_steps", "qp_infeasible_steps", "qp_backup_steps", "goals_reached",
            "robots", "time_to_goal_max_s",
@@ -203,6 +209,15 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
     write_results(rows, out)
     figures = plot_sweep(rows, out)
     print_table(rows)
+    from swarm.report import cell_stats, plot_probability, print_cells, write_cells
+
+    keys = [k for k, _ in grid if k != "seed"]
+    stats = cell_stats(rows, keys)
+    write_cells(stats, out)
+    prob = plot_probability(stats, out)
+    figures = figures + ([prob] if prob else [])
+    print(f"per cell, over {seeds} seed(s) (cells.csv; `swarm report {out}` redraws):")
+    print_cells(stats, keys)
     print(f"results: {out / 'results.csv'}, {out / 'results.parquet'}; figures: "
           f"{', '.join(p.name for p in figures)}", file=sys.stderr)
     if verify > 0:

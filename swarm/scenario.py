@@ -245,6 +245,9 @@ class WorldConfig:
     # falls behind the wall clock; beyond it, its clock slips (it slows, and robots, whose clock
     # is the world's sensing stream, follow). Lag and slips are reported in summary.json.
     max_lag_s: float = 0.1
+    # the run's PNG figures at the end (`swarm plot RUN_DIR` draws them later); sweeps turn
+    # them off, as drawing costs more than a short in-process run itself
+    figures: bool = True
 
     def check(self, path: str, dim: int) -> None:
         for key in ("physics_dt_s", "sensing_rate_hz", "command_timeout_s", "connect_timeout_s",

@@ -136,8 +136,11 @@ def write_results(rows: list[dict[str, Any]], out: Path) -> None:
 
 
 def run_one(scenario: str, sets: list[str], run_dir: Path) -> int:
-    """One complete `swarm run` of a cell, its output in <run_dir>.log beside it."""
+    """One complete `swarm run` of a cell, its output in <run_dir>.log beside it, without the
+    run's own figures (`swarm plot RUN_DIR` draws them) unless the sets ask for them."""
     args = [sys.executable, "-m", "swarm", "run", scenario, "--out", str(run_dir), "--quiet"]
+    if not any(item.startswith("world.figures=") for item in sets):
+        sets = ["world.figures=false", *sets]
     for item in sets:
         args += ["--set", item]
     run_dir.parent.mkdir(parents=True, exist_ok=True)

@@ -564,7 +564,7 @@ def _finish(world: World, run_dir: Path, status: str, rejects: RejectCounter, pr
         errors = (traj["t"][::every], metrics.pop("_errors"), metrics.pop("_scales"))
         summary.update(metrics)
         write_json_atomic(run_dir / "summary.json", summary)
-    if world.step > 1:
+    if world.step > 1 and world.s.world.figures:
         try:
             from world.figures import plot_formation, plot_run
 

@@ -390,14 +390,56 @@ def check_input_bound(u: Array, u_max: float) -> None:
         raise Rejected("input_bound", f"||u|| = {norm:.4g} > u_max = {u_max}")
 
 
+_DECODED: dict[tuple, Message] | None = None  # see enable_decode_cache
+DECODE_CACHE_ENTRIES = 8192
+
+
+def enable_decode_cache(on: bool = True) -> None:
+    """Remember successful decodes within this process (the in-process transport: every
+    robot decodes every share, n - 1 times the same bytes). Decoding is a pure function of
+    (bytes, kind, lengths, key id), so a remembered result is the one decoding would give; its
+    arrays are made read-only, since several receivers then hold the same message. Rejections
+    are not remembered (they are counted afresh each time)."""
+    global _DECODED
+    _DECODED = {} if on else None
+
+
+def _frozen(msg: Message) -> Message:
+    for value in vars(msg).values():
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+        elif isinstance(value, tuple):
+            for item in value:
+                if isinstance(item, (Sensed, Assumed)):
+                    for v in vars(item).values():
+                        if isinstance(v, np.ndarray):
+                            v.flags.writeable = False
+    return msg
+
+
 def decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -> Message:
-    """Validate and decode untrusted bytes expected to be a message of `kind`.
+    """Validate and decode untrusted bytes expected to be a message of `kind` (remembered
+    within the process when `enable_decode_cache` is on).
 
     `dim`: the scenario's dimension (a double integrator's message), or the `Dims` of the
-    sender's model (an actuation) or of the receiver's (a sensing message).
-    `key_id` is the robot id named by the key expression the bytes arrived on; the id
-    inside the message must equal it. Raises `Rejected`.
+    sender's model (an actuation) or of the receiver's (a sensing message). `key_id` is the
+    robot id named by the key expression the bytes arrived on; the id inside the message must
+    equal it. Raises `Rejected`.
     """
+    if _DECODED is None:
+        return _decode(data, kind, dim, key_id)
+    key = (bytes(data), kind, Dims.of(dim), key_id)
+    msg = _DECODED.get(key)
+    if msg is None:
+        msg = _frozen(_decode(data, kind, dim, key_id))
+        if len(_DECODED) >= DECODE_CACHE_ENTRIES:
+            _DECODED.clear()
+        _DECODED[key] = msg
+    return msg
+
+
+def _decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -> Message:
+    """decode(), uncached."""
     if len(data) > MAX_MESSAGE_BYTES:
         raise Rejected("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
     if len(data) < 5 or zlib.crc32(data[:-4]) != int.from_bytes(data[-4:], "little"):

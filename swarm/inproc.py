@@ -9,6 +9,8 @@ waiting is gone: at tick k the driver has each live robot, in id order, take in 
 delivered and answer, and the world then finds every answer on the bus. The release rule makes
 the order irrelevant (a share sent at tick k is never visible in tick k), so the trajectory
 is the multi-process lockstep's, bit for bit (`trajectory_sha256`; tests/test_inproc.py).
+The bytes a robot receives are decoded once for all receivers (`enable_decode_cache`:
+decoding is a pure function of them; the shared message's arrays are read-only).
 
 Process faults act on the nodes: `kill` and `stop` take a robot out (it never answers again,
 as a killed or stopped process in lockstep), `cont` is then moot. Lockstep only: realtime
@@ -26,7 +28,7 @@ from agents.process import RobotNode
 from protocol import keys
 from protocol.inbox import Doorbell, Inbox
 from protocol.inproc import Bus, InprocSession
-from protocol.messages import RejectCounter, Stop, encode
+from protocol.messages import RejectCounter, Stop, enable_decode_cache, encode
 from protocol.session import QOS, inbox_capacity, qos
 from world.clock import run_lockstep
 from world.process import World, _collect_stats, _finish, _StopFlag, write_json_atomic
@@ -78,6 +80,7 @@ def run_inproc(scenario, run_dir: Path, run_id: str | None = None) -> int:
             node.answer_tick(tick, k)
 
     status, code = "failed", 1
+    enable_decode_cache()  # every robot decodes every share: once is enough (a pure function)
     try:
         run_lockstep(world, act_sub, sense_pubs, rejects, stop, answer=answer)
         status = stop.reason or "completed"
@@ -97,4 +100,5 @@ def run_inproc(scenario, run_dir: Path, run_id: str | None = None) -> int:
                 node.pump()  # the stop
                 node.stats_pub.put(encode(node.stats()))
         _collect_stats(world, stats_sub, rejects, timeout_s=0.0)
+        enable_decode_cache(False)
         _finish(world, run_dir, status, rejects, processes)

@@ -100,3 +100,77 @@ def test_sweep_verify_reruns_cells_over_processes_and_catches_a_different_trajec
     (cell / "summary.json").write_text(json.dumps(summary))
     again = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert again.returncode == 1 and "DIFFERENT" in again.stderr
+
+
+# -- the robot node on its own, over the in-process bus (no processes, no network) -----------
+
+import numpy as np  # noqa: E402
+
+from agents.process import RobotNode  # noqa: E402
+from protocol import keys  # noqa: E402
+from protocol.messages import Actuation, Sense, Share, decode, encode  # noqa: E402
+from swarm import scenario as scen  # noqa: E402
+
+RUN = "rnode1"
+
+
+def lone_node(robot: int = 0):
+    """Robot `robot` of the crossing scenario (3 robots) in lockstep, with a test session on
+    the same bus that plays the world and the other robots."""
+    s = scen.load("crossing", ["time.mode=lockstep"])
+    bus = Bus()
+    node = RobotNode(s, robot, RUN, InprocSession(bus))
+    tester = InprocSession(bus)
+    acts = tester.subscribe_inproc(keys.channel_wildcard(RUN, "act"), 64, remote_only=False)
+    shares = tester.subscribe_inproc(keys.channel_wildcard(RUN, "share"), 64, remote_only=False)
+    return s, node, tester, acts, shares
+
+
+def tick(s, robot: int, step: int, alive=(0, 1, 2)) -> bytes:
+    p = np.asarray(s.starts[robot], float)
+    return encode(Sense(robot, step, step * s.world.physics_dt_s, p, np.zeros(2), (), tuple(alive)))
+
+
+def test_a_node_answers_a_tick_with_its_share_first_then_its_actuation():
+    s, node, tester, acts, shares = lone_node()
+    tester.put(keys.robot_key(RUN, "sense", 0), tick(s, 0, 0))
+    node.pump()
+    assert node.tick is not None and node.tick.step == 0
+    node.answer_tick(node.tick, 0)
+    (share,), (act,) = list(shares), list(acts)
+    share, act = decode(share.data, "share", 2, 0), decode(act.data, "act", 2, 0)
+    assert isinstance(share, Share) and isinstance(act, Actuation)
+    assert share.seq == act.seq == 1 and np.array_equal(share.u, act.u)
+    assert np.linalg.norm(act.u) <= s.robots.u_max * (1 + 1e-6) and act.status == "solved"
+
+
+def test_a_node_rejects_counts_and_never_applies_a_forged_corrupted_or_absurd_share():
+    s, node, tester, acts, shares = lone_node()
+    tester.put(keys.robot_key(RUN, "sense", 0), tick(s, 0, 0))
+    forged = encode(Share(0, 1, 0.0, np.array([5.0, 5.0]), np.zeros(2), np.zeros(2), 0.0))  # in robot 0's name
+    tester.put(keys.robot_key(RUN, "share", 0), forged)
+    flipped = bytearray(encode(Share(1, 1, 0.0, np.array([5.0, 5.0]), np.zeros(2), np.zeros(2), 0.0)))
+    huge = encode(Share(2, 1, 0.0, np.array([5.0, 5.0]), np.zeros(2), np.array([1e6, 0.0]), 0.0))
+    tester.put(keys.robot_key(RUN, "share", 2), huge)
+    flipped[10] ^= 0x40  # one flipped bit: the checksum catches it
+    tester.put(keys.robot_key(RUN, "share", 1), bytes(flipped))
+    node.pump()
+    assert node.rejects.as_dict() == {"share:checksum": 1, "share:input_bound": 1, "share:own_id": 1}
+    assert node.peers == {}  # none of them reached the peer table
+
+
+def test_lockstep_release_hides_a_share_sent_at_the_tick_itself():
+    """A peer's share stamped at tick k is never visible at tick k, whether or not it arrived
+    first: the rule that makes the answer independent of delivery order."""
+    s, node, tester, acts, shares = lone_node()
+    step = int(round(1.0 / (s.control.rate_hz * s.world.physics_dt_s)))  # the next control step's tick
+    tester.put(keys.robot_key(RUN, "sense", 0), tick(s, 0, 0))
+    node.pump()
+    node.answer_tick(node.tick, 0)
+    same_tick = encode(Share(1, 1, 0.0, np.array([3.0, 3.0]), np.zeros(2), np.zeros(2), 0.0))
+    tester.put(keys.robot_key(RUN, "share", 1), same_tick)  # sent at t = 0, the tick's own time
+    node.pump()
+    assert 1 not in node.peers  # held: t_sent is not strictly before now
+    tester.put(keys.robot_key(RUN, "sense", 0), tick(s, 0, step))
+    node.pump()
+    assert 1 in node.peers and np.array_equal(node.peers[1].p, [3.0, 3.0])  # released at the next tick

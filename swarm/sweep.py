@@ -9,7 +9,7 @@ Without --grid the default is the question this project exists for: network.dela
 `swap_circle` scenario in lockstep time (deterministic and faster than real time), in process
 (`time.transport = "inproc"`: bit-identical to the processes, `--verify F` re-checks).
 With --seeds N every cell runs N seeds (every random draw of the faults, and the start
-perturbation `robots.start_jitter` where the scenario sets one); `cells.csv` then gives per
+perturbation `robots.start_jitter`, 5 cm in the default sweep); `cells.csv` then gives per
 cell the collision probability with a Wilson 95 % interval (swarm/report.py).
 
 Each cell is a complete `swarm run` in `DIR/runs/<cell>/` (its own processes, run id and
@@ -48,7 +48,9 @@ DEFAULT_GRID = [
 ]
 # In process (swarm/inproc.py): the same trajectories as over processes (`--verify F` checks a
 # fraction of the cells), without starting n + 1 processes per cell.
-DEFAULT_SETS = ["time.mode=lockstep", "time.transport=inproc"]
+# The starts move by up to 5 cm per axis with the seed (robots.start_jitter): without it the
+# seeds of a cell with no random network draws (no loss) would all be the same run.
+DEFAULT_SETS = ["time.mode=lockstep", "time.transport=inproc", "robots.start_jitter=0.05"]
 METRICS = ("status", "collisions", "robot_collisions", "min_h_robot", "min_h_obstacle", "min_h_wall",
            "violation_time_s", "control_steps", "qp_infeasible_steps", "qp_backup_steps", "goals_reached",
            "robots", "time_to_goal_max_s",
@@ -188,6 +190,10 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
     todo = cells(grid, seeds)
     # Validate every cell's scenario before starting anything: a typo fails fast.
     resolved = [load(scenario, [*sets, *(f"{k}={v}" for k, v in cell.items())]) for cell in todo]
+    if seeds > 1 and any(s.robots.start_jitter == 0 for s in resolved):
+        print("note: robots.start_jitter = 0, so the seeds of a cell move only the network's random draws; "
+              "a cell without random faults repeats one run (set robots.start_jitter to vary the starts)",
+              file=sys.stderr)
     # Swarms side by side share the CPUs: time.wait = "auto" must count all their processes.
     biggest = max(s.n_robots for s in resolved)
     if all(s.time.wait == "auto" for s in resolved) and not resolved[0].time.spins(jobs * (biggest + 1)):

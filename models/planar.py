@@ -63,9 +63,32 @@ def _lookahead_affine(x: Array, lookahead_m: float) -> tuple[Array, Array]:
     return np.zeros((x.shape[0], 2)), gain
 
 
+class PlanarBody:
+    """What every planar model here shares: x = [p_x, p_y, theta, ...], the centre first,
+    the `extra_names` after it (what sensing carries beyond p and v), a box input set."""
+
+    extra_names: tuple[str, ...] = ("theta",)
+
+    def position(self, x: Array) -> Array:
+        return x[:, :2]
+
+    def centre_velocity(self, x: Array, u: Array) -> Array:
+        return self.derivative(x, u)[:, :2]
+
+    def state_from(self, p: Array, v: Array, extra: Array) -> Array:
+        """The full state from what sensing carries: the centre and the `extra_names`."""
+        return np.concatenate([p, extra], axis=-1)
+
+    def extra(self, x: Array) -> Array:
+        return x[..., 2:2 + len(self.extra_names)]
+
+    def admissible(self, u: Array, tol: float = 1e-9) -> Array:
+        return in_polytope(self.input_polytope(), u, tol)
+
+
 @register
 @dataclass(frozen=True)
-class Unicycle:
+class Unicycle(PlanarBody):
     """Kinematic unicycle (3.28): p' = v e(theta), theta' = omega; |v| <= v_max, |omega| <= omega_max."""
 
     name = "unicycle"
@@ -112,9 +135,6 @@ class Unicycle:
         e, _ = heading(x[:, 2])
         return np.concatenate([v[:, None] * e, omega[:, None]], axis=1)
 
-    def position(self, x: Array) -> Array:
-        return x[:, :2]
-
     def output(self, x: Array) -> tuple[Array, ...]:
         return (x[:, :2] + self.lookahead_m * heading(x[:, 2])[0],)
 
@@ -124,23 +144,8 @@ class Unicycle:
     def input_polytope(self) -> tuple[Array, Array]:
         return box_polytope([-self.v_max, -self.omega_max], [self.v_max, self.omega_max])
 
-    def admissible(self, u: Array, tol: float = 1e-9) -> Array:
-        return in_polytope(self.input_polytope(), u, tol)
-
     def brake(self, x: Array, dt_s: float) -> Array:
         return np.zeros((x.shape[0], 2))  # kinematic: zero input is rest
-
-    def centre_velocity(self, x: Array, u: Array) -> Array:
-        return self.derivative(x, u)[:, :2]
-
-    def state_from(self, p: Array, v: Array, extra: Array) -> Array:
-        """The full state from what sensing carries: the centre and the `extra_names`."""
-        return np.concatenate([p, extra], axis=-1)
-
-    extra_names = ("theta",)
-
-    def extra(self, x: Array) -> Array:
-        return x[..., 2:3]
 
     def output_velocity(self, x: Array, u: Array) -> Array:
         drift, gain = self.output_affine(x)
@@ -202,7 +207,7 @@ WHEEL_ANGLES = np.array([0.0, 2 * np.pi / 3, 4 * np.pi / 3])
 
 @register
 @dataclass(frozen=True)
-class Omni:
+class Omni(PlanarBody):
     """Three-wheeled omnidirectional robot (2.6)-(2.7), corrected (module docstring)."""
 
     name = "omni"
@@ -212,7 +217,6 @@ class Omni:
     output_offset_m = 0.0
     wheel_radius_m: float = 0.15  # l: centre to wheel
     wheel_speed_max: float = 1.0  # m/s, rim speed
-    extra_names = ("theta",)
     braking_accel = float("inf")
     params = ("wheel_radius_m", "wheel_speed_max")
 
@@ -232,15 +236,6 @@ class Omni:
 
     def turn_rate(self, x: Array, u: Array) -> Array:
         return self.derivative(x, u)[:, 2]
-
-    def centre_velocity(self, x: Array, u: Array) -> Array:
-        return self.derivative(x, u)[:, :2]
-
-    def state_from(self, p: Array, v: Array, extra: Array) -> Array:
-        return np.concatenate([p, extra], axis=-1)
-
-    def extra(self, x: Array) -> Array:
-        return x[..., 2:3]
 
     def output_velocity(self, x: Array, u: Array) -> Array:
         return self.centre_velocity(x, u)
@@ -278,9 +273,6 @@ class Omni:
         out[:, 2] -= offset
         return out
 
-    def position(self, x: Array) -> Array:
-        return x[:, :2]
-
     def output(self, x: Array) -> tuple[Array, ...]:
         return (x[:, :2],)
 
@@ -291,16 +283,13 @@ class Omni:
     def input_polytope(self) -> tuple[Array, Array]:
         return box_polytope([-self.wheel_speed_max] * 3, [self.wheel_speed_max] * 3)
 
-    def admissible(self, u: Array, tol: float = 1e-9) -> Array:
-        return in_polytope(self.input_polytope(), u, tol)
-
     def brake(self, x: Array, dt_s: float) -> Array:
         return np.zeros((x.shape[0], 3))
 
 
 @register
 @dataclass(frozen=True)
-class DynamicUnicycle:
+class DynamicUnicycle(PlanarBody):
     """x = [p, theta, s], u = [a, omega]: p' = s e(theta), theta' = omega, s' = a.
 
     No elementary closed form (constant a and omega give Fresnel-type integrals), so the
@@ -333,15 +322,6 @@ class DynamicUnicycle:
         """||p''|| = ||[a, s omega]|| at the limits."""
         return float(np.hypot(self.a_max, self.s_max * self.omega_max))
 
-    def centre_velocity(self, x: Array, u: Array) -> Array:
-        return self.derivative(x, u)[:, :2]
-
-    def state_from(self, p: Array, v: Array, extra: Array) -> Array:
-        return np.concatenate([p, extra], axis=-1)
-
-    def extra(self, x: Array) -> Array:
-        return x[..., 2:4]
-
     def output_velocity(self, x: Array, u: Array) -> Array:
         return self.output(x)[1]
 
@@ -372,9 +352,6 @@ class DynamicUnicycle:
     def step(self, x: Array, u: Array, dt_s: float) -> Array:
         return rk4(self.derivative, x, u, dt_s, self.substeps)
 
-    def position(self, x: Array) -> Array:
-        return x[:, :2]
-
     def output(self, x: Array) -> tuple[Array, ...]:
         e, _ = heading(x[:, 2])
         return x[:, :2], x[:, 3:4] * e
@@ -386,9 +363,6 @@ class DynamicUnicycle:
 
     def input_polytope(self) -> tuple[Array, Array]:
         return box_polytope([-self.a_max, -self.omega_max], [self.a_max, self.omega_max])
-
-    def admissible(self, u: Array, tol: float = 1e-9) -> Array:
-        return in_polytope(self.input_polytope(), u, tol)
 
     def brake(self, x: Array, dt_s: float) -> Array:
         s = x[:, 3]

@@ -129,6 +129,7 @@ class World:
         self.slow_waits = 0
         self.deadline_deaths = 0
         self.ctl_pub = None  # the control key's publisher (run_world sets it)
+        self._outputs_step, self._outputs = -1, None  # robot models: outputs of this step (sensing)
 
     @property
     def t(self) -> float:
@@ -210,11 +211,7 @@ class World:
         """`advance` for a swarm with other models than the double integrator: the monitor
         checks the centres (a model's inputs are checked against its own limits when its
         command arrives, so the monitor's ||u|| <= u_max bound is the double integrators')."""
-        u_world = self.fleet.output_accel(self.x, u)
-        safe = self.monitor.observe(self.t, self.p, self._monitored_inputs(u))
-        min_h = (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall)
-        extra = np.concatenate([self.fleet.extras_table(self.x), u], axis=1)
-        self.recorder.append(self.step, self.t, self.p, self.v, u_world, self.status, self.braked, min_h, extra)
+        min_h = self._check_and_record_models(u)
         if self.view is not None:
             self.view.log(self.t, self.p, min_h, self.fleet.extras_table(self.x))
         self.x = self.fleet.step(self.x, u, self.dt)
@@ -230,10 +227,20 @@ class World:
             self.recorder.append(self.step, self.t, self.p, self.v, u, self.status, self.braked,
                                  (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall))
             return
+        self._check_and_record_models(u)
+
+    def _check_and_record_models(self, u: np.ndarray) -> tuple[float, float, float]:
+        """Check and record the state at t for a swarm with robot models: the centres, u_* as
+        each output's y'' under u, and the models' extra state and own inputs as columns."""
         safe = self.monitor.observe(self.t, self.p, self._monitored_inputs(u))
-        extra = np.concatenate([self.fleet.extras_table(self.x), u], axis=1)
+        min_h = (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall)
         self.recorder.append(self.step, self.t, self.p, self.v, self.fleet.output_accel(self.x, u), self.status,
-                             self.braked, (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall), extra)
+                             self.braked, min_h, self._record_extra(self.x, u))
+        return min_h
+
+    def _record_extra(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The recorder's extra columns: the models' extra state (theta, s), then input_k."""
+        return np.concatenate([self.fleet.extras_table(x), u], axis=1)
 
     def _monitored_inputs(self, u: np.ndarray) -> np.ndarray:
         """What the monitor's ||u|| <= u_max check sees: the double integrators' inputs; zero
@@ -297,10 +304,9 @@ class World:
 
         def check_and_record() -> None:
             mins = self.monitor.observe_batch(ts, P, u_monitor)
-            extras = [np.concatenate([self.fleet.extras_table(X[k]), u], axis=1) for k in range(m)]
             for k in range(m):
                 self.recorder.append(step0 + k, float(ts[k]), P[k], V[k], U[k], status, braked,
-                                     (mins[0][k], mins[1][k], mins[2][k]), extras[k])
+                                     (mins[0][k], mins[1][k], mins[2][k]), self._record_extra(X[k], u))
         return check_and_record
 
     def sense_message(self, i: int, alive: tuple[int, ...] = ()) -> Sense:
@@ -312,11 +318,19 @@ class World:
             if self.pure:
                 nbrs = tuple(Sensed(j, self.p[j], self.v[j]) for j in near)
             else:  # neighbours in world-frame terms: their safety outputs and velocities
-                y, y_dot = self.fleet.output(self.x), self.fleet.output_velocity(self.x, self.applied_inputs())
+                y, y_dot = self._sensed_outputs()
                 nbrs = tuple(Sensed(j, y[j], y_dot[j]) for j in near)
         self.sent_sense += 1
         extra = np.zeros(0) if self.pure else self.fleet.extra(self.x, i)
         return Sense(i, self.step, self.t, self.p[i], self.v[i], nbrs, alive, extra)
+
+    def _sensed_outputs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every robot's safety output and its velocity at this step, computed once for all
+        the sensing messages of the step (not once per message)."""
+        if self._outputs_step != self.step:
+            self._outputs = self.fleet.output(self.x), self.fleet.output_velocity(self.x, self.applied_inputs())
+            self._outputs_step = self.step
+        return self._outputs
 
     def network_summary(self) -> dict[str, Any]:
         """Per channel: sent, what the receivers saw, and the measured loss and delay."""

@@ -13,7 +13,10 @@ perturbation `robots.start_jitter`, 5 cm in the default sweep); `cells.csv` then
 cell the collision probability with a Wilson 95 % interval (swarm/report.py).
 
 Each cell is a complete `swarm run` in `DIR/runs/<cell>/` (its own processes, run id and
-port, so cells run side by side). A cell whose run directory already holds a completed
+port, so cells run side by side). In-process cells (`time.transport = "inproc"`) run in a
+pool of `--jobs` worker processes that each run many cells one after another, so a cell does
+not pay an interpreter start and the imports (~0.5 s of a ~3.5 s cell); a worker is replaced
+after WORKER_CELLS cells, so a leak in one run cannot grow without bound. A cell whose run directory already holds a completed
 summary is not run again: an interrupted sweep resumes where it stopped. After every cell
 `DIR/results.csv` and `DIR/results.parquet` are rewritten (one row per run: the grid
 values as resolved in the scenario, the seed, and the metrics), and at the end the figures:
@@ -32,7 +35,10 @@ import os
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
+import contextlib
+import multiprocessing
+import traceback
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any, Callable
 
@@ -150,18 +156,58 @@ def run_one(scenario: str, sets: list[str], run_dir: Path) -> int:
         return subprocess.run(args, stdout=log, stderr=subprocess.STDOUT).returncode
 
 
+WORKER_CELLS = 100  # in-process cells a pool worker runs before it is replaced
+
+
+def run_one_here(scenario: str, sets: list[str], run_dir: Path) -> int:
+    """run_one in this process (a pool worker): for an in-process cell, the same run as
+    `swarm run` would make, its output in <run_dir>.log; an exception is that cell's failure
+    (exit 1, the traceback in its log), never the worker's."""
+    from swarm.launcher import run_swarm
+
+    if not any(item.startswith("world.figures=") for item in sets):
+        sets = ["world.figures=false", *sets]
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    with open(run_dir.parent / f"{run_dir.name}.log", "w") as log, contextlib.redirect_stdout(log), \
+            contextlib.redirect_stderr(log):
+        try:
+            return run_swarm(load(scenario, sets), run_dir, quiet=True)
+        except Exception:
+            traceback.print_exc()
+            return 1
+
+
+def _pool(pending: list[tuple[str, list[str], Path]], jobs: int):
+    """Worker processes for in-process cells (spawned: no threads or sessions inherited),
+    threads that each start a `swarm run` otherwise."""
+    try:
+        in_process = bool(pending) and all(load(scenario, sets).time.transport == "inproc"
+                                           for scenario, sets, _ in pending)
+    except ScenarioError:  # the cell's own run reports it
+        in_process = False
+    if in_process:
+        return ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                                   max_tasks_per_child=WORKER_CELLS), run_one_here
+    return ThreadPoolExecutor(max_workers=jobs), run_one
+
+
 def execute(pending: list[tuple[str, list[str], Path]], jobs: int, total: int,
             on_done: Callable[[], None]) -> tuple[int, bool]:
     """Run (scenario, sets, run_dir) jobs, `jobs` side by side, with a progress line per run
     (of `total`, the runs already done included). Returns (failed runs, interrupted)."""
     failed = finished = 0
     start = time.monotonic()
+    pool, runner = _pool(pending, jobs)
     try:
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(run_one, scenario, sets, d): d for scenario, sets, d in pending}
+        with pool:
+            futures = {pool.submit(runner, scenario, sets, d): d for scenario, sets, d in pending}
             for future in as_completed(futures):
                 run_dir = futures[future]
-                code = future.result()
+                try:
+                    code = future.result()
+                except Exception as exc:  # a worker that died (killed, out of memory): that cell failed
+                    print(f"{run_dir.name}: worker failed: {exc!r}", file=sys.stderr)
+                    code = 1
                 finished += 1
                 failed += code != 0 or not _done(run_dir)
                 on_done()
@@ -170,6 +216,7 @@ def execute(pending: list[tuple[str, list[str], Path]], jobs: int, total: int,
                 print(f"[{finished + total - len(pending):4d}/{total}] {run_dir.name[:60]:60s} "
                       f"exit {code}  elapsed {elapsed:6.0f} s  eta {eta:6.0f} s", file=sys.stderr)
     except KeyboardInterrupt:
+        pool.shutdown(wait=True, cancel_futures=True)
         print("sweep interrupted; re-run the same command to resume", file=sys.stderr)
         return failed, True
     return failed, False

@@ -1,0 +1,131 @@
+"""The world's step as a plain object (issue 12, item 1): `World` holds the true system, its
+monitors and its recorder, and takes decoded commands; no session, no bus, no process. These
+tests drive it directly, the way both transports' loops (world/clock.py) do."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from protocol.messages import Actuation, Assumed, Rejected, decode, encode
+from swarm.scenario import from_dict
+from world.process import World
+
+
+def two_robots(**extra) -> object:
+    data = {
+        "name": "world_step", "dim": 2, "duration_s": 1.0,
+        "workspace": {"lower": [0.0, 0.0], "upper": [10.0, 10.0]},
+        "robots": {"start": [[2.0, 5.0], [8.0, 5.0]], "goal": [[8.0, 5.0], [2.0, 5.0]], "d_safe": 0.5,
+                   "u_max": 2.0},
+        "time": {"mode": "lockstep"},
+    }
+    for key, value in extra.items():
+        data.setdefault(key, {}).update(value)
+    return from_dict(data)
+
+
+def command(i: int, seq: int, t: float, u, nbrs=()) -> Actuation:
+    return Actuation(i, seq, t, np.asarray(u, dtype=float), "solved", 10.0, tuple(nbrs))
+
+
+def test_a_held_command_moves_each_robot_by_the_exact_zero_order_hold_solution(tmp_path):
+    world = World(two_robots(), tmp_path)
+    p0 = world.p.copy()
+    world.apply_commands([command(0, 1, 0.0, [1.0, 0.0]), command(1, 1, 0.0, [0.0, -0.5])])
+    for _ in range(20):
+        world.advance()
+    t = 20 * world.dt
+    u = np.array([[1.0, 0.0], [0.0, -0.5]])
+    np.testing.assert_allclose(world.p, p0 + 0.5 * u * t**2, atol=1e-12)
+    np.testing.assert_allclose(world.v, u * t, atol=1e-12)
+    assert world.t == pytest.approx(t)
+
+
+def test_a_batch_of_steps_gives_the_same_states_and_hash_as_single_steps(tmp_path):
+    a, b = World(two_robots(), tmp_path / "a"), World(two_robots(), tmp_path / "b")
+    for w in (a, b):
+        w.apply_commands([command(0, 1, 0.0, [1.0, 0.3]), command(1, 1, 0.0, [-0.7, 0.2])])
+    for _ in range(20):
+        a.advance()
+    assert b.can_batch(20)
+    b.advance_batch(20)()
+    np.testing.assert_allclose(a.p, b.p, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.v, b.v, rtol=0, atol=1e-12)
+    assert a.step == b.step == 20
+
+
+def test_an_older_or_repeated_command_is_counted_stale_and_not_applied(tmp_path):
+    world = World(two_robots(), tmp_path)
+    world.apply_commands([command(0, 2, 0.0, [1.0, 0.0])])
+    world.apply_commands([command(0, 2, 0.0, [0.0, 1.0]), command(0, 1, 0.0, [0.0, -1.0])])
+    assert world.stale_commands == 2
+    np.testing.assert_array_equal(world.u_cmd[0], [1.0, 0.0])
+
+
+def test_a_command_beyond_u_max_is_rejected_by_the_world_s_own_check(tmp_path):
+    world = World(two_robots(), tmp_path)
+    with pytest.raises(Rejected) as err:
+        world.check_command(0, np.array([3.0, 0.0]))
+    assert err.value.reason == "input_bound"
+    world.check_command(0, np.array([1.5, -1.0]))  # within ||u|| <= 2
+
+
+def test_a_robot_without_a_command_for_command_timeout_is_braked_and_counted_once(tmp_path):
+    world = World(two_robots(world={"command_timeout_s": 0.05}), tmp_path)
+    world.apply_commands([command(0, 1, 0.0, [2.0, 0.0]), command(1, 1, 0.0, [0.0, 0.0])])
+    while not world.braked.any():  # robot 0 accelerates until it times out
+        world.advance()
+    assert world.t == pytest.approx(0.05, abs=2 * world.dt)
+    v_before = world.v[0, 0]
+    assert v_before > 0.09
+    for _ in range(int(round(0.1 / world.dt))):
+        world.advance()
+    assert world.timeouts.tolist() == [1, 1]  # entries into the braked state, not braked steps
+    # Braking opposes the velocity (at u_max) and stops the robot, never reverses it.
+    assert world.v[0, 0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_monitor_counts_a_collision_on_the_true_states(tmp_path):
+    scenario = two_robots(robots={"start": [[4.0, 5.0], [6.0, 5.0]], "goal": [[6.0, 5.0], [4.0, 5.0]]},
+                          world={"command_timeout_s": 5.0})
+    world = World(scenario, tmp_path)
+    world.apply_commands([command(0, 1, 0.0, [2.0, 0.0]), command(1, 1, 0.0, [-2.0, 0.0])])
+    while world.t < 1.0:  # head-on at 2 m/s^2 each: within d_safe after ~0.7 s
+        world.advance()
+    assert world.monitor.robot_collisions >= 1
+    assert world.monitor.min_h_robot < 0
+
+
+def test_assumptions_are_checked_against_what_the_neighbour_really_applies(tmp_path):
+    world = World(two_robots(), tmp_path)
+    # Robot 0 assumed robot 1 holds u = 0; robot 1 applies (0, -0.5): an error of 0.5.
+    world.apply_commands([command(0, 1, 0.0, [1.0, 0.0], [Assumed(1, np.zeros(2), 0.02)]),
+                          command(1, 1, 0.0, [0.0, -0.5])])
+    summary = world.assumptions.summary()
+    assert summary["samples"] == 1
+    assert summary["max"] == pytest.approx(0.5)
+
+
+def test_sensing_carries_the_true_state_through_the_codec(tmp_path):
+    world = World(two_robots(), tmp_path)
+    world.apply_commands([command(0, 1, 0.0, [1.0, 0.0]), command(1, 1, 0.0, [0.0, 0.0])])
+    for _ in range(10):
+        world.advance()
+    msg = decode(encode(world.sense_message(0, alive=(0, 1))), "sense", 2, 0)
+    np.testing.assert_array_equal(msg.p, world.p[0])
+    np.testing.assert_array_equal(msg.v, world.v[0])
+    assert (msg.step, msg.alive) == (10, (0, 1))
+
+
+def test_a_dead_robot_is_braked_and_stays_dead(tmp_path):
+    world = World(two_robots(), tmp_path)
+    world.apply_commands([command(0, 1, 0.0, [2.0, 0.0]), command(1, 1, 0.0, [0.0, 0.0])])
+    for _ in range(50):
+        world.advance()
+    world.note_deaths([0])
+    assert 0 in world.dead and world.dead_at[0] == pytest.approx(world.t)
+    speed = world.v[0, 0]
+    for _ in range(200):
+        world.advance()
+    assert world.v[0, 0] < speed  # the world brakes it: nobody commands it any more

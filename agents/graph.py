@@ -7,6 +7,13 @@ lambda_n; geodesic distances and the diameter of weighted graphs; and the rigidi
 of a framework (graph + positions), whose rank 2n - 3 (3n - 6 in R^3) means infinitesimal
 rigidity (§2.4.3). The thesis's five-robot example gives lambda = {0, 0.5188, 2.3111, 3,
 4.1701}, (2.8); it is a test.
+
+Directed graphs (§2.2, the leader-follower and hierarchical topologies): an arc (j, i) says
+that information flows from j to i (i listens to j, "j -> i"). The directed adjacency has
+a_ij = 1 when i listens to j, the in-degree Laplacian is L = D_in - A (zero row sums, so
+L 1 = 0). Zero is a simple eigenvalue of L iff the graph has a rooted (out-)spanning tree,
+i.e. some robot's information reaches every other; the roots are the robots that reach
+everyone. A hierarchy is given by `parents` (each robot's supervisor, -1 for the root).
 """
 
 from __future__ import annotations
@@ -113,3 +120,75 @@ def is_infinitesimally_rigid(positions: Array, edges: Iterable[Edge]) -> bool:
         return len(check_edges(n, edges)) == n * (n - 1) // 2
     full = d * n - d * (d + 1) // 2
     return rigidity_rank(p, edges) == full
+
+
+# -- directed graphs ---------------------------------------------------------------------------
+
+def directed_adjacency(n: int, arcs: Iterable[Edge]) -> Array:
+    """A with a_ij = 1 when the arc (j, i) exists: i listens to j."""
+    A = np.zeros((n, n))
+    for j, i in check_edges(n, arcs):
+        A[i, j] = 1.0
+    return A
+
+
+def in_degree_laplacian(A: Array) -> Array:
+    """L = D_in - A, D_in = diag(sum_j a_ij): robot i's row counts whom it listens to."""
+    return np.diag(A.sum(axis=1)) - A
+
+
+def directed_spectrum(A: Array) -> npt.NDArray[np.complex128]:
+    """Eigenvalues of the in-degree Laplacian, by real part then imaginary part."""
+    lam = np.linalg.eigvals(in_degree_laplacian(A))
+    return lam[np.lexsort((lam.imag, lam.real))]
+
+
+def reachable_from(A: Array, root: int) -> set[int]:
+    """The robots that root's information reaches, root included (along the arcs)."""
+    seen, frontier = {root}, [root]
+    while frontier:
+        j = frontier.pop()
+        for i in np.nonzero(A[:, j])[0]:
+            if int(i) not in seen:
+                seen.add(int(i))
+                frontier.append(int(i))
+    return seen
+
+
+def spanning_tree_roots(A: Array) -> list[int]:
+    """The robots whose information reaches every robot (roots of a spanning tree)."""
+    n = len(A)
+    return [r for r in range(n) if len(reachable_from(A, r)) == n]
+
+
+def has_rooted_spanning_tree(A: Array) -> bool:
+    """Whether a leader can reach everyone: some root's information reaches all robots. For
+    the in-degree Laplacian this is rank L = n - 1 (zero a simple eigenvalue)."""
+    return len(A) <= 1 or bool(spanning_tree_roots(A))
+
+
+def tree_arcs(parents: Sequence[int]) -> list[Edge]:
+    """The arcs (supervisor, robot) of a hierarchy; parents[i] = -1 marks a root."""
+    return [(int(p), i) for i, p in enumerate(parents) if p >= 0]
+
+
+def tree_levels(parents: Sequence[int]) -> list[int]:
+    """Each robot's level in the hierarchy: 0 for a root, its supervisor's + 1 otherwise.
+    Raises ValueError on an unknown supervisor or a cycle."""
+    n = len(parents)
+    for i, p in enumerate(parents):
+        if not -1 <= p < n or p == i:
+            raise ValueError(f"robot {i}: supervisor {p} must be -1 (a root) or another robot of 0..{n - 1}")
+    levels: list[int | None] = [None] * n
+    for i in range(n):
+        path, j = [], i
+        while j >= 0 and levels[j] is None:
+            if j in path:
+                raise ValueError(f"the supervisors form a cycle: {' -> '.join(map(str, path[path.index(j):] + [j]))}")
+            path.append(j)
+            j = parents[j]
+        base = -1 if j < 0 else levels[j]
+        for k in reversed(path):
+            base += 1
+            levels[k] = base
+    return [int(v) for v in levels]

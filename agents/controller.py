@@ -21,10 +21,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import logging
+
 import numpy as np
 import numpy.typing as npt
 
 from agents import backup, braking, hocbf
+from agents.topology import TopologyView, braked_disc, tracking_input
 from agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
 from agents.margins import sampling_margin, state_error_bound
 from agents.formation import desired_offsets, formation_slots, obstacle_scale
@@ -33,6 +36,7 @@ from agents.nominal import DeadlockBreaker, keep_right_bias, pd_nominal
 from agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input
 
 Array = npt.NDArray[np.float64]
+log = logging.getLogger("agent")
 STATIC_ROW_WEIGHT = 100.0  # relaxed fallback: a wall or obstacle row outweighs a neighbour's
 INITIAL_PAIR_ROWS = 16  # the QP grows beyond this when more robots are within R
 
@@ -108,6 +112,20 @@ class RobotController:
             self.formation_edges = [(b if a == robot_id else a, k, 1.0 if a == robot_id else -1.0)
                                     for k, (a, b) in enumerate(self.formation.edge_list()) if robot_id in (a, b)]
             self.centre_goal = np.asarray(self.formation.centre_goal, dtype=float)
+        # sigma(t) as this robot sees it (agents/topology.py); None: the distributed law alone.
+        self.topology = (TopologyView(self.formation, robot_id, scenario.n_robots, self.neighbour_timeout_s)
+                         if self.formation is not None and self.formation.topology != "distributed" else None)
+        # Lockstep: the tick's list of robots the world still hears (the node sets it before
+        # each step; None in realtime). A robot that leaves it is dead, and the world brakes
+        # it within command_timeout_s: from then on it is a fixed disc (`estimate`).
+        self.alive: tuple[int, ...] | None = None
+        self.dead_since: dict[int, float] = {}
+        # Braking is certain to have begun command_timeout_s after the last command reached
+        # the world (at most act_delay_bound_s after it was sent), at the next physics step
+        # (the world checks timeouts once per step). Unbounded delays: no fixed disc.
+        in_flight = scenario.network.act_delay_bound_s()
+        self.braking_after_s = (None if in_flight is None else
+                                in_flight + scenario.world.command_timeout_s + scenario.world.physics_dt_s)
         self.keep_right_gain = control.keep_right_gain
         self.keep_right_radius = control.keep_right_radius
         self.cap_exceeded_steps = 0  # steps at which the cap left a robot within R out
@@ -219,6 +237,34 @@ class RobotController:
         order = [k for k in np.lexsort((ids, urgency)) if within[k]]
         return [peers[k] for k in order[: self.cap]], candidates
 
+    def formation_nominal(self, p: Array, v: Array, peers: list[PeerState], now_s: float) -> Array:
+        """The nominal input of the active topology (agents/topology.py): the distributed
+        (4.19) target among the robots not failed, the goal for a leader or root, the
+        tracking law towards its reference's shared state for a follower."""
+        topo = self.topology
+        if topo is None:
+            return self.formation_target(p, v, peers, now_s)
+        for switch in topo.update(now_s, {q.id: q.stamp_s for q in peers}, self.alive):
+            log.info("robot %d t=%.3f: topology %s -> %s (%s)", self.id, switch.t_s, switch.before, switch.after,
+                     switch.reason)
+        if topo.kind == "distributed":
+            return self.formation_target(p, v, [q for q in peers if q.id not in topo.failed], now_s)
+        ref = topo.reference()
+        slots = formation_slots(self.formation, now_s, self.dim)
+        if ref is None:  # it leads: its own slot at the goal
+            return pd_nominal(p, v, self.centre_goal + slots[self.id], self.kp, self.kv)
+        peer = next((q for q in peers if q.id == ref), None)
+        if peer is None:  # not heard yet: hold still
+            return -self.kv * v
+        e = self.estimate(peer, now_s, p)
+        h = 0.05  # s: the offsets' derivatives by central differences (Gamma(t), beta(t) are smooth)
+        before, after = formation_slots(self.formation, now_s - h, self.dim), formation_slots(self.formation,
+                                                                                              now_s + h, self.dim)
+        delta = slots[self.id] - slots[ref]
+        delta_dot = ((after[self.id] - after[ref]) - (before[self.id] - before[ref])) / (2 * h)
+        delta_ddot = ((after[self.id] - after[ref]) - 2 * delta + (before[self.id] - before[ref])) / h**2
+        return tracking_input(p, v, e.p, e.v, e.u_hat, delta, delta_dot, delta_ddot, self.kp, self.kv)
+
     def formation_target(self, p: Array, v: Array, peers: list[PeerState], now_s: float) -> Array:
         """The input that minimises (4.19) made to depend on u_i.
 
@@ -263,8 +309,21 @@ class RobotController:
         vs = [v] + [q.v for q in heard]
         return obstacle_scale(np.mean(ps, axis=0), np.mean(vs, axis=0), self.obstacles, self.formation)
 
+    def note_alive(self, now_s: float) -> None:
+        """Robots that have left the tick's alive list are dead from now on (lockstep)."""
+        if self.alive:
+            for j in range(self.n_others + 1):
+                if j != self.id and j not in self.alive and j not in self.dead_since:
+                    self.dead_since[j] = now_s
+
     def estimate(self, peer: PeerState, now_s: float, p: Array) -> NeighbourEstimate:
-        """The estimator's view of a neighbour, or its reachable set if it has gone silent."""
+        """The estimator's view of a neighbour; a fixed disc if it is known dead (the world
+        brakes it: agents/topology.braked_disc), its reachable set if it has gone silent."""
+        dead_at = self.dead_since.get(peer.id)
+        if dead_at is not None and self.braking_after_s is not None:
+            centre, radius = braked_disc(peer.p, peer.v, dead_at - peer.stamp_s + self.braking_after_s, self.u_max)
+            zero = np.zeros(self.dim)
+            return NeighbourEstimate(centre, zero, zero, fixed_radius_m=radius)
         if now_s - peer.stamp_s > self.neighbour_timeout_s:
             return silent_neighbour(peer, now_s, p, self.u_max)
         return self.estimator.estimate(peer, now_s, p, self.u_max)
@@ -272,8 +331,9 @@ class RobotController:
     def step(self, p: Array, v: Array, peers: list[PeerState], now_s: float) -> ControlOutput:
         p = np.asarray(p, dtype=float)
         v = np.asarray(v, dtype=float)
+        self.note_alive(now_s)
         if self.formation is not None:
-            u_nom = self.formation_target(p, v, peers, now_s)
+            u_nom = self.formation_nominal(p, v, peers, now_s)
         else:
             u_nom = pd_nominal(p, v, self.goal, self.kp, self.kv)
         if self.barrier == "backup":
@@ -341,7 +401,7 @@ class RobotController:
 
     def _backup_pair_rows(self, p: Array, v: Array, p_near: Array, v_near: Array, u_hat: Array, share: Array,
                           age: Array | None, speed: Array | None, kinds: list[str] | None,
-                          clearance: Array | None = None) -> hocbf.Rows:
+                          clearance: Array | None = None, extra: Array | None = None) -> hocbf.Rows:
         """The discrete-time backup rows of the neighbours (agents/backup.py). With derived
         margins the clearance at the end of the step is the one j may force by then: its
         state a period older, its speed up by u_max T. A margin that grows with j's speed
@@ -351,6 +411,8 @@ class RobotController:
         else:
             now_clearance = self._backup_clearance(age, speed, kinds)
             after_clearance = self._backup_clearance(age + self.dt_s, speed + self.u_max * self.dt_s, kinds)
+            if extra is not None:  # robots known braked: their discs (agents/topology.braked_disc)
+                now_clearance, after_clearance = now_clearance + extra, after_clearance + extra
         u_b = backup.braking_input(v, self.alpha, self.dt_s)
         # Over the step j brakes too when it keeps its share of the pair, else it moves with
         # the estimate's u_hat_j ((3.41) on this barrier).
@@ -377,16 +439,26 @@ class RobotController:
         v_near = np.array([e.v for e in estimates])
         u_hat = np.array([e.u_hat for e in estimates])
         share = np.array([e.share for e in estimates])
+        fixed = [e.fixed_radius_m for e in estimates]
+        if any(fixed):  # robots known braked, each within its disc: widen their clearance by it
+            return self._pair_rows(p, v, p_near, estimates, offsets, v_near, u_hat, share, np.array(fixed))
+        return self._pair_rows(p, v, p_near, estimates, offsets, v_near, u_hat, share, None)
+
+    def _pair_rows(self, p: Array, v: Array, p_near: Array, estimates: list[NeighbourEstimate],
+                   offsets: Array | None, v_near: Array, u_hat: Array, share: Array,
+                   fixed: Array | None) -> hocbf.Rows:
         if self.auto_margin:
             age = np.array([e.age_s for e in estimates])
             speed = np.array([e.speed_mps for e in estimates])
             kinds = [e.extrapolation for e in estimates]
             if self.barrier == "backup":
-                return self._backup_pair_rows(p, v, p_near, v_near, u_hat, share, age, speed, kinds)
+                return self._backup_pair_rows(p, v, p_near, v_near, u_hat, share, age, speed, kinds, extra=fixed)
             pos_err, vel_err = self._state_errors(age + self.dt_s, speed, kinds)  # until the next input
         else:
             pos_err = np.array([e.margin_m for e in estimates])
             vel_err = np.zeros(len(estimates))
+        if fixed is not None:
+            pos_err = pos_err + fixed
         if self.barrier == "backup":
             clearance = self.d_safe + pos_err
             return self._backup_pair_rows(p, v, p_near, v_near, u_hat, share, None, None, None, clearance)

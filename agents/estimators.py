@@ -67,6 +67,7 @@ class NeighbourEstimate:
     age_s: float = 0.0  # how old the state behind p and v is
     extrapolation: str = "none"  # how p and v were brought forward over age_s (margins.py)
     speed_mps: float = 0.0  # the speed j reported, which bounds how far it moved since
+    fixed_radius_m: float = 0.0  # a robot known braked: the disc it stays in (agents/topology.braked_disc)
 
 
 class Estimator(Protocol):

@@ -257,6 +257,9 @@ class RobotNode:
             # it can bring forward to now, with the input it commanded itself.
             age = now - self.sense.t
             p, v = p + v * age + 0.5 * self.last_u * age**2, v + self.last_u * age
+        # Lockstep: the tick says whom the world still hears (raw, before faults: the same
+        # list for every robot); those who left it are dead and braked (agents/controller.py).
+        self.controller.alive = self.tick.alive if self.lockstep and self.tick is not None else None
         out = self.controller.step(p, v, list(self.peers.values()), now)
         self._publish(seq, now, out, self.sense.p, self.sense.v, out.u)
 
@@ -283,10 +286,15 @@ class RobotNode:
         self.share_pub.put(encode(Share(self.id, seq, self.sense.t, share_p, share_v, share_u, now)))
         self.act_pub.put(encode(Actuation(
             self.id, seq, now, out.u, out.status.value, out.solve_time_s * 1e6,
-            tuple(Assumed(a.id, a.u_hat, a.age_s) for a in out.neighbours),
+            tuple(Assumed(a.id, a.u_hat, a.age_s) for a in out.neighbours), self.leader_code(),
         )))
         self.sent["act"] += 1
         self.sent["share"] += 1
+
+    def leader_code(self) -> int:
+        """The leader (root) this robot follows now, for its actuation (agents/topology.py)."""
+        topology = getattr(self.controller, "topology", None)
+        return -1 if topology is None else topology.leader_code
 
     # -- lockstep (the Zenoh loop below and the in-process driver, swarm/inproc.py) ----------
     def peers_promised(self, tick: Sense) -> list[int]:
@@ -319,7 +327,7 @@ class RobotNode:
         self.last_u = u
         self.seq = seq
         self.braking_steps += 1
-        self.act_pub.put(encode(Actuation(self.id, seq, self.world_time(), u, "braking", 0.0, ())))
+        self.act_pub.put(encode(Actuation(self.id, seq, self.world_time(), u, "braking", 0.0, (), self.leader_code())))
         self.sent["act"] += 1
 
     def stats(self) -> Stats:

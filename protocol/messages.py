@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 Array = npt.NDArray[np.float64]
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3  # 3: actuation carries `leader` (formation topologies)
 MAX_MESSAGE_BYTES = 8192
 MAX_NEIGHBOURS_IN_MESSAGE = 128
 MAX_ROBOT_ID = 100_000
@@ -113,6 +113,7 @@ class Actuation:
     status: str
     solve_us: float
     nbrs: tuple[Assumed, ...]
+    leader: int = -1  # the leader (or root) the robot follows now; -1: none (agents/topology.py)
 
 
 @dataclass(frozen=True)
@@ -293,7 +294,7 @@ def _assumed(item: Any, dim: int) -> Assumed:
 
 
 def _act(b: dict, dims: Dims) -> Actuation:
-    _fields(b, ("id", "seq", "t", "u", "status", "solve_us", "nbrs"))
+    _fields(b, ("id", "seq", "t", "u", "status", "solve_us", "nbrs", "leader"))
     status = _str(b["status"], "status")
     if status not in QP_STATUSES:
         raise Rejected("bad_value", f"status={status!r}")
@@ -302,7 +303,7 @@ def _act(b: dict, dims: Dims) -> Actuation:
         raise Rejected("bad_type", "nbrs must be a short array")
     return Actuation(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["seq"], "seq"), _float(b["t"], "t"),
                      _vec(b["u"], "u", dims.nu), status, _float(b["solve_us"], "solve_us"),
-                     tuple(_assumed(x, dims.dim) for x in nbrs))
+                     tuple(_assumed(x, dims.dim) for x in nbrs), _int(b["leader"], "leader", lo=-1, hi=MAX_ROBOT_ID))
 
 
 def _share(b: dict, dims: Dims) -> Share:

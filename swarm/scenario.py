@@ -350,8 +350,25 @@ class MorphConfig:
 
 
 @dataclass(frozen=True)
+class TopologySwitch:
+    """A scheduled change of sigma(t) (topology = "switched"): at `at_s` every robot switches
+    to `topology` (distributed or leader_follower), led by `leader` (default: the current one)."""
+
+    at_s: Seconds
+    topology: str
+    leader: int | None = None
+
+    def check(self, path: str, dim: int) -> None:
+        if self.topology not in ("distributed", "leader_follower"):
+            _fail(path + "topology", "must be distributed or leader_follower", self.topology)
+        if self.leader is not None and self.leader < 0:
+            _fail(path + "leader", "must be a robot id >= 0", self.leader)
+
+
+@dataclass(frozen=True)
 class Formation:
-    """A formation travelling from centre_start to centre_goal (thesis ch. 4)."""
+    """A formation travelling from centre_start to centre_goal (thesis ch. 4), in one of the
+    topologies of §2.4 (agents/topology.py)."""
 
     count: int  # number of robots
     centre_start: Vector  # m
@@ -365,12 +382,19 @@ class Formation:
     horizon_s: float = 0.5  # tau: (4.19) is evaluated on p + v tau + u tau^2 / 2
     tolerance: float = 0.3  # m, epsilon of (4.20), enforced softly
     relaxed_weight: float = 50.0  # lambda on an edge whose error exceeds epsilon
+    topology: str = "distributed"  # distributed | leader_follower | hierarchical | switched
+    leader: int = 0  # leader_follower, switched: the robot that tracks the goal
+    parents: tuple[int, ...] = ()  # hierarchical: each robot's supervisor, -1 for the root
+    succession: tuple[int, ...] = ()  # switched: who leads next (first not failed); default all ids
+    on_leader_failure: str = "succession"  # switched: succession | distributed
+    switches: tuple[TopologySwitch, ...] = ()  # switched: [[formation.switches]] at_s, topology, leader
 
     def check(self, path: str, dim: int) -> None:
         from agents import graph as g
 
         if self.count < 1:
             _fail(path + "count", "must be >= 1", self.count)
+        self._check_topology(path)
         _check_len(self.centre_start, dim, path + "centre_start")
         _check_len(self.centre_goal, dim, path + "centre_goal")
         if self.graph not in ("complete", "ring", "edges"):
@@ -392,6 +416,51 @@ class Formation:
         for key in ("horizon_s", "tolerance"):
             _check_positive(getattr(self, key), path + key)
 
+    def _check_topology(self, path: str) -> None:
+        from agents import graph as g
+        from agents.topology import FAILURE_RULES, TOPOLOGIES
+
+        if self.topology not in TOPOLOGIES:
+            _fail(path + "topology", f"must be one of {list(TOPOLOGIES)}", self.topology)
+        if not 0 <= self.leader < self.count:
+            _fail(path + "leader", f"must be a robot id in 0..{self.count - 1}", self.leader)
+        if self.topology == "hierarchical":
+            if len(self.parents) != self.count:
+                _fail(path + "parents", f"needs one supervisor per robot ({self.count}), -1 for the root",
+                      list(self.parents))
+            try:
+                g.tree_levels(self.parents)
+            except ValueError as exc:
+                _fail(path + "parents", str(exc), list(self.parents))
+            if list(self.parents).count(-1) != 1:
+                _fail(path + "parents", "must have exactly one root (-1)", list(self.parents))
+        elif self.parents:
+            _fail(path + "parents", "is for topology = \"hierarchical\"", list(self.parents))
+        for j in self.succession:
+            if not 0 <= j < self.count:
+                _fail(path + "succession", f"ids must be in 0..{self.count - 1}", list(self.succession))
+        if len(set(self.succession)) != len(self.succession):
+            _fail(path + "succession", "lists a robot twice", list(self.succession))
+        if self.on_leader_failure not in FAILURE_RULES:
+            _fail(path + "on_leader_failure", f"must be one of {list(FAILURE_RULES)}", self.on_leader_failure)
+        if self.topology != "switched" and (self.switches or self.succession):
+            _fail(path + ("switches" if self.switches else "succession"), "is for topology = \"switched\"",
+                  self.topology)
+        for k, s in enumerate(self.switches):
+            if s.leader is not None and s.leader >= self.count:
+                _fail(f"{path}switches.{k}.leader", f"must be a robot id in 0..{self.count - 1}", s.leader)
+
+    def tracking_arcs(self) -> list[tuple[int, int]]:
+        """The arcs (reference, follower) of the initial structure: leader to every follower,
+        or supervisor to robot; the formation graph's edges for the distributed topology."""
+        from agents import graph as g
+
+        if self.topology in ("leader_follower", "switched"):
+            return [(self.leader, i) for i in range(self.count) if i != self.leader]
+        if self.topology == "hierarchical":
+            return g.tree_arcs(self.parents)
+        return self.edge_list()
+
     def _warn_if_flexible(self, path: str, dim: int) -> None:
         """Offsets delta_ij fix a shape on any connected graph, but the same graph with
         distances only ||p_i - p_j|| = ||delta_ij|| fixes it only if the framework is
@@ -399,8 +468,8 @@ class Formation:
         from agents import graph as g
         from agents.formation import shape_points
 
-        if self.count < 3 or self.shape.kind == "line":
-            return
+        if self.count < 3 or self.shape.kind == "line" or self.topology != "distributed":
+            return  # a follower holds a full offset to its reference: rigidity is not the question
         pts = shape_points(self.shape.kind, self.count, self.shape.radius, self.shape.length, self.shape.width,
                            self.shape.height, self.shape.points, self.shape.angle)
         if not g.is_infinitesimally_rigid(pts, self.edge_list()):
@@ -506,6 +575,28 @@ class Network:
             _fail(path + "neighbour_states", "must be 'shared' or 'sensed'", self.neighbour_states)
         if self.neighbour_timeout <= 0:
             _fail(path + "neighbour_timeout", "must be > 0", self.neighbour_timeout)
+
+    def act_delay_bound_s(self) -> float | None:
+        """The longest the network can hold a robot's actuation on its way to the world
+        (delay + jitter on every link whose channels include "act"), or None when that is
+        unbounded (normal or Pareto jitter). A robot known dead may have commands in flight
+        this long (agents/topology.braked_disc)."""
+        bound = 0.0
+        configs = [(self.channels, self.delay, self.jitter, self.jitter_distribution)]
+        for link in self.links:
+            if link.dst is not None and link.dst != -1:
+                continue  # a link to a robot never carries actuation
+            configs.append((link.channels if link.channels is not None else self.channels,
+                            self.delay if link.delay is None else link.delay,
+                            self.jitter if link.jitter is None else link.jitter,
+                            link.jitter_distribution or self.jitter_distribution))
+        for channels, delay, jitter, distribution in configs:
+            if "act" not in channels:
+                continue
+            if jitter > 0 and distribution != "uniform":
+                return None
+            bound = max(bound, delay + jitter)
+        return bound
 
     def model(self, seed: int):
         """The protocol.faults.NetworkModel this configuration describes."""
@@ -641,6 +732,9 @@ class Scenario:
         except model_config.ModelConfigError as err:
             _fail(err.path, err.message, err.value)
         _check_positive(self.duration_s, "duration_s")
+        if self.formation is not None and self.formation.topology != "distributed" and not self.all_double_integrators:
+            _fail("formation.topology", "leader-follower, hierarchical and switched formations are built for "
+                  "double integrators so far", self.formation.topology)
         if self.estimator not in ESTIMATORS:
             _fail("estimator", f"must be one of {sorted(ESTIMATORS)}", self.estimator)
         for k, fault in enumerate(self.faults.process):

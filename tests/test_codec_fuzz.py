@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 
 from protocol.keys import id_from_key
 from protocol.messages import (
+    SCHEMA_VERSION,
     Actuation, Assumed, Hello, Rejected, Sense, Sensed, Share, Stats, Stop, decode, decode_from_robot, encode,
 )
 
@@ -55,7 +56,7 @@ scalars = st.one_of(
 values = st.recursive(scalars, lambda inner: st.one_of(
     st.lists(inner, max_size=8), st.dictionaries(st.one_of(st.text(max_size=8), st.binary(max_size=2)), inner,
                                                  max_size=6)), max_leaves=40)
-keys = st.one_of(st.sampled_from(["schema", "kind", "id", "seq", "t", "p", "v", "u", "nbrs", "alive", "step", "x",
+keys = st.one_of(st.sampled_from(["schema", "kind", "id", "seq", "t", "p", "v", "u", "nbrs", "alive", "step", "x", "leader",
                                   "status", "solve_us", "t_sent", "sent", "links", "control", "reason", "pid",
                                   "host"]), st.text(max_size=6), st.binary(max_size=2))
 
@@ -113,13 +114,14 @@ def test_any_key_expression_with_any_bytes_is_rejected_or_decoded(key, data):
 
 
 def test_the_mixed_key_type_message_that_crashed_receivers_is_rejected():
-    body = {"schema": 2, "kind": "share", b"": 1, "extra": 2}
+    body = {"schema": SCHEMA_VERSION, "kind": "share", b"": 1, "extra": 2}
     with pytest.raises(Rejected, match="bad_fields"):
         decode(seal(msgpack.packb(body, use_bin_type=True)), "share", 2, 0)
 
 
-@pytest.mark.parametrize("schema", [True, 2.0, "2", 1, 3, None])
-def test_the_schema_version_is_the_integer_two_exactly(schema):
+@pytest.mark.parametrize("schema", [True, float(SCHEMA_VERSION), str(SCHEMA_VERSION), SCHEMA_VERSION - 1,
+                                    SCHEMA_VERSION + 1, None])
+def test_the_schema_version_is_the_current_integer_exactly(schema):
     body = {**plain_body("stop"), "schema": schema}
     with pytest.raises(Rejected, match="schema_version"):
         decode(seal(msgpack.packb(body, use_bin_type=True)), "stop", 2)

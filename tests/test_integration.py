@@ -24,6 +24,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from protocol.messages import SCHEMA_VERSION
+
 pytestmark = pytest.mark.integration
 SWARM = [sys.executable, "-m", "swarm"]
 FIGURES = ["fig3_1_positions.png", "fig3_2_trajectories.png", "fig3_3_min_h_robot.png",
@@ -110,21 +112,21 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
     proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--run-id", run_id,
                              "--listen", endpoint, "--set", "security.mode=off"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    nan_share = framed({"schema": 2, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
+    nan_share = framed({"schema": SCHEMA_VERSION, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
                                "p": [float("nan"), 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0], "t_sent": 0.0})
-    huge_act = framed({"schema": 2, "kind": "act", "id": 1, "seq": 10**9, "t": 0.0, "u": [1e308, 1e308],
-                              "status": "solved", "solve_us": 1.0, "nbrs": []})
-    wrong_id_act = framed({"schema": 2, "kind": "act", "id": 2, "seq": 10**9, "t": 0.0,
-                                  "u": [1.0, 0.0], "status": "solved", "solve_us": 1.0, "nbrs": []})
-    bogus_status = framed({"schema": 2, "kind": "act", "id": 0, "seq": 10**9, "t": 0.0,
-                                  "u": [1.0, 0.0], "status": "bogus", "solve_us": 1.0, "nbrs": []})
-    wrong_id_share = framed({"schema": 2, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
+    huge_act = framed({"schema": SCHEMA_VERSION, "kind": "act", "id": 1, "seq": 10**9, "t": 0.0, "u": [1e308, 1e308],
+                              "status": "solved", "solve_us": 1.0, "nbrs": [], "leader": -1})
+    wrong_id_act = framed({"schema": SCHEMA_VERSION, "kind": "act", "id": 2, "seq": 10**9, "t": 0.0,
+                                  "u": [1.0, 0.0], "status": "solved", "solve_us": 1.0, "nbrs": [], "leader": -1})
+    bogus_status = framed({"schema": SCHEMA_VERSION, "kind": "act", "id": 0, "seq": 10**9, "t": 0.0,
+                                  "u": [1.0, 0.0], "status": "bogus", "solve_us": 1.0, "nbrs": [], "leader": -1})
+    wrong_id_share = framed({"schema": SCHEMA_VERSION, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
                                     "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0], "t_sent": 0.0})
     # Valid, in robot 0's name, from another session: robot 0 knows it never sent it. (Its
     # seq of 1 makes it stale for the others once robot 0 has really spoken.)
-    forged_own_share = framed({"schema": 2, "kind": "share", "id": 0, "seq": 1, "t": 0.0,
+    forged_own_share = framed({"schema": SCHEMA_VERSION, "kind": "share", "id": 0, "seq": 1, "t": 0.0,
                                       "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0], "t_sent": 0.0})
-    huge_share = framed({"schema": 2, "kind": "share", "id": 2, "seq": 10**9, "t": 0.0,
+    huge_share = framed({"schema": SCHEMA_VERSION, "kind": "share", "id": 2, "seq": 10**9, "t": 0.0,
                                 "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [1e300, 0.0], "t_sent": 0.0})
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
@@ -153,7 +155,7 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
             session.put(f"{base}/share/0", forged_own_share)    # robot 0's name, not robot 0
             session.put(f"{base}/act/77", huge_act)             # no such robot
             session.put(f"{base}/hello/3", b"")
-            session.put(f"{base}/act/2", msgpack.packb({"schema": 2}))  # no checksum
+            session.put(f"{base}/act/2", msgpack.packb({"schema": SCHEMA_VERSION}))  # no checksum
             sent += 1
             time.sleep(0.05)
     stdout, stderr = proc.communicate(timeout=120)

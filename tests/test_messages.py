@@ -10,6 +10,7 @@ import pytest
 
 from protocol import keys
 from protocol.messages import (
+    SCHEMA_VERSION,
     MAX_MESSAGE_BYTES, Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Sensed, Share, Stats, Stop,
     decode, encode,
 )
@@ -29,7 +30,7 @@ def packed(obj, **kw) -> bytes:
 
 
 def raw(**fields):
-    body = {"schema": 2, "kind": "share", "id": 3, "seq": 17, "t": 1.25, "p": [1.0, 2.0],
+    body = {"schema": SCHEMA_VERSION, "kind": "share", "id": 3, "seq": 17, "t": 1.25, "p": [1.0, 2.0],
             "v": [0.1, -0.2], "u": [0.5, 0.0], "t_sent": 1.26}
     body.update(fields)
     return packed({k: v for k, v in body.items() if v is not ...})
@@ -100,10 +101,10 @@ def test_wrong_lengths_and_fields_are_rejected():
 
 def test_oversized_messages_are_rejected():
     assert_rejected(b"\x00" * (MAX_MESSAGE_BYTES + 1), "oversized")
-    assert_rejected(msgpack.packb({"schema": 2}), "checksum")  # no trailer
+    assert_rejected(msgpack.packb({"schema": SCHEMA_VERSION}), "checksum")  # no trailer
     assert_rejected(raw(p=[0.0] * 5000), "oversized")
     assert_rejected(raw(p=[0] * 1100), "malformed")  # small in bytes, beyond the array limit
-    assert_rejected(packed({"schema": 2, "kind": "share", "x" * 300: 1}), "malformed")
+    assert_rejected(packed({"schema": SCHEMA_VERSION, "kind": "share", "x" * 300: 1}), "malformed")
 
 
 def test_an_id_that_does_not_match_its_key_is_rejected():
@@ -112,13 +113,14 @@ def test_an_id_that_does_not_match_its_key_is_rejected():
 
 def test_schema_version_and_kind_are_checked():
     assert_rejected(raw(schema=1), "schema_version")  # schema 1 had no model state in sensing
-    assert_rejected(raw(schema=3), "schema_version")
+    assert_rejected(raw(schema=2), "schema_version")  # schema 2 had no leader in actuation
+    assert_rejected(raw(schema=SCHEMA_VERSION + 1), "schema_version")
     assert_rejected(raw(kind="act"), "wrong_kind")
     assert_rejected(encode(SHARE), "wrong_kind", kind="act")
 
 
 def test_binary_and_extension_types_are_rejected():
-    assert_rejected(packed({"schema": 2, "kind": "share", "p": b"\x00" * 8}, use_bin_type=True),
+    assert_rejected(packed({"schema": SCHEMA_VERSION, "kind": "share", "p": b"\x00" * 8}, use_bin_type=True),
                     "malformed")
     assert_rejected(packed(msgpack.ExtType(1, b"abc")), "malformed")
 
@@ -169,7 +171,7 @@ def test_keys_are_scoped_by_run_and_carry_the_robot_id():
 
 
 def test_stats_reject_unknown_counters_and_channels():
-    good = {"schema": 2, "kind": "stats", "id": 1, "sent": {"share": 3}, "links": {"share": {"received": 2}},
+    good = {"schema": SCHEMA_VERSION, "kind": "stats", "id": 1, "sent": {"share": 3}, "links": {"share": {"received": 2}},
             "control": {"steps": 10, "cap_exceeded_steps": 2}, "rejects": {"share:seq_ahead": 1}, "rejects_from": {"share/3": 1}}
     assert decode(packed(good), "stats", 2, 1).links["share"]["received"] == 2.0
     assert decode(packed(good), "stats", 2, 1).control["cap_exceeded_steps"] == 2.0

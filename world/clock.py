@@ -40,6 +40,7 @@ def _drain_actuation(world, act_sub, rejects: RejectCounter) -> dict[int, int]:
         try:
             rid, msg = decode_from_robot(sample.key, sample.data, "act", dim, n, world.dims_of)
             world.check_command(rid, msg.u)
+            world.check_leader(msg.leader)
             check_seq(msg.seq, world.t, world.s.control.rate_hz)  # protocol/windows.py
             check_stamp(msg.t, world.t)
         except Rejected as err:
@@ -58,6 +59,7 @@ def _apply_released(world, rejects: RejectCounter) -> None:
             try:
                 msg = decode(data, "act", world.dims_of(rid), rid)
                 world.check_command(rid, msg.u)
+                world.check_leader(msg.leader)
             except Rejected as err:
                 rejects.reject("act", f"act/{rid}", err)
                 continue

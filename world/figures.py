@@ -11,6 +11,8 @@ fig4_formation_initial.png  initial formation with the formation graph's edges
 fig4_formation_final.png    final formation with its edges, and the desired final slots
 fig4_trajectories.png       trajectories with the formation drawn every few seconds
 fig4_formation_error.png    max and RMS edge error ||p_i - p_j - delta_ij(t)|| vs time, with epsilon
+                            (and the topology's switches and deaths, for a non-distributed topology)
+fig4_topology.png           the active topology at a few instants (world/topology_figures.py)
 Plots are of the first two coordinates in 3-D. Robots with a heading (robot models with theta,
 models/) get arrows along it: at the start and end in fig3_1, along the path in fig3_2; for
 them fig3_6 shows ||y_i''||, the safety output's acceleration (their inputs are wheel speeds or
@@ -192,8 +194,14 @@ def plot_formation(run_dir: Path, scenario, t_err: np.ndarray, errors: np.ndarra
     ax.plot(t_err, errors.max(axis=1), label="max over edges")
     ax.plot(t_err, np.sqrt(np.mean(errors**2, axis=1)), label="RMS over edges")
     ax.axhline(scenario.formation.tolerance, ls="--", color="k", lw=1, label=r"tolerance $\varepsilon$")
+    if scenario.formation.topology != "distributed":
+        from world.topology_figures import mark_switches, plot_topology
+
+        mark_switches(ax, run_dir)
     _finish_time_axes(ax, r"$\|p_i - p_j - \delta_{ij}(t)\|$ [m]")
     save(fig, "fig4_formation_error.png")
+    if scenario.formation.topology != "distributed":
+        plot_topology(run_dir, scenario, t, p, save)
 
     if scales is not None:
         achieved, desired = scales

@@ -19,20 +19,28 @@ from agents.formation import desired_offsets, formation_slots, formation_transfo
 from agents.geometry import ObstacleArrays
 
 
-def formation_metrics(scenario, t: np.ndarray, p: np.ndarray, v: np.ndarray | None = None) -> dict[str, Any]:
+def formation_metrics(scenario, t: np.ndarray, p: np.ndarray, v: np.ndarray | None = None,
+                      dead: set[int] | frozenset[int] = frozenset()) -> dict[str, Any]:
     """t (T,), p and v (T, N, d): the recorded trajectory. With an obstacle-driven
     deformation, the desired scale at each time is the one the obstacles allow at the true
-    centre (the same function the robots evaluate on what they know)."""
+    centre (the same function the robots evaluate on what they know). Robots in `dead` are
+    left out: the formation is the survivors' (their edges, and their slots' centre)."""
     f = scenario.formation
-    edges = np.array(f.edge_list(), dtype=int).reshape(-1, 2)
+    keep = np.array([i not in dead and j not in dead for i, j in f.edge_list()], dtype=bool)
+    edges = np.array(f.edge_list(), dtype=int).reshape(-1, 2)[keep]
     scales: list[float | None] = [None] * len(t)
     if f.deformation.kind == "obstacles":
         obstacles = ObstacleArrays.from_obstacles(scenario.obstacles, scenario.dim)
         vel = v if v is not None else np.zeros_like(p)
         scales = [obstacle_scale(p[k].mean(axis=0), vel[k].mean(axis=0), obstacles, f) for k in range(len(t))]
-    delta = np.stack([desired_offsets(f, float(tk), scenario.dim, sk) for tk, sk in zip(t, scales)])  # (T, E, d)
+    delta = np.stack([desired_offsets(f, float(tk), scenario.dim, sk)[keep] for tk, sk in zip(t, scales)])  # (T, E, d)
     errors = np.linalg.norm(p[:, edges[:, 0]] - p[:, edges[:, 1]] - delta, axis=2)  # (T, E)
     centre = p[-1].mean(axis=0)
+    centre_goal = np.asarray(f.centre_goal, dtype=float)
+    if dead:  # the survivors' centre against where their slots' centre should be
+        live = [i for i in range(p.shape[1]) if i not in dead]
+        centre = p[-1, live].mean(axis=0)
+        centre_goal = centre_goal + formation_slots(f, float(t[-1]), scenario.dim, scales[-1])[live].mean(axis=0)
     reference = formation_slots(f, 0.0, scenario.dim)
     scale, angle = achieved_deformation(reference, p[-1] - centre)
     want_scale, want_angle, beta = formation_transform(f, float(t[-1]))
@@ -45,7 +53,8 @@ def formation_metrics(scenario, t: np.ndarray, p: np.ndarray, v: np.ndarray | No
         "formation_error_max": float(errors.max()),
         "formation_error_rms": float(np.sqrt(np.mean(errors**2))),
         "formation_error_final_per_edge": [round(float(e), 5) for e in errors[-1]],
-        "centre_goal_error": float(np.linalg.norm(centre - np.asarray(f.centre_goal))),
+        "centre_goal_error": float(np.linalg.norm(centre - centre_goal)),
+        "formation_robots": [i for i in range(p.shape[1]) if i not in dead],
         "tolerance_relaxed_steps": int(np.count_nonzero(errors.max(axis=1) > f.tolerance)),
         "formation_tolerance_m": f.tolerance,
         "deformation_final": {"scale": round(scale, 4), "angle_rad": round(angle, 4),

@@ -50,6 +50,7 @@ from world.clock import run_clock, run_lockstep
 from world.monitor import AssumptionMonitor, SafetyMonitor
 from world.physics import brake_command, step_double_integrator
 from world.process_faults import ProcessFaults
+from world.topology_monitor import TopologyMonitor
 from world.recorder import STATUS_CODES, Recorder
 
 log = logging.getLogger("world")
@@ -130,6 +131,8 @@ class World:
         self.deadline_deaths = 0
         self.ctl_pub = None  # the control key's publisher (run_world sets it)
         self._outputs_step, self._outputs = -1, None  # robot models: outputs of this step (sensing)
+        f = scenario.formation
+        self.topology = TopologyMonitor(scenario) if f is not None and f.topology != "distributed" else None
 
     @property
     def t(self) -> float:
@@ -148,6 +151,13 @@ class World:
         elif not self.fleet.admissible(i, u, 1e-6):
             raise Rejected("input_bound", f"u = {np.round(u, 4).tolist()} outside {model.name}'s input limits")
 
+    def check_leader(self, leader: int) -> None:
+        """The leader an actuation reports must be -1 or a robot of the run."""
+        if self.topology is not None:
+            self.topology.check(leader)
+        elif leader != -1:
+            raise Rejected("bad_value", f"leader {leader} without a formation topology")
+
     def apply_commands(self, msgs: list[Actuation]) -> None:
         """Apply the commands released together, then check each one's assumptions against
         what its neighbours now apply (so the order they arrived in does not matter)."""
@@ -156,6 +166,10 @@ class World:
         for msg in applied:
             self.assumptions.observe(self.t, msg.id, msg.nbrs, u_now)
         self.recorder.add_assumptions(self.assumptions.take_rows())
+        if self.topology is not None:
+            for msg in applied:
+                self.topology.observe(self.t, msg.id, msg.leader)
+            self.topology.settle(self.t, self.dead)
 
     def _apply(self, msg: Actuation) -> bool:
         i = msg.id
@@ -406,6 +420,7 @@ class World:
             "dead_at_s": {str(i): round(t, 6) for i, t in sorted(self.dead_at.items())},
             "revived_at_s": {str(i): round(t, 6) for i, t in sorted(self.revived_at.items())},
             "process_faults": self.process_faults.events,
+            **(self.topology.summary(self.t, self.dead) if self.topology is not None else {}),
             **({"realtime": self.realtime_summary()} if s.time.mode == "realtime" else
                {"lockstep": {"slow_waits": self.slow_waits, "deadline_deaths": self.deadline_deaths,
                              "deterministic": self.deadline_deaths == 0}}),
@@ -574,7 +589,8 @@ def _finish(world: World, run_dir: Path, status: str, rejects: RejectCounter, pr
 
         traj = load_trajectories(run_dir)
         every = max(1, int(round(0.01 / world.dt)))  # edges checked every 10 ms of the record
-        metrics = formation_metrics(world.s, traj["t"][::every], traj["p"][::every], traj["v"][::every])
+        metrics = formation_metrics(world.s, traj["t"][::every], traj["p"][::every], traj["v"][::every],
+                                    dead=set(world.dead))
         errors = (traj["t"][::every], metrics.pop("_errors"), metrics.pop("_scales"))
         summary.update(metrics)
         write_json_atomic(run_dir / "summary.json", summary)

@@ -1,0 +1,147 @@
+"""Formation topologies (agents/topology.py): sigma(t) as one robot sees it, the follower's
+tracking law, the braked-robot disc, and the scenario keys."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.topology import TopologyView, braked_disc, tracking_input
+from swarm.scenario import ScenarioError, load
+from world.physics import brake_command, step_double_integrator
+
+
+def view(robot: int, overrides: list[str] | None = None) -> TopologyView:
+    s = load("leader_failure", overrides or [])
+    return TopologyView(s.formation, robot, s.n_robots, s.network.neighbour_timeout)
+
+
+def heard(now: float, ids=range(4)) -> dict[int, float]:
+    return {j: now - 0.02 for j in ids}
+
+
+def test_a_follower_tracks_the_leader_until_the_leader_leaves_the_alive_list():
+    v = view(2)
+    assert (v.kind, v.leader, v.reference(), v.leader_code) == ("leader_follower", 0, 0, 0)
+    assert v.update(1.0, heard(1.0), alive=(0, 1, 2, 3)) == []
+    made = v.update(1.02, heard(1.02), alive=(1, 2, 3))
+    assert [(s.before, s.after, s.reason) for s in made] == [
+        ("leader_follower:0", "leader_follower:1", "leader 0 left the alive list")]
+    assert v.reference() == 1 and v.leader_code == 1
+
+
+def test_the_successor_leads_and_every_survivor_computes_the_same_one():
+    views = [view(i) for i in (1, 2, 3)]
+    for v in views:
+        v.update(3.0, heard(3.0), alive=(1, 2, 3))
+    assert {v.leader for v in views} == {1}
+    assert views[0].reference() is None  # robot 1 now tracks the goal itself
+    assert [v.reference() for v in views[1:]] == [1, 1]
+
+
+def test_silence_beyond_neighbour_timeout_is_a_failure_in_realtime_and_is_permanent():
+    v = view(3)
+    now = 2.0
+    last = {0: now - 0.6, 1: now - 0.02, 2: now - 0.02}  # the leader unheard for 0.6 s > 0.5 s
+    made = v.update(now, last, alive=None)
+    assert made and made[0].reason == "leader 0 silent" and v.leader == 1
+    v.update(now + 0.02, heard(now + 0.02), alive=None)  # the old leader is heard again: no flapping
+    assert v.leader == 1 and 0 in v.failed
+
+
+def test_nothing_fails_in_the_first_neighbour_timeout_of_the_run():
+    v = view(1)
+    assert v.update(0.1, {}, alive=None) == [] and v.leader == 0
+
+
+def test_the_succession_list_skips_robots_already_failed_and_the_fallback_can_be_distributed():
+    v = view(3, ["formation.succession=[2, 1]"])
+    v.update(1.0, heard(1.0), alive=(1, 3))  # 0 and 2 gone
+    assert v.leader == 1
+    d = view(3, ['formation.on_leader_failure="distributed"'])
+    made = d.update(1.0, heard(1.0), alive=(1, 2, 3))
+    assert made[0].after == "distributed" and d.reference() is None and d.leader_code == -1
+
+
+def test_a_scheduled_switch_happens_at_its_time_for_everyone():
+    overrides = ['formation.switches=[{at_s=3, topology="distributed"}, {at_s=5, topology="leader_follower", leader=2}]']
+    for robot in (1, 3):
+        v = view(robot, overrides)
+        v.update(2.98, heard(2.98), alive=(0, 1, 2, 3))
+        assert v.kind == "leader_follower"
+        v.update(3.0, heard(3.0), alive=(0, 1, 2, 3))
+        assert v.kind == "distributed"
+        v.update(5.0, heard(5.0), alive=(0, 1, 2, 3))
+        assert (v.kind, v.leader) == ("leader_follower", 2)
+        assert [s.reason for s in v.switches] == ["scheduled at 3 s", "scheduled at 5 s"]
+
+
+def test_a_hierarchy_tracks_each_robot_s_supervisor():
+    s = load("hierarchy")
+    refs = [TopologyView(s.formation, i, 7, 0.5).reference() for i in range(7)]
+    assert refs == [None, 0, 0, 1, 1, 2, 2]
+
+
+def test_the_tracking_law_holds_a_moving_offset_exactly():
+    """A follower on its offset, matching the reference's velocity, gets exactly u_ref."""
+    p_ref, v_ref, u_ref = np.array([1.0, 2.0]), np.array([0.5, 0.1]), np.array([0.2, -0.3])
+    delta = np.array([-0.7, 0.0])
+    u = tracking_input(p_ref + delta, v_ref, p_ref, v_ref, u_ref, delta, np.zeros(2), np.zeros(2), 0.5, 1.5)
+    np.testing.assert_allclose(u, u_ref)
+    behind = tracking_input(p_ref + delta - [0.1, 0.0], v_ref, p_ref, v_ref, u_ref, delta, np.zeros(2),
+                            np.zeros(2), 0.5, 1.5)
+    assert behind[0] > u_ref[0]  # behind its slot: it speeds up
+
+
+def test_a_braked_robot_never_leaves_its_disc(rng):
+    """The world holds any input of norm <= u_max for up to tau, then brakes (world/physics);
+    every position from the moment it is known dead lies within braked_disc."""
+    u_max, dt = 2.0, 0.002
+    for _ in range(200):
+        p0 = rng.uniform(-1, 1, 2)
+        v0 = rng.uniform(-2.5, 2.5, 2)
+        tau = float(rng.uniform(0.0, 0.4))
+        known_dead_after = float(rng.uniform(0.0, tau))
+        centre, radius = braked_disc(p0, v0, tau + dt, u_max)  # the world checks timeouts once per step
+        p, v = p0[None, :].copy(), v0[None, :].copy()
+        u = rng.normal(size=(1, 2))
+        u *= u_max * rng.uniform(0.5, 1.0) / np.linalg.norm(u)
+        t = 0.0
+        while t < tau + 5.0:
+            if t >= tau:
+                u = brake_command(v, u_max, dt)
+            elif rng.random() < 0.05:  # it may change its command before it dies
+                u = rng.normal(size=(1, 2))
+                u *= u_max / max(np.linalg.norm(u), u_max)
+            p, v = step_double_integrator(p, v, u, dt)
+            t += dt
+            if t >= known_dead_after:
+                assert np.linalg.norm(p[0] - centre) <= radius + 1e-9
+        assert np.linalg.norm(v) < 1e-9  # at rest: a fixed obstacle from then on
+
+
+@pytest.mark.parametrize("override, key, message", [
+    ('formation.topology="star"', "formation.topology", "must be one of"),
+    ("formation.leader=7", "formation.leader", "robot id in 0..3"),
+    ('formation.topology="hierarchical"', "formation.parents", "one supervisor per robot"),
+    ("formation.parents=[-1, 0, 0, 0]", "formation.parents", 'is for topology = "hierarchical"'),
+    ("formation.succession=[1, 1]", "formation.succession", "lists a robot twice"),
+    ("formation.succession=[9]", "formation.succession", "ids must be in 0..3"),
+    ('formation.on_leader_failure="panic"', "formation.on_leader_failure", "must be one of"),
+    ('formation.switches=[{at_s=1, topology="ring"}]', "formation.switches.0.topology", "distributed or leader"),
+])
+def test_a_bad_topology_key_is_named_with_its_value(override, key, message):
+    with pytest.raises(ScenarioError) as err:
+        load("leader_failure", [override])
+    assert key in str(err.value) and message in str(err.value)
+
+
+def test_hierarchies_with_cycles_or_two_roots_are_refused():
+    for parents, message in (("[-1, 2, 1, 0, 0, 1, 1]", "cycle"), ("[-1, -1, 0, 1, 1, 2, 2]", "exactly one root")):
+        with pytest.raises(ScenarioError, match=message):
+            load("hierarchy", [f"formation.parents={parents}"])
+
+
+def test_switching_keys_need_the_switched_topology():
+    with pytest.raises(ScenarioError, match='formation.succession.*is for topology = "switched"'):
+        load("convoy", ["formation.succession=[1, 2]"])

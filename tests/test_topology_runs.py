@@ -1,0 +1,59 @@
+"""Integration: the chapter 2 topologies over real processes and real Zenoh sessions
+(lockstep), and the leader as a single point of failure (a real SIGKILL)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm.scenario import load
+
+pytestmark = pytest.mark.integration
+SWARM = [sys.executable, "-m", "swarm"]
+
+
+def run(scenario: str, out: Path, *sets: str) -> dict:
+    args = [*SWARM, "run", scenario, "--out", str(out), "--quiet", "--set", "time.mode=lockstep",
+            "--set", "world.figures=false"]
+    for item in sets:
+        args += ["--set", item]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads((out / "summary.json").read_text())
+
+
+@pytest.mark.parametrize("scenario, leader", [("convoy", 0), ("hierarchy", 0)])
+def test_followers_hold_their_offsets_to_what_the_network_tells_them_of_their_reference(tmp_path, scenario, leader):
+    s = run(scenario, tmp_path / scenario)
+    assert s["status"] == "completed" and s["collisions"] == 0
+    assert s["formation_error_final"] < 0.05
+    assert s["time_to_goal_s"][leader] is not None  # the leader (root) reached its goal
+    assert s["goals_reached"] == s["robots"]
+    assert s["topology"] == load(scenario).formation.topology and s["topology_switches"] == []
+    assert all(p["transport"] != "inproc" for p in s["processes"] if "transport" in p)
+
+
+def test_a_killed_leader_is_replaced_by_its_successor_and_the_survivors_finish_in_formation(tmp_path):
+    scenario = load("leader_failure")
+    kill_at = scenario.faults.process[0].at_s
+    bound = scenario.network.neighbour_timeout + 2.0 / scenario.control.rate_hz
+    a = run("leader_failure", tmp_path / "a")
+    assert a["dead_robots"] == [0] and a["dead_at_s"]["0"] == pytest.approx(kill_at)
+    switches = a["topology_switches"]
+    assert sorted(s["robot"] for s in switches) == [1, 2, 3]  # every survivor, once
+    for s in switches:
+        assert (s["from"], s["to"]) == ("leader_follower:0", "leader_follower:1")
+        assert kill_at <= s["t_s"] <= kill_at + bound
+    assert a["topology_final"] == {"1": "leader_follower:1", "2": "leader_follower:1", "3": "leader_follower:1"}
+    assert a["topology_disagreement_s"] == 0.0
+    assert a["collisions"] == 0  # with each other and with the dead leader, on the true states
+    assert a["formation_robots"] == [1, 2, 3] and a["formation_error_final"] < 0.1
+    # The survivors got past the braked leader (on their line) to their own slots.
+    assert np.max(a["final_goal_distance_m"][1:]) < scenario.robots.goal_tolerance
+    b = run("leader_failure", tmp_path / "b")
+    assert b["trajectory_sha256"] == a["trajectory_sha256"]

@@ -119,6 +119,7 @@ class RobotController:
         # each step; None in realtime). A robot that leaves it is dead, and the world brakes
         # it within command_timeout_s: from then on it is a fixed disc (`estimate`).
         self.alive: tuple[int, ...] | None = None
+        self.gone: dict[int, float] = {}  # realtime: robots whose liveliness token went, and when
         self.dead_since: dict[int, float] = {}
         # Braking is certain to have begun command_timeout_s after the last command reached
         # the world (at most act_delay_bound_s after it was sent), at the next physics step
@@ -244,7 +245,7 @@ class RobotController:
         topo = self.topology
         if topo is None:
             return self.formation_target(p, v, peers, now_s)
-        for switch in topo.update(now_s, {q.id: q.stamp_s for q in peers}, self.alive):
+        for switch in topo.update(now_s, {q.id: q.stamp_s for q in peers}, self.alive, set(self.gone)):
             log.info("robot %d t=%.3f: topology %s -> %s (%s)", self.id, switch.t_s, switch.before, switch.after,
                      switch.reason)
         if topo.kind == "distributed":
@@ -310,11 +311,14 @@ class RobotController:
         return obstacle_scale(np.mean(ps, axis=0), np.mean(vs, axis=0), self.obstacles, self.formation)
 
     def note_alive(self, now_s: float) -> None:
-        """Robots that have left the tick's alive list are dead from now on (lockstep)."""
+        """Robots that have left the tick's alive list (lockstep) or whose liveliness token
+        went (realtime) are dead from then on."""
         if self.alive:
             for j in range(self.n_others + 1):
                 if j != self.id and j not in self.alive and j not in self.dead_since:
                     self.dead_since[j] = now_s
+        for j, at in self.gone.items():
+            self.dead_since.setdefault(j, at)
 
     def estimate(self, peer: PeerState, now_s: float, p: Array) -> NeighbourEstimate:
         """The estimator's view of a neighbour; a fixed disc if it is known dead (the world

@@ -21,6 +21,7 @@ SIGINT/SIGTERM, or when the world has been silent for `WORLD_SILENCE_S`.
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
 import os
@@ -120,6 +121,37 @@ class RobotNode:
         self.share_pub = session.declare_publisher(keys.robot_key(run_id, "share", robot_id), **qos("share", mode))
         self.hello_pub = session.declare_publisher(keys.robot_key(run_id, "hello", robot_id), **QOS["hello"])
         self.stats_pub = session.declare_publisher(keys.robot_key(run_id, "stats", robot_id), **QOS["hello"])
+        # Realtime: a liveliness token, and everyone's watched. A token seen and then gone is
+        # a robot whose session closed (its process died): it can no longer reach the world,
+        # which brakes it, so from then on it is a fixed disc (agents/topology.braked_disc).
+        # Lockstep has the tick's alive list instead (the same fact at the same tick for all).
+        self.gone: dict[int, float] = {}  # robot -> world time its token was seen gone
+        self._token_events: collections.deque = collections.deque(maxlen=4 * self.n + 16)
+        self._tokens_seen: set[int] = set()
+        self.alive_token = self.alive_sub = None
+        if not self.lockstep and hasattr(session, "liveliness"):
+            liveliness = session.liveliness()
+            self.alive_token = liveliness.declare_token(keys.robot_key(run_id, "alive", robot_id))
+            self.alive_sub = liveliness.declare_subscriber(keys.channel_wildcard(run_id, "alive"), self._on_token,
+                                                           history=True)
+
+    def _on_token(self, sample) -> None:
+        """Zenoh's thread: note a liveliness change; `pump` takes it in."""
+        self._token_events.append((str(sample.key_expr), sample.kind == zenoh.SampleKind.DELETE))
+        self.doorbell.ring()
+
+    def _take_tokens(self) -> None:
+        while self._token_events:
+            key, dropped = self._token_events.popleft()
+            j = keys.id_from_key(key)
+            if j is None or j >= self.n or j == self.id:
+                continue
+            if not dropped:
+                self._tokens_seen.add(j)
+            elif j in self._tokens_seen and j not in self.gone and not self.stopped:  # (at the end all go)
+                self.gone[j] = self.world_time()
+                log.warning("robot %d: robot %d's liveliness token is gone at t=%.3f: counted dead", self.id, j,
+                            self.gone[j])
 
     # -- time ------------------------------------------------------------------------------
     def world_time(self) -> float:
@@ -174,6 +206,7 @@ class RobotNode:
                 self.raw_share_seq[sender] = max(self.raw_share_seq.get(sender, -1), msg.seq)
             self.injector.receive("share", sender, sample.data, msg.t_sent if self.lockstep else self.world_time(),
                                   msg)
+        self._take_tokens()
         self.release()
 
     def _check_sense(self, msg: Sense) -> None:
@@ -260,6 +293,7 @@ class RobotNode:
         # Lockstep: the tick says whom the world still hears (raw, before faults: the same
         # list for every robot); those who left it are dead and braked (agents/controller.py).
         self.controller.alive = self.tick.alive if self.lockstep and self.tick is not None else None
+        self.controller.gone = self.gone
         out = self.controller.step(p, v, list(self.peers.values()), now)
         self._publish(seq, now, out, self.sense.p, self.sense.v, out.u)
 

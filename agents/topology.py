@@ -20,8 +20,9 @@ thesis makes about a single point of failure). Robot j is failed, for robot i, w
 
 - the lockstep tick's `alive` list leaves it out: the world has stopped hearing it (its
   process exited or is held; world/clock.py), the same fact for every robot at the same tick;
+- or its Zenoh liveliness token, seen before, is gone (realtime): its session closed;
 - or robot i has not heard j's share for `network.neighbour_timeout` (after that long into
-  the run): the only signal in realtime, and one that a partition can fake.
+  the run): a signal that a partition or a burst of loss can fake.
 
 A failed robot stays failed (no flapping). When the leader fails, every survivor computes
 the successor alone: the first id of `succession` (default: every robot in id order) that it
@@ -106,21 +107,23 @@ class TopologyView:
             return None if parent < 0 else parent
         return None
 
-    def update(self, now_s: float, heard_at: dict[int, float], alive: tuple[int, ...] | None) -> list[Switch]:
+    def update(self, now_s: float, heard_at: dict[int, float], alive: tuple[int, ...] | None,
+               gone: set[int] = frozenset()) -> list[Switch]:
         """Take in what robot i knows at now_s: when it last heard each robot's state
-        (`heard_at`), and the tick's alive list (lockstep; None in realtime). Returns the
-        switches made now."""
+        (`heard_at`), the tick's alive list (lockstep; None in realtime), and the robots whose
+        liveliness token went (realtime). Returns the switches made now."""
         made: list[Switch] = []
         if not self.switching:
             return made
         for j in range(self.n):
             if j == self.robot or j in self.failed:
                 continue
-            gone = alive is not None and len(alive) > 0 and j not in alive
+            left = alive is not None and len(alive) > 0 and j not in alive
             silent = now_s > self.neighbour_timeout_s and now_s - heard_at.get(j, 0.0) > self.neighbour_timeout_s
-            if gone or silent:
+            if left or j in gone or silent:
                 self.failed.add(j)
-                self._failure_reason = "left the alive list" if gone else "silent"
+                self._failure_reason = ("left the alive list" if left else "liveliness token gone" if j in gone
+                                        else "silent")
         while self._next_scheduled < len(self.schedule) and self.schedule[self._next_scheduled].at_s <= now_s + 1e-9:
             s = self.schedule[self._next_scheduled]
             self._next_scheduled += 1

@@ -5,6 +5,7 @@
     swarm/<run>/share/<i>   robot i -> robots     id, seq, time stamp, p, v, u
     swarm/<run>/hello/<i>   robot i -> world      "I am up and subscribed" (repeated until sensed)
     swarm/<run>/stats/<i>   robot i -> world      its link statistics, once, after the stop
+    swarm/<run>/alive/<i>   robot i's liveliness token (realtime): gone when its session is
     swarm/<run>/ctl         world -> all          stop
 """
 
@@ -14,7 +15,7 @@ import re
 
 ROOT = "swarm"
 _RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
-CHANNELS = ("sense", "act", "share", "hello", "stats")
+CHANNELS = ("sense", "act", "share", "hello", "stats", "alive")
 
 
 def check_run_id(run_id: str) -> str:

@@ -124,10 +124,22 @@ def acl(run_id: str, n_robots: int, by: str = "usernames") -> dict[str, Any]:
 
     grant("world", [f"{root}/sense/*", f"{root}/ctl"], [f"{root}/sense/*", f"{root}/ctl"],
           [f"{root}/{c}/*" for c in ("act", "hello", "stats")], [f"{root}/{c}/*" for c in ("act", "hello", "stats")])
+    rules.extend([_allow("world-watches", ["declare_liveliness_subscriber", "liveliness_query"], "ingress",
+                         [f"{root}/alive/*"]),
+                  _allow("world-sees", ["liveliness_token", "reply"], "egress", [f"{root}/alive/*"])])
+    policies[-1]["rules"] += ["world-watches", "world-sees"]
     for k in range(n_robots):
         hears = [f"{root}/sense/{k}", f"{root}/share/*", f"{root}/ctl"]
         grant(identity(k), [f"{root}/{c}/{k}" for c in ROBOT_SAYS], [f"{root}/{c}/*" for c in ROBOT_SAYS], hears,
               hears)
+        # Liveliness (realtime, agents/process.py): robot k declares its own token only, and
+        # watches everyone's.
+        name = identity(k)
+        rules.extend([_allow(f"{name}-token", ["liveliness_token"], "ingress", [f"{root}/alive/{k}"]),
+                      _allow(f"{name}-watches", ["declare_liveliness_subscriber", "liveliness_query"], "ingress",
+                             [f"{root}/alive/*"]),
+                      _allow(f"{name}-sees", ["liveliness_token", "reply"], "egress", [f"{root}/alive/*"])])
+        policies[-1]["rules"] += [f"{name}-token", f"{name}-watches", f"{name}-sees"]
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 

@@ -249,3 +249,40 @@ def test_a_junk_flood_from_an_insider_is_rejected_and_counted_and_an_outsider_ge
     assert world_rejects >= 0.5 * per_key and robot_rejects >= 0.5 * 4 * per_key, (world_rejects, robot_rejects)
     # ... and only on robot 1's keys: the ACL let nothing onto anyone else's.
     assert s["rejected_from"] and all(key.endswith("/1") for key in s["rejected_from"])
+
+
+def test_an_insider_declares_no_liveliness_token_but_its_own(tmp_path):
+    """Realtime robots and the world count a robot dead when its liveliness token goes.
+    Zenoh keeps a key alive while any token on it lives, so a second token on robot 0's key
+    could not end robot 0's life early; the ACL still lets robot k declare only alive/k. An
+    observer with robot 2's credentials sees the three robots' tokens, never the ones that
+    robot 1's credentials declare for robot 0 and for an unknown robot 7; and nobody dies."""
+    port = free_port()
+    out = tmp_path / "r"
+    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--quiet", "--set", "duration_s=5.0",
+                             "--run-id", RUN_ID, "--listen", f"tcp/127.0.0.1:{port}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    wait_for(out / "secrets" / "robot-2.json", port, proc)
+    root = f"swarm/{RUN_ID}"
+    seen: list[tuple[str, str]] = []
+    with zenoh.open(client(port, read_credentials(out / "secrets" / "robot-1.json"))) as mallory, \
+            zenoh.open(client(port, read_credentials(out / "secrets" / "robot-2.json"))) as observer:
+        watch = observer.liveliness().declare_subscriber(
+            f"{root}/alive/*", lambda s: seen.append((str(s.key_expr), str(s.kind))), history=True)
+        time.sleep(2.0)  # the run is under way, every robot's token declared
+        for _ in range(10):
+            fakes = [mallory.liveliness().declare_token(f"{root}/alive/{k}") for k in (0, 7)]
+            time.sleep(0.05)
+            for token in fakes:
+                token.undeclare()
+            time.sleep(0.05)
+        time.sleep(0.3)
+        watch.undeclare()
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 0, stderr[-2000:]
+    assert {key for key, _ in seen} == {f"{root}/alive/{k}" for k in range(3)}  # the real robots', not 7
+    assert not any(key == f"{root}/alive/0" and "DELETE" in kind for key, kind in seen)
+    s = summary(out)
+    assert s["status"] == "completed" and s["dead_robots"] == []
+    logs = "".join(p.read_text() for p in (out / "logs").glob("*.log"))
+    assert "liveliness token gone" not in logs

@@ -57,3 +57,25 @@ def test_a_killed_leader_is_replaced_by_its_successor_and_the_survivors_finish_i
     assert np.max(a["final_goal_distance_m"][1:]) < scenario.robots.goal_tolerance
     b = run("leader_failure", tmp_path / "b")
     assert b["trajectory_sha256"] == a["trajectory_sha256"]
+
+
+def test_in_realtime_the_leader_s_liveliness_token_tells_everyone_at_once(tmp_path):
+    """Realtime has no alive list: the killed leader's Zenoh liveliness token goes when its
+    session closes, and the world and every survivor count it dead from that moment."""
+    scenario = load("leader_failure")
+    kill_at = scenario.faults.process[0].at_s
+    period = 1.0 / scenario.control.rate_hz
+    out = tmp_path / "rt"
+    proc = subprocess.run([*SWARM, "run", "leader_failure", "--out", str(out), "--quiet", "--set", "duration_s=8",
+                           "--set", "world.figures=false"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["dead_robots"] == [0]
+    assert kill_at <= s["dead_at_s"]["0"] < kill_at + 0.5  # not after time.deadline_s (2 s) of silence
+    assert sorted(w["robot"] for w in s["topology_switches"]) == [1, 2, 3]
+    assert all(kill_at <= w["t_s"] <= kill_at + scenario.network.neighbour_timeout + 2 * period
+               for w in s["topology_switches"])
+    assert s["topology_disagreement_s"] <= 0.5  # switches ms apart (measured 0.02 s), not a deadline apart
+    assert s["collisions"] == 0
+    logs = {i: (out / "logs" / f"robot-{i}.log").read_text() for i in (1, 2, 3)}
+    assert all("leader 0 liveliness token gone" in text for text in logs.values())

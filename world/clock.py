@@ -113,6 +113,7 @@ def run_clock(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> None:
         while world.step < target:
             _apply_released(world, rejects)
             world.advance()
+        world.take_gone()
         _note_silent(world)
         if world.t + 1e-12 >= next_sense_t:
             _publish_sensing(world, sense_pubs)
@@ -138,7 +139,7 @@ def _note_silent(world) -> None:
             log.error("robot %d: no command for %.2f s at t=%.3f; counted dead", i, world.t - world.last_cmd_t[i],
                       world.t)
             world.note_deaths([int(i)])
-    for i in [i for i in world.dead if not silent[i]]:
+    for i in [i for i in world.dead if not silent[i] and i not in world.gone]:
         log.warning("robot %d: commands again at t=%.3f; counted alive", i, world.t)
         world.dead.discard(i)
         world.revived_at.setdefault(i, world.t)

@@ -23,6 +23,7 @@ Lifecycle:
 
 from __future__ import annotations
 
+import collections
 import hashlib
 import json
 import logging
@@ -133,6 +134,33 @@ class World:
         self._outputs_step, self._outputs = -1, None  # robot models: outputs of this step (sensing)
         f = scenario.formation
         self.topology = TopologyMonitor(scenario) if f is not None and f.topology != "distributed" else None
+        # Realtime: robots' liveliness tokens (agents/process.py); one seen and then gone is a
+        # robot whose session closed: dead at once, not after time.deadline_s of silence.
+        self._token_events: collections.deque = collections.deque(maxlen=4 * n + 16)
+        self._tokens_seen: set[int] = set()
+        self.gone: set[int] = set()
+        self._alive_sub = None
+
+    def watch_liveliness(self, session, run_id: str) -> None:
+        def on_token(sample) -> None:  # Zenoh's thread
+            self._token_events.append((str(sample.key_expr), sample.kind == zenoh.SampleKind.DELETE))
+
+        self._alive_sub = session.liveliness().declare_subscriber(keys.channel_wildcard(run_id, "alive"), on_token,
+                                                                  history=True)
+
+    def take_gone(self) -> None:
+        """Count dead the robots whose liveliness token went since the last call."""
+        while self._token_events:
+            key, dropped = self._token_events.popleft()
+            j = keys.id_from_key(key)
+            if j is None or j >= self.s.n_robots:
+                continue
+            if not dropped:
+                self._tokens_seen.add(j)
+            elif j in self._tokens_seen and j not in self.gone:
+                self.gone.add(j)
+                log.error("robot %d: liveliness token gone at t=%.3f (its session closed); counted dead", j, self.t)
+                self.note_deaths([j])
 
     @property
     def t(self) -> float:
@@ -169,7 +197,8 @@ class World:
         if self.topology is not None:
             for msg in applied:
                 self.topology.observe(self.t, msg.id, msg.leader)
-            self.topology.settle(self.t, self.dead)
+            # Only robots that command count: a braked one (timed out) has no say any more.
+            self.topology.settle(self.t, self.dead | {int(i) for i in np.nonzero(self.braked)[0]})
 
     def _apply(self, msg: Actuation) -> bool:
         i = msg.id
@@ -511,6 +540,8 @@ def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: s
                                                 **qos("sense", scenario.time.mode)) for i in range(n)]
         ctl_pub = session.declare_publisher(keys.control_key(run_id), **QOS["ctl"])
         world.ctl_pub = ctl_pub
+        if scenario.time.mode == "realtime":
+            world.watch_liveliness(session, run_id)
         try:
             hellos = _await_robots(hello_sub, n, dim, scenario.world.connect_timeout_s, rejects, stop)
             if hellos is None:

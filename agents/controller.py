@@ -27,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agents import backup, braking, hocbf
-from agents.topology import TopologyView, braked_disc, tracking_input
+from agents.topology import TopologyView, braked_disc, braked_path, tracking_input
 from agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
 from agents.margins import sampling_margin, state_error_bound
 from agents.formation import desired_offsets, formation_slots, obstacle_scale
@@ -121,10 +121,18 @@ class RobotController:
         self.alive: tuple[int, ...] | None = None
         self.gone: dict[int, float] = {}  # realtime: robots whose liveliness token went, and when
         self.dead_since: dict[int, float] = {}
+        self._left_alive: dict[int, float] = {}  # lockstep: left the alive list (for good)
         # Braking is certain to have begun command_timeout_s after the last command reached
         # the world (at most act_delay_bound_s after it was sent), at the next physics step
         # (the world checks timeouts once per step). Unbounded delays: no fixed disc.
         in_flight = scenario.network.act_delay_bound_s()
+        # Lockstep with nothing on the actuation channel: the world held exactly the input of
+        # a dead robot's last share until its timeout, then braked it. Its path is then known
+        # (agents/topology.braked_path), no disc needed, when that last share has arrived.
+        self.exact_dead = scenario.time.mode == "lockstep" and scenario.network.act_faultless()
+        self.command_timeout_s = scenario.world.command_timeout_s
+        self.physics_dt_s = scenario.world.physics_dt_s
+        self._dead_paths: dict[int, tuple] = {}
         self.braking_after_s = (None if in_flight is None else
                                 in_flight + scenario.world.command_timeout_s + scenario.world.physics_dt_s)
         self.keep_right_gain = control.keep_right_gain
@@ -315,15 +323,31 @@ class RobotController:
         went (realtime) are dead from then on."""
         if self.alive:
             for j in range(self.n_others + 1):
-                if j != self.id and j not in self.alive and j not in self.dead_since:
-                    self.dead_since[j] = now_s
-        for j, at in self.gone.items():
-            self.dead_since.setdefault(j, at)
+                if j != self.id and j not in self.alive and j not in self._left_alive:
+                    self._left_alive[j] = now_s
+        # A token that comes back (a process held past its session's lease, then resumed) is a
+        # robot that moves again: no longer a braked path or disc.
+        self.dead_since = {**self.gone, **self._left_alive}
+
+    def _on_braked_path(self, peer: PeerState, now_s: float) -> NeighbourEstimate:
+        """Where a dead robot is now on its exact braked path, and its input there."""
+        path = self._dead_paths.get(peer.id)
+        if path is None or path[0] != peer.stamp_s:
+            path = (peer.stamp_s, braked_path(peer.p, peer.v, np.asarray(peer.u, dtype=float), self.command_timeout_s,
+                                              self.u_max, self.physics_dt_s))
+            self._dead_paths[peer.id] = path
+        ts, ps, vs, us = path[1]
+        k = min(int(np.searchsorted(ts, now_s - peer.stamp_s - 1e-9)), len(ts) - 1)
+        speed = float(np.sqrt(vs[k] @ vs[k]))
+        return NeighbourEstimate(ps[k], vs[k], us[k], speed_mps=speed)
 
     def estimate(self, peer: PeerState, now_s: float, p: Array) -> NeighbourEstimate:
         """The estimator's view of a neighbour; a fixed disc if it is known dead (the world
         brakes it: agents/topology.braked_disc), its reachable set if it has gone silent."""
         dead_at = self.dead_since.get(peer.id)
+        # Its last answer was to the tick two periods before it left the alive list.
+        if dead_at is not None and self.exact_dead and peer.stamp_s >= dead_at - 2 * self.dt_s - 1e-9:
+            return self._on_braked_path(peer, now_s)
         if dead_at is not None and self.braking_after_s is not None:
             centre, radius = braked_disc(peer.p, peer.v, dead_at - peer.stamp_s + self.braking_after_s, self.u_max)
             zero = np.zeros(self.dim)

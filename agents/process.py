@@ -148,6 +148,9 @@ class RobotNode:
                 continue
             if not dropped:
                 self._tokens_seen.add(j)
+                if self.gone.pop(j, None) is not None:
+                    log.warning("robot %d: robot %d's liveliness token is back at t=%.3f", self.id, j,
+                                self.world_time())
             elif j in self._tokens_seen and j not in self.gone and not self.stopped:  # (at the end all go)
                 self.gone[j] = self.world_time()
                 log.warning("robot %d: robot %d's liveliness token is gone at t=%.3f: counted dead", self.id, j,

@@ -598,6 +598,12 @@ class Network:
             bound = max(bound, delay + jitter)
         return bound
 
+    def act_faultless(self) -> bool:
+        """Whether no fault of the scenario touches actuation (no "act" in the channels of
+        [network], its links or its partitions): every command reaches the world at once."""
+        return ("act" not in self.channels and all("act" not in (link.channels or self.channels) for link in self.links)
+                and all("act" not in part.channels for part in self.partitions))
+
     def model(self, seed: int):
         """The protocol.faults.NetworkModel this configuration describes."""
         from protocol.faults import Faults, LinkRule, NetworkModel, Partition

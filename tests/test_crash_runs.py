@@ -176,12 +176,12 @@ def test_an_overloaded_host_is_reported_and_parked_robots_stay_parked(tmp_path):
         assert d.max() <= tolerance + 0.02, (i, float(d.max()))
 
 
-def test_a_realtime_robot_killed_is_noticed_dead_after_the_deadline_and_the_run_goes_on(tmp_path):
+def test_a_realtime_robot_killed_is_noticed_dead_by_its_liveliness_token_and_the_run_goes_on(tmp_path):
     code, s = run_summary(tmp_path / "r", "duration_s=9", 'faults.process=[{robot=1, at_s=3, action="kill"}]')
     assert code == 0 and s["status"] == "completed"
-    deadline = 2.0  # time.deadline_s: commands silent this long (world time) = dead
-    # its last command left up to a control period (20 ms) before the kill
-    assert s["dead_robots"] == [1] and 3.0 + deadline - 0.03 <= s["dead_at_s"]["1"] <= 3.0 + deadline + 0.5
+    # Its session closes with the process: the token goes at once, not after time.deadline_s
+    # (2 s) of silent commands, which remains the rule for a robot whose session stays up.
+    assert s["dead_robots"] == [1] and 3.0 <= s["dead_at_s"]["1"] <= 3.5
     assert s["process_faults"][0]["robot"] == 1 and 3.0 <= s["process_faults"][0]["t_s"] < 3.1
     assert s["command_timeouts"][1] == 1  # braked once, never revived
     assert s["revived_at_s"] == {}

@@ -145,3 +145,47 @@ def test_hierarchies_with_cycles_or_two_roots_are_refused():
 def test_switching_keys_need_the_switched_topology():
     with pytest.raises(ScenarioError, match='formation.succession.*is for topology = "switched"'):
         load("convoy", ["formation.succession=[1, 2]"])
+
+
+def test_the_exact_braked_path_is_the_world_s_own_trajectory(tmp_path):
+    """Lockstep, nothing on the actuation channel: a dead robot's last input is held until
+    the world's command timeout, then the world brakes it. braked_path predicts that exactly."""
+    from agents.topology import braked_path
+    from protocol.messages import Actuation
+    from world.process import World
+
+    s = load("leader_failure")
+    world = World(s, tmp_path)
+    u0 = np.array([1.2, -0.9])
+    world.v[0] = [1.5, 0.4]
+    p0, v0 = world.p[0].copy(), world.v[0].copy()
+    world.apply_commands([Actuation(0, 1, 0.0, u0, "solved", 1.0, ())])
+    ts, ps, vs, us = braked_path(p0, v0, u0, s.world.command_timeout_s, s.robots.u_max, s.world.physics_dt_s)
+    for k in range(len(ts)):
+        np.testing.assert_allclose(world.p[0], ps[k], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(world.v[0], vs[k], rtol=0, atol=1e-12)
+        world.advance()
+    assert not np.any(vs[-1]) and ts[-1] > s.world.command_timeout_s
+
+
+@pytest.mark.parametrize("sets, exact", [
+    (["time.mode=lockstep"], True),
+    (["time.mode=lockstep", 'network.channels=["share", "act"]', "network.loss=10%"], False),
+    (["time.mode=realtime"], False),
+])
+def test_a_dead_robot_is_its_exact_path_only_when_lockstep_and_actuation_are_faultless(sets, exact):
+    from agents.controller import RobotController
+    from agents.estimators import PeerState
+
+    s = load("leader_failure", sets)
+    c = RobotController(s, 1)
+    period = 1.0 / s.control.rate_hz
+    c.dead_since[0] = 2.52
+    last = PeerState(0, 125, 2.48, np.array([7.0, 7.0]), np.array([1.9, 1.9]), np.array([0.3, 0.3]))
+    e = c.estimate(last, 2.52, np.array([6.0, 6.0]))
+    if exact:  # on the path: u0 held, so ahead of the stale state, and no disc
+        assert e.fixed_radius_m == 0.0 and e.p[0] > 7.0 + 1.9 * 2 * period
+    else:
+        assert e.fixed_radius_m > 0.5 and not np.any(e.v)
+    older = PeerState(0, 120, 2.38, last.p, last.v, last.u)  # its last share was lost: not exact
+    assert c.estimate(older, 2.52, np.array([6.0, 6.0])).fixed_radius_m > 0.5

@@ -157,6 +157,9 @@ class World:
                 continue
             if not dropped:
                 self._tokens_seen.add(j)
+                if j in self.gone:  # its session is back (a process held past its lease): commands may follow
+                    self.gone.discard(j)
+                    log.warning("robot %d: liveliness token back at t=%.3f", j, self.t)
             elif j in self._tokens_seen and j not in self.gone:
                 self.gone.add(j)
                 log.error("robot %d: liveliness token gone at t=%.3f (its session closed); counted dead", j, self.t)

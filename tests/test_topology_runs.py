@@ -47,7 +47,7 @@ def test_a_killed_leader_is_replaced_by_its_successor_and_the_survivors_finish_i
     switches = a["topology_switches"]
     assert sorted(s["robot"] for s in switches) == [1, 2, 3]  # every survivor, once
     for s in switches:
-        assert (s["from"], s["to"]) == ("leader_follower:0", "leader_follower:1")
+        assert (s["from"], s["to"], s["reason"]) == ("leader_follower:0", "leader_follower:1", "leader 0 dead")
         assert kill_at <= s["t_s"] <= kill_at + bound
     assert a["topology_final"] == {"1": "leader_follower:1", "2": "leader_follower:1", "3": "leader_follower:1"}
     assert a["topology_disagreement_s"] == 0.0

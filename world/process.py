@@ -199,7 +199,7 @@ class World:
         self.recorder.add_assumptions(self.assumptions.take_rows())
         if self.topology is not None:
             for msg in applied:
-                self.topology.observe(self.t, msg.id, msg.leader)
+                self.topology.observe(self.t, msg.id, msg.leader, self.dead | self.gone)
             # Only robots that command count: a braked one (timed out) has no say any more.
             self.topology.settle(self.t, self.dead | {int(i) for i in np.nonzero(self.braked)[0]})
 

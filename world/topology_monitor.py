@@ -24,6 +24,8 @@ class TopologyMonitor:
         self.configured = f.topology
         initial = list(f.parents).index(-1) if f.topology == "hierarchical" else f.leader
         self.n = scenario.n_robots
+        self.schedule = [s.at_s for s in f.switches]
+        self.period_s = 1.0 / scenario.control.rate_hz
         self.belief = np.full(self.n, initial, dtype=np.int64)
         self.switches: list[dict[str, Any]] = []
         self.disagreement_s = 0.0
@@ -38,11 +40,21 @@ class TopologyMonitor:
         if not -1 <= leader < self.n:
             raise Rejected("unknown_robot", f"leader {leader} of {self.n} robots")
 
-    def observe(self, t: float, robot: int, leader: int) -> None:
+    def observe(self, t: float, robot: int, leader: int, dead: set[int] = frozenset()) -> None:
         if leader != self.belief[robot]:
-            self.switches.append({"t_s": round(t, 6), "robot": robot, "from": self.label(int(self.belief[robot])),
-                                  "to": self.label(leader)})
+            before = int(self.belief[robot])
+            self.switches.append({"t_s": round(t, 6), "robot": robot, "from": self.label(before),
+                                  "to": self.label(leader), "reason": self._reason(t, before, dead)})
             self.belief[robot] = leader
+
+    def _reason(self, t: float, before: int, dead: set[int]) -> str:
+        """Why, as the world can tell (each robot logs its own reason): a scheduled switch
+        within two control periods, the old leader dead, or else silent to that robot only."""
+        if any(abs(t - at) <= 2 * self.period_s for at in self.schedule):
+            return "scheduled"
+        if before in dead:
+            return f"leader {before} dead"
+        return f"leader {before} alive for the world (silent to this robot)"
 
     def settle(self, t: float, dead: set[int]) -> None:
         """After the commands of an instant are applied: do the live robots agree?"""

@@ -70,7 +70,10 @@ class _StopFlag:
 class RobotNode:
     """A robot's inbound links, its knowledge of the world, and its outbound messages."""
 
-    def __init__(self, scenario, robot_id: int, run_id: str, session: zenoh.Session) -> None:
+    def __init__(self, scenario, robot_id: int, run_id: str, session: zenoh.Session,
+                 doorbell: Doorbell | None = None) -> None:
+        """`doorbell`: shared by the nodes one process hosts (`run_agents`), so that one wait
+        wakes for any of them."""
         self.s, self.id, self.run_id = scenario, robot_id, run_id
         self.dim, self.n = scenario.dim, scenario.n_robots
         self.lockstep = scenario.time.mode == "lockstep"
@@ -108,7 +111,7 @@ class RobotNode:
         self.stopped = False
         self.world_heard_mono = 0.0  # lockstep: the world's last `Waiting` (it is alive, held up)
         self.lag_s = self.peer_wait_s = self.compute_s = 0.0  # lockstep timing, for the log
-        self.doorbell = Doorbell()
+        self.doorbell = doorbell or Doorbell()
         # Lockstep waits for the tick: spinning polls it; sleeping has Zenoh ring the doorbell.
         self.spin = self.lockstep and scenario.time.spins(scenario.n_robots + 1)
         self.sense_sub = Inbox(session, keys.robot_key(run_id, "sense", robot_id), self.doorbell, 64,

@@ -75,12 +75,20 @@ def build_parser() -> argparse.ArgumentParser:
     _security_args(world)
     add_zenoh_args(world, default_mode="router")
 
-    agent = sub.add_parser("agent", help="run one robot process")
-    agent.add_argument("--id", type=int, required=True, help="robot index in the scenario (0-based)")
+    agent = sub.add_parser("agent", help="run one robot process (or several robots in one: --ids)")
+    who = agent.add_mutually_exclusive_group(required=True)
+    who.add_argument("--id", type=int, help="robot index in the scenario (0-based)")
+    who.add_argument("--ids", default=None, metavar="RANGES",
+                     help="host several robots in this process, e.g. 0-49 or 0,2,5: each with its own session, "
+                          "keys, credentials and links (agents/hosting.py)")
     agent.add_argument("--scenario", required=True, help="scenario file (TOML, or a run's scenario.json)")
     _scenario_args(agent, positional=False)
     agent.add_argument("--run-id", required=True, help="key-expression scope shared by the run's processes")
-    _security_args(agent)
+    agent.add_argument("--credentials", type=Path, action="append", default=None, metavar="FILE",
+                       help="this robot's credentials (swarm credentials DIR; default: $SWARM_CREDENTIALS); with "
+                            "--ids one --credentials per robot, in the order of the ids; required unless the "
+                            "scenario's security.mode is off")
+    agent.add_argument("--tls", type=Path, default=None, metavar="DIR", help="mTLS with the certificates in DIR")
     add_zenoh_args(agent, default_mode="client")
 
     creds = sub.add_parser("credentials", help="write per-identity credentials (0600) for runs by hand")
@@ -276,6 +284,8 @@ def main(argv: list[str] | None = None) -> int:
                          rerun=args.rerun, tls=args.tls)
     from protocol.session import config_from_args
 
+    if args.command == "agent":
+        return _agent_command(s, args)
     conf = config_from_args(args)
     try:
         _authenticate(conf, s, args)
@@ -286,15 +296,43 @@ def main(argv: list[str] | None = None) -> int:
         from world.process import run_world
 
         return run_world(s, args.run_id, args.out, conf, rerun=args.rerun)
-    from agents.process import run_agent
+    raise AssertionError(f"unhandled command {args.command}")  # a bug
 
-    if not 0 <= args.id < s.n_robots:
-        print(f"error: --id must be in [0, {s.n_robots}) for this scenario. Got: {args.id}", file=sys.stderr)
+
+def _agent_command(s, args: argparse.Namespace) -> int:
+    """`swarm agent --id I` (one robot) or `--ids RANGES` (several in this process), each
+    robot's session authenticated as that robot."""
+    from protocol.session import config_from_args
+
+    try:
+        if args.ids is not None:
+            from agents.hosting import parse_ids
+
+            ids = parse_ids(args.ids, s.n_robots)
+        else:
+            if not 0 <= args.id < s.n_robots:
+                raise ValueError(f"--id must be in [0, {s.n_robots}) for this scenario. Got: {args.id}")
+            ids = [args.id]
+        files = args.credentials or []
+        if files and len(files) != len(ids):
+            raise ValueError(f"{len(files)} --credentials for {len(ids)} robots: give one per robot, in id order")
+        confs = {}
+        for k, i in enumerate(ids):
+            confs[i] = config_from_args(args)
+            _authenticate(confs[i], s, args, robot_id=i, path=files[k] if files else None)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
-    return run_agent(s, args.id, args.run_id, conf)
+    if args.ids is None:
+        from agents.process import run_agent
+
+        return run_agent(s, ids[0], args.run_id, confs[ids[0]])
+    from agents.hosting import run_agents
+
+    return run_agents(s, ids, args.run_id, confs)
 
 
-def _authenticate(conf, s, args: argparse.Namespace) -> None:
+def _authenticate(conf, s, args: argparse.Namespace, robot_id: int | None = None, path: Path | None = None) -> None:
     """Apply the scenario's security to a world or agent session (protocol/security.py)."""
     from protocol import security
 
@@ -302,10 +340,7 @@ def _authenticate(conf, s, args: argparse.Namespace) -> None:
         print("warning: security.mode = off: any session that reaches the router can speak as any robot "
               "or as the world", file=sys.stderr)
         return
-    robot_id = getattr(args, "id", None) if args.command == "agent" else None
-    if robot_id is not None and not 0 <= robot_id < s.n_robots:
-        return  # the id check below says so
-    path = args.credentials or os.environ.get(security.ENV_CREDENTIALS)
+    path = path or (args.credentials if args.command == "world" else None) or os.environ.get(security.ENV_CREDENTIALS)
     if not path:
         raise ValueError(f"{args.command}: security.mode is auth: give --credentials FILE (or ${security.ENV_CREDENTIALS});"
                          " `swarm credentials DIR --robots N` writes them, `--set security.mode=off` runs without")

@@ -150,14 +150,22 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
         if not wait_for_port(port, world):
             print(f"error: the world did not open {endpoint}; see {logs / 'world.log'}", file=sys.stderr)
         else:
-            for i in range(scenario.n_robots):
-                f = open(logs / f"robot-{i}.log", "w")
+            per = scenario.launch.robots_per_process
+            for first in range(0, scenario.n_robots, per):
+                ids = list(range(first, min(first + per, scenario.n_robots)))
+                name = f"robot-{ids[0]}" if len(ids) == 1 else f"robots-{ids[0]}-{ids[-1]}"
+                f = open(logs / f"{name}.log", "w")
                 robot_logs.append(f)
-                robots.append(subprocess.Popen(
-                    [*python, "agent", "--id", str(i), "--scenario", str(scenario_file), "--run-id", run_id,
-                     "--mode", "client", "--connect", endpoint, *robot_auth(i)],
+                who = ["--id", str(ids[0])] if len(ids) == 1 else ["--ids", f"{ids[0]}-{ids[-1]}"]
+                # robot_auth(i) is ["--credentials", FILE, *tls]: one FILE per robot, the tls once
+                parts = [robot_auth(i) for i in ids]
+                auth = [arg for part in parts for arg in part[:2]] + parts[0][2:]
+                proc = subprocess.Popen(
+                    [*python, "agent", *who, "--scenario", str(scenario_file), "--run-id", run_id,
+                     "--mode", "client", "--connect", endpoint, *auth],
                     stdout=f, stderr=subprocess.STDOUT, env=env,
-                ))
+                )
+                robots += [proc] * len(ids)  # robots[i]: the process that hosts robot i
         limit = scenario.duration_s + scenario.world.connect_timeout_s + 120.0
         start = time.monotonic()
         while world.poll() is None:
@@ -168,7 +176,7 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
             time.sleep(0.1)
     except KeyboardInterrupt:
         interrupted = True
-        for proc in [world, *robots]:
+        for proc in [world, *dict.fromkeys(robots)]:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
     finally:
@@ -177,7 +185,7 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
         for i in faulted & set(range(len(robots))):  # a robot a fault stopped must be able to end
             if robots[i].poll() is None:
                 robots[i].send_signal(signal.SIGCONT)
-        for proc in robots:
+        for proc in dict.fromkeys(robots):  # each process once
             _wait(proc, ROBOT_GRACE_S)
         follow_stop.set()
         pump.join(timeout=5.0)

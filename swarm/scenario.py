@@ -705,6 +705,20 @@ class FaultsConfig:
 
 
 @dataclass(frozen=True)
+class LaunchConfig:
+    """How `swarm run` lays the robots out over processes (issue: scale)."""
+
+    # Robot nodes per `swarm agent` process (`--ids a-b`): each with its own Zenoh session,
+    # keys, credentials and fault-injected links, so the network between them is the real
+    # one; what they share is the interpreter (memory) and its one thread (CPU).
+    robots_per_process: int = 1
+
+    def check(self, path: str, dim: int) -> None:
+        if self.robots_per_process < 1:
+            _fail(path + "robots_per_process", "must be >= 1", self.robots_per_process)
+
+
+@dataclass(frozen=True)
 class Scenario:
     robots: Robots
     workspace: Workspace
@@ -722,6 +736,7 @@ class Scenario:
     formation: Formation | None = None
     security: SecurityConfig = field(default_factory=SecurityConfig)
     faults: FaultsConfig = field(default_factory=FaultsConfig)
+    launch: LaunchConfig = field(default_factory=LaunchConfig)
 
     def check(self, path: str, dim: int) -> None:
         from models import config as model_config
@@ -743,6 +758,9 @@ class Scenario:
                   "double integrators so far", self.formation.topology)
         if self.estimator not in ESTIMATORS:
             _fail("estimator", f"must be one of {sorted(ESTIMATORS)}", self.estimator)
+        if self.launch.robots_per_process > 1 and self.faults.process:
+            _fail("launch.robots_per_process", "faults.process signals processes: with several robots per "
+                  "process one signal would hit all of them (use 1)", self.launch.robots_per_process)
         for k, fault in enumerate(self.faults.process):
             where = f"faults.process.{k}."
             if fault.robot >= self.n_robots:

@@ -46,7 +46,7 @@ log = logging.getLogger("protocol")
 REJECT_REASONS = ("oversized", "checksum", "malformed", "bad_type", "schema_version", "wrong_kind", "bad_fields",
                   "out_of_range", "not_finite", "bad_length", "too_long", "bad_value", "id_mismatch",
                   "unknown_sender", "input_bound", "own_id", "seq_ahead", "step_ahead", "time_ahead",
-                  "time_negative", "inconsistent_time", "unknown_robot")
+                  "time_negative", "inconsistent_time", "unknown_robot", "too_old")
 REJECT_CHANNELS = ("sense", "act", "share", "hello", "stats", "ctl")
 
 

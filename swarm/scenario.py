@@ -245,13 +245,18 @@ class WorldConfig:
     # falls behind the wall clock; beyond it, its clock slips (it slows, and robots, whose clock
     # is the world's sensing stream, follow). Lag and slips are reported in summary.json.
     max_lag_s: float = 0.1
+    # realtime: a command that reaches the world more than this after the robot computed it
+    # (world time at arrival minus its stamp, before any injected fault) waited in a queue
+    # somewhere: it is dropped and counted (`commands_too_old`), never applied; the robot is
+    # then braked by command_timeout_s like a silent one. Latest value, not a backlog.
+    max_command_age_s: float = 0.25
     # the run's PNG figures at the end (`swarm plot RUN_DIR` draws them later); sweeps turn
     # them off, as drawing costs more than a short in-process run itself
     figures: bool = True
 
     def check(self, path: str, dim: int) -> None:
         for key in ("physics_dt_s", "sensing_rate_hz", "command_timeout_s", "connect_timeout_s",
-                    "progress_period_s", "record_period_s", "max_lag_s"):
+                    "progress_period_s", "record_period_s", "max_lag_s", "max_command_age_s"):
             _check_positive(getattr(self, key), path + key)
         if self.physics_dt_s > 0.05:
             _fail(path + "physics_dt_s", "must be <= 0.05 s", self.physics_dt_s)

@@ -129,3 +129,36 @@ def test_a_dead_robot_is_braked_and_stays_dead(tmp_path):
     for _ in range(200):
         world.advance()
     assert world.v[0, 0] < speed  # the world brakes it: nobody commands it any more
+
+
+class _Queue:
+    """What the world drains: (key, bytes) samples, as an Inbox gives them."""
+
+    def __init__(self, samples) -> None:
+        self.samples = list(samples)
+
+    def try_recv(self):
+        return self.samples.pop(0) if self.samples else None
+
+
+def test_a_command_that_queued_too_long_is_dropped_and_counted_never_applied(tmp_path):
+    """Realtime, latest value: a command older than world.max_command_age_s on arrival waited
+    in a queue (a CPU-starved host's socket buffers); applying it would act on a state long
+    gone, so it is rejected ("too_old"), counted, and the robot is left to the timeout."""
+    from protocol.inbox import Received
+    from protocol.messages import RejectCounter
+    from world.clock import _apply_released, _drain_actuation
+
+    world = World(two_robots(time={"mode": "realtime"}), tmp_path)
+    world.step = int(round(1.0 / world.dt))  # t = 1 s
+    rejects = RejectCounter()
+    old = encode(command(0, 40, 0.70, [2.0, 0.0]))  # 0.3 s old > 0.25 s
+    fresh = encode(command(1, 49, 0.98, [0.0, 1.0]))
+    _drain_actuation(world, _Queue([Received("swarm/r/act/0", old), Received("swarm/r/act/1", fresh)]), rejects)
+    _apply_released(world, rejects)
+    assert rejects.as_dict() == {"act:too_old": 1}
+    assert world.commands_too_old.tolist() == [1, 0]
+    np.testing.assert_array_equal(world.u_cmd, [[0.0, 0.0], [0.0, 1.0]])
+    summary = world.summary("running", rejects, [])
+    assert summary["commands_too_old"] == [1, 0]
+    assert summary["command_age_s"]["max"] == pytest.approx(0.30, rel=0.05)

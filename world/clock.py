@@ -46,6 +46,13 @@ def _drain_actuation(world, act_sub, rejects: RejectCounter) -> dict[int, int]:
         except Rejected as err:
             rejects.reject("act", sample.key, err)
             continue
+        if not lockstep:  # realtime: how long it queued on its way, before any injected fault
+            age = world.t - msg.t
+            world.command_age.add(max(age, 0.0))
+            if age > world.s.world.max_command_age_s:
+                world.commands_too_old[rid] += 1
+                rejects.reject("act", sample.key, Rejected("too_old", f"{age:.3f} s old at t={world.t:.3f}"))
+                continue
         newest[rid] = max(newest.get(rid, 0), msg.seq)
         # Lockstep decides a message's fate from when it was sent, not when it arrived.
         world.injector.receive("act", rid, sample.data, msg.t if lockstep else world.t, msg)

@@ -110,6 +110,9 @@ class World:
         self.solve_us = LogHistogram(1.0, 1e6)  # µs, streaming: constant memory
         self.timeouts = np.zeros(n, dtype=np.int64)  # entries into the braked state
         self.stale_commands = 0
+        self.commands_too_old = np.zeros(n, dtype=np.int64)  # realtime: dropped for their age (clock.py)
+        self.command_age = LogHistogram(1e-5, 1e3)  # s, realtime: arrival world time minus stamp
+        self.braked_steps = 0  # robot-steps spent braked (timed out, or dead)
         self.injector = FaultInjector(scenario.network.model(scenario.seed), WORLD)
         self.act_delays_ms = Running()
         self.sent_sense = 0
@@ -240,6 +243,7 @@ class World:
             log.warning("robot %d: no command for %.3f s at t=%.3f, braking", i,
                         self.t - self.last_cmd_t[i], self.t)
         self.braked = timed_out
+        self.braked_steps += int(timed_out.sum())
         u = self.applied_inputs()
         if not self.pure:
             return self._advance_models(u)
@@ -436,6 +440,10 @@ class World:
             "qp_solve_us": {"p50": self.solve_us.quantile(0.5), "p99": self.solve_us.quantile(0.99)},
             "commands_received": self.commands.tolist(),
             "stale_commands": self.stale_commands,
+            "commands_too_old": self.commands_too_old.tolist(),
+            "braked_fraction": round(self.braked_steps / max(1, self.step * s.n_robots), 6),
+            **({"command_age_s": {"p50": self.command_age.quantile(0.5), "p99": self.command_age.quantile(0.99),
+                                  "max": self.command_age.max}} if self.command_age.count else {}),
             "command_timeouts": self.timeouts.tolist(),
             "controller": self.controller_summary(),
             "u_hat_error": self.assumptions.summary(),

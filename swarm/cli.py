@@ -15,6 +15,7 @@
     swarm bench models [--mode lockstep|realtime]             the robot-model runs as a table
     swarm bench equivalence [--duration S] [--jobs J]         inproc vs processes over 100 cells
     swarm bench lockstep [--transport zenoh,inproc]           lockstep speed, by transport
+    swarm bench scale [--robots 5,10,20,30] [--rate 20,50] [--robots-per-process 1,10]   realtime health by size
     swarm bench soak [--minutes M]                            memory and CPU of a long run
 """
 
@@ -151,6 +152,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="robot model(s), comma-separated or 'all': the per-model table (models/) instead")
     central = bench_sub.add_parser("central", help="centralized QP vs distributed per-robot QPs, per step")
     central.add_argument("--robots", default="5,20,50,100", help="comma-separated robot counts")
+    scale = bench_sub.add_parser("scale", help="how many robots stay healthy in realtime (robots per process K)")
+    scale.add_argument("--robots", default="5,10,20,30", help="comma-separated robot counts")
+    scale.add_argument("--rate", default="20,50", help="comma-separated control rates (Hz)")
+    scale.add_argument("--robots-per-process", default="1", help="comma-separated K values (launch.robots_per_process)")
+    scale.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
     flood = bench_sub.add_parser("flood", help="a default run with one extra session flooding junk (auth on/off)")
     flood.add_argument("--rates", default="0,2000,10000,40000", help="junk messages per second (comma-separated)")
     flood.add_argument("--duration", type=float, default=15.0, help="simulated seconds per run (default 15)")
@@ -192,6 +198,11 @@ def main(argv: list[str] | None = None) -> int:
                 from swarm.bench_models import main_model_runs
 
                 return main_model_runs(args.mode)
+            if args.bench == "scale":
+                from swarm.bench_scale import main_scale
+
+                return main_scale([int(x) for x in args.robots.split(",")], [float(x) for x in args.rate.split(",")],
+                                  [int(x) for x in args.robots_per_process.split(",")], args.duration)
             if args.bench == "flood":
                 return main_flood([float(x) for x in args.rates.split(",")], args.duration)
             if args.bench == "central":

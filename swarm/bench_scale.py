@@ -1,0 +1,80 @@
+"""`swarm bench scale`: how many robot processes stay healthy on this machine, realtime.
+
+Each run is the ring swap of `swarm bench lockstep` (every robot within R in the QP) in
+realtime at a control rate, with `launch.robots_per_process` = K. Healthy means: braked
+fraction of robot-time < 1 %, every robot's commands received for >= 99 % of its control
+periods, no robot process exit other than 0, and 0 collisions. Printed per run: those
+figures, the command age at the world (arrival minus stamp, p50/p99), commands dropped for
+their age, CPU per robot-control-step (all processes' user + system time from the world's READY
+to the end, over robots x steps: start-up excluded; the last 0.5 s sample before exit) and the largest RSS of a robot process (sampled every 0.5 s).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from swarm.bench import _children, _cpu_s, _rss_mb, ring_swap_scenario
+
+
+def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp: Path) -> dict:
+    data = ring_swap_scenario(n, duration_s)
+    data["time"]["mode"] = "realtime"
+    data["control"]["rate_hz"] = rate_hz
+    data["launch"] = {"robots_per_process": per_process}
+    data["world"] = {"figures": False}
+    path = tmp / f"scale_{n}_{per_process}_{rate_hz:g}.json"
+    path.write_text(json.dumps(data))
+    out = tmp / path.stem
+    proc = subprocess.Popen([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cpu: dict[int, float] = {}
+    at_ready: dict[int, float] | None = None  # CPU spent before the clock starts (imports, connecting)
+    rss_robot = 0.0
+    world_log = out / "logs" / "world.log"
+    while proc.poll() is None:
+        for pid in _children(proc.pid):
+            cpu[pid] = max(cpu.get(pid, 0.0), _cpu_s(pid))
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes() if Path(f"/proc/{pid}/cmdline").exists() else b""
+            if b"agent" in cmdline:
+                rss_robot = max(rss_robot, _rss_mb(pid))
+        if at_ready is None and world_log.exists() and "READY" in world_log.read_text():
+            at_ready = dict(cpu)
+        time.sleep(0.5)
+    at_ready = at_ready or {}
+    s = json.loads((out / "summary.json").read_text())
+    steps = s["simulated_s"] * rate_hz
+    received = min(s["commands_received"]) / max(steps, 1)
+    exits = [p["exit_code"] for p in s["processes"] if p["role"] == "robot"]
+    healthy = (s["braked_fraction"] < 0.01 and received >= 0.99 and all(c == 0 for c in exits)
+               and s["collisions"] == 0)
+    age = s.get("command_age_s", {})
+    return {"robots": n, "rate_hz": rate_hz, "per_process": per_process, "healthy": healthy,
+            "braked_fraction": s["braked_fraction"], "received_min": received, "collisions": s["collisions"],
+            "too_old": sum(s["commands_too_old"]), "age_p50_ms": 1e3 * (age.get("p50") or 0.0),
+            "age_p99_ms": 1e3 * (age.get("p99") or 0.0), "slip_s": s["realtime"]["clock_slip_s"],
+            "cpu_per_step_ms": 1e3 * sum(c - at_ready.get(pid, 0.0) for pid, c in cpu.items()) / max(n * steps, 1), "rss_robot_mb": rss_robot,
+            "processes": len({p["pid"] for p in s["processes"]})}
+
+
+def main_scale(robot_counts: list[int], rates: list[float], per_process: list[int], duration_s: float) -> int:
+    print("realtime ring swap; healthy = braked < 1 %, commands >= 99 %, exits 0, 0 collisions")
+    print(f"{'robots':>6} {'Hz':>4} {'K':>3} {'procs':>5} {'healthy':>7} {'braked':>7} {'cmds min':>8} "
+          f"{'coll':>4} {'too old':>7} {'age p50':>8} {'age p99':>8} {'slip s':>6} {'CPU/step':>9} {'RSS/proc':>8}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for rate in rates:
+            for n in robot_counts:
+                for k in per_process:
+                    r = scale_once(n, rate, min(k, n), duration_s, Path(tmp))
+                    print(f"{r['robots']:6d} {r['rate_hz']:4g} {r['per_process']:3d} {r['processes']:5d} "
+                          f"{'yes' if r['healthy'] else 'NO':>7} {100 * r['braked_fraction']:6.1f}% "
+                          f"{100 * r['received_min']:7.0f}% {r['collisions']:4d} {r['too_old']:7d} "
+                          f"{r['age_p50_ms']:6.1f}ms {r['age_p99_ms']:6.0f}ms {r['slip_s']:6.2f} "
+                          f"{r['cpu_per_step_ms']:7.2f}ms {r['rss_robot_mb']:6.0f}MB", flush=True)
+    print("K = robots per process; CPU/step = all processes' CPU per robot-control-step; "
+          "RSS/proc = largest robot process")
+    return 0

@@ -93,6 +93,19 @@ def _await_start_many(nodes: list[RobotNode], hellos: dict[int, bytes], stop: _S
     return all(node.tick is not None or node.stopped for node in nodes)
 
 
+def _pumped(nodes: list[RobotNode], codes: dict[int, int]):
+    """The nodes still running, each having taken in what arrived; one the world stopped
+    ends here (exit 0, in `codes`)."""
+    for node in nodes:
+        if node.id in codes:
+            continue
+        node.pump()
+        if node.stopped:
+            codes[node.id] = EXIT_OK
+            continue
+        yield node
+
+
 def _lockstep_many(nodes: list[RobotNode], hellos: dict[int, bytes], stop: _StopFlag,
                    doorbell: Doorbell) -> dict[int, int]:
     """Each node answers each tick k once, after the shares of k-1 from the living have come
@@ -108,13 +121,7 @@ def _lockstep_many(nodes: list[RobotNode], hellos: dict[int, bytes], stop: _Stop
     codes: dict[int, int] = {}
     while not stop.set and len(codes) < len(nodes):
         progressed = waiting = False
-        for node in nodes:
-            if node.id in codes:
-                continue
-            node.pump()
-            if node.stopped:
-                codes[node.id] = EXIT_OK
-                continue
+        for node in _pumped(nodes, codes):
             tick = node.tick
             if tick is None or tick.step // per_control <= answered[node.id]:
                 continue
@@ -156,13 +163,7 @@ def _realtime_many(nodes: list[RobotNode], hellos: dict[int, bytes], stop: _Stop
     seq = {node.id: 0 for node in nodes}
     codes: dict[int, int] = {}
     while not stop.set and len(codes) < len(nodes):
-        for node in nodes:
-            if node.id in codes:
-                continue
-            node.pump()
-            if node.stopped:
-                codes[node.id] = EXIT_OK
-                continue
+        for node in _pumped(nodes, codes):
             now = time.monotonic()
             silent_s = now - node.tick_mono
             if silent_s > WORLD_SILENCE_S:

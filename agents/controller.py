@@ -19,21 +19,20 @@ falls back to the nominal input.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import logging
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from agents import backup, braking, hocbf
-from agents.topology import TopologyView, braked_disc, braked_path, tracking_input
 from agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
 from agents.margins import sampling_margin, state_error_bound
 from agents.formation import desired_offsets, formation_slots, obstacle_scale
 from agents.geometry import ObstacleArrays
 from agents.nominal import DeadlockBreaker, keep_right_bias, pd_nominal
 from agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input
+from agents.topology import TopologyView, braked_disc, braked_path, tracking_input
 
 Array = npt.NDArray[np.float64]
 log = logging.getLogger("agent")
@@ -115,17 +114,14 @@ class RobotController:
         # sigma(t) as this robot sees it (agents/topology.py); None: the distributed law alone.
         self.topology = (TopologyView(self.formation, robot_id, scenario.n_robots, self.neighbour_timeout_s)
                          if self.formation is not None and self.formation.topology != "distributed" else None)
-        # Lockstep: the tick's list of robots the world still hears (the node sets it before
-        # each step; None in realtime). A robot that leaves it is dead, and the world brakes
-        # it within command_timeout_s: from then on it is a fixed disc (`estimate`).
+        # Dead robots. Lockstep: the tick's list of robots the world still hears (the node sets
+        # it before each step; None in realtime); realtime: robots whose liveliness token went
+        # (`gone`, set by the node). The world brakes a dead robot after command_timeout_s, so
+        # from then on it is on its exact braked path or within a fixed disc (`estimate`).
         self.alive: tuple[int, ...] | None = None
         self.gone: dict[int, float] = {}  # realtime: robots whose liveliness token went, and when
         self.dead_since: dict[int, float] = {}
         self._left_alive: dict[int, float] = {}  # lockstep: left the alive list (for good)
-        # Braking is certain to have begun command_timeout_s after the last command reached
-        # the world (at most act_delay_bound_s after it was sent), at the next physics step
-        # (the world checks timeouts once per step). Unbounded delays: no fixed disc.
-        in_flight = scenario.network.act_delay_bound_s()
         # Lockstep with nothing on the actuation channel: the world held exactly the input of
         # a dead robot's last share until its timeout, then braked it. Its path is then known
         # (agents/topology.braked_path), no disc needed, when that last share has arrived.
@@ -133,6 +129,10 @@ class RobotController:
         self.command_timeout_s = scenario.world.command_timeout_s
         self.physics_dt_s = scenario.world.physics_dt_s
         self._dead_paths: dict[int, tuple] = {}
+        # Otherwise the disc: braking is certain to have begun command_timeout_s after the last
+        # command reached the world (at most act_delay_bound_s after it was sent), at the next
+        # physics step (the world checks timeouts once per step). Unbounded delays: no disc.
+        in_flight = scenario.network.act_delay_bound_s()
         self.braking_after_s = (None if in_flight is None else
                                 in_flight + scenario.world.command_timeout_s + scenario.world.physics_dt_s)
         self.keep_right_gain = control.keep_right_gain
@@ -342,8 +342,9 @@ class RobotController:
         return NeighbourEstimate(ps[k], vs[k], us[k], speed_mps=speed)
 
     def estimate(self, peer: PeerState, now_s: float, p: Array) -> NeighbourEstimate:
-        """The estimator's view of a neighbour; a fixed disc if it is known dead (the world
-        brakes it: agents/topology.braked_disc), its reachable set if it has gone silent."""
+        """The estimator's view of a neighbour; if it is known dead (the world brakes it), its
+        exact braked path or a fixed disc (agents/topology.py); its reachable set if it has
+        gone silent."""
         dead_at = self.dead_since.get(peer.id)
         # Its last answer was to the tick two periods before it left the alive list.
         if dead_at is not None and self.exact_dead and peer.stamp_s >= dead_at - 2 * self.dt_s - 1e-9:

@@ -126,7 +126,7 @@ class RobotNode:
         self.stats_pub = session.declare_publisher(keys.robot_key(run_id, "stats", robot_id), **QOS["hello"])
         # Realtime: a liveliness token, and everyone's watched. A token seen and then gone is
         # a robot whose session closed (its process died): it can no longer reach the world,
-        # which brakes it, so from then on it is a fixed disc (agents/topology.braked_disc).
+        # which brakes it, so from then on it is a braked disc (agents/topology.braked_disc).
         # Lockstep has the tick's alive list instead (the same fact at the same tick for all).
         self.gone: dict[int, float] = {}  # robot -> world time its token was seen gone
         self._token_events: collections.deque = collections.deque(maxlen=4 * self.n + 16)

@@ -77,3 +77,6 @@ def test_five_robots_in_one_process_keep_real_time(tmp_path):
     assert s["status"] == "completed" and s["collisions"] == 0
     steps = 6.0 * load("case_study").control.rate_hz
     assert min(s["commands_received"]) >= 0.95 * steps and sum(s["command_timeouts"]) == 0
+    # Sensing at its rate, no faster: it once re-armed from floating-point time and ran at 107 Hz.
+    periods = 6.0 * load("case_study").world.sensing_rate_hz
+    assert 0.97 * periods <= s["network"]["sense"]["sent"] / s["robots"] <= periods + 1

@@ -90,14 +90,16 @@ def run_clock(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> None:
     (t0 moves on): it slows instead of skipping physics, and the robots, whose clock is the
     sensing stream, follow it. Lag, late steps and slip are counted for summary.json."""
     s = world.s
-    sense_period = 1.0 / s.world.sensing_rate_hz
+    # Sensing message m is due at physics step m * steps_per_sense, counted in steps: a
+    # re-arm from the floating-point time (floor(t / period) + 1) fired the same period twice
+    # ~7 % of the time (107 Hz for 100).
+    steps_per_sense = 1.0 / (s.world.sensing_rate_hz * world.dt)
     max_lag = s.world.max_lag_s
-    next_sense_t = 0.0
     next_progress = 0.0
     period_lag = 0.0
     world.last_cmd_t[:] = 0.0
     _publish_sensing(world, sense_pubs)
-    next_sense_t += sense_period
+    next_sense = 1
     t0 = time.monotonic()
     while world.step < world.n_steps and not stop.reason:
         elapsed = time.monotonic() - t0
@@ -122,9 +124,9 @@ def run_clock(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> None:
             world.advance()
         world.take_gone()
         _note_silent(world)
-        if world.t + 1e-12 >= next_sense_t:
+        if world.step + 1e-9 >= next_sense * steps_per_sense:
             _publish_sensing(world, sense_pubs)
-            next_sense_t = (np.floor(world.t / sense_period) + 1) * sense_period
+            next_sense = int(np.floor(world.step / steps_per_sense + 1e-9)) + 1
         if elapsed >= next_progress:
             m = world.monitor
             warn = f" LAGGING slip={world.clock_slip_s:.2f}s" if period_lag > max_lag else ""

@@ -3,6 +3,7 @@
     swarm run [SCENARIO] [--out DIR] [--set KEY=VALUE ...]   launch a whole swarm
     swarm world --scenario FILE --run-id ID --out DIR [zenoh flags]   one world process
     swarm agent --id I --scenario FILE --run-id ID [zenoh flags]      one robot process
+    swarm router --listen E [--connect E]                             a standalone router (a mesh)
     swarm check [SCENARIO] [--set ...]                        validate and print a scenario
     swarm sweep [SCENARIO] [--grid ...] | --suite stress       grids of runs, or the stress suite
     swarm credentials DIR --robots N                          per-identity credentials for runs by hand
@@ -91,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "scenario's security.mode is off")
     agent.add_argument("--tls", type=Path, default=None, metavar="DIR", help="mTLS with the certificates in DIR")
     add_zenoh_args(agent, default_mode="client")
+
+    router = sub.add_parser("router", help="a standalone Zenoh router (a mesh with --connect; security off only)")
+    add_zenoh_args(router, default_mode="router")
 
     creds = sub.add_parser("credentials", help="write per-identity credentials (0600) for runs by hand")
     creds.add_argument("dir", type=Path)
@@ -251,6 +255,15 @@ def main(argv: list[str] | None = None) -> int:
             return run_sweep(args.scenario, args.grid, args.seeds or 1, args.jobs, out, args.overrides, args.verify)
         if args.command in ("credentials", "certs", "config"):
             return _security_command(args)
+        if args.command == "router":
+            from protocol.session import config_from_args
+            from swarm.router import run_router
+
+            if not args.listen:
+                print("error: swarm router needs --listen ENDPOINT (and --connect ENDPOINT to join a mesh)",
+                      file=sys.stderr)
+                return 2
+            return run_router(config_from_args(args))
         if args.command == "summarize":
             from world.summarize import summarize
 

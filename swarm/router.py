@@ -1,0 +1,35 @@
+"""`swarm router`: a standalone Zenoh router for a run, and with `--connect` a router mesh.
+
+The world's embedded router serves a run on one host. For more, routers can be chained:
+`swarm router --listen tcp/HOST_A:7447` on one host, `swarm router --listen tcp/HOST_B:7447
+--connect tcp/HOST_A:7447` on another; the world connects as a client to one
+(`swarm world --mode client --connect ...`), the robots to the router nearest them, and Zenoh
+routes every key between them (tests/test_mesh_runs.py runs it across loopback addresses).
+Lockstep gives the same trajectory as on one router.
+
+Security: this router carries no per-run authentication or ACL yet (scenarios with
+`security.mode = "off"`; an authenticated mesh needs router identities the run's ACL
+admits, which `swarm config router` does not write). With `security.mode = "auth"`, use the
+world's embedded router, or zenohd with `swarm config router` on a single router.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+import zenoh
+
+from protocol.session import open_session
+
+
+def run_router(conf: zenoh.Config) -> int:
+    """Serve until SIGINT or SIGTERM; prints `ROUTER <zid>` once it listens."""
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    with open_session(conf, timeout_s=30.0) as session:
+        print(f"ROUTER {session.info.zid()}", flush=True)
+        while not stop.wait(0.5):
+            pass
+    return 0

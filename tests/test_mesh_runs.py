@@ -1,0 +1,95 @@
+"""Integration: a two-router mesh (swarm/router.py). The world connects to router A on
+127.0.0.2, the robots to router B on 127.0.0.3, and B connects to A: every key crosses the
+inter-router link. Lockstep gives the trajectory of the one-router run; realtime is safe and
+reaches the goals."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.integration
+SWARM = [sys.executable, "-m", "swarm"]
+
+
+def free_port(host: str) -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def wait_port(host: str, port: int, proc: subprocess.Popen, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            with socket.create_connection((host, port), timeout=0.2):
+                return
+        except OSError:
+            time.sleep(0.05)
+    raise AssertionError(f"router on {host}:{port} did not come up")
+
+
+def mesh_run(tmp: Path, sets: list[str]) -> dict:
+    tmp.mkdir(parents=True, exist_ok=True)
+    scenario = tmp / "s.json"
+    checked = subprocess.run([*SWARM, "check", "case_study", *sum((["--set", s] for s in sets), [])],
+                             capture_output=True, text=True, check=True)
+    scenario.write_text(checked.stdout)
+    a_host, b_host = "127.0.0.2", "127.0.0.3"
+    a = f"tcp/{a_host}:{free_port(a_host)}"
+    b = f"tcp/{b_host}:{free_port(b_host)}"
+    procs: list[subprocess.Popen] = []
+    logs = tmp / "logs"
+    logs.mkdir()
+    try:
+        def start(name: str, *args: str) -> subprocess.Popen:
+            proc = subprocess.Popen([*SWARM, *args], stdout=open(logs / f"{name}.log", "w"), stderr=subprocess.STDOUT)
+            procs.append(proc)
+            return proc
+
+        router_a = start("router-a", "router", "--listen", a)
+        wait_port(a_host, int(a.rsplit(":", 1)[1]), router_a)
+        router_b = start("router-b", "router", "--listen", b, "--connect", a)
+        wait_port(b_host, int(b.rsplit(":", 1)[1]), router_b)
+        out = tmp / "run"
+        world = start("world", "world", "--scenario", str(scenario), "--run-id", "mesh", "--out", str(out),
+                      "--mode", "client", "--connect", a)
+        n = json.loads(checked.stdout)["robots"]["start"]
+        robots = [start(f"robot-{i}", "agent", "--id", str(i), "--scenario", str(scenario), "--run-id", "mesh",
+                        "--mode", "client", "--connect", b) for i in range(len(n))]
+        assert world.wait(timeout=240) == 0, (logs / "world.log").read_text()[-2000:]
+        assert all(r.wait(timeout=60) == 0 for r in robots)
+        return json.loads((out / "summary.json").read_text())
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def test_a_lockstep_run_across_two_routers_is_the_one_router_run(tmp_path):
+    sets = ["security.mode=off", "time.mode=lockstep", "duration_s=6", "world.figures=false"]
+    mesh = mesh_run(tmp_path / "mesh", sets)
+    (tmp_path / "one").mkdir()
+    one = subprocess.run([*SWARM, "run", "case_study", "--out", str(tmp_path / "one" / "run"), "--quiet",
+                          *sum((["--set", s] for s in sets), [])], capture_output=True, text=True, timeout=240)
+    assert one.returncode == 0, one.stderr[-2000:]
+    single = json.loads((tmp_path / "one" / "run" / "summary.json").read_text())
+    assert mesh["status"] == "completed" and mesh["trajectory_sha256"] == single["trajectory_sha256"]
+
+
+def test_a_realtime_run_across_two_routers_is_safe_and_reaches_its_goals(tmp_path):
+    s = mesh_run(tmp_path, ["security.mode=off", "duration_s=14", "world.figures=false"])
+    assert s["status"] == "completed" and s["collisions"] == 0
+    assert s["goals_reached"] == s["robots"]
+    assert sum(s["command_timeouts"]) == 0 and sum(s["commands_too_old"]) == 0

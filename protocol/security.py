@@ -71,18 +71,32 @@ def _write_private(path: Path, text: str) -> None:
     os.chmod(path, 0o600)  # also when the file existed with wider permissions
 
 
-def write_credentials(directory: Path, n_robots: int) -> dict[str, Path]:
-    """One credentials file per identity, and the router's dictionary. Returns {identity: path}."""
+def router_identity(k: int) -> str:
+    """A standalone router of a mesh (swarm/router.py)."""
+    return f"router-{int(k)}"
+
+
+def router_zid(run_id: str, k: int) -> str:
+    """Router k's Zenoh id in run `run_id` (set in its config, so the ACL can name it)."""
+    import hashlib
+
+    return hashlib.sha256(f"{run_id}/{router_identity(k)}".encode()).hexdigest()[:32]
+
+
+def write_credentials(directory: Path, n_robots: int, n_routers: int = 0) -> dict[str, Path]:
+    """One credentials file per identity, and the router's dictionary. Returns {identity: path}.
+    Routers of a mesh (`n_routers`) get the dictionary too: each checks whoever connects to it."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     os.chmod(directory, 0o700)
-    names = [identity(None)] + [identity(i) for i in range(n_robots)]
+    names = ([identity(None)] + [identity(i) for i in range(n_robots)]
+             + [router_identity(k) for k in range(n_routers)])
     passwords = {name: secrets.token_urlsafe(24) for name in names}
     _write_private(directory / DICTIONARY, "".join(f"{name}:{pw}\n" for name, pw in passwords.items()))
     paths = {}
     for name in names:
         body: dict[str, Any] = {"user": name, "password": passwords[name]}
-        if name == "world":
+        if name == "world" or name.startswith("router-"):
             body["dictionary_file"] = DICTIONARY
         paths[name] = directory / f"{name}.json"
         _write_private(paths[name], json.dumps(body))
@@ -105,11 +119,25 @@ def _allow(rule_id: str, messages: list[str], flow: str, keys: list[str]) -> dic
     return {"id": rule_id, "permission": "allow", "messages": messages, "flows": [flow], "key_exprs": keys}
 
 
-def acl(run_id: str, n_robots: int, by: str = "usernames") -> dict[str, Any]:
+def acl(run_id: str, n_robots: int, by: str = "usernames", n_routers: int = 0) -> dict[str, Any]:
     """The access-control list of a run (see the module docstring). `by`: "usernames" (with
-    usrpwd) or "cert_common_names" (with mTLS)."""
+    usrpwd) or "cert_common_names" (with mTLS). Routers of a mesh (`n_routers`) may carry
+    everything of the run between each other: each router enforces the rules below for the
+    sessions that connect to it, so a message is checked once, where it enters."""
     root = f"swarm/{run_id}"
     rules, subjects, policies = [], [], []
+    if n_routers:
+        every = ["put", "delete", "declare_subscriber", "query", "declare_queryable", "reply", "liveliness_token",
+                 "declare_liveliness_subscriber", "liveliness_query"]
+        for flow in ("ingress", "egress"):
+            rules.append(_allow(f"routers-{flow}", every, flow, [f"{root}/**"]))
+        # A router is known by its name where it connected (the listener authenticated it),
+        # by its Zenoh id where it is connected to (usrpwd proves only the connecting side).
+        names = [router_identity(k) for k in range(n_routers)]
+        subjects += [{"id": name, by: [name]} for name in names]
+        subjects += [{"id": f"{name}-zid", "zids": [router_zid(run_id, k)]} for k, name in enumerate(names)]
+        policies.append({"rules": ["routers-ingress", "routers-egress"],
+                         "subjects": names + [f"{name}-zid" for name in names]})
 
     def grant(name: str, says: list[str], audience: list[str], hears: list[str], told: list[str]) -> None:
         rules.extend([_allow(f"{name}-says", ["put"], "ingress", says),
@@ -145,7 +173,7 @@ def acl(run_id: str, n_robots: int, by: str = "usernames") -> dict[str, Any]:
 
 
 def apply_auth(conf: zenoh.Config, creds: Credentials, run_id: str, n_robots: int, router: bool,
-               tls_dir: Path | None = None) -> None:
+               tls_dir: Path | None = None, n_routers: int = 0) -> None:
     """Authenticate this session as creds.user; a router also checks everyone else's
     passwords against the dictionary and enforces the run's ACL."""
     conf.insert_json5("transport/auth/usrpwd/user", json.dumps(creds.user))
@@ -155,7 +183,8 @@ def apply_auth(conf: zenoh.Config, creds: Credentials, run_id: str, n_robots: in
             raise ValueError(f"{creds.user}: a router needs the credentials file with the dictionary (the world's)")
         conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(creds.dictionary_file)))
         conf.insert_json5("access_control", json.dumps(acl(run_id, n_robots,
-                                                            "cert_common_names" if tls_dir else "usernames")))
+                                                            "cert_common_names" if tls_dir else "usernames",
+                                                            n_routers)))
     if tls_dir is not None:
         apply_tls(conf, tls_dir, creds.user, router)
 

@@ -93,12 +93,21 @@ def build_parser() -> argparse.ArgumentParser:
     agent.add_argument("--tls", type=Path, default=None, metavar="DIR", help="mTLS with the certificates in DIR")
     add_zenoh_args(agent, default_mode="client")
 
-    router = sub.add_parser("router", help="a standalone Zenoh router (a mesh with --connect; security off only)")
+    router = sub.add_parser("router", help="a standalone Zenoh router (routers that --connect form a mesh)")
+    router.add_argument("--credentials", type=Path, default=None, metavar="FILE",
+                        help="this router's credentials (swarm credentials DIR --robots N --routers M writes "
+                             "router-K.json): it authenticates whoever connects and enforces the run's ACL; "
+                             "without it the router is open (for security.mode = off)")
+    router.add_argument("--run-id", default=None, help="the run whose ACL to enforce (with --credentials)")
+    router.add_argument("--robots", type=int, default=None, help="the run's robot count (with --credentials)")
+    router.add_argument("--routers", type=int, default=None, help="the mesh's router count (with --credentials)")
+    router.add_argument("--tls", type=Path, default=None, metavar="DIR", help="mTLS with the certificates in DIR")
     add_zenoh_args(router, default_mode="router")
 
     creds = sub.add_parser("credentials", help="write per-identity credentials (0600) for runs by hand")
     creds.add_argument("dir", type=Path)
     creds.add_argument("--robots", type=int, required=True)
+    creds.add_argument("--routers", type=int, default=0, help="standalone routers of a mesh (swarm router)")
     certs = sub.add_parser("certs", help="write a CA and one certificate per identity, for --tls")
     certs.add_argument("dir", type=Path)
     certs.add_argument("--robots", type=int, required=True)
@@ -263,7 +272,26 @@ def main(argv: list[str] | None = None) -> int:
                 print("error: swarm router needs --listen ENDPOINT (and --connect ENDPOINT to join a mesh)",
                       file=sys.stderr)
                 return 2
-            return run_router(config_from_args(args))
+            conf = config_from_args(args)
+            if args.credentials is not None:
+                from protocol import security
+
+                if args.run_id is None or args.robots is None or args.routers is None:
+                    print("error: swarm router --credentials needs --run-id, --robots and --routers", file=sys.stderr)
+                    return 2
+                try:
+                    creds = security.read_credentials(args.credentials)
+                    if not creds.user.startswith("router-") or creds.dictionary_file is None:
+                        raise ValueError(f"--credentials {args.credentials} belong to {creds.user!r}, not to a router "
+                                         "(swarm credentials DIR --robots N --routers M)")
+                    security.apply_auth(conf, creds, args.run_id, args.robots, router=True, tls_dir=args.tls,
+                                        n_routers=args.routers)
+                    # Its Zenoh id is fixed by run and name: the other routers' ACLs name it by it.
+                    conf.insert_json5("id", json.dumps(security.router_zid(args.run_id, int(creds.user.split("-")[1]))))
+                except ValueError as exc:
+                    print(f"error: {exc}", file=sys.stderr)
+                    return 2
+            return run_router(conf)
         if args.command == "summarize":
             from world.summarize import summarize
 
@@ -378,7 +406,7 @@ def _security_command(args: argparse.Namespace) -> int:
     from protocol import security
 
     if args.command == "credentials":
-        paths = security.write_credentials(args.dir, args.robots)
+        paths = security.write_credentials(args.dir, args.robots, args.routers)
         print(f"wrote {len(paths)} credentials files and {security.DICTIONARY} to {args.dir} (mode 0600)")
         return 0
     if args.command == "certs":

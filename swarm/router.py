@@ -7,10 +7,13 @@ The world's embedded router serves a run on one host. For more, routers can be c
 routes every key between them (tests/test_mesh_runs.py runs it across loopback addresses).
 Lockstep gives the same trajectory as on one router.
 
-Security: this router carries no per-run authentication or ACL yet (scenarios with
-`security.mode = "off"`; an authenticated mesh needs router identities the run's ACL
-admits, which `swarm config router` does not write). With `security.mode = "auth"`, use the
-world's embedded router, or zenohd with `swarm config router` on a single router.
+Security: with `--credentials router-K.json --run-id ID --robots N --routers M` (written by
+`swarm credentials DIR --robots N --routers M`) a router checks every password against the
+run's dictionary and enforces the run's ACL for the sessions that connect to it; routers admit
+each other by name where they connect (the listener authenticated them) and by Zenoh id where
+they are connected to (usrpwd proves only the connecting side, so each router's id is fixed by
+run and name, `security.router_zid`). Without --credentials the router is open
+(`security.mode = "off"`).
 """
 
 from __future__ import annotations

@@ -35,7 +35,25 @@ def wait_port(host: str, port: int, proc: subprocess.Popen, timeout_s: float = 3
     raise AssertionError(f"router on {host}:{port} did not come up")
 
 
-def mesh_run(tmp: Path, sets: list[str]) -> dict:
+def _refused(endpoint: str) -> bool:
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/auth/usrpwd/user", '"router-1"')
+    conf.insert_json5("transport/auth/usrpwd/password", '"guessed"')
+    try:
+        zenoh.open(conf).close()
+    except zenoh.ZError:
+        return True
+    return False
+
+
+def mesh_run(tmp: Path, sets: list[str], auth: bool = False) -> dict:
+    """With `auth`, every process has its own credentials, and each router checks whoever
+    connects to it and enforces the run's ACL; the routers admit each other as routers."""
     tmp.mkdir(parents=True, exist_ok=True)
     scenario = tmp / "s.json"
     checked = subprocess.run([*SWARM, "check", "case_study", *sum((["--set", s] for s in sets), [])],
@@ -47,25 +65,39 @@ def mesh_run(tmp: Path, sets: list[str]) -> dict:
     procs: list[subprocess.Popen] = []
     logs = tmp / "logs"
     logs.mkdir()
+    n = len(json.loads(checked.stdout)["robots"]["start"])
+    secrets = tmp / "secrets"
+    if auth:
+        subprocess.run([*SWARM, "credentials", str(secrets), "--robots", str(n), "--routers", "2"], check=True,
+                       capture_output=True)
+
+    def creds(name: str, router: bool = False) -> list[str]:
+        if not auth:
+            return []
+        extra = ["--run-id", "mesh", "--robots", str(n), "--routers", "2"] if router else []
+        return ["--credentials", str(secrets / f"{name}.json"), *extra]
+
     try:
         def start(name: str, *args: str) -> subprocess.Popen:
             proc = subprocess.Popen([*SWARM, *args], stdout=open(logs / f"{name}.log", "w"), stderr=subprocess.STDOUT)
             procs.append(proc)
             return proc
 
-        router_a = start("router-a", "router", "--listen", a)
+        router_a = start("router-a", "router", "--listen", a, *creds("router-0", router=True))
         wait_port(a_host, int(a.rsplit(":", 1)[1]), router_a)
-        router_b = start("router-b", "router", "--listen", b, "--connect", a)
+        router_b = start("router-b", "router", "--listen", b, "--connect", a, *creds("router-1", router=True))
         wait_port(b_host, int(b.rsplit(":", 1)[1]), router_b)
         out = tmp / "run"
         world = start("world", "world", "--scenario", str(scenario), "--run-id", "mesh", "--out", str(out),
-                      "--mode", "client", "--connect", a)
-        n = json.loads(checked.stdout)["robots"]["start"]
+                      "--mode", "client", "--connect", a, *creds("world"))
         robots = [start(f"robot-{i}", "agent", "--id", str(i), "--scenario", str(scenario), "--run-id", "mesh",
-                        "--mode", "client", "--connect", b) for i in range(len(n))]
+                        "--mode", "client", "--connect", b, *creds(f"robot-{i}")) for i in range(n)]
         assert world.wait(timeout=240) == 0, (logs / "world.log").read_text()[-2000:]
         assert all(r.wait(timeout=60) == 0 for r in robots)
-        return json.loads((out / "summary.json").read_text())
+        summary = json.loads((out / "summary.json").read_text())
+        if auth:  # while the routers are still up: no session without a password of the run
+            summary["_outsider_refused"] = [_refused(endpoint) for endpoint in (a, b)]
+        return summary
     finally:
         for proc in procs:
             if proc.poll() is None:
@@ -93,3 +125,15 @@ def test_a_realtime_run_across_two_routers_is_safe_and_reaches_its_goals(tmp_pat
     assert s["status"] == "completed" and s["collisions"] == 0
     assert s["goals_reached"] == s["robots"]
     assert sum(s["command_timeouts"]) == 0 and sum(s["commands_too_old"]) == 0
+
+
+def test_an_authenticated_mesh_runs_the_same_trajectory_and_refuses_an_outsider(tmp_path):
+    """Each router checks passwords and enforces the run's ACL for whoever connects to it; the
+    routers admit each other by name (where they connect) and by Zenoh id (where they are
+    connected to: usrpwd proves only the connecting side)."""
+    sets = ["time.mode=lockstep", "duration_s=6", "world.figures=false"]  # security.mode = "auth"
+    mesh = mesh_run(tmp_path / "mesh", sets, auth=True)
+    clear = mesh_run(tmp_path / "clear", [*sets, "security.mode=off"])
+    assert mesh["status"] == "completed" and mesh["trajectory_sha256"] == clear["trajectory_sha256"]
+    assert mesh["rejected_messages"] == {}
+    assert mesh["_outsider_refused"] == [True, True]  # a router's name with a guessed password

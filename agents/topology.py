@@ -82,10 +82,8 @@ class TopologyView:
     def __post_init__(self) -> None:
         f = self.formation
         self.kind = "leader_follower" if f.topology == "switched" else f.topology
-        if self.kind == "hierarchical":
-            self.leader = list(f.parents).index(-1)
-        elif self.kind == "leader_follower":
-            self.leader = f.leader
+        if self.kind in ("hierarchical", "leader_follower"):
+            self.leader = f.initial_leader
         self.schedule = sorted(f.switches, key=lambda s: s.at_s)
 
     @property

@@ -455,6 +455,11 @@ class Formation:
             if s.leader is not None and s.leader >= self.count:
                 _fail(f"{path}switches.{k}.leader", f"must be a robot id in 0..{self.count - 1}", s.leader)
 
+    @property
+    def initial_leader(self) -> int:
+        """The robot that tracks the goal at the start: the hierarchy's root, else `leader`."""
+        return list(self.parents).index(-1) if self.topology == "hierarchical" else self.leader
+
     def tracking_arcs(self) -> list[tuple[int, int]]:
         """The arcs (reference, follower) of the initial structure: leader to every follower,
         or supervisor to robot; the formation graph's edges for the distributed topology."""

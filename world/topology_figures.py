@@ -15,7 +15,7 @@ def beliefs_at(scenario, switches: list[dict], t: float) -> dict[int, str]:
     """Each robot's active structure at time t, as labels (`leader_follower:1`, ...)."""
     f = scenario.formation
     kind = "hierarchical" if f.topology == "hierarchical" else "leader_follower"
-    initial = list(f.parents).index(-1) if f.topology == "hierarchical" else f.leader
+    initial = f.initial_leader
     out = {i: f"{kind}:{initial}" for i in range(scenario.n_robots)}
     for s in sorted(switches, key=lambda s: s["t_s"]):
         if s["t_s"] <= t + 1e-9:

@@ -22,7 +22,7 @@ class TopologyMonitor:
         f = scenario.formation
         self.kind = "hierarchical" if f.topology == "hierarchical" else "leader_follower"
         self.configured = f.topology
-        initial = list(f.parents).index(-1) if f.topology == "hierarchical" else f.leader
+        initial = f.initial_leader
         self.n = scenario.n_robots
         self.schedule = [s.at_s for s in f.switches]
         self.period_s = 1.0 / scenario.control.rate_hz

@@ -119,6 +119,7 @@ class RobotController:
         # (`gone`, set by the node). The world brakes a dead robot after command_timeout_s, so
         # from then on it is on its exact braked path or within a fixed disc (`estimate`).
         self.alive: tuple[int, ...] | None = None
+        self.dead_now: tuple[int, ...] = ()  # lockstep: the tick's dead list (the complement of alive)
         self.gone: dict[int, float] = {}  # realtime: robots whose liveliness token went, and when
         self.dead_since: dict[int, float] = {}
         self._left_alive: dict[int, float] = {}  # lockstep: left the alive list (for good)
@@ -321,10 +322,9 @@ class RobotController:
     def note_alive(self, now_s: float) -> None:
         """Robots that have left the tick's alive list (lockstep) or whose liveliness token
         went (realtime) are dead from then on."""
-        if self.alive:
-            for j in range(self.n_others + 1):
-                if j != self.id and j not in self.alive and j not in self._left_alive:
-                    self._left_alive[j] = now_s
+        for j in self.dead_now:
+            if j != self.id and j not in self._left_alive:
+                self._left_alive[j] = now_s
         # A token that comes back (a process held past its session's lease, then resumed) is a
         # robot that moves again: no longer a braked path or disc.
         self.dead_since = {**self.gone, **self._left_alive}

@@ -42,6 +42,7 @@ from protocol.messages import (
     decode, decode_control, decode_from_robot, encode,
 )
 from protocol.inbox import Doorbell, Inbox, spin_wait
+from protocol.scoped import ScopedShares
 from protocol.windows import SEQ_SLACK_S, check_seq, check_sense_step, check_stamp
 from protocol.session import QOS, inbox_capacity, open_session, qos
 from protocol.stats import Running
@@ -116,12 +117,23 @@ class RobotNode:
         self.spin = self.lockstep and scenario.time.spins(scenario.n_robots + 1)
         self.sense_sub = Inbox(session, keys.robot_key(run_id, "sense", robot_id), self.doorbell, 64,
                                blocking=self.lockstep and not self.spin)
-        self.share_sub = Inbox(session, keys.channel_wildcard(run_id, "share"), self.doorbell,
-                               inbox_capacity(self.n), remote_only=True)
-        self.ctl_sub = Inbox(session, keys.control_key(run_id), self.doorbell, 8)
         mode = scenario.time.mode
+        # Shares: every robot's (one wildcard), or scoped to grid cells (protocol/cells.py).
+        grid = scenario.share_grid()
+        self.scope: ScopedShares | None = None
+        self.scope_counts = {"out_of_scope": 0, "handover_copies": 0, "departures": 0}
+        self._forgot_for: tuple[int, ...] | None = None  # the own cell peers were last checked against
+        if grid is None:
+            self.share_sub = Inbox(session, keys.channel_wildcard(run_id, "share"), self.doorbell,
+                                   inbox_capacity(self.n), remote_only=True)
+            self.share_pub = session.declare_publisher(keys.robot_key(run_id, "share", robot_id),
+                                                       **qos("share", mode))
+        else:
+            self.scope = self.share_sub = ScopedShares(
+                grid, run_id, robot_id, session, self.doorbell, inbox_capacity(self.n),
+                scenario.starts[robot_id], qos("share", mode), ring=self.lockstep and not self.spin)
+        self.ctl_sub = Inbox(session, keys.control_key(run_id), self.doorbell, 8)
         self.act_pub = session.declare_publisher(keys.robot_key(run_id, "act", robot_id), **qos("act", mode))
-        self.share_pub = session.declare_publisher(keys.robot_key(run_id, "share", robot_id), **qos("share", mode))
         self.hello_pub = session.declare_publisher(keys.robot_key(run_id, "hello", robot_id), **QOS["hello"])
         self.stats_pub = session.declare_publisher(keys.robot_key(run_id, "stats", robot_id), **QOS["hello"])
         # Realtime: a liveliness token, and everyone's watched. A token seen and then gone is
@@ -208,6 +220,8 @@ class RobotNode:
             except Rejected as err:
                 self.rejects.reject("share", sample.key, err)
                 continue
+            if self.scope is not None and not self._in_scope(sample.key, sender, msg):
+                continue
             if self.lockstep:
                 self.raw_share_seq[sender] = max(self.raw_share_seq.get(sender, -1), msg.seq)
             self.injector.receive("share", sender, sample.data, msg.t_sent if self.lockstep else self.world_time(),
@@ -230,6 +244,29 @@ class RobotNode:
         check_sense_step(msg.step, msg.t, dt, anchor, self.n_steps, advance)
         if any(j >= self.n for j in msg.alive):
             raise Rejected("unknown_robot", f"alive lists {max(msg.alive)} of {self.n} robots")
+
+    def _in_scope(self, key: str, sender: int, msg: Share) -> bool:
+        """Scoped shares (protocol/scoped.py): whether an arrived share enters the link."""
+        kind = self.scope.classify(key, msg.p, msg.seq if self.lockstep else None)
+        if kind == "out_of_scope":
+            self.scope_counts["out_of_scope"] += 1
+            return False
+        if kind == "copy":  # the original is on the wire too; the world counted either
+            self.scope_counts["handover_copies"] += 1
+            if self.lockstep:
+                self.raw_share_seq[sender] = max(self.raw_share_seq.get(sender, -1), msg.seq)
+            return False
+        return True
+
+    def forget_out_of_block(self) -> None:
+        """Scoped shares: robots whose last share lies beyond this robot's block are out of
+        its range (more than R away): they are forgotten, not kept as silent neighbours.
+        Checked when its own cell has changed (a peer's own moves are checked as its shares
+        are applied)."""
+        self._forgot_for = self.scope.cell
+        for j in [j for j, peer in self.peers.items() if not self.scope.in_block(peer.p)]:
+            del self.peers[j]
+            self.share_seq.last.pop(j, None)  # its return is not a gap in its sequence
 
     def _check_share(self, msg: Share) -> None:
         now = self.world_time()
@@ -276,6 +313,11 @@ class RobotNode:
     def _apply_share(self, sender: int, msg: Share, now: float) -> None:
         if not self.share_seq.accept(sender, msg.seq):
             return
+        if self.scope is not None and not self.scope.in_block(msg.p):  # it left this robot's range
+            self.scope_counts["departures"] += 1
+            self.peers.pop(sender, None)
+            self.share_seq.last.pop(sender, None)
+            return
         self.delays_ms["share"].add((now - msg.t_sent) * 1e3)
         if self.s.network.neighbour_states == "sensed" and sender in self.peers:
             known = self.peers[sender]  # keep the fresh sensed state, take the input
@@ -296,9 +338,14 @@ class RobotNode:
             # it can bring forward to now, with the input it commanded itself.
             age = now - self.sense.t
             p, v = p + v * age + 0.5 * self.last_u * age**2, v + self.last_u * age
-        # Lockstep: the tick says whom the world still hears (raw, before faults: the same
-        # list for every robot); those who left it are dead and braked (agents/controller.py).
-        self.controller.alive = self.tick.alive if self.lockstep and self.tick is not None else None
+        # Lockstep: the tick says whom the world counts dead (raw, before faults: the same
+        # list for every robot): they are braked (agents/controller.py). Its alive list is
+        # the topology's (with scoped shares it lists only the robots this one hears).
+        ticked = self.lockstep and self.tick is not None
+        self.controller.alive = self.tick.alive if ticked and self.scope is None else None
+        self.controller.dead_now = self.tick.dead if ticked else ()
+        if self.scope is not None and self.scope.cell != self._forgot_for:
+            self.forget_out_of_block()
         self.controller.gone = self.gone
         out = self.controller.step(p, v, list(self.peers.values()), now)
         self._publish(seq, now, out, self.sense.p, self.sense.v, out.u)
@@ -308,6 +355,8 @@ class RobotNode:
         from sensing (p and the model's extra state), its world-frame share."""
         now = self.world_time()
         x = self.model.state_from(self.sense.p, self.sense.v, self.sense.x)
+        if self.scope is not None and self.scope.cell != self._forgot_for:
+            self.forget_out_of_block()
         out = self.controller.step(x, list(self.peers.values()), now)
         self._publish(seq, now, out, *self.controller.shared(x, out.u))
 
@@ -323,10 +372,17 @@ class RobotNode:
         self.seq = seq
         # The share first: in lockstep both go in one queue (protocol/session.py), so an
         # actuation the world holds implies the share has left.
-        self.share_pub.put(encode(Share(self.id, seq, self.sense.t, share_p, share_v, share_u, now)))
+        share = encode(Share(self.id, seq, self.sense.t, share_p, share_v, share_u, now))
+        if self.scope is None:
+            self.share_pub.put(share)
+            cell: tuple[int, ...] = ()
+        else:  # subscriptions follow the share's cell before the actuation says where it went
+            self.scope.move(seq, share_p)
+            self.scope.publish(share)
+            cell = self.scope.cell
         self.act_pub.put(encode(Actuation(
             self.id, seq, now, out.u, out.status.value, out.solve_time_s * 1e6,
-            tuple(Assumed(a.id, a.u_hat, a.age_s) for a in out.neighbours), self.leader_code(),
+            tuple(Assumed(a.id, a.u_hat, a.age_s) for a in out.neighbours), self.leader_code(), cell,
         )))
         self.sent["act"] += 1
         self.sent["share"] += 1
@@ -367,7 +423,11 @@ class RobotNode:
         self.last_u = u
         self.seq = seq
         self.braking_steps += 1
-        self.act_pub.put(encode(Actuation(self.id, seq, self.world_time(), u, "braking", 0.0, (), self.leader_code())))
+        cell = self.scope.cell if self.scope is not None else ()  # no share: the cell stays
+        if self.scope is not None:
+            self.scope.history[seq] = cell
+        self.act_pub.put(encode(Actuation(self.id, seq, self.world_time(), u, "braking", 0.0, (), self.leader_code(),
+                                          cell)))
         self.sent["act"] += 1
 
     def stats(self) -> Stats:
@@ -386,11 +446,14 @@ class RobotNode:
                 "delay_ms_max": delays.max if delays.count else 0.0,
                 "held": self.injector.held(channel)[0], "held_corrupted": self.injector.held(channel)[1],
             }
+        if self.scope is not None:
+            links["share"].update(self.scope_counts)
         c = self.controller
         control = {"steps": self.seq, "not_solved": self.non_solved, "cap_exceeded_steps": c.cap_exceeded_steps,
                    "candidates_max": self.candidates_max, "rows_max": self.rows_max,
                    "detours": c.deadlock.detours if c.deadlock is not None else 0,
-                   "braking_steps": self.braking_steps}
+                   "braking_steps": self.braking_steps,
+                   "resubscriptions": self.scope.resubscriptions if self.scope is not None else 0}
         return Stats(self.id, dict(self.sent), links, control, self.rejects.as_dict(), self.rejects.senders())
 
 

@@ -29,29 +29,44 @@ def key_matches(pattern: str, key: str) -> bool:
 
 
 class Bus:
-    """Every session's subscriptions; a put reaches each matching one at once."""
+    """Every session's subscriptions; a put reaches each matching one at once.
+
+    Subscriptions are kept by key expression: a key's matching expressions are found once
+    (cached until a new expression appears), so robots that re-subscribe to grid cells as they
+    move (protocol/cells.py) cost a dictionary update, not a rescan of every subscription."""
 
     def __init__(self) -> None:
-        self._subs: list[tuple[str, int, bool, deque]] = []
-        self._match_cache: dict[str, list[tuple[int, bool, deque]]] = {}
+        self._by_expr: dict[str, list[tuple[int, bool, deque]]] = {}
+        self._match_cache: dict[str, list[str]] = {}
         self.delivered = 0
 
-    def subscribe(self, key_expr: str, session_id: int, remote_only: bool, capacity: int) -> deque:
-        items: deque = deque(maxlen=capacity)
-        self._subs.append((key_expr, session_id, remote_only, items))
-        self._match_cache.clear()
+    def subscribe(self, key_expr: str, session_id: int, remote_only: bool, capacity: int,
+                  into: deque | None = None) -> deque:
+        """Subscribe; `into` shares one deque among several subscriptions (a robot's cells)."""
+        items: deque = deque(maxlen=capacity) if into is None else into
+        if key_expr not in self._by_expr:
+            self._by_expr[key_expr] = []
+            self._match_cache.clear()
+        self._by_expr[key_expr].append((session_id, remote_only, items))
         return items
 
+    def unsubscribe(self, key_expr: str, items: deque) -> None:
+        subs = self._by_expr.get(key_expr, [])
+        for k, entry in enumerate(subs):
+            if entry[2] is items:
+                del subs[k]
+                return
+
     def put(self, key: str, data: bytes, sender_session: int) -> None:
-        targets = self._match_cache.get(key)
-        if targets is None:
-            targets = self._match_cache[key] = [(sid, remote, items) for expr, sid, remote, items in self._subs
-                                                if key_matches(expr, key)]
+        exprs = self._match_cache.get(key)
+        if exprs is None:
+            exprs = self._match_cache[key] = [expr for expr in self._by_expr if key_matches(expr, key)]
         sample = Received(key, data)
-        for sid, remote_only, items in targets:
-            if not (remote_only and sid == sender_session):
-                items.append(sample)
-                self.delivered += 1
+        for expr in exprs:
+            for sid, remote_only, items in self._by_expr[expr]:
+                if not (remote_only and sid == sender_session):
+                    items.append(sample)
+                    self.delivered += 1
 
 
 class InprocPublisher:
@@ -75,8 +90,11 @@ class InprocSession:
     def declare_publisher(self, key: str, **qos: Any) -> InprocPublisher:
         return InprocPublisher(self.bus, key, self.id)  # QoS: delivery here is lossless and in order
 
-    def subscribe_inproc(self, key_expr: str, capacity: int, remote_only: bool) -> deque:
-        return self.bus.subscribe(key_expr, self.id, remote_only, capacity)
+    def subscribe_inproc(self, key_expr: str, capacity: int, remote_only: bool, into: deque | None = None) -> deque:
+        return self.bus.subscribe(key_expr, self.id, remote_only, capacity, into)
+
+    def unsubscribe_inproc(self, key_expr: str, items: deque) -> None:
+        self.bus.unsubscribe(key_expr, items)
 
     def put(self, key: str, data: bytes) -> None:
         self.bus.put(key, bytes(data), self.id)

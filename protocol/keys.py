@@ -3,6 +3,7 @@
     swarm/<run>/sense/<i>   world -> robot i      its own true state, the step and time
     swarm/<run>/act/<i>     robot i -> world      u_i, QP status, solve time, u_hat_j used
     swarm/<run>/share/<i>   robot i -> robots     id, seq, time stamp, p, v, u
+    swarm/<run>/share/<cell>/<i>                  the same, scoped to a grid cell (protocol/cells.py)
     swarm/<run>/hello/<i>   robot i -> world      "I am up and subscribed" (repeated until sensed)
     swarm/<run>/stats/<i>   robot i -> world      its link statistics, once, after the stop
     swarm/<run>/alive/<i>   robot i's liveliness token (realtime): gone when its session is
@@ -46,3 +47,18 @@ def id_from_key(key: str) -> int | None:
     if not (0 < len(last) <= 6 and last.isascii() and last.isdigit()) or (last[0] == "0" and last != "0"):
         return None
     return int(last)
+
+
+def share_cell_key(run_id: str, cell_chunk: str, robot_id: int) -> str:
+    """Robot i's share under a grid cell (`network.share_scope = "cells"`)."""
+    return f"{ROOT}/{check_run_id(run_id)}/share/{cell_chunk}/{int(robot_id)}"
+
+
+def share_cell_wildcard(run_id: str, cell_chunk: str) -> str:
+    return f"{ROOT}/{check_run_id(run_id)}/share/{cell_chunk}/*"
+
+
+def cell_chunk_of(key: str) -> str | None:
+    """The cell chunk of a scoped share key (`.../share/<cell>/<i>`), or None for `share/<i>`."""
+    chunks = key.split("/")
+    return chunks[-2] if len(chunks) >= 5 and chunks[-3] == "share" else None

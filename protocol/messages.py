@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 Array = npt.NDArray[np.float64]
-SCHEMA_VERSION = 3  # 3: actuation carries `leader` (formation topologies)
+SCHEMA_VERSION = 4  # 3: actuation carries `leader` (formation topologies); 4: `cell`, sensing `dead`
 MAX_MESSAGE_BYTES = 8192
 MAX_NEIGHBOURS_IN_MESSAGE = 128
 MAX_ROBOT_ID = 100_000
@@ -93,7 +93,10 @@ class Sense:
     p: Array
     v: Array
     nbrs: tuple[Sensed, ...] = ()  # neighbours' safety outputs y_j and velocities y_j'
-    alive: tuple[int, ...] = ()  # lockstep: robots that answered the previous step
+    # lockstep: the robots whose shares of the previous step this robot is promised (they
+    # answered it; with scoped shares only those it hears, protocol/cells.py)
+    alive: tuple[int, ...] = ()
+    dead: tuple[int, ...] = ()  # lockstep: the robots the world counts dead (it brakes them)
     x: Array = field(default_factory=_no_extra)  # the model's state beyond p and v (theta, s)
 
 
@@ -114,6 +117,7 @@ class Actuation:
     solve_us: float
     nbrs: tuple[Assumed, ...]
     leader: int = -1  # the leader (or root) the robot follows now; -1: none (agents/topology.py)
+    cell: tuple[int, ...] = ()  # scoped shares: the grid cell its share went under (protocol/cells.py)
 
 
 @dataclass(frozen=True)
@@ -167,10 +171,11 @@ _KIND = {Sense: "sense", Actuation: "act", Share: "share", Hello: "hello", Stop:
 STAT_CHANNELS = ("share", "sense", "act")
 STAT_COUNTERS = ("received", "dropped_loss", "dropped_partition", "duplicated", "corrupted", "released",
                  "rejected", "stale", "duplicate", "gap_messages", "accepted", "delay_ms_sum",
-                 "delay_ms_count", "delay_ms_max", "age_ms_sum", "held", "held_corrupted")
+                 "delay_ms_count", "delay_ms_max", "age_ms_sum", "held", "held_corrupted",
+                 "out_of_scope", "handover_copies", "departures")
 # What a robot's controller counted over the run (agents/process.py, RobotNode.stats).
 CONTROL_COUNTERS = ("steps", "not_solved", "cap_exceeded_steps", "candidates_max", "rows_max", "detours",
-                    "braking_steps")
+                    "braking_steps", "resubscriptions")
 
 
 def encode(msg: Message) -> bytes:
@@ -277,12 +282,13 @@ def _sensed(item: Any, dim: int) -> Sensed:
 
 
 def _sense(b: dict, dims: Dims) -> Sense:
-    _fields(b, ("id", "step", "t", "p", "v", "nbrs", "alive", "x"))
+    _fields(b, ("id", "step", "t", "p", "v", "nbrs", "alive", "dead", "x"))
     dim = dims.dim
     return Sense(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["step"], "step"),
                  _float(b["t"], "t"), _vec(b["p"], "p", dim), _vec(b["v"], "v", dim),
                  tuple(_sensed(x, dim) for x in _list(b["nbrs"], "nbrs")),
-                 tuple(_int(x, "alive", hi=MAX_ROBOT_ID) for x in _list(b["alive"], "alive", 1024)),
+                 tuple(_int(x, "alive", hi=MAX_ROBOT_ID) for x in _list(b["alive"], "alive", MAX_ROBOT_ID + 1)),
+                 tuple(_int(x, "dead", hi=MAX_ROBOT_ID) for x in _list(b["dead"], "dead", MAX_ROBOT_ID + 1)),
                  _vec(b["x"], "x", dims.extra))
 
 
@@ -294,7 +300,7 @@ def _assumed(item: Any, dim: int) -> Assumed:
 
 
 def _act(b: dict, dims: Dims) -> Actuation:
-    _fields(b, ("id", "seq", "t", "u", "status", "solve_us", "nbrs", "leader"))
+    _fields(b, ("id", "seq", "t", "u", "status", "solve_us", "nbrs", "leader", "cell"))
     status = _str(b["status"], "status")
     if status not in QP_STATUSES:
         raise Rejected("bad_value", f"status={status!r}")
@@ -303,7 +309,18 @@ def _act(b: dict, dims: Dims) -> Actuation:
         raise Rejected("bad_type", "nbrs must be a short array")
     return Actuation(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["seq"], "seq"), _float(b["t"], "t"),
                      _vec(b["u"], "u", dims.nu), status, _float(b["solve_us"], "solve_us"),
-                     tuple(_assumed(x, dims.dim) for x in nbrs), _int(b["leader"], "leader", lo=-1, hi=MAX_ROBOT_ID))
+                     tuple(_assumed(x, dims.dim) for x in nbrs), _int(b["leader"], "leader", lo=-1, hi=MAX_ROBOT_ID),
+                     _cell(b["cell"], dims.dim))
+
+
+def _cell(value: Any, dim: int) -> tuple[int, ...]:
+    """An actuation's share cell: empty (shares not scoped) or `dim` bounded integers."""
+    from protocol.cells import MAX_CELL_INDEX
+
+    items = _list(value, "cell", 3)
+    if items and len(items) != dim:
+        raise Rejected("bad_length", f"cell has {len(items)} of {dim} indices")
+    return tuple(_int(x, "cell", lo=-MAX_CELL_INDEX, hi=MAX_CELL_INDEX) for x in items)
 
 
 def _share(b: dict, dims: Dims) -> Share:

@@ -7,10 +7,10 @@ into one file per identity (mode 0600, in a 0700 directory), never printed and n
 (`transport.auth.usrpwd.dictionary_file`): a session with no, a wrong or an unknown
 password is refused at connection. It also loads `acl()`, with `default_permission: "deny"`:
 
-    robot-k   put          ingress  share/k, act/k, hello/k, stats/k    (what it says)
-              declare_sub  egress   share/*, act/*, hello/*, stats/*    (who listens to that)
-              declare_sub  ingress  sense/k, share/*, ctl               (what it asks to hear)
-              put          egress   sense/k, share/*, ctl               (what it is told)
+    robot-k   put          ingress  share/k, share/*/k, act/k, hello/k, stats/k    (what it says)
+              declare_sub  egress   share/*, share/*/*, act/*, hello/*, stats/*   (who listens)
+              declare_sub  ingress  sense/k, share/*, share/*/*, ctl    (what it asks to hear)
+              put          egress   sense/k, share/*, share/*/*, ctl    (what it is told)
     world     put          ingress  sense/*, ctl
               declare_sub  egress   sense/*, ctl
               declare_sub  ingress  act/*, hello/*, stats/*
@@ -157,9 +157,10 @@ def acl(run_id: str, n_robots: int, by: str = "usernames", n_routers: int = 0) -
                   _allow("world-sees", ["liveliness_token", "reply"], "egress", [f"{root}/alive/*"])])
     policies[-1]["rules"] += ["world-watches", "world-sees"]
     for k in range(n_robots):
-        hears = [f"{root}/sense/{k}", f"{root}/share/*", f"{root}/ctl"]
-        grant(identity(k), [f"{root}/{c}/{k}" for c in ROBOT_SAYS], [f"{root}/{c}/*" for c in ROBOT_SAYS], hears,
-              hears)
+        # share/<cell>/k: scoped shares (protocol/cells.py), one chunk more.
+        hears = [f"{root}/sense/{k}", f"{root}/share/*", f"{root}/share/*/*", f"{root}/ctl"]
+        grant(identity(k), [f"{root}/{c}/{k}" for c in ROBOT_SAYS] + [f"{root}/share/*/{k}"],
+              [f"{root}/{c}/*" for c in ROBOT_SAYS] + [f"{root}/share/*/*"], hears, hears)
         # Liveliness (realtime, agents/process.py): robot k declares its own token only, and
         # watches everyone's.
         name = identity(k)

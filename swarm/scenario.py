@@ -577,6 +577,11 @@ class Network:
     neighbour_timeout: Seconds = 0.5  # a neighbour silent longer is treated by its reachable set
     partitions: tuple[PartitionConfig, ...] = ()
     links: tuple[LinkConfig, ...] = ()
+    # Who hears a share (protocol/cells.py): "all" robots, or only those whose grid cells of
+    # side share_cell_m lie near the sender's ("cells": deliveries grow with the neighbourhood,
+    # not with the swarm); "auto" derives the side from R, the speeds and the delays.
+    share_scope: str = "all"
+    share_cell_m: Margin = "auto"
 
     def check(self, path: str, dim: int) -> None:
         _check_channels(self.channels, path + "channels")
@@ -585,23 +590,32 @@ class Network:
             _fail(path + "neighbour_states", "must be 'shared' or 'sensed'", self.neighbour_states)
         if self.neighbour_timeout <= 0:
             _fail(path + "neighbour_timeout", "must be > 0", self.neighbour_timeout)
+        if self.share_scope not in ("all", "cells"):
+            _fail(path + "share_scope", "must be 'all' or 'cells'", self.share_scope)
+        if self.share_cell_m != "auto" and not self.share_cell_m > 0:
+            _fail(path + "share_cell_m", 'must be a cell side > 0 in metres, or "auto"', self.share_cell_m)
 
     def act_delay_bound_s(self) -> float | None:
         """The longest the network can hold a robot's actuation on its way to the world
         (delay + jitter on every link whose channels include "act"), or None when that is
         unbounded (normal or Pareto jitter). A robot known dead may have commands in flight
         this long (agents/topology.braked_disc)."""
+        return self.delay_bound_s("act")
+
+    def delay_bound_s(self, channel: str) -> float | None:
+        """The longest the injected faults can hold a message of `channel` (delay + jitter on
+        every link that carries it), or None when that is unbounded (normal or Pareto jitter)."""
         bound = 0.0
         configs = [(self.channels, self.delay, self.jitter, self.jitter_distribution)]
         for link in self.links:
-            if link.dst is not None and link.dst != -1:
+            if channel == "act" and link.dst is not None and link.dst != -1:
                 continue  # a link to a robot never carries actuation
             configs.append((link.channels if link.channels is not None else self.channels,
                             self.delay if link.delay is None else link.delay,
                             self.jitter if link.jitter is None else link.jitter,
                             link.jitter_distribution or self.jitter_distribution))
         for channels, delay, jitter, distribution in configs:
-            if "act" not in channels:
+            if channel not in channels:
                 continue
             if jitter > 0 and distribution != "uniform":
                 return None
@@ -768,6 +782,8 @@ class Scenario:
                   "double integrators so far", self.formation.topology)
         if self.estimator not in ESTIMATORS:
             _fail("estimator", f"must be one of {sorted(ESTIMATORS)}", self.estimator)
+        if self.network.share_scope == "cells":
+            self.share_grid()  # its own checks, naming the key
         if self.launch.robots_per_process > 1 and self.faults.process:
             _fail("launch.robots_per_process", "faults.process signals processes: with several robots per "
                   "process one signal would hit all of them (use 1)", self.launch.robots_per_process)
@@ -777,6 +793,55 @@ class Scenario:
                 _fail(where + "robot", f"must be below the {self.n_robots} robots", fault.robot)
             if not 0 <= fault.at_s < self.duration_s:
                 _fail(where + "at_s", f"must be in [0, duration_s={self.duration_s:g})", fault.at_s)
+
+    def share_grid(self):
+        """The grid of scoped shares (protocol/cells.py), or None when every robot hears all.
+
+        Cell side s = "auto": (R + v lag) / 2 with a block of 2 cells, v = SPEED_FACTOR x the
+        fastest nominal peak speed (a kinematic model's speed bound), lag = 3 control periods
+        + the share and sensing delay bounds + SUBSCRIPTION_LAG_S. A set side must satisfy the
+        same rule; a robot must cross less than a cell per control period."""
+        from protocol import cells
+
+        n = self.network
+        if n.share_scope != "cells":
+            return None
+        cached = self.__dict__.get("_share_grid")
+        if cached is not None:  # a frozen scenario's grid does not change; it costs a speed profile
+            return cached
+        where = "network.share_scope"
+        if self.formation is not None:
+            _fail(where, "a formation needs its graph's robots heard at any distance: use 'all'", n.share_scope)
+        if n.neighbour_states != "shared":
+            _fail(where, "cells scope the shared states; with neighbour_states = 'sensed' use 'all'", n.share_scope)
+        delays = [n.delay_bound_s(c) for c in ("share", "sense")]
+        if None in delays and n.share_cell_m == "auto":
+            _fail("network.share_cell_m", "the jitter is unbounded (normal or Pareto): set the cell side", "auto")
+        speed = cells.SPEED_FACTOR * self.peak_speed_mps()
+        period = 1.0 / self.control.rate_hz
+        lag = 3 * period + sum(d or 0.0 for d in delays) + cells.SUBSCRIPTION_LAG_S
+        reach = 2
+        needed = cells.cell_size_needed(self.robots.sensing_radius, speed, lag, reach)
+        size = needed if n.share_cell_m == "auto" else float(n.share_cell_m)
+        if size < needed - 1e-12:
+            _fail("network.share_cell_m", f"must be >= {needed:.3f} m: {reach} cells must cover R = "
+                  f"{self.robots.sensing_radius} m plus {speed:.2f} m/s x {lag:.3f} s of lag", n.share_cell_m)
+        if speed * period >= size:
+            _fail("network.share_cell_m", f"a robot at {speed:.2f} m/s crosses more than a cell per control "
+                  f"period ({speed * period:.3f} m)", size)
+        grid = cells.Grid(size, reach, self.dim)
+        object.__setattr__(self, "_share_grid", grid)
+        return grid
+
+    def peak_speed_mps(self) -> float:
+        """The fastest speed any robot reaches on its nominal motion (a double integrator's
+        PD (3.43) peak from start to goal; a kinematic model's speed bound)."""
+        r, c = self.robots, self.control
+        distance = np.linalg.norm(np.asarray(r.goal, dtype=float) - self.starts, axis=1)
+        peaks = nominal_speed_profile(distance, c.kp, c.kv, r.u_max).max(axis=1)
+        models = self.robot_models()
+        return float(max(peaks[i] if m.name == "double_integrator" else m.speed_bound
+                         for i, m in enumerate(models)))
 
     @property
     def n_robots(self) -> int:

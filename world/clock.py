@@ -53,6 +53,12 @@ def _drain_actuation(world, act_sub, rejects: RejectCounter) -> dict[int, int]:
                 world.commands_too_old[rid] += 1
                 rejects.reject("act", sample.key, Rejected("too_old", f"{age:.3f} s old at t={world.t:.3f}"))
                 continue
+        if lockstep and world.grid is not None:
+            try:
+                world.note_share_cell(rid, msg.seq, msg.cell)
+            except Rejected as err:
+                rejects.reject("act", sample.key, err)
+                continue
         newest[rid] = max(newest.get(rid, 0), msg.seq)
         # Lockstep decides a message's fate from when it was sent, not when it arrived.
         world.injector.receive("act", rid, sample.data, msg.t if lockstep else world.t, msg)
@@ -76,12 +82,22 @@ def _apply_released(world, rejects: RejectCounter) -> None:
         world.apply_commands(msgs)
 
 
-def _publish_sensing(world, sense_pubs, alive: tuple[int, ...] = ()) -> None:
-    """Lockstep ticks only the living; in realtime a robot counted dead may come back."""
+def _publish_sensing(world, sense_pubs, alive: tuple[int, ...] = (), k: int = 0) -> None:
+    """Lockstep ticks only the living; in realtime a robot counted dead may come back.
+
+    A lockstep tick k lists the robots alive (whose shares of seq k each robot is promised)
+    and those dead; with scoped shares, each robot's list holds only those it hears."""
     lockstep = world.s.time.mode == "lockstep"
+    dead: tuple[int, ...] = ()
+    lists: dict[int, tuple[int, ...]] | None = None
+    if lockstep:
+        living = set(alive)
+        dead = tuple(j for j in range(world.s.n_robots) if j not in living)
+        if world.grid is not None:
+            lists = world.promised_shares(k, alive)
     for i, pub in enumerate(sense_pubs):
         if not (lockstep and i in world.dead):
-            pub.put(encode(world.sense_message(i, alive)))
+            pub.put(encode(world.sense_message(i, alive if lists is None else lists.get(i, ()), dead)))
 
 
 def run_clock(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> None:
@@ -205,7 +221,7 @@ def run_lockstep(world, act_sub, sense_pubs, rejects: RejectCounter, stop, answe
     while world.step < world.n_steps and not stop.reason:
         t_tick = time.monotonic()
         world.process_faults.fire_due(world.t)  # before the tick: exact in virtual time
-        _publish_sensing(world, sense_pubs, alive)
+        _publish_sensing(world, sense_pubs, alive, k)
         if pending is not None:  # check and record the last period while the robots compute
             pending()
             pending = None

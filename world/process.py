@@ -37,6 +37,7 @@ import numpy as np
 import zenoh
 
 from protocol import keys
+from protocol.cells import promised
 from protocol.faults import WORLD, FaultInjector
 from models.base import model_fields
 from models.fleet import Fleet
@@ -143,6 +144,11 @@ class World:
         self._tokens_seen: set[int] = set()
         self.gone: set[int] = set()
         self._alive_sub = None
+        # Scoped shares (protocol/cells.py): each robot's share cell by seq, from its actuation
+        # (raw, before faults); seq 0 is the start, which every robot knows.
+        self.grid = scenario.share_grid()
+        self.share_cells: list[dict[int, tuple[int, ...]]] = (
+            [{0: self.grid.cell(p)} for p in self.p] if self.grid is not None else [])
 
     def watch_liveliness(self, session, run_id: str) -> None:
         def on_token(sample) -> None:  # Zenoh's thread
@@ -359,7 +365,29 @@ class World:
                                      (mins[0][k], mins[1][k], mins[2][k]), self._record_extra(X[k], u))
         return check_and_record
 
-    def sense_message(self, i: int, alive: tuple[int, ...] = ()) -> Sense:
+    def note_share_cell(self, i: int, seq: int, cell: tuple[int, ...]) -> None:
+        """Lockstep: where robot i's share of `seq` went (its actuation says)."""
+        if self.grid is None:
+            return
+        if len(cell) != self.s.dim:
+            raise Rejected("bad_length", f"cell {list(cell)}: shares are scoped to {self.s.dim}-d cells")
+        cells = self.share_cells[i]
+        cells[seq] = cell
+        cells.pop(seq - 4, None)
+
+    def promised_shares(self, k: int, alive: tuple[int, ...]) -> dict[int, tuple[int, ...]]:
+        """Lockstep tick k, scoped shares: for each robot alive, the robots whose share of seq
+        k it will receive and use (protocol/cells.promised)."""
+        cur = np.array([self._cell_at(j, k) for j in range(self.s.n_robots)])
+        prev = np.array([self._cell_at(j, k - 1) for j in range(self.s.n_robots)])
+        return promised(cur, prev, prev, self.grid.reach, list(alive))
+
+    def _cell_at(self, j: int, seq: int) -> tuple[int, ...]:
+        cells = self.share_cells[j]
+        found = cells.get(seq)
+        return found if found is not None else cells[max(cells)]  # a dead robot: its last
+
+    def sense_message(self, i: int, alive: tuple[int, ...] = (), dead: tuple[int, ...] = ()) -> Sense:
         """Robot i's sensing: its own true state, and its neighbours' if the world senses them."""
         nbrs: tuple[Sensed, ...] = ()
         if self.s.network.neighbour_states == "sensed":
@@ -372,7 +400,7 @@ class World:
                 nbrs = tuple(Sensed(j, y[j], y_dot[j]) for j in near)
         self.sent_sense += 1
         extra = np.zeros(0) if self.pure else self.fleet.extra(self.x, i)
-        return Sense(i, self.step, self.t, self.p[i], self.v[i], nbrs, alive, extra)
+        return Sense(i, self.step, self.t, self.p[i], self.v[i], nbrs, alive, dead, extra)
 
     def _sensed_outputs(self) -> tuple[np.ndarray, np.ndarray]:
         """Every robot's safety output and its velocity at this step, computed once for all

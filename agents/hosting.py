@@ -178,6 +178,6 @@ def _realtime_many(nodes: list[RobotNode], hellos: dict[int, bytes], stop: _Stop
             else:
                 node.control_step(seq[node.id])
         pending = [next_tick[n.id] for n in nodes if n.id not in codes]
-        if pending:
-            doorbell.wait(min(max(min(pending) - time.monotonic(), 0.0), 0.002) or 0.001)
+        if pending:  # to the next period of any of them (agents/process.py, _realtime_loop)
+            doorbell.wait(max(min(pending) - time.monotonic(), 0.0005))
     return codes

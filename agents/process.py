@@ -115,8 +115,9 @@ class RobotNode:
         self.doorbell = doorbell or Doorbell()
         # Lockstep waits for the tick: spinning polls it; sleeping has Zenoh ring the doorbell.
         self.spin = self.lockstep and scenario.time.spins(scenario.n_robots + 1)
+        # Realtime: stamped inboxes (protocol/inbox.py): the loop sleeps to its next period.
         self.sense_sub = Inbox(session, keys.robot_key(run_id, "sense", robot_id), self.doorbell, 64,
-                               blocking=self.lockstep and not self.spin)
+                               blocking=self.lockstep and not self.spin, stamped=not self.lockstep)
         mode = scenario.time.mode
         # Shares: every robot's (one wildcard), or scoped to grid cells (protocol/cells.py).
         grid = scenario.share_grid()
@@ -125,14 +126,14 @@ class RobotNode:
         self._forgot_for: tuple[int, ...] | None = None  # the own cell peers were last checked against
         if grid is None:
             self.share_sub = Inbox(session, keys.channel_wildcard(run_id, "share"), self.doorbell,
-                                   inbox_capacity(self.n), remote_only=True)
+                                   inbox_capacity(self.n), remote_only=True, stamped=not self.lockstep)
             self.share_pub = session.declare_publisher(keys.robot_key(run_id, "share", robot_id),
                                                        **qos("share", mode))
         else:
             self.scope = self.share_sub = ScopedShares(
                 grid, run_id, robot_id, session, self.doorbell, inbox_capacity(self.n),
                 scenario.starts[robot_id], qos("share", mode), ring=self.lockstep and not self.spin)
-        self.ctl_sub = Inbox(session, keys.control_key(run_id), self.doorbell, 8)
+        self.ctl_sub = Inbox(session, keys.control_key(run_id), self.doorbell, 8, blocking=not self.lockstep)
         self.act_pub = session.declare_publisher(keys.robot_key(run_id, "act", robot_id), **qos("act", mode))
         self.hello_pub = session.declare_publisher(keys.robot_key(run_id, "hello", robot_id), **QOS["hello"])
         self.stats_pub = session.declare_publisher(keys.robot_key(run_id, "stats", robot_id), **QOS["hello"])
@@ -178,8 +179,18 @@ class RobotNode:
             return 0.0
         if self.lockstep:
             return self.tick.t
-        # Never ahead of the world by more than clock_lead_s: a stalled world stops the clock.
-        return self.tick.t + min(time.monotonic() - self.tick_mono, self.clock_lead_s)
+        return self.world_time_at(time.monotonic())
+
+    def world_time_at(self, mono: float) -> float:
+        """Realtime: the estimated world clock at monotonic time `mono` (when a sample came).
+        Never ahead of the world by more than clock_lead_s: a stalled world stops the clock."""
+        return self.tick.t + min(mono - self.tick_mono, self.clock_lead_s)
+
+    def _arrival(self, sample) -> float:
+        """A sample's arrival in world time (its stamp, if its inbox notes one; else now)."""
+        if self.lockstep:
+            return self.tick.t
+        return self.world_time_at(sample.t_mono) if sample.t_mono else self.world_time()
 
     # -- inbound ---------------------------------------------------------------------------
     def pump(self) -> None:
@@ -205,10 +216,10 @@ class RobotNode:
                 self.rejects.reject("sense", sample.key, err)
                 continue
             if self.tick is None or msg.step > self.tick.step:  # the clock: raw, before faults
-                self.tick, self.tick_mono = msg, time.monotonic()
+                self.tick, self.tick_mono = msg, sample.t_mono or time.monotonic()
             # Lockstep: a message's fate is decided in virtual time from when it was sent, so
             # it does not depend on when the wire happened to deliver it.
-            self.injector.receive("sense", WORLD, sample.data, msg.t if self.lockstep else self.world_time(),
+            self.injector.receive("sense", WORLD, sample.data, msg.t if self.lockstep else self._arrival(sample),
                                   msg)
         while (sample := self.share_sub.try_recv()) is not None:
             try:
@@ -224,7 +235,7 @@ class RobotNode:
                 continue
             if self.lockstep:
                 self.raw_share_seq[sender] = max(self.raw_share_seq.get(sender, -1), msg.seq)
-            self.injector.receive("share", sender, sample.data, msg.t_sent if self.lockstep else self.world_time(),
+            self.injector.receive("share", sender, sample.data, msg.t_sent if self.lockstep else self._arrival(sample),
                                   msg)
         self._take_tokens()
         self.release()
@@ -281,7 +292,10 @@ class RobotNode:
         # strictly before now, so the outcome does not depend on the race. The tick's own
         # sensing is due now and is used now, as in realtime.
         strict = ("share",) if self.lockstep else ()
-        for channel, sender, data, msg in self.injector.release(now, strictly_before=strict):
+        # A message's measured delay ends when it became available: in realtime when it fell
+        # due (arrival + injected delay), not when the loop woke for its next period.
+        for channel, sender, data, msg, due in self.injector.release(now, strictly_before=strict, with_due=True):
+            at = now if self.lockstep else min(due, now)
             if msg is None:  # a copy the injector corrupted: the codec must catch it
                 try:
                     msg = decode(data, channel, self.sense_dims if channel == "sense" else self.dim,
@@ -292,9 +306,9 @@ class RobotNode:
                     self.rejects.reject(channel, f"{channel}/{sender}", err)
                     continue
             if channel == "sense":
-                self._apply_sense(msg, now)
+                self._apply_sense(msg, at)
             else:
-                self._apply_share(sender, msg, now)
+                self._apply_share(sender, msg, at)
 
     def _apply_sense(self, msg: Sense, now: float) -> None:
         if not self.sense_seq.accept(WORLD, msg.step):
@@ -508,7 +522,9 @@ def _realtime_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
         if silent_s > WORLD_SILENCE_S:
             return _world_silent(node, silent_s)
         if now < next_tick or node.sense is None:
-            node.doorbell.wait(min(max(next_tick - now, 0.0), 0.002) or 0.001)
+            # Sleep to the next period: what arrives meanwhile is stamped on arrival and taken
+            # in then (a stop, a liveliness change ring the doorbell).
+            node.doorbell.wait(max(next_tick - now, 0.0005) if node.sense is not None else 0.002)
             continue
         next_tick = max(next_tick + period_s, now)  # skip missed ticks, do not burst
         seq += 1

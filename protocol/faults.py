@@ -225,10 +225,11 @@ class FaultInjector:
         self._counter += 1  # ties keep arrival order
         heapq.heappush(self._queue, (due_s, self._counter, channel, sender, payload, meta))
 
-    def release(self, now_s: float, strictly_before: tuple[str, ...] = ()) -> list[tuple[str, int, bytes, Any]]:
-        """Every held message due by now_s, in due order: (channel, sender, bytes, meta).
-        Messages of the channels in `strictly_before` must be due before now_s (by more than
-        `SAME_INSTANT_S`); those due at now_s itself stay held."""
+    def release(self, now_s: float, strictly_before: tuple[str, ...] = (), with_due: bool = False) -> list[tuple]:
+        """Every held message due by now_s, in due order: (channel, sender, bytes, meta), and
+        the time it fell due last if `with_due`. Messages of the channels in `strictly_before`
+        must be due before now_s (by more than `SAME_INSTANT_S`); those due at now_s itself
+        stay held."""
         out, kept = [], []
         while self._queue and self._queue[0][0] <= now_s:
             entry = heapq.heappop(self._queue)
@@ -237,7 +238,7 @@ class FaultInjector:
                 kept.append(entry)
                 continue
             self.stats[channel].released += 1
-            out.append((channel, sender, payload, meta))
+            out.append((channel, sender, payload, meta, due_s) if with_due else (channel, sender, payload, meta))
         for entry in kept:
             heapq.heappush(self._queue, entry)
         return out

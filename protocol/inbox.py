@@ -14,7 +14,10 @@ until it was found to abort the process now and then at exit ("FATAL: exception 
 rethrown": a daemon thread still inside Zenoh when the interpreter finalises), turning
 finished runs into failed ones; the subscriber cannot be undeclared from another thread while
 `recv()` holds it either. Python callbacks on every subscription were tried and were slower:
-each waits for the GIL while the loop computes.
+each waits for the GIL while the loop computes. That holds for a loop that polls; a realtime
+robot that sleeps until its next control period instead (`stamped` inboxes: the callback
+notes the arrival time and does not ring) leaves the GIL free most of the time, and stops
+paying ~1000 wake-ups a second for nothing (measured: issue 14's note).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from __future__ import annotations
 import logging
 import os
 import threading
+import time
 from collections import deque
 from typing import NamedTuple
 
@@ -33,6 +37,7 @@ log = logging.getLogger("protocol")
 class Received(NamedTuple):
     key: str
     data: bytes
+    t_mono: float = 0.0  # a stamped inbox: when it arrived (time.monotonic); 0: not stamped
 
 
 class Doorbell:
@@ -60,14 +65,17 @@ class Inbox:
     (protocol/inproc.py), whose sessions fill a deque directly."""
 
     def __init__(self, session: zenoh.Session, key_expr: str, doorbell: Doorbell, capacity: int = 1024,
-                 blocking: bool = False, remote_only: bool = False) -> None:
+                 blocking: bool = False, remote_only: bool = False, stamped: bool = False) -> None:
+        """`stamped`: a callback that notes each sample's arrival time and does not ring (a
+        realtime robot sleeps to its next control period and takes in what came, each sample
+        at the time it came)."""
         self._items: deque[Received] | None = None
         if hasattr(session, "subscribe_inproc"):  # protocol/inproc.py: the in-process bus
             self._items = session.subscribe_inproc(key_expr, capacity, remote_only)
             return
-        if blocking:
+        if blocking or stamped:
             self._items = deque(maxlen=capacity)
-            self._doorbell = doorbell
+            self._doorbell = doorbell if blocking else None
             handler = zenoh.handlers.Callback(self._on_sample, indirect=False)
         else:
             handler = zenoh.handlers.RingChannel(capacity)
@@ -78,11 +86,12 @@ class Inbox:
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # On Zenoh's network thread: do the least (a deque append is atomic), never raise.
         try:
-            self._items.append(Received(str(sample.key_expr), sample.payload.to_bytes()))
+            self._items.append(Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
         except Exception:
             log.exception("inbox callback failed")
             return
-        self._doorbell.ring()
+        if self._doorbell is not None:
+            self._doorbell.ring()
 
     def try_recv(self) -> Received | None:
         if self._items is not None:

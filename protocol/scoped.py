@@ -20,6 +20,7 @@ to have been subscribed in time; realtime: its current one):
 from __future__ import annotations
 
 import logging
+import time
 from collections import deque
 
 import zenoh
@@ -53,7 +54,7 @@ class ScopedShares:
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # On Zenoh's network thread: do the least (a deque append is atomic), never raise.
         try:
-            self.items.append(Received(str(sample.key_expr), sample.payload.to_bytes()))
+            self.items.append(Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
         except Exception:
             log.exception("scoped share callback failed")
             return

@@ -174,6 +174,41 @@ def ring_swap_scenario(n: int, duration_s: float, max_neighbours: int | None = N
     }
 
 
+LATTICE_SIDE_M = 2.4  # the two robots of a pair start this far apart and swap places
+LATTICE_PITCH_M = 5.0  # pair centre to pair centre: a pair's neighbours within R are next door
+
+
+def lattice_scenario(n: int, duration_s: float) -> dict:
+    """n robots in pairs on a square grid, each pair swapping places (+6 degrees, so that the
+    keep-right rule has a side), pairs turned alternately by 90 degrees: a crowd of constant
+    density, whatever n (a robot has its partner and a few robots of the next pairs within R),
+    so the cost per robot should not grow with n."""
+    groups = -(-n // 2)
+    cols = int(np.ceil(np.sqrt(groups)))
+    rows = -(-groups // cols)
+    turn = np.deg2rad(6)
+    start, goal = [], []
+    for g in range(groups):
+        centre = LATTICE_PITCH_M * (np.array([g % cols, g // cols], dtype=float) + 0.5)
+        a = (np.pi / 2) * ((g % cols + g // cols) % 2)
+        for k in range(min(2, n - 2 * g)):
+            b = a + np.pi * k
+            start.append(centre + LATTICE_SIDE_M / 2 * np.array([np.cos(b), np.sin(b)]))
+            goal.append(centre + LATTICE_SIDE_M / 2 * np.array([np.cos(b + np.pi + turn), np.sin(b + np.pi + turn)]))
+    side = LATTICE_PITCH_M * np.array([cols, rows], dtype=float)
+    return {
+        "name": f"lattice_{n}", "duration_s": duration_s,
+        "workspace": {"lower": [0.0, 0.0], "upper": side.tolist()},
+        "robots": {"start": np.round(start, 4).tolist(), "goal": np.round(goal, 4).tolist(), "d_safe": 0.4,
+                   "sensing_radius": 4.0},
+        "control": {"gamma": 2.0, "keep_right_gain": 0.5, "max_neighbours": max(1, n - 1)},
+        "time": {"mode": "lockstep"},
+    }
+
+
+LAYOUTS = {"ring": ring_swap_scenario, "lattice": lattice_scenario}
+
+
 def bench_lockstep(robot_counts: list[int], duration_s: float, transports: tuple[str, ...] = ("zenoh",)) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

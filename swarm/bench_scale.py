@@ -1,7 +1,11 @@
 """`swarm bench scale`: how many robot processes stay healthy on this machine, realtime.
 
-Each run is the ring swap of `swarm bench lockstep` (every robot within R in the QP) in
-realtime at a control rate, with `launch.robots_per_process` = K. Healthy means: braked
+Each run is a layout of `swarm bench` (`ring`: the ring swap of `swarm bench lockstep`, every
+robot meeting every other in the middle; `lattice`: pairs swapping on a grid, a crowd of
+constant density) with every robot within R in the QP, in realtime at a control rate (or in
+lockstep, `--mode lockstep`), with `launch.robots_per_process` = K and shares scoped or not
+(`--share-scope`, network.share_scope). Deliveries = shares that reached a robot (used or
+not) per robot-control-step. Healthy means: braked
 fraction of robot-time < 1 %, every robot's commands received for >= 99 % of its control
 periods, no robot process exit other than 0, and 0 collisions. Printed per run: those
 figures, the command age at the world (arrival minus stamp, p50/p99), commands dropped for
@@ -18,16 +22,18 @@ import tempfile
 import time
 from pathlib import Path
 
-from swarm.bench import _children, _cpu_s, _rss_mb, ring_swap_scenario
+from swarm.bench import LAYOUTS, _children, _cpu_s, _rss_mb
 
 
-def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp: Path) -> dict:
-    data = ring_swap_scenario(n, duration_s)
-    data["time"]["mode"] = "realtime"
+def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp: Path, layout: str = "ring",
+               scope: str = "all", mode: str = "realtime") -> dict:
+    data = LAYOUTS[layout](n, duration_s)
+    data["time"]["mode"] = mode
     data["control"]["rate_hz"] = rate_hz
     data["launch"] = {"robots_per_process": per_process}
     data["world"] = {"figures": False}
-    path = tmp / f"scale_{n}_{per_process}_{rate_hz:g}.json"
+    data["network"] = {"share_scope": scope}
+    path = tmp / f"scale_{layout}_{scope}_{n}_{per_process}_{rate_hz:g}.json"
     path.write_text(json.dumps(data))
     out = tmp / path.stem
     proc = subprocess.Popen([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet"],
@@ -53,7 +59,10 @@ def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp:
     healthy = (s["braked_fraction"] < 0.01 and received >= 0.99 and all(c == 0 for c in exits)
                and s["collisions"] == 0)
     age = s.get("command_age_s", {})
-    return {"robots": n, "rate_hz": rate_hz, "per_process": per_process, "healthy": healthy,
+    share = s["network"]["share"]
+    wire = share.get("received", 0) + share.get("out_of_scope", 0) + share.get("handover_copies", 0)
+    return {"layout": layout, "scope": scope, "deliveries": wire / max(share.get("sent", 0), 1),
+            "speed_x": s.get("speed_x"), "robots": n, "rate_hz": rate_hz, "per_process": per_process, "healthy": healthy,
             "braked_fraction": s["braked_fraction"], "received_min": received, "collisions": s["collisions"],
             "too_old": sum(s["commands_too_old"]), "age_p50_ms": 1e3 * (age.get("p50") or 0.0),
             "age_p99_ms": 1e3 * (age.get("p99") or 0.0), "slip_s": s["realtime"]["clock_slip_s"],
@@ -61,20 +70,26 @@ def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp:
             "processes": len({p["pid"] for p in s["processes"]})}
 
 
-def main_scale(robot_counts: list[int], rates: list[float], per_process: list[int], duration_s: float) -> int:
-    print("realtime ring swap; healthy = braked < 1 %, commands >= 99 %, exits 0, 0 collisions")
-    print(f"{'robots':>6} {'Hz':>4} {'K':>3} {'procs':>5} {'healthy':>7} {'braked':>7} {'cmds min':>8} "
-          f"{'coll':>4} {'too old':>7} {'age p50':>8} {'age p99':>8} {'slip s':>6} {'CPU/step':>9} {'RSS/proc':>8}")
+def main_scale(robot_counts: list[int], rates: list[float], per_process: list[int], duration_s: float,
+               layouts: list[str] = ("ring",), scopes: list[str] = ("all",), mode: str = "realtime") -> int:
+    print(f"{mode} runs; healthy = braked < 1 %, commands >= 99 %, exits 0, 0 collisions")
+    print(f"{'layout':>7} {'scope':>5} {'robots':>6} {'Hz':>4} {'K':>3} {'procs':>5} {'healthy':>7} {'braked':>7} "
+          f"{'cmds min':>8} {'coll':>4} {'too old':>7} {'age p50':>8} {'age p99':>8} {'slip s':>6} {'CPU/step':>9} "
+          f"{'deliv':>6} {'speed':>6} {'RSS/proc':>8}")
     with tempfile.TemporaryDirectory() as tmp:
-        for rate in rates:
-            for n in robot_counts:
-                for k in per_process:
-                    r = scale_once(n, rate, min(k, n), duration_s, Path(tmp))
-                    print(f"{r['robots']:6d} {r['rate_hz']:4g} {r['per_process']:3d} {r['processes']:5d} "
-                          f"{'yes' if r['healthy'] else 'NO':>7} {100 * r['braked_fraction']:6.1f}% "
-                          f"{100 * r['received_min']:7.0f}% {r['collisions']:4d} {r['too_old']:7d} "
-                          f"{r['age_p50_ms']:6.1f}ms {r['age_p99_ms']:6.0f}ms {r['slip_s']:6.2f} "
-                          f"{r['cpu_per_step_ms']:7.2f}ms {r['rss_robot_mb']:6.0f}MB", flush=True)
-    print("K = robots per process; CPU/step = all processes' CPU per robot-control-step; "
-          "RSS/proc = largest robot process")
+        for layout in layouts:
+            for scope in scopes:
+                for rate in rates:
+                    for n in robot_counts:
+                        for k in per_process:
+                            r = scale_once(n, rate, min(k, n), duration_s, Path(tmp), layout, scope, mode)
+                            print(f"{layout:>7} {scope:>5} {r['robots']:6d} {r['rate_hz']:4g} {r['per_process']:3d} "
+                                  f"{r['processes']:5d} {'yes' if r['healthy'] else 'NO':>7} "
+                                  f"{100 * r['braked_fraction']:6.1f}% {100 * r['received_min']:7.0f}% "
+                                  f"{r['collisions']:4d} {r['too_old']:7d} {r['age_p50_ms']:6.1f}ms "
+                                  f"{r['age_p99_ms']:6.0f}ms {r['slip_s']:6.2f} {r['cpu_per_step_ms']:7.2f}ms "
+                                  f"{r['deliveries']:6.1f} {r['speed_x'] or 0:5.2f}x {r['rss_robot_mb']:6.0f}MB",
+                                  flush=True)
+    print("K = robots per process; CPU/step = all processes' CPU per robot-control-step; deliv = shares "
+          "delivered per robot-control-step; speed = simulated s per wall s; RSS/proc = largest robot process")
     return 0

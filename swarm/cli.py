@@ -170,6 +170,11 @@ def build_parser() -> argparse.ArgumentParser:
     scale.add_argument("--rate", default="20,50", help="comma-separated control rates (Hz)")
     scale.add_argument("--robots-per-process", default="1", help="comma-separated K values (launch.robots_per_process)")
     scale.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
+    scale.add_argument("--layout", default="ring", help="comma-separated layouts: ring (all meet in the middle), "
+                       "lattice (pairs swapping on a grid, constant density)")
+    scale.add_argument("--share-scope", default="all", help="comma-separated network.share_scope values: all, cells")
+    scale.add_argument("--mode", choices=["realtime", "lockstep"], default="realtime",
+                       help="time.mode of the runs (default realtime)")
     flood = bench_sub.add_parser("flood", help="a default run with one extra session flooding junk (auth on/off)")
     flood.add_argument("--rates", default="0,2000,10000,40000", help="junk messages per second (comma-separated)")
     flood.add_argument("--duration", type=float, default=15.0, help="simulated seconds per run (default 15)")
@@ -190,6 +195,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="zenoh, inproc or both (comma-separated): run each, side by side (default zenoh)")
     return parser
 
+
+
+def _choices(text: str, allowed: tuple[str, ...], flag: str) -> list[str]:
+    """A comma-separated list of choices, each checked (a typo is named, not run)."""
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    bad = [x for x in items if x not in allowed]
+    if bad or not items:
+        raise SystemExit(f"swarm bench scale: {flag} takes {', '.join(allowed)} (got {text!r})")
+    return items
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
@@ -215,7 +229,9 @@ def main(argv: list[str] | None = None) -> int:
                 from swarm.bench_scale import main_scale
 
                 return main_scale([int(x) for x in args.robots.split(",")], [float(x) for x in args.rate.split(",")],
-                                  [int(x) for x in args.robots_per_process.split(",")], args.duration)
+                                  [int(x) for x in args.robots_per_process.split(",")], args.duration,
+                                  _choices(args.layout, ("ring", "lattice"), "--layout"),
+                                  _choices(args.share_scope, ("all", "cells"), "--share-scope"), args.mode)
             if args.bench == "flood":
                 return main_flood([float(x) for x in args.rates.split(",")], args.duration)
             if args.bench == "central":

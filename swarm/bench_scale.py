@@ -26,7 +26,7 @@ from swarm.bench import LAYOUTS, _children, _cpu_s, _rss_mb
 
 
 def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp: Path, layout: str = "ring",
-               scope: str = "all", mode: str = "realtime") -> dict:
+               scope: str = "all", mode: str = "realtime", sets: list[str] = ()) -> dict:
     data = LAYOUTS[layout](n, duration_s)
     data["time"]["mode"] = mode
     data["control"]["rate_hz"] = rate_hz
@@ -36,7 +36,8 @@ def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp:
     path = tmp / f"scale_{layout}_{scope}_{n}_{per_process}_{rate_hz:g}.json"
     path.write_text(json.dumps(data))
     out = tmp / path.stem
-    proc = subprocess.Popen([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet"],
+    overrides = [arg for item in sets for arg in ("--set", item)]
+    proc = subprocess.Popen([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet", *overrides],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cpu: dict[int, float] = {}
     at_ready: dict[int, float] | None = None  # CPU spent before the clock starts (imports, connecting)
@@ -71,8 +72,10 @@ def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp:
 
 
 def main_scale(robot_counts: list[int], rates: list[float], per_process: list[int], duration_s: float,
-               layouts: list[str] = ("ring",), scopes: list[str] = ("all",), mode: str = "realtime") -> int:
-    print(f"{mode} runs; healthy = braked < 1 %, commands >= 99 %, exits 0, 0 collisions")
+               layouts: list[str] = ("ring",), scopes: list[str] = ("all",), mode: str = "realtime",
+               sets: list[str] = ()) -> int:
+    print(f"{mode} runs{' with ' + ' '.join(sets) if sets else ''}; healthy = braked < 1 %, commands >= 99 %, "
+          "exits 0, 0 collisions")
     print(f"{'layout':>7} {'scope':>5} {'robots':>6} {'Hz':>4} {'K':>3} {'procs':>5} {'healthy':>7} {'braked':>7} "
           f"{'cmds min':>8} {'coll':>4} {'too old':>7} {'age p50':>8} {'age p99':>8} {'slip s':>6} {'CPU/step':>9} "
           f"{'deliv':>6} {'speed':>6} {'RSS/proc':>8}")
@@ -82,7 +85,7 @@ def main_scale(robot_counts: list[int], rates: list[float], per_process: list[in
                 for rate in rates:
                     for n in robot_counts:
                         for k in per_process:
-                            r = scale_once(n, rate, min(k, n), duration_s, Path(tmp), layout, scope, mode)
+                            r = scale_once(n, rate, min(k, n), duration_s, Path(tmp), layout, scope, mode, sets)
                             print(f"{layout:>7} {scope:>5} {r['robots']:6d} {r['rate_hz']:4g} {r['per_process']:3d} "
                                   f"{r['processes']:5d} {'yes' if r['healthy'] else 'NO':>7} "
                                   f"{100 * r['braked_fraction']:6.1f}% {100 * r['received_min']:7.0f}% "

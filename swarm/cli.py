@@ -175,6 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     scale.add_argument("--share-scope", default="all", help="comma-separated network.share_scope values: all, cells")
     scale.add_argument("--mode", choices=["realtime", "lockstep"], default="realtime",
                        help="time.mode of the runs (default realtime)")
+    scale.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="a scenario override for every run, e.g. world.wake_period_s=0.01 (repeatable)")
     flood = bench_sub.add_parser("flood", help="a default run with one extra session flooding junk (auth on/off)")
     flood.add_argument("--rates", default="0,2000,10000,40000", help="junk messages per second (comma-separated)")
     flood.add_argument("--duration", type=float, default=15.0, help="simulated seconds per run (default 15)")
@@ -231,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
                 return main_scale([int(x) for x in args.robots.split(",")], [float(x) for x in args.rate.split(",")],
                                   [int(x) for x in args.robots_per_process.split(",")], args.duration,
                                   _choices(args.layout, ("ring", "lattice"), "--layout"),
-                                  _choices(args.share_scope, ("all", "cells"), "--share-scope"), args.mode)
+                                  _choices(args.share_scope, ("all", "cells"), "--share-scope"), args.mode, args.set)
             if args.bench == "flood":
                 return main_flood([float(x) for x in args.rates.split(",")], args.duration)
             if args.bench == "central":

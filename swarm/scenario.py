@@ -250,14 +250,22 @@ class WorldConfig:
     # somewhere: it is dropped and counted (`commands_too_old`), never applied; the robot is
     # then braked by command_timeout_s like a silent one. Latest value, not a backlog.
     max_command_age_s: float = 0.25
+    # realtime: how often the world wakes to take in commands and integrate the physics steps
+    # that fell due (in one closed-form batch when the inputs hold). At most this long does an
+    # arrived command wait to be applied; every wake-up costs the world a pass of its loop.
+    # The default wakes for every physics step; 0.01 (the sensing period) serves 50 robots.
+    wake_period_s: float = 0.002
     # the run's PNG figures at the end (`swarm plot RUN_DIR` draws them later); sweeps turn
     # them off, as drawing costs more than a short in-process run itself
     figures: bool = True
 
     def check(self, path: str, dim: int) -> None:
         for key in ("physics_dt_s", "sensing_rate_hz", "command_timeout_s", "connect_timeout_s",
-                    "progress_period_s", "record_period_s", "max_lag_s", "max_command_age_s"):
+                    "progress_period_s", "record_period_s", "max_lag_s", "max_command_age_s", "wake_period_s"):
             _check_positive(getattr(self, key), path + key)
+        if self.wake_period_s > self.command_timeout_s / 2:
+            _fail(path + "wake_period_s", f"must be <= command_timeout_s / 2 = {self.command_timeout_s / 2:g} s",
+                  self.wake_period_s)
         if self.physics_dt_s > 0.05:
             _fail(path + "physics_dt_s", "must be <= 0.05 s", self.physics_dt_s)
 
@@ -1024,6 +1032,7 @@ def nominal_speed_profile(distance_m: np.ndarray, kp: float, kv: float, u_max: f
 
 
 MAX_PAIRS_FOR_PROFILES = 5000  # beyond this the rule uses the two fastest robots head-on
+PAIRS_PER_CHUNK = 64  # pairs of speed profiles held at once (64 x 6000 floats: 3 MB)
 
 
 def sensing_radius_needed(s: Scenario) -> tuple[float, float]:
@@ -1048,8 +1057,12 @@ def sensing_radius_needed(s: Scenario) -> tuple[float, float]:
     if n * (n - 1) // 2 <= MAX_PAIRS_FOR_PROFILES:
         i, j = np.triu_indices(n, k=1)
         dot = np.einsum("kd,kd->k", direction[i], direction[j])[:, None]
-        rel2 = speed[i] ** 2 + speed[j] ** 2 - 2.0 * dot * speed[i] * speed[j]
-        closing = float(np.sqrt(np.maximum(rel2, 0.0).max()))
+        closing = 0.0
+        for k in range(0, len(i), PAIRS_PER_CHUNK):  # (pairs x time) in chunks: memory stays small
+            first, second = i[k:k + PAIRS_PER_CHUNK], j[k:k + PAIRS_PER_CHUNK]
+            rel2 = (speed[first] ** 2 + speed[second] ** 2
+                    - 2.0 * dot[k:k + PAIRS_PER_CHUNK] * speed[first] * speed[second])
+            closing = max(closing, float(np.sqrt(max(float(rel2.max()), 0.0))))
     else:
         peak = np.sort(speed.max(axis=1))
         closing = float(peak[-1] + peak[-2])

@@ -116,14 +116,17 @@ def run_clock(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> None:
     world.last_cmd_t[:] = 0.0
     _publish_sensing(world, sense_pubs)
     next_sense = 1
+    wake_steps = max(1, int(round(s.world.wake_period_s / world.dt)))
     t0 = time.monotonic()
     while world.step < world.n_steps and not stop.reason:
         elapsed = time.monotonic() - t0
         target = min(world.n_steps, int(elapsed / world.dt))
-        if target <= world.step:
-            time.sleep(max(0.0, (world.step + 1) * world.dt - elapsed))
+        # Wake every wake_steps physics steps (world.wake_period_s), and for the last ones.
+        if target - world.step < min(wake_steps, world.n_steps - world.step):
+            time.sleep(max(0.0, (world.step + min(wake_steps, world.n_steps - world.step)) * world.dt - elapsed))
             continue
-        lag = elapsed - (world.step + 1) * world.dt  # behind the due time of the next step
+        # behind the due time of this wake-up (the next step, or the last of a wake period)
+        lag = elapsed - (world.step + min(wake_steps, world.n_steps - world.step)) * world.dt
         world.lag.add(max(lag, 0.0))
         period_lag = max(period_lag, lag)
         if lag > max_lag:
@@ -135,9 +138,13 @@ def run_clock(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> None:
             world.late_steps += target - world.step
         world.process_faults.fire_due(world.t)
         _drain_actuation(world, act_sub, rejects)
-        while world.step < target:
+        while world.step < target:  # the steps due, in closed-form batches where inputs hold
             _apply_released(world, rejects)
-            world.advance()
+            m = target - world.step
+            if m > 1 and world.can_batch(m):
+                world.advance_batch(m)()
+            else:
+                world.advance()
         world.take_gone()
         _note_silent(world)
         if world.step + 1e-9 >= next_sense * steps_per_sense:

@@ -128,13 +128,13 @@ class RobotNode:
             self.share_sub = Inbox(session, keys.channel_wildcard(run_id, "share"), self.doorbell,
                                    inbox_capacity(self.n), remote_only=True, stamped=not self.lockstep)
             self.share_pub = session.declare_publisher(keys.robot_key(run_id, "share", robot_id),
-                                                       **qos("share", mode))
+                                                       **qos("share", mode, scenario.network.express))
         else:
             self.scope = self.share_sub = ScopedShares(
                 grid, run_id, robot_id, session, self.doorbell, inbox_capacity(self.n),
-                scenario.starts[robot_id], qos("share", mode), ring=self.lockstep and not self.spin)
+                scenario.starts[robot_id], qos("share", mode, scenario.network.express), ring=self.lockstep and not self.spin)
         self.ctl_sub = Inbox(session, keys.control_key(run_id), self.doorbell, 8, blocking=not self.lockstep)
-        self.act_pub = session.declare_publisher(keys.robot_key(run_id, "act", robot_id), **qos("act", mode))
+        self.act_pub = session.declare_publisher(keys.robot_key(run_id, "act", robot_id), **qos("act", mode, scenario.network.express))
         self.hello_pub = session.declare_publisher(keys.robot_key(run_id, "hello", robot_id), **QOS["hello"])
         self.stats_pub = session.declare_publisher(keys.robot_key(run_id, "stats", robot_id), **QOS["hello"])
         # Realtime: a liveliness token, and everyone's watched. A token seen and then gone is

@@ -14,10 +14,10 @@ until it was found to abort the process now and then at exit ("FATAL: exception 
 rethrown": a daemon thread still inside Zenoh when the interpreter finalises), turning
 finished runs into failed ones; the subscriber cannot be undeclared from another thread while
 `recv()` holds it either. Python callbacks on every subscription were tried and were slower:
-each waits for the GIL while the loop computes. That holds for a loop that polls; a realtime
-robot that sleeps until its next control period instead (`stamped` inboxes: the callback
-notes the arrival time and does not ring) leaves the GIL free most of the time, and stops
-paying ~1000 wake-ups a second for nothing (measured: issue 14's note).
+each waits for the GIL while the loop computes (measured again with scoped shares: a robot's
+share put spent a quarter of its time waiting for the GIL its callbacks held). A realtime robot
+sleeps until its next control period and then drains its rings; a `stamped` inbox gives each
+sample the arrival time the router's timestamp says.
 """
 
 from __future__ import annotations
@@ -66,16 +66,17 @@ class Inbox:
 
     def __init__(self, session: zenoh.Session, key_expr: str, doorbell: Doorbell, capacity: int = 1024,
                  blocking: bool = False, remote_only: bool = False, stamped: bool = False) -> None:
-        """`stamped`: a callback that notes each sample's arrival time and does not ring (a
-        realtime robot sleeps to its next control period and takes in what came, each sample
-        at the time it came)."""
+        """`stamped`: each sample carries its arrival time (`t_mono`), from the timestamp the
+        router put on it (a realtime robot sleeps to its next control period and takes in
+        what came, each sample at the time it came)."""
         self._items: deque[Received] | None = None
         if hasattr(session, "subscribe_inproc"):  # protocol/inproc.py: the in-process bus
             self._items = session.subscribe_inproc(key_expr, capacity, remote_only)
             return
-        if blocking or stamped:
+        self._stamped = stamped
+        if blocking:
             self._items = deque(maxlen=capacity)
-            self._doorbell = doorbell if blocking else None
+            self._doorbell = doorbell
             handler = zenoh.handlers.Callback(self._on_sample, indirect=False)
         else:
             handler = zenoh.handlers.RingChannel(capacity)
@@ -90,8 +91,7 @@ class Inbox:
         except Exception:
             log.exception("inbox callback failed")
             return
-        if self._doorbell is not None:
-            self._doorbell.ring()
+        self._doorbell.ring()
 
     def try_recv(self) -> Received | None:
         if self._items is not None:
@@ -102,4 +102,17 @@ class Inbox:
         sample = self._subscriber.try_recv()
         if sample is None:
             return None
-        return Received(str(sample.key_expr), sample.payload.to_bytes())
+        return Received(str(sample.key_expr), sample.payload.to_bytes(), arrival_mono(sample) if self._stamped else 0.0)
+
+
+def arrival_mono(sample: zenoh.Sample) -> float:
+    """When a sample reached the router, on this process's monotonic clock: the router
+    stamps data (Zenoh's HLC, NTP64 seconds since 1970 in the high 32 bits). On one host the
+    clocks agree; across hosts their offset enters (realtime delay statistics only). 0.0
+    (unknown) without a timestamp."""
+    stamp = sample.timestamp
+    if stamp is None:
+        return 0.0
+    ntp = int(str(stamp).split("/", 1)[0])
+    wall = (ntp >> 32) + (ntp & 0xFFFFFFFF) / 4294967296.0
+    return time.monotonic() - max(time.time() - wall, 0.0)

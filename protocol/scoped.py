@@ -1,8 +1,10 @@
 """A robot's end of scoped shares (protocol/cells.py): its cell subscriptions and share keys.
 
-The robot subscribes to every cell within reach + 1 of its own share cell, each subscription
-a Zenoh callback into one deque (a ring: the oldest dropped when full), so draining costs one
-deque however many cells; over the in-process bus the subscriptions fill that deque directly.
+The robot subscribes to every cell within reach + 1 of its own share cell. In lockstep each
+subscription is a Zenoh callback into one deque (a ring: the oldest dropped when full) that
+rings the doorbell, so a robot waiting for a promised share wakes when it comes; in realtime
+each is a ring drained once per control period (callbacks would contend for the GIL with the
+control loop); over the in-process bus the subscriptions fill the deque directly.
 Moving to a new cell declares the cells that enter the subscribed square before undeclaring
 those that leave it. Shares are published under the current cell, and once more under the
 previous one when it changed (the hand-over copy).
@@ -26,7 +28,7 @@ from collections import deque
 import zenoh
 
 from protocol import cells, keys
-from protocol.inbox import Doorbell, Received
+from protocol.inbox import Doorbell, Received, arrival_mono
 
 log = logging.getLogger("protocol")
 HISTORY = 64  # lockstep: own share cells kept by seq (a share arrives within a few ticks)
@@ -67,10 +69,13 @@ class ScopedShares:
             if self.inproc:
                 self.session.subscribe_inproc(expr, self.items.maxlen, True, into=self.items)
                 self.subs[cell] = expr
-            else:
+            elif self.ring:  # lockstep: a callback wakes the robot waiting for a promised share
                 self.subs[cell] = self.session.declare_subscriber(
                     expr, zenoh.handlers.Callback(self._on_sample, indirect=False),
                     allowed_origin=zenoh.Locality.REMOTE)
+            else:  # realtime: a ring per cell, drained once per control period
+                self.subs[cell] = self.session.declare_subscriber(
+                    expr, zenoh.handlers.RingChannel(self.items.maxlen), allowed_origin=zenoh.Locality.REMOTE)
         for cell in sorted(set(self.subs) - wanted):
             handle = self.subs.pop(cell)
             if self.inproc:
@@ -79,6 +84,10 @@ class ScopedShares:
                 handle.undeclare()
 
     def try_recv(self) -> Received | None:
+        if not self.items and not self.ring and not self.inproc:
+            for sub in self.subs.values():  # realtime: move what the rings hold into the deque
+                while (sample := sub.try_recv()) is not None:
+                    self.items.append(Received(str(sample.key_expr), sample.payload.to_bytes(), arrival_mono(sample)))
         try:
             return self.items.popleft()
         except IndexError:

@@ -49,13 +49,15 @@ QOS: dict[str, dict[str, Any]] = {
 }
 
 
-def qos(channel: str, time_mode: str = "realtime") -> dict[str, Any]:
+def qos(channel: str, time_mode: str = "realtime", express: bool = True) -> dict[str, Any]:
     """Publisher options for a channel. In lockstep every message of sense, act and share
     counts (the world and the robots wait for them), so they BLOCK instead of DROP; faults
     are injected by the receivers, never by the transport. Lockstep also lets Zenoh batch
     them (not `express`): wall-clock latency is not part of the experiment there, CPU is,
     and the router's fan-out of shares batches (measured: 5 robots ~10 % faster)."""
     options = dict(QOS[channel])
+    if not express and "express" in options:  # `network.express = false`: Zenoh batches them
+        options["express"] = False
     if time_mode == "lockstep" and channel in ("sense", "act", "share"):
         options["congestion_control"] = zenoh.CongestionControl.BLOCK
         options["reliability"] = zenoh.Reliability.RELIABLE

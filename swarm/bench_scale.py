@@ -7,7 +7,8 @@ lockstep, `--mode lockstep`), with `launch.robots_per_process` = K and shares sc
 (`--share-scope`, network.share_scope). Deliveries = shares that reached a robot (used or
 not) per robot-control-step. Healthy means: braked
 fraction of robot-time < 1 %, every robot's commands received for >= 99 % of its control
-periods, no robot process exit other than 0, and 0 collisions. Printed per run: those
+periods, no robot process exit other than 0, 0 collisions, and the world's clock slipping <= 1 % of
+the duration (realtime; a slipping world makes every rate look met). Printed per run: those
 figures, the command age at the world (arrival minus stamp, p50/p99), commands dropped for
 their age, CPU per robot-control-step (all processes' user + system time from the world's READY
 to the end, over robots x steps: start-up excluded; the last 0.5 s sample before exit) and the largest RSS of a robot process (sampled every 0.5 s).
@@ -57,8 +58,10 @@ def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp:
     steps = s["simulated_s"] * rate_hz
     received = min(s["commands_received"]) / max(steps, 1)
     exits = [p["exit_code"] for p in s["processes"] if p["role"] == "robot"]
+    # The world's clock must keep time too: a slipping world makes every rate look met.
+    slip = s["realtime"]["clock_slip_s"] if s.get("realtime") else 0.0
     healthy = (s["braked_fraction"] < 0.01 and received >= 0.99 and all(c == 0 for c in exits)
-               and s["collisions"] == 0)
+               and s["collisions"] == 0 and slip <= 0.01 * duration_s)
     age = s.get("command_age_s", {})
     share = s["network"]["share"]
     wire = share.get("received", 0) + share.get("out_of_scope", 0) + share.get("handover_copies", 0)
@@ -66,7 +69,7 @@ def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp:
             "speed_x": s.get("speed_x"), "robots": n, "rate_hz": rate_hz, "per_process": per_process, "healthy": healthy,
             "braked_fraction": s["braked_fraction"], "received_min": received, "collisions": s["collisions"],
             "too_old": sum(s["commands_too_old"]), "age_p50_ms": 1e3 * (age.get("p50") or 0.0),
-            "age_p99_ms": 1e3 * (age.get("p99") or 0.0), "slip_s": s["realtime"]["clock_slip_s"],
+            "age_p99_ms": 1e3 * (age.get("p99") or 0.0), "slip_s": slip,
             "cpu_per_step_ms": 1e3 * sum(c - at_ready.get(pid, 0.0) for pid, c in cpu.items()) / max(n * steps, 1), "rss_robot_mb": rss_robot,
             "processes": len({p["pid"] for p in s["processes"]})}
 
@@ -75,7 +78,7 @@ def main_scale(robot_counts: list[int], rates: list[float], per_process: list[in
                layouts: list[str] = ("ring",), scopes: list[str] = ("all",), mode: str = "realtime",
                sets: list[str] = ()) -> int:
     print(f"{mode} runs{' with ' + ' '.join(sets) if sets else ''}; healthy = braked < 1 %, commands >= 99 %, "
-          "exits 0, 0 collisions")
+          "exits 0, 0 collisions, clock slip <= 1 % of the duration")
     print(f"{'layout':>7} {'scope':>5} {'robots':>6} {'Hz':>4} {'K':>3} {'procs':>5} {'healthy':>7} {'braked':>7} "
           f"{'cmds min':>8} {'coll':>4} {'too old':>7} {'age p50':>8} {'age p99':>8} {'slip s':>6} {'CPU/step':>9} "
           f"{'deliv':>6} {'speed':>6} {'RSS/proc':>8}")

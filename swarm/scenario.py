@@ -590,6 +590,10 @@ class Network:
     # not with the swarm); "auto" derives the side from R, the speeds and the delays.
     share_scope: str = "all"
     share_cell_m: Margin = "auto"
+    # realtime: Zenoh `express` for sense, act and share (each message written at once, its
+    # own system call and router wake-up); false lets Zenoh batch them (less CPU under load:
+    # 30 robots, command age p99 109 -> 43 ms, README "Scale")
+    express: bool = True
 
     def check(self, path: str, dim: int) -> None:
         _check_channels(self.channels, path + "channels")

@@ -576,7 +576,7 @@ def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: s
         stats_sub = Inbox(session, keys.channel_wildcard(run_id, "stats"), doorbell, capacity)
         world.doorbell = doorbell
         sense_pubs = [session.declare_publisher(keys.robot_key(run_id, "sense", i),
-                                                **qos("sense", scenario.time.mode)) for i in range(n)]
+                                                **qos("sense", scenario.time.mode, scenario.network.express)) for i in range(n)]
         ctl_pub = session.declare_publisher(keys.control_key(run_id), **QOS["ctl"])
         world.ctl_pub = ctl_pub
         if scenario.time.mode == "realtime":

@@ -92,6 +92,9 @@ def zenoh_config(mode: str, connect: list[str], listen: list[str],
     if not config_file:
         conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("transport/link/rx/max_message_size", str(MAX_WIRE_BYTES))
+        # No shared-memory transport (our messages are small): with it on, a router ran out of
+        # SHM counters at 351 sessions ("No available SHM counters") and refused the rest.
+        conf.insert_json5("transport/shared_memory/enabled", "false")
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(connect))
     if listen:

@@ -180,3 +180,27 @@ def test_stats_reject_unknown_counters_and_channels():
                 {"rejects": {"radio:checksum": 1}}, {"rejects_from": {"share/x": 1}}, {"rejects_from": {b"": 1}}):
         with pytest.raises(Rejected):
             decode(packed({**good, **bad}), "stats", 2, 1)
+
+
+def test_an_actuation_carries_its_share_cell_and_a_bad_cell_is_rejected():
+    """Scoped shares (protocol/cells.py): the world learns where a share went from `cell`."""
+    from dataclasses import replace
+
+    from protocol.cells import MAX_CELL_INDEX
+
+    msg = decode(encode(replace(ACT, cell=(3, -2))), "act", 2, 2)
+    assert msg.cell == (3, -2)
+    assert decode(encode(ACT), "act", 2, 2).cell == ()
+    for cell, reason in [((1, 2, 3), "bad_length"), ((1,), "bad_length"), ((0, MAX_CELL_INDEX + 1), "out_of_range"),
+                         ((0, 1.5), "bad_type"), ((True, 0), "bad_type")]:
+        body = msgpack.unpackb(encode(ACT)[:-4])
+        body["cell"] = list(cell)
+        with pytest.raises(Rejected) as err:
+            decode(packed(body), "act", 2, 2)
+        assert err.value.reason == reason, cell
+
+
+def test_sensing_lists_the_dead_apart_from_the_promised():
+    msg = Sense(1, 10, 0.02, np.zeros(2), np.zeros(2), (), (0, 4), (2, 3))
+    back = decode(encode(msg), "sense", 2, 1)
+    assert back.alive == (0, 4) and back.dead == (2, 3)

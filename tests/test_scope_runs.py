@@ -20,7 +20,7 @@ import pytest
 PAIRS = [(5.0, 5.0), (35.0, 5.0), (5.0, 35.0), (35.0, 35.0)]
 
 
-def scenario(scope: str, mode: str) -> dict:
+def scenario(scope: str, mode: str, per_process: int = 1) -> dict:
     start, goal = [], []
     for x, y in PAIRS:
         start += [[x - 1.2, y], [x + 1.2, y]]
@@ -35,12 +35,13 @@ def scenario(scope: str, mode: str) -> dict:
         "network": {"share_scope": scope},
         "world": {"figures": False},
         "time": {"mode": mode},
+        "launch": {"robots_per_process": per_process},
     }
 
 
-def run(tmp_path: Path, scope: str, mode: str) -> dict:
+def run(tmp_path: Path, scope: str, mode: str, per_process: int = 1) -> dict:
     path = tmp_path / f"{scope}_{mode}.json"
-    path.write_text(json.dumps(scenario(scope, mode)))
+    path.write_text(json.dumps(scenario(scope, mode, per_process)))
     out = tmp_path / f"run_{scope}_{mode}"
     proc = subprocess.run([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet"],
                           capture_output=True, text=True, timeout=180)
@@ -56,7 +57,7 @@ def deliveries(summary: dict) -> float:
 
 def test_scoped_lockstep_is_the_unscoped_trajectory_with_a_fraction_of_the_deliveries(tmp_path: Path) -> None:
     everyone = run(tmp_path, "all", "lockstep")
-    scoped = run(tmp_path, "cells", "lockstep")
+    scoped = run(tmp_path, "cells", "lockstep", per_process=3)  # hosted robots, each on its own session
     assert scoped["trajectory_sha256"] == everyone["trajectory_sha256"]
     assert scoped["collisions"] == 0 and scoped["goals_reached"] == 9
     assert deliveries(everyone) == pytest.approx(8.0)  # every other robot, every step

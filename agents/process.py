@@ -5,10 +5,13 @@ say hello to the world every 0.1 s until the first sensing message arrives (so n
 published into the void). Every inbound message goes through the robot's `FaultInjector`
 (the receiving end of its links: loss, delay, duplication, corruption, partitions), then
 is validated (rejects are counted, logged, never applied) and sequence-checked (stale and
-duplicate messages are discarded, gaps counted). Then:
+duplicate messages are discarded, gaps counted). With scoped shares (`network.share_scope =
+"cells"`, protocol/scoped.py) a robot hears only the grid cells near its own. Then:
 
 - realtime: at `control.rate_hz` on its own clock, run `RobotController.step` on the latest
-  state and neighbour knowledge; publish actuation to the world and a share to the peers;
+  state and neighbour knowledge; publish actuation to the world and a share to the peers.
+  Between periods it sleeps; what arrived meanwhile is taken in at the next period, each
+  sample at the arrival time the router stamped on it;
 - lockstep: wait for the world's tick (a sensing message for step k), wait until the shares
   of step k-1 from every robot alive at k-1 have arrived, release what the injector has due
   by virtual time t_k, compute, publish.
@@ -131,10 +134,12 @@ class RobotNode:
                                                        **qos("share", mode, scenario.network.express))
         else:
             self.scope = self.share_sub = ScopedShares(
-                grid, run_id, robot_id, session, self.doorbell, inbox_capacity(self.n),
-                scenario.starts[robot_id], qos("share", mode, scenario.network.express), ring=self.lockstep and not self.spin)
+                grid, run_id, robot_id, session, self.doorbell, inbox_capacity(self.n), scenario.starts[robot_id],
+                qos("share", mode, scenario.network.express), ring=self.lockstep and not self.spin)
+        # Realtime: the stop rings the doorbell of a robot asleep until its next period.
         self.ctl_sub = Inbox(session, keys.control_key(run_id), self.doorbell, 8, blocking=not self.lockstep)
-        self.act_pub = session.declare_publisher(keys.robot_key(run_id, "act", robot_id), **qos("act", mode, scenario.network.express))
+        self.act_pub = session.declare_publisher(keys.robot_key(run_id, "act", robot_id),
+                                                 **qos("act", mode, scenario.network.express))
         self.hello_pub = session.declare_publisher(keys.robot_key(run_id, "hello", robot_id), **QOS["hello"])
         self.stats_pub = session.declare_publisher(keys.robot_key(run_id, "stats", robot_id), **QOS["hello"])
         # Realtime: a liveliness token, and everyone's watched. A token seen and then gone is
@@ -183,14 +188,18 @@ class RobotNode:
 
     def world_time_at(self, mono: float) -> float:
         """Realtime: the estimated world clock at monotonic time `mono` (when a sample came).
-        Never ahead of the world by more than clock_lead_s: a stalled world stops the clock."""
+        Never ahead of the world by more than clock_lead_s: a stalled world stops the clock.
+        Before the first tick the clock reads 0 (a share can come before this robot's first
+        sensing, and a hostile session can send one any time)."""
+        if self.tick is None:
+            return 0.0
         return self.tick.t + min(mono - self.tick_mono, self.clock_lead_s)
 
     def _arrival(self, sample) -> float:
         """A sample's arrival in world time (its stamp, if its inbox notes one; else now)."""
-        if self.lockstep:
-            return self.tick.t
-        return self.world_time_at(sample.t_mono) if sample.t_mono else self.world_time()
+        if self.lockstep or not sample.t_mono:
+            return self.world_time()
+        return self.world_time_at(sample.t_mono)
 
     # -- inbound ---------------------------------------------------------------------------
     def pump(self) -> None:

@@ -9,10 +9,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
+from protocol.inbox import Received
 from protocol.inproc import Bus, InprocSession, key_matches
 
 SWARM = [sys.executable, "-m", "swarm"]
@@ -174,3 +176,18 @@ def test_lockstep_release_hides_a_share_sent_at_the_tick_itself():
     tester.put(keys.robot_key(RUN, "sense", 0), tick(s, 0, step))
     node.pump()
     assert 1 in node.peers and np.array_equal(node.peers[1].p, [3.0, 3.0])  # released at the next tick
+
+
+def test_a_realtime_node_takes_a_share_that_comes_before_its_first_sensing():
+    """A peer's share (or a hostile session's) can arrive before a robot's first tick: the
+    clock reads 0 then, and the share enters the link (found by the hostile-messages run,
+    which crashed a robot this way)."""
+    s = scen.load("crossing", ["time.mode=realtime"])
+    bus = Bus()
+    node = RobotNode(s, 0, RUN, InprocSession(bus))
+    share = encode(Share(1, 1, 0.0, np.array([5.0, 5.0]), np.zeros(2), np.zeros(2), 0.0))
+    # As over Zenoh in realtime: the sample carries the arrival time the router stamped.
+    node.share_sub._items.append(Received(keys.robot_key(RUN, "share", 1), share, time.monotonic()))
+    node.pump()
+    assert node.tick is None and node.world_time() == 0.0
+    assert node.injector.stats["share"].received == 1 and 1 in node.peers

@@ -196,7 +196,9 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
     codes = _merge_processes(out_dir, world, robots, faulted)
     if not quiet:
         print_summary(out_dir)
-    if interrupted:
+    # Interrupted: the launcher saw Ctrl-C, or the world did (a SIGINT to the world alone, or
+    # one that reached the world before this process took its own): exit 130 either way.
+    if interrupted or codes[0] == 130:
         return 130
     # A robot the scenario's [[faults.process]] signalled may end any way: that is the experiment.
     judged = [codes[0]] + [c for i, c in enumerate(codes[1:]) if i not in faulted]

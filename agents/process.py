@@ -282,7 +282,9 @@ class RobotNode:
         """Scoped shares: robots whose last share lies beyond this robot's block are out of
         its range (more than R away): they are forgotten, not kept as silent neighbours.
         Checked when its own cell has changed (a peer's own moves are checked as its shares
-        are applied)."""
+        are applied); nothing to do without scoped shares."""
+        if self.scope is None or self.scope.cell == self._forgot_for:
+            return
         self._forgot_for = self.scope.cell
         for j in [j for j, peer in self.peers.items() if not self.scope.in_block(peer.p)]:
             del self.peers[j]
@@ -367,8 +369,7 @@ class RobotNode:
         ticked = self.lockstep and self.tick is not None
         self.controller.alive = self.tick.alive if ticked and self.scope is None else None
         self.controller.dead_now = self.tick.dead if ticked else ()
-        if self.scope is not None and self.scope.cell != self._forgot_for:
-            self.forget_out_of_block()
+        self.forget_out_of_block()
         self.controller.gone = self.gone
         out = self.controller.step(p, v, list(self.peers.values()), now)
         self._publish(seq, now, out, self.sense.p, self.sense.v, out.u)
@@ -378,8 +379,7 @@ class RobotNode:
         from sensing (p and the model's extra state), its world-frame share."""
         now = self.world_time()
         x = self.model.state_from(self.sense.p, self.sense.v, self.sense.x)
-        if self.scope is not None and self.scope.cell != self._forgot_for:
-            self.forget_out_of_block()
+        self.forget_out_of_block()
         out = self.controller.step(x, list(self.peers.values()), now)
         self._publish(seq, now, out, *self.controller.shared(x, out.u))
 

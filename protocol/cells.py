@@ -99,11 +99,10 @@ def parse_chunk(text: str, dim: int) -> Cell | None:
     return tuple(cell)
 
 
-def promised(current: np.ndarray, previous: np.ndarray, own_previous: np.ndarray, reach: int,
-             alive: list[int]) -> dict[int, tuple[int, ...]]:
+def promised(current: np.ndarray, previous: np.ndarray, reach: int, alive: list[int]) -> dict[int, tuple[int, ...]]:
     """Lockstep: for each robot i, the robots j whose share of seq k robot i will receive and
-    use, given every robot's share cell at seq k (`current`, from its actuation), at seq k-1
-    (`previous`) and robot i's at seq k-1 (`own_previous`, = previous). j's share of seq k
+    use, given every robot's share cell at seq k (`current`, from its actuation) and at seq
+    k-1 (`previous`: robot i judges seq k by its own cell there). j's share of seq k
     goes under its current cell, and also under its previous one when it changed (the
     hand-over copy); robot i takes what arrives under a cell within `reach` of its seq k-1 cell.
 
@@ -111,8 +110,8 @@ def promised(current: np.ndarray, previous: np.ndarray, own_previous: np.ndarray
     idx = np.asarray(alive, dtype=int)
     if idx.size == 0:
         return {}
-    own = own_previous[idx]  # (a, d)
-    cur, prev = current[idx], previous[idx]
+    cur, prev = current[idx], previous[idx]  # (a, d)
+    own = prev  # a receiver judges seq k by its own cell at seq k-1
     near_cur = np.abs(own[:, None, :] - cur[None, :, :]).max(axis=2) <= reach
     moved = np.any(cur != prev, axis=1)
     near_prev = (np.abs(own[:, None, :] - prev[None, :, :]).max(axis=2) <= reach) & moved[None, :]

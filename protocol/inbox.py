@@ -76,22 +76,13 @@ class Inbox:
         self._stamped = stamped
         if blocking:
             self._items = deque(maxlen=capacity)
-            self._doorbell = doorbell
-            handler = zenoh.handlers.Callback(self._on_sample, indirect=False)
+            handler = deque_callback(self._items, doorbell)
         else:
             handler = zenoh.handlers.RingChannel(capacity)
         # remote_only: not this session's own publications (a robot's wildcard over all shares).
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._subscriber = session.declare_subscriber(key_expr, handler, allowed_origin=origin)
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        # On Zenoh's network thread: do the least (a deque append is atomic), never raise.
-        try:
-            self._items.append(Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
-        except Exception:
-            log.exception("inbox callback failed")
-            return
-        self._doorbell.ring()
 
     def try_recv(self) -> Received | None:
         if self._items is not None:
@@ -103,6 +94,22 @@ class Inbox:
         if sample is None:
             return None
         return Received(str(sample.key_expr), sample.payload.to_bytes(), arrival_mono(sample) if self._stamped else 0.0)
+
+
+def deque_callback(items: deque, doorbell: Doorbell | None) -> zenoh.handlers.Callback:
+    """A Zenoh handler that moves each sample, stamped with its arrival, into `items` (a
+    bounded deque: the oldest dropped when full) and rings `doorbell` if given."""
+    def on_sample(sample: zenoh.Sample) -> None:
+        # On Zenoh's network thread: do the least (a deque append is atomic), never raise.
+        try:
+            items.append(Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
+        except Exception:
+            log.exception("inbox callback failed")
+            return
+        if doorbell is not None:
+            doorbell.ring()
+
+    return zenoh.handlers.Callback(on_sample, indirect=False)
 
 
 def arrival_mono(sample: zenoh.Sample) -> float:

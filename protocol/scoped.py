@@ -22,13 +22,12 @@ to have been subscribed in time; realtime: its current one):
 from __future__ import annotations
 
 import logging
-import time
 from collections import deque
 
 import zenoh
 
 from protocol import cells, keys
-from protocol.inbox import Doorbell, Received, arrival_mono
+from protocol.inbox import Doorbell, Received, arrival_mono, deque_callback
 
 log = logging.getLogger("protocol")
 HISTORY = 64  # lockstep: own share cells kept by seq (a share arrives within a few ticks)
@@ -53,16 +52,6 @@ class ScopedShares:
         self._subscribe(grid.subscribed(self.cell))
 
     # -- subscriptions ----------------------------------------------------------------------
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        # On Zenoh's network thread: do the least (a deque append is atomic), never raise.
-        try:
-            self.items.append(Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
-        except Exception:
-            log.exception("scoped share callback failed")
-            return
-        if self.ring:
-            self.doorbell.ring()
-
     def _subscribe(self, wanted: set[cells.Cell]) -> None:
         for cell in sorted(wanted - set(self.subs)):  # make before break
             expr = keys.share_cell_wildcard(self.run_id, cells.chunk(cell))
@@ -71,8 +60,7 @@ class ScopedShares:
                 self.subs[cell] = expr
             elif self.ring:  # lockstep: a callback wakes the robot waiting for a promised share
                 self.subs[cell] = self.session.declare_subscriber(
-                    expr, zenoh.handlers.Callback(self._on_sample, indirect=False),
-                    allowed_origin=zenoh.Locality.REMOTE)
+                    expr, deque_callback(self.items, self.doorbell), allowed_origin=zenoh.Locality.REMOTE)
             else:  # realtime: a ring per cell, drained once per control period
                 self.subs[cell] = self.session.declare_subscriber(
                     expr, zenoh.handlers.RingChannel(self.items.maxlen), allowed_origin=zenoh.Locality.REMOTE)

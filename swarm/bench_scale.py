@@ -5,13 +5,14 @@ robot meeting every other in the middle; `lattice`: pairs swapping on a grid, a 
 constant density) with every robot within R in the QP, in realtime at a control rate (or in
 lockstep, `--mode lockstep`), with `launch.robots_per_process` = K and shares scoped or not
 (`--share-scope`, network.share_scope). Deliveries = shares that reached a robot (used or
-not) per robot-control-step. Healthy means: braked
-fraction of robot-time < 1 %, every robot's commands received for >= 99 % of its control
-periods, no robot process exit other than 0, 0 collisions, and the world's clock slipping <= 1 % of
-the duration (realtime; a slipping world makes every rate look met). Printed per run: those
+not) per robot-control-step. Healthy means: braked fraction of robot-time < 1 %, every
+robot's commands received for >= 99 % of its control periods, no robot process exit other
+than 0, 0 collisions, and the world's clock slipping <= 1 % of the duration (realtime; a
+slipping world makes every rate look met). Printed per run: those
 figures, the command age at the world (arrival minus stamp, p50/p99), commands dropped for
 their age, CPU per robot-control-step (all processes' user + system time from the world's READY
-to the end, over robots x steps: start-up excluded; the last 0.5 s sample before exit) and the largest RSS of a robot process (sampled every 0.5 s).
+to the end, over robots x steps: start-up excluded; the last 0.5 s sample before exit) and the
+largest RSS of a robot process (sampled every 0.5 s).
 """
 
 from __future__ import annotations
@@ -38,8 +39,8 @@ def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp:
     path.write_text(json.dumps(data))
     out = tmp / path.stem
     overrides = [arg for item in sets for arg in ("--set", item)]
-    proc = subprocess.Popen([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet", *overrides],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet",
+                             *overrides], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cpu: dict[int, float] = {}
     at_ready: dict[int, float] | None = None  # CPU spent before the clock starts (imports, connecting)
     rss_robot = 0.0
@@ -65,12 +66,14 @@ def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp:
     age = s.get("command_age_s", {})
     share = s["network"]["share"]
     wire = share.get("received", 0) + share.get("out_of_scope", 0) + share.get("handover_copies", 0)
+    cpu_s = sum(c - at_ready.get(pid, 0.0) for pid, c in cpu.items())
     return {"layout": layout, "scope": scope, "deliveries": wire / max(share.get("sent", 0), 1),
-            "speed_x": s.get("speed_x"), "robots": n, "rate_hz": rate_hz, "per_process": per_process, "healthy": healthy,
+            "speed_x": s.get("speed_x"), "robots": n, "rate_hz": rate_hz, "per_process": per_process,
+            "healthy": healthy,
             "braked_fraction": s["braked_fraction"], "received_min": received, "collisions": s["collisions"],
             "too_old": sum(s["commands_too_old"]), "age_p50_ms": 1e3 * (age.get("p50") or 0.0),
             "age_p99_ms": 1e3 * (age.get("p99") or 0.0), "slip_s": slip,
-            "cpu_per_step_ms": 1e3 * sum(c - at_ready.get(pid, 0.0) for pid, c in cpu.items()) / max(n * steps, 1), "rss_robot_mb": rss_robot,
+            "cpu_per_step_ms": 1e3 * cpu_s / max(n * steps, 1), "rss_robot_mb": rss_robot,
             "processes": len({p["pid"] for p in s["processes"]})}
 
 

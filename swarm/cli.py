@@ -198,7 +198,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-
 def _choices(text: str, allowed: tuple[str, ...], flag: str) -> list[str]:
     """A comma-separated list of choices, each checked (a typo is named, not run)."""
     items = [x.strip() for x in text.split(",") if x.strip()]
@@ -206,6 +205,7 @@ def _choices(text: str, allowed: tuple[str, ...], flag: str) -> list[str]:
     if bad or not items:
         raise SystemExit(f"swarm bench scale: {flag} takes {', '.join(allowed)} (got {text!r})")
     return items
+
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)

@@ -61,7 +61,7 @@ def test_the_promise_is_the_brute_force_rule() -> None:
         prev = rng.integers(-4, 4, size=(n, 2))
         cur = prev + rng.integers(-1, 2, size=(n, 2))
         alive = sorted(rng.choice(n, size=int(rng.integers(1, n + 1)), replace=False).tolist())
-        got = cells.promised(cur, prev, prev, 2, alive)
+        got = cells.promised(cur, prev, 2, alive)
         for i in alive:
             want = tuple(j for j in alive if j != i and (
                 cells.chebyshev(tuple(cur[j]), tuple(prev[i])) <= 2

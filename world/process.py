@@ -380,7 +380,7 @@ class World:
         k it will receive and use (protocol/cells.promised)."""
         cur = np.array([self._cell_at(j, k) for j in range(self.s.n_robots)])
         prev = np.array([self._cell_at(j, k - 1) for j in range(self.s.n_robots)])
-        return promised(cur, prev, prev, self.grid.reach, list(alive))
+        return promised(cur, prev, self.grid.reach, list(alive))
 
     def _cell_at(self, j: int, seq: int) -> tuple[int, ...]:
         cells = self.share_cells[j]
@@ -575,8 +575,8 @@ def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: s
         hello_sub = Inbox(session, keys.channel_wildcard(run_id, "hello"), doorbell, capacity)
         stats_sub = Inbox(session, keys.channel_wildcard(run_id, "stats"), doorbell, capacity)
         world.doorbell = doorbell
-        sense_pubs = [session.declare_publisher(keys.robot_key(run_id, "sense", i),
-                                                **qos("sense", scenario.time.mode, scenario.network.express)) for i in range(n)]
+        sense_qos = qos("sense", scenario.time.mode, scenario.network.express)
+        sense_pubs = [session.declare_publisher(keys.robot_key(run_id, "sense", i), **sense_qos) for i in range(n)]
         ctl_pub = session.declare_publisher(keys.control_key(run_id), **QOS["ctl"])
         world.ctl_pub = ctl_pub
         if scenario.time.mode == "realtime":

@@ -13,6 +13,7 @@ import pytest
 
 from agents.hosting import parse_ids
 from swarm.scenario import ScenarioError, load
+from test_pinned_trajectories import PINNED
 
 SWARM = [sys.executable, "-m", "swarm"]
 
@@ -60,10 +61,9 @@ def run(out: Path, *sets: str) -> dict:
 
 @pytest.mark.integration
 def test_hosted_robots_give_the_trajectory_of_one_robot_per_process(tmp_path):
-    sets = ("time.mode=lockstep", "duration_s=6")
-    one = run(tmp_path / "one", *sets)
-    hosted = run(tmp_path / "hosted", *sets, "launch.robots_per_process=2")
-    assert hosted["trajectory_sha256"] == one["trajectory_sha256"]
+    # one robot per process (and in process) has this trajectory: tests/test_pinned_trajectories.py
+    hosted = run(tmp_path / "hosted", "time.mode=lockstep", "duration_s=6", "launch.robots_per_process=2")
+    assert hosted["trajectory_sha256"] == PINNED["case_study_6s"]
     robots = [p for p in hosted["processes"] if p["role"] == "robot"]
     assert len({p["pid"] for p in robots}) == 3 and all(p["exit_code"] == 0 for p in robots)  # {0,1} {2,3} {4}
     assert all(p["seen_by_world"] for p in robots)  # each robot said hello on its own session

@@ -1,0 +1,160 @@
+"""Pinned trajectories: the full `trajectory_sha256` of the regression runs, in process.
+
+Each case is a lockstep run over the in-process transport (bit-identical to the same run over
+real processes and Zenoh: tests/test_inproc.py), chosen so that together they pass through
+every model, barrier, estimator, margin rule, fault kind, formation topology, process fault
+and share scope. A refactoring must leave every hash as it is; a change that means to move a
+trajectory changes its hash here in the same commit and says why in the commit message.
+
+`python tests/test_pinned_trajectories.py` prints the table (name, hash, seconds, result).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import logging
+import multiprocessing
+import os
+import sys
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import pytest
+
+DATA = Path(__file__).parent / "data"
+THESIS = ["control.barrier=hocbf", "control.margin=0.02", "estimator=last"]
+RECOMMENDED = ["control.barrier=backup", "control.margin=auto", "estimator=split_predict"]
+DELAY_LOSS = ["network.delay=100ms", "network.loss=30%"]
+BURSTS = ["network.loss_model=gilbert_elliott", "network.ge_p=5%", "network.ge_r=20%", "network.ge_1_h=100%"]
+THREE_D = ["robots.sensing_radius=10.0", "dim=3", "workspace.lower=[0.0, 0.0, 0.0]",
+           "workspace.upper=[10.0, 10.0, 10.0]", "robots.start=[[2.0, 5.0, 5.0], [8.0, 5.1, 5.0], [5.0, 2.0, 5.1]]",
+           "robots.goal=[[8.0, 5.0, 5.2], [2.0, 5.0, 4.9], [5.0, 8.0, 5.0]]", "obstacles=[]",
+           "control.polygon_sides=32"]
+LATTICE = str(DATA / "lattice_12.toml")
+
+# name: (scenario, overrides)
+CASES: dict[str, tuple[str, list[str]]] = {
+    # the chapter 3 case study and the crossing (keep-right), double integrators, thesis law
+    "case_study": ("case_study", ["duration_s=12"]),
+    "crossing": ("crossing", ["duration_s=8"]),
+    "swap_circle": ("swap_circle", ["duration_s=8"]),
+    # three robots in 3-D (the Fibonacci-sphere input polytope)
+    "three_d": ("case_study", [*THREE_D, "duration_s=6"]),
+    # estimators and network faults on the share channel (and on every channel)
+    "swap_circle_predict_jitter": ("swap_circle", ["estimator=predict", "network.delay=40ms", "network.jitter=20ms",
+                                                   "network.duplicate=10%", "network.reorder=10%", "duration_s=6"]),
+    "swap_circle_robust_sensed": ("swap_circle", ["estimator=robust", "network.neighbour_states=sensed",
+                                                  "network.delay=50ms", "duration_s=6"]),
+    "swap_circle_zero_corrupt_all_channels": ("swap_circle", ["estimator=zero", "network.corrupt=5%", "network.loss=5%",
+                                                              'network.channels=["share", "sense", "act"]',
+                                                              "duration_s=6"]),
+    # one stress cell per configuration of the suite, and the braking barrier
+    "stress_swap8_thesis_delay_loss": ("stress/swap8", [*THESIS, *DELAY_LOSS, "duration_s=6"]),
+    "stress_swap8_recommended_delay_loss": ("stress/swap8", [*RECOMMENDED, *DELAY_LOSS, "duration_s=6"]),
+    "stress_swap8_braking_split_bursts": ("stress/swap8", ["control.barrier=braking", "estimator=split", *BURSTS,
+                                                           "duration_s=6"]),
+    "stress_corridor_pass_recommended": ("stress/corridor_pass", [*RECOMMENDED, "duration_s=6"]),
+    # chapter 4: formations, deformation, morphing, topologies, a killed leader
+    "formation_rigid": ("formation_rigid", ["duration_s=6"]),
+    "formation_scale_rotate": ("formation_scale_rotate", ["duration_s=6"]),
+    "formation_morph": ("formation_morph", ["duration_s=6"]),
+    "formation_gap": ("formation_gap", ["duration_s=6"]),
+    "convoy": ("convoy", ["duration_s=6"]),
+    "hierarchy": ("hierarchy", ["duration_s=6"]),
+    "leader_failure": ("leader_failure", ["duration_s=6"]),
+    # robot models: a mixed swarm, the Robotarium's differential drives, each planar model alone
+    "heterogeneous": ("heterogeneous", ["duration_s=6"]),
+    "robotarium_like": ("robotarium_like", ["duration_s=6"]),
+    "case_study_unicycle": ("case_study", ["robots.model=unicycle", "duration_s=6"]),
+    "case_study_omni": ("case_study", ["robots.model=omni", "duration_s=6"]),
+    "case_study_unicycle_dynamic": ("case_study", ["robots.model=unicycle_dynamic", "duration_s=6"]),
+    # scoped shares on a lattice, with the thesis law and with the recommended configuration
+    "lattice_12_scoped": (LATTICE, ["network.share_scope=cells"]),
+    "lattice_12_scoped_recommended": (LATTICE, ["network.share_scope=cells", *RECOMMENDED]),
+    # the run tests/test_hosting_runs.py repeats over processes, two robots per process
+    "case_study_6s": ("case_study", ["duration_s=6"]),
+}
+
+# trajectory_sha256 of each case, as computed before the restructuring of the package (commit fef7143)
+PINNED: dict[str, str] = {
+    "case_study": "73065ad22d6d9cdf0cd7843747a6c69f869a6f5e4781cf729ae81b3afe88aca2",
+    "crossing": "994d929b1eb1a6b96767c68d08142e7dfb5dff38e7ba3221c9dfc1600871c5c4",
+    "swap_circle": "404eec4356bac8ad42a79b3646fe99bfe46c7612c5f76b1b829874023a7d3474",
+    "three_d": "a10d939fcca647af13c85bce05d2b598f14e67ee80ff8aee35f581d590acfb69",
+    "swap_circle_predict_jitter": "fb8c3df0b0bb40b95bec3e03f82b68a745fa45469619b30732a846ac297d0264",
+    "swap_circle_robust_sensed": "d4ac8b8f12807175f04a1f3a27a2774121408ea4f6dffeb58de5f11a232be49a",
+    "swap_circle_zero_corrupt_all_channels": "6889b6252ba8446af12dc5a322b5a035e69309b2bb122754ff6d53c0624e2d1d",
+    "stress_swap8_thesis_delay_loss": "ead97608187d127777f6841358867b80fccf735b7ad68e34fb36cac2ceabeb8e",
+    "stress_swap8_recommended_delay_loss": "df67997a63cb67ebb26bca46cb7b65aff29bcdc929f6498131fadd76d6403c01",
+    "stress_swap8_braking_split_bursts": "1d2b4481c798f5646383d94038938ebb3b300727ca6772b1eac47f6f4ffa4915",
+    "stress_corridor_pass_recommended": "15ac993b83ebb6e816d54a960cbdcdcaa02652b02a787df199def282e1c921a9",
+    "formation_rigid": "20c9fc56585bf994dc476bac0fcc665f3013771a0d17c4ba451c8fba95abf07b",
+    "formation_scale_rotate": "cda94b150a65d0a864eaf39b874c206c139431f773468abdd1ccc9d5b898ab19",
+    "formation_morph": "ad212ccfa85a707b5304216373a680eeaf9f7ce4c799244abb0732c8343e9fd6",
+    "formation_gap": "ea3259c0d6ee4126c7c9504ff908814ef54839cd52e3204092c833665830a3f4",
+    "convoy": "bf2fdeb4f3c795f3be4d38f1e0e96d51ce9606b220fd8e199a7002944e8773b9",
+    "hierarchy": "de1571ef1cf86c5b0e65cc52ce61b9368c1e86077567ef5e4df5748fafc477d2",
+    "leader_failure": "cee40d02757d5efaf807d19a349efa7c2e1ac8b5c7f025253488ad81fd24f437",
+    "heterogeneous": "11bde84613dde62b2c8a1287f3324c0777934c5b1600c7b9dc2ff560a860df4b",
+    "robotarium_like": "818d45bf286863a3f64659cb0f4e06410ceba3afa90a5d7b2db859838226c702",
+    "case_study_unicycle": "61f23d1e0967f58043cda94b2237c88f6c3661c4b626ee0189c0b42719c719f9",
+    "case_study_omni": "af51f2363e2a26ca09bdd586a767ebb9566a5b67ea5d3fdbbfaafb57ea28a92b",
+    "case_study_unicycle_dynamic": "def3f5eb602a354bf97fc57e68f29c9cb6323c82e0ccbdc89b381913f386f396",
+    "lattice_12_scoped": "3b7cc03bffa5056740db459e260148485dbd50b201117c9878e877110884873a",
+    "lattice_12_scoped_recommended": "191c16cd605c5ccbeb1ee2552d0abc84d94d03d3817a3caf1c287ec47e107ed3",
+    "case_study_6s": "d39689e15cd8129e101a98b595e4c414a863a2cbd1f908a5369a542ad68dedbb",
+}
+
+
+def run_case(name: str) -> dict:
+    """Pinned case `name`, run in process in a fresh directory; returns its summary."""
+    import tempfile
+
+    from swarm.inproc import run_inproc
+    from swarm.scenario import load
+
+    scenario, overrides = CASES[name]
+    sets = ["time.mode=lockstep", "time.transport=inproc", "world.figures=false", *overrides]
+    logging.disable(logging.CRITICAL)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # e.g. the sensing-radius rule: a warning, not the subject here
+        s = load(scenario, sets)
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(io.StringIO()):
+        run_inproc(s, Path(tmp))
+        summary = json.loads((Path(tmp) / "summary.json").read_text())
+    summary["pinned_wall_s"] = time.perf_counter() - start
+    return summary
+
+
+def run_all() -> dict[str, dict]:
+    """Every pinned case, two at a time (fresh interpreters: the runs share nothing)."""
+    with ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
+        return dict(zip(CASES, pool.map(run_case, CASES)))
+
+
+@pytest.fixture(scope="module")
+def summaries() -> dict[str, dict]:
+    return run_all()
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_the_pinned_run_has_its_trajectory(name, summaries):
+    summary = summaries[name]
+    assert summary["status"] == "completed"
+    assert summary["trajectory_sha256"] == PINNED[name], f"{name}: the trajectory moved"
+
+
+if __name__ == "__main__":  # the table: name, hash, whether it is the pinned one, wall seconds, the run
+    sys.path.insert(0, str(Path(__file__).parent.parent))
+    start = time.perf_counter()
+    for name, s in run_all().items():
+        mark = "=" if s["trajectory_sha256"] == PINNED.get(name) else "MOVED"
+        print(f"{name:38s} {s['trajectory_sha256']} {mark:5s} {s['pinned_wall_s']:5.1f} s "
+              f"collisions={s['collisions']} goals={s['goals_reached']}/{s['robots']}")
+    print(f"{len(CASES)} cases in {time.perf_counter() - start:.1f} s")

@@ -51,7 +51,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from agents.hocbf import Rows, _wall_directions
+from hocbf_swarm.agents.hocbf import Rows, _wall_directions
 
 Array = npt.NDArray[np.float64]
 SAMPLES = 13  # per quadratic piece of a pair trajectory, endpoints included

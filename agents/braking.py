@@ -41,7 +41,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from agents.hocbf import Rows, _wall_directions
+from hocbf_swarm.agents.hocbf import Rows, _wall_directions
 
 Array = npt.NDArray[np.float64]
 S_MIN = 1e-6  # m/s: floor of sqrt(2A|d - D|), where A d' / sqrt(...) would divide by zero

@@ -21,10 +21,10 @@ import numpy.typing as npt
 import osqp
 from scipy import sparse
 
-from agents import hocbf
-from agents.controller import RobotController
-from agents.formation import desired_offsets, formation_slots
-from agents.qp import braking_input
+from hocbf_swarm.agents import hocbf
+from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.formation import desired_offsets, formation_slots
+from hocbf_swarm.agents.qp import braking_input
 
 Array = npt.NDArray[np.float64]
 

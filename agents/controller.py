@@ -25,14 +25,14 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from agents import backup, braking, hocbf
-from agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
-from agents.margins import sampling_margin, state_error_bound
-from agents.formation import desired_offsets, formation_slots, obstacle_scale
-from agents.geometry import ObstacleArrays
-from agents.nominal import DeadlockBreaker, keep_right_bias, pd_nominal
-from agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input
-from agents.topology import TopologyView, braked_disc, braked_path, tracking_input
+from hocbf_swarm.agents import backup, braking, hocbf
+from hocbf_swarm.agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
+from hocbf_swarm.agents.margins import sampling_margin, state_error_bound
+from hocbf_swarm.agents.formation import desired_offsets, formation_slots, obstacle_scale
+from hocbf_swarm.agents.geometry import ObstacleArrays
+from hocbf_swarm.agents.nominal import DeadlockBreaker, keep_right_bias, pd_nominal
+from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input
+from hocbf_swarm.agents.topology import TopologyView, braked_disc, braked_path, tracking_input
 
 Array = npt.NDArray[np.float64]
 log = logging.getLogger("agent")
@@ -176,12 +176,12 @@ class RobotController:
     def other_kind_rows(self, p: Array, v: Array) -> hocbf.Rows:
         """(3.40) for obstacle kinds beyond boxes and circles (agents/obstacle_kinds.py): a
         HOCBF row against each one's closest point, sliding with the robot as the kind says."""
-        from models.double_integrator import DoubleIntegrator
-        from models.pair_rows import pair_rows_for_model
+        from hocbf_swarm.models.double_integrator import DoubleIntegrator
+        from hocbf_swarm.models.pair_rows import pair_rows_for_model
 
         points, radii, moving = [], [], []
         for _, obstacle in self.obstacles.others:
-            from agents.obstacle_kinds import kind_of
+            from hocbf_swarm.agents.obstacle_kinds import kind_of
 
             point, extra, projection = kind_of(obstacle.kind).closest(p, obstacle)
             points.append(point)

@@ -35,7 +35,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from agents.margins import state_error_bound
+from hocbf_swarm.agents.margins import state_error_bound
 
 Array = npt.NDArray[np.float64]
 

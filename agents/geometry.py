@@ -15,7 +15,7 @@ from typing import Any, Iterable
 import numpy as np
 import numpy.typing as npt
 
-from agents.obstacle_kinds import groups
+from hocbf_swarm.agents.obstacle_kinds import groups
 
 Array = npt.NDArray[np.float64]
 

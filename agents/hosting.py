@@ -21,12 +21,12 @@ import time
 
 import zenoh
 
-from agents.process import (
+from hocbf_swarm.agents.process import (
     EXIT_NO_WORLD, EXIT_OK, HELLO_PERIOD_S, PEER_WAIT_LIMIT_S, WORLD_SILENCE_S, RobotNode, _StopFlag, _world_silent,
 )
-from protocol.inbox import Doorbell, spin_wait
-from protocol.messages import Hello, encode
-from protocol.session import open_session
+from hocbf_swarm.protocol.inbox import Doorbell, spin_wait
+from hocbf_swarm.protocol.messages import Hello, encode
+from hocbf_swarm.protocol.session import open_session
 
 log = logging.getLogger("agent")
 

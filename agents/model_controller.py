@@ -35,15 +35,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.controller import ControlOutput, NeighbourAssumption
-from agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
-from agents.formation import formation_slots
-from agents.hocbf import Rows
-from agents.nominal import DeadlockBreaker
-from agents.obstacle_kinds import kind_of
-from agents.qp import QPStatus, SafetyQP
-from models.base import Array, own_rows
-from models.pair_rows import pair_rows_for_model
+from hocbf_swarm.agents.controller import ControlOutput, NeighbourAssumption
+from hocbf_swarm.agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
+from hocbf_swarm.agents.formation import formation_slots
+from hocbf_swarm.agents.hocbf import Rows
+from hocbf_swarm.agents.nominal import DeadlockBreaker
+from hocbf_swarm.agents.obstacle_kinds import kind_of
+from hocbf_swarm.agents.qp import QPStatus, SafetyQP
+from hocbf_swarm.models.base import Array, own_rows
+from hocbf_swarm.models.pair_rows import pair_rows_for_model
 
 CONDITION_MAX = 1e3  # the output-space QP needs |det G| > ||G||_F^2 / this (about 1/cond), else raw inputs
 SLOT_VELOCITY_DT_S = 1e-3  # the formation slot's velocity by a central difference of this step

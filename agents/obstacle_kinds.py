@@ -8,7 +8,7 @@ the double integrator for kinds beyond the box and circle its three barriers kno
 form); and draws itself in the figures and the rerun view. `OBSTACLE_KINDS` is the one source
 of the names the scenario accepts.
 
-A new kind is one class here (plus its tests, and its keys on swarm/scenario.py's Obstacle if
+A new kind is one class here (plus its tests, and its keys on hocbf_swarm/scenario.py's Obstacle if
 they are new). Built in:
 - `box`: axis-aligned, `lower` and `upper` corners; the closest point moves along the
   clipped axes only (3.39);

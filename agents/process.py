@@ -35,21 +35,21 @@ import time
 import numpy as np
 import zenoh
 
-from agents.controller import RobotController
-from agents.estimators import PeerState
-from agents.model_controller import ModelController
-from protocol import keys
-from protocol.faults import WORLD, FaultInjector, SequenceTracker
-from protocol.messages import (
+from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.agents.model_controller import ModelController
+from hocbf_swarm.protocol import keys
+from hocbf_swarm.protocol.faults import WORLD, FaultInjector, SequenceTracker
+from hocbf_swarm.protocol.messages import (
     Actuation, Assumed, Dims, Hello, Rejected, RejectCounter, Sense, Share, Stats, Stop, check_input_bound,
     decode, decode_control, decode_from_robot, encode,
 )
-from protocol.inbox import Doorbell, Inbox, spin_wait
-from protocol.scoped import ScopedShares
-from protocol.windows import SEQ_SLACK_S, check_seq, check_sense_step, check_stamp
-from protocol.session import QOS, inbox_capacity, open_session, qos
-from protocol.stats import Running
-from world.physics import brake_command  # pure: the braking law the world also applies
+from hocbf_swarm.protocol.inbox import Doorbell, Inbox, spin_wait
+from hocbf_swarm.protocol.scoped import ScopedShares
+from hocbf_swarm.protocol.windows import SEQ_SLACK_S, check_seq, check_sense_step, check_stamp
+from hocbf_swarm.protocol.session import QOS, inbox_capacity, open_session, qos
+from hocbf_swarm.protocol.stats import Running
+from hocbf_swarm.world.physics import brake_command  # pure: the braking law the world also applies
 
 log = logging.getLogger("agent")
 HELLO_PERIOD_S = 0.1
@@ -415,7 +415,7 @@ class RobotNode:
         topology = getattr(self.controller, "topology", None)
         return -1 if topology is None else topology.leader_code
 
-    # -- lockstep (the Zenoh loop below and the in-process driver, swarm/inproc.py) ----------
+    # -- lockstep (the Zenoh loop below and the in-process driver, hocbf_swarm/inproc.py) ----------
     def peers_promised(self, tick: Sense) -> list[int]:
         """The robots whose shares of the previous step the tick promises (it lists them alive:
         they answered it, and put their share first)."""

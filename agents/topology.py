@@ -185,7 +185,7 @@ def braked_path(p0: Array, v0: Array, u0: Array, hold_s: float, u_max: float, dt
     more than `hold_s` after it), then the world's braking (world/physics.brake_command)
     until rest. Returns (t, p, v, u) per physics step, t from the state's time; the last row
     is at rest. Lockstep with a fault-free actuation channel knows all of this exactly."""
-    from world.physics import brake_command, step_double_integrator
+    from hocbf_swarm.world.physics import brake_command, step_double_integrator
 
     ts, ps, vs, us = [], [], [], []
     p, v, t = np.asarray(p0, float)[None, :], np.asarray(v0, float)[None, :], 0.0

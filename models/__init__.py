@@ -6,6 +6,6 @@ double integrator directly (world/physics.py, agents/hocbf.py); see models/base.
 interface they will go through.
 """
 
-from models.base import MODELS, RobotModel, model_named
+from hocbf_swarm.models.base import MODELS, RobotModel, model_named
 
 __all__ = ["MODELS", "RobotModel", "model_named"]

@@ -100,8 +100,8 @@ def register(cls: type) -> type:
 
 def model_named(name: str, **params: float) -> RobotModel:
     """A model by its registered name; unknown names list the known ones."""
-    import models.double_integrator  # noqa: F401  (registration)
-    import models.planar  # noqa: F401
+    import hocbf_swarm.models.double_integrator  # noqa: F401  (registration)
+    import hocbf_swarm.models.planar  # noqa: F401
 
     if name not in MODELS:
         raise ValueError(f"unknown robot model {name!r}; known: {sorted(MODELS)}")

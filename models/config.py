@@ -10,7 +10,7 @@ The double integrator takes no model_params: its bound is robots.u_max, its dime
 scenario's `dim`, its polygon control.polygon_sides, as before models existed. The other
 models are planar (dim = 2) and use the HOCBF barrier of models/pair_rows.py.
 
-Errors are `ModelConfigError(path, message, value)`; swarm/scenario.py turns them into the
+Errors are `ModelConfigError(path, message, value)`; hocbf_swarm/scenario.py turns them into the
 scenario's usual "key: message (got value)".
 """
 
@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from models.base import MODELS, RobotModel, model_fields, model_named
+from hocbf_swarm.models.base import MODELS, RobotModel, model_fields, model_named
 
 DOUBLE_INTEGRATOR = "double_integrator"
 

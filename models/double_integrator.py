@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.base import Array, register
-from world.physics import brake_command, step_double_integrator
+from hocbf_swarm.models.base import Array, register
+from hocbf_swarm.world.physics import brake_command, step_double_integrator
 
 AXES = "xyz"
 
@@ -55,7 +55,7 @@ class DoubleIntegrator:
         return np.zeros((n, self.dim)), np.broadcast_to(np.eye(self.dim), (n, self.dim, self.dim)).copy()
 
     def input_polytope(self) -> tuple[Array, Array]:
-        from agents.qp import input_polytope
+        from hocbf_swarm.agents.qp import input_polytope
 
         normals, offset = input_polytope(self.dim, self.u_max, self.polygon_sides)
         return normals, np.full(normals.shape[0], offset)

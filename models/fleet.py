@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.base import Array, RobotModel
+from hocbf_swarm.models.base import Array, RobotModel
 
 
 def _group_key(model: RobotModel) -> tuple:

@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.hocbf import Rows
-from models.base import Array
+from hocbf_swarm.agents.hocbf import Rows
+from hocbf_swarm.models.base import Array
 
 
 def pair_rows_for_model(model, x_i: Array, y_j: Array, y_j_dot: Array, y_j_ddot_hat: Array | None,

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.base import Array, box_polytope, in_polytope, register, rk4
+from hocbf_swarm.models.base import Array, box_polytope, in_polytope, register, rk4
 
 
 def heading(theta: Array) -> tuple[Array, Array]:

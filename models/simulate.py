@@ -1,6 +1,6 @@
 """An in-process swarm of any robot models: the model seam end to end, without a network.
 
-Like swarm/simulate.py's ideal mode (one thread, no network): every robot runs its
+Like hocbf_swarm/simulate.py's ideal mode (one thread, no network): every robot runs its
 `ModelController` (agents/model_controller.py) at control.rate_hz on the true states. What
 it knows of neighbour j is what j would share: its safety output y_j and velocity y_j' now,
 and y_j'' of j's previous update (the u_hat_j of (3.41), one step old as over the network).
@@ -13,12 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.estimators import PeerState
-from agents.model_controller import ModelController
-from agents.qp import QPStatus
-from models.base import Array
-from models.fleet import Fleet
-from world.monitor import SafetyMonitor
+from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.agents.model_controller import ModelController
+from hocbf_swarm.agents.qp import QPStatus
+from hocbf_swarm.models.base import Array
+from hocbf_swarm.models.fleet import Fleet
+from hocbf_swarm.world.monitor import SafetyMonitor
 
 
 @dataclass

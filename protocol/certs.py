@@ -15,7 +15,7 @@ import ipaddress
 import os
 from pathlib import Path
 
-from protocol.security import identity
+from hocbf_swarm.protocol.security import identity
 
 
 def write_certs(directory: Path, n_robots: int, hosts: list[str] | None = None, days: int = 30) -> list[Path]:

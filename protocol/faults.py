@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol.stats import Running
+from hocbf_swarm.protocol.stats import Running
 
 WORLD = -1  # the world's id on links; robots are 0..N-1
 CHANNELS = ("share", "sense", "act")

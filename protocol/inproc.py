@@ -1,5 +1,5 @@
 """An in-process bus with the slice of Zenoh's session API the nodes use (`time.transport =
-"inproc"`, swarm/inproc.py): publishers that put bytes under a key, subscriptions on key
+"inproc"`, hocbf_swarm/inproc.py): publishers that put bytes under a key, subscriptions on key
 expressions (`*` one chunk, `**` any), a subscriber's own session's publications left out when
 it asks for remote samples only, and ring buffers that drop the oldest when full, as Zenoh's
 RingChannel does. Delivery is synchronous and in put order: the same encoded bytes, decoded
@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections import deque
 from typing import Any
 
-from protocol.inbox import Received
+from hocbf_swarm.protocol.inbox import Received
 
 
 def key_matches(pattern: str, key: str) -> bool:

@@ -315,7 +315,7 @@ def _act(b: dict, dims: Dims) -> Actuation:
 
 def _cell(value: Any, dim: int) -> tuple[int, ...]:
     """An actuation's share cell: empty (shares not scoped) or `dim` bounded integers."""
-    from protocol.cells import MAX_CELL_INDEX
+    from hocbf_swarm.protocol.cells import MAX_CELL_INDEX
 
     items = _list(value, "cell", 3)
     if items and len(items) != dim:
@@ -495,7 +495,7 @@ def decode_from_robot(key: str, data: bytes, kind: str, dim: int | Dims, n_robot
     """Decode a message that arrived on a robot's key (`.../<kind>/<i>`): the key must name
     a robot of the run, and the message's id must match it; `dims_of(i)`, when given, is
     robot i's `Dims` (its model's input count). Raises `Rejected`."""
-    from protocol.keys import id_from_key
+    from hocbf_swarm.protocol.keys import id_from_key
 
     rid = id_from_key(key)
     if rid is None or rid >= n_robots:
@@ -517,7 +517,7 @@ class RejectCounter:
     def reject(self, channel: str, key: str, err: Rejected) -> None:
         label = f"{channel}:{err.reason}"
         self.counts[label] += 1
-        from protocol.keys import id_from_key
+        from hocbf_swarm.protocol.keys import id_from_key
 
         sender = id_from_key(key)
         if sender is not None and sender <= MAX_ROBOT_ID:

@@ -26,8 +26,8 @@ from collections import deque
 
 import zenoh
 
-from protocol import cells, keys
-from protocol.inbox import Doorbell, Received, arrival_mono, deque_callback
+from hocbf_swarm.protocol import cells, keys
+from hocbf_swarm.protocol.inbox import Doorbell, Received, arrival_mono, deque_callback
 
 log = logging.getLogger("protocol")
 HISTORY = 64  # lockstep: own share cells kept by seq (a share arrives within a few ticks)

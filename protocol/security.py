@@ -72,7 +72,7 @@ def _write_private(path: Path, text: str) -> None:
 
 
 def router_identity(k: int) -> str:
-    """A standalone router of a mesh (swarm/router.py)."""
+    """A standalone router of a mesh (hocbf_swarm/router.py)."""
     return f"router-{int(k)}"
 
 

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 
-from protocol.messages import Rejected
+from hocbf_swarm.protocol.messages import Rejected
 
 SEQ_SLACK_S = 3.0
 TIME_SLACK_S = 2.0

@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents import backup
-from agents.controller import RobotController
-from agents.estimators import PeerState
-from swarm.scenario import from_dict
+from hocbf_swarm.agents import backup
+from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.scenario import from_dict
 
 ALPHA = 1.9
 EPS = 1e-6

@@ -8,7 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
-from agents import braking
+from hocbf_swarm.agents import braking
 
 ALPHA = 1.9
 GAMMA = 1.0

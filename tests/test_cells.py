@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from protocol import cells, keys
-from protocol.inbox import Doorbell
-from protocol.inproc import Bus, InprocSession
-from protocol.messages import Share, decode, encode
-from protocol.scoped import ScopedShares
-from swarm.scenario import ScenarioError, load as load_scenario
+from hocbf_swarm.protocol import cells, keys
+from hocbf_swarm.protocol.inbox import Doorbell
+from hocbf_swarm.protocol.inproc import Bus, InprocSession
+from hocbf_swarm.protocol.messages import Share, decode, encode
+from hocbf_swarm.protocol.scoped import ScopedShares
+from hocbf_swarm.scenario import ScenarioError, load as load_scenario
 
 R, SPEED, LAG = 3.0, 2.0, 0.25
 GRID = cells.Grid(cells.cell_size_needed(R, SPEED, LAG, 2), 2, 2)
@@ -118,7 +118,7 @@ def test_cell_keys_carry_the_robot_last_so_the_acl_and_the_sender_check_still_ho
 
 
 def _ring(n: int, **network) -> dict:
-    from swarm.bench import ring_swap_scenario
+    from hocbf_swarm.bench import ring_swap_scenario
 
     data = ring_swap_scenario(n, 5.0)
     data["network"] = network
@@ -126,7 +126,7 @@ def _ring(n: int, **network) -> dict:
 
 
 def test_scoped_shares_derive_their_grid_and_refuse_what_they_cannot_serve() -> None:
-    from swarm.scenario import from_dict
+    from hocbf_swarm.scenario import from_dict
 
     s = from_dict(_ring(20, share_scope="cells"))
     grid = s.share_grid()

@@ -18,8 +18,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol.keys import id_from_key
-from protocol.messages import (
+from hocbf_swarm.protocol.keys import id_from_key
+from hocbf_swarm.protocol.messages import (
     SCHEMA_VERSION,
     Actuation, Assumed, Hello, Rejected, Sense, Sensed, Share, Stats, Stop, decode, decode_from_robot, encode,
 )

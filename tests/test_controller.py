@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.controller import RobotController
-from agents.estimators import PeerState
-from swarm.scenario import load
+from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.scenario import load
 
 
 def test_the_input_does_not_depend_on_the_order_peers_are_listed_in():
@@ -31,7 +31,7 @@ def ring_of_peers(n: int, radius: float, p0: np.ndarray) -> list[PeerState]:
 
 
 def big_swap(n: int, *sets: str):
-    from swarm.scenario import apply_overrides, builtin_path, from_dict, read_file
+    from hocbf_swarm.scenario import apply_overrides, builtin_path, from_dict, read_file
     data = read_file(builtin_path("stress/swap16"))
     angles = 2 * np.pi * np.arange(n) / n
     data["robots"]["start"] = (5 + 3.5 * np.stack([np.cos(angles), np.sin(angles)], 1)).tolist()
@@ -64,7 +64,7 @@ def test_a_cap_keeps_the_most_urgent_neighbours_not_the_nearest_and_counts_what_
 
 
 def test_the_deadlock_breaker_turns_the_nominal_of_a_stuck_robot_clockwise_then_resumes():
-    from agents.nominal import DeadlockBreaker
+    from hocbf_swarm.agents.nominal import DeadlockBreaker
 
     breaker = DeadlockBreaker(after_s=1.0, detour_s=1.5, angle_rad=np.pi / 2, speed_mps=0.05,
                               goal_tolerance_m=0.1, min_nominal=0.2)
@@ -80,7 +80,7 @@ def test_the_deadlock_breaker_turns_the_nominal_of_a_stuck_robot_clockwise_then_
 
 
 def test_a_robot_moving_or_at_its_goal_is_never_detoured():
-    from agents.nominal import DeadlockBreaker
+    from hocbf_swarm.agents.nominal import DeadlockBreaker
 
     breaker = DeadlockBreaker(1.0, 1.5, np.pi / 2, 0.05, 0.1, 0.2)
     u_nom = np.array([2.0, 0.0])
@@ -102,7 +102,7 @@ def test_predict_does_not_chatter_in_a_corridor_too_narrow_to_pass(delay):
     """The case that locked `predict` into a period-2 cycle when it extrapolated the
     neighbour with its last input (u +-1.96 m/s^2 every step, 516 of 1250 QPs infeasible,
     h just below 0 for 16 s): now a standstill, with no reversal and no infeasible step."""
-    from swarm.simulate import simulate
+    from hocbf_swarm.simulate import simulate
 
     s = load("stress/corridor_blocked", ["estimator=predict", f"network.delay={delay}",
                                                          "control.deadlock_after_s=0"])

@@ -14,7 +14,7 @@ import pyarrow.parquet as pq
 import pytest
 
 pytestmark = pytest.mark.integration
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "hocbf_swarm"]
 
 
 def progress_t(log: Path) -> float:
@@ -153,8 +153,8 @@ def test_a_stalled_world_slips_its_clock_and_the_robots_brake_meanwhile(tmp_path
 def test_an_overloaded_host_is_reported_and_parked_robots_stay_parked(tmp_path):
     import numpy as np
 
-    from swarm.scenario import load
-    from world.recorder import load_trajectories
+    from hocbf_swarm.scenario import load
+    from hocbf_swarm.world.recorder import load_trajectories
 
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2 * (os.cpu_count() or 1))]
     try:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents import graph as g
+from hocbf_swarm.agents import graph as g
 
 
 def test_a_chain_has_laplacian_spectrum_0_1_1_and_only_its_head_reaches_everyone():

@@ -8,9 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from protocol.faults import WORLD, FaultInjector, Faults, LinkRule, NetworkModel, Partition, SequenceTracker
-from protocol.messages import Rejected, Share, decode, encode
-from swarm.scenario import ScenarioError, load
+from hocbf_swarm.protocol.faults import WORLD, FaultInjector, Faults, LinkRule, NetworkModel, Partition, SequenceTracker
+from hocbf_swarm.protocol.messages import Rejected, Share, decode, encode
+from hocbf_swarm.scenario import ScenarioError, load
 
 
 def share(seq: int, t: float = 0.0) -> bytes:
@@ -167,7 +167,7 @@ def test_injected_loss_and_delay_measured_on_a_real_zenoh_wire():
 
     import zenoh
 
-    from protocol.session import open_session, zenoh_config
+    from hocbf_swarm.protocol.session import open_session, zenoh_config
 
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from agents import formation as F
-from agents.graph import complete_edges, ring_edges
+from hocbf_swarm.agents import formation as F
+from hocbf_swarm.agents.graph import complete_edges, ring_edges
 
 
 def test_circle_of_five_has_radius_two_and_is_centred():
@@ -79,7 +79,7 @@ def test_morph_weights_of_remark_4_4():
 
 
 def test_slots_in_three_dimensions_rotate_about_the_vertical_axis():
-    from swarm.scenario import load
+    from hocbf_swarm.scenario import load
 
     s = load("formation_scale_rotate")
     slots_2d = F.formation_slots(s.formation, 30.0, dim=2)
@@ -89,7 +89,7 @@ def test_slots_in_three_dimensions_rotate_about_the_vertical_axis():
 
 
 def test_a_ring_graph_warns_that_distances_alone_would_not_be_rigid():
-    from swarm.scenario import load
+    from hocbf_swarm.scenario import load
 
     with pytest.warns(UserWarning, match="not infinitesimally rigid"):
         load("formation_rigid", ["formation.graph=ring"])

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from swarm.scenario import ScenarioError, load
+from hocbf_swarm.scenario import ScenarioError, load
 
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "hocbf_swarm"]
 FIGURES = ("fig4_formation_initial.png", "fig4_formation_final.png", "fig4_trajectories.png",
            "fig4_formation_error.png")
 

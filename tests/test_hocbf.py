@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents import hocbf
-from agents.geometry import ObstacleArrays, obstacle_h, wall_h
+from hocbf_swarm.agents import hocbf
+from hocbf_swarm.agents.geometry import ObstacleArrays, obstacle_h, wall_h
 
 GAMMA = 1.7
 EPS = 1e-4
@@ -98,7 +98,7 @@ def test_box_row_matches_finite_differences_outside_the_box(rng, dim):
 
 def test_box_barrier_agrees_with_the_worlds_h(rng):
     lower, upper = np.array([[1.0, 2.0]]), np.array([[3.0, 4.0]])
-    from swarm.scenario import Obstacle
+    from hocbf_swarm.scenario import Obstacle
 
     obs = [Obstacle("box", lower=(1.0, 2.0), upper=(3.0, 4.0))]
     for _ in range(20):

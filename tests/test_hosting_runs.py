@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pytest
 
-from agents.hosting import parse_ids
-from swarm.scenario import ScenarioError, load
+from hocbf_swarm.agents.hosting import parse_ids
+from hocbf_swarm.scenario import ScenarioError, load
 from test_pinned_trajectories import PINNED
 
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "hocbf_swarm"]
 
 
 @pytest.mark.parametrize("text, ids", [("0-4", [0, 1, 2, 3, 4]), ("0,2,5", [0, 2, 5]), ("3", [3]),

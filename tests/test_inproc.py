@@ -1,4 +1,4 @@
-"""The in-process transport (swarm/inproc.py, protocol/inproc.py): the same node code as the
+"""The in-process transport (hocbf_swarm/inproc.py, protocol/inproc.py): the same node code as the
 multi-process lockstep, over an in-process bus, must give the same trajectory bit for bit.
 
 The equivalence cells here run both ways and compare `trajectory_sha256`; `swarm bench
@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from protocol.inbox import Received
-from protocol.inproc import Bus, InprocSession, key_matches
+from hocbf_swarm.protocol.inbox import Received
+from hocbf_swarm.protocol.inproc import Bus, InprocSession, key_matches
 
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "hocbf_swarm"]
 
 
 @pytest.mark.parametrize("pattern,key,expected", [
@@ -108,10 +108,10 @@ def test_sweep_verify_reruns_cells_over_processes_and_catches_a_different_trajec
 
 import numpy as np  # noqa: E402
 
-from agents.process import RobotNode  # noqa: E402
-from protocol import keys  # noqa: E402
-from protocol.messages import Actuation, Sense, Share, decode, encode  # noqa: E402
-from swarm import scenario as scen  # noqa: E402
+from hocbf_swarm.agents.process import RobotNode  # noqa: E402
+from hocbf_swarm.protocol import keys  # noqa: E402
+from hocbf_swarm.protocol.messages import Actuation, Sense, Share, decode, encode  # noqa: E402
+from hocbf_swarm import scenario as scen  # noqa: E402
 
 RUN = "rnode1"
 

@@ -24,10 +24,10 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from protocol.messages import SCHEMA_VERSION
+from hocbf_swarm.protocol.messages import SCHEMA_VERSION
 
 pytestmark = pytest.mark.integration
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "hocbf_swarm"]
 FIGURES = ["fig3_1_positions.png", "fig3_2_trajectories.png", "fig3_3_min_h_robot.png",
            "fig3_4_min_h_obstacle.png", "fig3_5_goal_distance.png", "fig3_6_control_effort.png"]
 

@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents import backup, braking
-from agents.controller import RobotController
-from agents.estimators import PeerState
-from agents.margins import sampling_margin, state_error_bound
-from agents.qp import QPStatus
-from swarm.scenario import from_dict
+from hocbf_swarm.agents import backup, braking
+from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.agents.margins import sampling_margin, state_error_bound
+from hocbf_swarm.agents.qp import QPStatus
+from hocbf_swarm.scenario import from_dict
 
 U_MAX = 2.0
 

@@ -1,4 +1,4 @@
-"""Integration: a two-router mesh (swarm/router.py). The world connects to router A on
+"""Integration: a two-router mesh (hocbf_swarm/router.py). The world connects to router A on
 127.0.0.2, the robots to router B on 127.0.0.3, and B connects to A: every key crosses the
 inter-router link. Lockstep gives the trajectory of the one-router run; realtime is safe and
 reaches the goals."""
@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 pytestmark = pytest.mark.integration
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "hocbf_swarm"]
 
 
 def free_port(host: str) -> int:

@@ -8,8 +8,8 @@ import msgpack
 import numpy as np
 import pytest
 
-from protocol import keys
-from protocol.messages import (
+from hocbf_swarm.protocol import keys
+from hocbf_swarm.protocol.messages import (
     SCHEMA_VERSION,
     MAX_MESSAGE_BYTES, Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Sensed, Share, Stats, Stop,
     decode, encode,
@@ -186,7 +186,7 @@ def test_an_actuation_carries_its_share_cell_and_a_bad_cell_is_rejected():
     """Scoped shares (protocol/cells.py): the world learns where a share went from `cell`."""
     from dataclasses import replace
 
-    from protocol.cells import MAX_CELL_INDEX
+    from hocbf_swarm.protocol.cells import MAX_CELL_INDEX
 
     msg = decode(encode(replace(ACT, cell=(3, -2))), "act", 2, 2)
     assert msg.cell == (3, -2)

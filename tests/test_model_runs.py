@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 
 pytestmark = pytest.mark.integration
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "hocbf_swarm"]
 
 
 def run(out: Path, scenario: str, *sets: str, timeout: float = 300) -> dict:

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.estimators import PeerState
-from agents.model_controller import ModelController
-from models.fleet import Fleet
-from protocol.messages import Actuation, Dims, Rejected, Sense, decode, encode
-from swarm import scenario as scen
+from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.agents.model_controller import ModelController
+from hocbf_swarm.models.fleet import Fleet
+from hocbf_swarm.protocol.messages import Actuation, Dims, Rejected, Sense, decode, encode
+from hocbf_swarm import scenario as scen
 
 MODELS = ["unicycle", "diff_drive", "omni", "unicycle_dynamic"]
 
@@ -77,7 +77,7 @@ def test_sensing_carries_the_model_state_and_actuation_the_model_inputs():
 
 
 def test_the_world_rejects_commands_beyond_a_model_s_wheel_limits():
-    from world.process import World
+    from hocbf_swarm.world.process import World
 
     s = load("robots.models=['double_integrator', 'unicycle', 'diff_drive', 'omni', 'unicycle_dynamic']")
     world = World(s, Path(tempfile.mkdtemp()))

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models import MODELS, model_named
-from models.base import rk4
-from world.physics import step_double_integrator
+from hocbf_swarm.models import MODELS, model_named
+from hocbf_swarm.models.base import rk4
+from hocbf_swarm.world.physics import step_double_integrator
 
 NAMES = ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"]
 # The Robotarium simulator's GRITSbot (rps/robotarium_abc.py), as scenarios/robotarium_like.toml
@@ -133,8 +133,8 @@ def test_braking_is_admissible_and_does_not_speed_up(name):
 
 # -- pair rows for any model -----------------------------------------------------------------
 
-from agents.hocbf import pair_rows  # noqa: E402
-from models.pair_rows import pair_rows_for_model  # noqa: E402
+from hocbf_swarm.agents.hocbf import pair_rows  # noqa: E402
+from hocbf_swarm.models.pair_rows import pair_rows_for_model  # noqa: E402
 
 
 def world_frame(model, x, u):
@@ -188,7 +188,7 @@ def test_pair_rows_hold_psi_along_the_true_flow_of_both_robots(name_i, name_j):
 
 def test_the_qp_over_a_model_polytope_matches_brute_force():
     """SafetyQP with a wheel-speed box (and after set_polytope) against a dense grid."""
-    from agents.qp import QPStatus, SafetyQP
+    from hocbf_swarm.agents.qp import QPStatus, SafetyQP
 
     rng = np.random.default_rng(10)
     m = model_named("diff_drive", **GRITSBOT)

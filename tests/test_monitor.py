@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.geometry import ObstacleArrays, obstacle_h, pair_h
-from protocol.messages import Assumed
-from swarm.scenario import Obstacle
-from world.monitor import AssumptionMonitor, SafetyMonitor
+from hocbf_swarm.agents.geometry import ObstacleArrays, obstacle_h, pair_h
+from hocbf_swarm.protocol.messages import Assumed
+from hocbf_swarm.scenario import Obstacle
+from hocbf_swarm.world.monitor import AssumptionMonitor, SafetyMonitor
 
 
 def monitor(n=2, obstacles=(), walls=True) -> SafetyMonitor:

@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 pytestmark = pytest.mark.integration
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "hocbf_swarm"]
 LOCKSTEP = ["--set", "time.mode=lockstep"]
 
 

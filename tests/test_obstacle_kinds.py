@@ -13,11 +13,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from agents.geometry import ObstacleArrays, obstacle_h
-from agents.obstacle_kinds import OBSTACLE_KINDS, distances
-from models import model_named
-from models.pair_rows import pair_rows_for_model
-from swarm import scenario as scen
+from hocbf_swarm.agents.geometry import ObstacleArrays, obstacle_h
+from hocbf_swarm.agents.obstacle_kinds import OBSTACLE_KINDS, distances
+from hocbf_swarm.models import model_named
+from hocbf_swarm.models.pair_rows import pair_rows_for_model
+from hocbf_swarm import scenario as scen
 
 SEGMENT = SimpleNamespace(kind="segment", ends=((2.0, 1.0), (5.0, 3.0)), radius=0.15, lower=None, upper=None,
                           centre=None)
@@ -164,7 +164,7 @@ def test_a_swarm_crosses_slanted_walls_over_real_processes(tmp_path, model):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", scen.ScenarioWarning)
         assert scen.load(path).obstacles[0].kind == "segment"
-    done = subprocess.run([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet",
+    done = subprocess.run([sys.executable, "-m", "hocbf_swarm", "run", str(path), "--out", str(out), "--quiet",
                            "--set", "time.mode=lockstep", "--set", f"robots.model={model}"],
                           capture_output=True, text=True, timeout=300, start_new_session=True)
     assert done.returncode == 0, done.stderr[-2000:]

@@ -114,8 +114,8 @@ def run_case(name: str) -> dict:
     """Pinned case `name`, run in process in a fresh directory; returns its summary."""
     import tempfile
 
-    from swarm.inproc import run_inproc
-    from swarm.scenario import load
+    from hocbf_swarm.inproc import run_inproc
+    from hocbf_swarm.scenario import load
 
     scenario, overrides = CASES[name]
     sets = ["time.mode=lockstep", "time.transport=inproc", "world.figures=false", *overrides]

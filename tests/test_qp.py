@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input, input_polytope
+from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input, input_polytope
 
 
 def brute_force_qp(u_nom, G, g):

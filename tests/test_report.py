@@ -1,10 +1,10 @@
-"""Per-cell statistics over seeds (swarm/report.py): the Wilson interval and the grouping."""
+"""Per-cell statistics over seeds (hocbf_swarm/report.py): the Wilson interval and the grouping."""
 
 from __future__ import annotations
 
 import pytest
 
-from swarm.report import cell_stats, wilson
+from hocbf_swarm.report import cell_stats, wilson
 
 
 @pytest.mark.parametrize("k,n,low,high", [

@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from swarm import scenario as scen
+from hocbf_swarm import scenario as scen
 
 
 def write(tmp_path, text):

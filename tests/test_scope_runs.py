@@ -43,7 +43,7 @@ def run(tmp_path: Path, scope: str, mode: str, per_process: int = 1) -> dict:
     path = tmp_path / f"{scope}_{mode}.json"
     path.write_text(json.dumps(scenario(scope, mode, per_process)))
     out = tmp_path / f"run_{scope}_{mode}"
-    proc = subprocess.run([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet"],
+    proc = subprocess.run([sys.executable, "-m", "hocbf_swarm", "run", str(path), "--out", str(out), "--quiet"],
                           capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads((out / "summary.json").read_text())

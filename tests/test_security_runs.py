@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 import zenoh
 
-from protocol.messages import Actuation, Hello, Sense, Share, Stop, encode
-from protocol.security import Credentials, apply_auth, read_credentials
+from hocbf_swarm.protocol.messages import Actuation, Hello, Sense, Share, Stop, encode
+from hocbf_swarm.protocol.security import Credentials, apply_auth, read_credentials
 
 pytestmark = pytest.mark.integration
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "hocbf_swarm"]
 SETS = ["--set", "time.mode=lockstep", "--set", "duration_s=6.0"]
 RUN_ID = "attacked"
 
@@ -140,8 +140,8 @@ def test_a_process_without_credentials_is_told_how_to_get_them(tmp_path):
 
 
 def test_mtls_refuses_a_certificate_from_another_ca_even_with_a_valid_password(tmp_path):
-    from protocol.certs import write_certs
-    from protocol.security import apply_tls
+    from hocbf_swarm.protocol.certs import write_certs
+    from hocbf_swarm.protocol.security import apply_tls
 
     port = free_port()
     out = tmp_path / "tls"
@@ -227,7 +227,7 @@ def test_a_junk_flood_from_an_insider_is_rejected_and_counted_and_an_outsider_ge
     while not creds.exists() and time.monotonic() < deadline:
         time.sleep(0.1)
     time.sleep(2.0)  # the robots are up
-    flood = [sys.executable, "-m", "swarm.flood", "--connect", f"tcp/127.0.0.1:{port}", "--run-id", run_id,
+    flood = [sys.executable, "-m", "hocbf_swarm.flood", "--connect", f"tcp/127.0.0.1:{port}", "--run-id", run_id,
              "--rate", "1000", "--seconds", "8"]
     insider = subprocess.run([*flood, "--credentials", str(creds), "--channels", "share,act,hello"],
                              capture_output=True, text=True, timeout=60)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm.scenario import load
-from swarm.simulate import simulate
+from hocbf_swarm.scenario import load
+from hocbf_swarm.simulate import simulate
 
 
 def test_case_study_is_safe_and_converges_in_the_ideal_setting():

@@ -2,7 +2,7 @@
 
 import math
 
-from swarm.soak import growth_table
+from hocbf_swarm.soak import growth_table
 
 
 def test_growth_is_measured_from_the_first_mark():

@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 pytestmark = pytest.mark.integration
-SWARM = [sys.executable, "-m", "swarm"]
+SWARM = [sys.executable, "-m", "hocbf_swarm"]
 
 
 def test_the_recommended_configuration_holds_in_stress_cells_and_the_suite_writes_its_tables(tmp_path):

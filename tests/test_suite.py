@@ -1,11 +1,11 @@
-"""Suites (swarm/suite.py): cells, filters and errors; tables from rows."""
+"""Suites (hocbf_swarm/suite.py): cells, filters and errors; tables from rows."""
 
 from __future__ import annotations
 
 import pytest
 
-from swarm.scenario import ScenarioError
-from swarm.suite import aggregate, load_suite, stress_table, suite_cells
+from hocbf_swarm.scenario import ScenarioError
+from hocbf_swarm.suite import aggregate, load_suite, stress_table, suite_cells
 
 
 def test_the_stress_suite_expands_to_scenarios_x_networks_x_configs_x_seeds():

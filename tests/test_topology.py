@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.topology import TopologyView, braked_disc, tracking_input
-from swarm.scenario import ScenarioError, load
-from world.physics import brake_command, step_double_integrator
+from hocbf_swarm.agents.topology import TopologyView, braked_disc, tracking_input
+from hocbf_swarm.scenario import ScenarioError, load
+from hocbf_swarm.world.physics import brake_command, step_double_integrator
 
 
 def view(robot: int, overrides: list[str] | None = None) -> TopologyView:
@@ -150,9 +150,9 @@ def test_switching_keys_need_the_switched_topology():
 def test_the_exact_braked_path_is_the_world_s_own_trajectory(tmp_path):
     """Lockstep, nothing on the actuation channel: a dead robot's last input is held until
     the world's command timeout, then the world brakes it. braked_path predicts that exactly."""
-    from agents.topology import braked_path
-    from protocol.messages import Actuation
-    from world.process import World
+    from hocbf_swarm.agents.topology import braked_path
+    from hocbf_swarm.protocol.messages import Actuation
+    from hocbf_swarm.world.process import World
 
     s = load("leader_failure")
     world = World(s, tmp_path)
@@ -174,8 +174,8 @@ def test_the_exact_braked_path_is_the_world_s_own_trajectory(tmp_path):
     (["time.mode=realtime"], False),
 ])
 def test_a_dead_robot_is_its_exact_path_only_when_lockstep_and_actuation_are_faultless(sets, exact):
-    from agents.controller import RobotController
-    from agents.estimators import PeerState
+    from hocbf_swarm.agents.controller import RobotController
+    from hocbf_swarm.agents.estimators import PeerState
 
     s = load("leader_failure", sets)
     c = RobotController(s, 1)

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from protocol.messages import Actuation, Assumed, Rejected, decode, encode
-from swarm.scenario import from_dict
-from world.process import World
+from hocbf_swarm.protocol.messages import Actuation, Assumed, Rejected, decode, encode
+from hocbf_swarm.scenario import from_dict
+from hocbf_swarm.world.process import World
 
 
 def two_robots(**extra) -> object:
@@ -145,9 +145,9 @@ def test_a_command_that_queued_too_long_is_dropped_and_counted_never_applied(tmp
     """Realtime, latest value: a command older than world.max_command_age_s on arrival waited
     in a queue (a CPU-starved host's socket buffers); applying it would act on a state long
     gone, so it is rejected ("too_old"), counted, and the robot is left to the timeout."""
-    from protocol.inbox import Received
-    from protocol.messages import RejectCounter
-    from world.clock import _apply_released, _drain_actuation
+    from hocbf_swarm.protocol.inbox import Received
+    from hocbf_swarm.protocol.messages import RejectCounter
+    from hocbf_swarm.world.clock import _apply_released, _drain_actuation
 
     world = World(two_robots(time={"mode": "realtime"}), tmp_path)
     world.step = int(round(1.0 / world.dt))  # t = 1 s

@@ -19,9 +19,9 @@ from typing import Callable
 
 import numpy as np
 
-from protocol.inbox import spin_wait
-from protocol.messages import Rejected, RejectCounter, Waiting, decode, decode_from_robot, encode
-from protocol.windows import check_seq, check_stamp
+from hocbf_swarm.protocol.inbox import spin_wait
+from hocbf_swarm.protocol.messages import Rejected, RejectCounter, Waiting, decode, decode_from_robot, encode
+from hocbf_swarm.protocol.windows import check_seq, check_stamp
 
 log = logging.getLogger("world")
 LATE_S = 0.01  # realtime: a physics step run more than this after its wall-clock time is late
@@ -211,7 +211,7 @@ def run_lockstep(world, act_sub, sense_pubs, rejects: RejectCounter, stop, answe
     """Virtual time: tick, wait for every live robot's answer, integrate a control period.
 
     `answer(k)`, when given, runs the robots' answers to tick k in this thread (the in-process
-    transport, swarm/inproc.py): their actuation is then already on the bus and nothing is
+    transport, hocbf_swarm/inproc.py): their actuation is then already on the bus and nothing is
     waited for."""
     s = world.s
     per_control = max(1, int(round(1.0 / (s.control.rate_hz * world.dt))))

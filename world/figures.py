@@ -30,9 +30,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from agents.obstacle_kinds import kind_of  # noqa: E402
+from hocbf_swarm.agents.obstacle_kinds import kind_of  # noqa: E402
 
-from world.recorder import load_safety, load_trajectories  # noqa: E402
+from hocbf_swarm.world.recorder import load_safety, load_trajectories  # noqa: E402
 
 
 def _workspace(ax, scenario) -> None:
@@ -146,7 +146,7 @@ def plot_run(run_dir: Path, scenario) -> list[Path]:
 
 def plot_formation(run_dir: Path, scenario, t_err: np.ndarray, errors: np.ndarray, scales=None) -> list[Path]:
     """The chapter-4 figures: formation with its graph, trajectories, edge errors."""
-    from agents.formation import formation_slots
+    from hocbf_swarm.agents.formation import formation_slots
 
     run_dir = Path(run_dir)
     traj = load_trajectories(run_dir)
@@ -195,7 +195,7 @@ def plot_formation(run_dir: Path, scenario, t_err: np.ndarray, errors: np.ndarra
     ax.plot(t_err, np.sqrt(np.mean(errors**2, axis=1)), label="RMS over edges")
     ax.axhline(scenario.formation.tolerance, ls="--", color="k", lw=1, label=r"tolerance $\varepsilon$")
     if scenario.formation.topology != "distributed":
-        from world.topology_figures import mark_switches, plot_topology
+        from hocbf_swarm.world.topology_figures import mark_switches, plot_topology
 
         mark_switches(ax, run_dir)
     _finish_time_axes(ax, r"$\|p_i - p_j - \delta_{ij}(t)\|$ [m]")

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from agents.geometry import ObstacleArrays, obstacle_h, pair_h, wall_h
-from protocol.stats import LogHistogram
+from hocbf_swarm.agents.geometry import ObstacleArrays, obstacle_h, pair_h, wall_h
+from hocbf_swarm.protocol.stats import LogHistogram
 
 Array = npt.NDArray[np.float64]
 MAX_EVENTS = 200

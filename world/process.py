@@ -36,24 +36,24 @@ from typing import Any, Callable
 import numpy as np
 import zenoh
 
-from protocol import keys
-from protocol.cells import promised
-from protocol.faults import WORLD, FaultInjector
-from models.base import model_fields
-from models.fleet import Fleet
-from protocol.messages import (
+from hocbf_swarm.protocol import keys
+from hocbf_swarm.protocol.cells import promised
+from hocbf_swarm.protocol.faults import WORLD, FaultInjector
+from hocbf_swarm.models.base import model_fields
+from hocbf_swarm.models.fleet import Fleet
+from hocbf_swarm.protocol.messages import (
     Actuation, Dims, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop, check_input_bound,
     decode_from_robot, encode,
 )
-from protocol.inbox import Doorbell, Inbox
-from protocol.session import QOS, inbox_capacity, open_session, qos
-from protocol.stats import LogHistogram, Running
-from world.clock import run_clock, run_lockstep
-from world.monitor import AssumptionMonitor, SafetyMonitor
-from world.physics import brake_command, step_double_integrator
-from world.process_faults import ProcessFaults
-from world.topology_monitor import TopologyMonitor
-from world.recorder import STATUS_CODES, Recorder
+from hocbf_swarm.protocol.inbox import Doorbell, Inbox
+from hocbf_swarm.protocol.session import QOS, inbox_capacity, open_session, qos
+from hocbf_swarm.protocol.stats import LogHistogram, Running
+from hocbf_swarm.world.clock import run_clock, run_lockstep
+from hocbf_swarm.world.monitor import AssumptionMonitor, SafetyMonitor
+from hocbf_swarm.world.physics import brake_command, step_double_integrator
+from hocbf_swarm.world.process_faults import ProcessFaults
+from hocbf_swarm.world.topology_monitor import TopologyMonitor
+from hocbf_swarm.world.recorder import STATUS_CODES, Recorder
 
 log = logging.getLogger("world")
 
@@ -556,7 +556,7 @@ class _StopFlag:
 
 def run_world(scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: str | None = None) -> int:
     """Run the world for one scenario; returns the exit code (0 also when unsafe)."""
-    from world.live import make_view
+    from hocbf_swarm.world.live import make_view
 
     stop = _StopFlag()
     run_dir = Path(run_dir)
@@ -654,8 +654,8 @@ def _finish(world: World, run_dir: Path, status: str, rejects: RejectCounter, pr
         write_json_atomic(run_dir / "summary.json", summary)
     errors = None
     if world.s.formation is not None and world.step > 1:
-        from world.formation_metrics import formation_metrics
-        from world.recorder import load_trajectories
+        from hocbf_swarm.world.formation_metrics import formation_metrics
+        from hocbf_swarm.world.recorder import load_trajectories
 
         traj = load_trajectories(run_dir)
         every = max(1, int(round(0.01 / world.dt)))  # edges checked every 10 ms of the record
@@ -666,7 +666,7 @@ def _finish(world: World, run_dir: Path, status: str, rejects: RejectCounter, pr
         write_json_atomic(run_dir / "summary.json", summary)
     if world.step > 1 and world.s.world.figures:
         try:
-            from world.figures import plot_formation, plot_run
+            from hocbf_swarm.world.figures import plot_formation, plot_run
 
             plot_run(run_dir, world.s)
             if errors is not None:

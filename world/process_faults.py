@@ -56,7 +56,7 @@ class ProcessFaults:
     faults: list[Any]  # swarm.scenario.ProcessFault
     pids: dict[int, tuple[int, str]] = field(default_factory=dict)  # robot -> (pid, host)
     events: list[dict[str, Any]] = field(default_factory=list)
-    local_signal: Any = None  # (robot, action) -> None: the in-process transport's nodes (swarm/inproc.py)
+    local_signal: Any = None  # (robot, action) -> None: the in-process transport's nodes (hocbf_swarm/inproc.py)
 
     @classmethod
     def for_scenario(cls, scenario) -> "ProcessFaults":

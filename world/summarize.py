@@ -20,13 +20,13 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 
-from world.monitor import AssumptionMonitor, SafetyMonitor
-from world.recorder import STATUS_CODES, load_trajectories
+from hocbf_swarm.world.monitor import AssumptionMonitor, SafetyMonitor
+from hocbf_swarm.world.recorder import STATUS_CODES, load_trajectories
 
 
 def rebuild_summary(run_dir: Path, status: str = "crashed") -> dict[str, Any]:
-    from swarm.scenario import load
-    from world.process import safety_summary
+    from hocbf_swarm.scenario import load
+    from hocbf_swarm.world.process import safety_summary
 
     run_dir = Path(run_dir)
     s = load(run_dir / "scenario.json")
@@ -71,7 +71,7 @@ def rebuild_summary(run_dir: Path, status: str = "crashed") -> dict[str, Any]:
 
 def summarize(run_dir: Path, status: str = "crashed") -> dict[str, Any]:
     """Rebuild and write run_dir/summary.json (atomically); returns it."""
-    from world.process import write_json_atomic
+    from hocbf_swarm.world.process import write_json_atomic
 
     summary = rebuild_summary(run_dir, status)
     write_json_atomic(Path(run_dir) / "summary.json", summary)

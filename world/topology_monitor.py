@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol.messages import Rejected
+from hocbf_swarm.protocol.messages import Rejected
 
 
 class TopologyMonitor:

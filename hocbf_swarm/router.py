@@ -23,7 +23,7 @@ import threading
 
 import zenoh
 
-from protocol.session import open_session
+from hocbf_swarm.protocol.session import open_session
 
 
 def run_router(conf: zenoh.Config) -> int:

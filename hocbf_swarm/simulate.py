@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.controller import RobotController
-from agents.estimators import PeerState
-from world.monitor import SafetyMonitor
-from world.physics import step_double_integrator
+from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.world.monitor import SafetyMonitor
+from hocbf_swarm.world.physics import step_double_integrator
 
 
 @dataclass
@@ -42,7 +42,7 @@ def simulate(s, phase_steps: list[int] | None = None, peer_states: str = "true",
     ctrls = [RobotController(s, i) for i in range(n)]
     central = None
     if controller == "centralized":
-        from agents.centralized import CentralizedController
+        from hocbf_swarm.agents.centralized import CentralizedController
 
         central = CentralizedController(s)
     dt = s.world.physics_dt_s
@@ -54,7 +54,7 @@ def simulate(s, phase_steps: list[int] | None = None, peer_states: str = "true",
     u = np.zeros((n, d))
     shared = [PeerState(j, 0, 0.0, p[j].copy(), v[j].copy(), u[j].copy()) for j in range(n)]
     if network:
-        from protocol.faults import FaultInjector
+        from hocbf_swarm.protocol.faults import FaultInjector
 
         model = s.network.model(s.seed)
         injectors = [FaultInjector(model, i) for i in range(n)]

@@ -128,7 +128,7 @@ def plot_probability(stats: list[dict[str, Any]], out: Path) -> Path | None:
 
 def report(sweep_dir: Path, stream=sys.stdout) -> int:
     """`swarm report SWEEP_DIR`: the per-cell table and the figures, from the results alone."""
-    from swarm.sweep import plot_sweep
+    from hocbf_swarm.sweep import plot_sweep
 
     sweep_dir = Path(sweep_dir)
     if not (sweep_dir / "results.parquet").exists():

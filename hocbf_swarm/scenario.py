@@ -33,8 +33,8 @@ else:  # pragma: no cover
 
 import numpy as np
 
-from agents.estimators import ESTIMATORS
-from agents.geometry import obstacle_h, wall_h
+from hocbf_swarm.agents.estimators import ESTIMATORS
+from hocbf_swarm.agents.geometry import obstacle_h, wall_h
 
 DEFAULT_SCENARIO = "case_study"
 BARRIERS = ("hocbf", "braking", "backup")
@@ -283,7 +283,7 @@ class Obstacle:
     ends: Points | None = None  # m, a segment's two end points
 
     def check(self, path: str, dim: int) -> None:
-        from agents.obstacle_kinds import ObstacleError, check_obstacle
+        from hocbf_swarm.agents.obstacle_kinds import ObstacleError, check_obstacle
 
         try:
             check_obstacle(self, dim)
@@ -306,7 +306,7 @@ class ShapeConfig:
     points: Points | None = None  # m, kind = "points": one per robot
 
     def check(self, path: str, dim: int) -> None:
-        from agents.formation import SHAPES
+        from hocbf_swarm.agents.formation import SHAPES
 
         if self.kind not in SHAPES:
             _fail(path + "kind", f"must be one of {list(SHAPES)}", self.kind)
@@ -403,7 +403,7 @@ class Formation:
     switches: tuple[TopologySwitch, ...] = ()  # switched: [[formation.switches]] at_s, topology, leader
 
     def check(self, path: str, dim: int) -> None:
-        from agents import graph as g
+        from hocbf_swarm.agents import graph as g
 
         if self.count < 1:
             _fail(path + "count", "must be >= 1", self.count)
@@ -430,8 +430,8 @@ class Formation:
             _check_positive(getattr(self, key), path + key)
 
     def _check_topology(self, path: str) -> None:
-        from agents import graph as g
-        from agents.topology import FAILURE_RULES, TOPOLOGIES
+        from hocbf_swarm.agents import graph as g
+        from hocbf_swarm.agents.topology import FAILURE_RULES, TOPOLOGIES
 
         if self.topology not in TOPOLOGIES:
             _fail(path + "topology", f"must be one of {list(TOPOLOGIES)}", self.topology)
@@ -471,7 +471,7 @@ class Formation:
     def tracking_arcs(self) -> list[tuple[int, int]]:
         """The arcs (reference, follower) of the initial structure: leader to every follower,
         or supervisor to robot; the formation graph's edges for the distributed topology."""
-        from agents import graph as g
+        from hocbf_swarm.agents import graph as g
 
         if self.topology in ("leader_follower", "switched"):
             return [(self.leader, i) for i in range(self.count) if i != self.leader]
@@ -483,8 +483,8 @@ class Formation:
         """Offsets delta_ij fix a shape on any connected graph, but the same graph with
         distances only ||p_i - p_j|| = ||delta_ij|| fixes it only if the framework is
         infinitesimally rigid (rank 2n - 3, §2.4.3): say so when it is not."""
-        from agents import graph as g
-        from agents.formation import shape_points
+        from hocbf_swarm.agents import graph as g
+        from hocbf_swarm.agents.formation import shape_points
 
         if self.count < 3 or self.shape.kind == "line" or self.topology != "distributed":
             return  # a follower holds a full offset to its reference: rigidity is not the question
@@ -497,7 +497,7 @@ class Formation:
                           "the displacement offsets used here still define the shape", stacklevel=2)
 
     def edge_list(self) -> list[tuple[int, int]]:
-        from agents import graph as g
+        from hocbf_swarm.agents import graph as g
 
         if self.graph == "complete":
             return g.complete_edges(self.count)
@@ -642,7 +642,7 @@ class Network:
 
     def model(self, seed: int):
         """The protocol.faults.NetworkModel this configuration describes."""
-        from protocol.faults import Faults, LinkRule, NetworkModel, Partition
+        from hocbf_swarm.protocol.faults import Faults, LinkRule, NetworkModel, Partition
 
         def faults(source: Any, base: Network | None = None) -> Faults:
             def get(key: str) -> Any:
@@ -674,7 +674,7 @@ class TimeConfig:
     # "auto" spins while the swarm has at most SPIN_PROCESSES_PER_CPU processes per CPU.
     wait: str = "auto"
     # lockstep: "zenoh" runs the world and every robot as its own process over Zenoh; "inproc"
-    # runs the same node code in one process over an in-process bus (swarm/inproc.py): the
+    # runs the same node code in one process over an in-process bus (hocbf_swarm/inproc.py): the
     # same trajectory bit for bit, without the processes and the network stack.
     transport: str = "zenoh"
 
@@ -775,7 +775,7 @@ class Scenario:
     launch: LaunchConfig = field(default_factory=LaunchConfig)
 
     def check(self, path: str, dim: int) -> None:
-        from models import config as model_config
+        from hocbf_swarm.models import config as model_config
 
         if self.dim not in (2, 3):
             _fail("dim", "must be 2 or 3", self.dim)
@@ -813,7 +813,7 @@ class Scenario:
         fastest nominal peak speed (a kinematic model's speed bound), lag = 3 control periods
         + the share and sensing delay bounds + SUBSCRIPTION_LAG_S. A set side must satisfy the
         same rule; a robot must cross less than a cell per control period."""
-        from protocol import cells
+        from hocbf_swarm.protocol import cells
 
         n = self.network
         if n.share_scope != "cells":
@@ -861,13 +861,13 @@ class Scenario:
 
     def robot_models(self) -> list:
         """Robot i's model object (models/), for every i."""
-        from models import config as model_config
+        from hocbf_swarm.models import config as model_config
 
         return model_config.build(self.robots, self.n_robots, self.dim, self.control.polygon_sides)
 
     @property
     def all_double_integrators(self) -> bool:
-        from models import config as model_config
+        from hocbf_swarm.models import config as model_config
 
         return set(model_config.model_names(self.robots, self.n_robots)) == {model_config.DOUBLE_INTEGRATOR}
 
@@ -987,7 +987,7 @@ def from_dict(data: dict[str, Any]) -> Scenario:
 def _with_formation_slots(data: dict[str, Any], dim: int) -> dict[str, Any]:
     """Fill robots.start / robots.goal from [formation] when the file leaves them out: the
     shape at the start centre, and the final shape (deformed and morphed) at the goal."""
-    from agents.formation import formation_slots
+    from hocbf_swarm.agents.formation import formation_slots
 
     formation = _build(Formation, data["formation"], "formation.", dim)
     robots = dict(data.get("robots", {}))
@@ -1119,7 +1119,7 @@ def read_file(path: str | Path) -> dict[str, Any]:
 
 
 def builtin_path(name: str) -> Path:
-    return Path(str(resources.files("scenarios").joinpath(f"{name}.toml")))
+    return Path(str(resources.files("hocbf_swarm.scenarios").joinpath(f"{name}.toml")))
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:

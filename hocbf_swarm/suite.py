@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from swarm.scenario import ScenarioError, builtin_path, load, read_file
-from swarm.sweep import METRICS, _done, execute, parse_grid, row_for, write_results
+from hocbf_swarm.scenario import ScenarioError, builtin_path, load, read_file
+from hocbf_swarm.sweep import METRICS, _done, execute, parse_grid, row_for, write_results
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ Without --grid the default is the question this project exists for: network.dela
 (`time.transport = "inproc"`: bit-identical to the processes, `--verify F` re-checks).
 With --seeds N every cell runs N seeds (every random draw of the faults, and the start
 perturbation `robots.start_jitter`, 5 cm in the default sweep); `cells.csv` then gives per
-cell the collision probability with a Wilson 95 % interval (swarm/report.py).
+cell the collision probability with a Wilson 95 % interval (hocbf_swarm/report.py).
 
 Each cell is a complete `swarm run` in `DIR/runs/<cell>/` (its own processes, run id and
 port, so cells run side by side). In-process cells (`time.transport = "inproc"`) run in a
@@ -44,7 +44,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from swarm.scenario import ScenarioError, load
+from hocbf_swarm.scenario import ScenarioError, load
 
 DEFAULT_SCENARIO = "swap_circle"
 DEFAULT_GRID = [
@@ -52,7 +52,7 @@ DEFAULT_GRID = [
     "network.loss=0%,20%,50%",
     "estimator=last,zero,split,robust,predict",
 ]
-# In process (swarm/inproc.py): the same trajectories as over processes (`--verify F` checks a
+# In process (hocbf_swarm/inproc.py): the same trajectories as over processes (`--verify F` checks a
 # fraction of the cells), without starting n + 1 processes per cell.
 # The starts move by up to 5 cm per axis with the seed (robots.start_jitter): without it the
 # seeds of a cell with no random network draws (no loss) would all be the same run.
@@ -146,7 +146,7 @@ def write_results(rows: list[dict[str, Any]], out: Path) -> None:
 def run_one(scenario: str, sets: list[str], run_dir: Path) -> int:
     """One complete `swarm run` of a cell, its output in <run_dir>.log beside it, without the
     run's own figures (`swarm plot RUN_DIR` draws them) unless the sets ask for them."""
-    args = [sys.executable, "-m", "swarm", "run", scenario, "--out", str(run_dir), "--quiet"]
+    args = [sys.executable, "-m", "hocbf_swarm", "run", scenario, "--out", str(run_dir), "--quiet"]
     if not any(item.startswith("world.figures=") for item in sets):
         sets = ["world.figures=false", *sets]
     for item in sets:
@@ -163,7 +163,7 @@ def run_one_here(scenario: str, sets: list[str], run_dir: Path) -> int:
     """run_one in this process (a pool worker): for an in-process cell, the same run as
     `swarm run` would make, its output in <run_dir>.log; an exception is that cell's failure
     (exit 1, the traceback in its log), never the worker's."""
-    from swarm.launcher import run_swarm
+    from hocbf_swarm.launcher import run_swarm
 
     if not any(item.startswith("world.figures=") for item in sets):
         sets = ["world.figures=false", *sets]
@@ -265,7 +265,7 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
     write_results(rows, out)
     figures = plot_sweep(rows, out)
     print_table(rows)
-    from swarm.report import cell_stats, plot_probability, print_cells, write_cells
+    from hocbf_swarm.report import cell_stats, plot_probability, print_cells, write_cells
 
     keys = [k for k, _ in grid if k != "seed"]
     stats = cell_stats(rows, keys)

@@ -25,9 +25,9 @@ from datetime import datetime
 from pathlib import Path
 from typing import IO
 
-from protocol import keys
-from swarm.scenario import Scenario
-from world.process import write_json_atomic
+from hocbf_swarm.protocol import keys
+from hocbf_swarm.scenario import Scenario
+from hocbf_swarm.world.process import write_json_atomic
 
 ROBOT_GRACE_S = 10.0
 
@@ -113,7 +113,7 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
               run_id: str | None = None, listen: str | None = None, rerun: str | None = None,
               tls: Path | None = None) -> int:
     """Launch one world and `n_robots` robot processes; return the exit status. With
-    time.transport = "inproc", run them all in this process instead (swarm/inproc.py)."""
+    time.transport = "inproc", run them all in this process instead (hocbf_swarm/inproc.py)."""
     out_dir = Path(out_dir) if out_dir else default_run_dir(scenario)
     out_dir.mkdir(parents=True, exist_ok=True)
     logs = out_dir / "logs"
@@ -126,7 +126,7 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
     endpoint = listen or f"{'tls' if tls else 'tcp'}/127.0.0.1:{free_port()}"
     port = loopback_port(endpoint)
     world_auth, robot_auth = _security(scenario, out_dir, tls, quiet)
-    python = [sys.executable, "-m", "swarm"]
+    python = [sys.executable, "-m", "hocbf_swarm"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     progress = Progress(sys.stderr, quiet)
     if not quiet:
@@ -211,7 +211,7 @@ def _run_inproc(scenario: Scenario, out_dir: Path, quiet: bool, run_id: str | No
     import contextlib
     import logging
 
-    from swarm.inproc import run_inproc
+    from hocbf_swarm.inproc import run_inproc
 
     logs = out_dir / "logs"
     progress = Progress(sys.stderr, quiet)
@@ -243,7 +243,7 @@ def _run_inproc(scenario: Scenario, out_dir: Path, quiet: bool, run_id: str | No
 def _security(scenario: Scenario, out_dir: Path, tls: Path | None, quiet: bool):
     """Per-run credentials in <run>/secrets/ (0700, files 0600), passed by path, never by
     value; with --tls, certificates too (made in the directory if it has none)."""
-    from protocol import security
+    from hocbf_swarm.protocol import security
 
     if scenario.security.mode == "off":
         print("warning: security.mode = off: any session that reaches the router can speak as any robot",
@@ -252,7 +252,7 @@ def _security(scenario: Scenario, out_dir: Path, tls: Path | None, quiet: bool):
     paths = security.write_credentials(out_dir / "secrets", scenario.n_robots)
     tls_args: list[str] = []
     if tls is not None:
-        from protocol.certs import write_certs
+        from hocbf_swarm.protocol.certs import write_certs
 
         if not (Path(tls) / "ca.pem").exists():
             write_certs(Path(tls), scenario.n_robots)
@@ -284,7 +284,7 @@ def _merge_processes(out_dir: Path, world: subprocess.Popen, robots: list[subpro
     except (OSError, json.JSONDecodeError):
         summary = {"status": "running"}
     if summary.get("status") == "running":
-        from world.summarize import rebuild_summary
+        from hocbf_swarm.world.summarize import rebuild_summary
 
         try:
             summary = rebuild_summary(out_dir, "crashed")

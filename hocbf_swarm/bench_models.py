@@ -13,16 +13,16 @@ import time
 
 import numpy as np
 
-from agents.estimators import PeerState
-from agents.model_controller import ModelController
-from models.config import known_models
+from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.agents.model_controller import ModelController
+from hocbf_swarm.models.config import known_models
 
 TARGET_P50_US = 80.0
 
 
 def _scenario(model: str):
-    from swarm.bench import reference_scenario
-    from swarm.scenario import from_dict
+    from hocbf_swarm.bench import reference_scenario
+    from hocbf_swarm.scenario import from_dict
 
     data = reference_scenario().to_dict()
     data["robots"]["model"] = model
@@ -32,7 +32,7 @@ def _scenario(model: str):
 def bench_model_qp(model: str, iterations: int = 3000) -> dict[str, float]:
     s = _scenario(model)
     if model == "double_integrator":
-        from swarm.bench import bench_qp
+        from hocbf_swarm.bench import bench_qp
 
         return bench_qp(iterations)
     ctrl = ModelController(s, 0)
@@ -108,7 +108,7 @@ def main_model_runs(mode: str = "lockstep") -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for k, (label, scenario, sets) in enumerate(MODEL_RUNS):
             out = Path(tmp) / str(k)
-            args = [sys.executable, "-m", "swarm", "run", scenario, "--quiet", "--out", str(out),
+            args = [sys.executable, "-m", "hocbf_swarm", "run", scenario, "--quiet", "--out", str(out),
                     "--set", f"time.mode={mode}"]
             for s in sets:
                 args += ["--set", s]
@@ -157,7 +157,7 @@ def main_equivalence(duration_s: float = 6.0, jobs: int = 1) -> int:
         def run(cell, transport):
             sc, net, est = cell
             out = Path(tmp) / f"{sc}_{net}_{est}_{transport}"
-            args = [sys.executable, "-m", "swarm", "run", sc, "--quiet", "--out", str(out), "--set",
+            args = [sys.executable, "-m", "hocbf_swarm", "run", sc, "--quiet", "--out", str(out), "--set",
                     "time.mode=lockstep", "--set", f"time.transport={transport}", "--set", f"duration_s={duration_s}",
                     "--set", f"estimator={est}"]
             for item in EQUIVALENCE_NETWORKS[net]:

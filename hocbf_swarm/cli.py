@@ -29,7 +29,7 @@ import os
 import sys
 from pathlib import Path
 
-from swarm import scenario as scen
+from hocbf_swarm import scenario as scen
 
 
 def _scenario_args(p: argparse.ArgumentParser, positional: bool) -> None:
@@ -48,7 +48,7 @@ def _security_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from protocol.session import add_zenoh_args
+    from hocbf_swarm.protocol.session import add_zenoh_args
 
     parser = argparse.ArgumentParser(prog="swarm", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -125,7 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(check, positional=True)
 
     sweep = sub.add_parser("sweep", help="run a grid of swarms side by side; one table row per run",
-                           description="Run a grid of scenario variants (see swarm/sweep.py).")
+                           description="Run a grid of scenario variants (see hocbf_swarm/sweep.py).")
     sweep.add_argument("scenario", nargs="?", default=None,
                        help="scenario file or built-in name (default: swap_circle)")
     sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
@@ -213,22 +213,22 @@ def main(argv: list[str] | None = None) -> int:
                         stream=sys.stderr)
     try:
         if args.command == "bench":
-            from swarm.bench import main_central, main_flood, main_lockstep, main_qp
+            from hocbf_swarm.bench import main_central, main_flood, main_lockstep, main_qp
 
             if args.bench == "soak":
-                from swarm.soak import main_soak
+                from hocbf_swarm.soak import main_soak
 
                 return main_soak(args.minutes, args.every)
             if args.bench == "equivalence":
-                from swarm.bench_models import main_equivalence
+                from hocbf_swarm.bench_models import main_equivalence
 
                 return main_equivalence(args.duration, args.jobs)
             if args.bench == "models":
-                from swarm.bench_models import main_model_runs
+                from hocbf_swarm.bench_models import main_model_runs
 
                 return main_model_runs(args.mode)
             if args.bench == "scale":
-                from swarm.bench_scale import main_scale
+                from hocbf_swarm.bench_scale import main_scale
 
                 return main_scale([int(x) for x in args.robots.split(",")], [float(x) for x in args.rate.split(",")],
                                   [int(x) for x in args.robots_per_process.split(",")], args.duration,
@@ -245,27 +245,27 @@ def main(argv: list[str] | None = None) -> int:
                     return 2
                 return main_lockstep([int(x) for x in args.robots.split(",")], args.duration, args.repeat, transports)
             if args.model:
-                from models.config import known_models
-                from swarm.bench_models import main_model_qp
+                from hocbf_swarm.models.config import known_models
+                from hocbf_swarm.bench_models import main_model_qp
 
                 names = known_models() if args.model == "all" else args.model.split(",")
                 return main_model_qp(names, min(args.iterations, 3000))
             return main_qp(args.iterations)
         if args.command == "report":
-            from swarm.report import report
+            from hocbf_swarm.report import report
 
             return report(args.sweep_dir)
         if args.command == "sweep":
             from datetime import datetime
 
-            from swarm.sweep import run_sweep
+            from hocbf_swarm.sweep import run_sweep
 
             if (args.seeds is not None and args.seeds < 1) or args.jobs < 1:
                 print("error: --seeds and --jobs must be >= 1", file=sys.stderr)
                 return 2
             out = args.out or Path("sweeps") / datetime.now().strftime("%Y%m%d-%H%M%S")
             if args.suite:
-                from swarm.suite import run_suite
+                from hocbf_swarm.suite import run_suite
 
                 if args.scenario:
                     print("error: give a scenario or --suite, not both", file=sys.stderr)
@@ -283,8 +283,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command in ("credentials", "certs", "config"):
             return _security_command(args)
         if args.command == "router":
-            from protocol.session import config_from_args
-            from swarm.router import run_router
+            from hocbf_swarm.protocol.session import config_from_args
+            from hocbf_swarm.router import run_router
 
             if not args.listen:
                 print("error: swarm router needs --listen ENDPOINT (and --connect ENDPOINT to join a mesh)",
@@ -292,7 +292,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
             conf = config_from_args(args)
             if args.credentials is not None:
-                from protocol import security
+                from hocbf_swarm.protocol import security
 
                 if args.run_id is None or args.robots is None or args.routers is None:
                     print("error: swarm router --credentials needs --run-id, --robots and --routers", file=sys.stderr)
@@ -311,14 +311,14 @@ def main(argv: list[str] | None = None) -> int:
                     return 2
             return run_router(conf)
         if args.command == "summarize":
-            from world.summarize import summarize
+            from hocbf_swarm.world.summarize import summarize
 
             out = summarize(args.run_dir, args.status)
             print(json.dumps({k: out[k] for k in ("status", "simulated_s", "collisions", "min_h_robot",
                                                   "goals_reached", "rebuilt")}, indent=2))
             return 0
         if args.command == "plot":
-            from world.figures import plot_run
+            from hocbf_swarm.world.figures import plot_run
 
             s = scen.load(args.run_dir / "scenario.json")
             for path in plot_run(args.run_dir, s):
@@ -332,10 +332,10 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(s.to_dict(), indent=2))
         return 0
     if args.command == "run":
-        from swarm.launcher import run_swarm
+        from hocbf_swarm.launcher import run_swarm
 
-        from protocol.keys import check_run_id
-        from swarm.launcher import loopback_port
+        from hocbf_swarm.protocol.keys import check_run_id
+        from hocbf_swarm.launcher import loopback_port
 
         try:  # check the flags here, so a bug inside the run is never mistaken for bad input
             if args.run_id:
@@ -352,7 +352,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         return run_swarm(s, args.out, quiet=args.quiet, run_id=args.run_id, listen=args.listen,
                          rerun=args.rerun, tls=args.tls)
-    from protocol.session import config_from_args
+    from hocbf_swarm.protocol.session import config_from_args
 
     if args.command == "agent":
         return _agent_command(s, args)
@@ -363,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.command == "world":
-        from world.process import run_world
+        from hocbf_swarm.world.process import run_world
 
         return run_world(s, args.run_id, args.out, conf, rerun=args.rerun)
     raise AssertionError(f"unhandled command {args.command}")  # a bug
@@ -372,11 +372,11 @@ def main(argv: list[str] | None = None) -> int:
 def _agent_command(s, args: argparse.Namespace) -> int:
     """`swarm agent --id I` (one robot) or `--ids RANGES` (several in this process), each
     robot's session authenticated as that robot."""
-    from protocol.session import config_from_args
+    from hocbf_swarm.protocol.session import config_from_args
 
     try:
         if args.ids is not None:
-            from agents.hosting import parse_ids
+            from hocbf_swarm.agents.hosting import parse_ids
 
             ids = parse_ids(args.ids, s.n_robots)
         else:
@@ -394,17 +394,17 @@ def _agent_command(s, args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.ids is None:
-        from agents.process import run_agent
+        from hocbf_swarm.agents.process import run_agent
 
         return run_agent(s, ids[0], args.run_id, confs[ids[0]])
-    from agents.hosting import run_agents
+    from hocbf_swarm.agents.hosting import run_agents
 
     return run_agents(s, ids, args.run_id, confs)
 
 
 def _authenticate(conf, s, args: argparse.Namespace, robot_id: int | None = None, path: Path | None = None) -> None:
     """Apply the scenario's security to a world or agent session (protocol/security.py)."""
-    from protocol import security
+    from hocbf_swarm.protocol import security
 
     if s.security.mode == "off":
         print("warning: security.mode = off: any session that reaches the router can speak as any robot "
@@ -421,19 +421,19 @@ def _authenticate(conf, s, args: argparse.Namespace, robot_id: int | None = None
 
 
 def _security_command(args: argparse.Namespace) -> int:
-    from protocol import security
+    from hocbf_swarm.protocol import security
 
     if args.command == "credentials":
         paths = security.write_credentials(args.dir, args.robots, args.routers)
         print(f"wrote {len(paths)} credentials files and {security.DICTIONARY} to {args.dir} (mode 0600)")
         return 0
     if args.command == "certs":
-        from protocol.certs import write_certs
+        from hocbf_swarm.protocol.certs import write_certs
 
         written = write_certs(args.dir, args.robots, args.host)
         print(f"wrote {len(written)} files to {args.dir}: ca.pem and <identity>.pem/.key (keys mode 0600)")
         return 0
-    from protocol.keys import check_run_id
+    from hocbf_swarm.protocol.keys import check_run_id
 
     check_run_id(args.run_id)
     dictionary = (args.credentials / security.DICTIONARY).resolve()

@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     if args.credentials:
-        from protocol.security import apply_auth, read_credentials
+        from hocbf_swarm.protocol.security import apply_auth, read_credentials
 
         apply_auth(conf, read_credentials(args.credentials), args.run_id, args.robots, router=False)
     try:

@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.controller import RobotController
-from agents.estimators import PeerState
-from swarm.scenario import from_dict
+from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.scenario import from_dict
 
 
 def reference_scenario():
@@ -219,7 +219,7 @@ def bench_lockstep(robot_counts: list[int], duration_s: float, transports: tuple
             path.write_text(json.dumps(data))
             out = Path(tmp) / f"run_{n}_{transport}"
             start = time.monotonic()
-            proc = subprocess.run([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet"],
+            proc = subprocess.run([sys.executable, "-m", "hocbf_swarm", "run", str(path), "--out", str(out), "--quiet"],
                                   capture_output=True, text=True)
             total = time.monotonic() - start
             summary = json.loads((out / "summary.json").read_text())
@@ -263,8 +263,8 @@ def main_lockstep(robot_counts: list[int], duration_s: float, repeat: int = 1,
 def bench_central(robot_counts: list[int], steps: int = 30) -> list[dict]:
     """Per control step, in one process: the centralized QP (4.15)-(4.18) over all robots
     against the N per-robot QPs (3.42) of the distributed controller, on ring swaps."""
-    from agents.centralized import CentralizedController
-    from swarm.scenario import from_dict
+    from hocbf_swarm.agents.centralized import CentralizedController
+    from hocbf_swarm.scenario import from_dict
 
     rows = []
     for n in robot_counts:
@@ -348,7 +348,7 @@ def flood_once(rate: float, security: str, insider: bool, duration_s: float, tmp
         port = s.getsockname()[1]
     run_id = f"flood{int(rate)}{security}{int(insider)}"
     out = tmp / run_id
-    launcher = subprocess.Popen([sys.executable, "-m", "swarm", "run", "case_study", "--out", str(out), "--quiet",
+    launcher = subprocess.Popen([sys.executable, "-m", "hocbf_swarm", "run", "case_study", "--out", str(out), "--quiet",
                                  "--run-id", run_id, "--listen", f"tcp/127.0.0.1:{port}",
                                  "--set", f"duration_s={duration_s}", "--set", f"security.mode={security}"],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -362,7 +362,7 @@ def flood_once(rate: float, security: str, insider: bool, duration_s: float, tmp
     time.sleep(1.0)  # robots connect and the clock starts
     creds = ["--credentials", str(out / "secrets" / "robot-1.json")] if insider else []
     channels = "share,act,hello" if insider else "share,act,sense,ctl,hello"
-    flooder = subprocess.Popen([sys.executable, "-m", "swarm.flood", "--connect", f"tcp/127.0.0.1:{port}",
+    flooder = subprocess.Popen([sys.executable, "-m", "hocbf_swarm.flood", "--connect", f"tcp/127.0.0.1:{port}",
                                 "--run-id", run_id, "--rate", str(rate), "--seconds", str(duration_s),
                                 "--channels", channels, *creds], stdout=subprocess.PIPE, text=True)
     procs = _children(launcher.pid)

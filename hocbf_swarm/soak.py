@@ -16,14 +16,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from swarm.bench import _children, _cpu_s, _rss_mb
+from hocbf_swarm.bench import _children, _cpu_s, _rss_mb
 
 GROWTH_TARGET_PCT = 5.0
 
 
 def soak(minutes: float, every_s: float, out: Path, scenario: str = "case_study") -> dict:
     duration_s = minutes * 60.0
-    launcher = subprocess.Popen([sys.executable, "-m", "swarm", "run", scenario, "--out", str(out), "--quiet",
+    launcher = subprocess.Popen([sys.executable, "-m", "hocbf_swarm", "run", scenario, "--out", str(out), "--quiet",
                                  "--set", f"duration_s={duration_s}"], stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
     n: int | None = None

@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from swarm.bench import LAYOUTS, _children, _cpu_s, _rss_mb
+from hocbf_swarm.bench import LAYOUTS, _children, _cpu_s, _rss_mb
 
 
 def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp: Path, layout: str = "ring",
@@ -39,7 +39,7 @@ def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp:
     path.write_text(json.dumps(data))
     out = tmp / path.stem
     overrides = [arg for item in sets for arg in ("--set", item)]
-    proc = subprocess.Popen([sys.executable, "-m", "swarm", "run", str(path), "--out", str(out), "--quiet",
+    proc = subprocess.Popen([sys.executable, "-m", "hocbf_swarm", "run", str(path), "--out", str(out), "--quiet",
                              *overrides], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cpu: dict[int, float] = {}
     at_ready: dict[int, float] | None = None  # CPU spent before the clock starts (imports, connecting)

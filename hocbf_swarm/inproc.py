@@ -24,14 +24,14 @@ import os
 import uuid
 from pathlib import Path
 
-from agents.process import RobotNode
-from protocol import keys
-from protocol.inbox import Doorbell, Inbox
-from protocol.inproc import Bus, InprocSession
-from protocol.messages import RejectCounter, Stop, enable_decode_cache, encode
-from protocol.session import QOS, inbox_capacity, qos
-from world.clock import run_lockstep
-from world.process import World, _collect_stats, _finish, _StopFlag, write_json_atomic
+from hocbf_swarm.agents.process import RobotNode
+from hocbf_swarm.protocol import keys
+from hocbf_swarm.protocol.inbox import Doorbell, Inbox
+from hocbf_swarm.protocol.inproc import Bus, InprocSession
+from hocbf_swarm.protocol.messages import RejectCounter, Stop, enable_decode_cache, encode
+from hocbf_swarm.protocol.session import QOS, inbox_capacity, qos
+from hocbf_swarm.world.clock import run_lockstep
+from hocbf_swarm.world.process import World, _collect_stats, _finish, _StopFlag, write_json_atomic
 
 log = logging.getLogger("world")
 

@@ -1,0 +1,3 @@
+from hocbf_swarm.cli import main
+
+raise SystemExit(main())

@@ -1,3 +1,0 @@
-from swarm.cli import main
-
-raise SystemExit(main())

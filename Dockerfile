@@ -4,6 +4,7 @@ FROM python:3.11-slim
 WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY hocbf_swarm hocbf_swarm
+COPY geometry geometry
 COPY protocol protocol
 COPY agents agents
 COPY world world

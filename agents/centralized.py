@@ -23,7 +23,7 @@ from scipy import sparse
 
 from hocbf_swarm.agents import hocbf
 from hocbf_swarm.agents.controller import RobotController
-from hocbf_swarm.agents.formation import desired_offsets, formation_slots
+from hocbf_swarm.geometry.formation import desired_offsets, formation_slots
 from hocbf_swarm.agents.qp import braking_input
 
 Array = npt.NDArray[np.float64]

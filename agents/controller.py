@@ -28,8 +28,8 @@ import numpy.typing as npt
 from hocbf_swarm.agents import backup, braking, hocbf
 from hocbf_swarm.agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
 from hocbf_swarm.agents.margins import sampling_margin, state_error_bound
-from hocbf_swarm.agents.formation import desired_offsets, formation_slots, obstacle_scale
-from hocbf_swarm.agents.geometry import ObstacleArrays
+from hocbf_swarm.geometry.formation import desired_offsets, formation_slots, obstacle_scale
+from hocbf_swarm.geometry.obstacles import ObstacleArrays
 from hocbf_swarm.agents.nominal import DeadlockBreaker, keep_right_bias, pd_nominal
 from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input
 from hocbf_swarm.agents.topology import TopologyView, braked_disc, braked_path, tracking_input
@@ -174,14 +174,14 @@ class RobotController:
         return hocbf.Rows(np.concatenate([r.A for r in rows]), np.concatenate([r.b for r in rows]))
 
     def other_kind_rows(self, p: Array, v: Array) -> hocbf.Rows:
-        """(3.40) for obstacle kinds beyond boxes and circles (agents/obstacle_kinds.py): a
+        """(3.40) for obstacle kinds beyond boxes and circles (geometry/obstacle_kinds.py): a
         HOCBF row against each one's closest point, sliding with the robot as the kind says."""
         from hocbf_swarm.models.double_integrator import DoubleIntegrator
-        from hocbf_swarm.models.pair_rows import pair_rows_for_model
+        from hocbf_swarm.agents.model_rows import pair_rows_for_model
 
         points, radii, moving = [], [], []
         for _, obstacle in self.obstacles.others:
-            from hocbf_swarm.agents.obstacle_kinds import kind_of
+            from hocbf_swarm.geometry.obstacle_kinds import kind_of
 
             point, extra, projection = kind_of(obstacle.kind).closest(p, obstacle)
             points.append(point)

@@ -5,7 +5,7 @@
                                           the model's input polytope A u <= b.
 
 The double integrator keeps agents/controller.py (three barriers, derived margins); this is
-the HOCBF of models/pair_rows.py for every other model, of the degree the model's safety
+the HOCBF of agents/model_rows.py for every other model, of the degree the model's safety
 output really has (1 for kinematic robots at the look-ahead point, 2 for the dynamic
 unicycle). What it knows of neighbour j is world-frame only (a `PeerState` whose p, v, u are
 j's safety output y_j, y_j' and y_j''), so it sits in mixed swarms beside double integrators
@@ -37,13 +37,13 @@ import numpy as np
 
 from hocbf_swarm.agents.controller import ControlOutput, NeighbourAssumption
 from hocbf_swarm.agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
-from hocbf_swarm.agents.formation import formation_slots
+from hocbf_swarm.geometry.formation import formation_slots
 from hocbf_swarm.agents.hocbf import Rows
 from hocbf_swarm.agents.nominal import DeadlockBreaker
-from hocbf_swarm.agents.obstacle_kinds import kind_of
+from hocbf_swarm.geometry.obstacle_kinds import kind_of
 from hocbf_swarm.agents.qp import QPStatus, SafetyQP
 from hocbf_swarm.models.base import Array, own_rows
-from hocbf_swarm.models.pair_rows import pair_rows_for_model
+from hocbf_swarm.agents.model_rows import pair_rows_for_model
 
 CONDITION_MAX = 1e3  # the output-space QP needs |det G| > ||G||_F^2 / this (about 1/cond), else raw inputs
 SLOT_VELOCITY_DT_S = 1e-3  # the formation slot's velocity by a central difference of this step
@@ -186,7 +186,7 @@ class ModelController:
         return self.estimator.estimate(peer, now_s, y, bound)
 
     def rows(self, x: Array, near: list[PeerState], estimates: list[NeighbourEstimate], model=None) -> Rows:
-        """Every barrier row in one call of models/pair_rows.py: neighbours (their y_j, y_j',
+        """Every barrier row in one call of agents/model_rows.py: neighbours (their y_j, y_j',
         y_j'' estimates, distances d_safe + l_i + l_j + margins, the estimator's share), then
         the obstacles (each through its kind's closest point) and walls (through the foot of
         the perpendicular) as static points, then the model's own rows. `model`: another view of
@@ -227,7 +227,7 @@ class ModelController:
 
     def static_points(self, y: Array) -> tuple[Array, Array, Array]:
         """The obstacles as points y is kept from: (points (k, 2), distances (k,), projections
-        (k, 2, 2)), each obstacle's closest point as its kind defines it (agents/obstacle_kinds.py:
+        (k, 2, 2)), each obstacle's closest point as its kind defines it (geometry/obstacle_kinds.py:
         a circle's centre at radius + r, a box's closest point sliding along the unclipped axes
         (3.39), ...), then each wall's foot, moving along its normal."""
         pts, dist, proj = [], [], []

@@ -49,7 +49,7 @@ from hocbf_swarm.protocol.scoped import ScopedShares
 from hocbf_swarm.protocol.windows import SEQ_SLACK_S, check_seq, check_sense_step, check_stamp
 from hocbf_swarm.protocol.session import QOS, inbox_capacity, open_session, qos
 from hocbf_swarm.protocol.stats import Running
-from hocbf_swarm.world.physics import brake_command  # pure: the braking law the world also applies
+from hocbf_swarm.models.double_integrator import brake_command  # pure: the braking law the world also applies
 
 log = logging.getLogger("agent")
 HELLO_PERIOD_S = 0.1
@@ -122,7 +122,7 @@ class RobotNode:
         self.sense_sub = Inbox(session, keys.robot_key(run_id, "sense", robot_id), self.doorbell, 64,
                                blocking=self.lockstep and not self.spin, stamped=not self.lockstep)
         mode = scenario.time.mode
-        # Shares: every robot's (one wildcard), or scoped to grid cells (protocol/cells.py).
+        # Shares: every robot's (one wildcard), or scoped to grid cells (geometry/cells.py).
         grid = scenario.share_grid()
         self.scope: ScopedShares | None = None
         self.scope_counts = {"out_of_scope": 0, "handover_copies": 0, "departures": 0}

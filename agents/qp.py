@@ -35,6 +35,8 @@ import numpy.typing as npt
 import osqp
 from scipy import sparse
 
+from hocbf_swarm.models.double_integrator import input_polytope
+
 Array = npt.NDArray[np.float64]
 
 
@@ -53,30 +55,6 @@ class QPResult:
     iterations: int
     A_n: Array | None = None  # the normalised rows, for a fallback to reuse
     b_n: Array | None = None
-
-
-def input_polytope(dim: int, u_max: float, sides: int) -> tuple[Array, float]:
-    """Facet normals N (M, dim) and offset a with {u : N u <= a} inside ||u|| <= u_max."""
-    if dim not in (2, 3):
-        raise ValueError(f"dim must be 2 or 3. Got: {dim}")
-    if sides < (3 if dim == 2 else 8):
-        raise ValueError(f"polygon sides must be >= {3 if dim == 2 else 8}. Got: {sides}")
-    if dim == 2:
-        angles = 2.0 * np.pi * np.arange(sides) / sides
-        normals = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-        return normals, u_max * float(np.cos(np.pi / sides))
-    normals = _fibonacci_sphere(sides)
-    probes = _fibonacci_sphere(20000)
-    covering = float(np.arccos(np.clip((probes @ normals.T).max(axis=1), -1, 1)).max())
-    return normals, u_max * float(np.cos(min(1.1 * covering, np.pi / 2 - 1e-3)))
-
-
-def _fibonacci_sphere(n: int) -> Array:
-    k = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * k / n
-    r = np.sqrt(1.0 - z * z)
-    phi = np.pi * (3.0 - np.sqrt(5.0)) * k
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
 def braking_input(v: Array, u_max: float, dt_s: float, shrink: float = 1.0) -> Array:
@@ -155,7 +133,7 @@ class SafetyQP:
 
     def set_polytope(self, A: Array, b: Array) -> None:
         """Replace the input polytope A u <= b (same number of facets), e.g. a model's box
-        seen through a state-dependent change of variables (models/simulate.py)."""
+        seen through a state-dependent change of variables (hocbf_swarm/simulate_models.py)."""
         scale = np.linalg.norm(A, axis=1)
         self.normals, self.polytope_offset = A / scale[:, None], b / scale
         self._A[self.max_rows:] = self.normals

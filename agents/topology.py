@@ -167,7 +167,7 @@ def braked_disc(p0: Array, v0: Array, silent_for_s: float, u_max: float) -> tupl
     to have begun (the age of the state when it was known dead, plus the world's
     command_timeout_s). Until then it may have accelerated at up to u_max: it is within
     u_max tau^2 / 2 of p0 + v0 s at every s <= tau, at speed <= |v0| + u_max tau; the world then
-    brakes it at u_max along -v (world/physics.brake_command) over at most
+    brakes it at u_max along -v (models/double_integrator.brake_command) over at most
     (|v0| + u_max tau)^2 / (2 u_max). So every position from now on lies within
         r = u_max tau^2 / 2 + max(|v0| tau, (|v0| + u_max tau)^2 / (2 u_max))
     of c = p0 + v0 tau: a fixed disc, not a reachable set that grows with the silence."""
@@ -182,10 +182,10 @@ def braked_path(p0: Array, v0: Array, u0: Array, hold_s: float, u_max: float, dt
                 limit_s: float = 60.0) -> tuple[Array, Array, Array, Array]:
     """The exact path of a robot the world brakes, when its last input is known: u0 held
     from its last state (p0, v0) until the world's command timeout (the first physics step
-    more than `hold_s` after it), then the world's braking (world/physics.brake_command)
+    more than `hold_s` after it), then the world's braking (models/double_integrator.brake_command)
     until rest. Returns (t, p, v, u) per physics step, t from the state's time; the last row
     is at rest. Lockstep with a fault-free actuation channel knows all of this exactly."""
-    from hocbf_swarm.world.physics import brake_command, step_double_integrator
+    from hocbf_swarm.models.double_integrator import brake_command, step_double_integrator
 
     ts, ps, vs, us = [], [], [], []
     p, v, t = np.asarray(p0, float)[None, :], np.asarray(v0, float)[None, :], 0.0

@@ -34,7 +34,7 @@ else:  # pragma: no cover
 import numpy as np
 
 from hocbf_swarm.agents.estimators import ESTIMATORS
-from hocbf_swarm.agents.geometry import obstacle_h, wall_h
+from hocbf_swarm.geometry.obstacles import obstacle_h, wall_h
 
 DEFAULT_SCENARIO = "case_study"
 BARRIERS = ("hocbf", "braking", "backup")
@@ -272,7 +272,7 @@ class WorldConfig:
 
 @dataclass(frozen=True)
 class Obstacle:
-    # One of agents/obstacle_kinds.py's OBSTACLE_KINDS (the one list of kinds and their keys):
+    # One of geometry/obstacle_kinds.py's OBSTACLE_KINDS (the one list of kinds and their keys):
     # "box" (axis-aligned, lower/upper), "circle" (centre/radius; a sphere in 3-D), "segment"
     # (a wall between two `ends`, `radius` its half thickness).
     kind: str
@@ -283,7 +283,7 @@ class Obstacle:
     ends: Points | None = None  # m, a segment's two end points
 
     def check(self, path: str, dim: int) -> None:
-        from hocbf_swarm.agents.obstacle_kinds import ObstacleError, check_obstacle
+        from hocbf_swarm.geometry.obstacle_kinds import ObstacleError, check_obstacle
 
         try:
             check_obstacle(self, dim)
@@ -295,7 +295,7 @@ class Obstacle:
 
 @dataclass(frozen=True)
 class ShapeConfig:
-    """A formation shape (agents/formation.py): robots spread on it, centred on its mean."""
+    """A formation shape (geometry/formation.py): robots spread on it, centred on its mean."""
 
     kind: str = "circle"  # circle | polygon | line | triangle | rectangle | points
     radius: float = 2.0  # m: circle, polygon, triangle (circumradius)
@@ -306,7 +306,7 @@ class ShapeConfig:
     points: Points | None = None  # m, kind = "points": one per robot
 
     def check(self, path: str, dim: int) -> None:
-        from hocbf_swarm.agents.formation import SHAPES
+        from hocbf_swarm.geometry.formation import SHAPES
 
         if self.kind not in SHAPES:
             _fail(path + "kind", f"must be one of {list(SHAPES)}", self.kind)
@@ -403,7 +403,7 @@ class Formation:
     switches: tuple[TopologySwitch, ...] = ()  # switched: [[formation.switches]] at_s, topology, leader
 
     def check(self, path: str, dim: int) -> None:
-        from hocbf_swarm.agents import graph as g
+        from hocbf_swarm.geometry import graph as g
 
         if self.count < 1:
             _fail(path + "count", "must be >= 1", self.count)
@@ -430,7 +430,7 @@ class Formation:
             _check_positive(getattr(self, key), path + key)
 
     def _check_topology(self, path: str) -> None:
-        from hocbf_swarm.agents import graph as g
+        from hocbf_swarm.geometry import graph as g
         from hocbf_swarm.agents.topology import FAILURE_RULES, TOPOLOGIES
 
         if self.topology not in TOPOLOGIES:
@@ -471,7 +471,7 @@ class Formation:
     def tracking_arcs(self) -> list[tuple[int, int]]:
         """The arcs (reference, follower) of the initial structure: leader to every follower,
         or supervisor to robot; the formation graph's edges for the distributed topology."""
-        from hocbf_swarm.agents import graph as g
+        from hocbf_swarm.geometry import graph as g
 
         if self.topology in ("leader_follower", "switched"):
             return [(self.leader, i) for i in range(self.count) if i != self.leader]
@@ -483,8 +483,8 @@ class Formation:
         """Offsets delta_ij fix a shape on any connected graph, but the same graph with
         distances only ||p_i - p_j|| = ||delta_ij|| fixes it only if the framework is
         infinitesimally rigid (rank 2n - 3, §2.4.3): say so when it is not."""
-        from hocbf_swarm.agents import graph as g
-        from hocbf_swarm.agents.formation import shape_points
+        from hocbf_swarm.geometry import graph as g
+        from hocbf_swarm.geometry.formation import shape_points
 
         if self.count < 3 or self.shape.kind == "line" or self.topology != "distributed":
             return  # a follower holds a full offset to its reference: rigidity is not the question
@@ -497,7 +497,7 @@ class Formation:
                           "the displacement offsets used here still define the shape", stacklevel=2)
 
     def edge_list(self) -> list[tuple[int, int]]:
-        from hocbf_swarm.agents import graph as g
+        from hocbf_swarm.geometry import graph as g
 
         if self.graph == "complete":
             return g.complete_edges(self.count)
@@ -585,7 +585,7 @@ class Network:
     neighbour_timeout: Seconds = 0.5  # a neighbour silent longer is treated by its reachable set
     partitions: tuple[PartitionConfig, ...] = ()
     links: tuple[LinkConfig, ...] = ()
-    # Who hears a share (protocol/cells.py): "all" robots, or only those whose grid cells of
+    # Who hears a share (geometry/cells.py): "all" robots, or only those whose grid cells of
     # side share_cell_m lie near the sender's ("cells": deliveries grow with the neighbourhood,
     # not with the swarm); "auto" derives the side from R, the speeds and the delays.
     share_scope: str = "all"
@@ -807,13 +807,13 @@ class Scenario:
                 _fail(where + "at_s", f"must be in [0, duration_s={self.duration_s:g})", fault.at_s)
 
     def share_grid(self):
-        """The grid of scoped shares (protocol/cells.py), or None when every robot hears all.
+        """The grid of scoped shares (geometry/cells.py), or None when every robot hears all.
 
         Cell side s = "auto": (R + v lag) / 2 with a block of 2 cells, v = SPEED_FACTOR x the
         fastest nominal peak speed (a kinematic model's speed bound), lag = 3 control periods
         + the share and sensing delay bounds + SUBSCRIPTION_LAG_S. A set side must satisfy the
         same rule; a robot must cross less than a cell per control period."""
-        from hocbf_swarm.protocol import cells
+        from hocbf_swarm.geometry import cells
 
         n = self.network
         if n.share_scope != "cells":
@@ -987,7 +987,7 @@ def from_dict(data: dict[str, Any]) -> Scenario:
 def _with_formation_slots(data: dict[str, Any], dim: int) -> dict[str, Any]:
     """Fill robots.start / robots.goal from [formation] when the file leaves them out: the
     shape at the start centre, and the final shape (deformed and morphed) at the goal."""
-    from hocbf_swarm.agents.formation import formation_slots
+    from hocbf_swarm.geometry.formation import formation_slots
 
     formation = _build(Formation, data["formation"], "formation.", dim)
     robots = dict(data.get("robots", {}))

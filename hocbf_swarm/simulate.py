@@ -17,7 +17,7 @@ import numpy as np
 from hocbf_swarm.agents.controller import RobotController
 from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.world.monitor import SafetyMonitor
-from hocbf_swarm.world.physics import step_double_integrator
+from hocbf_swarm.models.double_integrator import step_double_integrator
 
 
 @dataclass

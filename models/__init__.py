@@ -1,9 +1,9 @@
 """Robot models: state layout, true dynamics, the safety output and the input polytope.
 
-Groundwork for the model seam (issue 11): pure, vectorised numpy (arrays of shape (N, ...)
-in, arrays out), no I/O. Not yet wired into the world or the robots, which still use the
-double integrator directly (world/physics.py, agents/hocbf.py); see models/base.py for the
-interface they will go through.
+Pure, vectorised numpy (arrays of shape (N, ...) in, arrays out), no I/O. The world steps
+every robot through its model (models/fleet.py); the robots build their barrier rows and
+their QP from it. models/base.py is the interface, models/config.py builds a scenario's
+models; the double integrator (3.35) is one model among the others.
 """
 
 from hocbf_swarm.models.base import MODELS, RobotModel, model_named

@@ -8,7 +8,7 @@
 
 The double integrator takes no model_params: its bound is robots.u_max, its dimension the
 scenario's `dim`, its polygon control.polygon_sides, as before models existed. The other
-models are planar (dim = 2) and use the HOCBF barrier of models/pair_rows.py.
+models are planar (dim = 2) and use the HOCBF barrier of agents/model_rows.py.
 
 Errors are `ModelConfigError(path, message, value)`; hocbf_swarm/scenario.py turns them into the
 scenario's usual "key: message (got value)".
@@ -74,7 +74,7 @@ def check(robots, n: int, dim: int, barrier: str) -> None:
         raise ModelConfigError(key, f"{planar} are planar robots: dim must be 2", dim)
     if planar and barrier != "hocbf":
         raise ModelConfigError("control.barrier", f"robots of models {planar} use the HOCBF barrier "
-                               "(models/pair_rows.py); braking and backup are double-integrator barriers",
+                               "(agents/model_rows.py); braking and backup are double-integrator barriers",
                                barrier)
 
 

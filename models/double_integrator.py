@@ -1,7 +1,21 @@
 """The double integrator (3.35) in R^2 or R^3: x = [p, v], u = the acceleration.
 
-Exact ZOH step (world/physics.py); the safety output is the centre p itself, with relative
-degree 2 (p'' = u), which is why the thesis needs a HOCBF of degree 2 for it (3.36)-(3.40).
+The safety output is the centre p itself, with relative degree 2 (p'' = u), which is why the
+thesis needs a HOCBF of degree 2 for it (3.36)-(3.40).
+
+Exact discretisation with zero-order-hold inputs: for p' = v, v' = u with u held over a step
+dt, the solution is exactly
+
+    p(t + dt) = p + v dt + u dt^2 / 2,    v(t + dt) = v + u dt,
+
+i.e. x+ = e^{A dt} x + (int_0^dt e^{A s} ds) B u for A = [[0, I], [0, 0]], B = [0; I]
+(`step_double_integrator`, vectorised over robots: p, v, u of shape (N, d)).
+
+The input set ||u|| <= u_max (4.21) is a cone, not a QP constraint; the controller uses a
+polytope inside it (`input_polytope`): in R^2 the regular M-gon with apothem u_max cos(pi/M);
+in R^3 a polytope whose facet normals are a Fibonacci sphere of M points and whose offset is
+u_max cos(rho), rho the covering radius of those normals (measured once, with a safety
+factor), so every vertex has norm <= u_max.
 """
 
 from __future__ import annotations
@@ -11,9 +25,47 @@ from dataclasses import dataclass
 import numpy as np
 
 from hocbf_swarm.models.base import Array, register
-from hocbf_swarm.world.physics import brake_command, step_double_integrator
 
 AXES = "xyz"
+
+
+def step_double_integrator(p: Array, v: Array, u: Array, dt_s: float) -> tuple[Array, Array]:
+    """One exact ZOH step of (3.35)."""
+    return p + v * dt_s + 0.5 * dt_s**2 * u, v + u * dt_s
+
+
+def brake_command(v: Array, u_max: float, dt_s: float) -> Array:
+    """What the world applies to robots whose commands have timed out: the hardest braking
+    within ||u|| <= u_max that does not reverse the velocity within one step."""
+    speed = np.linalg.norm(v, axis=-1, keepdims=True)
+    magnitude = np.minimum(u_max, speed / dt_s)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        direction = np.where(speed > 0, v / np.where(speed > 0, speed, 1.0), 0.0)
+    return -direction * magnitude
+
+
+def input_polytope(dim: int, u_max: float, sides: int) -> tuple[Array, float]:
+    """Facet normals N (M, dim) and offset a with {u : N u <= a} inside ||u|| <= u_max."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3. Got: {dim}")
+    if sides < (3 if dim == 2 else 8):
+        raise ValueError(f"polygon sides must be >= {3 if dim == 2 else 8}. Got: {sides}")
+    if dim == 2:
+        angles = 2.0 * np.pi * np.arange(sides) / sides
+        normals = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        return normals, u_max * float(np.cos(np.pi / sides))
+    normals = _fibonacci_sphere(sides)
+    probes = _fibonacci_sphere(20000)
+    covering = float(np.arccos(np.clip((probes @ normals.T).max(axis=1), -1, 1)).max())
+    return normals, u_max * float(np.cos(min(1.1 * covering, np.pi / 2 - 1e-3)))
+
+
+def _fibonacci_sphere(n: int) -> Array:
+    k = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * k / n
+    r = np.sqrt(1.0 - z * z)
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * k
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
 @register
@@ -55,8 +107,6 @@ class DoubleIntegrator:
         return np.zeros((n, self.dim)), np.broadcast_to(np.eye(self.dim), (n, self.dim, self.dim)).copy()
 
     def input_polytope(self) -> tuple[Array, Array]:
-        from hocbf_swarm.agents.qp import input_polytope
-
         normals, offset = input_polytope(self.dim, self.u_max, self.polygon_sides)
         return normals, np.full(normals.shape[0], offset)
 

@@ -33,7 +33,7 @@ class Bus:
 
     Subscriptions are kept by key expression: a key's matching expressions are found once
     (cached until a new expression appears), so robots that re-subscribe to grid cells as they
-    move (protocol/cells.py) cost a dictionary update, not a rescan of every subscription."""
+    move (geometry/cells.py) cost a dictionary update, not a rescan of every subscription."""
 
     def __init__(self) -> None:
         self._by_expr: dict[str, list[tuple[int, bool, deque]]] = {}

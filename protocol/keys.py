@@ -3,7 +3,7 @@
     swarm/<run>/sense/<i>   world -> robot i      its own true state, the step and time
     swarm/<run>/act/<i>     robot i -> world      u_i, QP status, solve time, u_hat_j used
     swarm/<run>/share/<i>   robot i -> robots     id, seq, time stamp, p, v, u
-    swarm/<run>/share/<cell>/<i>                  the same, scoped to a grid cell (protocol/cells.py)
+    swarm/<run>/share/<cell>/<i>                  the same, scoped to a grid cell (geometry/cells.py)
     swarm/<run>/hello/<i>   robot i -> world      "I am up and subscribed" (repeated until sensed)
     swarm/<run>/stats/<i>   robot i -> world      its link statistics, once, after the stop
     swarm/<run>/alive/<i>   robot i's liveliness token (realtime): gone when its session is

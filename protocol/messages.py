@@ -94,7 +94,7 @@ class Sense:
     v: Array
     nbrs: tuple[Sensed, ...] = ()  # neighbours' safety outputs y_j and velocities y_j'
     # lockstep: the robots whose shares of the previous step this robot is promised (they
-    # answered it; with scoped shares only those it hears, protocol/cells.py)
+    # answered it; with scoped shares only those it hears, geometry/cells.py)
     alive: tuple[int, ...] = ()
     dead: tuple[int, ...] = ()  # lockstep: the robots the world counts dead (it brakes them)
     x: Array = field(default_factory=_no_extra)  # the model's state beyond p and v (theta, s)
@@ -117,7 +117,7 @@ class Actuation:
     solve_us: float
     nbrs: tuple[Assumed, ...]
     leader: int = -1  # the leader (or root) the robot follows now; -1: none (agents/topology.py)
-    cell: tuple[int, ...] = ()  # scoped shares: the grid cell its share went under (protocol/cells.py)
+    cell: tuple[int, ...] = ()  # scoped shares: the grid cell its share went under (geometry/cells.py)
 
 
 @dataclass(frozen=True)
@@ -315,7 +315,7 @@ def _act(b: dict, dims: Dims) -> Actuation:
 
 def _cell(value: Any, dim: int) -> tuple[int, ...]:
     """An actuation's share cell: empty (shares not scoped) or `dim` bounded integers."""
-    from hocbf_swarm.protocol.cells import MAX_CELL_INDEX
+    from hocbf_swarm.geometry.cells import MAX_CELL_INDEX
 
     items = _list(value, "cell", 3)
     if items and len(items) != dim:

@@ -1,4 +1,4 @@
-"""A robot's end of scoped shares (protocol/cells.py): its cell subscriptions and share keys.
+"""A robot's end of scoped shares (geometry/cells.py): its cell subscriptions and share keys.
 
 The robot subscribes to every cell within reach + 1 of its own share cell. In lockstep each
 subscription is a Zenoh callback into one deque (a ring: the oldest dropped when full) that
@@ -26,7 +26,8 @@ from collections import deque
 
 import zenoh
 
-from hocbf_swarm.protocol import cells, keys
+from hocbf_swarm.geometry import cells
+from hocbf_swarm.protocol import keys
 from hocbf_swarm.protocol.inbox import Doorbell, Received, arrival_mono, deque_callback
 
 log = logging.getLogger("protocol")

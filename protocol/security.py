@@ -157,7 +157,7 @@ def acl(run_id: str, n_robots: int, by: str = "usernames", n_routers: int = 0) -
                   _allow("world-sees", ["liveliness_token", "reply"], "egress", [f"{root}/alive/*"])])
     policies[-1]["rules"] += ["world-watches", "world-sees"]
     for k in range(n_robots):
-        # share/<cell>/k: scoped shares (protocol/cells.py), one chunk more.
+        # share/<cell>/k: scoped shares (geometry/cells.py), one chunk more.
         hears = [f"{root}/sense/{k}", f"{root}/share/*", f"{root}/share/*/*", f"{root}/ctl"]
         grant(identity(k), [f"{root}/{c}/{k}" for c in ROBOT_SAYS] + [f"{root}/share/*/{k}"],
               [f"{root}/{c}/*" for c in ROBOT_SAYS] + [f"{root}/share/*/*"], hears, hears)

@@ -1,4 +1,4 @@
-"""Scoped shares (protocol/cells.py, protocol/scoped.py): the grid's coverage and hand-over
+"""Scoped shares (geometry/cells.py, protocol/scoped.py): the grid's coverage and hand-over
 rules, the world's promise against brute force, and a robot crossing cell borders on the
 in-process bus never missed by a neighbour within R."""
 
@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from hocbf_swarm.protocol import cells, keys
+from hocbf_swarm.geometry import cells
+from hocbf_swarm.protocol import keys
 from hocbf_swarm.protocol.inbox import Doorbell
 from hocbf_swarm.protocol.inproc import Bus, InprocSession
 from hocbf_swarm.protocol.messages import Share, decode, encode

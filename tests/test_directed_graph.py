@@ -1,11 +1,11 @@
-"""Directed graphs (agents/graph.py): spectra and trees known by hand."""
+"""Directed graphs (geometry/graph.py): spectra and trees known by hand."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from hocbf_swarm.agents import graph as g
+from hocbf_swarm.geometry import graph as g
 
 
 def test_a_chain_has_laplacian_spectrum_0_1_1_and_only_its_head_reaches_everyone():

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from hocbf_swarm.agents import formation as F
-from hocbf_swarm.agents.graph import complete_edges, ring_edges
+from hocbf_swarm.geometry import formation as F
+from hocbf_swarm.geometry.graph import complete_edges, ring_edges
 
 
 def test_circle_of_five_has_radius_two_and_is_centred():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hocbf_swarm.agents import graph
+from hocbf_swarm.geometry import graph
 
 
 def test_thesis_five_robot_example_spectrum():

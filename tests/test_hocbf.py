@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hocbf_swarm.agents import hocbf
-from hocbf_swarm.agents.geometry import ObstacleArrays, obstacle_h, wall_h
+from hocbf_swarm.geometry.obstacles import ObstacleArrays, obstacle_h, wall_h
 
 GAMMA = 1.7
 EPS = 1e-4

@@ -183,10 +183,10 @@ def test_stats_reject_unknown_counters_and_channels():
 
 
 def test_an_actuation_carries_its_share_cell_and_a_bad_cell_is_rejected():
-    """Scoped shares (protocol/cells.py): the world learns where a share went from `cell`."""
+    """Scoped shares (geometry/cells.py): the world learns where a share went from `cell`."""
     from dataclasses import replace
 
-    from hocbf_swarm.protocol.cells import MAX_CELL_INDEX
+    from hocbf_swarm.geometry.cells import MAX_CELL_INDEX
 
     msg = decode(encode(replace(ACT, cell=(3, -2))), "act", 2, 2)
     assert msg.cell == (3, -2)

@@ -1,4 +1,4 @@
-"""Swarms of each robot model, in-process (models/simulate.py): the model seam end to end.
+"""Swarms of each robot model, in-process (hocbf_swarm/simulate_models.py): the model seam end to end.
 
 A Robotarium-sized arena (3.2 m x 2 m, walls), GRITSbot-sized robots (d_safe = 0.135 m, the
 Robotarium simulator's collision_diameter), four robots crossing each other's paths past a
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from hocbf_swarm.models import model_named
-from hocbf_swarm.models.simulate import simulate_models
+from hocbf_swarm.simulate_models import simulate_models
 from hocbf_swarm import scenario as scen
 
 

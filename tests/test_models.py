@@ -8,7 +8,7 @@ import pytest
 
 from hocbf_swarm.models import MODELS, model_named
 from hocbf_swarm.models.base import rk4
-from hocbf_swarm.world.physics import step_double_integrator
+from hocbf_swarm.models.double_integrator import step_double_integrator
 
 NAMES = ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"]
 # The Robotarium simulator's GRITSbot (rps/robotarium_abc.py), as scenarios/robotarium_like.toml
@@ -134,7 +134,7 @@ def test_braking_is_admissible_and_does_not_speed_up(name):
 # -- pair rows for any model -----------------------------------------------------------------
 
 from hocbf_swarm.agents.hocbf import pair_rows  # noqa: E402
-from hocbf_swarm.models.pair_rows import pair_rows_for_model  # noqa: E402
+from hocbf_swarm.agents.model_rows import pair_rows_for_model  # noqa: E402
 
 
 def world_frame(model, x, u):

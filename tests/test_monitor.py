@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hocbf_swarm.agents.geometry import ObstacleArrays, obstacle_h, pair_h
+from hocbf_swarm.geometry.obstacles import ObstacleArrays, obstacle_h, pair_h
 from hocbf_swarm.protocol.messages import Assumed
 from hocbf_swarm.scenario import Obstacle
 from hocbf_swarm.world.monitor import AssumptionMonitor, SafetyMonitor

@@ -1,4 +1,4 @@
-"""Obstacle kinds (agents/obstacle_kinds.py): one class per kind, used by the monitor, the
+"""Obstacle kinds (geometry/obstacle_kinds.py): one class per kind, used by the monitor, the
 robots' rows, the scenario's validation, the figures and the viewer. The segment kind is the
 proof that a new kind is one class: it reaches every part through the registry."""
 
@@ -13,10 +13,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from hocbf_swarm.agents.geometry import ObstacleArrays, obstacle_h
-from hocbf_swarm.agents.obstacle_kinds import OBSTACLE_KINDS, distances
+from hocbf_swarm.geometry.obstacles import ObstacleArrays, obstacle_h
+from hocbf_swarm.geometry.obstacle_kinds import OBSTACLE_KINDS, distances
 from hocbf_swarm.models import model_named
-from hocbf_swarm.models.pair_rows import pair_rows_for_model
+from hocbf_swarm.agents.model_rows import pair_rows_for_model
 from hocbf_swarm import scenario as scen
 
 SEGMENT = SimpleNamespace(kind="segment", ends=((2.0, 1.0), (5.0, 3.0)), radius=0.15, lower=None, upper=None,
@@ -61,7 +61,7 @@ def true_h(y: np.ndarray, o, D: float) -> float:
 @pytest.mark.parametrize("kind", ["box", "circle", "segment"])
 @pytest.mark.parametrize("name", ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"])
 def test_every_kind_s_row_holds_psi_along_every_model_s_true_flow(name, kind):
-    """Each kind's row through its closest point (models/pair_rows.py): A u - b = psi
+    """Each kind's row through its closest point (agents/model_rows.py): A u - b = psi
     (h' + gamma h at relative degree 1, h'' + 2 gamma h' + gamma^2 h at 2) against finite
     differences of the kind's true h along the model's true dynamics, in and beyond the
     obstacle's span."""

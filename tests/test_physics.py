@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from hocbf_swarm.world.physics import brake_command, step_double_integrator
+from hocbf_swarm.models.double_integrator import brake_command, step_double_integrator
 
 
 def test_step_equals_the_matrix_exponential(rng):

@@ -7,7 +7,8 @@ import itertools
 import numpy as np
 import pytest
 
-from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input, input_polytope
+from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input
+from hocbf_swarm.models.double_integrator import input_polytope
 
 
 def brute_force_qp(u_nom, G, g):

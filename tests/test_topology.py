@@ -8,7 +8,7 @@ import pytest
 
 from hocbf_swarm.agents.topology import TopologyView, braked_disc, tracking_input
 from hocbf_swarm.scenario import ScenarioError, load
-from hocbf_swarm.world.physics import brake_command, step_double_integrator
+from hocbf_swarm.models.double_integrator import brake_command, step_double_integrator
 
 
 def view(robot: int, overrides: list[str] | None = None) -> TopologyView:
@@ -94,7 +94,7 @@ def test_the_tracking_law_holds_a_moving_offset_exactly():
 
 
 def test_a_braked_robot_never_leaves_its_disc(rng):
-    """The world holds any input of norm <= u_max for up to tau, then brakes (world/physics);
+    """The world holds any input of norm <= u_max for up to tau, then brakes (models/double_integrator.py);
     every position from the moment it is known dead lies within braked_disc."""
     u_max, dt = 2.0, 0.002
     for _ in range(200):

@@ -30,7 +30,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from hocbf_swarm.agents.obstacle_kinds import kind_of  # noqa: E402
+from hocbf_swarm.geometry.obstacle_kinds import kind_of  # noqa: E402
 
 from hocbf_swarm.world.recorder import load_safety, load_trajectories  # noqa: E402
 
@@ -39,7 +39,7 @@ def _workspace(ax, scenario) -> None:
     lo, hi = scenario.workspace.lower, scenario.workspace.upper
     ax.add_patch(Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], fill=False, lw=2.5, ec="0.3"))
     for o in scenario.obstacles:
-        kind_of(o.kind).draw(ax, o)  # each kind draws itself (agents/obstacle_kinds.py)
+        kind_of(o.kind).draw(ax, o)  # each kind draws itself (geometry/obstacle_kinds.py)
     pad = 0.3
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
     ax.set_ylim(lo[1] - pad, hi[1] + pad)
@@ -146,7 +146,7 @@ def plot_run(run_dir: Path, scenario) -> list[Path]:
 
 def plot_formation(run_dir: Path, scenario, t_err: np.ndarray, errors: np.ndarray, scales=None) -> list[Path]:
     """The chapter-4 figures: formation with its graph, trajectories, edge errors."""
-    from hocbf_swarm.agents.formation import formation_slots
+    from hocbf_swarm.geometry.formation import formation_slots
 
     run_dir = Path(run_dir)
     traj = load_trajectories(run_dir)

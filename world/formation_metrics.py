@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from hocbf_swarm.agents.formation import desired_offsets, formation_slots, formation_transform, obstacle_scale
-from hocbf_swarm.agents.geometry import ObstacleArrays
+from hocbf_swarm.geometry.formation import desired_offsets, formation_slots, formation_transform, obstacle_scale
+from hocbf_swarm.geometry.obstacles import ObstacleArrays
 
 
 def formation_metrics(scenario, t: np.ndarray, p: np.ndarray, v: np.ndarray | None = None,

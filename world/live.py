@@ -30,9 +30,9 @@ class RerunView:
         self.next_t = 0.0
         lo, hi = np.asarray(scenario.workspace.lower), np.asarray(scenario.workspace.upper)
         self.rec.log("world/workspace", rr.Boxes2D(mins=[lo[:2]], sizes=[(hi - lo)[:2]]), static=True)
-        from hocbf_swarm.agents.obstacle_kinds import OBSTACLE_KINDS
+        from hocbf_swarm.geometry.obstacle_kinds import OBSTACLE_KINDS
 
-        for name, kind in OBSTACLE_KINDS.items():  # each kind draws itself (agents/obstacle_kinds.py)
+        for name, kind in OBSTACLE_KINDS.items():  # each kind draws itself (geometry/obstacle_kinds.py)
             group = [o for o in scenario.obstacles if o.kind == name]
             if group:
                 self.rec.log(f"world/obstacles/{name}", kind.rerun(rr, group), static=True)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from hocbf_swarm.agents.geometry import ObstacleArrays, obstacle_h, pair_h, wall_h
+from hocbf_swarm.geometry.obstacles import ObstacleArrays, obstacle_h, pair_h, wall_h
 from hocbf_swarm.protocol.stats import LogHistogram
 
 Array = npt.NDArray[np.float64]

@@ -37,7 +37,7 @@ import numpy as np
 import zenoh
 
 from hocbf_swarm.protocol import keys
-from hocbf_swarm.protocol.cells import promised
+from hocbf_swarm.geometry.cells import promised
 from hocbf_swarm.protocol.faults import WORLD, FaultInjector
 from hocbf_swarm.models.base import model_fields
 from hocbf_swarm.models.fleet import Fleet
@@ -50,7 +50,7 @@ from hocbf_swarm.protocol.session import QOS, inbox_capacity, open_session, qos
 from hocbf_swarm.protocol.stats import LogHistogram, Running
 from hocbf_swarm.world.clock import run_clock, run_lockstep
 from hocbf_swarm.world.monitor import AssumptionMonitor, SafetyMonitor
-from hocbf_swarm.world.physics import brake_command, step_double_integrator
+from hocbf_swarm.models.double_integrator import brake_command, step_double_integrator
 from hocbf_swarm.world.process_faults import ProcessFaults
 from hocbf_swarm.world.topology_monitor import TopologyMonitor
 from hocbf_swarm.world.recorder import STATUS_CODES, Recorder
@@ -144,7 +144,7 @@ class World:
         self._tokens_seen: set[int] = set()
         self.gone: set[int] = set()
         self._alive_sub = None
-        # Scoped shares (protocol/cells.py): each robot's share cell by seq, from its actuation
+        # Scoped shares (geometry/cells.py): each robot's share cell by seq, from its actuation
         # (raw, before faults); seq 0 is the start, which every robot knows.
         self.grid = scenario.share_grid()
         self.share_cells: list[dict[int, tuple[int, ...]]] = (
@@ -377,7 +377,7 @@ class World:
 
     def promised_shares(self, k: int, alive: tuple[int, ...]) -> dict[int, tuple[int, ...]]:
         """Lockstep tick k, scoped shares: for each robot alive, the robots whose share of seq
-        k it will receive and use (protocol/cells.promised)."""
+        k it will receive and use (geometry/cells.promised)."""
         cur = np.array([self._cell_at(j, k) for j in range(self.s.n_robots)])
         prev = np.array([self._cell_at(j, k - 1) for j in range(self.s.n_robots)])
         return promised(cur, prev, self.grid.reach, list(alive))

@@ -15,7 +15,7 @@ from typing import Any, Iterable
 import numpy as np
 import numpy.typing as npt
 
-from hocbf_swarm.agents.obstacle_kinds import groups
+from hocbf_swarm.geometry.obstacle_kinds import groups
 
 Array = npt.NDArray[np.float64]
 
@@ -24,7 +24,7 @@ Array = npt.NDArray[np.float64]
 class ObstacleArrays:
     """Boxes (lower/upper corners) and circles (centres/radii) as arrays, for the double
     integrator's closed-form barriers; `others` every obstacle of another kind
-    (agents/obstacle_kinds.py), as (scenario index, obstacle); `order` maps each back to its
+    (geometry/obstacle_kinds.py), as (scenario index, obstacle); `order` maps each back to its
     index in the scenario's obstacle list (boxes first, then circles, then the others)."""
 
     box_lower: Array  # (B, d)

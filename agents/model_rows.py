@@ -33,7 +33,7 @@ def pair_rows_for_model(model, x_i: Array, y_j: Array, y_j_dot: Array, y_j_ddot_
     pair or a circle; for a box through its closest point, only the clipped axes): h'' then
     has 2 sum(moving dy'^2) where a pair has 2 ||dy'||^2 (agents/hocbf.box_barrier). Or
     (k, d, d) projections P with dy' = P (y_i' - y_j') (a slanted wall's normal,
-    agents/obstacle_kinds.py): h'' has 2 ||P dy'||^2."""
+    geometry/obstacle_kinds.py): h'' has 2 ||P dy'||^2."""
     x = x_i[None, :]
     outputs = model.output(x)
     drift, gain = model.output_affine(x)

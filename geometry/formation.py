@@ -27,7 +27,7 @@ from typing import Iterable, Sequence
 import numpy as np
 import numpy.typing as npt
 
-from hocbf_swarm.agents.graph import Edge, check_edges
+from hocbf_swarm.geometry.graph import Edge, check_edges
 
 Array = npt.NDArray[np.float64]
 SHAPES = ("polygon", "circle", "line", "triangle", "rectangle", "points")
@@ -164,7 +164,7 @@ def obstacle_scale(centre: Array, velocity: Array, obstacles, formation) -> floa
     A deterministic function of the centre's state and the (static, known) obstacles, so
     every robot that knows the centre computes the same s, and s returns to 1 once the
     obstacles are behind."""
-    from hocbf_swarm.agents.geometry import box_distance, circle_distance
+    from hocbf_swarm.geometry.obstacles import box_distance, circle_distance
 
     d = formation.deformation
     radius = float(np.linalg.norm(_shape(formation.shape, formation.count), axis=1).max())

@@ -3,7 +3,7 @@
 A kind says which keys an `[[obstacles]]` table takes and checks them; gives the distance
 from positions to its obstacles (the world's monitor, h = dist^2 - r_safe^2 of (3.39)); the
 point of the obstacle a barrier keeps the robot from, with the projection P under which dy
-= y - point moves with the robot (dy' = P y'; the identity for a fixed point) (the HOCBF rows of any robot model through models/pair_rows.py, and of
+= y - point moves with the robot (dy' = P y'; the identity for a fixed point) (the HOCBF rows of any robot model through agents/model_rows.py, and of
 the double integrator for kinds beyond the box and circle its three barriers know in closed
 form); and draws itself in the figures and the rerun view. `OBSTACLE_KINDS` is the one source
 of the names the scenario accepts.

@@ -5,6 +5,7 @@ WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY hocbf_swarm hocbf_swarm
 COPY geometry geometry
+COPY spec spec
 COPY protocol protocol
 COPY agents agents
 COPY world world

@@ -33,6 +33,7 @@ from hocbf_swarm.geometry.obstacles import ObstacleArrays
 from hocbf_swarm.agents.nominal import DeadlockBreaker, keep_right_bias, pd_nominal
 from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input
 from hocbf_swarm.agents.topology import TopologyView, braked_disc, braked_path, tracking_input
+from hocbf_swarm.models.config import robot_models
 
 Array = npt.NDArray[np.float64]
 log = logging.getLogger("agent")
@@ -142,7 +143,7 @@ class RobotController:
         self.deadlock = DeadlockBreaker.from_control(control, robots.goal_tolerance, self.u_max)
         # In a mixed swarm (models/), neighbour j's position is its safety output, up to l_j
         # from its centre: the pair distance grows by l_j (None: all double integrators).
-        offsets = np.array([m.output_offset_m for m in (models or scenario.robot_models())])
+        offsets = np.array([m.output_offset_m for m in (models or robot_models(scenario))])
         self.neighbour_offsets = offsets if offsets.any() else None
 
     def _build_qp(self, max_rows: int) -> None:

@@ -22,7 +22,8 @@ Each estimator also says how it treats j's state (`extrapolation`: "none" as rec
 "velocity" brought forward at j's velocity), which fixes the worst-case error of that state
 (`margins.state_error_bound`); `predict`'s margin and `control.margin = "auto"` use it.
 
-Selected by the scenario's top-level `estimator` key; register new ones in `ESTIMATORS`.
+Selected by the scenario's top-level `estimator` key; a new one is a class with `name`,
+`extrapolation` and `estimate`, registered by an entry point (spec/registry.py).
 A neighbour silent for longer than `network.neighbour_timeout` is handled in the
 controller, not here: it is replaced by its reachable set (see `silent_neighbour`).
 """
@@ -36,6 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hocbf_swarm.agents.margins import state_error_bound
+from hocbf_swarm.spec import registry
 
 Array = npt.NDArray[np.float64]
 
@@ -161,13 +163,10 @@ def silent_neighbour(peer: PeerState, now_s: float, p_i: Array, u_max: float) ->
                              age_s=age, extrapolation="velocity", speed_mps=float(np.sqrt(peer.v @ peer.v)))
 
 
-ESTIMATORS: dict[str, type] = {cls.name: cls for cls in
-                               (LastInput, ZeroInput, SplitResponsibility, RobustInput, PredictState,
-                                                     SplitPredict)}
-
-
 def make_estimator(name: str) -> Estimator:
+    """The estimator registered as `name` (spec/registry.py: the built-ins above are entry
+    points of the group hocbf_swarm.estimators, as a user's are)."""
     try:
-        return ESTIMATORS[name]()
-    except KeyError:
-        raise ValueError(f"unknown estimator {name!r}; choose one of {sorted(ESTIMATORS)}") from None
+        return registry.load("estimator", name)()
+    except registry.RegistryError as exc:
+        raise ValueError(str(exc)) from None

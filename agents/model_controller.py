@@ -44,6 +44,7 @@ from hocbf_swarm.geometry.obstacle_kinds import kind_of
 from hocbf_swarm.agents.qp import QPStatus, SafetyQP
 from hocbf_swarm.models.base import Array, own_rows
 from hocbf_swarm.agents.model_rows import pair_rows_for_model
+from hocbf_swarm.models.config import robot_models
 
 CONDITION_MAX = 1e3  # the output-space QP needs |det G| > ||G||_F^2 / this (about 1/cond), else raw inputs
 SLOT_VELOCITY_DT_S = 1e-3  # the formation slot's velocity by a central difference of this step
@@ -103,7 +104,7 @@ class ModelController:
 
     def __init__(self, scenario, robot_id: int, models: list | None = None,
                  estimator: Estimator | None = None) -> None:
-        models = models if models is not None else scenario.robot_models()
+        models = models if models is not None else robot_models(scenario)
         self.id = robot_id
         self.model = models[robot_id]
         self.offsets = np.array([m.output_offset_m for m in models])

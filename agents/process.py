@@ -39,7 +39,7 @@ from hocbf_swarm.agents.controller import RobotController
 from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.agents.model_controller import ModelController
 from hocbf_swarm.protocol import keys
-from hocbf_swarm.protocol.faults import WORLD, FaultInjector, SequenceTracker
+from hocbf_swarm.protocol.faults import WORLD, FaultInjector, SequenceTracker, network_model
 from hocbf_swarm.protocol.messages import (
     Actuation, Assumed, Dims, Hello, Rejected, RejectCounter, Sense, Share, Stats, Stop, check_input_bound,
     decode, decode_control, decode_from_robot, encode,
@@ -50,6 +50,8 @@ from hocbf_swarm.protocol.windows import SEQ_SLACK_S, check_seq, check_sense_ste
 from hocbf_swarm.protocol.session import QOS, inbox_capacity, open_session, qos
 from hocbf_swarm.protocol.stats import Running
 from hocbf_swarm.models.double_integrator import brake_command  # pure: the braking law the world also applies
+from hocbf_swarm.models.config import robot_models
+from hocbf_swarm.models.rules import share_grid
 
 log = logging.getLogger("agent")
 HELLO_PERIOD_S = 0.1
@@ -83,7 +85,7 @@ class RobotNode:
         self.lockstep = scenario.time.mode == "lockstep"
         self.per_control = max(1, int(round(1.0 / (scenario.control.rate_hz * scenario.world.physics_dt_s))))
         self.n_steps = int(round(scenario.duration_s / scenario.world.physics_dt_s))
-        models = scenario.robot_models()
+        models = robot_models(scenario)
         self.model = models[robot_id]
         self.is_double_integrator = self.model.name == "double_integrator"
         # Shares are world-frame (protocol/messages.py): their u is the sender's y'', bounded
@@ -92,7 +94,7 @@ class RobotNode:
         self.sense_dims = Dims(self.dim, len(self.model.input_names), len(self.model.extra_names))
         self.controller = (RobotController(scenario, robot_id, models=models) if self.is_double_integrator
                            else ModelController(scenario, robot_id, models))
-        self.injector = FaultInjector(scenario.network.model(scenario.seed), robot_id)
+        self.injector = FaultInjector(network_model(scenario.network, scenario.seed), robot_id)
         self.rejects = RejectCounter(log)
         self.share_seq = SequenceTracker()
         self.sense_seq = SequenceTracker(count_gaps=False)  # sensing carries the physics step
@@ -123,7 +125,7 @@ class RobotNode:
                                blocking=self.lockstep and not self.spin, stamped=not self.lockstep)
         mode = scenario.time.mode
         # Shares: every robot's (one wildcard), or scoped to grid cells (geometry/cells.py).
-        grid = scenario.share_grid()
+        grid = share_grid(scenario)
         self.scope: ScopedShares | None = None
         self.scope_counts = {"out_of_scope": 0, "handover_copies": 0, "departures": 0}
         self._forgot_for: tuple[int, ...] | None = None  # the own cell peers were last checked against

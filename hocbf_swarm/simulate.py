@@ -54,9 +54,9 @@ def simulate(s, phase_steps: list[int] | None = None, peer_states: str = "true",
     u = np.zeros((n, d))
     shared = [PeerState(j, 0, 0.0, p[j].copy(), v[j].copy(), u[j].copy()) for j in range(n)]
     if network:
-        from hocbf_swarm.protocol.faults import FaultInjector
+        from hocbf_swarm.protocol.faults import FaultInjector, network_model
 
-        model = s.network.model(s.seed)
+        model = network_model(s.network, s.seed)
         injectors = [FaultInjector(model, i) for i in range(n)]
         known: list[dict[int, PeerState]] = [{} for _ in range(n)]
     monitor = SafetyMonitor.for_scenario(s)

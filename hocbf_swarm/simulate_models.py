@@ -19,6 +19,7 @@ from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.models.base import Array
 from hocbf_swarm.models.fleet import Fleet
 from hocbf_swarm.world.monitor import SafetyMonitor
+from hocbf_swarm.models.config import robot_models
 
 
 @dataclass
@@ -37,9 +38,9 @@ def initial_state(model, start: Array, goal: Array) -> Array:
 
 
 def simulate_models(s, model=None, duration_s: float | None = None) -> ModelSimResult:
-    """Run scenario `s` with every robot of `model`, or each of its own (s.robot_models())."""
+    """Run scenario `s` with every robot of `model`, or each of its own (robot_models(s))."""
     n = s.n_robots
-    models = [model] * n if model is not None else s.robot_models()
+    models = [model] * n if model is not None else robot_models(s)
     fleet = Fleet(models)
     controllers = [ModelController(s, i, models) for i in range(n)]
     dt = s.world.physics_dt_s

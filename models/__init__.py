@@ -6,6 +6,6 @@ their QP from it. models/base.py is the interface, models/config.py builds a sce
 models; the double integrator (3.35) is one model among the others.
 """
 
-from hocbf_swarm.models.base import MODELS, RobotModel, model_named
+from hocbf_swarm.models.base import RobotModel, model_class, model_named
 
-__all__ = ["MODELS", "RobotModel", "model_named"]
+__all__ = ["RobotModel", "model_class", "model_named"]

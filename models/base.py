@@ -90,22 +90,20 @@ class RobotModel(Protocol):
         ...
 
 
-MODELS: dict[str, type] = {}
+def model_class(name: str) -> type:
+    """The class registered as robot model `name` (spec/registry.py: entry points in the group
+    hocbf_swarm.models); unknown names list the known ones."""
+    from hocbf_swarm.spec import registry
 
-
-def register(cls: type) -> type:
-    MODELS[cls.name] = cls
-    return cls
+    try:
+        return registry.load("model", name)
+    except registry.RegistryError as exc:
+        raise ValueError(str(exc)) from None
 
 
 def model_named(name: str, **params: float) -> RobotModel:
-    """A model by its registered name; unknown names list the known ones."""
-    import hocbf_swarm.models.double_integrator  # noqa: F401  (registration)
-    import hocbf_swarm.models.planar  # noqa: F401
-
-    if name not in MODELS:
-        raise ValueError(f"unknown robot model {name!r}; known: {sorted(MODELS)}")
-    return MODELS[name](**params)
+    """A model by its registered name, with its parameters."""
+    return model_class(name)(**params)
 
 
 def own_rows(model: RobotModel, x: Array, gamma: float) -> tuple[Array, Array] | None:
@@ -116,13 +114,8 @@ def own_rows(model: RobotModel, x: Array, gamma: float) -> tuple[Array, Array] |
 
 
 def model_fields(name: str) -> tuple[str, ...]:
-    """The parameters a model takes (its `params`, else its dataclass fields): what
-    robots.model_params may set."""
-    import dataclasses
-
-    model_named(name)  # registers, and names the known models if `name` is not one
-    cls = MODELS[name]
-    return tuple(getattr(cls, "params", None) or (f.name for f in dataclasses.fields(cls)))
+    """The parameters a model takes from robots.model_params (its `params`)."""
+    return tuple(model_class(name).params)
 
 
 def box_polytope(lower: Array, upper: Array) -> tuple[Array, Array]:

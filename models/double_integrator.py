@@ -20,11 +20,12 @@ factor), so every vertex has norm <= u_max.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from hocbf_swarm.models.base import Array, register
+from hocbf_swarm.models.base import Array
 
 AXES = "xyz"
 
@@ -42,6 +43,20 @@ def brake_command(v: Array, u_max: float, dt_s: float) -> Array:
     with np.errstate(invalid="ignore", divide="ignore"):
         direction = np.where(speed > 0, v / np.where(speed > 0, speed, 1.0), 0.0)
     return -direction * magnitude
+
+
+def pd_speed_profile(distance_m: Array, kp: float, kv: float, u_max: float, dt_s: float = 0.01,
+                     horizon_s: float = 60.0) -> Array:
+    """Speeds (N, T) of free robots driven by the PD law (3.43), saturated at u_max, from rest
+    towards goals `distance_m` away along straight lines (exact ZOH steps of dt_s)."""
+    x = np.asarray(distance_m, dtype=float).copy()
+    v = np.zeros_like(x)
+    out = np.empty((len(x), int(horizon_s / dt_s)))
+    for k in range(out.shape[1]):
+        u = np.clip(kp * x - kv * v, -u_max, u_max)  # x is the distance still to go
+        x, v = x - v * dt_s - 0.5 * u * dt_s**2, v + u * dt_s
+        out[:, k] = v
+    return out
 
 
 def input_polytope(dim: int, u_max: float, sides: int) -> tuple[Array, float]:
@@ -68,15 +83,23 @@ def _fibonacci_sphere(n: int) -> Array:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
-@register
 @dataclass(frozen=True)
 class DoubleIntegrator:
+    """p'' = u, ||u|| <= u_max, in 2-D or 3-D: the thesis's robot."""
+
     name = "double_integrator"
     relative_degree = 2
     output_offset_m = 0.0
+    params = ()  # no robots.model_params: see `takes`
+    takes = "its bound is robots.u_max, its dimension the scenario's dim, its polygon control.polygon_sides"
+    dims = (2, 3)
     u_max: float = 2.0  # m/s^2
     dim: int = 2
     polygon_sides: int = 16
+
+    @classmethod
+    def from_scenario(cls, s, params: dict) -> "DoubleIntegrator":
+        return cls(u_max=s.robots.u_max, dim=s.dim, polygon_sides=s.control.polygon_sides)
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -117,6 +140,16 @@ class DoubleIntegrator:
         return brake_command(x[:, self.dim:], self.u_max, dt_s)
 
     extra_names = ()  # sensing's p and v are the whole state
+
+    @property
+    def braking_accel(self) -> float:
+        """The braking the sensing-radius rule counts on: the inscribed radius of the input
+        polygon in 2-D (u_max in 3-D)."""
+        return self.u_max * math.cos(math.pi / self.polygon_sides) if self.dim == 2 else self.u_max
+
+    def nominal_speed_profile(self, distance_m: Array, control) -> Array:
+        """Speeds (N, T) on the PD law (3.43) from rest to goals `distance_m` away (models/rules.py)."""
+        return pd_speed_profile(distance_m, control.kp, control.kv, self.u_max)
 
     @property
     def accel_bound(self) -> float:

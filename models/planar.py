@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hocbf_swarm.models.base import Array, box_polytope, in_polytope, register, rk4
+from hocbf_swarm.models.base import Array, box_polytope, in_polytope, rk4
 
 
 def heading(theta: Array) -> tuple[Array, Array]:
@@ -68,6 +68,12 @@ class PlanarBody:
     the `extra_names` after it (what sensing carries beyond p and v), a box input set."""
 
     extra_names: tuple[str, ...] = ("theta",)
+    dims = (2,)
+
+    @classmethod
+    def from_scenario(cls, s, params: dict):
+        """The model with robots.model_params.<name> (substeps an integer, the rest floats)."""
+        return cls(**{k: (int(v) if k == "substeps" else float(v)) for k, v in params.items()})
 
     def position(self, x: Array) -> Array:
         return x[:, :2]
@@ -85,8 +91,12 @@ class PlanarBody:
     def admissible(self, u: Array, tol: float = 1e-9) -> Array:
         return in_polytope(self.input_polytope(), u, tol)
 
+    def nominal_speed_profile(self, distance_m: Array, control) -> Array:
+        """Speeds on the way to goals `distance_m` away: at most the speed bound, from the start
+        (one column: the same at every time; models/rules.py)."""
+        return np.full((len(distance_m), 1), float(self.speed_bound))
 
-@register
+
 @dataclass(frozen=True)
 class Unicycle(PlanarBody):
     """Kinematic unicycle (3.28): p' = v e(theta), theta' = omega; |v| <= v_max, |omega| <= omega_max."""
@@ -161,7 +171,6 @@ def _turn(velocity: Array, omega: Array) -> Array:
     return omega[:, None] * np.stack([-velocity[:, 1], velocity[:, 0]], axis=-1)
 
 
-@register
 @dataclass(frozen=True)
 class DiffDrive(Unicycle):
     """Differential drive (2.4), u = [w_L, w_R] wheel speeds (rad/s), |w| <= wheel_max.
@@ -205,7 +214,6 @@ class DiffDrive(Unicycle):
 WHEEL_ANGLES = np.array([0.0, 2 * np.pi / 3, 4 * np.pi / 3])
 
 
-@register
 @dataclass(frozen=True)
 class Omni(PlanarBody):
     """Three-wheeled omnidirectional robot (2.6)-(2.7), corrected (module docstring)."""
@@ -287,7 +295,6 @@ class Omni(PlanarBody):
         return np.zeros((x.shape[0], 3))
 
 
-@register
 @dataclass(frozen=True)
 class DynamicUnicycle(PlanarBody):
     """x = [p, theta, s], u = [a, omega]: p' = s e(theta), theta' = omega, s' = a.

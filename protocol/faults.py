@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from hocbf_swarm.protocol.stats import Running
+from hocbf_swarm.spec.network import Network
 
 WORLD = -1  # the world's id on links; robots are 0..N-1
 CHANNELS = ("share", "sense", "act")
@@ -110,6 +111,29 @@ class NetworkModel:
     @property
     def is_clean(self) -> bool:
         return not self.partitions and all(r.faults.is_clean for r in self.rules)
+
+
+def network_model(network: Network, seed: int) -> NetworkModel:
+    """The NetworkModel a scenario's [network] table describes: its own faults on its channels
+    for every link, then each [[network.links]] rule (unset keys take the [network] values),
+    and the partitions."""
+
+    def faults(source: Any, base: Network | None = None) -> Faults:
+        def get(key: str) -> Any:
+            value = getattr(source, key)
+            return getattr(base, key) if value is None and base is not None else value
+        return Faults(delay_s=get("delay"), jitter_s=get("jitter"),
+                      jitter_distribution=get("jitter_distribution"), loss=get("loss"),
+                      loss_model=get("loss_model"), ge_p=get("ge_p"), ge_r=get("ge_r"),
+                      ge_1_h=get("ge_1_h"), ge_1_k=get("ge_1_k"), duplicate=get("duplicate"),
+                      reorder=get("reorder"), corrupt=get("corrupt"))
+
+    rules = [LinkRule(faults(network), None, None, network.channels)]
+    rules += [LinkRule(faults(link, network), link.src, link.dst,
+                       link.channels if link.channels is not None else network.channels)
+              for link in network.links]
+    partitions = tuple(Partition(p.start_s, p.end_s, p.groups, p.channels) for p in network.partitions)
+    return NetworkModel(tuple(rules), partitions, seed)
 
 
 def _link_seed(seed: int, channel: str, sender: int, receiver: int) -> int:

@@ -127,14 +127,15 @@ def _ring(n: int, **network) -> dict:
 
 
 def test_scoped_shares_derive_their_grid_and_refuse_what_they_cannot_serve() -> None:
+    from hocbf_swarm.models.rules import peak_speed_mps, share_grid
     from hocbf_swarm.scenario import from_dict
 
     s = from_dict(_ring(20, share_scope="cells"))
-    grid = s.share_grid()
-    speed = cells.SPEED_FACTOR * s.peak_speed_mps()
+    grid = share_grid(s)
+    speed = cells.SPEED_FACTOR * peak_speed_mps(s)
     lag = 3 / s.control.rate_hz + cells.SUBSCRIPTION_LAG_S
     assert grid.reach * grid.size_m == pytest.approx(s.robots.sensing_radius + speed * lag)
-    assert from_dict(_ring(20)).share_grid() is None
+    assert share_grid(from_dict(_ring(20))) is None
     with pytest.raises(ScenarioError, match=r"network.share_scope: must be 'all' or 'cells' \(got 'grid'\)"):
         from_dict(_ring(20, share_scope="grid"))
     with pytest.raises(ScenarioError, match=r"network.share_cell_m: must be >= .* \(got 1.0\)"):

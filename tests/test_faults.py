@@ -8,7 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from hocbf_swarm.protocol.faults import WORLD, FaultInjector, Faults, LinkRule, NetworkModel, Partition, SequenceTracker
+from hocbf_swarm.protocol.faults import (
+    WORLD, FaultInjector, Faults, LinkRule, NetworkModel, Partition, SequenceTracker, network_model,
+)
 from hocbf_swarm.protocol.messages import Rejected, Share, decode, encode
 from hocbf_swarm.scenario import ScenarioError, load
 
@@ -136,7 +138,7 @@ def test_faults_are_reproducible_per_seed_and_independent_per_link():
 def test_link_overrides_and_channels_come_from_the_scenario():
     s = load(None, ["network.loss=10%", "network.links=[{src=0, dst=1, loss=0.5, delay=\"20ms\"}]",
                     "network.channels=[\"share\", \"act\"]"])
-    m = s.network.model(s.seed)
+    m = network_model(s.network, s.seed)
     assert m.faults_for("share", 0, 1).loss == 0.5 and m.faults_for("share", 0, 1).delay_s == 0.02
     assert m.faults_for("share", 2, 1).loss == 0.1
     assert m.faults_for("act", 3, WORLD).loss == 0.1 and m.faults_for("sense", WORLD, 3).is_clean

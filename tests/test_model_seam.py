@@ -15,6 +15,7 @@ from hocbf_swarm.agents.model_controller import ModelController
 from hocbf_swarm.models.fleet import Fleet
 from hocbf_swarm.protocol.messages import Actuation, Dims, Rejected, Sense, decode, encode
 from hocbf_swarm import scenario as scen
+from hocbf_swarm.models.config import robot_models
 
 MODELS = ["unicycle", "diff_drive", "omni", "unicycle_dynamic"]
 
@@ -58,10 +59,11 @@ def test_planar_models_refuse_three_dimensions():
 def test_model_params_reach_the_model_and_the_double_integrator_keeps_its_keys():
     s = load("robots.models=['double_integrator', 'unicycle', 'diff_drive', 'omni', 'unicycle_dynamic']",
              "robots.model_params.unicycle.v_max=0.5", "robots.u_max=1.5")
-    models = s.robot_models()
+    models = robot_models(s)
     assert [m.name for m in models] == ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"]
     assert models[1].v_max == 0.5 and models[0].u_max == 1.5 and models[0].dim == 2
-    assert not s.all_double_integrators and load().all_double_integrators
+    assert s.model_names[1:] == ["unicycle", "diff_drive", "omni", "unicycle_dynamic"]
+    assert load().model_names == ["double_integrator"] * 5
 
 
 def test_sensing_carries_the_model_state_and_actuation_the_model_inputs():
@@ -92,7 +94,7 @@ def test_the_world_rejects_commands_beyond_a_model_s_wheel_limits():
 
 def test_the_fleet_steps_each_robot_as_its_own_model():
     s = load("robots.models=['double_integrator', 'unicycle', 'diff_drive', 'omni', 'unicycle_dynamic']")
-    models = s.robot_models()
+    models = robot_models(s)
     fleet = Fleet(models)
     rng = np.random.default_rng(0)
     x = fleet.initial_state(np.asarray(s.starts), np.asarray(s.robots.goal))

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hocbf_swarm.models import MODELS, model_named
+from hocbf_swarm.models import model_named
+from hocbf_swarm.spec import registry
 from hocbf_swarm.models.base import rk4
 from hocbf_swarm.models.double_integrator import step_double_integrator
 
@@ -37,7 +38,7 @@ def model(request):
 
 
 def test_every_model_is_registered_and_unknown_names_list_the_known_ones():
-    assert set(NAMES) <= set(model_named("unicycle") and MODELS)
+    assert set(NAMES) <= set(registry.names("model"))
     with pytest.raises(ValueError, match="known: .*diff_drive"):
         model_named("hovercraft")
 

@@ -111,7 +111,9 @@ def test_the_resolved_scenario_round_trips_through_json(tmp_path):
 
 
 def test_lockstep_spins_only_while_the_swarm_fits_the_cpus(monkeypatch):
-    monkeypatch.setattr(scen.os, "cpu_count", lambda: 2)
+    from hocbf_swarm.spec import schema
+
+    monkeypatch.setattr(schema.os, "cpu_count", lambda: 2)
     auto = scen.TimeConfig(mode="lockstep")
     assert auto.spins(6) and not auto.spins(7)  # 5 robots and the world on 2 CPUs spin; 6 do not
     assert scen.TimeConfig(wait="sleep").spins(2) is False

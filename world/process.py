@@ -38,8 +38,7 @@ import zenoh
 
 from hocbf_swarm.protocol import keys
 from hocbf_swarm.geometry.cells import promised
-from hocbf_swarm.protocol.faults import WORLD, FaultInjector
-from hocbf_swarm.models.base import model_fields
+from hocbf_swarm.protocol.faults import WORLD, FaultInjector, network_model
 from hocbf_swarm.models.fleet import Fleet
 from hocbf_swarm.protocol.messages import (
     Actuation, Dims, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop, check_input_bound,
@@ -54,6 +53,8 @@ from hocbf_swarm.models.double_integrator import brake_command, step_double_inte
 from hocbf_swarm.world.process_faults import ProcessFaults
 from hocbf_swarm.world.topology_monitor import TopologyMonitor
 from hocbf_swarm.world.recorder import STATUS_CODES, Recorder
+from hocbf_swarm.models.config import model_parameters, robot_models
+from hocbf_swarm.models.rules import share_grid
 
 log = logging.getLogger("world")
 
@@ -87,7 +88,7 @@ class World:
         self.n_steps = int(round(scenario.duration_s / self.dt))
         self.p = scenario.starts  # robots.start, moved by robots.start_jitter
         self.v = np.zeros((n, d))
-        self.models = scenario.robot_models()
+        self.models = robot_models(scenario)
         self.fleet = Fleet(self.models)
         # Double integrators only: the state is p and v, stepped in closed form as always.
         # Any other model: the full states in self.x (models/fleet.py), p and v derived.
@@ -114,7 +115,7 @@ class World:
         self.commands_too_old = np.zeros(n, dtype=np.int64)  # realtime: dropped for their age (clock.py)
         self.command_age = LogHistogram(1e-5, 1e3)  # s, realtime: arrival world time minus stamp
         self.braked_steps = 0  # robot-steps spent braked (timed out, or dead)
-        self.injector = FaultInjector(scenario.network.model(scenario.seed), WORLD)
+        self.injector = FaultInjector(network_model(scenario.network, scenario.seed), WORLD)
         self.act_delays_ms = Running()
         self.sent_sense = 0
         self.robot_stats: dict[int, Stats] = {}
@@ -146,7 +147,7 @@ class World:
         self._alive_sub = None
         # Scoped shares (geometry/cells.py): each robot's share cell by seq, from its actuation
         # (raw, before faults); seq 0 is the start, which every robot knows.
-        self.grid = scenario.share_grid()
+        self.grid = share_grid(scenario)
         self.share_cells: list[dict[int, tuple[int, ...]]] = (
             [{0: self.grid.cell(p)} for p in self.p] if self.grid is not None else [])
 
@@ -481,7 +482,7 @@ class World:
             "rejected_by_robots": {str(i): {"reasons": st.rejects, "from": st.rejects_from}
                                    for i, st in sorted(self.robot_stats.items()) if st.rejects},
             "trajectory_sha256": self.hash.hexdigest(),
-            "model_params": {m.name: {k: getattr(m, k) for k in model_fields(m.name)} for m in self.models},
+            "model_params": {m.name: model_parameters(m) for m in self.models},
             "wall_s": round(self.wall_s, 3),
             "speed_x": round(self.t / self.wall_s, 3) if self.wall_s > 0 else None,
             "dead_robots": sorted(self.dead),
@@ -538,7 +539,7 @@ def safety_summary(s, m: SafetyMonitor, status: str, t: float, p: np.ndarray) ->
         "control_effort": [round(float(x), 4) for x in m.effort_integral],
         "collision_events": m.events,
         "time_mode": s.time.mode,
-        "models": [m.name for m in s.robot_models()],
+        "models": list(s.model_names),
         "estimator": s.estimator,
         "seed": s.seed,
     }

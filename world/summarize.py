@@ -20,16 +20,16 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 
+from hocbf_swarm.spec import parse, read_file
 from hocbf_swarm.world.monitor import AssumptionMonitor, SafetyMonitor
 from hocbf_swarm.world.recorder import STATUS_CODES, load_trajectories
 
 
 def rebuild_summary(run_dir: Path, status: str = "crashed") -> dict[str, Any]:
-    from hocbf_swarm.scenario import load
     from hocbf_swarm.world.process import safety_summary
 
     run_dir = Path(run_dir)
-    s = load(run_dir / "scenario.json")
+    s = parse(read_file(run_dir / "scenario.json"))  # a run's resolved scenario: checked when it ran
     try:
         traj = load_trajectories(run_dir)
     except (OSError, ValueError, KeyError) as exc:  # no part was ever written

@@ -51,7 +51,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from hocbf_swarm.agents.hocbf import Rows, _wall_directions
+from hocbf_swarm.agents.hocbf import Rows, wall_directions
 
 Array = npt.NDArray[np.float64]
 SAMPLES = 13  # per quadratic piece of a pair trajectory, endpoints included
@@ -157,7 +157,7 @@ def static_backup(p: Array, v: Array, alpha: float, lower: Array | None, upper: 
     seg = v * (speed / (2.0 * alpha))  # stop point - p
     dist_parts, normal_parts, lam_parts = [], [], []
     if lower is not None:
-        normals = _wall_directions(p.shape[0])
+        normals = wall_directions(p.shape[0])
         start = np.concatenate([p - lower, upper - p])
         end = start + normals @ seg
         lam = (end < start).astype(float)  # a wall's distance is linear along the segment

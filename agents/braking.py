@@ -41,7 +41,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from hocbf_swarm.agents.hocbf import Rows, _wall_directions
+from hocbf_swarm.agents.hocbf import Rows, wall_directions
 
 Array = npt.NDArray[np.float64]
 S_MIN = 1e-6  # m/s: floor of sqrt(2A|d - D|), where A d' / sqrt(...) would divide by zero
@@ -96,7 +96,7 @@ def box_distance(p: Array, v: Array, lower: Array, upper: Array) -> Distance:
 
 def wall_distance(p: Array, v: Array, lower: Array, upper: Array) -> Distance:
     """Signed distances to the 2d walls (positive inside), lower walls first; walls are flat."""
-    normals = _wall_directions(p.shape[0])
+    normals = wall_directions(p.shape[0])
     d = np.concatenate([p - lower, upper - p])
     return Distance(d, normals, normals @ v, np.zeros(len(d)))
 

@@ -22,9 +22,9 @@ import osqp
 from scipy import sparse
 
 from hocbf_swarm.agents import hocbf
-from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.geometry.formation import desired_offsets, formation_slots
-from hocbf_swarm.agents.qp import braking_input
+from hocbf_swarm.models.double_integrator import braking_input
 
 Array = npt.NDArray[np.float64]
 
@@ -33,13 +33,13 @@ class CentralizedController:
     def __init__(self, scenario) -> None:
         self.s = scenario
         self.n, self.d = scenario.n_robots, scenario.dim
-        self.robots = [RobotController(scenario, i) for i in range(self.n)]  # targets and static rows
+        self.robots = [Controller(scenario, i) for i in range(self.n)]  # targets and static rows
         r0 = self.robots[0]
         self.gamma, self.d_safe = r0.gamma, r0.d_safe
-        self.normals, self.offset = r0.qp.normals, r0.qp.polytope_offset
+        self.normals, self.offset = r0.qp.normals, r0.qp.inscribed  # a double integrator's regular polygon
         n, d = self.n, self.d
         self.pairs = np.array([(i, j) for i in range(n) for j in range(i + 1, n)], dtype=int).reshape(-1, 2)
-        self.n_static = len(r0.static_rows(np.asarray(scenario.robots.start[0], float), np.zeros(d)).b)
+        self.n_static = len(r0.static_rows(np.concatenate([np.asarray(scenario.robots.start[0], float), np.zeros(d)])).b)
         self.edges = np.array(scenario.formation.edge_list(), dtype=int).reshape(-1, 2) \
             if scenario.formation is not None else np.zeros((0, 2), dtype=int)
         rows = []  # (row, col) pattern of A
@@ -88,7 +88,7 @@ class CentralizedController:
         u_des = np.zeros((n, d))
         slots = formation_slots(self.s.formation, now_s, d) if self.s.formation is not None else None
         for i, ctrl in enumerate(self.robots):
-            target = ctrl.goal if slots is None else ctrl.centre_goal + slots[i]
+            target = ctrl.goal if slots is None else ctrl.formation_law.centre_goal + slots[i]
             u_des[i] = -ctrl.kp * (p[i] - target) - ctrl.kv * v[i]
         q = -u_des.copy()
         Pd = np.eye(n * d)
@@ -123,7 +123,7 @@ class CentralizedController:
             l[k] = row.b[0] / norm
         k = self.static_start
         for i, ctrl in enumerate(self.robots):
-            rows = ctrl.static_rows(p[i], v[i])
+            rows = ctrl.static_rows(np.concatenate([p[i], v[i]]))
             for r in range(len(rows.b)):
                 norm = float(np.linalg.norm(rows.A[r])) or 1.0
                 A[k, i * d:(i + 1) * d] = rows.A[r] / norm
@@ -142,6 +142,6 @@ class CentralizedController:
         if ok and np.all(np.isfinite(x)) and np.all(A @ x.ravel() >= l - 1e-3) \
                 and np.all(A[self.poly_start:] @ x.ravel() <= self.offset + 1e-9):
             return x, "solved", elapsed
-        brake = np.array([braking_input(v[i], self.robots[i].u_max, self.robots[i].dt_s,
-                                        self.offset / self.robots[i].u_max) for i in range(n)])
+        brake = np.array([braking_input(v[i], self.robots[i].accel_bound, self.robots[i].dt_s,
+                                        self.offset / self.robots[i].accel_bound) for i in range(n)])
         return brake, "infeasible", elapsed

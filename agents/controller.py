@@ -1,44 +1,63 @@
 """One robot's control law, pure: state and neighbour knowledge in, input out (3.42).
 
-    u_i = argmin ||u - u_nom||^2  s.t. walls and obstacles (3.40), neighbours (3.41),
-                                        the input polytope;   u_nom from (3.43).
+    u_i = argmin ||G (u - u_nom)||^2  s.t. walls and obstacles (3.40), neighbours (3.41),
+                                       the model's own rows, its input polytope A u <= b;
+    u_nom from what the output should do: the PD (3.43), a formation's law (ch. 4).
 
-The barrier rows are the thesis's HOCBF (`control.barrier = "hocbf"`, agents/hocbf.py) or
-the braking-distance barrier of Wang, Ames and Egerstedt (`"braking"`, agents/braking.py).
-Every robot within the sensing radius R enters the QP; `control.max_neighbours` > 0 caps
-them by urgency (smallest braking-barrier value: near and closing fast), and the robot
-counts the steps at which the cap left a candidate out. `control.margin` is a fixed widening
-of the safety distances, or "auto": derived per neighbour from the hold period, u_max and
-the age of what is known of it (agents/margins.py).
+One controller for every robot model (models/) and every barrier (agents/barriers/): the model
+says what its safety output y does under an input (y^(r) = drift + G u) and which inputs it
+has; the barrier turns walls, obstacles and neighbours into rows; the estimator
+(agents/estimators.py, through agents/neighbours.py) says what is known of each neighbour.
 
-If the QP is infeasible or fails, the robot applies the scenario's `control.fallback` and
-says so in `ControlOutput.status` (and `fallback`): "relaxed", the least-violation input of
-`qp.RelaxedQP` (braking if even that fails), or "brake", `qp.braking_input`. It never
-falls back to the nominal input.
+- Neighbours: every robot within the sensing radius R of y (by the positions in their last
+  shares) enters the QP, nearest first (ties by id: the rows must not depend on the order
+  messages arrived in). `control.max_neighbours` > 0 caps them by urgency (the braking-barrier
+  value of the pair: near and closing fast), never by distance alone, and the steps at which
+  the cap left a robot out are counted.
+- Margins: the safety distances the robot keeps are the world's plus its output offset plus
+  `control.margin`, or with "auto" plus the barrier's sampling margins and, per neighbour, the
+  bound on what its stale state may hide (agents/margins.py).
+- The nominal: the desired y^(r) (the PD (3.43) for relative degree 2, its first-order form
+  y' = -k_p (p - g) for degree 1, or the formation's law, agents/formation_law.py), with the
+  keep-right sidestep and the deadlock breaker (agents/nominal.py), mapped to an input by the
+  model (`input_for_output`). A model that cannot steer its output at rest
+  (`qp_in_output_space = False`: the dynamic unicycle) takes the nominal a point mass would
+  choose under the same rows (`guided_nominal`).
+- The QP: posed in the output's motion w = G u where G is square, well conditioned and not
+  the identity (`qp_in_output_space`: with u = [v, omega] in raw units the least change is to
+  stop rather than to turn), in u otherwise.
+- Infeasible or failed: the barrier's own answer if it has one (the backup barrier brakes),
+  else `control.fallback`: "relaxed", the least-violation input (agents/qp.RelaxedQP; walls and
+  obstacles weigh 100 times a neighbour), braking if even that fails, or "brake"; "auto" (the
+  default) is relaxed for robots that brake over time and brake for robots that stop within a
+  step. Never the nominal input; `ControlOutput.status` and `fallback` say what happened.
 """
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
-from hocbf_swarm.agents import backup, braking, hocbf
-from hocbf_swarm.agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator, silent_neighbour
-from hocbf_swarm.agents.margins import sampling_margin, state_error_bound
-from hocbf_swarm.geometry.formation import desired_offsets, formation_slots, obstacle_scale
+from hocbf_swarm.agents import braking
+from hocbf_swarm.agents.barriers import make_barrier
+from hocbf_swarm.agents.barriers.base import Barrier, Neighbours, RobotSetup, RobotState, stack
+from hocbf_swarm.agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator
+from hocbf_swarm.agents.formation_law import FormationLaw
+from hocbf_swarm.agents.hocbf import Rows
+from hocbf_swarm.agents.neighbours import NeighbourBook
+from hocbf_swarm.agents.nominal import DeadlockBreaker, keep_right_bias
+from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP
 from hocbf_swarm.geometry.obstacles import ObstacleArrays
-from hocbf_swarm.agents.nominal import DeadlockBreaker, keep_right_bias, pd_nominal
-from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input
-from hocbf_swarm.agents.topology import TopologyView, braked_disc, braked_path, tracking_input
+from hocbf_swarm.models.base import RobotModel, own_rows
 from hocbf_swarm.models.config import robot_models
+from hocbf_swarm.spec import Scenario
 
 Array = npt.NDArray[np.float64]
-log = logging.getLogger("agent")
 STATIC_ROW_WEIGHT = 100.0  # relaxed fallback: a wall or obstacle row outweighs a neighbour's
 INITIAL_PAIR_ROWS = 16  # the QP grows beyond this when more robots are within R
+CONDITION_MAX = 1e3  # the output-space QP needs |det G| > ||G||_F^2 / this (about 1/cond), else raw inputs
 
 
 @dataclass(frozen=True)
@@ -57,25 +76,26 @@ class ControlOutput:
     status: QPStatus
     solve_time_s: float
     neighbours: tuple[NeighbourAssumption, ...]
-    fallback: str | None = None  # None when the QP was solved; else "relaxed" or "brake"
+    fallback: str | None = None  # None when the QP was solved; else "relaxed", "brake" or "backup"
     candidates: int = 0  # robots within R this step (the cap may have left some out)
     rows: int = 0  # barrier rows in the QP
 
 
-class RobotController:
-    """Robot `robot_id` of a scenario: builds the HOCBF rows and solves its QP each step."""
+class Controller:
+    """Robot `robot_id` of a scenario: its model, its barrier, its estimator, its QP."""
 
-    def __init__(self, scenario, robot_id: int, estimator: Estimator | None = None, models: list | None = None) -> None:
+    def __init__(self, scenario: Scenario, robot_id: int, models: list[RobotModel] | None = None,
+                 estimator: Estimator | None = None, barrier: Barrier | None = None) -> None:
         if not 0 <= robot_id < scenario.n_robots:
             raise ValueError(f"robot_id must be in [0, {scenario.n_robots}). Got: {robot_id}")
-        self.id = robot_id
-        self.dim = scenario.dim
+        models = models if models is not None else robot_models(scenario)
         robots, control = scenario.robots, scenario.control
+        self.id, self.dim = robot_id, scenario.dim
+        self.model = model = models[robot_id]
         self.goal = np.asarray(robots.goal[robot_id], dtype=float)
-        self.u_max = robots.u_max
-        self.sensing_radius = robots.sensing_radius
         self.gamma, self.kp, self.kv = control.gamma, control.kp, control.kv
-        self.dt_s = 1.0 / control.rate_hz
+        self.dt_s = scenario.control_period_s
+        self.sensing_radius = robots.sensing_radius
         self.inter_robot = control.inter_robot
         self.n_others = scenario.n_robots - 1
         self.cap = min(control.max_neighbours, self.n_others) if control.max_neighbours > 0 else None
@@ -83,158 +103,103 @@ class RobotController:
         self.walls = scenario.workspace.walls
         self.lower = np.asarray(scenario.workspace.lower, dtype=float)
         self.upper = np.asarray(scenario.workspace.upper, dtype=float)
-        self.n_static = len(self.obstacles) + (2 * self.dim if self.walls else 0)
-        self.polygon_sides = control.polygon_sides
+        # control.fallback "auto": the least-violation input for a robot that brakes over time,
+        # braking for one that stops within a step (braking_accel = inf), where rest meets
+        # every wall and obstacle row at once
         self.fallback = control.fallback
+        if self.fallback == "auto":
+            self.fallback = "brake" if model.braking_accel == float("inf") else "relaxed"
+        self.barrier = barrier or make_barrier(control.barrier)
+        self.nu = len(model.input_names)
+        self.polytope = model.input_polytope()
+        at_rest = own_rows(model, np.zeros(len(model.state_names)), self.gamma)
+        n_own = 0 if at_rest is None else len(at_rest[1])
+        self.n_static = len(self.obstacles) + (2 * self.dim if self.walls else 0) + n_own
         self._build_qp(self.n_static + (self.cap if self.cap is not None else min(self.n_others, INITIAL_PAIR_ROWS)))
-        self.barrier = control.barrier
-        self.braking_gamma = control.braking_gamma
-        self.backup_gamma = control.backup_gamma
-        # The braking capability: the inscribed radius of the input polygon (a little inside
-        # what the solver accepts), so that braking along any direction is admissible.
-        self.alpha = self.qp.polytope_offset - 2.0 * self.qp.feasibility_tol
-        self.auto_margin = control.margin == "auto"
-        if self.auto_margin:
-            # The robots keep a margin beyond what the world certifies: the guarantee is for
-            # continuous time, while inputs are held for a control period and states are stale.
-            pair_capability = self.alpha if self.barrier == "backup" else 2 * self.alpha
-            self.d_safe = robots.d_safe + sampling_margin(self.barrier, self.u_max, self.dt_s, pair_capability)
-            self.r_safe = robots.r_safe + sampling_margin(self.barrier, self.u_max, self.dt_s, self.alpha,
-                                                          pair=False)
-        else:
-            self.d_safe = robots.d_safe + control.margin
-            self.r_safe = robots.r_safe + control.margin
-        self.estimator = estimator or make_estimator(scenario.estimator)
-        self.neighbour_timeout_s = scenario.network.neighbour_timeout
+        self._raw_polytope = True
+        # The braking capability: a point mass brakes with the inscribed radius of its input
+        # polygon (a little inside what the solver accepts) in any direction; a kinematic robot
+        # stops at once (inf), the dynamic unicycle with a_max along its heading.
+        self.alpha = (self.qp.inscribed - 2.0 * self.qp.feasibility_tol if model.inputs_are_output_accel
+                      else float(model.braking_accel))
+        self.accel_bound = float(model.accel_bound)
+        # The pair's capability that ranks neighbours by urgency: finite even for robots that
+        # stop at once (their acceleration bound stands in).
+        self.urgency_capability = 2 * self.alpha if np.isfinite(self.alpha) else 2 * self.accel_bound
+        auto = control.margin == "auto"
+        base = RobotSetup(model, self.dim, self.dt_s, self.gamma, control.braking_gamma, control.backup_gamma,
+                          self.alpha, self.accel_bound, 0.0, 0.0, self.obstacles, None, None, auto)
+        pair_margin, static_margin = (self.barrier.sampling_margins(base) if auto else (control.margin,) * 2)
+        self.d_safe = robots.d_safe + model.output_offset_m + pair_margin
+        self.r_safe = robots.r_safe + model.output_offset_m + static_margin
+        self.setup = RobotSetup(model, self.dim, self.dt_s, self.gamma, control.braking_gamma, control.backup_gamma,
+                                self.alpha, self.accel_bound, self.d_safe, self.r_safe, self.obstacles,
+                                self.lower if self.walls else None, self.upper if self.walls else None, auto)
+        self.auto_margin = auto
+        self.book = NeighbourBook(scenario, robot_id, models, estimator or make_estimator(scenario.estimator))
         self.formation = scenario.formation
-        if self.formation is not None:
-            # Formation edges at robot i, as (neighbour j, edge index, sign of delta_ij).
-            self.formation_edges = [(b if a == robot_id else a, k, 1.0 if a == robot_id else -1.0)
-                                    for k, (a, b) in enumerate(self.formation.edge_list()) if robot_id in (a, b)]
-            self.centre_goal = np.asarray(self.formation.centre_goal, dtype=float)
-        # sigma(t) as this robot sees it (agents/topology.py); None: the distributed law alone.
-        self.topology = (TopologyView(self.formation, robot_id, scenario.n_robots, self.neighbour_timeout_s)
-                         if self.formation is not None and self.formation.topology != "distributed" else None)
-        # Dead robots. Lockstep: the tick's list of robots the world still hears (the node sets
-        # it before each step; None in realtime); realtime: robots whose liveliness token went
-        # (`gone`, set by the node). The world brakes a dead robot after command_timeout_s, so
-        # from then on it is on its exact braked path or within a fixed disc (`estimate`).
-        self.alive: tuple[int, ...] | None = None
-        self.dead_now: tuple[int, ...] = ()  # lockstep: the tick's dead list (the complement of alive)
-        self.gone: dict[int, float] = {}  # realtime: robots whose liveliness token went, and when
-        self.dead_since: dict[int, float] = {}
-        self._left_alive: dict[int, float] = {}  # lockstep: left the alive list (for good)
-        # Lockstep with nothing on the actuation channel: the world held exactly the input of
-        # a dead robot's last share until its timeout, then braked it. Its path is then known
-        # (agents/topology.braked_path), no disc needed, when that last share has arrived.
-        self.exact_dead = scenario.time.mode == "lockstep" and scenario.network.act_faultless()
-        self.command_timeout_s = scenario.world.command_timeout_s
-        self.physics_dt_s = scenario.world.physics_dt_s
-        self._dead_paths: dict[int, tuple] = {}
-        # Otherwise the disc: braking is certain to have begun command_timeout_s after the last
-        # command reached the world (at most act_delay_bound_s after it was sent), at the next
-        # physics step (the world checks timeouts once per step). Unbounded delays: no disc.
-        in_flight = scenario.network.act_delay_bound_s()
-        self.braking_after_s = (None if in_flight is None else
-                                in_flight + scenario.world.command_timeout_s + scenario.world.physics_dt_s)
+        self.formation_law = (FormationLaw(scenario, robot_id, self.book, self.obstacles)
+                              if self.formation is not None else None)
         self.keep_right_gain = control.keep_right_gain
         self.keep_right_radius = control.keep_right_radius
         self.cap_exceeded_steps = 0  # steps at which the cap left a robot within R out
-        self.deadlock = DeadlockBreaker.from_control(control, robots.goal_tolerance, self.u_max)
-        # In a mixed swarm (models/), neighbour j's position is its safety output, up to l_j
-        # from its centre: the pair distance grows by l_j (None: all double integrators).
-        offsets = np.array([m.output_offset_m for m in (models or robot_models(scenario))])
+        # The deadlock breaker turns the nominal's y^(r): an acceleration at relative degree 2,
+        # a velocity at degree 1 (agents/nominal.py).
+        bound = self.accel_bound if model.relative_degree == 2 else float(model.speed_bound)
+        self.deadlock = DeadlockBreaker.from_control(control, robots.goal_tolerance, bound)
+        # In a mixed swarm, neighbour j's position is its safety output, up to l_j from its
+        # centre: the pair distance grows by l_j (None: no robot has an offset).
+        offsets = np.array([m.output_offset_m for m in models])
         self.neighbour_offsets = offsets if offsets.any() else None
+        self.accel_bounds = self.book.accel_bounds
+        self.last_output_velocity = np.zeros(self.dim)  # y' under the last input (relative degree 1)
+        # A model that cannot steer its output at rest gets its nominal from a point mass's
+        # safe choice under the same rows (`guided_nominal`), within its acceleration bound.
+        self.guided = not getattr(model, "qp_in_output_space", True)
+        if self.guided:
+            self.guide_qp = SafetyQP(self.dim, self.qp.max_rows, self.accel_bound, control.polygon_sides)
 
+    # -- the parts the node sets or reads (lockstep's alive lists, realtime's liveliness) ----
+    @property
+    def topology(self):
+        return self.formation_law.topology if self.formation_law is not None else None
+
+    def set_liveness(self, alive: tuple[int, ...] | None, dead_now: tuple[int, ...], gone: dict[int, float]) -> None:
+        self.book.alive, self.book.dead_now, self.book.gone = alive, dead_now, gone
+
+    # -- the QP -------------------------------------------------------------------------------
     def _build_qp(self, max_rows: int) -> None:
-        self.qp = SafetyQP(self.dim, max(1, max_rows), self.u_max, self.polygon_sides)
-        self.relaxed = (RelaxedQP(self.dim, self.qp.max_rows, self.qp.normals, self.qp.polytope_offset)
+        self.qp = SafetyQP(self.nu, max(1, max_rows), 1.0, polytope=self.polytope)
+        self.relaxed = (RelaxedQP(self.nu, self.qp.max_rows, self.qp.normals, self.qp.polytope_offset)
                         if self.fallback == "relaxed" else None)
+        self._raw_polytope = True
 
     def _ensure_rows(self, rows: int) -> None:
         """Grow the QP (doubling its pair rows) when more robots are within R than it holds."""
         if rows > self.qp.max_rows:
             pairs = max(rows - self.n_static, 2 * (self.qp.max_rows - self.n_static))
             self._build_qp(self.n_static + min(pairs, self.n_others))
+            if self.guided and self.guide_qp.max_rows < self.qp.max_rows:
+                self.guide_qp = SafetyQP(self.dim, self.qp.max_rows, self.accel_bound, self.guide_qp.normals.shape[0])
 
-    def static_rows(self, p: Array, v: Array) -> hocbf.Rows:
-        """Rows for walls, boxes and circles (3.40); they depend on robot i alone."""
-        parts = []
-        if self.walls:
-            parts.append(hocbf.wall_barrier(p, v, self.lower, self.upper, self.r_safe))
-        o = self.obstacles
-        if len(o.box_lower):
-            parts.append(hocbf.box_barrier(p, v, o.box_lower, o.box_upper, self.r_safe))
-        if len(o.circle_centre):
-            parts.append(hocbf.circle_barrier(p, v, o.circle_centre, o.circle_radius, self.r_safe))
-        if not parts and not o.others:
-            return hocbf.Rows(np.zeros((0, self.dim)), np.zeros(0))
-        rows = [hocbf.hocbf_rows(b, self.gamma) for b in parts]
-        if o.others:
-            rows.append(self.other_kind_rows(p, v))
-        return hocbf.Rows(np.concatenate([r.A for r in rows]), np.concatenate([r.b for r in rows]))
+    # -- what the robot is and knows ------------------------------------------------------
+    def state(self, x: Array) -> RobotState:
+        """Robot i's safety output and y^(r) = drift + G u at state x."""
+        outs = self.model.output(x[None, :])
+        drift, gain = self.model.output_affine(x[None, :])
+        y_dot = outs[1][0] if self.model.relative_degree == 2 else None
+        return RobotState(x, outs[0][0], y_dot, drift[0], gain[0])
 
-    def other_kind_rows(self, p: Array, v: Array) -> hocbf.Rows:
-        """(3.40) for obstacle kinds beyond boxes and circles (geometry/obstacle_kinds.py): a
-        HOCBF row against each one's closest point, sliding with the robot as the kind says."""
-        from hocbf_swarm.models.double_integrator import DoubleIntegrator
-        from hocbf_swarm.agents.model_rows import pair_rows_for_model
+    def static_rows(self, x: Array) -> Rows:
+        """The rows of walls and obstacles at state x (3.40)."""
+        return self.barrier.static_rows(self.setup, self.state(np.asarray(x, dtype=float)))
 
-        points, radii, moving = [], [], []
-        for _, obstacle in self.obstacles.others:
-            from hocbf_swarm.geometry.obstacle_kinds import kind_of
-
-            point, extra, projection = kind_of(obstacle.kind).closest(p, obstacle)
-            points.append(point)
-            radii.append(extra + self.r_safe)
-            moving.append(projection)
-        points = np.array(points)
-        zero = np.zeros_like(points)
-        return pair_rows_for_model(DoubleIntegrator(self.u_max, self.dim), np.concatenate([p, v]), points, zero, zero,
-                                   np.array(radii), self.gamma, moving=np.array(moving))
-
-    def static_backup_rows(self, p: Array, v: Array) -> hocbf.Rows:
-        """Backup-barrier rows for walls, boxes and circles along the braking path, now and
-        after a step of braking (the discrete-time condition of agents/backup.py)."""
-        o = self.obstacles
-        lower, upper = (self.lower, self.upper) if self.walls else (None, None)
-
-        def barrier(p_: Array, v_: Array) -> backup.Backup:
-            return backup.static_backup(p_, v_, self.alpha, lower, upper, o.box_lower, o.box_upper,
-                                        o.circle_centre, o.circle_radius, self.r_safe)
-
-        u_b = backup.braking_input(v, self.alpha, self.dt_s)
-        now = barrier(p, v)
-        after = barrier(*backup.held(p, v, u_b, self.dt_s))
-        return backup.dcbf_rows(now.h, after, u_b, self.dt_s, self.backup_gamma)
-
-    def static_braking_rows(self, p: Array, v: Array) -> hocbf.Rows:
-        """The braking-distance rows for walls, boxes and circles: an obstacle does not brake,
-        so the robot's own capability alpha_i is all there is (A = alpha_i)."""
-        parts = []
-        if self.walls:
-            parts.append(braking.wall_distance(p, v, self.lower, self.upper))
-        o = self.obstacles
-        if len(o.box_lower):
-            parts.append(braking.box_distance(p, v, o.box_lower, o.box_upper))
-        if len(o.circle_centre):
-            parts.append(braking.circle_distance(p, v, o.circle_centre, o.circle_radius))
-        if not parts:
-            return hocbf.Rows(np.zeros((0, self.dim)), np.zeros(0))
-        rows = [braking.braking_rows(d, self.r_safe, self.alpha, self.braking_gamma) for d in parts]
-        return hocbf.Rows(np.concatenate([r.A for r in rows]), np.concatenate([r.b for r in rows]))
-
-    def neighbours(self, p: Array, v: Array, peers: list[PeerState]) -> tuple[list[PeerState], int]:
-        """The robots within the sensing radius R that enter the QP, and how many were within R.
-
-        Without a cap all of them, nearest first and equidistant ones by id: the QP's rows
-        must not depend on the order in which messages happened to arrive (symmetric layouts
-        tie exactly, and a different row order changes the solution in its last bits, which
-        lockstep's bit-identity would expose). With a cap, the most urgent: smallest
-        braking-barrier value h (near and closing fast), ties by id."""
+    def neighbours(self, y: Array, y_dot: Array, peers: list[PeerState]) -> tuple[list[PeerState], int]:
+        """The robots within the sensing radius R that enter the QP, and how many were within R
+        (module docstring: nearest first; with a cap, the most urgent)."""
         if not peers or not self.inter_robot:
             return [], 0
-        rel = np.array([peer.p for peer in peers]) - p
+        rel = np.array([peer.p for peer in peers]) - y
         dist = np.sqrt(np.einsum("kd,kd->k", rel, rel))
         ids = np.array([peer.id for peer in peers])
         within = dist <= self.sensing_radius
@@ -244,258 +209,153 @@ class RobotController:
             return [peers[k] for k in order], candidates
         self.cap_exceeded_steps += 1
         vel = np.array([peer.v for peer in peers])
-        urgency, _ = braking.braking_h(braking.pair_distance(p, v, p + rel, vel), self.d_safe, 2 * self.alpha)
+        urgency, _ = braking.braking_h(braking.pair_distance(y, y_dot, y + rel, vel), self.d_safe,
+                                       self.urgency_capability)
         order = [k for k in np.lexsort((ids, urgency)) if within[k]]
         return [peers[k] for k in order[: self.cap]], candidates
 
-    def formation_nominal(self, p: Array, v: Array, peers: list[PeerState], now_s: float) -> Array:
-        """The nominal input of the active topology (agents/topology.py): the distributed
-        (4.19) target among the robots not failed, the goal for a leader or root, the
-        tracking law towards its reference's shared state for a follower."""
-        topo = self.topology
-        if topo is None:
-            return self.formation_target(p, v, peers, now_s)
-        for switch in topo.update(now_s, {q.id: q.stamp_s for q in peers}, self.alive, set(self.gone)):
-            log.info("robot %d t=%.3f: topology %s -> %s (%s)", self.id, switch.t_s, switch.before, switch.after,
-                     switch.reason)
-        if topo.kind == "distributed":
-            return self.formation_target(p, v, [q for q in peers if q.id not in topo.failed], now_s)
-        ref = topo.reference()
-        slots = formation_slots(self.formation, now_s, self.dim)
-        if ref is None:  # it leads: its own slot at the goal
-            return pd_nominal(p, v, self.centre_goal + slots[self.id], self.kp, self.kv)
-        peer = next((q for q in peers if q.id == ref), None)
-        if peer is None:  # not heard yet: hold still
-            return -self.kv * v
-        e = self.estimate(peer, now_s, p)
-        h = 0.05  # s: the offsets' derivatives by central differences (Gamma(t), beta(t) are smooth)
-        before, after = formation_slots(self.formation, now_s - h, self.dim), formation_slots(self.formation,
-                                                                                              now_s + h, self.dim)
-        delta = slots[self.id] - slots[ref]
-        delta_dot = ((after[self.id] - after[ref]) - (before[self.id] - before[ref])) / (2 * h)
-        delta_ddot = ((after[self.id] - after[ref]) - 2 * delta + (before[self.id] - before[ref])) / h**2
-        return tracking_input(p, v, e.p, e.v, e.u_hat, delta, delta_dot, delta_ddot, self.kp, self.kv)
+    def estimate(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate:
+        return self.book.estimate(peer, now_s, y)
 
-    def formation_target(self, p: Array, v: Array, peers: list[PeerState], now_s: float) -> Array:
-        """The input that minimises (4.19) made to depend on u_i.
-
-        u_des is the PD (3.43) towards robot i's slot at the centre goal, g + Gamma(t) c_i(t).
-        The formation term lambda sum_j ||p_i - p_j - delta_ij||^2 is evaluated on the
-        positions predicted over the horizon tau, p + v tau + u tau^2 / 2 (j's with its last
-        input), so it is a quadratic in u_i; an edge whose error exceeds epsilon (4.20) gets
-        `relaxed_weight` instead of lambda (the soft form of the tolerance). Both terms are
-        isotropic quadratics, so their minimiser u* has a closed form, and the safety QP (3.42)
-        is solved with u_nom = u*: min ||u - u*||^2 has the same minimiser over any set.
-        """
-        f = self.formation
-        known = {q.id: q for q in peers}
-        scale = None
-        if f.deformation.kind == "obstacles":
-            scale = self.obstacle_scale(p, v, known)
-        self.last_scale = scale
-        slot = formation_slots(f, now_s, self.dim, scale)[self.id]
-        u_des = pd_nominal(p, v, self.centre_goal + slot, self.kp, self.kv)
-        tau = f.horizon_s
-        c = 0.5 * tau**2
-        delta_now = desired_offsets(f, now_s, self.dim, scale)
-        delta_ahead = desired_offsets(f, now_s + tau, self.dim, scale)
-        pull = np.zeros(self.dim)
-        total = 0.0
-        for j, k, sign in self.formation_edges:
-            q = known.get(j)
-            if q is None:
-                continue
-            error_now = p - q.p - sign * delta_now[k]
-            weight = f.weight if np.linalg.norm(error_now) <= f.tolerance else f.relaxed_weight
-            a = (p + v * tau) - (q.p + q.v * tau + 0.5 * q.u * tau**2) - sign * delta_ahead[k]
-            pull += weight * a
-            total += weight
-        return (u_des - 2.0 * c * pull) / (1.0 + 2.0 * c**2 * total)
-
-    def obstacle_scale(self, p: Array, v: Array, known: dict[int, PeerState]) -> float:
-        """The obstacle-driven scale, from the formation centre as this robot knows it (the
-        mean of itself and every robot it has heard of; all of them on a complete graph)."""
-        heard = [known[j] for j in sorted(known)]  # a fixed order: sums in floating point depend on it
-        ps = [p] + [q.p for q in heard]
-        vs = [v] + [q.v for q in heard]
-        return obstacle_scale(np.mean(ps, axis=0), np.mean(vs, axis=0), self.obstacles, self.formation)
-
-    def note_alive(self, now_s: float) -> None:
-        """Robots that have left the tick's alive list (lockstep) or whose liveliness token
-        went (realtime) are dead from then on."""
-        for j in self.dead_now:
-            if j != self.id and j not in self._left_alive:
-                self._left_alive[j] = now_s
-        # A token that comes back (a process held past its session's lease, then resumed) is a
-        # robot that moves again: no longer a braked path or disc.
-        self.dead_since = {**self.gone, **self._left_alive}
-
-    def _on_braked_path(self, peer: PeerState, now_s: float) -> NeighbourEstimate:
-        """Where a dead robot is now on its exact braked path, and its input there."""
-        path = self._dead_paths.get(peer.id)
-        if path is None or path[0] != peer.stamp_s:
-            path = (peer.stamp_s, braked_path(peer.p, peer.v, np.asarray(peer.u, dtype=float), self.command_timeout_s,
-                                              self.u_max, self.physics_dt_s))
-            self._dead_paths[peer.id] = path
-        ts, ps, vs, us = path[1]
-        k = min(int(np.searchsorted(ts, now_s - peer.stamp_s - 1e-9)), len(ts) - 1)
-        speed = float(np.sqrt(vs[k] @ vs[k]))
-        return NeighbourEstimate(ps[k], vs[k], us[k], speed_mps=speed)
-
-    def estimate(self, peer: PeerState, now_s: float, p: Array) -> NeighbourEstimate:
-        """The estimator's view of a neighbour; if it is known dead (the world brakes it), its
-        exact braked path or a fixed disc (agents/topology.py); its reachable set if it has
-        gone silent."""
-        dead_at = self.dead_since.get(peer.id)
-        # Its last answer was to the tick two periods before it left the alive list.
-        if dead_at is not None and self.exact_dead and peer.stamp_s >= dead_at - 2 * self.dt_s - 1e-9:
-            return self._on_braked_path(peer, now_s)
-        if dead_at is not None and self.braking_after_s is not None:
-            centre, radius = braked_disc(peer.p, peer.v, dead_at - peer.stamp_s + self.braking_after_s, self.u_max)
-            zero = np.zeros(self.dim)
-            return NeighbourEstimate(centre, zero, zero, fixed_radius_m=radius)
-        if now_s - peer.stamp_s > self.neighbour_timeout_s:
-            return silent_neighbour(peer, now_s, p, self.u_max)
-        return self.estimator.estimate(peer, now_s, p, self.u_max)
-
-    def step(self, p: Array, v: Array, peers: list[PeerState], now_s: float) -> ControlOutput:
-        p = np.asarray(p, dtype=float)
-        v = np.asarray(v, dtype=float)
-        self.note_alive(now_s)
-        if self.formation is not None:
-            u_nom = self.formation_nominal(p, v, peers, now_s)
-        else:
-            u_nom = pd_nominal(p, v, self.goal, self.kp, self.kv)
-        if self.barrier == "backup":
-            static = self.static_backup_rows(p, v)
-        elif self.barrier == "braking":
-            static = self.static_braking_rows(p, v)
-        else:
-            static = self.static_rows(p, v)
-        near, candidates = self.neighbours(p, v, peers)
-        estimates = [self.estimate(q, now_s, p) for q in near]
-        p_near = np.array([e.p for e in estimates])
-        if near and self.keep_right_gain > 0:
-            u_nom = u_nom + keep_right_bias(p, p_near, self.goal, self.keep_right_gain, self.keep_right_radius,
-                                            self.d_safe)
-        if self.deadlock is not None:
-            u_nom = self.deadlock.nominal(now_s, p, v, u_nom, self.goal)
-        assumptions = tuple(
-            NeighbourAssumption(q.id, np.asarray(e.u_hat, dtype=float), now_s - q.input_stamp_s)
-            for q, e in zip(near, estimates)
-        )
-        if near:
-            offsets = None if self.neighbour_offsets is None else self.neighbour_offsets[[q.id for q in near]]
-            pair = self.pair_rows(p, v, p_near, estimates, offsets)
-            A = np.concatenate([static.A, pair.A])
-            b = np.concatenate([static.b, pair.b])
-        else:
-            A, b = static
-        self._ensure_rows(len(b))
-        result = self.qp.solve(u_nom, A, b)
-        if result.status is QPStatus.SOLVED:
-            return ControlOutput(result.u, u_nom, result.status, result.solve_time_s, assumptions,
-                                 candidates=candidates, rows=len(b))
-        if self.barrier == "backup":
-            # Braking meets every row in the safe set (agents/backup.py): when the solver finds
-            # nothing (rows met with zero slack leave a degenerate set), it is the answer; when
-            # even braking breaks a row, some h < 0 already, and braking still stops the fall.
-            u_b = backup.braking_input(v, self.alpha, self.dt_s)
-            status = QPStatus.BACKUP if self.qp.satisfies(u_b) else result.status
-            return ControlOutput(u_b, u_nom, status, result.solve_time_s, assumptions, "backup",
-                                 candidates=candidates, rows=len(b))
-        weights = np.ones(len(b))
-        weights[: len(static.b)] = STATIC_ROW_WEIGHT
-        u = self.relaxed.solve(u_nom, result.A_n, result.b_n, weights) if self.relaxed else None
-        fallback = "relaxed"
-        if u is None:
-            u = braking_input(v, self.u_max, self.dt_s, shrink=self.qp.polytope_offset / self.u_max)
-            fallback = "brake"
-        return ControlOutput(u, u_nom, result.status, result.solve_time_s, assumptions, fallback,
-                             candidates=candidates, rows=len(b))
-
-    def _state_errors(self, age: Array, speed: Array, kinds: list[str]) -> tuple[Array, Array]:
-        """margins.state_error_bound per neighbour, each with its estimator's extrapolation."""
-        pos_err, vel_err = np.empty(len(kinds)), np.empty(len(kinds))
-        for kind in set(kinds):
-            mask = np.array([k == kind for k in kinds])
-            pos_err[mask], vel_err[mask] = state_error_bound(age[mask], speed[mask], self.u_max, kind)
-        return pos_err, vel_err
-
-    def _backup_clearance(self, age: Array, speed: Array, kinds: list[str]) -> Array:
-        """d_safe (with its sampling margin) widened by what j's stale state may hide: the
-        position error, and the shift of j's braking path that a velocity error e_v can make,
-        at most e_v (|v_j| + e_v) / alpha."""
-        pos_err, vel_err = self._state_errors(age, speed, kinds)
-        return self.d_safe + pos_err + vel_err * (speed + vel_err) / self.alpha
-
-    def _backup_pair_rows(self, p: Array, v: Array, p_near: Array, v_near: Array, u_hat: Array, share: Array,
-                          age: Array | None, speed: Array | None, kinds: list[str] | None,
-                          clearance: Array | None = None, extra: Array | None = None) -> hocbf.Rows:
-        """The discrete-time backup rows of the neighbours (agents/backup.py). With derived
-        margins the clearance at the end of the step is the one j may force by then: its
-        state a period older, its speed up by u_max T. A margin that grows with j's speed
-        would otherwise lower h by an amount neither robot's row accounted for."""
-        if clearance is not None:
-            now_clearance = after_clearance = clearance
-        else:
-            now_clearance = self._backup_clearance(age, speed, kinds)
-            after_clearance = self._backup_clearance(age + self.dt_s, speed + self.u_max * self.dt_s, kinds)
-            if extra is not None:  # robots known braked: their discs (agents/topology.braked_disc)
-                now_clearance, after_clearance = now_clearance + extra, after_clearance + extra
-        u_b = backup.braking_input(v, self.alpha, self.dt_s)
-        # Over the step j brakes too when it keeps its share of the pair, else it moves with
-        # the estimate's u_hat_j ((3.41) on this barrier).
-        split = share < 1.0
-        u_j = np.where(split[:, None], backup.braking_input(v_near, self.alpha, self.dt_s), u_hat)
-        # Now and at the end of the step, in one vectorised evaluation of 2k pairs.
-        k = len(p_near)
-        p_next, v_next = backup.held(p, v, u_b, self.dt_s)
-        pj_next, vj_next = backup.held(p_near, v_near, u_j, self.dt_s)
-        both = backup.pair_backup(
-            np.concatenate([np.broadcast_to(p, (k, self.dim)), np.broadcast_to(p_next, (k, self.dim))]),
-            np.concatenate([np.broadcast_to(v, (k, self.dim)), np.broadcast_to(v_next, (k, self.dim))]),
-            np.concatenate([p_near, pj_next]), np.concatenate([v_near, vj_next]), self.alpha,
-            np.concatenate([np.broadcast_to(now_clearance, (k,)), np.broadcast_to(after_clearance, (k,))]))
-        after = backup.Backup(both.h[k:], both.grad_p[k:], both.grad_v[k:])
-        return backup.dcbf_rows(both.h[:k], after, u_b, self.dt_s, self.backup_gamma, np.where(split, share, 1.0),
-                                floor_slack=split)
-
-    def pair_rows(self, p: Array, v: Array, p_near: Array, estimates: list[NeighbourEstimate],
-                  offsets: Array | None = None) -> hocbf.Rows:
-        """The rows of the neighbours in the QP: (3.41) on the chosen barrier, with each
-        estimate's u_hat_j and share, and its margin (fixed, or derived: `margins`);
-        `offsets`: the neighbours' output offsets l_j (robot models, HOCBF only)."""
-        v_near = np.array([e.v for e in estimates])
-        u_hat = np.array([e.u_hat for e in estimates])
-        share = np.array([e.share for e in estimates])
+    def near(self, near: list[PeerState], estimates: list[NeighbourEstimate]) -> Neighbours:
+        """The neighbours in the QP as the barrier takes them, one row each."""
+        ids = [q.id for q in near]
         fixed = [e.fixed_radius_m for e in estimates]
-        if any(fixed):  # robots known braked, each within its disc: widen their clearance by it
-            return self._pair_rows(p, v, p_near, estimates, offsets, v_near, u_hat, share, np.array(fixed))
-        return self._pair_rows(p, v, p_near, estimates, offsets, v_near, u_hat, share, None)
+        return Neighbours(
+            p=np.array([e.p for e in estimates]), v=np.array([e.v for e in estimates]),
+            u_hat=np.array([e.u_hat for e in estimates]), share=np.array([e.share for e in estimates]),
+            margin_m=np.array([e.margin_m for e in estimates]), age_s=np.array([e.age_s for e in estimates]),
+            speed_mps=np.array([e.speed_mps for e in estimates]),
+            extrapolation=tuple(e.extrapolation for e in estimates), accel_bound=self.accel_bounds[ids],
+            fixed_radius_m=np.array(fixed) if any(fixed) else None,
+            offsets_m=None if self.neighbour_offsets is None else self.neighbour_offsets[ids])
 
-    def _pair_rows(self, p: Array, v: Array, p_near: Array, estimates: list[NeighbourEstimate],
-                   offsets: Array | None, v_near: Array, u_hat: Array, share: Array,
-                   fixed: Array | None) -> hocbf.Rows:
-        if self.auto_margin:
-            age = np.array([e.age_s for e in estimates])
-            speed = np.array([e.speed_mps for e in estimates])
-            kinds = [e.extrapolation for e in estimates]
-            if self.barrier == "backup":
-                return self._backup_pair_rows(p, v, p_near, v_near, u_hat, share, age, speed, kinds, extra=fixed)
-            pos_err, vel_err = self._state_errors(age + self.dt_s, speed, kinds)  # until the next input
+    def shared(self, x: Array, u: Array) -> tuple[Array, Array, Array]:
+        """(y, y', y'') under the input just chosen: the world-frame share of (3.41)."""
+        xs, us = x[None, :], u[None, :]
+        return self.model.output(xs)[0][0], self.model.output_velocity(xs, us)[0], self.model.output_accel(xs, us)[0]
+
+    # -- the nominal ----------------------------------------------------------------------
+    def desired(self, x: Array, st: RobotState, p: Array, peers: list[PeerState], now_s: float) -> tuple[Array, Array]:
+        """What the output should do, y^(r), before the sidestep and the deadlock breaker, and
+        the goal the deadlock breaker judges progress by (module docstring)."""
+        law = self.formation_law
+        if self.model.relative_degree == 2:
+            if law is not None:
+                return law.from_topology(st.y, st.y_dot, peers, now_s), self.goal
+            target = self.goal
+            return -self.kp * (st.y - (target + (st.y - p))) - self.kv * (st.y_dot - np.zeros(self.dim)), target
+        target, target_vel = (self.goal, np.zeros(self.dim)) if law is None else law.slot(now_s)
+        return target_vel - self.kp * (st.y - (target + (st.y - p))), target
+
+    def adjusted(self, desired: Array, st: RobotState, p: Array, y_near: Array, goal: Array, now_s: float) -> Array:
+        """The desired y^(r) with the keep-right sidestep (near neighbours ahead) and the
+        deadlock breaker (agents/nominal.py)."""
+        if len(y_near) and self.keep_right_gain > 0:
+            desired = desired + keep_right_bias(st.y, y_near, self.goal, self.keep_right_gain, self.keep_right_radius,
+                                                self.d_safe)
+        if self.deadlock is not None:
+            velocity = st.y_dot if st.y_dot is not None else self.last_output_velocity
+            desired = self.deadlock.nominal(now_s, p, velocity, desired, goal)
+        return desired
+
+    def guided_nominal(self, x: Array, st: RobotState, desired: Array, near: Neighbours | None) -> tuple[Array, float]:
+        """u_nom of a model whose inputs cannot steer y at rest (the dynamic unicycle): the
+        output y'' a point mass would take here, the same rows' safe minimiser w* of
+        ||w - w_nom||^2, tracked through the model's own map. Without it the robot stops in
+        front of an obstacle face it points at and stays (its rows do not involve omega at
+        rest, so no QP over u ever turns it). Returns (u_nom, the guide's solve time)."""
+        point = RobotState(st.x, st.y, st.y_dot, st.drift, np.eye(self.dim))
+        parts = [self.barrier.static_rows(self.setup, point)]
+        if near is not None:
+            parts.append(self.barrier.pair_rows(self.setup, point, near))
+        A_w, b_w = stack(parts, self.dim)
+        result = self.guide_qp.solve(desired, A_w, b_w) if len(b_w) else None
+        w = result.u if result is not None and result.status is QPStatus.SOLVED else desired
+        return self.model.input_for_output(x, w), (result.solve_time_s if result is not None else 0.0)
+
+    # -- the step -------------------------------------------------------------------------
+    def step(self, x: Array, peers: list[PeerState], now_s: float) -> ControlOutput:
+        """Robot i's input at state x, knowing `peers` of the others, at world time now_s."""
+        x = np.asarray(x, dtype=float)
+        m = self.model
+        st = self.state(x)
+        p = m.position(x[None, :])[0]
+        self.book.note_alive(now_s)
+        desired, goal = self.desired(x, st, p, peers, now_s)
+        static = self.barrier.static_rows(self.setup, st)
+        near, candidates = self.neighbours(st.y, st.y_dot, peers)
+        estimates = [self.book.estimate(q, now_s, st.y) for q in near]
+        y_near = np.array([e.p for e in estimates])
+        desired = self.adjusted(desired, st, p, y_near, goal, now_s)
+        assumptions = tuple(NeighbourAssumption(q.id, np.asarray(e.u_hat, dtype=float), now_s - q.input_stamp_s)
+                            for q, e in zip(near, estimates))
+        nb = self.near(near, estimates) if near else None
+        parts = [static] + ([self.barrier.pair_rows(self.setup, st, nb)] if nb is not None else [])
+        own = own_rows(m, x, self.gamma)
+        if own is not None:
+            parts.append(Rows(*own))
+        A, b = stack(parts, self.nu)
+        self.last_rows = Rows(A, b)  # what the QP was given (for tests and for a user's inspection)
+        self._ensure_rows(len(b))
+        guide_s = 0.0
+        if self.guided:
+            u_nom, guide_s = self.guided_nominal(x, st, desired, nb)
         else:
-            pos_err = np.array([e.margin_m for e in estimates])
-            vel_err = np.zeros(len(estimates))
-        if fixed is not None:
-            pos_err = pos_err + fixed
-        if self.barrier == "backup":
-            clearance = self.d_safe + pos_err
-            return self._backup_pair_rows(p, v, p_near, v_near, u_hat, share, None, None, None, clearance)
-        if self.barrier == "braking":
-            dist = braking.worst_case(braking.pair_distance(p, v, p_near, v_near), pos_err, vel_err)
-            return braking.braking_rows(dist, self.d_safe, 2 * self.alpha, self.braking_gamma, share, u_hat)
-        clearance = self.d_safe + pos_err + vel_err / self.gamma
-        if offsets is not None:
-            clearance = clearance + offsets
-        return hocbf.pair_rows(p, v, p_near, v_near, u_hat, clearance, self.gamma, share=share)
+            u_nom = m.input_for_output(x, desired)
+        result, u = self._solve(u_nom, A, b, st.gain)
+        solve_s = result.solve_time_s + guide_s
+        if result.status is QPStatus.SOLVED:
+            self.last_output_velocity = m.output_velocity(x[None, :], u[None, :])[0]
+            return ControlOutput(u, u_nom, result.status, solve_s, assumptions, candidates=candidates, rows=len(b))
+        answer = self.barrier.on_infeasible(self.setup, st, self.qp, result.status)
+        if answer is not None:
+            u_b, status, name = answer
+            return ControlOutput(u_b, u_nom, status, solve_s, assumptions, name, candidates=candidates, rows=len(b))
+        u, fallback = self._fallback(x, u_nom, A, b, result, len(static.b), len(b) - (0 if own is None else len(own[1])))
+        return ControlOutput(u, u_nom, result.status, solve_s, assumptions, fallback, candidates=candidates,
+                             rows=len(b))
+
+    def _output_space(self, G: Array) -> bool:
+        """Whether the QP is posed in w = G u (module docstring)."""
+        if self.model.inputs_are_output_accel or not getattr(self.model, "qp_in_output_space", True):
+            return False
+        return G.shape[0] == G.shape[1] == 2 and abs(G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0]) > np.sum(G * G) / CONDITION_MAX
+
+    def _solve(self, u_nom: Array, A: Array, b: Array, G: Array):
+        A_poly, b_poly = self.polytope
+        if self._output_space(G):
+            Ginv = np.linalg.inv(G)
+            self.qp.set_polytope(A_poly @ Ginv, b_poly)  # the input box seen through G^-1
+            self._raw_polytope = False
+            result = self.qp.solve(G @ u_nom, A @ Ginv, b)  # every row is in u: through G^-1
+            self._last_space = Ginv
+            return result, Ginv @ result.u
+        if not self._raw_polytope:
+            self.qp.set_polytope(A_poly, b_poly)
+            self._raw_polytope = True
+        self._last_space = None
+        result = self.qp.solve(u_nom, A, b)
+        return result, result.u
+
+    def _fallback(self, x: Array, u_nom: Array, A: Array, b: Array, result, n_static: int,
+                  n_weighed: int) -> tuple[Array, str]:
+        """control.fallback (module docstring): the least-violation input, else braking."""
+        u = None
+        if self.relaxed is not None:
+            weights = np.ones(len(b))
+            weights[:n_static] = STATIC_ROW_WEIGHT
+            weights[n_weighed:] = STATIC_ROW_WEIGHT  # the model's own rows: limits, not neighbours
+            if self._last_space is None:
+                A_n, b_n = result.A_n, result.b_n
+            else:  # the relaxed QP is in u: the rows in u, normalised as the QP normalises them
+                norms = np.sqrt(np.einsum("kd,kd->k", A, A))
+                keep = norms > 1e-12
+                A_n, b_n = np.zeros_like(A), np.full(len(b), -np.inf)
+                A_n[keep], b_n[keep] = A[keep] / norms[keep, None], b[keep] / norms[keep]
+                self.qp.set_polytope(*self.polytope)
+                self._raw_polytope = True
+            u = self.relaxed.solve(u_nom, A_n, b_n, weights)
+        if u is not None:
+            return u, "relaxed"
+        return self.model.fallback_brake(x, self.dt_s, self.qp.inscribed), "brake"

@@ -110,7 +110,7 @@ def box_barrier(p: Array, v: Array, lower: Array, upper: Array, r_safe: float) -
 
 
 @lru_cache(maxsize=4)
-def _wall_directions(d: int) -> Array:
+def wall_directions(d: int) -> Array:
     """The inward normals of the 2d walls, lower walls first (a constant per dimension)."""
     eye = np.eye(d)
     out = np.concatenate([eye, -eye])
@@ -126,7 +126,7 @@ def wall_barrier(p: Array, v: Array, lower: Array, upper: Array, r_safe: float) 
     stays negative (and pushing inwards) for a robot that has left the workspace.
     h' = 2|e| e',  h'' = 2 sign(e) e'^2 + 2|e| e''.
     """
-    direction = _wall_directions(p.shape[0])  # de/dp, shape (2d, d)
+    direction = wall_directions(p.shape[0])  # de/dp, shape (2d, d)
     e = np.concatenate([p - lower, upper - p])  # signed distances, shape (2d,)
     e_dot = direction @ v
     abs_e = np.abs(e)

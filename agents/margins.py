@@ -15,7 +15,7 @@ u(t) in the ball, so the state i uses differs from the truth by at most
 the bound at a + T, the age the estimate will have reached when the next input replaces
 this one, so it covers the whole hold interval; `predict`'s own margin is the same bound.
 
-**A held input** (`sampling_margin`). Let the condition be met at the sample t_k with the
+**A held input** (each barrier's `sampling_margins`, agents/barriers/). Let the condition be met at the sample t_k with the
 clearance widened by delta. Between samples the distance obeys d'' >= -A_rel (both ends'
 accelerations are bounded; the curvature term is >= 0), where A_rel = 2 u_max for a pair
 and u_max for an obstacle. For the HOCBF, psi_1 >= 0 at t_k gives d' >= -gamma (d - D'), so
@@ -44,7 +44,7 @@ Array = npt.NDArray[np.float64]
 EXTRAPOLATIONS = ("none", "velocity", "input")
 
 
-def state_error_bound(age_s: Array | float, speed_mps: Array | float, u_max: float,
+def state_error_bound(age_s: Array | float, speed_mps: Array | float, u_max: Array | float,
                       extrapolation: str) -> tuple[Array, Array]:
     """Worst-case position (m) and velocity (m/s) error of a neighbour state of age `age_s`
     whose reported speed was `speed_mps`, used as received or extrapolated."""
@@ -58,23 +58,27 @@ def state_error_bound(age_s: Array | float, speed_mps: Array | float, u_max: flo
     raise ValueError(f"extrapolation must be one of {EXTRAPOLATIONS}. Got: {extrapolation!r}")
 
 
-def sampling_margin(barrier: str, u_max: float, period_s: float, capability: float = 0.0,
-                    pair: bool = True) -> float:
-    """delta (m) such that the condition met at a sample with clearance D + delta keeps the
-    true distance >= D over the hold interval `period_s` (see the module docstring).
+def state_errors(age_s: Array, speed_mps: Array, accel_bound: Array | float,
+                 extrapolation: tuple[str, ...] | list[str]) -> tuple[Array, Array]:
+    """`state_error_bound` for k neighbours, each with its own estimator's extrapolation."""
+    kinds = list(extrapolation)
+    pos_err, vel_err = np.empty(len(kinds)), np.empty(len(kinds))
+    bound = np.broadcast_to(np.asarray(accel_bound, dtype=float), (len(kinds),))
+    for kind in set(kinds):
+        mask = np.array([k == kind for k in kinds])
+        pos_err[mask], vel_err[mask] = state_error_bound(age_s[mask], speed_mps[mask], bound[mask], kind)
+    return pos_err, vel_err
 
-    For the backup barrier (whose condition is already posed over the exact ZOH step) delta
-    bounds what its linearisation in u_i leaves out: the stop point p + v|v|/(2 alpha) has a
-    second derivative in v of norm <= 3/(2 alpha), and the step changes v by at most
-    T (u_max + alpha) away from braking, so the error is <= 3 (T (u_max + alpha))^2 / (4 alpha);
-    plus alpha T^2 / 8, how much farther the sampled braking (stop within the step) goes than
-    the continuous one. A pair has two ends that linearise: twice that. `capability` is alpha."""
-    a_rel = 2.0 * u_max if pair else u_max
-    if barrier == "hocbf":
-        return 0.5 * a_rel * period_s**2
-    if barrier == "braking":
-        return 0.5 * (capability + a_rel) * period_s**2
-    if barrier == "backup":
-        one_end = 3.0 * (period_s * (u_max + capability)) ** 2 / (4.0 * capability) + capability * period_s**2 / 8
-        return 2.0 * one_end if pair else one_end
-    raise ValueError(f"barrier must be 'hocbf', 'braking' or 'backup'. Got: {barrier!r}")
+
+def knowledge_errors(near, period_s: float, auto: bool) -> tuple[Array, Array]:
+    """How wrong what is known of each neighbour (agents/barriers/base.Neighbours) may be by
+    the time the next input replaces this one: with derived margins (`control.margin =
+    "auto"`) the bound above at age + T; otherwise the estimator's own margin and no speed
+    error. A robot known braked adds the radius of the disc it stays in."""
+    if auto:
+        pos_err, vel_err = state_errors(near.age_s + period_s, near.speed_mps, near.accel_bound, near.extrapolation)
+    else:
+        pos_err, vel_err = near.margin_m, np.zeros(len(near.margin_m))
+    if near.fixed_radius_m is not None:
+        pos_err = pos_err + near.fixed_radius_m
+    return pos_err, vel_err

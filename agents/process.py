@@ -8,7 +8,7 @@ is validated (rejects are counted, logged, never applied) and sequence-checked (
 duplicate messages are discarded, gaps counted). With scoped shares (`network.share_scope =
 "cells"`, protocol/scoped.py) a robot hears only the grid cells near its own. Then:
 
-- realtime: at `control.rate_hz` on its own clock, run `RobotController.step` on the latest
+- realtime: at `control.rate_hz` on its own clock, run `Controller.step` on the latest
   state and neighbour knowledge; publish actuation to the world and a share to the peers.
   Between periods it sleeps; what arrived meanwhile is taken in at the next period, each
   sample at the arrival time the router stamped on it;
@@ -35,9 +35,8 @@ import time
 import numpy as np
 import zenoh
 
-from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.agents.estimators import PeerState
-from hocbf_swarm.agents.model_controller import ModelController
 from hocbf_swarm.protocol import keys
 from hocbf_swarm.protocol.faults import WORLD, FaultInjector, SequenceTracker, network_model
 from hocbf_swarm.protocol.messages import (
@@ -49,7 +48,6 @@ from hocbf_swarm.protocol.scoped import ScopedShares
 from hocbf_swarm.protocol.windows import SEQ_SLACK_S, check_seq, check_sense_step, check_stamp
 from hocbf_swarm.protocol.session import QOS, inbox_capacity, open_session, qos
 from hocbf_swarm.protocol.stats import Running
-from hocbf_swarm.models.double_integrator import brake_command  # pure: the braking law the world also applies
 from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.rules import share_grid
 
@@ -83,17 +81,15 @@ class RobotNode:
         self.s, self.id, self.run_id = scenario, robot_id, run_id
         self.dim, self.n = scenario.dim, scenario.n_robots
         self.lockstep = scenario.time.mode == "lockstep"
-        self.per_control = max(1, int(round(1.0 / (scenario.control.rate_hz * scenario.world.physics_dt_s))))
-        self.n_steps = int(round(scenario.duration_s / scenario.world.physics_dt_s))
+        self.per_control = scenario.steps_per_control
+        self.n_steps = scenario.n_steps
         models = robot_models(scenario)
         self.model = models[robot_id]
-        self.is_double_integrator = self.model.name == "double_integrator"
         # Shares are world-frame (protocol/messages.py): their u is the sender's y'', bounded
         # by its model's accel_bound (u_max for a double integrator).
         self.share_bounds = [m.accel_bound for m in models]
         self.sense_dims = Dims(self.dim, len(self.model.input_names), len(self.model.extra_names))
-        self.controller = (RobotController(scenario, robot_id, models=models) if self.is_double_integrator
-                           else ModelController(scenario, robot_id, models))
+        self.controller = Controller(scenario, robot_id, models)
         self.injector = FaultInjector(network_model(scenario.network, scenario.seed), robot_id)
         self.rejects = RejectCounter(log)
         self.share_seq = SequenceTracker()
@@ -109,7 +105,7 @@ class RobotNode:
         self.seq = 0
         self.non_solved = 0
         self.candidates_max = self.rows_max = 0
-        self.last_u = np.zeros(self.dim)  # the input this robot last commanded
+        self.last_u = np.zeros(len(self.model.input_names))  # the input this robot last commanded
         self.braking_steps = 0  # control steps spent braking for a silent world
         # The clock estimate runs at most this far past the world's latest tick (two sensing
         # or control periods, whichever is longer): robots never compute ahead of the world.
@@ -356,34 +352,22 @@ class RobotNode:
     def control_step(self, seq: int) -> None:
         """Compute and publish this robot's input from what it knows now."""
         assert self.sense is not None
-        if not self.is_double_integrator:
-            return self._model_step(seq)
         now = self.world_time()
-        p, v = self.sense.p, self.sense.v
+        sensed = self.model.state_from(self.sense.p, self.sense.v, self.sense.x)
+        x = sensed
         if self.controller.auto_margin and now > self.sense.t:
             # Derived margins cover what is stale about the neighbours; the robot's own state
             # it can bring forward to now, with the input it commanded itself.
-            age = now - self.sense.t
-            p, v = p + v * age + 0.5 * self.last_u * age**2, v + self.last_u * age
+            x = self.model.predict(sensed, self.last_u, now - self.sense.t)
         # Lockstep: the tick says whom the world counts dead (raw, before faults: the same
-        # list for every robot): they are braked (agents/controller.py). Its alive list is
+        # list for every robot): they are braked (agents/neighbours.py). Its alive list is
         # the topology's (with scoped shares it lists only the robots this one hears).
         ticked = self.lockstep and self.tick is not None
-        self.controller.alive = self.tick.alive if ticked and self.scope is None else None
-        self.controller.dead_now = self.tick.dead if ticked else ()
-        self.forget_out_of_block()
-        self.controller.gone = self.gone
-        out = self.controller.step(p, v, list(self.peers.values()), now)
-        self._publish(seq, now, out, self.sense.p, self.sense.v, out.u)
-
-    def _model_step(self, seq: int) -> None:
-        """control_step for a robot model other than the double integrator: its full state
-        from sensing (p and the model's extra state), its world-frame share."""
-        now = self.world_time()
-        x = self.model.state_from(self.sense.p, self.sense.v, self.sense.x)
+        self.controller.set_liveness(self.tick.alive if ticked and self.scope is None else None,
+                                     self.tick.dead if ticked else (), self.gone)
         self.forget_out_of_block()
         out = self.controller.step(x, list(self.peers.values()), now)
-        self._publish(seq, now, out, *self.controller.shared(x, out.u))
+        self._publish(seq, now, out, *self.controller.shared(sensed, out.u))
 
     def _publish(self, seq: int, now: float, out, share_p, share_v, share_u) -> None:
         self.last_u = out.u
@@ -439,12 +423,8 @@ class RobotNode:
         sensed velocity instead of a QP on a stale state. A stalled world integrates nothing,
         so that velocity is still the true one when it resumes and applies this command."""
         assert self.sense is not None
-        period_s = 1.0 / self.s.control.rate_hz
-        if self.is_double_integrator:
-            u = brake_command(self.sense.v, self.s.robots.u_max, period_s)
-        else:
-            x = self.model.state_from(self.sense.p, self.sense.v, self.sense.x)
-            u = self.model.brake(x[None, :], period_s)[0]
+        x = self.model.state_from(self.sense.p, self.sense.v, self.sense.x)
+        u = self.model.brake(x[None, :], self.s.control_period_s)[0]
         self.last_u = u
         self.seq = seq
         self.braking_steps += 1

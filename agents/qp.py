@@ -57,15 +57,14 @@ class QPResult:
     b_n: Array | None = None
 
 
-def braking_input(v: Array, u_max: float, dt_s: float, shrink: float = 1.0) -> Array:
-    """The fallback: maximal braking along -v, no harder than stopping within one step dt_s.
-
-    `shrink` (<= 1) keeps the result inside the input polytope."""
-    speed = float(np.linalg.norm(v))
-    if speed == 0.0:
-        return np.zeros_like(v)
-    magnitude = min(u_max * shrink, speed / dt_s)
-    return -v / speed * magnitude
+def unit_rows(A: Array, b: Array) -> tuple[Array, Array]:
+    """A polytope A u <= b with unit facet normals. Rows already of unit length (to rounding:
+    the double integrator's polygon of cos/sin normals) are kept exactly as given."""
+    A, b = np.asarray(A, dtype=float), np.asarray(b, dtype=float)
+    scale = np.linalg.norm(A, axis=1)
+    if np.all(np.abs(scale - 1.0) <= 4 * np.finfo(float).eps):
+        return A, b
+    return A / scale[:, None], b / scale
 
 
 class SafetyQP:
@@ -95,9 +94,7 @@ class SafetyQP:
         if polytope is None:
             self.normals, self.polytope_offset = input_polytope(dim, u_max, polygon_sides)
         else:
-            A_poly, b_poly = (np.asarray(a, dtype=float) for a in polytope)
-            scale = np.linalg.norm(A_poly, axis=1)
-            self.normals, self.polytope_offset = A_poly / scale[:, None], b_poly / scale
+            self.normals, self.polytope_offset = unit_rows(*polytope)
         n_poly = len(self.normals)
         self._A = np.zeros((max_rows + n_poly, dim))
         self._A[max_rows:] = self.normals
@@ -131,11 +128,15 @@ class SafetyQP:
         )
         assert a_sparse.nnz == self._A.size, "the constraint pattern must stay dense"
 
+    @property
+    def inscribed(self) -> float:
+        """The radius of the ball about 0 inside the input polytope (its smallest offset)."""
+        return float(np.min(self.polytope_offset))
+
     def set_polytope(self, A: Array, b: Array) -> None:
         """Replace the input polytope A u <= b (same number of facets), e.g. a model's box
         seen through a state-dependent change of variables (hocbf_swarm/simulate_models.py)."""
-        scale = np.linalg.norm(A, axis=1)
-        self.normals, self.polytope_offset = A / scale[:, None], b / scale
+        self.normals, self.polytope_offset = unit_rows(A, b)
         self._A[self.max_rows:] = self.normals
         self._u[self.max_rows:] = self.polytope_offset - self.feasibility_tol
         self._polytope_changed = True

@@ -176,29 +176,3 @@ def braked_disc(p0: Array, v0: Array, silent_for_s: float, u_max: float) -> tupl
     centre = p0 + v0 * tau
     radius = 0.5 * u_max * tau**2 + max(speed * tau, (speed + u_max * tau) ** 2 / (2.0 * u_max))
     return centre, radius
-
-
-def braked_path(p0: Array, v0: Array, u0: Array, hold_s: float, u_max: float, dt_s: float,
-                limit_s: float = 60.0) -> tuple[Array, Array, Array, Array]:
-    """The exact path of a robot the world brakes, when its last input is known: u0 held
-    from its last state (p0, v0) until the world's command timeout (the first physics step
-    more than `hold_s` after it), then the world's braking (models/double_integrator.brake_command)
-    until rest. Returns (t, p, v, u) per physics step, t from the state's time; the last row
-    is at rest. Lockstep with a fault-free actuation channel knows all of this exactly."""
-    from hocbf_swarm.models.double_integrator import brake_command, step_double_integrator
-
-    ts, ps, vs, us = [], [], [], []
-    p, v, t = np.asarray(p0, float)[None, :], np.asarray(v0, float)[None, :], 0.0
-    k = 0
-    while t <= limit_s:
-        u = u0[None, :] if t <= hold_s + 1e-12 else brake_command(v, u_max, dt_s)
-        ts.append(t)
-        ps.append(p[0])
-        vs.append(v[0])
-        us.append(u[0])
-        if t > hold_s and not np.any(v):
-            break
-        p, v = step_double_integrator(p, v, u, dt_s)
-        k += 1
-        t = k * dt_s
-    return np.array(ts), np.array(ps), np.array(vs), np.array(us)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.scenario import from_dict
 
@@ -48,7 +48,7 @@ def reference_scenario():
 def bench_qp(iterations: int = 5000, seed: int = 0, idle_s: float = 0.0) -> dict[str, float]:
     """`idle_s` > 0 sleeps that long before each step, as a lockstep robot does between ticks."""
     s = reference_scenario()
-    ctrl = RobotController(s, 0)
+    ctrl = Controller(s, 0)
     rng = np.random.default_rng(seed)
     start = np.asarray(s.robots.start, dtype=float)
     qp_times, step_times, statuses = [], [], {}
@@ -67,7 +67,7 @@ def bench_qp(iterations: int = 5000, seed: int = 0, idle_s: float = 0.0) -> dict
         if idle_s:
             time.sleep(idle_s)
         t0 = time.perf_counter()
-        out = ctrl.step(p[0], v[0], peers, 0.0)
+        out = ctrl.step(np.concatenate([p[0], v[0]]), peers, 0.0)
         step_times.append(time.perf_counter() - t0)
         qp_times.append(out.solve_time_s)
         statuses[out.status.value] = statuses.get(out.status.value, 0) + 1
@@ -79,15 +79,23 @@ def bench_qp(iterations: int = 5000, seed: int = 0, idle_s: float = 0.0) -> dict
             "step_p99_us": float(np.percentile(st, 99)), **{f"status_{k}": v for k, v in statuses.items()}}
 
 
+# The configurations the crowd bench times: the thesis's, and each other barrier with the
+# margins derived and the estimator the README recommends with it.
+CROWD_CONFIGS = {
+    "hocbf": {"control": {"barrier": "hocbf", "margin": 0.02}, "estimator": "last"},
+    "braking": {"control": {"barrier": "braking", "margin": "auto"}, "estimator": "split_predict"},
+    "backup": {"control": {"barrier": "backup", "margin": "auto"}, "estimator": "split_predict"},
+}
+
+
 def crowd_scenario(neighbours: int, barrier: str):
     """Robot 0 at the centre of a crowd: `neighbours` robots on rings 0.9-2.5 m away, all
-    within R, plus 2 boxes and 4 walls, with the barrier's recommended margin and estimator."""
+    within R, plus 2 boxes and 4 walls, with the barrier's configuration (CROWD_CONFIGS)."""
     k = np.arange(neighbours)
     radius = 0.9 + 1.6 * (k % 3) / 2
     per_ring = -(-neighbours // 3)
     angle = 2 * np.pi * (k // 3) / per_ring + 0.5 * (k % 3)
     others = np.stack([5 + radius * np.cos(angle), 5 + radius * np.sin(angle)], axis=1)
-    recommended = barrier != "hocbf"
     return from_dict({
         "name": f"bench_crowd_{neighbours}",
         "workspace": {"lower": [0.0, 0.0], "upper": [10.0, 10.0]},
@@ -97,8 +105,7 @@ def crowd_scenario(neighbours: int, barrier: str):
                    "d_safe": 0.3, "sensing_radius": 5.0},
         "obstacles": [{"kind": "box", "lower": [8.6, 0.4], "upper": [9.6, 1.2]},
                       {"kind": "box", "lower": [0.4, 8.6], "upper": [1.2, 9.6]}],
-        "control": {"barrier": barrier, "margin": "auto" if recommended else 0.02},
-        "estimator": "split_predict" if recommended else "last",
+        **CROWD_CONFIGS[barrier],
     })
 
 
@@ -109,7 +116,7 @@ def bench_crowd(neighbours: int, barrier: str, iterations: int = 1000) -> dict[s
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the crowd's starts sit closer than any rule would like
         s = crowd_scenario(neighbours, barrier)
-    ctrl = RobotController(s, 0)
+    ctrl = Controller(s, 0)
     start = np.asarray(s.robots.start, dtype=float)
     n = len(start)
     qp_times, step_times, rows, statuses = [], [], 0, {}
@@ -121,7 +128,7 @@ def bench_crowd(neighbours: int, barrier: str, iterations: int = 1000) -> dict[s
         v = 0.1 * omega * np.stack([-np.sin(phase), np.cos(phase)], axis=1)
         peers = [PeerState(j, k, 0.0, p[j], v[j], -0.1 * omega**2 * ring[j]) for j in range(1, n)]
         t0 = time.perf_counter()
-        out = ctrl.step(p[0], v[0], peers, 0.0)
+        out = ctrl.step(np.concatenate([p[0], v[0]]), peers, 0.0)
         step_times.append(time.perf_counter() - t0)
         qp_times.append(out.solve_time_s)
         rows = max(rows, out.rows)
@@ -272,7 +279,7 @@ def bench_central(robot_counts: list[int], steps: int = 30) -> list[dict]:
         rng = np.random.default_rng(n)
         p = np.asarray(s.robots.start, dtype=float)
         central = CentralizedController(s)
-        robots = [RobotController(s, i) for i in range(n)]
+        robots = [Controller(s, i) for i in range(n)]
         c_times, d_times = [], []
         u = np.zeros_like(p)
         for k in range(steps):
@@ -284,7 +291,7 @@ def bench_central(robot_counts: list[int], steps: int = 30) -> list[dict]:
             peers = [PeerState(j, k, 0.0, p[j], v[j], u[j]) for j in range(n)]
             t0 = time.perf_counter()
             for i, ctrl in enumerate(robots):
-                ctrl.step(p[i], v[i], [q for q in peers if q.id != i], 0.02 * k)
+                ctrl.step(np.concatenate([p[i], v[i]]), [q for q in peers if q.id != i], 0.02 * k)
             d_times.append(time.perf_counter() - t0)
         rows.append({"robots": n, "pairs": n * (n - 1) // 2,
                      "central_ms": float(np.median(c_times[3:]) * 1e3),

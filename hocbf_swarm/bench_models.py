@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from hocbf_swarm.agents.estimators import PeerState
-from hocbf_swarm.agents.model_controller import ModelController
+from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.models.config import known_models
 
 TARGET_P50_US = 80.0
@@ -31,11 +31,7 @@ def _scenario(model: str):
 
 def bench_model_qp(model: str, iterations: int = 3000) -> dict[str, float]:
     s = _scenario(model)
-    if model == "double_integrator":
-        from hocbf_swarm.bench import bench_qp
-
-        return bench_qp(iterations)
-    ctrl = ModelController(s, 0)
+    ctrl = Controller(s, 0)
     m = ctrl.model
     start = np.asarray(s.robots.start, dtype=float)
     omega = 2 * np.pi / 4.0
@@ -46,11 +42,9 @@ def bench_model_qp(model: str, iterations: int = 3000) -> dict[str, float]:
         p = start + 0.2 * ring
         v = 0.2 * omega * np.stack([-np.sin(phase), np.cos(phase)], axis=1)
         peers = [PeerState(j, k, 0.0, p[j], v[j], -0.2 * omega**2 * ring[j]) for j in range(1, len(start))]
-        x = np.zeros(len(m.state_names))
-        x[:2] = p[0]
-        x[2] = phase[0] + np.pi / 2  # facing along the circle
-        if len(x) > 3:
-            x[3] = 0.2 * omega
+        # each robot circles its start: facing along the circle, at the circle's speed
+        extra = {"theta": phase[0] + np.pi / 2, "s": 0.2 * omega}
+        x = m.state_from(p[0], v[0], np.array([extra[name] for name in m.extra_names]))
         t0 = time.perf_counter()
         out = ctrl.step(x, peers, 0.0)
         step_times.append(time.perf_counter() - t0)

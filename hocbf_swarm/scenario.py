@@ -17,7 +17,9 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from hocbf_swarm.agents.barriers import barrier_class
 from hocbf_swarm.models import config as model_config
+from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.rules import sensing_radius_needed, share_grid
 from hocbf_swarm.spec import *  # noqa: F403  (the spec's vocabulary, in the loader's namespace too)
 from hocbf_swarm.spec import Scenario, ScenarioWarning, load_tree, parse
@@ -29,19 +31,24 @@ __all__ = [*_spec_names, "from_dict", "load", "sensing_radius_needed", "validate
 
 def validate(s: Scenario) -> Scenario:
     """The checks that need the implementations (module docstring); returns `s`."""
-    if s.control.barrier != "hocbf":  # braking, backup: closed forms for boxes and circles
-        for k, o in enumerate(s.obstacles):
-            if o.kind not in ("box", "circle"):
-                fail(f"obstacles.{k}.kind", f"the {s.control.barrier} barrier knows boxes and circles; "
-                     f"a {o.kind} needs control.barrier = \"hocbf\"", o.kind)
+    barrier = barrier_class(s.control.barrier)()
+    kinds = barrier.obstacle_kinds
+    for k, o in enumerate(s.obstacles):
+        if kinds is not None and o.kind not in kinds:
+            fail(f"obstacles.{k}.kind", f"the {barrier.name} barrier knows the kinds {', '.join(kinds)}; "
+                 f"a {o.kind} needs control.barrier = \"hocbf\"", o.kind)
     model_config.check(s)
-    planar = sorted({n for n in s.model_names if n != "double_integrator"})
-    if planar and s.control.barrier != "hocbf":
-        fail("control.barrier", f"robots of models {planar} use the HOCBF barrier "
-             "(agents/model_rows.py); braking and backup are double-integrator barriers", s.control.barrier)
-    if s.formation is not None and s.formation.topology != "distributed" and planar:
-        fail("formation.topology", "leader-follower, hierarchical and switched formations are built for "
-             "double integrators so far", s.formation.topology)
+    models = robot_models(s)
+    for name, model in {m.name: m for m in models}.items():
+        why = barrier.serves(model)
+        if why is not None:
+            fail("control.barrier", f"robots of model {name}: {why}", s.control.barrier)
+    if s.formation is not None and s.formation.topology != "distributed":
+        others = sorted({m.name for m in models if not m.inputs_are_output_accel})
+        if others:
+            fail("formation.topology", f"leader-follower, hierarchical and switched formations track a reference's "
+                 f"acceleration (u = p''): built for double integrators so far, not for {others}",
+                 s.formation.topology)
     share_grid(s)  # its own checks, naming the key
     _warn_if_blind(s)
     return s

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.world.monitor import SafetyMonitor
 from hocbf_swarm.models.double_integrator import step_double_integrator
@@ -39,7 +39,7 @@ def simulate(s, phase_steps: list[int] | None = None, peer_states: str = "true",
     in lockstep): an in-process approximation of a lockstep run with faults, for tuning. It
     is not bit-identical to lockstep (different physics batching, no codec)."""
     n, d = s.n_robots, s.dim
-    ctrls = [RobotController(s, i) for i in range(n)]
+    ctrls = [Controller(s, i) for i in range(n)]
     central = None
     if controller == "centralized":
         from hocbf_swarm.agents.centralized import CentralizedController
@@ -83,7 +83,7 @@ def simulate(s, phase_steps: list[int] | None = None, peer_states: str = "true",
                     others = list(known[i].values())
                 else:
                     others = [q for q in view if q.id != i]
-                out = ctrls[i].step(p[i], v[i], others, t)
+                out = ctrls[i].step(np.concatenate([p[i], v[i]]), others, t)
                 new_u[i] = out.u
                 not_solved += out.status.value != "solved"
                 infeasible += out.status.value in ("infeasible", "failed")

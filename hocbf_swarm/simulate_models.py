@@ -1,7 +1,7 @@
 """An in-process swarm of any robot models: the model seam end to end, without a network.
 
 Like hocbf_swarm/simulate.py's ideal mode (one thread, no network): every robot runs its
-`ModelController` (agents/model_controller.py) at control.rate_hz on the true states. What
+`Controller` (agents/controller.py) at control.rate_hz on the true states. What
 it knows of neighbour j is what j would share: its safety output y_j and velocity y_j' now,
 and y_j'' of j's previous update (the u_hat_j of (3.41), one step old as over the network).
 The world's monitor checks the centres.
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hocbf_swarm.agents.estimators import PeerState
-from hocbf_swarm.agents.model_controller import ModelController
+from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.models.base import Array
 from hocbf_swarm.models.fleet import Fleet
@@ -42,7 +42,7 @@ def simulate_models(s, model=None, duration_s: float | None = None) -> ModelSimR
     n = s.n_robots
     models = [model] * n if model is not None else robot_models(s)
     fleet = Fleet(models)
-    controllers = [ModelController(s, i, models) for i in range(n)]
+    controllers = [Controller(s, i, models) for i in range(n)]
     dt = s.world.physics_dt_s
     per_control = max(1, int(round(1.0 / (s.control.rate_hz * dt))))
     steps = int(round((duration_s or s.duration_s) / dt))

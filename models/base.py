@@ -90,6 +90,78 @@ class RobotModel(Protocol):
         ...
 
 
+class ModelBase:
+    """Defaults for a model class: subclass it, give the `RobotModel` members above, and
+    override what your model does better (the double integrator its closed forms). A new
+    model is this class, an entry point in the group hocbf_swarm.models, and nothing else."""
+
+    params: tuple[str, ...] = ()  # what robots.model_params.<name> may set (its fields)
+    dims: tuple[int, ...] = (2,)  # the scenario dimensions the model exists in
+    inputs_are_output_accel = False  # u is y'' itself (then the record needs no input_k columns)
+
+    @classmethod
+    def from_scenario(cls, s, params: dict):
+        """The model for scenario `s` with robots.model_params.<name> = `params`."""
+        return cls(**params)
+
+    def step_many(self, x: Array, u: Array, dt_s: float, m: int) -> Array:
+        """States (m + 1, N, nx): x, then after each of m steps with u held."""
+        out = np.empty((m + 1,) + x.shape)
+        out[0] = x
+        for k in range(m):
+            out[k + 1] = self.step(out[k], u, dt_s)
+        return out
+
+    def state_bytes(self, x: Array) -> bytes:
+        """What the trajectory hash takes in of a state (N, nx)."""
+        return np.ascontiguousarray(x).tobytes()
+
+    def admissible(self, u: Array, tol: float = 1e-9) -> Array:
+        """Inputs inside the input polytope (override where the true set is not the polytope)."""
+        return in_polytope(self.input_polytope(), u, tol)
+
+    def input_for_output(self, x: Array, desired: Array) -> Array:
+        """The input that gives y^(r) = `desired` (the nominal's map from what the output should
+        do to the input, agents/controller.py): G^-1 (G^+ where G is not square, or the model's
+        own `nominal_input` where G can be singular), scaled (not clipped) into the input polytope
+        so that it keeps its direction in y (clipping a unicycle's omega alone would turn it the
+        wrong way round an obstacle)."""
+        drift, gain = self.output_affine(x[None, :])
+        G, rhs = gain[0], desired - drift[0]
+        own = getattr(self, "nominal_input", None)
+        if own is not None:
+            u = own(x, rhs)
+        elif G.shape[0] == G.shape[1]:
+            u = np.linalg.solve(G, rhs)
+        else:
+            u = np.linalg.pinv(G) @ rhs
+        A, b = self.input_polytope()
+        load = A @ u
+        return min(1.0, float(np.min(np.where(load > 1e-12, b / np.maximum(load, 1e-12), np.inf)))) * u
+
+    def fallback_brake(self, x: Array, dt_s: float, inscribed: float) -> Array:
+        """The controller's braking fallback: `brake`, which the true input set admits
+        (`inscribed`: the radius of the ball inside the controller's polytope)."""
+        return self.brake(x[None, :], dt_s)[0]
+
+    def predict(self, x: Array, u: Array, age_s: float) -> Array:
+        """Robot i's own state brought forward by `age_s` under the input it commanded (derived
+        margins: the state it acts on is then as old as the world's tick, not older)."""
+        return self.step(x[None, :], u[None, :], age_s)[0]
+
+    def braked_path(self, p0: Array, v0: Array, u0: Array, hold_s: float, dt_s: float):
+        """The exact world-frame path (t, y, y', y'') of a robot of this model that the world
+        holds at its last input for `hold_s`, then brakes, from the share of its last state;
+        None where the share does not determine it (then a neighbour uses the braked disc)."""
+        return None
+
+    def nominal_speed_profile(self, distance_m: Array, control) -> Array:
+        """Speeds on the way to goals `distance_m` away, for the sensing-radius rule and the
+        share grid (models/rules.py): by default the speed bound from the start (one column:
+        the same at every time)."""
+        return np.full((len(distance_m), 1), float(self.speed_bound))
+
+
 def model_class(name: str) -> type:
     """The class registered as robot model `name` (spec/registry.py: entry points in the group
     hocbf_swarm.models); unknown names list the known ones."""

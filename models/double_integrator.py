@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hocbf_swarm.models.base import Array
+from hocbf_swarm.models.base import Array, ModelBase
 
 AXES = "xyz"
 
@@ -43,6 +43,40 @@ def brake_command(v: Array, u_max: float, dt_s: float) -> Array:
     with np.errstate(invalid="ignore", divide="ignore"):
         direction = np.where(speed > 0, v / np.where(speed > 0, speed, 1.0), 0.0)
     return -direction * magnitude
+
+
+def braked_path(p0: Array, v0: Array, u0: Array, hold_s: float, u_max: float, dt_s: float,
+                limit_s: float = 60.0) -> tuple[Array, Array, Array, Array]:
+    """The exact path of a robot the world brakes, when its last input is known: u0 held
+    from its last state (p0, v0) until the world's command timeout (the first physics step
+    more than `hold_s` after it), then the world's braking (`brake_command`)
+    until rest. Returns (t, p, v, u) per physics step, t from the state's time; the last row
+    is at rest. Lockstep with a fault-free actuation channel knows all of this exactly."""
+    ts, ps, vs, us = [], [], [], []
+    p, v, t = np.asarray(p0, float)[None, :], np.asarray(v0, float)[None, :], 0.0
+    k = 0
+    while t <= limit_s:
+        u = u0[None, :] if t <= hold_s + 1e-12 else brake_command(v, u_max, dt_s)
+        ts.append(t)
+        ps.append(p[0])
+        vs.append(v[0])
+        us.append(u[0])
+        if t > hold_s and not np.any(v):
+            break
+        p, v = step_double_integrator(p, v, u, dt_s)
+        k += 1
+        t = k * dt_s
+    return np.array(ts), np.array(ps), np.array(vs), np.array(us)
+
+
+def braking_input(v: Array, u_max: float, dt_s: float, shrink: float = 1.0) -> Array:
+    """Maximal braking along -v, no harder than stopping within one step dt_s; `shrink` (<= 1)
+    keeps the result inside an input polytope of inscribed radius u_max shrink."""
+    speed = float(np.linalg.norm(v))
+    if speed == 0.0:
+        return np.zeros_like(v)
+    magnitude = min(u_max * shrink, speed / dt_s)
+    return -v / speed * magnitude
 
 
 def pd_speed_profile(distance_m: Array, kp: float, kv: float, u_max: float, dt_s: float = 0.01,
@@ -84,7 +118,7 @@ def _fibonacci_sphere(n: int) -> Array:
 
 
 @dataclass(frozen=True)
-class DoubleIntegrator:
+class DoubleIntegrator(ModelBase):
     """p'' = u, ||u|| <= u_max, in 2-D or 3-D: the thesis's robot."""
 
     name = "double_integrator"
@@ -115,6 +149,38 @@ class DoubleIntegrator:
     def step(self, x: Array, u: Array, dt_s: float) -> Array:
         p, v = step_double_integrator(*self.split(x), u, dt_s)
         return np.concatenate([p, v], axis=1)
+
+    def step_many(self, x: Array, u: Array, dt_s: float, m: int) -> Array:
+        """States (m + 1, N, 2d) over m steps with u held: the exact ZOH solution in closed
+        form at each step's time tau = k dt (not m chained steps: fewer roundings)."""
+        p, v = self.split(x)
+        tau = (np.arange(m + 1) * dt_s)[:, None, None]
+        return np.concatenate([p + v * tau + 0.5 * u * tau**2, v + u * tau], axis=2)
+
+    def state_bytes(self, x: Array) -> bytes:
+        """The trajectory hash's bytes of a state: all positions, then all velocities."""
+        p, v = self.split(x)
+        return p.tobytes() + v.tobytes()
+
+    inputs_are_output_accel = True  # u = p'': the world records it as u_*, nothing more
+
+    def input_for_output(self, x: Array, desired: Array) -> Array:
+        """u = p'': the desired acceleration is the input (the QP clips it to the polytope)."""
+        return desired
+
+    def fallback_brake(self, x: Array, dt_s: float, inscribed: float) -> Array:
+        """Maximal braking along -v inside the controller's polygon (its inscribed radius), no
+        harder than stopping within one step."""
+        return braking_input(x[self.dim:], self.u_max, dt_s, shrink=inscribed / self.u_max)
+
+    def predict(self, x: Array, u: Array, age_s: float) -> Array:
+        p, v = x[:self.dim], x[self.dim:]
+        return np.concatenate([p + v * age_s + 0.5 * u * age_s**2, v + u * age_s])
+
+    def braked_path(self, p0: Array, v0: Array, u0: Array, hold_s: float, dt_s: float):
+        """What the world does with a robot whose commands stop (`braked_path`), from the
+        world-frame share of its last state and input."""
+        return braked_path(p0, v0, u0, hold_s, self.u_max, dt_s)
 
     def derivative(self, x: Array, u: Array) -> Array:
         return np.concatenate([x[:, self.dim:], u], axis=1)

@@ -38,8 +38,37 @@ class Fleet:
         self.extra_names = tuple(dict.fromkeys(n for m in self.models for n in m.extra_names))
 
     @property
-    def all_double_integrators(self) -> bool:
-        return all(name == "double_integrator" for name in self.names)
+    def records_inputs(self) -> bool:
+        """Whether the record needs each model's own inputs (input_k columns): not when every
+        robot's input is its output's acceleration (double integrators), which u_* holds."""
+        return not all(m.inputs_are_output_accel for m in self.models)
+
+    def state_bytes(self, x: Array) -> bytes:
+        """The bytes of a state that the trajectory hash takes in: a fleet of one model in that
+        model's layout (`state_bytes`: the double integrator's positions, then velocities, as
+        its hash has always been taken), a mixed fleet as its padded state array."""
+        if len(self.groups) == 1:
+            return self.groups[0][0].state_bytes(x)
+        return x.tobytes()
+
+    def step_many(self, x: Array, u: Array, dt_s: float, m: int) -> Array:
+        """States (m + 1, N, nx_max): x, then after each of m steps with u held. A fleet of one
+        model takes that model's `step_many` (the double integrator's closed form at every step);
+        a mixed fleet m `step`s."""
+        if len(self.groups) == 1:
+            return self.groups[0][0].step_many(x, u, dt_s, m)
+        out = np.empty((m + 1,) + x.shape)
+        out[0] = x
+        for k in range(m):
+            out[k + 1] = self.step(out[k], u, dt_s)
+        return out
+
+    def admissible_all(self, u: Array, tol: float = 1e-9) -> Array:
+        """Which robots' inputs (N,) lie in their models' input sets."""
+        out = np.empty(len(self.models), dtype=bool)
+        for model, idx in self.groups:
+            out[idx] = model.admissible(u[idx, :len(model.input_names)], tol)
+        return out
 
     def initial_state(self, start: Array, goal: Array, heading: Array | None = None) -> Array:
         """At rest at `start`; a robot with a heading faces its goal (or `heading`, rad)."""

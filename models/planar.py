@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hocbf_swarm.models.base import Array, box_polytope, in_polytope, rk4
+from hocbf_swarm.models.base import Array, ModelBase, box_polytope, rk4
 
 
 def heading(theta: Array) -> tuple[Array, Array]:
@@ -63,12 +63,11 @@ def _lookahead_affine(x: Array, lookahead_m: float) -> tuple[Array, Array]:
     return np.zeros((x.shape[0], 2)), gain
 
 
-class PlanarBody:
+class PlanarBody(ModelBase):
     """What every planar model here shares: x = [p_x, p_y, theta, ...], the centre first,
     the `extra_names` after it (what sensing carries beyond p and v), a box input set."""
 
     extra_names: tuple[str, ...] = ("theta",)
-    dims = (2,)
 
     @classmethod
     def from_scenario(cls, s, params: dict):
@@ -88,13 +87,6 @@ class PlanarBody:
     def extra(self, x: Array) -> Array:
         return x[..., 2:2 + len(self.extra_names)]
 
-    def admissible(self, u: Array, tol: float = 1e-9) -> Array:
-        return in_polytope(self.input_polytope(), u, tol)
-
-    def nominal_speed_profile(self, distance_m: Array, control) -> Array:
-        """Speeds on the way to goals `distance_m` away: at most the speed bound, from the start
-        (one column: the same at every time; models/rules.py)."""
-        return np.full((len(distance_m), 1), float(self.speed_bound))
 
 
 @dataclass(frozen=True)

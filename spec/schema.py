@@ -28,7 +28,6 @@ from hocbf_swarm.spec.units import (
     Margin, ModelParams, Points, Seconds, Vector, check_len, check_positive, fail,
 )
 
-BARRIERS = ("hocbf", "braking", "backup")
 START_JITTER_STREAM = 0x5747  # the start perturbation's own random stream, apart from the faults
 SPIN_PROCESSES_PER_CPU = 3  # time.wait = "auto": measured, 6 processes on 2 CPUs gain, 21 lose
 
@@ -105,7 +104,10 @@ class Control:
     # Pair rows per QP. 0: every robot within R enters the QP. A cap keeps the most urgent
     # (smallest braking-barrier value: nearest and closing fastest), never just the nearest.
     max_neighbours: int = 0
-    fallback: str = "relaxed"  # when (3.42) is infeasible: "relaxed" (least violation) or "brake"
+    # when (3.42) is infeasible: "relaxed" (the least-violation input), "brake", or "auto":
+    # relaxed for robots that brake over time (double integrators, the dynamic unicycle),
+    # brake for robots that stop within a step (kinematic: rest is one admissible input away)
+    fallback: str = "auto"
     # "hocbf": psi_2 >= 0 of (3.16) with alpha(s) = gamma s (the thesis). "braking": the
     # braking-distance barrier of Wang, Ames and Egerstedt (2017), agents/braking.py.
     barrier: str = "hocbf"
@@ -140,15 +142,14 @@ class Control:
             fail(path + "deadlock_after_s", "must be >= 0 (0 switches deadlock breaking off)", self.deadlock_after_s)
         for key in ("deadlock_speed", "detour_s"):
             check_positive(getattr(self, key), path + key)
-        if self.barrier not in BARRIERS:
-            fail(path + "barrier", f"must be one of {list(BARRIERS)}", self.barrier)
+        check_name("barrier", path + "barrier", self.barrier)
         check_positive(self.braking_gamma, path + "braking_gamma")
         check_positive(self.backup_gamma, path + "backup_gamma")
         if self.backup_gamma > self.rate_hz:
             fail(path + "backup_gamma", f"must be at most rate_hz={self.rate_hz} (1 - gamma T >= 0)",
                   self.backup_gamma)
-        if self.fallback not in ("relaxed", "brake"):
-            fail(path + "fallback", "must be 'relaxed' or 'brake'", self.fallback)
+        if self.fallback not in ("auto", "relaxed", "brake"):
+            fail(path + "fallback", "must be 'auto', 'relaxed' or 'brake'", self.fallback)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from hocbf_swarm.agents import backup
-from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.barriers.backup import Backup
+from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.scenario import from_dict
 
@@ -131,23 +132,24 @@ def test_every_row_of_a_crowded_robot_is_met_by_braking(rng):
     and a circle, every barrier >= 0: the braking input meets all rows at once, and the QP
     finds a solution (or confirms braking)."""
     s = from_dict(crowded_scenario(10))
-    ctrl = RobotController(s, 0)
+    ctrl = Controller(s, 0)
     tested = 0
     for _ in range(400):
         p = rng.uniform(0.5, 5.5, (10, 2))
         v = rng.normal(0, 1.0, (10, 2))
+        x0 = np.concatenate([p[0], v[0]])
         peers = [PeerState(j, 1, 1.0, p[j], v[j], np.zeros(2)) for j in range(1, 10)]
-        static = ctrl.static_backup_rows(p[0], v[0])
+        static = ctrl.static_rows(x0)
         near, _ = ctrl.neighbours(p[0], v[0], peers)
         estimates = [ctrl.estimate(q, 1.0, p[0]) for q in near]
         if not near:
             continue
-        pair = ctrl.pair_rows(p[0], v[0], np.array([e.p for e in estimates]), estimates)
+        nb = ctrl.near(near, estimates)
+        pair = ctrl.barrier.pair_rows(ctrl.setup, ctrl.state(x0), nb)
         now_static = backup.static_backup(p[0], v[0], ctrl.alpha, ctrl.lower, ctrl.upper, ctrl.obstacles.box_lower,
                                           ctrl.obstacles.box_upper, ctrl.obstacles.circle_centre,
                                           ctrl.obstacles.circle_radius, ctrl.r_safe)
-        clear = ctrl._backup_clearance(np.zeros(len(near)), np.array([e.speed_mps for e in estimates]),
-                                       [e.extrapolation for e in estimates])
+        clear = Backup._clearance(ctrl.setup, nb, np.zeros(len(near)), nb.speed_mps)
         now_pair = backup.pair_backup(p[0], v[0], np.array([e.p for e in estimates]),
                                       np.array([e.v for e in estimates]), ctrl.alpha, clear)
         if now_static.h.min() < 0 or now_pair.h.min() < 0:
@@ -156,7 +158,7 @@ def test_every_row_of_a_crowded_robot_is_met_by_braking(rng):
         A = np.concatenate([static.A, pair.A])
         b = np.concatenate([static.b, pair.b])
         assert np.all(A @ u_b >= b - 1e-9)
-        out = ctrl.step(p[0], v[0], peers, 1.0)
+        out = ctrl.step(x0, peers, 1.0)
         assert out.status.value in ("solved", "backup")
         tested += 1
     assert tested > 30

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.scenario import load
 
@@ -18,8 +18,8 @@ def test_the_input_does_not_depend_on_the_order_peers_are_listed_in():
     a = PeerState(1, 3, 0.0, np.array([6.0, 5.5]), np.array([-0.2, 0.1]), np.array([0.5, -0.1]))
     b = PeerState(2, 3, 0.0, np.array([5.5, 6.0]), np.array([0.1, -0.2]), np.array([-0.1, 0.5]))
     assert np.linalg.norm(a.p - p) == np.linalg.norm(b.p - p)
-    first = RobotController(s, 0).step(p, v, [a, b], 0.0)
-    second = RobotController(s, 0).step(p, v, [b, a], 0.0)
+    first = Controller(s, 0).step(np.concatenate([p, v]), [a, b], 0.0)
+    second = Controller(s, 0).step(np.concatenate([p, v]), [b, a], 0.0)
     assert first.u.tobytes() == second.u.tobytes()
     assert [n.id for n in first.neighbours] == [n.id for n in second.neighbours] == [1, 2]
 
@@ -41,10 +41,10 @@ def big_swap(n: int, *sets: str):
 
 def test_every_robot_within_r_enters_the_qp_by_default_and_the_qp_grows_to_hold_them():
     s = big_swap(24)
-    ctrl = RobotController(s, 0)
+    ctrl = Controller(s, 0)
     p0 = np.array([5.0, 5.0])
     peers = ring_of_peers(23, 1.2, p0)
-    out = ctrl.step(p0, np.zeros(2), peers, 0.0)
+    out = ctrl.step(np.concatenate([p0, np.zeros(2)]), peers, 0.0)
     assert len(out.neighbours) == 23 and out.candidates == 23
     assert out.rows == 4 + 23 and ctrl.qp.max_rows >= out.rows
     assert ctrl.cap_exceeded_steps == 0
@@ -52,12 +52,12 @@ def test_every_robot_within_r_enters_the_qp_by_default_and_the_qp_grows_to_hold_
 
 def test_a_cap_keeps_the_most_urgent_neighbours_not_the_nearest_and_counts_what_it_left_out():
     s = big_swap(8, "control.max_neighbours=2")
-    ctrl = RobotController(s, 0)
+    ctrl = Controller(s, 0)
     p0 = np.array([5.0, 5.0])
     near_idle = [PeerState(j, 1, 0.0, p0 + np.array([0.9, 0.2 * j]), np.zeros(2), np.zeros(2)) for j in (1, 2)]
     # Farther, but closing at 3 m/s: the braking barrier ranks it first.
     fast = PeerState(3, 1, 0.0, p0 + np.array([-2.5, 0.0]), np.array([3.0, 0.0]), np.zeros(2))
-    out = ctrl.step(p0, np.zeros(2), [*near_idle, fast], 0.0)
+    out = ctrl.step(np.concatenate([p0, np.zeros(2)]), [*near_idle, fast], 0.0)
     assert out.candidates == 3 and len(out.neighbours) == 2
     assert 3 in [a.id for a in out.neighbours]
     assert ctrl.cap_exceeded_steps == 1

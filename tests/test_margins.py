@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from hocbf_swarm.agents import backup, braking
-from hocbf_swarm.agents.controller import RobotController
+from hocbf_swarm.agents.barriers import make_barrier
+from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.agents.estimators import PeerState
-from hocbf_swarm.agents.margins import sampling_margin, state_error_bound
+from hocbf_swarm.agents.margins import state_error_bound
 from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.scenario import from_dict
 
@@ -67,15 +68,15 @@ def pair_scenario(barrier: str) -> dict:
             "control": {"barrier": barrier, "margin": "auto", "gamma": 2.0}, "estimator": "split"}
 
 
-def in_safe_set(ctrl: RobotController, p: np.ndarray, v: np.ndarray) -> bool:
+def in_safe_set(ctrl: Controller, p: np.ndarray, v: np.ndarray) -> bool:
     """The barrier's safe set at the sample, with the robots' widened clearance: h >= 0 and,
     for the HOCBF, psi_1 >= 0 too (Theorem 3.4 keeps C_1 and C_2 invariant, not the rest)."""
     D = ctrl.d_safe
-    if ctrl.barrier == "hocbf":
+    if ctrl.barrier.name == "hocbf":
         dp, dv = p[0] - p[1], v[0] - v[1]
         h = dp @ dp - D**2
         return h >= 0 and 2 * dp @ dv + ctrl.gamma * h >= 0
-    if ctrl.barrier == "braking":
+    if ctrl.barrier.name == "braking":
         dist = braking.pair_distance(p[0], v[0], p[1][None], v[1][None])
         return bool(braking.braking_h(dist, D, 2 * ctrl.alpha)[0][0] >= 0)
     return bool(backup.pair_backup(p[0], v[0], p[1][None], v[1][None], ctrl.alpha, D).h[0] >= 0)
@@ -89,7 +90,7 @@ def test_inputs_meeting_the_rows_at_a_sample_keep_the_true_distance_over_the_hol
     d_safe inside the interval. (A sufficient bound: random states like these kept d_safe at
     10 Hz even with control.margin = 0.)"""
     s = from_dict(pair_scenario(barrier))
-    ctrl = [RobotController(s, 0), RobotController(s, 1)]
+    ctrl = [Controller(s, 0), Controller(s, 1)]
     T = ctrl[0].dt_s
     tau = np.linspace(0.0, T, 41)[:, None]
     held = 0
@@ -100,7 +101,7 @@ def test_inputs_meeting_the_rows_at_a_sample_keep_the_true_distance_over_the_hol
         v = rng.normal(0, 0.6, (2, 2))
         if not in_safe_set(ctrl[0], p, v):
             continue
-        outs = [c.step(p[i], v[i], [PeerState(1 - i, 1, 0.0, p[1 - i], v[1 - i], np.zeros(2))], 0.0)
+        outs = [c.step(np.concatenate([p[i], v[i]]), [PeerState(1 - i, 1, 0.0, p[1 - i], v[1 - i], np.zeros(2))], 0.0)
                 for i, c in enumerate(ctrl)]
         if any(o.status is not QPStatus.SOLVED for o in outs):
             continue
@@ -112,6 +113,10 @@ def test_inputs_meeting_the_rows_at_a_sample_keep_the_true_distance_over_the_hol
 
 def test_sampling_margins_are_millimetres_at_fifty_hertz():
     for barrier in ("hocbf", "braking", "backup"):
-        assert 0 < sampling_margin(barrier, U_MAX, 0.02, 1.96) < 0.006
-    with pytest.raises(ValueError):
-        sampling_margin("cbf", U_MAX, 0.02)
+        ctrl = Controller(from_dict(pair_scenario(barrier)), 0)
+        assert ctrl.dt_s == 0.02 and ctrl.alpha == pytest.approx(1.96, abs=0.01)
+        pair, obstacle = ctrl.barrier.sampling_margins(ctrl.setup)
+        assert 0 < obstacle < pair < 0.006
+        assert ctrl.d_safe == pytest.approx(0.5 + pair)
+    with pytest.raises(ValueError, match="unknown barrier 'cbf'"):
+        make_barrier("cbf")

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hocbf_swarm.agents.estimators import PeerState
-from hocbf_swarm.agents.model_controller import ModelController
+from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.models.fleet import Fleet
 from hocbf_swarm.protocol.messages import Actuation, Dims, Rejected, Sense, decode, encode
 from hocbf_swarm import scenario as scen
@@ -116,7 +116,7 @@ def test_the_controller_keeps_every_input_inside_the_model_s_polytope(name):
     """Random states around crowded neighbours: each input the controller returns lies in the
     model's input set exactly (wheel-speed boxes, tolerance 1e-9), solved or braking."""
     s = load(f"robots.model={name}")
-    ctrl = ModelController(s, 0)
+    ctrl = Controller(s, 0)
     m = ctrl.model
     rng = np.random.default_rng(1)
     statuses = set()
@@ -139,7 +139,7 @@ def test_a_solved_input_meets_every_barrier_row(name):
     """The rows the QP was given hold at the input it returned (to the solver's tolerance):
     the transformation to the output space and back loses nothing."""
     s = load(f"robots.model={name}")
-    ctrl = ModelController(s, 0)
+    ctrl = Controller(s, 0)
     m = ctrl.model
     rng = np.random.default_rng(2)
     checked = 0
@@ -154,8 +154,7 @@ def test_a_solved_input_meets_every_barrier_row(name):
         out = ctrl.step(x, peers, 0.0)
         if out.status.value != "solved":
             continue
-        near, _ = ctrl.neighbours(m.output(x[None, :])[0][0], peers)
-        A, b = ctrl.rows(x, near, [ctrl.estimate(q, 0.0, q.p) for q in near])
+        A, b = ctrl.last_rows
         scale = np.linalg.norm(A, axis=1)
         assert np.all((A @ out.u - b) / np.maximum(scale, 1e-12) >= -1e-3)
         checked += 1

@@ -135,7 +135,7 @@ def test_braking_is_admissible_and_does_not_speed_up(name):
 # -- pair rows for any model -----------------------------------------------------------------
 
 from hocbf_swarm.agents.hocbf import pair_rows  # noqa: E402
-from hocbf_swarm.agents.model_rows import pair_rows_for_model  # noqa: E402
+from barrier_helpers import pair_rows as hocbf_pair_rows  # noqa: E402
 
 
 def world_frame(model, x, u):
@@ -148,14 +148,25 @@ def world_frame(model, x, u):
     return outs[0], outs[1], top
 
 
-def test_double_integrator_rows_are_the_thesis_rows_exactly():
+def test_the_generic_rows_of_a_point_mass_are_the_thesis_rows():
+    """A model that is the double integrator in all but its flag goes through the generic
+    transform (A = grad h G, the drift's term in b): the same rows as (3.41) to rounding."""
+    import dataclasses
+
     m = model_named("double_integrator")
+
+    @dataclasses.dataclass(frozen=True)
+    class GenericPointMass(type(m)):
+        inputs_are_output_accel = False
+
     rng = np.random.default_rng(8)
     p_i, v_i = rng.normal(size=2), rng.normal(size=2)
     p_j, v_j, u_j = rng.normal(size=(4, 2)), rng.normal(size=(4, 2)), rng.normal(size=(4, 2))
-    ours = pair_rows_for_model(m, np.concatenate([p_i, v_i]), p_j, v_j, u_j, 0.4, 1.5, 0.5)
+    ours = hocbf_pair_rows(GenericPointMass(), np.concatenate([p_i, v_i]), p_j, v_j, u_j, 0.4, 1.5, 0.5)
     thesis = pair_rows(p_i, v_i, p_j, v_j, u_j, 0.4, 1.5, 0.5)
     assert np.allclose(ours.A, thesis.A, rtol=0, atol=1e-12) and np.allclose(ours.b, thesis.b, rtol=0, atol=1e-12)
+    exact = hocbf_pair_rows(m, np.concatenate([p_i, v_i]), p_j, v_j, u_j, 0.4, 1.5, 0.5)
+    assert exact.A.tobytes() == thesis.A.tobytes() and exact.b.tobytes() == thesis.b.tobytes()
 
 
 @pytest.mark.parametrize("name_i", NAMES)
@@ -173,7 +184,7 @@ def test_pair_rows_hold_psi_along_the_true_flow_of_both_robots(name_i, name_j):
         if mi.relative_degree == 2 and y_j_top is None:  # j's y'' from its y' (a first-order model)
             eps = 1e-6
             y_j_top = (world_frame(mj, mj.step(xj, uj, eps), uj)[1] - world_frame(mj, mj.step(xj, uj, -eps), uj)[1]) / (2 * eps)
-        rows = pair_rows_for_model(mi, xi[0], y_j, y_j_dot, y_j_top, d, gamma)
+        rows = hocbf_pair_rows(mi, xi[0], y_j, y_j_dot, y_j_top, d, gamma)
         psi = rows.A @ ui[0] - rows.b
 
         def h(t):

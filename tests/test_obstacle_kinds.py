@@ -16,7 +16,7 @@ import pytest
 from hocbf_swarm.geometry.obstacles import ObstacleArrays, obstacle_h
 from hocbf_swarm.geometry.obstacle_kinds import OBSTACLE_KINDS, distances
 from hocbf_swarm.models import model_named
-from hocbf_swarm.agents.model_rows import pair_rows_for_model
+from barrier_helpers import static_rows
 from hocbf_swarm import scenario as scen
 
 SEGMENT = SimpleNamespace(kind="segment", ends=((2.0, 1.0), (5.0, 3.0)), radius=0.15, lower=None, upper=None,
@@ -61,7 +61,8 @@ def true_h(y: np.ndarray, o, D: float) -> float:
 @pytest.mark.parametrize("kind", ["box", "circle", "segment"])
 @pytest.mark.parametrize("name", ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"])
 def test_every_kind_s_row_holds_psi_along_every_model_s_true_flow(name, kind):
-    """Each kind's row through its closest point (agents/model_rows.py): A u - b = psi
+    """Each kind's row (agents/barriers/hocbf.py: boxes and circles in closed form, the other
+    kinds through their closest point): A u - b = psi
     (h' + gamma h at relative degree 1, h'' + 2 gamma h' + gamma^2 h at 2) against finite
     differences of the kind's true h along the model's true dynamics, in and beyond the
     obstacle's span."""
@@ -84,9 +85,7 @@ def test_every_kind_s_row_holds_psi_along_every_model_s_true_flow(name, kind):
         y = m.output(x)[0][0]
         if distances(y[None, :], [obstacle])[0, 0] < 0.05:  # on or inside: h is not smooth there
             continue
-        point, extra, projection = OBSTACLE_KINDS[kind].closest(y, obstacle)
-        zero = np.zeros((1, 2))
-        rows = pair_rows_for_model(m, x[0], point[None, :], zero, zero, extra + D, gamma, moving=projection[None])
+        rows = static_rows(m, x[0], obstacle, D, gamma)
         psi = float((rows.A @ u[0])[0] - rows.b[0])
 
         def h(t):
@@ -124,7 +123,7 @@ def test_the_double_integrator_s_closed_form_barriers_refuse_a_segment():
     data = scen.read_file(scen.builtin_path("case_study"))
     data["obstacles"] = [{"kind": "segment", "ends": [[4.0, 2.0], [6.0, 4.0]]}]
     data["control"]["barrier"] = "backup"
-    with pytest.raises(scen.ScenarioError, match="obstacles.0.kind: the backup barrier knows boxes and circles"):
+    with pytest.raises(scen.ScenarioError, match="obstacles.0.kind: the backup barrier knows the kinds box, circle"):
         scen.from_dict(data)
 
 

@@ -79,7 +79,14 @@ CASES: dict[str, tuple[str, list[str]]] = {
     "case_study_6s": ("case_study", ["duration_s=6"]),
 }
 
-# trajectory_sha256 of each case, as computed before the restructuring of the package (commit fef7143)
+# trajectory_sha256 of each case. Computed before the restructuring of the package (commit fef7143),
+# and unchanged by it, except the five runs of planar robot models, which moved once, on purpose,
+# when one controller took over every model (commit "One controller..."): its rows come in one
+# order for every model (walls, obstacles, neighbours, the model's own), the walls as e|e| - r^2
+# (the planar path had the foot-point form e^2 - r^2: equal inside the workspace, but blind
+# outside it), its QP sized and grown as the double integrator's, each neighbour's estimate
+# bounded by that neighbour's own acceleration. Over the full scenarios the outcomes are those of
+# before (collisions, goals, infeasible steps; min h within 1e-4): see that commit.
 PINNED: dict[str, str] = {
     "case_study": "73065ad22d6d9cdf0cd7843747a6c69f869a6f5e4781cf729ae81b3afe88aca2",
     "crossing": "994d929b1eb1a6b96767c68d08142e7dfb5dff38e7ba3221c9dfc1600871c5c4",
@@ -99,11 +106,11 @@ PINNED: dict[str, str] = {
     "convoy": "bf2fdeb4f3c795f3be4d38f1e0e96d51ce9606b220fd8e199a7002944e8773b9",
     "hierarchy": "de1571ef1cf86c5b0e65cc52ce61b9368c1e86077567ef5e4df5748fafc477d2",
     "leader_failure": "cee40d02757d5efaf807d19a349efa7c2e1ac8b5c7f025253488ad81fd24f437",
-    "heterogeneous": "11bde84613dde62b2c8a1287f3324c0777934c5b1600c7b9dc2ff560a860df4b",
-    "robotarium_like": "818d45bf286863a3f64659cb0f4e06410ceba3afa90a5d7b2db859838226c702",
-    "case_study_unicycle": "61f23d1e0967f58043cda94b2237c88f6c3661c4b626ee0189c0b42719c719f9",
-    "case_study_omni": "af51f2363e2a26ca09bdd586a767ebb9566a5b67ea5d3fdbbfaafb57ea28a92b",
-    "case_study_unicycle_dynamic": "def3f5eb602a354bf97fc57e68f29c9cb6323c82e0ccbdc89b381913f386f396",
+    "heterogeneous": "95e94ca21330e1b82198d1185937bad1c2e74cda97000728fe5c0e1df0653be3",
+    "robotarium_like": "f14800f5011af0d34965daef08ab293e6d2c95075829b625831deacf040f6b71",
+    "case_study_unicycle": "9b407ed52d9d5d42d82820e69b629d6f1f964f96476b31c04fee39535a70c354",
+    "case_study_omni": "b45d604dd9b7ad2835855024abdea5e471b77b3df1e2511eee15f4d604f67120",
+    "case_study_unicycle_dynamic": "e20f734f7f8ca952e8b7f3ec4940d260ce551b40a638fe49c3c052346868909d",
     "lattice_12_scoped": "3b7cc03bffa5056740db459e260148485dbd50b201117c9878e877110884873a",
     "lattice_12_scoped_recommended": "191c16cd605c5ccbeb1ee2552d0abc84d94d03d3817a3caf1c287ec47e107ed3",
     "case_study_6s": "d39689e15cd8129e101a98b595e4c414a863a2cbd1f908a5369a542ad68dedbb",

@@ -7,7 +7,8 @@ import itertools
 import numpy as np
 import pytest
 
-from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP, braking_input
+from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP
+from hocbf_swarm.models.double_integrator import braking_input
 from hocbf_swarm.models.double_integrator import input_polytope
 
 

@@ -76,7 +76,7 @@ def test_set_overrides_by_dotted_path():
     (["robots.goal.1=[9.1, 9.1]"], "robots 0 and 1 have goals 0.141 m apart"),
     (["control.margin=lots"], 'control.margin: must be a distance >= 0 in metres, or "auto" (got \'lots\')'),
     (["control.margin=-0.1"], "control.margin: must be a distance >= 0"),
-    (["control.barrier=magic"], "control.barrier: must be one of ['hocbf', 'braking', 'backup'] (got 'magic')"),
+    (["control.barrier=magic"], "control.barrier: must be one of ['backup', 'braking', 'hocbf'] (got 'magic')"),
     (["control.backup_gamma=80"], "control.backup_gamma: must be at most rate_hz=50.0"),
     (["robots.start_jitter=-0.1"], "robots.start_jitter: must be >= 0"),
     (["robots.start_jitter=5.0"], "(after robots.start_jitter)"),

@@ -150,14 +150,14 @@ def test_switching_keys_need_the_switched_topology():
 def test_the_exact_braked_path_is_the_world_s_own_trajectory(tmp_path):
     """Lockstep, nothing on the actuation channel: a dead robot's last input is held until
     the world's command timeout, then the world brakes it. braked_path predicts that exactly."""
-    from hocbf_swarm.agents.topology import braked_path
+    from hocbf_swarm.models.double_integrator import braked_path
     from hocbf_swarm.protocol.messages import Actuation
     from hocbf_swarm.world.process import World
 
     s = load("leader_failure")
     world = World(s, tmp_path)
     u0 = np.array([1.2, -0.9])
-    world.v[0] = [1.5, 0.4]
+    world.x[0, 2:] = world.v[0] = [1.5, 0.4]  # the state is x; p and v are its parts
     p0, v0 = world.p[0].copy(), world.v[0].copy()
     world.apply_commands([Actuation(0, 1, 0.0, u0, "solved", 1.0, ())])
     ts, ps, vs, us = braked_path(p0, v0, u0, s.world.command_timeout_s, s.robots.u_max, s.world.physics_dt_s)
@@ -174,13 +174,13 @@ def test_the_exact_braked_path_is_the_world_s_own_trajectory(tmp_path):
     (["time.mode=realtime"], False),
 ])
 def test_a_dead_robot_is_its_exact_path_only_when_lockstep_and_actuation_are_faultless(sets, exact):
-    from hocbf_swarm.agents.controller import RobotController
+    from hocbf_swarm.agents.controller import Controller
     from hocbf_swarm.agents.estimators import PeerState
 
     s = load("leader_failure", sets)
-    c = RobotController(s, 1)
+    c = Controller(s, 1)
     period = 1.0 / s.control.rate_hz
-    c.dead_since[0] = 2.52
+    c.book.dead_since[0] = 2.52
     last = PeerState(0, 125, 2.48, np.array([7.0, 7.0]), np.array([1.9, 1.9]), np.array([0.3, 0.3]))
     e = c.estimate(last, 2.52, np.array([6.0, 6.0]))
     if exact:  # on the path: u0 held, so ahead of the stale state, and no disc

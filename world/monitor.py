@@ -76,8 +76,12 @@ class SafetyMonitor:
             walls=s.workspace.walls, dt_s=s.world.physics_dt_s,
         )
 
-    def observe(self, t: float, p: Array, u: Array) -> StepSafety:
-        """Check the true positions p (N, d) at time t; u (N, d) is the input held from t."""
+    def observe(self, t: float, p: Array, u: Array, admissible: Array | None = None) -> StepSafety:
+        """Check the true positions p (N, d) at time t; u (N, d) is the input held from t, as
+        the safety output's acceleration y'' (the input itself for a double integrator), whose
+        norm the control effort integrates. `admissible` (N,): whether each robot's own input
+        lies in its model's input set (a breach where not); without it, ||u|| <= u_max is the
+        bound checked (a record replayed by `swarm summarize`)."""
         h_pair = pair_h(p, self.d_safe)
         h_obs = obstacle_h(p, self.obstacles, self.r_safe) if len(self.obstacles) else np.zeros((self.n, 0))
         h_wall = wall_h(p, self.lower, self.upper, self.r_safe) if self.walls else np.zeros((self.n, 0))
@@ -96,10 +100,16 @@ class SafetyMonitor:
         self._goals(t, p)
         norms = np.linalg.norm(u, axis=1)
         self.effort_integral += norms**2 * self.dt_s
-        self.input_bound_breaches += int(np.count_nonzero(norms > self.u_max * (1 + 1e-9)))
+        self.input_bound_breaches += self._breaches(norms, admissible)
         return step
 
-    def observe_batch(self, ts: Array, P: Array, u: Array) -> tuple[Array, Array, Array]:
+    def _breaches(self, norms: Array, admissible: Array | None) -> int:
+        if admissible is not None:
+            return int(np.count_nonzero(~admissible))
+        return int(np.count_nonzero(norms > self.u_max * (1 + 1e-9)))
+
+    def observe_batch(self, ts: Array, P: Array, u: Array,
+                      admissible: Array | None = None) -> tuple[Array, Array, Array]:
         """`observe` for T consecutive physics steps with one held input u: positions P of
         shape (T, N, d) at times ts (T,). Returns the per-step min h (robot, obstacle, wall)."""
         T = len(ts)
@@ -125,7 +135,7 @@ class SafetyMonitor:
                 self._goals(float(ts[k]), P[k])
         norms = np.linalg.norm(u, axis=1)
         self.effort_integral += norms**2 * self.dt_s * T
-        self.input_bound_breaches += T * int(np.count_nonzero(norms > self.u_max * (1 + 1e-9)))
+        self.input_bound_breaches += T * self._breaches(norms, admissible)
         return mins
 
     def _contacts(self, t: float, h_pair: Array, h_obs: Array, h_wall: Array) -> None:

@@ -41,7 +41,7 @@ from hocbf_swarm.geometry.cells import promised
 from hocbf_swarm.protocol.faults import WORLD, FaultInjector, network_model
 from hocbf_swarm.models.fleet import Fleet
 from hocbf_swarm.protocol.messages import (
-    Actuation, Dims, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop, check_input_bound,
+    Actuation, Dims, Hello, Rejected, RejectCounter, Sense, Sensed, Stats, Stop,
     decode_from_robot, encode,
 )
 from hocbf_swarm.protocol.inbox import Doorbell, Inbox
@@ -49,7 +49,6 @@ from hocbf_swarm.protocol.session import QOS, inbox_capacity, open_session, qos
 from hocbf_swarm.protocol.stats import LogHistogram, Running
 from hocbf_swarm.world.clock import run_clock, run_lockstep
 from hocbf_swarm.world.monitor import AssumptionMonitor, SafetyMonitor
-from hocbf_swarm.models.double_integrator import brake_command, step_double_integrator
 from hocbf_swarm.world.process_faults import ProcessFaults
 from hocbf_swarm.world.topology_monitor import TopologyMonitor
 from hocbf_swarm.world.recorder import STATUS_CODES, Recorder
@@ -57,6 +56,7 @@ from hocbf_swarm.models.config import model_parameters, robot_models
 from hocbf_swarm.models.rules import share_grid
 
 log = logging.getLogger("world")
+ADMISSIBLE_TOL = 1e-6  # a command may exceed its input set by this much (rounding on the way), no more
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
@@ -89,13 +89,11 @@ class World:
         self.p = scenario.starts  # robots.start, moved by robots.start_jitter
         self.v = np.zeros((n, d))
         self.models = robot_models(scenario)
+        # Every robot's full state in one array, stepped by its model (models/fleet.py); the
+        # centres p and their velocities v, which sensing and the monitor use, derived from it.
         self.fleet = Fleet(self.models)
-        # Double integrators only: the state is p and v, stepped in closed form as always.
-        # Any other model: the full states in self.x (models/fleet.py), p and v derived.
-        self.pure = self.fleet.all_double_integrators
-        self._is_di = np.array([m.name == "double_integrator" for m in self.models])
-        self.x = None if self.pure else self.fleet.initial_state(self.p, np.asarray(scenario.robots.goal, float))
-        self.u_cmd = np.zeros((n, d if self.pure else self.fleet.nu_max))  # the latest command of each robot
+        self.x = self.fleet.initial_state(self.p, np.asarray(scenario.robots.goal, float))
+        self.u_cmd = np.zeros((n, self.fleet.nu_max))  # the latest command of each robot
         self.status = np.zeros(n, dtype=np.int8)
         self.last_cmd_t = np.zeros(n)  # world time of each robot's latest command
         self.last_seq = np.zeros(n, dtype=np.int64)
@@ -103,8 +101,8 @@ class World:
         self.step = 0
         self.monitor = SafetyMonitor.for_scenario(scenario)
         self.assumptions = AssumptionMonitor()
-        extra_columns = () if self.pure else self.fleet.extra_names + tuple(
-            f"input_{k}" for k in range(self.fleet.nu_max))
+        extra_columns = self.fleet.extra_names + (
+            tuple(f"input_{k}" for k in range(self.fleet.nu_max)) if self.fleet.records_inputs else ())
         self.recorder = Recorder(run_dir, n, d, max(1, int(round(scenario.world.record_period_s / self.dt))),
                                  extra_columns)
         self.commands = np.zeros(n, dtype=np.int64)
@@ -184,13 +182,10 @@ class World:
         return Dims(self.s.dim, int(self.fleet.nu[i]), 0)
 
     def check_command(self, i: int, u: np.ndarray) -> None:
-        """Reject a command outside robot i's input set (Rejected "input_bound"): ||u|| <= u_max
-        for a double integrator, the model's polytope (wheel-speed limits) otherwise."""
-        model = self.models[i]
-        if model.name == "double_integrator":
-            check_input_bound(u, self.s.robots.u_max)
-        elif not self.fleet.admissible(i, u, 1e-6):
-            raise Rejected("input_bound", f"u = {np.round(u, 4).tolist()} outside {model.name}'s input limits")
+        """Reject a command outside robot i's input set (Rejected "input_bound"): its model's
+        `admissible` (||u|| <= u_max for a double integrator, wheel-speed limits for others)."""
+        if not self.fleet.admissible(i, u, ADMISSIBLE_TOL):
+            raise Rejected("input_bound", f"u = {np.round(u, 4).tolist()} outside {self.models[i].name}'s input set")
 
     def check_leader(self, leader: int) -> None:
         """The leader an actuation reports must be -1 or a robot of the run."""
@@ -229,18 +224,17 @@ class World:
         return True
 
     def applied_inputs(self) -> np.ndarray:
+        """The inputs held over the next step: each robot's latest command, braking (its
+        model's `brake`) for the robots timed out."""
         u = self.u_cmd.copy()
         if self.braked.any():
-            if self.pure:
-                u[self.braked] = brake_command(self.v[self.braked], self.s.robots.u_max, self.dt)
-            else:
-                u[self.braked] = self.fleet.brake(self.x, self.dt)[self.braked]
+            u[self.braked] = self.fleet.brake(self.x, self.dt)[self.braked]
         return u
 
     def world_frame_inputs(self, u: np.ndarray) -> np.ndarray:
         """Every robot's input as its safety output's acceleration y'' (the u_j of (3.41)
         that neighbours estimate): the input itself for a double integrator."""
-        return u if self.pure else self.fleet.output_accel(self.x, u)
+        return self.fleet.output_accel(self.x, u)
 
     def advance(self) -> None:
         """One physics step: timeouts, safety check and record at t, then integrate."""
@@ -252,62 +246,39 @@ class World:
         self.braked = timed_out
         self.braked_steps += int(timed_out.sum())
         u = self.applied_inputs()
-        if not self.pure:
-            return self._advance_models(u)
-        safe = self.monitor.observe(self.t, self.p, u)
-        min_h = (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall)
-        self.recorder.append(self.step, self.t, self.p, self.v, u, self.status, self.braked, min_h)
+        min_h = self._check_and_record(u)
         if self.view is not None:
-            self.view.log(self.t, self.p, min_h)
-        self.p, self.v = step_double_integrator(self.p, self.v, u, self.dt)
-        self.hash.update(self.p.tobytes())
-        self.hash.update(self.v.tobytes())
-        self.step += 1
-
-    def _advance_models(self, u: np.ndarray) -> None:
-        """`advance` for a swarm with other models than the double integrator: the monitor
-        checks the centres (a model's inputs are checked against its own limits when its
-        command arrives, so the monitor's ||u|| <= u_max bound is the double integrators')."""
-        min_h = self._check_and_record_models(u)
-        if self.view is not None:
-            self.view.log(self.t, self.p, min_h, self.fleet.extras_table(self.x))
+            self.view.log(self.t, self.p, min_h, self.fleet.extras_table(self.x) if self.fleet.extra_names else None)
         self.x = self.fleet.step(self.x, u, self.dt)
         self.p, self.v = self.fleet.centre(self.x), self.fleet.centre_velocity(self.x, u)
-        self.hash.update(self.x.tobytes())
+        self.hash.update(self.fleet.state_bytes(self.x))
         self.step += 1
 
     def record_final(self) -> None:
         """Check and record the state at the end (no step after it), so records end at t = duration."""
-        u = self.applied_inputs()
-        if self.pure:
-            safe = self.monitor.observe(self.t, self.p, u)
-            self.recorder.append(self.step, self.t, self.p, self.v, u, self.status, self.braked,
-                                 (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall))
-            return
-        self._check_and_record_models(u)
+        self._check_and_record(self.applied_inputs())
 
-    def _check_and_record_models(self, u: np.ndarray) -> tuple[float, float, float]:
-        """Check and record the state at t for a swarm with robot models: the centres, u_* as
-        each output's y'' under u, and the models' extra state and own inputs as columns."""
-        safe = self.monitor.observe(self.t, self.p, self._monitored_inputs(u))
+    def _check_and_record(self, u: np.ndarray) -> tuple[float, float, float]:
+        """Check and record the state at t: the centres, u_* as each output's y'' under u (the
+        input itself for a double integrator), and where a model has them its extra state and
+        its own inputs as columns. Inputs outside a robot's input set are breaches."""
+        safe = self.monitor.observe(self.t, self.p, self.fleet.output_accel(self.x, u),
+                                    admissible=self.fleet.admissible_all(u))
         min_h = (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall)
         self.recorder.append(self.step, self.t, self.p, self.v, self.fleet.output_accel(self.x, u), self.status,
                              self.braked, min_h, self._record_extra(self.x, u))
         return min_h
 
-    def _record_extra(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def _record_extra(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
         """The recorder's extra columns: the models' extra state (theta, s), then input_k."""
-        return np.concatenate([self.fleet.extras_table(x), u], axis=1)
-
-    def _monitored_inputs(self, u: np.ndarray) -> np.ndarray:
-        """What the monitor's ||u|| <= u_max check sees: the double integrators' inputs; zero
-        for other models (their commands were checked against their own limits on arrival)."""
-        return np.where(self._is_di[:, None], u[:, :self.s.dim], 0.0)
+        if not self.recorder.extra_columns:
+            return None
+        parts = [self.fleet.extras_table(x)] + ([u] if self.fleet.records_inputs else [])
+        return np.concatenate(parts, axis=1)
 
     def can_batch(self, m: int) -> bool:
         """True if the next m steps hold every input constant: nothing braked, nothing timing
-        out, no command due for release inside the window (double integrators only: the
-        closed form below is theirs)."""
+        out, no command due for release inside the window."""
         t_end = self.t + (m - 1) * self.dt
         if self.braked.any() or self.view is not None:
             return False
@@ -317,53 +288,34 @@ class World:
         return due is None or due > t_end + 1e-12
 
     def advance_batch(self, m: int) -> Callable[[], None]:
-        """m physics steps at once with constant inputs (see `can_batch`): the same exact
-        ZOH solution, evaluated in closed form at every step. The state moves on at once;
-        the returned function checks and records the m steps, so that the caller can do
-        that while the robots compute (lockstep overlaps the two)."""
-        if not self.pure:
-            return self._advance_models_batch(m)
+        """m physics steps at once with constant inputs (see `can_batch`), each model's own
+        way (models/fleet.py: the double integrator's exact ZOH solution in closed form at every
+        step). The state moves on at once; the returned function checks and records the m
+        steps, so that the caller can do that while the robots compute (lockstep overlaps the
+        two)."""
         u = self.u_cmd.copy()
         status, braked = self.status.copy(), self.braked.copy()
-        tau = (np.arange(m + 1) * self.dt)[:, None, None]
-        P = self.p + self.v * tau + 0.5 * u * tau**2
-        V = self.v + u * tau
+        X = self.fleet.step_many(self.x, u, self.dt, m)  # (m + 1, N, nx): now, then after each step
+        for k in range(1, m + 1):
+            self.hash.update(self.fleet.state_bytes(X[k]))
+        P = X[:m, :, :self.fleet.dim]
+        V = np.stack([self.v] + [self.fleet.centre_velocity(X[k], u) for k in range(1, m)])
+        U = self.fleet.output_accel(self.x, u)  # y'' under a held input, at the first state
+        admissible = self.fleet.admissible_all(u)
         step0 = self.step
         ts = (step0 + np.arange(m)) * self.dt
-        self.hash.update(np.ascontiguousarray(np.concatenate([P[1:], V[1:]], axis=1)).tobytes())
-        self.p, self.v = P[m].copy(), V[m].copy()
+        self.x = X[m]
+        self.p, self.v = self.fleet.centre(self.x), self.fleet.centre_velocity(self.x, u)
         self.step += m
 
         def check_and_record() -> None:
-            mins = self.monitor.observe_batch(ts, P[:m], u)
-            self.recorder.append_many(step0, ts, P[:m], V[:m], u, status, braked, mins)
-        return check_and_record
-
-    def _advance_models_batch(self, m: int) -> Callable[[], None]:
-        """`advance_batch` for robot models: m steps of each model's own step with the inputs
-        held (the same arithmetic as m calls of `advance`, so the same trajectory), checked
-        and recorded together."""
-        u = self.u_cmd.copy()
-        status, braked = self.status.copy(), self.braked.copy()
-        n, d = self.s.n_robots, self.s.dim
-        X = np.empty((m, n, self.fleet.nx_max))
-        P, V, U = np.empty((m, n, d)), np.empty((m, n, d)), np.empty((m, n, d))
-        for k in range(m):
-            X[k], P[k], V[k] = self.x, self.p, self.v
-            U[k] = self.fleet.output_accel(self.x, u)
-            self.x = self.fleet.step(self.x, u, self.dt)
-            self.p, self.v = self.fleet.centre(self.x), self.fleet.centre_velocity(self.x, u)
-            self.hash.update(self.x.tobytes())
-        step0 = self.step
-        ts = (step0 + np.arange(m)) * self.dt
-        self.step += m
-        u_monitor = self._monitored_inputs(u)
-
-        def check_and_record() -> None:
-            mins = self.monitor.observe_batch(ts, P, u_monitor)
+            mins = self.monitor.observe_batch(ts, P, U, admissible=admissible)
+            if not self.recorder.extra_columns:  # y'' = u for every robot: constant over the batch
+                self.recorder.append_many(step0, ts, P, V, U, status, braked, mins)
+                return
             for k in range(m):
-                self.recorder.append(step0 + k, float(ts[k]), P[k], V[k], U[k], status, braked,
-                                     (mins[0][k], mins[1][k], mins[2][k]), self._record_extra(X[k], u))
+                self.recorder.append(step0 + k, float(ts[k]), P[k], V[k], self.fleet.output_accel(X[k], u), status,
+                                     braked, (mins[0][k], mins[1][k], mins[2][k]), self._record_extra(X[k], u))
         return check_and_record
 
     def note_share_cell(self, i: int, seq: int, cell: tuple[int, ...]) -> None:
@@ -394,13 +346,10 @@ class World:
         if self.s.network.neighbour_states == "sensed":
             dist = np.linalg.norm(self.p - self.p[i], axis=1)
             near = [int(j) for j in np.nonzero(dist <= self.s.robots.sensing_radius)[0] if j != i]
-            if self.pure:
-                nbrs = tuple(Sensed(j, self.p[j], self.v[j]) for j in near)
-            else:  # neighbours in world-frame terms: their safety outputs and velocities
-                y, y_dot = self._sensed_outputs()
-                nbrs = tuple(Sensed(j, y[j], y_dot[j]) for j in near)
+            y, y_dot = self._sensed_outputs()  # neighbours in world-frame terms: safety outputs, velocities
+            nbrs = tuple(Sensed(j, y[j], y_dot[j]) for j in near)
         self.sent_sense += 1
-        extra = np.zeros(0) if self.pure else self.fleet.extra(self.x, i)
+        extra = self.fleet.extra(self.x, i)
         return Sense(i, self.step, self.t, self.p[i], self.v[i], nbrs, alive, dead, extra)
 
     def _sensed_outputs(self) -> tuple[np.ndarray, np.ndarray]:

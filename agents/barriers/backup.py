@@ -1,0 +1,103 @@
+"""The backup barrier: safety along the braking trajectory, so every row is feasible in the
+safe set (the math, its gradients and why braking meets every row: agents/backup.py).
+
+Rows come from the discrete-time condition h(x_{k+1}) >= (1 - backup_gamma T) h(x_k) over the
+exact zero-order-hold step, linearised at the sampled braking input u_b. When the QP finds
+nothing, braking is the answer (`on_infeasible`): status "backup" when u_b meets every row.
+
+Margins (`control.margin = "auto"`): the linearisation in u_i leaves out at most
+3 (T (u_max + alpha))^2 / (4 alpha) per end, plus alpha T^2 / 8 (the sampled braking stops
+within the step, beyond the continuous stop point); a pair has two ends. A stale neighbour
+widens the clearance by its position error and by how far a velocity error e_v can shift its
+braking path, e_v (|v_j| + e_v) / alpha, taken at the end of the step with the state a period
+older and j's speed up by u_max T, so a margin that grows is paid for before it has grown.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hocbf_swarm.agents import backup
+from hocbf_swarm.agents.barriers.base import Neighbours, RobotSetup, RobotState, point_mass
+from hocbf_swarm.agents.hocbf import Rows
+from hocbf_swarm.agents.margins import knowledge_errors, state_errors
+from hocbf_swarm.agents.qp import QPStatus
+from hocbf_swarm.models.base import Array, RobotModel
+
+
+class Backup:
+    name = "backup"
+    obstacle_kinds = ("box", "circle")  # closed forms along the braking segment
+
+    def serves(self, model: RobotModel) -> str | None:
+        return point_mass(model)
+
+    def sampling_margins(self, robot: RobotSetup) -> tuple[float, float]:
+        T, a, alpha = robot.period_s, robot.accel_bound, robot.alpha
+        one_end = 3.0 * (T * (a + alpha)) ** 2 / (4.0 * alpha) + alpha * T**2 / 8
+        return 2.0 * one_end, one_end
+
+    def static_rows(self, robot: RobotSetup, state: RobotState) -> Rows:
+        """Walls, boxes and circles along the braking path, now and after a step of braking."""
+        p, v = state.y, state.y_dot
+        o = robot.obstacles
+
+        def barrier(p_: Array, v_: Array) -> backup.Backup:
+            return backup.static_backup(p_, v_, robot.alpha, robot.lower, robot.upper, o.box_lower, o.box_upper,
+                                        o.circle_centre, o.circle_radius, robot.r_safe)
+
+        u_b = backup.braking_input(v, robot.alpha, robot.period_s)
+        now = barrier(p, v)
+        after = barrier(*backup.held(p, v, u_b, robot.period_s))
+        return backup.dcbf_rows(now.h, after, u_b, robot.period_s, robot.backup_gamma)
+
+    def pair_rows(self, robot: RobotSetup, state: RobotState, near: Neighbours) -> Rows:
+        if robot.auto_margin:
+            now = self._clearance(robot, near, near.age_s, near.speed_mps)
+            after = self._clearance(robot, near, near.age_s + robot.period_s,
+                                    near.speed_mps + robot.accel_bound * robot.period_s)
+            if near.fixed_radius_m is not None:  # robots known braked: their discs (agents/topology.braked_disc)
+                now, after = now + near.fixed_radius_m, after + near.fixed_radius_m
+        else:
+            pos_err, _ = knowledge_errors(near, robot.period_s, False)
+            now = after = robot.d_safe + pos_err
+        return self._rows(robot, state, near, now, after)
+
+    @staticmethod
+    def _clearance(robot: RobotSetup, near: Neighbours, age: Array, speed: Array) -> Array:
+        """d_safe (with its sampling margin) widened by what j's stale state may hide: the
+        position error, and the shift of j's braking path that a velocity error e_v can make,
+        at most e_v (|v_j| + e_v) / alpha."""
+        pos_err, vel_err = state_errors(age, speed, near.accel_bound, near.extrapolation)
+        return robot.d_safe + pos_err + vel_err * (speed + vel_err) / robot.alpha
+
+    @staticmethod
+    def _rows(robot: RobotSetup, state: RobotState, near: Neighbours, now_clearance: Array,
+              after_clearance: Array) -> Rows:
+        """The discrete-time rows of the neighbours, now and at the end of the step."""
+        p, v, dt, alpha, d = state.y, state.y_dot, robot.period_s, robot.alpha, robot.dim
+        u_b = backup.braking_input(v, alpha, dt)
+        # Over the step j brakes too when it keeps its share of the pair, else it moves with
+        # the estimate's u_hat_j ((3.41) on this barrier).
+        share = near.share
+        split = share < 1.0
+        u_j = np.where(split[:, None], backup.braking_input(near.v, alpha, dt), near.u_hat)
+        # Now and at the end of the step, in one vectorised evaluation of 2k pairs.
+        k = len(near)
+        p_next, v_next = backup.held(p, v, u_b, dt)
+        pj_next, vj_next = backup.held(near.p, near.v, u_j, dt)
+        both = backup.pair_backup(
+            np.concatenate([np.broadcast_to(p, (k, d)), np.broadcast_to(p_next, (k, d))]),
+            np.concatenate([np.broadcast_to(v, (k, d)), np.broadcast_to(v_next, (k, d))]),
+            np.concatenate([near.p, pj_next]), np.concatenate([near.v, vj_next]), alpha,
+            np.concatenate([np.broadcast_to(now_clearance, (k,)), np.broadcast_to(after_clearance, (k,))]))
+        after = backup.Backup(both.h[k:], both.grad_p[k:], both.grad_v[k:])
+        return backup.dcbf_rows(both.h[:k], after, u_b, dt, robot.backup_gamma, np.where(split, share, 1.0),
+                                floor_slack=split)
+
+    def on_infeasible(self, robot: RobotSetup, state: RobotState, qp, status):
+        """Braking meets every row in the safe set: when the solver finds nothing (rows met
+        with zero slack leave a degenerate set), it is the answer; when even braking breaks a
+        row, some h < 0 already, and braking still stops the fall."""
+        u_b = backup.braking_input(state.y_dot, robot.alpha, robot.period_s)
+        return u_b, (QPStatus.BACKUP if qp.satisfies(u_b) else status), "backup"

@@ -1,0 +1,94 @@
+"""What robot i knows of each neighbour: who is alive, who is dead, and the estimate (3.41)
+uses for each.
+
+A neighbour's estimate is, in this order:
+- dead (the lockstep tick's alive list left it out, or its realtime liveliness token went):
+  the world brakes a robot whose commands stop (after world.command_timeout_s), so it is on its
+  exact braked path when that is known (lockstep with a fault-free actuation channel, a model
+  whose braking law is known: `braked_path`), else within a fixed disc (agents/topology.braked_disc);
+- silent for longer than network.neighbour_timeout: its reachable set (estimators.silent_neighbour);
+- otherwise the scenario's estimator (agents/estimators.py).
+Each bound is the neighbour's own: ||y_j''|| <= its model's accel_bound.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hocbf_swarm.agents.estimators import Estimator, NeighbourEstimate, PeerState, silent_neighbour
+from hocbf_swarm.agents.topology import braked_disc
+from hocbf_swarm.models.base import Array, RobotModel
+from hocbf_swarm.spec import Scenario
+
+
+class NeighbourBook:
+    """Robot `robot_id`'s knowledge of the others' liveness, and its estimates of them."""
+
+    def __init__(self, scenario: Scenario, robot_id: int, models: list[RobotModel], estimator: Estimator) -> None:
+        self.id = robot_id
+        self.models = models
+        self.accel_bounds = np.array([float(m.accel_bound) for m in models])
+        self.estimator = estimator
+        self.period_s = scenario.control_period_s
+        self.neighbour_timeout_s = scenario.network.neighbour_timeout
+        # Dead robots. Lockstep: the tick's list of robots the world still hears (the node sets
+        # it before each step; None in realtime); realtime: robots whose liveliness token went
+        # (`gone`, set by the node). The world brakes a dead robot after command_timeout_s, so
+        # from then on it is on its exact braked path or within a fixed disc (`estimate`).
+        self.alive: tuple[int, ...] | None = None
+        self.dead_now: tuple[int, ...] = ()  # lockstep: the tick's dead list (the complement of alive)
+        self.gone: dict[int, float] = {}  # realtime: robots whose liveliness token went, and when
+        self.dead_since: dict[int, float] = {}
+        self._left_alive: dict[int, float] = {}  # lockstep: left the alive list (for good)
+        # Lockstep with nothing on the actuation channel: the world held exactly the input of
+        # a dead robot's last share until its timeout, then braked it. Its path is then known
+        # (its model's `braked_path`), no disc needed, when that last share has arrived.
+        self.exact_dead = scenario.time.mode == "lockstep" and scenario.network.act_faultless()
+        self.command_timeout_s = scenario.world.command_timeout_s
+        self.physics_dt_s = scenario.world.physics_dt_s
+        self._dead_paths: dict[int, tuple] = {}
+        # Otherwise the disc: braking is certain to have begun command_timeout_s after the last
+        # command reached the world (at most act_delay_bound_s after it was sent), at the next
+        # physics step (the world checks timeouts once per step). Unbounded delays: no disc.
+        in_flight = scenario.network.act_delay_bound_s()
+        self.braking_after_s = (None if in_flight is None else
+                                in_flight + scenario.world.command_timeout_s + scenario.world.physics_dt_s)
+
+    def note_alive(self, now_s: float) -> None:
+        """Robots that have left the tick's alive list (lockstep) or whose liveliness token
+        went (realtime) are dead from then on."""
+        for j in self.dead_now:
+            if j != self.id and j not in self._left_alive:
+                self._left_alive[j] = now_s
+        # A token that comes back (a process held past its session's lease, then resumed) is a
+        # robot that moves again: no longer a braked path or disc.
+        self.dead_since = {**self.gone, **self._left_alive}
+
+    def _on_braked_path(self, peer: PeerState, path_of) -> NeighbourEstimate | None:
+        """Where a dead robot is now on its exact braked path, and its input there."""
+        path = self._dead_paths.get(peer.id)
+        if path is None or path[0] != peer.stamp_s:
+            known = path_of(peer.p, peer.v, np.asarray(peer.u, dtype=float), self.command_timeout_s, self.physics_dt_s)
+            path = (peer.stamp_s, known)
+            self._dead_paths[peer.id] = path
+        return path[1]
+
+    def estimate(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate:
+        """The estimate of neighbour `peer` that robot i (its safety output at y) uses now."""
+        bound = float(self.accel_bounds[peer.id])
+        dead_at = self.dead_since.get(peer.id)
+        # Its last answer was to the tick two periods before it left the alive list.
+        if dead_at is not None and self.exact_dead and peer.stamp_s >= dead_at - 2 * self.period_s - 1e-9:
+            path = self._on_braked_path(peer, self.models[peer.id].braked_path)
+            if path is not None:
+                ts, ps, vs, us = path
+                k = min(int(np.searchsorted(ts, now_s - peer.stamp_s - 1e-9)), len(ts) - 1)
+                speed = float(np.sqrt(vs[k] @ vs[k]))
+                return NeighbourEstimate(ps[k], vs[k], us[k], speed_mps=speed)
+        if dead_at is not None and self.braking_after_s is not None:
+            centre, radius = braked_disc(peer.p, peer.v, dead_at - peer.stamp_s + self.braking_after_s, bound)
+            zero = np.zeros(len(peer.p))
+            return NeighbourEstimate(centre, zero, zero, fixed_radius_m=radius)
+        if now_s - peer.stamp_s > self.neighbour_timeout_s:
+            return silent_neighbour(peer, now_s, y, bound)
+        return self.estimator.estimate(peer, now_s, y, bound)

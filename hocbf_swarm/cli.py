@@ -82,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     who.add_argument("--id", type=int, help="robot index in the scenario (0-based)")
     who.add_argument("--ids", default=None, metavar="RANGES",
                      help="host several robots in this process, e.g. 0-49 or 0,2,5: each with its own session, "
-                          "keys, credentials and links (agents/hosting.py)")
+                          "keys, credentials and links (agents/host.py)")
     agent.add_argument("--scenario", required=True, help="scenario file (TOML, or a run's scenario.json)")
     _scenario_args(agent, positional=False)
     agent.add_argument("--run-id", required=True, help="key-expression scope shared by the run's processes")
@@ -376,7 +376,7 @@ def _agent_command(s, args: argparse.Namespace) -> int:
 
     try:
         if args.ids is not None:
-            from hocbf_swarm.agents.hosting import parse_ids
+            from hocbf_swarm.agents.host import parse_ids
 
             ids = parse_ids(args.ids, s.n_robots)
         else:
@@ -394,10 +394,10 @@ def _agent_command(s, args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.ids is None:
-        from hocbf_swarm.agents.process import run_agent
+        from hocbf_swarm.agents.host import run_agent
 
         return run_agent(s, ids[0], args.run_id, confs[ids[0]])
-    from hocbf_swarm.agents.hosting import run_agents
+    from hocbf_swarm.agents.host import run_agents
 
     return run_agents(s, ids, args.run_id, confs)
 

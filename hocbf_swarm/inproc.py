@@ -24,25 +24,34 @@ import os
 import uuid
 from pathlib import Path
 
-from hocbf_swarm.agents.process import RobotNode
+from hocbf_swarm.agents.host import NodeHost
+from hocbf_swarm.agents.node import RobotNode
 from hocbf_swarm.protocol import keys
 from hocbf_swarm.protocol.inbox import Doorbell, Inbox
 from hocbf_swarm.protocol.inproc import Bus, InprocSession
 from hocbf_swarm.protocol.messages import RejectCounter, Stop, enable_decode_cache, encode
 from hocbf_swarm.protocol.session import QOS, inbox_capacity, qos
 from hocbf_swarm.world.clock import run_lockstep
-from hocbf_swarm.world.process import World, _collect_stats, _finish, _StopFlag, write_json_atomic
+from hocbf_swarm.protocol.stopping import StopFlag
+from hocbf_swarm.spec import Scenario
+from hocbf_swarm.world.process import collect_stats, finish_run
+from hocbf_swarm.world.recorder import write_json_atomic
+from hocbf_swarm.world.world import World
 
 log = logging.getLogger("world")
 
 
-def run_inproc(scenario, run_dir: Path, run_id: str | None = None) -> int:
-    """Run a lockstep scenario in this process; returns the world's exit code."""
+def run_inproc(scenario: Scenario, run_dir: Path, run_id: str | None = None) -> int:
+    """Run a lockstep scenario in this process; returns the world's exit code. SIGINT and
+    SIGTERM end it as they end a world process (status "interrupted", exit 130), and their
+    handlers are the caller's again afterwards."""
     if scenario.time.mode != "lockstep":
         raise ValueError("time.transport = 'inproc' runs lockstep only (realtime needs processes)")
-    run_id = run_id or f"r{uuid.uuid4().hex[:10]}"
-    stop = _StopFlag()
-    run_dir = Path(run_dir)
+    with StopFlag() as stop:
+        return _run(scenario, Path(run_dir), run_id or f"r{uuid.uuid4().hex[:10]}", stop)
+
+
+def _run(scenario: Scenario, run_dir: Path, run_id: str, stop: StopFlag) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(run_dir / "scenario.json", scenario.to_dict())
     n = scenario.n_robots
@@ -60,24 +69,23 @@ def run_inproc(scenario, run_dir: Path, run_id: str | None = None) -> int:
                   for i in range(n)]
     ctl_pub = world_session.declare_publisher(keys.control_key(run_id), **QOS["ctl"])
     world.doorbell, world.ctl_pub = doorbell, ctl_pub
-    nodes = {i: RobotNode(scenario, i, run_id, InprocSession(bus)) for i in range(n)}
+    nodes = [RobotNode(scenario, i, run_id, InprocSession(bus)) for i in range(n)]
+    host = NodeHost(nodes, doorbell, stop)
     processes += [{"role": "robot", "id": i, "pid": os.getpid(), "transport": "inproc"} for i in range(n)]
     out_of_run: set[int] = set()
-    world.process_faults.local_signal = lambda robot, action: out_of_run.add(robot) if action != "cont" else None
-    per_control = max(1, int(round(1.0 / (scenario.control.rate_hz * scenario.world.physics_dt_s))))
+
+    def signal_robot(robot: int, action: str) -> None:
+        """A process fault on a node: kill and stop take it out (it never answers again, as a
+        killed or stopped process in lockstep); cont is then moot."""
+        if action != "cont":
+            out_of_run.add(robot)
+            host.codes[robot] = 0  # the host skips it from now on
+
+    world.process_faults.local_signal = signal_robot
 
     def answer(k: int) -> None:
-        for i, node in nodes.items():
-            if i in out_of_run:
-                continue
-            node.pump()
-            tick = node.tick
-            if tick is None or tick.step // per_control != k:
-                continue  # not ticked (counted dead by the world)
-            others = node.peers_promised(tick)
-            if not node.has_promised_shares(others, k):  # the bus is lossless: a bug if so
-                raise RuntimeError(f"robot {i} step {k}: promised shares missing on the in-process bus")
-            node.answer_tick(tick, k)
+        """Tick k: every live node the world ticked answers it, by the host's one rule."""
+        host.answer_due(strict=True)
 
     status, code = "failed", 1
     enable_decode_cache()  # every robot decodes every share: once is enough (a pure function)
@@ -95,10 +103,10 @@ def run_inproc(scenario, run_dir: Path, run_id: str | None = None) -> int:
             entry["exit_code"] = None if entry["id"] in out_of_run else 0
             entry["process_fault"] = entry["id"] in out_of_run
         ctl_pub.put(encode(Stop(status)))
-        for i, node in nodes.items():
-            if i not in out_of_run:
+        for node in nodes:
+            if node.id not in out_of_run:
                 node.pump()  # the stop
                 node.stats_pub.put(encode(node.stats()))
-        _collect_stats(world, stats_sub, rejects, timeout_s=0.0)
+        collect_stats(world, stats_sub, rejects, timeout_s=0.0)
         enable_decode_cache(False)
-        _finish(world, run_dir, status, rejects, processes)
+        finish_run(world, run_dir, status, rejects, processes)

@@ -27,7 +27,7 @@ from typing import IO
 
 from hocbf_swarm.protocol import keys
 from hocbf_swarm.scenario import Scenario
-from hocbf_swarm.world.process import write_json_atomic
+from hocbf_swarm.world.recorder import write_json_atomic
 
 ROBOT_GRACE_S = 10.0
 

@@ -173,7 +173,7 @@ STAT_COUNTERS = ("received", "dropped_loss", "dropped_partition", "duplicated", 
                  "rejected", "stale", "duplicate", "gap_messages", "accepted", "delay_ms_sum",
                  "delay_ms_count", "delay_ms_max", "age_ms_sum", "held", "held_corrupted",
                  "out_of_scope", "handover_copies", "departures")
-# What a robot's controller counted over the run (agents/process.py, RobotNode.stats).
+# What a robot's controller counted over the run (agents/node.py, RobotNode.stats).
 CONTROL_COUNTERS = ("steps", "not_solved", "cap_exceeded_steps", "candidates_max", "rows_max", "detours",
                     "braking_steps", "resubscriptions")
 

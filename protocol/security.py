@@ -161,7 +161,7 @@ def acl(run_id: str, n_robots: int, by: str = "usernames", n_routers: int = 0) -
         hears = [f"{root}/sense/{k}", f"{root}/share/*", f"{root}/share/*/*", f"{root}/ctl"]
         grant(identity(k), [f"{root}/{c}/{k}" for c in ROBOT_SAYS] + [f"{root}/share/*/{k}"],
               [f"{root}/{c}/*" for c in ROBOT_SAYS] + [f"{root}/share/*/*"], hears, hears)
-        # Liveliness (realtime, agents/process.py): robot k declares its own token only, and
+        # Liveliness (realtime, agents/node.py): robot k declares its own token only, and
         # watches everyone's.
         name = identity(k)
         rules.extend([_allow(f"{name}-token", ["liveliness_token"], "ingress", [f"{root}/alive/{k}"]),

@@ -1,6 +1,6 @@
 """The robot's rule for a silent world: finished (exit 0) or vanished (exit 3)."""
 
-from hocbf_swarm.agents.process import world_finished
+from hocbf_swarm.agents.host import world_finished
 
 
 def test_a_world_silent_after_its_last_control_period_had_finished():

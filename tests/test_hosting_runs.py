@@ -1,5 +1,5 @@
 """Several robots per process (`swarm agent --ids`, `launch.robots_per_process`;
-agents/hosting.py): the same lockstep trajectory as one robot per process, each robot still
+agents/host.py): the same lockstep trajectory as one robot per process, each robot still
 on its own authenticated session; and the CLI's checks."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from hocbf_swarm.agents.hosting import parse_ids
+from hocbf_swarm.agents.host import parse_ids
 from hocbf_swarm.scenario import ScenarioError, load
 from test_pinned_trajectories import PINNED
 

@@ -79,7 +79,7 @@ def test_sensing_carries_the_model_state_and_actuation_the_model_inputs():
 
 
 def test_the_world_rejects_commands_beyond_a_model_s_wheel_limits():
-    from hocbf_swarm.world.process import World
+    from hocbf_swarm.world.world import World
 
     s = load("robots.models=['double_integrator', 'unicycle', 'diff_drive', 'omni', 'unicycle_dynamic']")
     world = World(s, Path(tempfile.mkdtemp()))

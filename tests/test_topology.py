@@ -152,7 +152,7 @@ def test_the_exact_braked_path_is_the_world_s_own_trajectory(tmp_path):
     the world's command timeout, then the world brakes it. braked_path predicts that exactly."""
     from hocbf_swarm.models.double_integrator import braked_path
     from hocbf_swarm.protocol.messages import Actuation
-    from hocbf_swarm.world.process import World
+    from hocbf_swarm.world.world import World
 
     s = load("leader_failure")
     world = World(s, tmp_path)

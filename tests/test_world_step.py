@@ -9,7 +9,7 @@ import pytest
 
 from hocbf_swarm.protocol.messages import Actuation, Assumed, Rejected, decode, encode
 from hocbf_swarm.scenario import from_dict
-from hocbf_swarm.world.process import World
+from hocbf_swarm.world.world import World
 
 
 def two_robots(**extra) -> object:

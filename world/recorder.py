@@ -18,8 +18,10 @@ with SIGKILL loses at most the last period. Load a folder with one call:
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -29,6 +31,21 @@ import pyarrow.parquet as pq
 Array = npt.NDArray[np.float64]
 AXES = "xyz"
 STATUS_CODES = {"solved": 0, "infeasible": 1, "failed": 2, "backup": 3, "braking": 4}
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """JSON to a temporary name, then renamed: a reader never sees half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=_json_default) + "\n")
+    os.replace(tmp, path)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(type(value).__name__)
 
 
 def write_table_atomic(table: pa.Table, path: Path) -> None:

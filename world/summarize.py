@@ -26,7 +26,7 @@ from hocbf_swarm.world.recorder import STATUS_CODES, load_trajectories
 
 
 def rebuild_summary(run_dir: Path, status: str = "crashed") -> dict[str, Any]:
-    from hocbf_swarm.world.process import safety_summary
+    from hocbf_swarm.world.summary import safety_summary
 
     run_dir = Path(run_dir)
     s = parse(read_file(run_dir / "scenario.json"))  # a run's resolved scenario: checked when it ran
@@ -71,7 +71,7 @@ def rebuild_summary(run_dir: Path, status: str = "crashed") -> dict[str, Any]:
 
 def summarize(run_dir: Path, status: str = "crashed") -> dict[str, Any]:
     """Rebuild and write run_dir/summary.json (atomically); returns it."""
-    from hocbf_swarm.world.process import write_json_atomic
+    from hocbf_swarm.world.recorder import write_json_atomic
 
     summary = rebuild_summary(run_dir, status)
     write_json_atomic(Path(run_dir) / "summary.json", summary)

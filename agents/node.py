@@ -1,25 +1,21 @@
-"""The robot process: one robot's control loop over Zenoh.
+"""A robot node: one robot's inbound links, its knowledge of the world, its outbound messages.
 
-Lifecycle: open a session, declare subscribers (own sensing, peers' shares, control), then
-say hello to the world every 0.1 s until the first sensing message arrives (so nothing is
-published into the void). Every inbound message goes through the robot's `FaultInjector`
-(the receiving end of its links: loss, delay, duplication, corruption, partitions), then
-is validated (rejects are counted, logged, never applied) and sequence-checked (stale and
-duplicate messages are discarded, gaps counted). With scoped shares (`network.share_scope =
-"cells"`, protocol/scoped.py) a robot hears only the grid cells near its own. Then:
+Free of loops and of waiting: agents/host.py drives N nodes (one robot per process is N = 1;
+the in-process transport drives them all). Every inbound message goes through the robot's
+`FaultInjector` (the receiving end of its links: loss, delay, duplication, corruption,
+partitions), then is validated (rejects are counted, logged, never applied) and
+sequence-checked (stale and duplicate messages are discarded, gaps counted). With scoped shares
+(`network.share_scope = "cells"`, protocol/scoped.py) a robot hears only the grid cells near
+its own.
 
-- realtime: at `control.rate_hz` on its own clock, run `Controller.step` on the latest
-  state and neighbour knowledge; publish actuation to the world and a share to the peers.
-  Between periods it sleeps; what arrived meanwhile is taken in at the next period, each
-  sample at the arrival time the router stamped on it;
-- lockstep: wait for the world's tick (a sensing message for step k), wait until the shares
-  of step k-1 from every robot alive at k-1 have arrived, release what the injector has due
-  by virtual time t_k, compute, publish.
+World time: each robot estimates the world's clock from the raw sensing stream (before fault
+injection: the clock is a service, not data), and stamps and ages everything in it.
 
-World time: each robot estimates the world's clock from the raw sensing stream (before
-fault injection: the clock is a service, not data), and stamps and ages everything in it.
-The run ends on the world's stop message (the robot then sends its link statistics), on
-SIGINT/SIGTERM, or when the world has been silent for `WORLD_SILENCE_S`.
+Lockstep's release rule, here once: tick k (a sensing message for control step k) is answered
+exactly once (`due`), after the shares of step k-1 from every robot the tick lists alive have
+arrived (`ready`): each of those robots put its share before its answer to k-1, so waiting
+for them is waiting for the wire, never for a dead peer, however slow the host; computing
+without one would make the trajectory depend on the host's load.
 """
 
 from __future__ import annotations
@@ -52,23 +48,6 @@ from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.rules import share_grid
 
 log = logging.getLogger("agent")
-HELLO_PERIOD_S = 0.1
-WORLD_SILENCE_S = 5.0  # a world silent this long (wall time) has gone: the robot exits
-PEER_WAIT_LIMIT_S = 60.0  # lockstep: the longest wait for a share the world's tick promises
-# Exit statuses of `swarm agent` (README, "Exit statuses"):
-EXIT_OK = 0  # the world's stop arrived, or the world's clock had reached duration_s (it finished)
-EXIT_NO_WORLD = 2  # no sensing ever came
-EXIT_WORLD_VANISHED = 3  # the world went silent mid-run for WORLD_SILENCE_S
-
-
-class _StopFlag:
-    def __init__(self) -> None:
-        self.set = False
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handle)
-
-    def _handle(self, signum: int, frame: object) -> None:
-        self.set = True
 
 
 class RobotNode:
@@ -411,6 +390,20 @@ class RobotNode:
         """Whether the shares of step k-1 (seq k) from `others` are on the wire."""
         return all(self.raw_share_seq.get(j, 0) >= k for j in others)
 
+    def due(self, answered: int) -> int | None:
+        """Lockstep: the control step k of the latest tick if it is newer than `answered`."""
+        if self.tick is None or self.tick.step // self.per_control <= answered:
+            return None
+        return self.tick.step // self.per_control
+
+    def ready(self, k: int) -> bool:
+        """Lockstep: whether every share that tick k promises has arrived (module docstring)."""
+        return self.has_promised_shares(self.peers_promised(self.tick), k)
+
+    def missing(self, k: int) -> list[int]:
+        """Lockstep: the robots whose promised shares of tick k have not arrived."""
+        return [j for j in self.peers_promised(self.tick) if self.raw_share_seq.get(j, 0) < k]
+
     def answer_tick(self, tick: Sense, k: int) -> None:
         """Answer lockstep tick k: release what is due by it, compute, publish (seq k + 1)."""
         self.release()
@@ -460,135 +453,3 @@ class RobotNode:
                    "braking_steps": self.braking_steps,
                    "resubscriptions": self.scope.resubscriptions if self.scope is not None else 0}
         return Stats(self.id, dict(self.sent), links, control, self.rejects.as_dict(), self.rejects.senders())
-
-
-def run_agent(scenario, robot_id: int, run_id: str, conf: zenoh.Config) -> int:
-    """Run robot `robot_id` until the world stops the run. Returns the exit code."""
-    stop = _StopFlag()
-    with open_session(conf, timeout_s=scenario.world.connect_timeout_s) as session:
-        node = RobotNode(scenario, robot_id, run_id, session)
-        hello = encode(Hello(robot_id, os.getpid(), socket.gethostname()))
-        log.info("robot %d up (pid %d, %s), waiting for the world", robot_id, os.getpid(), scenario.time.mode)
-        loop = _lockstep_loop if node.lockstep else _realtime_loop
-        code = loop(node, hello, stop)
-        if node.stopped:
-            node.stats_pub.put(encode(node.stats()))
-            time.sleep(0.05)  # let the reliable stats message leave before the session closes
-    if node.rejects.total:
-        log.warning("robot %d rejected messages: %s", robot_id, node.rejects.as_dict())
-    log.info("robot %d done: %d steps, %d not solved, links %s", robot_id, node.seq, node.non_solved,
-             node.injector.summary())
-    if node.lockstep:
-        log.info("robot %d lockstep timing: %.2f s from tick to noticing it, %.2f s waiting for peers, "
-                 "%.2f s computing and publishing", robot_id, node.lag_s, node.peer_wait_s, node.compute_s)
-    return code
-
-
-def _await_start(node: RobotNode, hello: bytes, stop: _StopFlag) -> bool:
-    started = time.monotonic()
-    next_hello = 0.0
-    while not stop.set and not node.stopped and node.tick is None:
-        node.pump()
-        now = time.monotonic()
-        if now >= next_hello:
-            node.hello_pub.put(hello)
-            next_hello = now + HELLO_PERIOD_S
-        if now - started > node.s.world.connect_timeout_s + WORLD_SILENCE_S:
-            log.error("robot %d: no sensing from the world, giving up", node.id)
-            return False
-        node.doorbell.wait(0.005)
-    return node.tick is not None
-
-
-def _realtime_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
-    if not _await_start(node, hello, stop):
-        return EXIT_OK if (stop.set or node.stopped) else EXIT_NO_WORLD
-    period_s = 1.0 / node.s.control.rate_hz
-    next_tick = time.monotonic()
-    seq = 0
-    while not stop.set and not node.stopped:
-        node.pump()
-        now = time.monotonic()
-        silent_s = now - node.tick_mono
-        if silent_s > WORLD_SILENCE_S:
-            return _world_silent(node, silent_s)
-        if now < next_tick or node.sense is None:
-            # Sleep to the next period: what arrives meanwhile is stamped on arrival and taken
-            # in then (a stop, a liveliness change ring the doorbell).
-            node.doorbell.wait(max(next_tick - now, 0.0005) if node.sense is not None else 0.002)
-            continue
-        next_tick = max(next_tick + period_s, now)  # skip missed ticks, do not burst
-        seq += 1
-        if silent_s > node.s.world.command_timeout_s:  # the world's own rule, mirrored
-            if node.braking_steps == 0 or silent_s - period_s <= node.s.world.command_timeout_s:
-                log.warning("robot %d: no sensing for %.2f s at world t=%.2f: braking", node.id, silent_s,
-                            node.tick.t)
-            node.brake_step(seq)
-        else:
-            node.control_step(seq)
-    return EXIT_OK
-
-
-def world_finished(t_last_s: float, duration_s: float, control_period_s: float) -> bool:
-    """Whether a world whose last tick was at t_last_s had finished its run: its last tick
-    comes within one control period of the end."""
-    return t_last_s >= duration_s - control_period_s - 1e-9
-
-
-def _world_silent(node: RobotNode, silent_s: float) -> int:
-    """A silent world that had reached its duration finished (its stop was lost or late):
-    exit 0. One that went silent mid-run vanished: exit 3."""
-    t_last = node.tick.t if node.tick is not None else 0.0
-    if world_finished(t_last, node.s.duration_s, 1.0 / node.s.control.rate_hz):
-        log.info("robot %d: the world reached t=%.3f of %.3f s and went quiet: it finished", node.id, t_last,
-                 node.s.duration_s)
-        return EXIT_OK
-    log.error("robot %d: the world has been silent for %.1f s since t=%.3f (of %.3f s): it vanished", node.id,
-              silent_s, t_last, node.s.duration_s)
-    return EXIT_WORLD_VANISHED
-
-
-def _lockstep_loop(node: RobotNode, hello: bytes, stop: _StopFlag) -> int:
-    """Answer each tick k exactly once, after the shares of k-1 from the living have come."""
-    if not _await_start(node, hello, stop):
-        return EXIT_OK if (stop.set or node.stopped) else EXIT_NO_WORLD
-    answered = -1
-    deadline_s = node.s.time.deadline_s
-    # Sensing carries the physics step; the control step k is what robots count in.
-    per_control = max(1, int(round(1.0 / (node.s.control.rate_hz * node.s.world.physics_dt_s))))
-    last_progress = time.monotonic()
-    wait = spin_wait if node.spin else node.doorbell.wait
-    while not stop.set and not node.stopped:
-        node.pump()
-        tick = node.tick
-        if tick is None or tick.step // per_control <= answered:
-            quiet_s = time.monotonic() - max(last_progress, node.world_heard_mono)
-            if quiet_s > WORLD_SILENCE_S + deadline_s:
-                return _world_silent(node, quiet_s)
-            wait(0.02)  # a sleeping robot is woken by the tick itself
-            continue
-        k = tick.step // per_control
-        waiting_since = time.monotonic()
-        node.lag_s += waiting_since - node.tick_mono
-        others = node.peers_promised(tick)
-        # The shares of step k-1 (seq == k when a step's seq is k+1) must all be on the wire.
-        # Every robot in the tick's `alive` answered k-1, and put its share of k-1 before that
-        # answer (one queue), so each of those shares has left: waiting for them is waiting for
-        # the wire, never for a dead peer, however slow the host. Computing without one would
-        # make the trajectory depend on the host's load. (PEER_WAIT_LIMIT_S only guards a bug.)
-        while not node.has_promised_shares(others, k):
-            if stop.set or node.stopped or time.monotonic() - waiting_since > PEER_WAIT_LIMIT_S:
-                if not (stop.set or node.stopped):
-                    log.error("robot %d step %d: shares of %s missing after %.0f s; computing without them",
-                              node.id, k, [j for j in others if node.raw_share_seq.get(j, 0) < k],
-                              PEER_WAIT_LIMIT_S)
-                break
-            wait(0.0002)
-            node.pump()
-        t_peers = time.monotonic()
-        node.peer_wait_s += t_peers - waiting_since
-        node.answer_tick(tick, k)
-        node.compute_s += time.monotonic() - t_peers
-        answered = k
-        last_progress = time.monotonic()
-    return EXIT_OK

@@ -1,0 +1,335 @@
+"""The world: the true state of every robot, its physics, the safety and assumption monitors,
+and the record; no I/O beyond the recorder, no waiting (world/clock.py runs it in time,
+world/process.py over Zenoh, hocbf_swarm/inproc.py in process).
+
+Every robot's full state lives in one array `x`, stepped by its model (models/fleet.py: the
+double integrator's exact zero-order-hold step, the planar models' own); the centres `p` and
+their velocities `v`, which sensing and the monitors use, are derived from it. Commands are
+applied in world time with zero-order hold; a robot with no command for
+`world.command_timeout_s` is braked (its model's `brake`), and that is logged and counted.
+Safety is checked on the true states at every physics step; the trajectory hash takes in
+every state the world integrated (`trajectory_sha256`).
+"""
+
+from __future__ import annotations
+
+import collections
+import hashlib
+import logging
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import zenoh
+
+from hocbf_swarm.geometry.cells import promised
+from hocbf_swarm.models.config import robot_models
+from hocbf_swarm.models.fleet import Fleet
+from hocbf_swarm.models.rules import share_grid
+from hocbf_swarm.protocol import keys
+from hocbf_swarm.protocol.faults import WORLD, FaultInjector, network_model
+from hocbf_swarm.protocol.inbox import Doorbell
+from hocbf_swarm.protocol.messages import Actuation, Dims, Rejected, RejectCounter, Sense, Sensed, Stats
+from hocbf_swarm.protocol.stats import LogHistogram, Running
+from hocbf_swarm.spec import Scenario
+from hocbf_swarm.world.monitor import AssumptionMonitor, SafetyMonitor
+from hocbf_swarm.world.process_faults import ProcessFaults
+from hocbf_swarm.world.recorder import STATUS_CODES, Recorder
+from hocbf_swarm.world.summary import run_summary
+from hocbf_swarm.world.topology_monitor import TopologyMonitor
+
+log = logging.getLogger("world")
+ADMISSIBLE_TOL = 1e-6  # a command may exceed its input set by this much (rounding on the way), no more
+
+
+class World:
+    """The state of the true system and its monitors; no I/O beyond the recorder."""
+
+    def __init__(self, scenario: Scenario, run_dir: Path, view=None) -> None:
+        self.s = scenario
+        self.view = view  # an optional world.live.RerunView
+        n, d = scenario.n_robots, scenario.dim
+        self.dt = scenario.world.physics_dt_s
+        self.n_steps = int(round(scenario.duration_s / self.dt))
+        self.p = scenario.starts  # robots.start, moved by robots.start_jitter
+        self.v = np.zeros((n, d))
+        self.models = robot_models(scenario)
+        # Every robot's full state in one array, stepped by its model (models/fleet.py); the
+        # centres p and their velocities v, which sensing and the monitor use, derived from it.
+        self.fleet = Fleet(self.models)
+        self.x = self.fleet.initial_state(self.p, np.asarray(scenario.robots.goal, float))
+        self.u_cmd = np.zeros((n, self.fleet.nu_max))  # the latest command of each robot
+        self.status = np.zeros(n, dtype=np.int8)
+        self.last_cmd_t = np.zeros(n)  # world time of each robot's latest command
+        self.last_seq = np.zeros(n, dtype=np.int64)
+        self.braked = np.zeros(n, dtype=bool)
+        self.step = 0
+        self.monitor = SafetyMonitor.for_scenario(scenario)
+        self.assumptions = AssumptionMonitor()
+        extra_columns = self.fleet.extra_names + (
+            tuple(f"input_{k}" for k in range(self.fleet.nu_max)) if self.fleet.records_inputs else ())
+        self.recorder = Recorder(run_dir, n, d, max(1, int(round(scenario.world.record_period_s / self.dt))),
+                                 extra_columns)
+        self.commands = np.zeros(n, dtype=np.int64)
+        self.qp_counts = {name: np.zeros(n, dtype=np.int64) for name in STATUS_CODES}
+        self.solve_us = LogHistogram(1.0, 1e6)  # µs, streaming: constant memory
+        self.timeouts = np.zeros(n, dtype=np.int64)  # entries into the braked state
+        self.stale_commands = 0
+        self.commands_too_old = np.zeros(n, dtype=np.int64)  # realtime: dropped for their age (clock.py)
+        self.command_age = LogHistogram(1e-5, 1e3)  # s, realtime: arrival world time minus stamp
+        self.braked_steps = 0  # robot-steps spent braked (timed out, or dead)
+        self.injector = FaultInjector(network_model(scenario.network, scenario.seed), WORLD)
+        self.act_delays_ms = Running()
+        self.sent_sense = 0
+        self.robot_stats: dict[int, Stats] = {}
+        self.hash = hashlib.sha256()
+        self.dead: set[int] = set()  # lockstep: missed a deadline; realtime: silent > time.deadline_s now
+        self.dead_at: dict[int, float] = {}  # world time each robot was first noticed dead
+        self.revived_at: dict[int, float] = {}  # realtime: a dead robot's commands came back
+        self.process_faults = ProcessFaults.for_scenario(scenario)
+        # realtime overload: how far the world's clock was behind the wall clock (s), physics
+        # steps run more than world.clock.LATE_S late, and the time its clock slipped (max_lag_s)
+        self.lag = LogHistogram(1e-5, 1e3)
+        self.late_steps = 0
+        self.clock_slip_s = 0.0
+        self.wall_s = 0.0
+        self.doorbell: Doorbell | None = None
+        # lockstep: ticks at which the world waited past time.deadline_s for a live robot, and
+        # robots counted dead by the deadline alone (on another host: liveness unknown)
+        self.slow_waits = 0
+        self.deadline_deaths = 0
+        self.ctl_pub = None  # the control key's publisher (run_world sets it)
+        self._outputs_step, self._outputs = -1, None  # robot models: outputs of this step (sensing)
+        f = scenario.formation
+        self.topology = TopologyMonitor(scenario) if f is not None and f.topology != "distributed" else None
+        # Realtime: robots' liveliness tokens (agents/node.py); one seen and then gone is a
+        # robot whose session closed: dead at once, not after time.deadline_s of silence.
+        self._token_events: collections.deque = collections.deque(maxlen=4 * n + 16)
+        self._tokens_seen: set[int] = set()
+        self.gone: set[int] = set()
+        self._alive_sub = None
+        # Scoped shares (geometry/cells.py): each robot's share cell by seq, from its actuation
+        # (raw, before faults); seq 0 is the start, which every robot knows.
+        self.grid = share_grid(scenario)
+        self.share_cells: list[dict[int, tuple[int, ...]]] = (
+            [{0: self.grid.cell(p)} for p in self.p] if self.grid is not None else [])
+
+    def watch_liveliness(self, session, run_id: str) -> None:
+        def on_token(sample) -> None:  # Zenoh's thread
+            self._token_events.append((str(sample.key_expr), sample.kind == zenoh.SampleKind.DELETE))
+
+        self._alive_sub = session.liveliness().declare_subscriber(keys.channel_wildcard(run_id, "alive"), on_token,
+                                                                  history=True)
+
+    def take_gone(self) -> None:
+        """Count dead the robots whose liveliness token went since the last call."""
+        while self._token_events:
+            key, dropped = self._token_events.popleft()
+            j = keys.id_from_key(key)
+            if j is None or j >= self.s.n_robots:
+                continue
+            if not dropped:
+                self._tokens_seen.add(j)
+                if j in self.gone:  # its session is back (a process held past its lease): commands may follow
+                    self.gone.discard(j)
+                    log.warning("robot %d: liveliness token back at t=%.3f", j, self.t)
+            elif j in self._tokens_seen and j not in self.gone:
+                self.gone.add(j)
+                log.error("robot %d: liveliness token gone at t=%.3f (its session closed); counted dead", j, self.t)
+                self.note_deaths([j])
+
+    @property
+    def t(self) -> float:
+        return self.step * self.dt
+
+    def dims_of(self, i: int) -> Dims:
+        """What robot i's actuation carries: its model's number of inputs."""
+        return Dims(self.s.dim, int(self.fleet.nu[i]), 0)
+
+    def check_command(self, i: int, u: np.ndarray) -> None:
+        """Reject a command outside robot i's input set (Rejected "input_bound"): its model's
+        `admissible` (||u|| <= u_max for a double integrator, wheel-speed limits for others)."""
+        if not self.fleet.admissible(i, u, ADMISSIBLE_TOL):
+            raise Rejected("input_bound", f"u = {np.round(u, 4).tolist()} outside {self.models[i].name}'s input set")
+
+    def check_leader(self, leader: int) -> None:
+        """The leader an actuation reports must be -1 or a robot of the run."""
+        if self.topology is not None:
+            self.topology.check(leader)
+        elif leader != -1:
+            raise Rejected("bad_value", f"leader {leader} without a formation topology")
+
+    def apply_commands(self, msgs: list[Actuation]) -> None:
+        """Apply the commands released together, then check each one's assumptions against
+        what its neighbours now apply (so the order they arrived in does not matter)."""
+        applied = [m for m in sorted(msgs, key=lambda m: (m.id, m.seq)) if self._apply(m)]
+        u_now = self.world_frame_inputs(self.applied_inputs())
+        for msg in applied:
+            self.assumptions.observe(self.t, msg.id, msg.nbrs, u_now)
+        self.recorder.add_assumptions(self.assumptions.take_rows())
+        if self.topology is not None:
+            for msg in applied:
+                self.topology.observe(self.t, msg.id, msg.leader, self.dead | self.gone)
+            # Only robots that command count: a braked one (timed out) has no say any more.
+            self.topology.settle(self.t, self.dead | {int(i) for i in np.nonzero(self.braked)[0]})
+
+    def _apply(self, msg: Actuation) -> bool:
+        i = msg.id
+        if msg.seq <= self.last_seq[i]:
+            self.stale_commands += 1
+            return False
+        self.last_seq[i] = msg.seq
+        self.u_cmd[i] = 0.0
+        self.u_cmd[i, :len(msg.u)] = msg.u
+        self.status[i] = STATUS_CODES[msg.status]
+        self.last_cmd_t[i] = self.t
+        self.commands[i] += 1
+        self.qp_counts[msg.status][i] += 1
+        self.solve_us.add(msg.solve_us)
+        return True
+
+    def applied_inputs(self) -> np.ndarray:
+        """The inputs held over the next step: each robot's latest command, braking (its
+        model's `brake`) for the robots timed out."""
+        u = self.u_cmd.copy()
+        if self.braked.any():
+            u[self.braked] = self.fleet.brake(self.x, self.dt)[self.braked]
+        return u
+
+    def world_frame_inputs(self, u: np.ndarray) -> np.ndarray:
+        """Every robot's input as its safety output's acceleration y'' (the u_j of (3.41)
+        that neighbours estimate): the input itself for a double integrator."""
+        return self.fleet.output_accel(self.x, u)
+
+    def advance(self) -> None:
+        """One physics step: timeouts, safety check and record at t, then integrate."""
+        timed_out = (self.t - self.last_cmd_t) > self.s.world.command_timeout_s
+        for i in np.nonzero(timed_out & ~self.braked)[0]:
+            self.timeouts[i] += 1
+            log.warning("robot %d: no command for %.3f s at t=%.3f, braking", i,
+                        self.t - self.last_cmd_t[i], self.t)
+        self.braked = timed_out
+        self.braked_steps += int(timed_out.sum())
+        u = self.applied_inputs()
+        min_h = self._check_and_record(u)
+        if self.view is not None:
+            self.view.log(self.t, self.p, min_h, self.fleet.extras_table(self.x) if self.fleet.extra_names else None)
+        self.x = self.fleet.step(self.x, u, self.dt)
+        self.p, self.v = self.fleet.centre(self.x), self.fleet.centre_velocity(self.x, u)
+        self.hash.update(self.fleet.state_bytes(self.x))
+        self.step += 1
+
+    def record_final(self) -> None:
+        """Check and record the state at the end (no step after it), so records end at t = duration."""
+        self._check_and_record(self.applied_inputs())
+
+    def _check_and_record(self, u: np.ndarray) -> tuple[float, float, float]:
+        """Check and record the state at t: the centres, u_* as each output's y'' under u (the
+        input itself for a double integrator), and where a model has them its extra state and
+        its own inputs as columns. Inputs outside a robot's input set are breaches."""
+        safe = self.monitor.observe(self.t, self.p, self.fleet.output_accel(self.x, u),
+                                    admissible=self.fleet.admissible_all(u))
+        min_h = (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall)
+        self.recorder.append(self.step, self.t, self.p, self.v, self.fleet.output_accel(self.x, u), self.status,
+                             self.braked, min_h, self._record_extra(self.x, u))
+        return min_h
+
+    def _record_extra(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+        """The recorder's extra columns: the models' extra state (theta, s), then input_k."""
+        if not self.recorder.extra_columns:
+            return None
+        parts = [self.fleet.extras_table(x)] + ([u] if self.fleet.records_inputs else [])
+        return np.concatenate(parts, axis=1)
+
+    def can_batch(self, m: int) -> bool:
+        """True if the next m steps hold every input constant: nothing braked, nothing timing
+        out, no command due for release inside the window."""
+        t_end = self.t + (m - 1) * self.dt
+        if self.braked.any() or self.view is not None:
+            return False
+        if np.any(t_end - self.last_cmd_t > self.s.world.command_timeout_s):
+            return False
+        due = self.injector.next_due()
+        return due is None or due > t_end + 1e-12
+
+    def advance_batch(self, m: int) -> Callable[[], None]:
+        """m physics steps at once with constant inputs (see `can_batch`), each model's own
+        way (models/fleet.py: the double integrator's exact ZOH solution in closed form at every
+        step). The state moves on at once; the returned function checks and records the m
+        steps, so that the caller can do that while the robots compute (lockstep overlaps the
+        two)."""
+        u = self.u_cmd.copy()
+        status, braked = self.status.copy(), self.braked.copy()
+        X = self.fleet.step_many(self.x, u, self.dt, m)  # (m + 1, N, nx): now, then after each step
+        for k in range(1, m + 1):
+            self.hash.update(self.fleet.state_bytes(X[k]))
+        P = X[:m, :, :self.fleet.dim]
+        V = np.stack([self.v] + [self.fleet.centre_velocity(X[k], u) for k in range(1, m)])
+        U = self.fleet.output_accel(self.x, u)  # y'' under a held input, at the first state
+        admissible = self.fleet.admissible_all(u)
+        step0 = self.step
+        ts = (step0 + np.arange(m)) * self.dt
+        self.x = X[m]
+        self.p, self.v = self.fleet.centre(self.x), self.fleet.centre_velocity(self.x, u)
+        self.step += m
+
+        def check_and_record() -> None:
+            mins = self.monitor.observe_batch(ts, P, U, admissible=admissible)
+            if not self.recorder.extra_columns:  # y'' = u for every robot: constant over the batch
+                self.recorder.append_many(step0, ts, P, V, U, status, braked, mins)
+                return
+            for k in range(m):
+                self.recorder.append(step0 + k, float(ts[k]), P[k], V[k], self.fleet.output_accel(X[k], u), status,
+                                     braked, (mins[0][k], mins[1][k], mins[2][k]), self._record_extra(X[k], u))
+        return check_and_record
+
+    def note_share_cell(self, i: int, seq: int, cell: tuple[int, ...]) -> None:
+        """Lockstep: where robot i's share of `seq` went (its actuation says)."""
+        if self.grid is None:
+            return
+        if len(cell) != self.s.dim:
+            raise Rejected("bad_length", f"cell {list(cell)}: shares are scoped to {self.s.dim}-d cells")
+        cells = self.share_cells[i]
+        cells[seq] = cell
+        cells.pop(seq - 4, None)
+
+    def promised_shares(self, k: int, alive: tuple[int, ...]) -> dict[int, tuple[int, ...]]:
+        """Lockstep tick k, scoped shares: for each robot alive, the robots whose share of seq
+        k it will receive and use (geometry/cells.promised)."""
+        cur = np.array([self._cell_at(j, k) for j in range(self.s.n_robots)])
+        prev = np.array([self._cell_at(j, k - 1) for j in range(self.s.n_robots)])
+        return promised(cur, prev, self.grid.reach, list(alive))
+
+    def _cell_at(self, j: int, seq: int) -> tuple[int, ...]:
+        cells = self.share_cells[j]
+        found = cells.get(seq)
+        return found if found is not None else cells[max(cells)]  # a dead robot: its last
+
+    def sense_message(self, i: int, alive: tuple[int, ...] = (), dead: tuple[int, ...] = ()) -> Sense:
+        """Robot i's sensing: its own true state, and its neighbours' if the world senses them."""
+        nbrs: tuple[Sensed, ...] = ()
+        if self.s.network.neighbour_states == "sensed":
+            dist = np.linalg.norm(self.p - self.p[i], axis=1)
+            near = [int(j) for j in np.nonzero(dist <= self.s.robots.sensing_radius)[0] if j != i]
+            y, y_dot = self._sensed_outputs()  # neighbours in world-frame terms: safety outputs, velocities
+            nbrs = tuple(Sensed(j, y[j], y_dot[j]) for j in near)
+        self.sent_sense += 1
+        extra = self.fleet.extra(self.x, i)
+        return Sense(i, self.step, self.t, self.p[i], self.v[i], nbrs, alive, dead, extra)
+
+    def _sensed_outputs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every robot's safety output and its velocity at this step, computed once for all
+        the sensing messages of the step (not once per message)."""
+        if self._outputs_step != self.step:
+            self._outputs = self.fleet.output(self.x), self.fleet.output_velocity(self.x, self.applied_inputs())
+            self._outputs_step = self.step
+        return self._outputs
+
+    def summary(self, status: str, rejects: RejectCounter, processes: list[dict]) -> dict[str, Any]:
+        """summary.json as it stands now (world/summary.py)."""
+        return run_summary(self, status, rejects, processes)
+
+    def note_deaths(self, dead: list[int]) -> None:
+        for i in dead:
+            self.dead.add(i)
+            self.dead_at.setdefault(i, self.t)

@@ -21,6 +21,7 @@ import sys
 import threading
 import time
 import uuid
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import IO
@@ -109,17 +110,32 @@ def _follow(path: Path, progress: Progress, stop: threading.Event) -> None:
                 pending = ""
 
 
+@dataclass(frozen=True)
+class LaunchOutcome:
+    run_dir: Path
+    exit_code: int
+    interrupted: bool  # Ctrl-C (SIGINT) reached this process during the run
+
+
 def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = False,
               run_id: str | None = None, listen: str | None = None, rerun: str | None = None,
               tls: Path | None = None) -> int:
     """Launch one world and `n_robots` robot processes; return the exit status. With
     time.transport = "inproc", run them all in this process instead (hocbf_swarm/inproc.py)."""
+    return launch(scenario, out_dir, quiet, run_id, listen, rerun, tls).exit_code
+
+
+def launch(scenario: Scenario, out_dir: Path | None = None, quiet: bool = False,
+           run_id: str | None = None, listen: str | None = None, rerun: str | None = None,
+           tls: Path | None = None) -> LaunchOutcome:
+    """`run_swarm`, saying where the run went and whether Ctrl-C ended it."""
     out_dir = Path(out_dir) if out_dir else default_run_dir(scenario)
     out_dir.mkdir(parents=True, exist_ok=True)
     logs = out_dir / "logs"
     logs.mkdir(exist_ok=True)
     if scenario.time.transport == "inproc":
-        return _run_inproc(scenario, out_dir, quiet, run_id)
+        code = _run_inproc(scenario, out_dir, quiet, run_id)
+        return LaunchOutcome(out_dir, code, code == 130)
     scenario_file = out_dir / "scenario.json"
     write_json_atomic(scenario_file, scenario.to_dict())
     run_id = keys.check_run_id(run_id) if run_id else f"r{uuid.uuid4().hex[:10]}"
@@ -199,10 +215,10 @@ def run_swarm(scenario: Scenario, out_dir: Path | None = None, quiet: bool = Fal
     # Interrupted: the launcher saw Ctrl-C, or the world did (a SIGINT to the world alone, or
     # one that reached the world before this process took its own): exit 130 either way.
     if interrupted or codes[0] == 130:
-        return 130
+        return LaunchOutcome(out_dir, 130, interrupted)
     # A robot the scenario's [[faults.process]] signalled may end any way: that is the experiment.
     judged = [codes[0]] + [c for i, c in enumerate(codes[1:]) if i not in faulted]
-    return 0 if all(code == 0 for code in judged) and robots else 1
+    return LaunchOutcome(out_dir, 0 if all(code == 0 for code in judged) and robots else 1, False)
 
 
 def _run_inproc(scenario: Scenario, out_dir: Path, quiet: bool, run_id: str | None) -> int:

@@ -1,4 +1,5 @@
-"""The `swarm` command.
+"""The `swarm` command: run swarms of robots, each its own process over Zenoh, sweep them over
+network faults, and read what they left.
 
     swarm run [SCENARIO] [--out DIR] [--set KEY=VALUE ...]   launch a whole swarm
     swarm world --scenario FILE --run-id ID --out DIR [zenoh flags]   one world process
@@ -32,6 +33,40 @@ from pathlib import Path
 from hocbf_swarm import scenario as scen
 
 
+EPILOG = """examples:
+  swarm run                                   the chapter 3 case study: a world and five robot processes
+  swarm run swap_circle --set network.delay=100ms --set network.loss=30%
+  swarm run crossing --set time.mode=lockstep --set time.transport=inproc   deterministic, in process
+  swarm sweep --grid estimator=last,split_predict --grid network.delay=0ms,100ms --seeds 5
+  swarm check case_study                      every key of a scenario, resolved, as JSON
+
+`swarm COMMAND --help` for each command; the manual is in docs/ (README: where to start)."""
+
+SWEEP_HELP = """Run a grid of scenario variants, several swarms side by side, one table row per run.
+
+    swarm sweep [SCENARIO] --grid KEY=V1,V2,... [--grid ...] [--seeds N] [--jobs J] [--out DIR]
+    swarm sweep --suite stress [--scenarios A,B] [--networks A,B] [--configs A,B] [--seeds N]
+
+KEY is any dotted scenario key, as --set takes it: network.delay (50ms), network.loss (20%),
+network.jitter, network.loss_model, estimator (last, zero, split, robust, predict,
+split_predict), control.barrier (hocbf, braking, backup), control.margin (metres or auto),
+control.gamma, robots.sensing_radius, robots.model, time.mode (lockstep, realtime), seed, ...
+`swarm check SCENARIO` prints every key of a scenario with its resolved value.
+
+Without --grid: network.delay = 0, 50, 100, 200 ms x network.loss = 0, 20, 50 % x the five
+estimators last, zero, split, robust, predict, on swap_circle, in lockstep and in process
+(time.transport = inproc: the same trajectories as over processes; --verify F re-runs a
+fraction over processes and fails if one differs), with robots.start_jitter = 0.05 m so that
+seeds move the starts. With --seeds N every cell runs seeds 0..N-1.
+
+Each cell is a complete run in DIR/runs/<cell>/; a cell already completed is not run again (an
+interrupted sweep resumes). DIR/results.csv and results.parquet hold one row per run (the grid
+values as resolved, the seed, the metrics: collisions, min_h_robot, goals_reached,
+time_to_goal_*, qp_infeasible_steps, u_hat_error_*, the measured share loss and delay, ...);
+DIR/cells.csv the collision probability per cell with a Wilson 95 % interval over seeds;
+figures per estimator. `swarm report DIR` redraws them."""
+
+
 def _scenario_args(p: argparse.ArgumentParser, positional: bool) -> None:
     if positional:
         p.add_argument("scenario", nargs="?", default=None,
@@ -51,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     from hocbf_swarm.protocol.session import add_zenoh_args
 
     parser = argparse.ArgumentParser(prog="swarm", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+                                     formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG)
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="launch the world and every robot as separate processes")
@@ -105,27 +140,30 @@ def build_parser() -> argparse.ArgumentParser:
     add_zenoh_args(router, default_mode="router")
 
     creds = sub.add_parser("credentials", help="write per-identity credentials (0600) for runs by hand")
-    creds.add_argument("dir", type=Path)
-    creds.add_argument("--robots", type=int, required=True)
+    creds.add_argument("dir", type=Path, help="where to write world.json, robot-K.json and dictionary.txt")
+    creds.add_argument("--robots", type=int, required=True, help="the run's robot count")
     creds.add_argument("--routers", type=int, default=0, help="standalone routers of a mesh (swarm router)")
     certs = sub.add_parser("certs", help="write a CA and one certificate per identity, for --tls")
-    certs.add_argument("dir", type=Path)
-    certs.add_argument("--robots", type=int, required=True)
+    certs.add_argument("dir", type=Path, help="where to write ca.pem and <identity>.pem/.key")
+    certs.add_argument("--robots", type=int, required=True, help="the run's robot count")
     certs.add_argument("--host", action="append", default=[], help="another name the world is reached by")
     config = sub.add_parser("config", help="print configuration for an external Zenoh router")
     config_sub = config.add_subparsers(dest="config", required=True)
     router = config_sub.add_parser("router", help="a zenohd config with the run's authentication and ACL")
-    router.add_argument("--run-id", required=True)
+    router.add_argument("--run-id", required=True, help="the run whose keys the ACL scopes")
     router.add_argument("--credentials", type=Path, required=True, metavar="DIR",
                         help="the directory swarm credentials wrote (its dictionary.txt)")
-    router.add_argument("--robots", type=int, required=True)
-    router.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
+    router.add_argument("--robots", type=int, required=True, help="the run's robot count")
+    router.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                        help="an endpoint for the router to listen on (repeatable; default tcp/0.0.0.0:7447)")
 
     check = sub.add_parser("check", help="validate a scenario and print it resolved, as JSON")
     _scenario_args(check, positional=True)
+    sub.add_parser("schema", help="print a JSON Schema of scenario files (for editors: keys, types, defaults, "
+                   "the spec's comments)")
 
     sweep = sub.add_parser("sweep", help="run a grid of swarms side by side; one table row per run",
-                           description="Run a grid of scenario variants (see hocbf_swarm/sweep.py).")
+                           description=SWEEP_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     sweep.add_argument("scenario", nargs="?", default=None,
                        help="scenario file or built-in name (default: swap_circle)")
     sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
@@ -148,19 +186,19 @@ def build_parser() -> argparse.ArgumentParser:
                        help="fixed overrides for every cell (default with the default grid: time.mode=lockstep, time.transport=inproc)")
 
     summ = sub.add_parser("summarize", help="rebuild a run's summary.json from its record (after a crash)")
-    summ.add_argument("run_dir", type=Path)
+    summ.add_argument("run_dir", type=Path, help="a run directory whose world died without its summary")
     summ.add_argument("--status", default="crashed", help="the status to record (default: crashed)")
 
-    report = sub.add_parser("report", help="a sweep's per-cell statistics (collision probability with a 95 % "
+    report = sub.add_parser("report", help="a sweep's per-cell statistics (collision probability with a 95 %% "
                             "interval over seeds) and figures, from its results alone")
-    report.add_argument("sweep_dir", type=Path)
+    report.add_argument("sweep_dir", type=Path, help="a directory `swarm sweep` wrote (its results.csv)")
     plot = sub.add_parser("plot", help="redraw the figures of a run directory")
-    plot.add_argument("run_dir", type=Path)
+    plot.add_argument("run_dir", type=Path, help="a run directory (its scenario.json and timeseries/)")
 
     bench = sub.add_parser("bench", help="benchmarks (timing, not tests)")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
     qp = bench_sub.add_parser("qp", help="per-robot QP update+solve time, 5 neighbours, 2 boxes, 4 walls")
-    qp.add_argument("--iterations", type=int, default=5000)
+    qp.add_argument("--iterations", type=int, default=5000, help="QP solves to time (default 5000)")
     qp.add_argument("--model", default=None,
                     help="robot model(s), comma-separated or 'all': the per-model table (models/) instead")
     central = bench_sub.add_parser("central", help="centralized QP vs distributed per-robot QPs, per step")
@@ -188,7 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
     equivalence.add_argument("--duration", type=float, default=6.0, help="simulated seconds per run (default 6)")
     equivalence.add_argument("--jobs", type=int, default=1, help="runs side by side (default 1)")
     bench_models = bench_sub.add_parser("models", help="the robot-model runs (tests/test_model_runs.py) as a table")
-    bench_models.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
+    bench_models.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"),
+                              help="time.mode of the runs (default lockstep)")
     ls = bench_sub.add_parser("lockstep", help="lockstep speed (simulated s per wall s) for N robots")
     ls.add_argument("--repeat", type=int, default=1, help="runs of each robot count, interleaved; prints the median")
     ls.add_argument("--robots", default="5,20", help="comma-separated robot counts (default 5,20)")
@@ -280,6 +319,11 @@ def main(argv: list[str] | None = None) -> int:
                 print("error: --verify takes a fraction in [0, 1]", file=sys.stderr)
                 return 2
             return run_sweep(args.scenario, args.grid, args.seeds or 1, args.jobs, out, args.overrides, args.verify)
+        if args.command == "schema":
+            from hocbf_swarm.spec.jsonschema import scenario_schema
+
+            print(json.dumps(scenario_schema(), indent=2))
+            return 0
         if args.command in ("credentials", "certs", "config"):
             return _security_command(args)
         if args.command == "router":

@@ -39,7 +39,8 @@ class CentralizedController:
         self.normals, self.offset = r0.qp.normals, r0.qp.inscribed  # a double integrator's regular polygon
         n, d = self.n, self.d
         self.pairs = np.array([(i, j) for i in range(n) for j in range(i + 1, n)], dtype=int).reshape(-1, 2)
-        self.n_static = len(r0.static_rows(np.concatenate([np.asarray(scenario.robots.start[0], float), np.zeros(d)])).b)
+        at_rest = np.concatenate([np.asarray(scenario.robots.start[0], float), np.zeros(d)])
+        self.n_static = len(r0.static_rows(at_rest).b)
         self.edges = np.array(scenario.formation.edge_list(), dtype=int).reshape(-1, 2) \
             if scenario.formation is not None else np.zeros((0, 2), dtype=int)
         rows = []  # (row, col) pattern of A
@@ -111,7 +112,7 @@ class CentralizedController:
                     Pd[jj, ii] -= 2 * w * c**2
         A = self._dense_A
         A[:] = 0.0
-        l = self._l
+        lower = self._l
         # Pair rows (4.18), normalised.
         for k, (i, j) in enumerate(self.pairs):
             bar = hocbf.pair_barrier(p[i], v[i], p[j][None], v[j][None], self.d_safe)
@@ -120,26 +121,26 @@ class CentralizedController:
             norm = float(np.linalg.norm(g)) or 1.0
             A[k, i * d:(i + 1) * d] = g / norm
             A[k, j * d:(j + 1) * d] = -g / norm
-            l[k] = row.b[0] / norm
+            lower[k] = row.b[0] / norm
         k = self.static_start
         for i, ctrl in enumerate(self.robots):
             rows = ctrl.static_rows(np.concatenate([p[i], v[i]]))
             for r in range(len(rows.b)):
                 norm = float(np.linalg.norm(rows.A[r])) or 1.0
                 A[k, i * d:(i + 1) * d] = rows.A[r] / norm
-                l[k] = rows.b[r] / norm
+                lower[k] = rows.b[r] / norm
                 k += 1
         k = self.poly_start
         for i in range(n):
             A[k:k + len(self.normals), i * d:(i + 1) * d] = self.normals
             k += len(self.normals)
         px = Pd[self.p_rows, self.p_cols]  # the upper triangle, in the set-up's CSC order
-        self._solver.update(q=q.ravel(), l=l, Ax=A[self.a_rows, self.a_cols], Px=px)
+        self._solver.update(q=q.ravel(), l=lower, Ax=A[self.a_rows, self.a_cols], Px=px)
         result = self._solver.solve(raise_error=False)
         elapsed = time.perf_counter() - start
         x = np.asarray(result.x, dtype=float).reshape(n, d)
         ok = result.info.status_val in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
-        if ok and np.all(np.isfinite(x)) and np.all(A @ x.ravel() >= l - 1e-3) \
+        if ok and np.all(np.isfinite(x)) and np.all(A @ x.ravel() >= lower - 1e-3) \
                 and np.all(A[self.poly_start:] @ x.ravel() <= self.offset + 1e-9):
             return x, "solved", elapsed
         brake = np.array([braking_input(v[i], self.robots[i].accel_bound, self.robots[i].dt_s,

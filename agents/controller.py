@@ -312,7 +312,8 @@ class Controller:
         if answer is not None:
             u_b, status, name = answer
             return ControlOutput(u_b, u_nom, status, solve_s, assumptions, name, candidates=candidates, rows=len(b))
-        u, fallback = self._fallback(x, u_nom, A, b, result, len(static.b), len(b) - (0 if own is None else len(own[1])))
+        n_weighed = len(b) - (0 if own is None else len(own[1]))
+        u, fallback = self._fallback(x, u_nom, A, b, result, len(static.b), n_weighed)
         return ControlOutput(u, u_nom, result.status, solve_s, assumptions, fallback, candidates=candidates,
                              rows=len(b))
 
@@ -320,7 +321,8 @@ class Controller:
         """Whether the QP is posed in w = G u (module docstring)."""
         if self.model.inputs_are_output_accel or not getattr(self.model, "qp_in_output_space", True):
             return False
-        return G.shape[0] == G.shape[1] == 2 and abs(G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0]) > np.sum(G * G) / CONDITION_MAX
+        det = G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0] if G.shape == (2, 2) else 0.0
+        return G.shape == (2, 2) and abs(det) > np.sum(G * G) / CONDITION_MAX
 
     def _solve(self, u_nom: Array, A: Array, b: Array, G: Array):
         A_poly, b_poly = self.polytope

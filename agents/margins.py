@@ -15,7 +15,8 @@ u(t) in the ball, so the state i uses differs from the truth by at most
 the bound at a + T, the age the estimate will have reached when the next input replaces
 this one, so it covers the whole hold interval; `predict`'s own margin is the same bound.
 
-**A held input** (each barrier's `sampling_margins`, agents/barriers/). Let the condition be met at the sample t_k with the
+**A held input** (each barrier's `sampling_margins`, agents/barriers/). Let the condition be met
+at the sample t_k with the
 clearance widened by delta. Between samples the distance obeys d'' >= -A_rel (both ends'
 accelerations are bounded; the curvature term is >= 0), where A_rel = 2 u_max for a pair
 and u_max for an obstacle. For the HOCBF, psi_1 >= 0 at t_k gives d' >= -gamma (d - D'), so

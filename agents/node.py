@@ -23,9 +23,6 @@ from __future__ import annotations
 import collections
 import logging
 import math
-import os
-import signal
-import socket
 import time
 
 import numpy as np
@@ -33,19 +30,31 @@ import zenoh
 
 from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.agents.estimators import PeerState
-from hocbf_swarm.protocol import keys
-from hocbf_swarm.protocol.faults import WORLD, FaultInjector, SequenceTracker, network_model
-from hocbf_swarm.protocol.messages import (
-    Actuation, Assumed, Dims, Hello, Rejected, RejectCounter, Sense, Share, Stats, Stop, check_input_bound,
-    decode, decode_control, decode_from_robot, encode,
-)
-from hocbf_swarm.protocol.inbox import Doorbell, Inbox, spin_wait
-from hocbf_swarm.protocol.scoped import ScopedShares
-from hocbf_swarm.protocol.windows import SEQ_SLACK_S, check_seq, check_sense_step, check_stamp
-from hocbf_swarm.protocol.session import QOS, inbox_capacity, open_session, qos
-from hocbf_swarm.protocol.stats import Running
 from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.rules import share_grid
+from hocbf_swarm.protocol import keys
+from hocbf_swarm.protocol.faults import WORLD, FaultInjector, SequenceTracker, network_model
+from hocbf_swarm.protocol.inbox import Doorbell, Inbox
+from hocbf_swarm.protocol.messages import (
+    Actuation,
+    Assumed,
+    Dims,
+    RejectCounter,
+    Rejected,
+    Sense,
+    Share,
+    Stats,
+    Stop,
+    check_input_bound,
+    decode,
+    decode_control,
+    decode_from_robot,
+    encode,
+)
+from hocbf_swarm.protocol.scoped import ScopedShares
+from hocbf_swarm.protocol.session import QOS, inbox_capacity, qos
+from hocbf_swarm.protocol.stats import Running
+from hocbf_swarm.protocol.windows import SEQ_SLACK_S, check_sense_step, check_seq, check_stamp
 
 log = logging.getLogger("agent")
 

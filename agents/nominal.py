@@ -65,7 +65,7 @@ class DeadlockBreaker:
     detours: int = 0
 
     @classmethod
-    def from_control(cls, control, goal_tolerance: float, u_max: float) -> "DeadlockBreaker | None":
+    def from_control(cls, control, goal_tolerance: float, u_max: float) -> DeadlockBreaker | None:
         if control.deadlock_after_s <= 0:
             return None
         return cls(control.deadlock_after_s, control.detour_s, np.deg2rad(control.detour_angle_deg),

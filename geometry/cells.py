@@ -72,7 +72,8 @@ def chebyshev(a: Cell, b: Cell) -> int:
 
 
 def cells_within(own: Cell, r: int) -> set[Cell]:
-    return {tuple(c + d for c, d in zip(own, offset)) for offset in itertools.product(range(-r, r + 1), repeat=len(own))}
+    offsets = itertools.product(range(-r, r + 1), repeat=len(own))
+    return {tuple(c + d for c, d in zip(own, offset)) for offset in offsets}
 
 
 def chunk(cell: Cell) -> str:

@@ -22,7 +22,7 @@ Pure functions, groundwork for the formation controller (issue: chapter 4):
 from __future__ import annotations
 
 import math
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 import numpy.typing as npt

@@ -18,7 +18,7 @@ everyone. A hierarchy is given by `parents` (each robot's supervisor, -1 for the
 
 from __future__ import annotations
 
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -68,7 +68,7 @@ def laplacian(A: Array) -> Array:
 
 def spectrum(A: Array) -> Array:
     """Laplacian eigenvalues in ascending order."""
-    return np.linalg.eigvalsh(laplacian(A))
+    return np.asarray(np.linalg.eigvalsh(laplacian(A)), dtype=float)
 
 
 def algebraic_connectivity(A: Array) -> float:
@@ -139,7 +139,7 @@ def in_degree_laplacian(A: Array) -> Array:
 
 def directed_spectrum(A: Array) -> npt.NDArray[np.complex128]:
     """Eigenvalues of the in-degree Laplacian, by real part then imaginary part."""
-    lam = np.linalg.eigvals(in_degree_laplacian(A))
+    lam = np.asarray(np.linalg.eigvals(in_degree_laplacian(A)), dtype=complex)
     return lam[np.lexsort((lam.imag, lam.real))]
 
 
@@ -181,14 +181,16 @@ def tree_levels(parents: Sequence[int]) -> list[int]:
             raise ValueError(f"robot {i}: supervisor {p} must be -1 (a root) or another robot of 0..{n - 1}")
     levels: list[int | None] = [None] * n
     for i in range(n):
-        path, j = [], i
+        path: list[int] = []
+        j = i
         while j >= 0 and levels[j] is None:
             if j in path:
                 raise ValueError(f"the supervisors form a cycle: {' -> '.join(map(str, path[path.index(j):] + [j]))}")
             path.append(j)
             j = parents[j]
-        base = -1 if j < 0 else levels[j]
+        known = levels[j] if j >= 0 else None
+        base = -1 if known is None else known
         for k in reversed(path):
             base += 1
             levels[k] = base
-    return [int(v) for v in levels]
+    return [int(v) for v in levels if v is not None]

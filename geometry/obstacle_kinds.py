@@ -3,12 +3,12 @@
 A kind says which keys an `[[obstacles]]` table takes and checks them; gives the distance
 from positions to its obstacles (the world's monitor, h = dist^2 - r_safe^2 of (3.39)); the
 point of the obstacle a barrier keeps the robot from, with the projection P under which dy
-= y - point moves with the robot (dy' = P y'; the identity for a fixed point) (the HOCBF rows of any robot model through agents/model_rows.py, and of
-the double integrator for kinds beyond the box and circle its three barriers know in closed
-form); and draws itself in the figures and the rerun view. `OBSTACLE_KINDS` is the one source
-of the names the scenario accepts.
+= y - point moves with the robot (dy' = P y'; the identity for a fixed point), which the HOCBF
+rows use for kinds beyond the box and circle (agents/barriers/hocbf.py; those two it knows in
+closed form); and draws itself in the figures and the rerun view. `OBSTACLE_KINDS` is the one
+source of the names the scenario accepts.
 
-A new kind is one class here (plus its tests, and its keys on hocbf_swarm/scenario.py's Obstacle if
+A new kind is one class here (plus its tests, and its keys on spec/schema.py's Obstacle if
 they are new). Built in:
 - `box`: axis-aligned, `lower` and `upper` corners; the closest point moves along the
   clipped axes only (3.39);
@@ -20,7 +20,8 @@ they are new). Built in:
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt

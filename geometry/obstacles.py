@@ -7,10 +7,10 @@ axes, e.g. (T, N, d) for T physics steps at once.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, Iterable
+from functools import lru_cache
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -36,7 +36,7 @@ class ObstacleArrays:
     kinds: tuple[tuple[Any, list[int], tuple[Array, ...]], ...] = ()  # obstacle_kinds.groups, packed once
 
     @classmethod
-    def from_obstacles(cls, obstacles: Iterable[Any], dim: int) -> "ObstacleArrays":
+    def from_obstacles(cls, obstacles: Iterable[Any], dim: int) -> ObstacleArrays:
         obstacles = list(obstacles)
         boxes = [k for k, o in enumerate(obstacles) if o.kind == "box"]
         circles = [k for k, o in enumerate(obstacles) if o.kind == "circle"]
@@ -58,7 +58,7 @@ class ObstacleArrays:
 
 
 @lru_cache(maxsize=16)
-def pair_indices(n: int) -> tuple[Array, Array]:
+def pair_indices(n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
     """np.triu_indices(n, k=1), computed once per swarm size (the monitor asks every step)."""
     i, j = np.triu_indices(n, k=1)
     i.flags.writeable = j.flags.writeable = False

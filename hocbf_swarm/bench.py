@@ -151,7 +151,8 @@ def main_qp(iterations: int) -> int:
           f"   (x{idle['step_p50_us'] / r['step_p50_us']:.2f}: why lockstep spins; see time.wait)")
     print(f"  statuses          {({k[7:]: v for k, v in r.items() if k.startswith('status_')})}")
     print("crowds: robot 0 with every neighbour within R in the QP, + 2 boxes + 4 walls + 16-gon")
-    print(f"  {'barrier':8s} {'nbrs':>4s} {'rows':>4s} {'QP p50 us':>10s} {'QP p99 us':>10s} {'step p50 us':>12s}  statuses")
+    print(f"  {'barrier':8s} {'nbrs':>4s} {'rows':>4s} {'QP p50 us':>10s} {'QP p99 us':>10s} "
+          f"{'step p50 us':>12s}  statuses")
     for barrier in ("hocbf", "braking", "backup"):
         for neighbours in (5, 15, 25):
             c = bench_crowd(neighbours, barrier, max(200, min(iterations, 1000)))
@@ -398,7 +399,8 @@ def flood_once(rate: float, security: str, insider: bool, duration_s: float, tmp
             "exit": launcher.returncode, "collisions": summary.get("collisions"),
             "goals": summary.get("goals_reached"), "braked_pct": round(100 * braked, 3),
             "rejected": sum(summary.get("rejected_messages", {}).values()),
-            "rejected_by_robots": sum(sum(r["reasons"].values()) for r in summary.get("rejected_by_robots", {}).values()),
+            "rejected_by_robots": sum(sum(r["reasons"].values())
+                                      for r in summary.get("rejected_by_robots", {}).values()),
             "world_rss_mb": round(peak.get(world_pid, 0.0), 1),
             "robot_rss_mb_max": round(max((peak.get(p, 0.0) for p in robots), default=0.0), 1),
             "world_cpu_pct": round(100 * (cpu_last.get(world_pid, 0) - cpu0.get(world_pid, 0)) / wall, 1),
@@ -426,6 +428,7 @@ def main_flood(rates: list[float], duration_s: float) -> int:
     for r in rows:
         print("| " + " | ".join(str(r[k]) for k in keys) + " |")
     for (security, flooder) in dict.fromkeys((r["security"], r["flooder"]) for r in rows):
-        ok = [r["rate_target"] for r in rows if r["security"] == security and r["flooder"] == flooder and r["mission_ok"]]
+        ok = [r["rate_target"] for r in rows
+              if r["security"] == security and r["flooder"] == flooder and r["mission_ok"]]
         print(f"{security:5s} {flooder:18s}: highest rate with the mission intact: {max(ok) if ok else 'none'} msg/s")
     return 0

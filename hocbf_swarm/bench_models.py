@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
-from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.agents.controller import Controller
+from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.models.config import known_models
 
 TARGET_P50_US = 80.0
@@ -110,7 +110,8 @@ def main_model_runs(mode: str = "lockstep") -> int:
             s = json.loads((out / "summary.json").read_text())
             form = s.get("formation_error_final")
             print(f"  {label:58s} {s['collisions']:4d} {s['goals_reached']:>3d}/{s['robots']:<2d} "
-                  f"{s['min_h_robot']:11.4f} {s['min_h_obstacle'] if s['min_h_obstacle'] is not None else float('nan'):9.4f} "
+                  f"{s['min_h_robot']:11.4f} "
+                  f"{s['min_h_obstacle'] if s['min_h_obstacle'] is not None else float('nan'):9.4f} "
                   f"{s['qp_infeasible_steps']:6d} {'' if form is None else f'{form:.1e}':>8s} {s['wall_s']:7.1f}",
                   flush=True)
     return 0

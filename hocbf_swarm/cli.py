@@ -32,7 +32,6 @@ from pathlib import Path
 
 from hocbf_swarm import scenario as scen
 
-
 EPILOG = """examples:
   swarm run                                   the chapter 3 case study: a world and five robot processes
   swarm run swap_circle --set network.delay=100ms --set network.loss=30%
@@ -183,7 +182,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="after the sweep, re-run a random fraction F of its cells over processes (Zenoh "
                             "lockstep) and fail if any trajectory differs (for cells run with time.transport=inproc)")
     sweep.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                       help="fixed overrides for every cell (default with the default grid: time.mode=lockstep, time.transport=inproc)")
+                       help="fixed overrides for every cell (default with the default grid: time.mode=lockstep, "
+                            "time.transport=inproc)")
 
     summ = sub.add_parser("summarize", help="rebuild a run's summary.json from its record (after a crash)")
     summ.add_argument("run_dir", type=Path, help="a run directory whose world died without its summary")
@@ -284,8 +284,8 @@ def main(argv: list[str] | None = None) -> int:
                     return 2
                 return main_lockstep([int(x) for x in args.robots.split(",")], args.duration, args.repeat, transports)
             if args.model:
-                from hocbf_swarm.models.config import known_models
                 from hocbf_swarm.bench_models import main_model_qp
+                from hocbf_swarm.models.config import known_models
 
                 names = known_models() if args.model == "all" else args.model.split(",")
                 return main_model_qp(names, min(args.iterations, 3000))
@@ -376,10 +376,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(s.to_dict(), indent=2))
         return 0
     if args.command == "run":
-        from hocbf_swarm.launcher import run_swarm
-
+        from hocbf_swarm.launcher import loopback_port, run_swarm
         from hocbf_swarm.protocol.keys import check_run_id
-        from hocbf_swarm.launcher import loopback_port
 
         try:  # check the flags here, so a bug inside the run is never mistaken for bad input
             if args.run_id:
@@ -456,7 +454,8 @@ def _authenticate(conf, s, args: argparse.Namespace, robot_id: int | None = None
         return
     path = path or (args.credentials if args.command == "world" else None) or os.environ.get(security.ENV_CREDENTIALS)
     if not path:
-        raise ValueError(f"{args.command}: security.mode is auth: give --credentials FILE (or ${security.ENV_CREDENTIALS});"
+        raise ValueError(f"{args.command}: security.mode is auth: give --credentials FILE "
+                         f"(or ${security.ENV_CREDENTIALS});"
                          " `swarm credentials DIR --robots N` writes them, `--set security.mode=off` runs without")
     creds = security.read_credentials(path)
     if creds.user != security.identity(robot_id):

@@ -1,6 +1,6 @@
 """A junk flooder for `swarm bench flood`: one extra Zenoh session putting junk on a run's keys.
 
-    python -m swarm.flood --connect tcp/127.0.0.1:PORT --run-id ID --rate 20000 --seconds 15
+    python -m hocbf_swarm.flood --connect tcp/127.0.0.1:PORT --run-id ID --rate 20000 --seconds 15
                           [--credentials FILE] [--channels share,act,sense,ctl,hello] [--big 0.001]
 
 Junk is random bytes of 16-200 bytes (a fraction `--big` of 1 MiB) on `<channel>/<k>` for
@@ -21,14 +21,14 @@ import zenoh
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="swarm.flood")
-    p.add_argument("--connect", required=True)
-    p.add_argument("--run-id", required=True)
+    p = argparse.ArgumentParser(prog="python -m hocbf_swarm.flood", description=__doc__.split("\n\n")[0])
+    p.add_argument("--connect", required=True, help="the run's router endpoint, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--run-id", required=True, help="the run whose keys to flood")
     p.add_argument("--rate", type=float, required=True, help="junk messages per second")
-    p.add_argument("--seconds", type=float, default=15.0)
+    p.add_argument("--seconds", type=float, default=15.0, help="how long to flood (default 15)")
     p.add_argument("--credentials", default=None, help="put in this identity's name (an insider)")
-    p.add_argument("--channels", default="share,act,sense,ctl,hello")
-    p.add_argument("--robots", type=int, default=5)
+    p.add_argument("--channels", default="share,act,sense,ctl,hello", help="comma-separated channels to flood")
+    p.add_argument("--robots", type=int, default=5, help="robots k = 0..N-1 whose keys get junk (default 5)")
     p.add_argument("--big", type=float, default=0.001, help="fraction of 1 MiB payloads")
     args = p.parse_args(argv)
     conf = zenoh.Config()

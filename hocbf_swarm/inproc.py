@@ -31,9 +31,9 @@ from hocbf_swarm.protocol.inbox import Doorbell, Inbox
 from hocbf_swarm.protocol.inproc import Bus, InprocSession
 from hocbf_swarm.protocol.messages import RejectCounter, Stop, enable_decode_cache, encode
 from hocbf_swarm.protocol.session import QOS, inbox_capacity, qos
-from hocbf_swarm.world.clock import run_lockstep
 from hocbf_swarm.protocol.stopping import StopFlag
 from hocbf_swarm.spec import Scenario
+from hocbf_swarm.world.clock import run_lockstep
 from hocbf_swarm.world.process import collect_stats, finish_run
 from hocbf_swarm.world.recorder import write_json_atomic
 from hocbf_swarm.world.world import World

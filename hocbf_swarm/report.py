@@ -106,18 +106,18 @@ def plot_probability(stats: list[dict[str, Any]], out: Path) -> Path | None:
     by = {(c["estimator"], c.get("network.delay") or 0.0, c.get("network.loss") or 0.0): c for c in stats}
     fig, axes = plt.subplots(1, len(estimators), figsize=(3.4 * len(estimators), 3.4), squeeze=False)
     for ax, est in zip(axes[0], estimators):
-        grid = np.array([[by[(est, d, l)]["p_collision"] if (est, d, l) in by else np.nan for d in delays]
-                         for l in losses])
+        grid = np.array([[by[(est, d, loss)]["p_collision"] if (est, d, loss) in by else np.nan for d in delays]
+                         for loss in losses])
         im = ax.imshow(grid, origin="lower", cmap="Reds", vmin=0.0, vmax=1.0, aspect="auto")
         ax.set_xticks(range(len(delays)), [f"{d * 1e3:g}" for d in delays])
-        ax.set_yticks(range(len(losses)), [f"{l * 100:g}" for l in losses])
+        ax.set_yticks(range(len(losses)), [f"{loss * 100:g}" for loss in losses])
         ax.set_xlabel("delay [ms]")
         ax.set_title(str(est))
         for (yi, xi), _ in np.ndenumerate(grid):
             c = by.get((est, delays[xi], losses[yi]))
             if c is not None:
-                ax.text(xi, yi, f"{c['p_collision']:.2f}\n[{c['p_collision_ci_low']:.2f},{c['p_collision_ci_high']:.2f}]",
-                        ha="center", va="center", fontsize=6)
+                label = f"{c['p_collision']:.2f}\n[{c['p_collision_ci_low']:.2f},{c['p_collision_ci_high']:.2f}]"
+                ax.text(xi, yi, label, ha="center", va="center", fontsize=6)
     axes[0][0].set_ylabel("loss [%]")
     fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="P(collision), 95 % Wilson interval")
     path = out / "fig_collision_probability.png"

@@ -18,21 +18,18 @@ run and name, `security.router_zid`). Without --credentials the router is open
 
 from __future__ import annotations
 
-import signal
-import threading
+import time
 
 import zenoh
 
 from hocbf_swarm.protocol.session import open_session
+from hocbf_swarm.protocol.stopping import StopFlag
 
 
-def run_router(conf: zenoh.Config) -> int:
+def run_router(conf: zenoh.Config, poll_s: float = 0.5) -> int:
     """Serve until SIGINT or SIGTERM; prints `ROUTER <zid>` once it listens."""
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    with open_session(conf, timeout_s=30.0) as session:
+    with StopFlag() as stop, open_session(conf, timeout_s=30.0) as session:
         print(f"ROUTER {session.info.zid()}", flush=True)
-        while not stop.wait(0.5):
-            pass
+        while not stop.set:
+            time.sleep(poll_s)
     return 0

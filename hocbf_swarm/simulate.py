@@ -16,8 +16,8 @@ import numpy as np
 
 from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.agents.estimators import PeerState
-from hocbf_swarm.world.monitor import SafetyMonitor
 from hocbf_swarm.models.double_integrator import step_double_integrator
+from hocbf_swarm.world.monitor import SafetyMonitor
 
 
 @dataclass

@@ -13,13 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.agents.controller import Controller
+from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.models.base import Array
+from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.fleet import Fleet
 from hocbf_swarm.world.monitor import SafetyMonitor
-from hocbf_swarm.models.config import robot_models
 
 
 @dataclass

@@ -234,7 +234,8 @@ def plot_scenario(rows: list[dict[str, Any]], scenario: str, out: Path) -> Path:
     panels = [("runs with a collision", lambda a: a["runs_colliding"] / a["runs"], "Reds", (0, 1),
                lambda a: f"{a['runs_colliding']}/{a['runs']}"),
               ("goals reached", lambda a: a["goals"], "Greens", (0, 1), lambda a: f"{a['goals']:.0%}"),
-              (r"min $h_{ij}$ [m$^2$]", lambda a: a["min_h_robot"], "RdYlGn", None, lambda a: f"{a['min_h_robot']:.2g}")]
+              (r"min $h_{ij}$ [m$^2$]", lambda a: a["min_h_robot"], "RdYlGn", None,
+               lambda a: f"{a['min_h_robot']:.2g}")]
     fig, axes = plt.subplots(1, 3, figsize=(4.2 * 3, 0.7 * len(configs) + 2.2), squeeze=False)
     for ax, (title, value, cmap, limits, text) in zip(axes[0], panels):
         grid = np.array([[value(agg[(scenario, c, n)]) if (scenario, c, n) in agg else np.nan for n in networks]

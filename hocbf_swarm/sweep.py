@@ -16,7 +16,8 @@ Each cell is a complete `swarm run` in `DIR/runs/<cell>/` (its own processes, ru
 port, so cells run side by side). In-process cells (`time.transport = "inproc"`) run in a
 pool of `--jobs` worker processes that each run many cells one after another, so a cell does
 not pay an interpreter start and the imports (~0.5 s of a ~3.5 s cell); a worker is replaced
-after WORKER_CELLS cells, so a leak in one run cannot grow without bound. A cell whose run directory already holds a completed
+after WORKER_CELLS cells, so a leak in one run cannot grow without bound. A cell whose run
+directory already holds a completed
 summary is not run again: an interrupted sweep resumes where it stopped. After every cell
 `DIR/results.csv` and `DIR/results.parquet` are rewritten (one row per run: the grid
 values as resolved in the scenario, the seed, and the metrics), and at the end the figures:
@@ -26,21 +27,22 @@ against delay at the smallest loss, one line per estimator.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import itertools
 import json
 import math
+import multiprocessing
 import os
 import subprocess
 import sys
 import time
-import contextlib
-import multiprocessing
 import traceback
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -346,10 +348,10 @@ def plot_sweep(rows: list[dict[str, Any]], out: Path) -> list[Path]:
             bound = max(abs(vmin), abs(vmax), 1e-9)
             vmin, vmax = -bound, bound  # zero (the safety boundary) in the middle of the colours
         for ax, est in zip(axes[0], estimators):
-            grid = np.array([[mean.get((est, d, l), np.nan) for d in delays] for l in losses])
+            grid = np.array([[mean.get((est, d, loss), np.nan) for d in delays] for loss in losses])
             im = ax.imshow(grid, origin="lower", cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto")
             ax.set_xticks(range(len(delays)), [f"{d * 1e3:g}" for d in delays])
-            ax.set_yticks(range(len(losses)), [f"{l * 100:g}" for l in losses])
+            ax.set_yticks(range(len(losses)), [f"{loss * 100:g}" for loss in losses])
             ax.set_xlabel("delay [ms]")
             ax.set_title(str(est))
             for (yi, xi), value in np.ndenumerate(grid):

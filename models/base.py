@@ -1,4 +1,4 @@
-"""The `RobotModel` interface, and the registry that is the one source of model names.
+"""The `RobotModel` interface, its defaults (`ModelBase`), and finding a model by name.
 
 A model owns:
 - its state layout (`state_names`, the time-series columns) and input layout;
@@ -8,7 +8,12 @@ A model owns:
   constrain) with y's derivative of order `relative_degree` written affinely in the input,
   `y^(r) = drift(x) + gain(x) u` (the rows of a HOCBF chain of degree r, Definition 3.14);
 - its input set, a polytope `A u <= b` (wheel-speed boxes, not discs);
-- braking: an admissible input that brings it to rest.
+- braking: an admissible input that brings it to rest;
+- its bounds (speed, acceleration, braking), which margins, rules and neighbours' estimates use.
+
+A new model is a class with these members (subclass `ModelBase` for the defaults) and an
+entry point in the group hocbf_swarm.models (spec/registry.py); the world, the robots and the
+barriers then use it by name, with no branch on it anywhere.
 
 Why a safety output and not always the centre: for a kinematic unicycle the centre's
 velocity v e(theta) holds v but not omega, so a barrier on the centre can only brake, never
@@ -19,7 +24,7 @@ safety distances absorb (||p_i - p_j|| >= ||q_i - q_j|| - 2 l).
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -87,6 +92,42 @@ class RobotModel(Protocol):
     def output_accel(self, x: Array, u: Array) -> Array:
         """y'' under u held (N, d): what a robot shares as its input, the u_j of (3.41) in
         world-frame terms, so that the estimators stay model-agnostic."""
+        ...
+
+    # -- bounds, for margins, rules and the neighbours' estimates ---------------------------
+    speed_bound: float  # max ||y'|| under an admissible input
+    braking_accel: float  # how hard it can brake (m/s^2; inf: it stops within a step)
+    params: tuple[str, ...]  # what robots.model_params.<name> may set
+    dims: tuple[int, ...]  # the scenario dimensions it exists in
+    inputs_are_output_accel: bool  # u is y'' itself (the double integrator)
+
+    # -- defaults in ModelBase; override what the model does better ------------------------
+    def step_many(self, x: Array, u: Array, dt_s: float, m: int) -> Array:
+        """States (m + 1, N, nx) over m steps with u held (the world's batches)."""
+        ...
+
+    def state_bytes(self, x: Array) -> bytes:
+        """What the trajectory hash takes in of a state."""
+        ...
+
+    def nominal_speed_profile(self, distance_m: Array, control: Any) -> Array:
+        """Speeds (N, T) on the way to goals `distance_m` away (models/rules.py)."""
+        ...
+
+    def input_for_output(self, x: Array, desired: Array) -> Array:
+        """The input that gives y^(r) = desired (the controller's nominal)."""
+        ...
+
+    def fallback_brake(self, x: Array, dt_s: float, inscribed: float) -> Array:
+        """The controller's braking fallback, inside its input polytope."""
+        ...
+
+    def predict(self, x: Array, u: Array, age_s: float) -> Array:
+        """Its own state brought forward by age_s under the input it commanded."""
+        ...
+
+    def braked_path(self, p0: Array, v0: Array, u0: Array, hold_s: float, dt_s: float) -> Any:
+        """The world-frame path of a dead robot of this model, or None where unknown."""
         ...
 
 

@@ -132,7 +132,7 @@ class DoubleIntegrator(ModelBase):
     polygon_sides: int = 16
 
     @classmethod
-    def from_scenario(cls, s, params: dict) -> "DoubleIntegrator":
+    def from_scenario(cls, s, params: dict) -> DoubleIntegrator:
         return cls(u_max=s.robots.u_max, dim=s.dim, polygon_sides=s.control.polygon_sides)
 
     @property

@@ -27,7 +27,7 @@ import os
 import threading
 import time
 from collections import deque
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import zenoh
 
@@ -74,6 +74,7 @@ class Inbox:
             self._items = session.subscribe_inproc(key_expr, capacity, remote_only)
             return
         self._stamped = stamped
+        handler: Any
         if blocking:
             self._items = deque(maxlen=capacity)
             handler = deque_callback(self._items, doorbell)
@@ -81,7 +82,7 @@ class Inbox:
             handler = zenoh.handlers.RingChannel(capacity)
         # remote_only: not this session's own publications (a robot's wildcard over all shares).
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
-        self._subscriber = session.declare_subscriber(key_expr, handler, allowed_origin=origin)
+        self._subscriber: Any = session.declare_subscriber(key_expr, handler, allowed_origin=origin)
 
 
     def try_recv(self) -> Received | None:

@@ -24,10 +24,12 @@ from __future__ import annotations
 
 import logging
 import math
+import typing
 import zlib
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, NamedTuple
+from typing import Any, NamedTuple
 
 import msgpack
 import numpy as np
@@ -68,7 +70,7 @@ class Dims(NamedTuple):
     extra: int = 0
 
     @classmethod
-    def of(cls, dims: "int | Dims") -> "Dims":
+    def of(cls, dims: int | Dims) -> Dims:
         return dims if isinstance(dims, Dims) else cls(dims, dims, 0)
 
 
@@ -381,7 +383,8 @@ def _stop(b: dict, dims: Dims) -> Stop:
 
 def _wait(b: dict, dims: Dims) -> Waiting:
     _fields(b, ("step", "robots"))
-    return Waiting(_int(b["step"], "step"), tuple(_int(x, "robots", hi=MAX_ROBOT_ID) for x in _list(b["robots"], "robots", 1024)))
+    robots = tuple(_int(x, "robots", hi=MAX_ROBOT_ID) for x in _list(b["robots"], "robots", 1024))
+    return Waiting(_int(b["step"], "step"), robots)
 
 
 _DECODERS: dict[str, Callable[[dict, Dims], Message]] = {
@@ -393,11 +396,11 @@ _DECODERS: dict[str, Callable[[dict, Dims], Message]] = {
 def decode_control(data: bytes) -> Stop | Waiting:
     """A message on the control key: a stop, or (lockstep) the world's `Waiting`."""
     try:
-        return decode(data, "stop", 0)
+        return typing.cast(Stop, decode(data, "stop", 0))
     except Rejected as err:
         if err.reason != "wrong_kind":
             raise
-    return decode(data, "wait", 0)
+    return typing.cast(Waiting, decode(data, "wait", 0))
 
 
 def check_input_bound(u: Array, u_max: float) -> None:
@@ -486,7 +489,7 @@ def _decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) 
         # malformed input, to be counted and dropped, not a crash of the receiver.
         raise Rejected("malformed", f"{type(exc).__name__} in the {kind} decoder") from None
     if key_id is not None and getattr(msg, "id", key_id) != key_id:
-        raise Rejected("id_mismatch", f"id {msg.id} arrived on the key of robot {key_id}")
+        raise Rejected("id_mismatch", f"id {getattr(msg, 'id', None)} arrived on the key of robot {key_id}")
     return msg
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 from collections import deque
+from typing import Any
 
 import zenoh
 
@@ -41,9 +42,10 @@ class ScopedShares:
         """`ring`: ring the doorbell on each share (lockstep waits for them; realtime polls)."""
         self.grid, self.run_id, self.id = grid, run_id, robot_id
         self.session, self.doorbell, self.ring, self.share_qos = session, doorbell, ring, share_qos
+        self.capacity = capacity
         self.items: deque[Received] = deque(maxlen=capacity)
         self.inproc = hasattr(session, "subscribe_inproc")
-        self.subs: dict[cells.Cell, object] = {}
+        self.subs: dict[cells.Cell, Any] = {}  # a Zenoh subscriber, or an in-process key
         self.pubs: dict[cells.Cell, object] = {}
         self.cell = grid.cell(start_p)  # seq 0: the start, which the world knows too
         self.history: dict[int, cells.Cell] = {0: self.cell}
@@ -64,7 +66,7 @@ class ScopedShares:
                     expr, deque_callback(self.items, self.doorbell), allowed_origin=zenoh.Locality.REMOTE)
             else:  # realtime: a ring per cell, drained once per control period
                 self.subs[cell] = self.session.declare_subscriber(
-                    expr, zenoh.handlers.RingChannel(self.items.maxlen), allowed_origin=zenoh.Locality.REMOTE)
+                    expr, zenoh.handlers.RingChannel(self.capacity), allowed_origin=zenoh.Locality.REMOTE)
         for cell in sorted(set(self.subs) - wanted):
             handle = self.subs.pop(cell)
             if self.inproc:

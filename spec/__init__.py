@@ -14,12 +14,25 @@ asks the implementations (a model's parameters, a barrier's reach), is
 from hocbf_swarm.spec.build import parse
 from hocbf_swarm.spec.files import DEFAULT_SCENARIO, apply_overrides, builtin_path, load_tree, read_file
 from hocbf_swarm.spec.formation import (
-    DeformationConfig, Formation, MorphConfig, ShapeConfig, TopologySwitch,
+    DeformationConfig,
+    Formation,
+    MorphConfig,
+    ShapeConfig,
+    TopologySwitch,
 )
 from hocbf_swarm.spec.network import LinkConfig, Network, PartitionConfig
 from hocbf_swarm.spec.schema import (
-    Control, FaultsConfig, LaunchConfig, Obstacle, ProcessFault, Robots, Scenario, SecurityConfig, TimeConfig,
-    WorldConfig, Workspace,
+    Control,
+    FaultsConfig,
+    LaunchConfig,
+    Obstacle,
+    ProcessFault,
+    Robots,
+    Scenario,
+    SecurityConfig,
+    TimeConfig,
+    Workspace,
+    WorldConfig,
 )
 from hocbf_swarm.spec.units import ScenarioError, ScenarioWarning
 

@@ -21,7 +21,15 @@ from hocbf_swarm.geometry.obstacles import obstacle_h, wall_h
 from hocbf_swarm.spec.formation import Formation
 from hocbf_swarm.spec.schema import Scenario, check_apart
 from hocbf_swarm.spec.units import (
-    Fraction, Margin, ModelParams, Seconds, fail, parse_fraction, parse_margin, parse_seconds,
+    DISTANCE_OR_AUTO,
+    DURATION,
+    PROBABILITY,
+    ModelParams,
+    fail,
+    parse_fraction,
+    parse_margin,
+    parse_seconds,
+    unit_of,
 )
 
 
@@ -30,11 +38,12 @@ def _coerce(tp: Any, value: Any, path: str, dim: int) -> Any:
     if origin in (Union, types.UnionType):
         options = [a for a in get_args(tp) if a is not type(None)]
         return None if value is None else _coerce(options[0], value, path, dim)
-    if tp is Seconds:
+    unit = unit_of(tp)
+    if unit == DURATION:
         return parse_seconds(value, path)
-    if tp is Fraction:
+    if unit == PROBABILITY:
         return parse_fraction(value, path)
-    if tp is Margin:
+    if unit == DISTANCE_OR_AUTO:
         return parse_margin(value, path)
     if tp is ModelParams:
         if not isinstance(value, dict) or not all(isinstance(v, dict) for v in value.values()):
@@ -63,7 +72,7 @@ def _coerce(tp: Any, value: Any, path: str, dim: int) -> Any:
             fail(path, "must be an array", value)
         item_type = get_args(tp)[0]
         return tuple(_coerce(item_type, v, f"{path}.{i}", dim) for i, v in enumerate(value))
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return _build(tp, value, path + ".", dim)
     raise TypeError(f"unsupported scenario field type {tp!r} at {path}")  # a bug, not input
 
@@ -72,7 +81,7 @@ def _build(cls: type, data: Any, prefix: str, dim: int) -> Any:
     where = prefix.rstrip(".") or "scenario"
     if not isinstance(data, dict):
         fail(where, "must be a table", data)
-    hints = get_type_hints(cls)
+    hints = get_type_hints(cls, include_extras=True)
     names = [f.name for f in fields(cls)]
     for key in data:
         if key not in names:

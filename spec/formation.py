@@ -210,4 +210,4 @@ class Formation:
             return g.complete_edges(self.count)
         if self.graph == "ring":
             return g.ring_edges(self.count)
-        return [tuple(e) for e in self.edges]
+        return [(int(e[0]), int(e[1])) for e in self.edges]

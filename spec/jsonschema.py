@@ -15,8 +15,9 @@ import tokenize
 import types
 from typing import Any, Union, get_args, get_origin, get_type_hints
 
+from hocbf_swarm.spec import units
 from hocbf_swarm.spec.schema import Scenario
-from hocbf_swarm.spec.units import Fraction, Margin, ModelParams, Seconds
+from hocbf_swarm.spec.units import ModelParams, unit_of
 
 DURATION = {"anyOf": [{"type": "number", "minimum": 0},
                       {"type": "string", "pattern": r"^\s*[0-9.eE+-]+\s*(us|ms|s|min)\s*$"}]}
@@ -58,11 +59,12 @@ def _type_schema(tp: Any, defs: dict[str, Any]) -> dict[str, Any]:
     if origin in (Union, types.UnionType):
         options = [a for a in get_args(tp) if a is not type(None)]
         return _type_schema(options[0], defs)
-    if tp is Seconds:
+    unit = unit_of(tp)
+    if unit == units.DURATION:
         return dict(DURATION)
-    if tp is Fraction:
+    if unit == units.PROBABILITY:
         return dict(PROBABILITY)
-    if tp is Margin:
+    if unit == units.DISTANCE_OR_AUTO:
         return dict(MARGIN)
     if tp is ModelParams:
         return {"type": "object", "additionalProperties": {"type": "object"}}
@@ -76,7 +78,7 @@ def _type_schema(tp: Any, defs: dict[str, Any]) -> dict[str, Any]:
         return {"type": "string"}
     if origin is tuple:
         return {"type": "array", "items": _type_schema(get_args(tp)[0], defs)}
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         name = tp.__name__
         if name not in defs:
             defs[name] = {}  # placeholder: recursion
@@ -87,7 +89,7 @@ def _type_schema(tp: Any, defs: dict[str, Any]) -> dict[str, Any]:
 
 def table_schema(cls: type, defs: dict[str, Any]) -> dict[str, Any]:
     """The schema of one table (dataclass) of the spec."""
-    hints = get_type_hints(cls)
+    hints = get_type_hints(cls, include_extras=True)
     comments = field_comments(cls)
     props: dict[str, Any] = {}
     required = []

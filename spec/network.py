@@ -8,7 +8,6 @@ from typing import Any
 
 from hocbf_swarm.spec.units import Fraction, IdGroups, Margin, Seconds, fail
 
-
 _CHANNELS = ("share", "sense", "act")
 
 
@@ -107,7 +106,7 @@ class Network:
             fail(path + "neighbour_timeout", "must be > 0", self.neighbour_timeout)
         if self.share_scope not in ("all", "cells"):
             fail(path + "share_scope", "must be 'all' or 'cells'", self.share_scope)
-        if self.share_cell_m != "auto" and not self.share_cell_m > 0:
+        if not (self.share_cell_m == "auto" or (isinstance(self.share_cell_m, float) and self.share_cell_m > 0)):
             fail(path + "share_cell_m", 'must be a cell side > 0 in metres, or "auto"', self.share_cell_m)
 
     def act_delay_bound_s(self) -> float | None:

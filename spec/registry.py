@@ -40,7 +40,7 @@ def _group(kind: str) -> str:
         raise ValueError(f"kind must be one of {sorted(GROUPS)}. Got: {kind!r}") from None
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _entry_points(group: str) -> dict[str, tuple[metadata.EntryPoint, ...]]:
     """The installed entry points of `group` by name (one scan of the installed metadata
     per process; a name may come from several distributions)."""
@@ -86,4 +86,5 @@ def register(kind: str, name: str, implementation: Any) -> None:
 
 def unregister(kind: str, name: str) -> None:
     """Forget a name `register` added (tests)."""
-    _REGISTERED[_group(kind)].pop(name, None)
+    _group(kind)
+    _REGISTERED[kind].pop(name, None)

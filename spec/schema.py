@@ -25,7 +25,14 @@ from hocbf_swarm.spec import registry
 from hocbf_swarm.spec.formation import Formation
 from hocbf_swarm.spec.network import Network
 from hocbf_swarm.spec.units import (
-    Margin, ModelParams, Points, Seconds, Vector, check_len, check_positive, fail,
+    Margin,
+    ModelParams,
+    Points,
+    Seconds,
+    Vector,
+    check_len,
+    check_positive,
+    fail,
 )
 
 START_JITTER_STREAM = 0x5747  # the start perturbation's own random stream, apart from the faults

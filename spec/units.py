@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
-from typing import Any
+from typing import Annotated, Any, get_args, get_origin
 
 Vector = tuple[float, ...]
 Points = tuple[Vector, ...]
@@ -35,21 +35,27 @@ def fail(path: str, message: str, value: Any = dataclasses.MISSING) -> typing.No
     raise ScenarioError(f"{path}: {message}{got}")
 
 
-class Seconds(float):
-    """A duration: a number of seconds, or a string with a unit: "50ms", "0.2s", "1500us"."""
+DURATION = "duration"  # the markers the builder reads off an annotated field (spec/build.py)
+PROBABILITY = "probability"
+DISTANCE_OR_AUTO = "distance or auto"
 
-
-class Fraction(float):
-    """A probability in [0, 1]: a number, or a percentage string: "20%"."""
+# A duration: a number of seconds, or a string with a unit: "50ms", "0.2s", "1500us".
+Seconds = Annotated[float, DURATION]
+# A probability in [0, 1]: a number, or a percentage string: "20%".
+Fraction = Annotated[float, PROBABILITY]
+# A safety margin in metres (a number >= 0), or "auto": derived from the bounds (agents/margins.py).
+Margin = Annotated["float | str", DISTANCE_OR_AUTO]
 
 
 class ModelParams(dict):
     """robots.model_params: a table of parameter tables by model name (models/config.py)."""
 
 
-class Margin(float):
-    """A safety margin in metres (a number >= 0), or "auto": derived from the bounds
-    (agents/margins.py). Stored as a float, or as the string "auto"."""
+def unit_of(tp: Any) -> str | None:
+    """The unit marker of an annotated field type (DURATION, ...), or None."""
+    if get_origin(tp) is Annotated:
+        return next((m for m in get_args(tp)[1:] if isinstance(m, str)), None)
+    return None
 
 
 def parse_margin(value: Any, path: str) -> float | str:

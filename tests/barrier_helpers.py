@@ -30,7 +30,8 @@ def neighbours(p, v, u_hat, share=1.0) -> Neighbours:
 
 def pair_rows(model, x: np.ndarray, p_j, v_j, u_j, d_safe: float, gamma: float, share: float = 1.0) -> Rows:
     """The HOCBF rows of robot (model, x) against neighbours at world-frame (p_j, v_j, u_j)."""
-    return HOCBF().pair_rows(setup_for(model, gamma, d_safe=d_safe), state_of(model, x), neighbours(p_j, v_j, u_j, share))
+    robot = setup_for(model, gamma, d_safe=d_safe)
+    return HOCBF().pair_rows(robot, state_of(model, x), neighbours(p_j, v_j, u_j, share))
 
 
 def static_rows(model, x: np.ndarray, obstacle, r_safe: float, gamma: float) -> Rows:

@@ -5,11 +5,11 @@ from __future__ import annotations
 import signal
 
 import pytest
+from test_pinned_trajectories import PINNED
 
 import hocbf_swarm
 from hocbf_swarm.api import RunResult, scenario_tree, set_keys
 from hocbf_swarm.scenario import ScenarioError, load
-from test_pinned_trajectories import PINNED
 
 SHORT = {"duration_s": 6, "time.mode": "lockstep", "world.figures": False}
 

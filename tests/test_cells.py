@@ -9,7 +9,8 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hocbf_swarm.geometry import cells
 from hocbf_swarm.protocol import keys
@@ -17,7 +18,8 @@ from hocbf_swarm.protocol.inbox import Doorbell
 from hocbf_swarm.protocol.inproc import Bus, InprocSession
 from hocbf_swarm.protocol.messages import Share, decode, encode
 from hocbf_swarm.protocol.scoped import ScopedShares
-from hocbf_swarm.scenario import ScenarioError, load as load_scenario
+from hocbf_swarm.scenario import ScenarioError
+from hocbf_swarm.scenario import load as load_scenario
 
 R, SPEED, LAG = 3.0, 2.0, 0.25
 GRID = cells.Grid(cells.cell_size_needed(R, SPEED, LAG, 2), 2, 2)

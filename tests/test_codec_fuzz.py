@@ -21,7 +21,18 @@ from hypothesis import strategies as st
 from hocbf_swarm.protocol.keys import id_from_key
 from hocbf_swarm.protocol.messages import (
     SCHEMA_VERSION,
-    Actuation, Assumed, Hello, Rejected, Sense, Sensed, Share, Stats, Stop, decode, decode_from_robot, encode,
+    Actuation,
+    Assumed,
+    Hello,
+    Rejected,
+    Sense,
+    Sensed,
+    Share,
+    Stats,
+    Stop,
+    decode,
+    decode_from_robot,
+    encode,
 )
 
 settings.register_profile("ci", max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -56,9 +67,9 @@ scalars = st.one_of(
 values = st.recursive(scalars, lambda inner: st.one_of(
     st.lists(inner, max_size=8), st.dictionaries(st.one_of(st.text(max_size=8), st.binary(max_size=2)), inner,
                                                  max_size=6)), max_leaves=40)
-keys = st.one_of(st.sampled_from(["schema", "kind", "id", "seq", "t", "p", "v", "u", "nbrs", "alive", "step", "x", "leader",
-                                  "status", "solve_us", "t_sent", "sent", "links", "control", "reason", "pid",
-                                  "host"]), st.text(max_size=6), st.binary(max_size=2))
+keys = st.one_of(st.sampled_from(["schema", "kind", "id", "seq", "t", "p", "v", "u", "nbrs", "alive", "step", "x",
+                                  "leader", "status", "solve_us", "t_sent", "sent", "links", "control", "reason",
+                                  "pid", "host"]), st.text(max_size=6), st.binary(max_size=2))
 
 
 def accepts_or_rejects(data: bytes, kind: str, key_id: int | None = 0) -> None:

@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from hocbf_swarm.protocol.faults import (
-    WORLD, FaultInjector, Faults, LinkRule, NetworkModel, Partition, SequenceTracker, network_model,
+    WORLD,
+    FaultInjector,
+    Faults,
+    LinkRule,
+    NetworkModel,
+    Partition,
+    SequenceTracker,
+    network_model,
 )
 from hocbf_swarm.protocol.messages import Rejected, Share, decode, encode
 from hocbf_swarm.scenario import ScenarioError, load

@@ -69,7 +69,8 @@ def test_circle_row_matches_finite_differences(rng, dim):
             return e @ e - (radius + r_safe) ** 2
 
         h0, hd, hdd = derivatives(h)
-        rows = hocbf.hocbf_rows(hocbf.circle_barrier(p, v, obstacles.circle_centre, obstacles.circle_radius, r_safe), GAMMA)
+        values = hocbf.circle_barrier(p, v, obstacles.circle_centre, obstacles.circle_radius, r_safe)
+        rows = hocbf.hocbf_rows(values, GAMMA)
         assert rows.A[0] @ u - rows.b[0] == pytest.approx(psi2(h0, hd, hdd), rel=1e-4, abs=1e-4)
 
 

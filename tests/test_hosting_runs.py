@@ -10,10 +10,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from test_pinned_trajectories import PINNED
 
 from hocbf_swarm.agents.host import parse_ids
 from hocbf_swarm.scenario import ScenarioError, load
-from test_pinned_trajectories import PINNED
 
 SWARM = [sys.executable, "-m", "hocbf_swarm"]
 

@@ -108,10 +108,10 @@ def test_sweep_verify_reruns_cells_over_processes_and_catches_a_different_trajec
 
 import numpy as np  # noqa: E402
 
+from hocbf_swarm import scenario as scen  # noqa: E402
 from hocbf_swarm.agents.node import RobotNode  # noqa: E402
 from hocbf_swarm.protocol import keys  # noqa: E402
 from hocbf_swarm.protocol.messages import Actuation, Sense, Share, decode, encode  # noqa: E402
-from hocbf_swarm import scenario as scen  # noqa: E402
 
 RUN = "rnode1"
 

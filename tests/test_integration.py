@@ -15,9 +15,8 @@ import subprocess
 import sys
 import time
 import uuid
-from pathlib import Path
-
 import zlib
+from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -117,9 +116,11 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
     huge_act = framed({"schema": SCHEMA_VERSION, "kind": "act", "id": 1, "seq": 10**9, "t": 0.0, "u": [1e308, 1e308],
                               "status": "solved", "solve_us": 1.0, "nbrs": [], "leader": -1, "cell": []})
     wrong_id_act = framed({"schema": SCHEMA_VERSION, "kind": "act", "id": 2, "seq": 10**9, "t": 0.0,
-                                  "u": [1.0, 0.0], "status": "solved", "solve_us": 1.0, "nbrs": [], "leader": -1, "cell": []})
+                           "u": [1.0, 0.0], "status": "solved", "solve_us": 1.0, "nbrs": [], "leader": -1,
+                           "cell": []})
     bogus_status = framed({"schema": SCHEMA_VERSION, "kind": "act", "id": 0, "seq": 10**9, "t": 0.0,
-                                  "u": [1.0, 0.0], "status": "bogus", "solve_us": 1.0, "nbrs": [], "leader": -1, "cell": []})
+                           "u": [1.0, 0.0], "status": "bogus", "solve_us": 1.0, "nbrs": [], "leader": -1,
+                           "cell": []})
     wrong_id_share = framed({"schema": SCHEMA_VERSION, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
                                     "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0], "t_sent": 0.0})
     # Valid, in robot 0's name, from another session: robot 0 knows it never sent it. (Its

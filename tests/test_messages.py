@@ -10,9 +10,20 @@ import pytest
 
 from hocbf_swarm.protocol import keys
 from hocbf_swarm.protocol.messages import (
+    MAX_MESSAGE_BYTES,
     SCHEMA_VERSION,
-    MAX_MESSAGE_BYTES, Actuation, Assumed, Hello, Rejected, RejectCounter, Sense, Sensed, Share, Stats, Stop,
-    decode, encode,
+    Actuation,
+    Assumed,
+    Hello,
+    RejectCounter,
+    Rejected,
+    Sense,
+    Sensed,
+    Share,
+    Stats,
+    Stop,
+    decode,
+    encode,
 )
 
 SHARE = Share(3, 17, 1.25, np.array([1.0, 2.0]), np.array([0.1, -0.2]), np.array([0.5, 0.0]), 1.26)
@@ -171,8 +182,9 @@ def test_keys_are_scoped_by_run_and_carry_the_robot_id():
 
 
 def test_stats_reject_unknown_counters_and_channels():
-    good = {"schema": SCHEMA_VERSION, "kind": "stats", "id": 1, "sent": {"share": 3}, "links": {"share": {"received": 2}},
-            "control": {"steps": 10, "cap_exceeded_steps": 2}, "rejects": {"share:seq_ahead": 1}, "rejects_from": {"share/3": 1}}
+    good = {"schema": SCHEMA_VERSION, "kind": "stats", "id": 1, "sent": {"share": 3},
+            "links": {"share": {"received": 2}}, "control": {"steps": 10, "cap_exceeded_steps": 2},
+            "rejects": {"share:seq_ahead": 1}, "rejects_from": {"share/3": 1}}
     assert decode(packed(good), "stats", 2, 1).links["share"]["received"] == 2.0
     assert decode(packed(good), "stats", 2, 1).control["cap_exceeded_steps"] == 2.0
     for bad in ({"links": {"share": {"bogus": 1}}}, {"links": {"radio": {}}}, {"sent": {"share": "x"}},

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm import scenario as scen
 from hocbf_swarm.agents.controller import Controller
+from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.fleet import Fleet
 from hocbf_swarm.protocol.messages import Actuation, Dims, Rejected, Sense, decode, encode
-from hocbf_swarm import scenario as scen
-from hocbf_swarm.models.config import robot_models
 
 MODELS = ["unicycle", "diff_drive", "omni", "unicycle_dynamic"]
 

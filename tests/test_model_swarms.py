@@ -11,9 +11,9 @@ import warnings
 import numpy as np
 import pytest
 
+from hocbf_swarm import scenario as scen
 from hocbf_swarm.models import model_named
 from hocbf_swarm.simulate_models import simulate_models
-from hocbf_swarm import scenario as scen
 
 
 def arena():

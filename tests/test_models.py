@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from hocbf_swarm.models import model_named
-from hocbf_swarm.spec import registry
 from hocbf_swarm.models.base import rk4
 from hocbf_swarm.models.double_integrator import step_double_integrator
+from hocbf_swarm.spec import registry
 
 NAMES = ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"]
 # The Robotarium simulator's GRITSbot (rps/robotarium_abc.py), as scenarios/robotarium_like.toml
@@ -134,8 +134,9 @@ def test_braking_is_admissible_and_does_not_speed_up(name):
 
 # -- pair rows for any model -----------------------------------------------------------------
 
-from hocbf_swarm.agents.hocbf import pair_rows  # noqa: E402
 from barrier_helpers import pair_rows as hocbf_pair_rows  # noqa: E402
+
+from hocbf_swarm.agents.hocbf import pair_rows  # noqa: E402
 
 
 def world_frame(model, x, u):
@@ -183,7 +184,8 @@ def test_pair_rows_hold_psi_along_the_true_flow_of_both_robots(name_i, name_j):
         y_j, y_j_dot, y_j_top = world_frame(mj, xj, uj)
         if mi.relative_degree == 2 and y_j_top is None:  # j's y'' from its y' (a first-order model)
             eps = 1e-6
-            y_j_top = (world_frame(mj, mj.step(xj, uj, eps), uj)[1] - world_frame(mj, mj.step(xj, uj, -eps), uj)[1]) / (2 * eps)
+            ahead, behind = world_frame(mj, mj.step(xj, uj, eps), uj)[1], world_frame(mj, mj.step(xj, uj, -eps), uj)[1]
+            y_j_top = (ahead - behind) / (2 * eps)
         rows = hocbf_pair_rows(mi, xi[0], y_j, y_j_dot, y_j_top, d, gamma)
         psi = rows.A @ ui[0] - rows.b
 
@@ -224,3 +226,16 @@ def test_the_qp_over_a_model_polytope_matches_brute_force():
         assert result.status is QPStatus.SOLVED
         assert np.all(A @ result.u >= b - 1e-3) and np.all(A_poly @ result.u <= b_poly + 1e-6)
         assert np.sum((result.u - u_nom) ** 2) <= best + 1e-2 * max(1.0, best) ** 0.5
+
+
+def test_a_unicycle_step_traces_the_exact_arc_and_its_straight_limit():
+    from hocbf_swarm.models.planar import heading, unicycle_step
+
+    x = np.array([[1.0, 2.0, 0.3], [0.0, 0.0, -1.0]])
+    v, omega, dt = np.array([0.8, 0.5]), np.array([1.2, 0.0]), 0.1
+    after = unicycle_step(x, v, omega, dt)
+    radius = v[0] / omega[0]  # on a circle of radius v / omega about the centre of turning
+    centre = x[0, :2] + radius * heading(np.array([x[0, 2]]))[1][0]
+    assert np.linalg.norm(after[0, :2] - centre) == pytest.approx(radius, rel=1e-12)
+    assert after[0, 2] == pytest.approx(0.3 + 1.2 * dt)
+    assert np.allclose(after[1, :2], 0.5 * dt * np.array([np.cos(-1.0), np.sin(-1.0)]))  # omega = 0: a line

@@ -12,12 +12,12 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-
-from hocbf_swarm.geometry.obstacles import ObstacleArrays, obstacle_h
-from hocbf_swarm.geometry.obstacle_kinds import OBSTACLE_KINDS, distances
-from hocbf_swarm.models import model_named
 from barrier_helpers import static_rows
+
 from hocbf_swarm import scenario as scen
+from hocbf_swarm.geometry.obstacle_kinds import distances
+from hocbf_swarm.geometry.obstacles import ObstacleArrays, obstacle_h
+from hocbf_swarm.models import model_named
 
 SEGMENT = SimpleNamespace(kind="segment", ends=((2.0, 1.0), (5.0, 3.0)), radius=0.15, lower=None, upper=None,
                           centre=None)

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP
-from hocbf_swarm.models.double_integrator import braking_input
-from hocbf_swarm.models.double_integrator import input_polytope
+from hocbf_swarm.models.double_integrator import braking_input, input_polytope
 
 
 def brute_force_qp(u_nom, G, g):

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from hocbf_swarm.agents.topology import TopologyView, braked_disc, tracking_input
-from hocbf_swarm.scenario import ScenarioError, load
 from hocbf_swarm.models.double_integrator import brake_command, step_double_integrator
+from hocbf_swarm.scenario import ScenarioError, load
 
 
 def view(robot: int, overrides: list[str] | None = None) -> TopologyView:
@@ -64,7 +64,8 @@ def test_the_succession_list_skips_robots_already_failed_and_the_fallback_can_be
 
 
 def test_a_scheduled_switch_happens_at_its_time_for_everyone():
-    overrides = ['formation.switches=[{at_s=3, topology="distributed"}, {at_s=5, topology="leader_follower", leader=2}]']
+    overrides = ['formation.switches=[{at_s=3, topology="distributed"}, '
+                 '{at_s=5, topology="leader_follower", leader=2}]']
     for robot in (1, 3):
         v = view(robot, overrides)
         v.update(2.98, heard(2.98), alive=(0, 1, 2, 3))

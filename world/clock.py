@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
 from hocbf_swarm.protocol.inbox import spin_wait
-from hocbf_swarm.protocol.messages import Rejected, RejectCounter, Waiting, decode, decode_from_robot, encode
+from hocbf_swarm.protocol.messages import RejectCounter, Rejected, Waiting, decode, decode_from_robot, encode
 from hocbf_swarm.protocol.windows import check_seq, check_stamp
 
 log = logging.getLogger("world")

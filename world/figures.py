@@ -31,7 +31,6 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from hocbf_swarm.geometry.obstacle_kinds import kind_of  # noqa: E402
-
 from hocbf_swarm.world.recorder import load_safety, load_trajectories  # noqa: E402
 
 

@@ -66,7 +66,7 @@ class SafetyMonitor:
         self.effort_integral = np.zeros(self.n)  # int ||u||^2 dt
 
     @classmethod
-    def for_scenario(cls, s) -> "SafetyMonitor":
+    def for_scenario(cls, s) -> SafetyMonitor:
         return cls(
             n=s.n_robots, d_safe=s.robots.d_safe, r_safe=s.robots.r_safe, u_max=s.robots.u_max,
             goals=np.asarray(s.robots.goal, dtype=float), goal_tolerance=s.robots.goal_tolerance,

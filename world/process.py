@@ -32,7 +32,7 @@ import zenoh
 
 from hocbf_swarm.protocol import keys
 from hocbf_swarm.protocol.inbox import Doorbell, Inbox
-from hocbf_swarm.protocol.messages import Hello, Rejected, RejectCounter, Stop, decode_from_robot, encode
+from hocbf_swarm.protocol.messages import Hello, RejectCounter, Rejected, Stop, decode_from_robot, encode
 from hocbf_swarm.protocol.session import QOS, inbox_capacity, open_session, qos
 from hocbf_swarm.protocol.stopping import StopFlag
 from hocbf_swarm.spec import Scenario

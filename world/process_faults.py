@@ -59,7 +59,7 @@ class ProcessFaults:
     local_signal: Any = None  # (robot, action) -> None: the in-process transport's nodes (hocbf_swarm/inproc.py)
 
     @classmethod
-    def for_scenario(cls, scenario) -> "ProcessFaults":
+    def for_scenario(cls, scenario) -> ProcessFaults:
         return cls(sorted(scenario.faults.process, key=lambda f: (f.at_s, f.robot)))
 
     def liveness(self, robot: int) -> str:

@@ -16,8 +16,9 @@ from __future__ import annotations
 import collections
 import hashlib
 import logging
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -29,7 +30,7 @@ from hocbf_swarm.models.rules import share_grid
 from hocbf_swarm.protocol import keys
 from hocbf_swarm.protocol.faults import WORLD, FaultInjector, network_model
 from hocbf_swarm.protocol.inbox import Doorbell
-from hocbf_swarm.protocol.messages import Actuation, Dims, Rejected, RejectCounter, Sense, Sensed, Stats
+from hocbf_swarm.protocol.messages import Actuation, Dims, RejectCounter, Rejected, Sense, Sensed, Stats
 from hocbf_swarm.protocol.stats import LogHistogram, Running
 from hocbf_swarm.spec import Scenario
 from hocbf_swarm.world.monitor import AssumptionMonitor, SafetyMonitor

@@ -14,8 +14,6 @@ barrier's capability, A_rel the relative acceleration (2 u_max for a pair, u_max
 
 from __future__ import annotations
 
-import numpy as np
-
 from hocbf_swarm.agents import braking
 from hocbf_swarm.agents.barriers.base import Neighbours, RobotSetup, RobotState, no_rows, point_mass, stack
 from hocbf_swarm.agents.hocbf import Rows

@@ -16,7 +16,7 @@ taken as received. Each estimator maps what robot i knows of j (`PeerState`) to 
              position error that an input of norm <= u_max builds up in a (an ISSf-style
              bounded error). (Until 2026-12-13 it extrapolated with u_j too; see the class.)
 - `split_predict`  `split`'s reciprocal responsibility on `predict`'s extrapolated position:
-             the estimator the README recommends with the backup barrier.
+             the estimator the docs recommend with the backup barrier.
 
 Each estimator also says how it treats j's state (`extrapolation`: "none" as received,
 "velocity" brought forward at j's velocity), which fixes the worst-case error of that state

@@ -45,7 +45,7 @@ log = logging.getLogger("agent")
 HELLO_PERIOD_S = 0.1
 WORLD_SILENCE_S = 5.0  # a world silent this long (wall time) has gone: the robot exits
 PEER_WAIT_LIMIT_S = 60.0  # lockstep: the longest wait for a share the world's tick promises
-# Exit statuses of `swarm agent` (README, "Exit statuses"):
+# Exit statuses of `swarm agent` (docs/outputs.md, "Exit statuses"):
 EXIT_OK = 0  # the world's stop arrived, or the world's clock had reached duration_s (it finished)
 EXIT_NO_WORLD = 2  # no sensing ever came
 EXIT_WORLD_VANISHED = 3  # the world went silent mid-run for WORLD_SILENCE_S

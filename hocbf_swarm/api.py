@@ -36,7 +36,7 @@ Overrides = Sequence[str] | Mapping[str, Any]
 @dataclass(frozen=True)
 class RunResult:
     """What a run left: its directory, the launcher's exit code, and summary.json's verdict
-    (the full dict in `summary`; README "What a run produces" lists its keys)."""
+    (the full dict in `summary`; docs/outputs.md lists its keys)."""
 
     run_dir: Path
     exit_code: int

@@ -80,7 +80,7 @@ def bench_qp(iterations: int = 5000, seed: int = 0, idle_s: float = 0.0) -> dict
 
 
 # The configurations the crowd bench times: the thesis's, and each other barrier with the
-# margins derived and the estimator the README recommends with it.
+# margins derived and the estimator the docs recommend with it.
 CROWD_CONFIGS = {
     "hocbf": {"control": {"barrier": "hocbf", "margin": 0.02}, "estimator": "last"},
     "braking": {"control": {"barrier": "braking", "margin": "auto"}, "estimator": "split_predict"},

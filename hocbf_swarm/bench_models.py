@@ -1,4 +1,4 @@
-"""`swarm bench qp --model M`: the per-robot QP of each robot model (agents/model_controller.py).
+"""`swarm bench qp --model M`: the per-robot QP of each robot model (agents/controller.py).
 
 The reference problem of `swarm bench qp` (robot 0 with five neighbours 1.2-1.6 m away, two
 boxes, four walls), every robot of model M. Everyone circles its start (radius 0.2 m, period

@@ -39,7 +39,7 @@ EPILOG = """examples:
   swarm sweep --grid estimator=last,split_predict --grid network.delay=0ms,100ms --seeds 5
   swarm check case_study                      every key of a scenario, resolved, as JSON
 
-`swarm COMMAND --help` for each command; the manual is in docs/ (README: where to start)."""
+`swarm COMMAND --help` for each command; the manual is in docs/ (the README says where to start)."""
 
 SWEEP_HELP = """Run a grid of scenario variants, several swarms side by side, one table row per run.
 

@@ -62,7 +62,7 @@ def _warn_if_blind(s: Scenario) -> None:
         warnings.warn(
             f"robots.sensing_radius={s.robots.sensing_radius} m is below the {needed:.2f} m that two robots "
             f"closing head-on at their nominal peak speeds ({closing:.2f} m/s) need to brake in time; a "
-            "neighbour first seen nearer may be unavoidable (the rule: README, 'Safety in crowds')",
+            "neighbour first seen nearer may be unavoidable (the rule: docs/crowds.md)",
             ScenarioWarning, stacklevel=3)
 
 

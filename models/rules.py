@@ -64,7 +64,7 @@ def sensing_radius_needed(s: Scenario) -> tuple[float, float]:
     kinematic robot stops at once), l its output offset (models/base.py). The largest over all
     pairs; beyond MAX_PAIRS_FOR_PROFILES pairs, the two fastest robots head-on with the two
     weakest brakes and largest offsets. Avoidance manoeuvres are not in the nominal motion:
-    the rule is a floor, stated in the README."""
+    the rule is a floor, stated in docs/crowds.md."""
     r, c = s.robots, s.control
     n = s.n_robots
     if n < 2:

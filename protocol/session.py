@@ -1,6 +1,6 @@
 """Zenoh session set-up with explicit endpoints, following zenoh's own examples' flags.
 
-Defaults (documented in the README): multicast scouting off; the world opens a session in
+Defaults (docs/network.md): multicast scouting off; the world opens a session in
 `router` mode listening on one TCP endpoint on loopback (the embedded router: no separate
 zenohd is needed), and every robot opens a `client` session that connects to it. Passing
 `--connect tcp/host:7447` to every process makes them use an external router instead.

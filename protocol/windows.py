@@ -25,10 +25,10 @@ world clock:
 
 The slacks are generous on purpose: within them a forger holding a robot's credentials can
 hold that robot's mark ahead for at most SEQ_SLACK_S, or freeze a phantom state of it for
-at most TIME_SLACK_S (README, "A hostile network").
+at most TIME_SLACK_S (docs/security.md).
 
 None of this authenticates anybody: with `[security] mode = "off"` a forger that stays
-inside the windows is still believed (README, "A hostile network").
+inside the windows is still believed (docs/security.md).
 """
 
 from __future__ import annotations

@@ -94,7 +94,7 @@ class Network:
     share_cell_m: Margin = "auto"
     # realtime: Zenoh `express` for sense, act and share (each message written at once, its
     # own system call and router wake-up); false lets Zenoh batch them (less CPU under load:
-    # 30 robots, command age p99 109 -> 43 ms, README "Scale")
+    # 30 robots, command age p99 109 -> 43 ms, docs/scale.md)
     express: bool = True
 
     def check(self, path: str, dim: int) -> None:

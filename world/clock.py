@@ -1,8 +1,7 @@
 """The world's two time modes (world/process.py runs one of them).
 
 - realtime (`run_clock`): physics step k is due at wall time t0 + k dt; a world that falls
-  behind catches up by up to world.max_lag_s, then its clock slips (README, "Crashes, kills
-  and an overloaded host"); robots silent for time.deadline_s are counted dead, and alive
+  behind catches up by up to world.max_lag_s, then its clock slips (docs/crashes.md); robots silent for time.deadline_s are counted dead, and alive
   again if they resume.
 - lockstep (`run_lockstep`): a virtual clock; each control step's tick waits for every live
   robot's answer (or time.deadline_s of wall time), then integrates the control period.

@@ -1,5 +1,5 @@
 """summary.json: the world's verdict on a run, assembled from its monitors and the robots'
-statistics (the keys: README, "What a run produces"). `safety_summary` is the part that
+statistics (the keys: docs/outputs.md). `safety_summary` is the part that
 `swarm summarize` can rebuild from the record alone (world/summarize.py)."""
 
 from __future__ import annotations

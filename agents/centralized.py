@@ -25,12 +25,13 @@ from hocbf_swarm.agents import hocbf
 from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.geometry.formation import desired_offsets, formation_slots
 from hocbf_swarm.models.double_integrator import braking_input
+from hocbf_swarm.spec import Scenario
 
 Array = npt.NDArray[np.float64]
 
 
 class CentralizedController:
-    def __init__(self, scenario) -> None:
+    def __init__(self, scenario: Scenario) -> None:
         self.s = scenario
         self.n, self.d = scenario.n_robots, scenario.dim
         self.robots = [Controller(scenario, i) for i in range(self.n)]  # targets and static rows

@@ -55,6 +55,7 @@ from hocbf_swarm.protocol.scoped import ScopedShares
 from hocbf_swarm.protocol.session import QOS, inbox_capacity, qos
 from hocbf_swarm.protocol.stats import Running
 from hocbf_swarm.protocol.windows import SEQ_SLACK_S, check_sense_step, check_seq, check_stamp
+from hocbf_swarm.spec import Scenario
 
 log = logging.getLogger("agent")
 
@@ -62,7 +63,7 @@ log = logging.getLogger("agent")
 class RobotNode:
     """A robot's inbound links, its knowledge of the world, and its outbound messages."""
 
-    def __init__(self, scenario, robot_id: int, run_id: str, session: zenoh.Session,
+    def __init__(self, scenario: Scenario, robot_id: int, run_id: str, session: zenoh.Session,
                  doorbell: Doorbell | None = None) -> None:
         """`doorbell`: shared by the nodes one process hosts (`run_agents`), so that one wait
         wakes for any of them."""

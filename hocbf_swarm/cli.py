@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 
 from hocbf_swarm import scenario as scen
+from hocbf_swarm.spec import Scenario
 
 EPILOG = """examples:
   swarm run                                   the chapter 3 case study: a world and five robot processes
@@ -411,7 +412,7 @@ def main(argv: list[str] | None = None) -> int:
     raise AssertionError(f"unhandled command {args.command}")  # a bug
 
 
-def _agent_command(s, args: argparse.Namespace) -> int:
+def _agent_command(s: Scenario, args: argparse.Namespace) -> int:
     """`swarm agent --id I` (one robot) or `--ids RANGES` (several in this process), each
     robot's session authenticated as that robot."""
     from hocbf_swarm.protocol.session import config_from_args

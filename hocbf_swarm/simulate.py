@@ -17,6 +17,7 @@ import numpy as np
 from hocbf_swarm.agents.controller import Controller
 from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.models.double_integrator import step_double_integrator
+from hocbf_swarm.spec import Scenario
 from hocbf_swarm.world.monitor import SafetyMonitor
 
 
@@ -30,7 +31,7 @@ class SimResult:
     infeasible: int = 0  # of those, the ones where no input met every row (infeasible or failed)
 
 
-def simulate(s, phase_steps: list[int] | None = None, peer_states: str = "true",
+def simulate(s: Scenario, phase_steps: list[int] | None = None, peer_states: str = "true",
              controller: str = "distributed", network: bool = False) -> SimResult:
     """`controller="centralized"` solves (4.15)-(4.18) for all robots at once instead.
 
@@ -46,9 +47,9 @@ def simulate(s, phase_steps: list[int] | None = None, peer_states: str = "true",
 
         central = CentralizedController(s)
     dt = s.world.physics_dt_s
-    every = max(1, int(round(1.0 / (s.control.rate_hz * dt))))
+    every = s.steps_per_control
     phase = phase_steps or [0] * n
-    n_steps = int(round(s.duration_s / dt))
+    n_steps = s.n_steps
     p = s.starts
     v = np.zeros((n, d))
     u = np.zeros((n, d))

@@ -19,6 +19,7 @@ from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.models.base import Array
 from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.fleet import Fleet
+from hocbf_swarm.spec import Scenario
 from hocbf_swarm.world.monitor import SafetyMonitor
 
 
@@ -37,14 +38,14 @@ def initial_state(model, start: Array, goal: Array) -> Array:
     return Fleet([model] * len(start)).initial_state(np.asarray(start, float), np.asarray(goal, float))
 
 
-def simulate_models(s, model=None, duration_s: float | None = None) -> ModelSimResult:
+def simulate_models(s: Scenario, model=None, duration_s: float | None = None) -> ModelSimResult:
     """Run scenario `s` with every robot of `model`, or each of its own (robot_models(s))."""
     n = s.n_robots
     models = [model] * n if model is not None else robot_models(s)
     fleet = Fleet(models)
     controllers = [Controller(s, i, models) for i in range(n)]
     dt = s.world.physics_dt_s
-    per_control = max(1, int(round(1.0 / (s.control.rate_hz * dt))))
+    per_control = s.steps_per_control
     steps = int(round((duration_s or s.duration_s) / dt))
     monitor = SafetyMonitor.for_scenario(s)
     x = fleet.initial_state(np.asarray(s.starts, float), np.asarray(s.robots.goal, float))

@@ -119,7 +119,7 @@ def share_grid(s: Scenario) -> cells.Grid | None:
         if None in delays and n.share_cell_m == "auto":
             fail("network.share_cell_m", "the jitter is unbounded (normal or Pareto): set the cell side", "auto")
         speed = cells.SPEED_FACTOR * peak_speed_mps(s)
-        period = 1.0 / s.control.rate_hz
+        period = s.control_period_s
         lag = 3 * period + sum(d or 0.0 for d in delays) + cells.SUBSCRIPTION_LAG_S
         reach = 2
         needed = cells.cell_size_needed(s.robots.sensing_radius, speed, lag, reach)

@@ -55,8 +55,8 @@ def run(out: Path, scenario: str, transport: str, *sets: str) -> dict:
     return json.loads((out / "summary.json").read_text())
 
 
+# (case study alone over processes: tests/test_hosting_runs.py, against its pinned trajectory)
 CELLS = {
-    "case_study": ("case_study", "duration_s=8"),
     "swap_circle, 100 ms, predict": ("swap_circle", "duration_s=8", "network.delay=100ms", "estimator=predict"),
     "formation_gap, 30 % loss": ("formation_gap", "duration_s=8", "network.loss=30%"),
     "swap_circle, bursts, split": ("swap_circle", "duration_s=8", "network.loss_model=gilbert_elliott",

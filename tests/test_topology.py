@@ -96,29 +96,30 @@ def test_the_tracking_law_holds_a_moving_offset_exactly():
 
 def test_a_braked_robot_never_leaves_its_disc(rng):
     """The world holds any input of norm <= u_max for up to tau, then brakes (models/double_integrator.py);
-    every position from the moment it is known dead lies within braked_disc."""
-    u_max, dt = 2.0, 0.002
-    for _ in range(200):
-        p0 = rng.uniform(-1, 1, 2)
-        v0 = rng.uniform(-2.5, 2.5, 2)
-        tau = float(rng.uniform(0.0, 0.4))
-        known_dead_after = float(rng.uniform(0.0, tau))
-        centre, radius = braked_disc(p0, v0, tau + dt, u_max)  # the world checks timeouts once per step
-        p, v = p0[None, :].copy(), v0[None, :].copy()
-        u = rng.normal(size=(1, 2))
-        u *= u_max * rng.uniform(0.5, 1.0) / np.linalg.norm(u)
-        t = 0.0
-        while t < tau + 5.0:
-            if t >= tau:
-                u = brake_command(v, u_max, dt)
-            elif rng.random() < 0.05:  # it may change its command before it dies
-                u = rng.normal(size=(1, 2))
-                u *= u_max / max(np.linalg.norm(u), u_max)
-            p, v = step_double_integrator(p, v, u, dt)
-            t += dt
-            if t >= known_dead_after:
-                assert np.linalg.norm(p[0] - centre) <= radius + 1e-9
-        assert np.linalg.norm(v) < 1e-9  # at rest: a fixed obstacle from then on
+    every position from the moment it is known dead lies within braked_disc. 200 robots at once."""
+    u_max, dt, n = 2.0, 0.002, 200
+    p0 = rng.uniform(-1, 1, (n, 2))
+    v0 = rng.uniform(-2.5, 2.5, (n, 2))
+    tau = rng.uniform(0.0, 0.4, n)
+    known_dead_after = rng.uniform(0.0, tau)
+    discs = [braked_disc(p0[k], v0[k], tau[k] + dt, u_max) for k in range(n)]  # timeouts: once per step
+    centre, radius = np.array([c for c, _ in discs]), np.array([r for _, r in discs])
+    p, v = p0.copy(), v0.copy()
+    u = rng.normal(size=(n, 2))
+    u *= (u_max * rng.uniform(0.5, 1.0, n) / np.linalg.norm(u, axis=1))[:, None]
+    t = 0.0
+    while t < tau.max() + 5.0:
+        braked = t >= tau
+        change = ~braked & (rng.random(n) < 0.05)  # it may change its command before it dies
+        fresh = rng.normal(size=(n, 2))
+        fresh *= (u_max / np.maximum(np.linalg.norm(fresh, axis=1), u_max))[:, None]
+        u = np.where(change[:, None], fresh, u)
+        u = np.where(braked[:, None], brake_command(v, u_max, dt), u)
+        p, v = step_double_integrator(p, v, u, dt)
+        t += dt
+        watched = t >= known_dead_after
+        assert np.all(np.linalg.norm(p - centre, axis=1)[watched] <= radius[watched] + 1e-9)
+    assert np.all(np.linalg.norm(v, axis=1) < 1e-9)  # at rest: a fixed obstacle from then on
 
 
 @pytest.mark.parametrize("override, key, message", [

@@ -1,7 +1,8 @@
 """The world's two time modes (world/process.py runs one of them).
 
 - realtime (`run_clock`): physics step k is due at wall time t0 + k dt; a world that falls
-  behind catches up by up to world.max_lag_s, then its clock slips (docs/crashes.md); robots silent for time.deadline_s are counted dead, and alive
+  behind catches up by up to world.max_lag_s, then its clock slips (docs/crashes.md); robots
+  silent for time.deadline_s are counted dead, and alive
   again if they resume.
 - lockstep (`run_lockstep`): a virtual clock; each control step's tick waits for every live
   robot's answer (or time.deadline_s of wall time), then integrates the control period.
@@ -213,7 +214,7 @@ def run_lockstep(world, act_sub, sense_pubs, rejects: RejectCounter, stop, answe
     transport, hocbf_swarm/inproc.py): their actuation is then already on the bus and nothing is
     waited for."""
     s = world.s
-    per_control = max(1, int(round(1.0 / (s.control.rate_hz * world.dt))))
+    per_control = s.steps_per_control
     n = s.n_robots
     alive = tuple(range(n))
     k = 0

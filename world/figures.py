@@ -31,10 +31,11 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from hocbf_swarm.geometry.obstacle_kinds import kind_of  # noqa: E402
+from hocbf_swarm.spec import Scenario
 from hocbf_swarm.world.recorder import load_safety, load_trajectories  # noqa: E402
 
 
-def _workspace(ax, scenario) -> None:
+def _workspace(ax, scenario: Scenario) -> None:
     lo, hi = scenario.workspace.lower, scenario.workspace.upper
     ax.add_patch(Rectangle(lo[:2], hi[0] - lo[0], hi[1] - lo[1], fill=False, lw=2.5, ec="0.3"))
     for o in scenario.obstacles:
@@ -68,7 +69,7 @@ def _headings(ax, p: np.ndarray, theta: np.ndarray | None, colours, at: np.ndarr
                   scale_units="xy", scale=1.0 / length, width=0.006, zorder=4)
 
 
-def plot_run(run_dir: Path, scenario) -> list[Path]:
+def plot_run(run_dir: Path, scenario: Scenario) -> list[Path]:
     """Write the six figures into run_dir and return their paths."""
     run_dir = Path(run_dir)
     traj = load_trajectories(run_dir)
@@ -143,7 +144,7 @@ def plot_run(run_dir: Path, scenario) -> list[Path]:
     return paths
 
 
-def plot_formation(run_dir: Path, scenario, t_err: np.ndarray, errors: np.ndarray, scales=None) -> list[Path]:
+def plot_formation(run_dir: Path, scenario: Scenario, t_err: np.ndarray, errors: np.ndarray, scales=None) -> list[Path]:
     """The chapter-4 figures: formation with its graph, trajectories, edge errors."""
     from hocbf_swarm.geometry.formation import formation_slots
 

@@ -17,9 +17,10 @@ import numpy as np
 
 from hocbf_swarm.geometry.formation import desired_offsets, formation_slots, formation_transform, obstacle_scale
 from hocbf_swarm.geometry.obstacles import ObstacleArrays
+from hocbf_swarm.spec import Scenario
 
 
-def formation_metrics(scenario, t: np.ndarray, p: np.ndarray, v: np.ndarray | None = None,
+def formation_metrics(scenario: Scenario, t: np.ndarray, p: np.ndarray, v: np.ndarray | None = None,
                       dead: set[int] | frozenset[int] = frozenset()) -> dict[str, Any]:
     """t (T,), p and v (T, N, d): the recorded trajectory. With an obstacle-driven
     deformation, the desired scale at each time is the one the obstacles allow at the true

@@ -13,11 +13,13 @@ import os
 
 import numpy as np
 
+from hocbf_swarm.spec import Scenario
+
 RATE_HZ = 25.0
 
 
 class RerunView:
-    def __init__(self, target: str, run_id: str, scenario) -> None:
+    def __init__(self, target: str, run_id: str, scenario: Scenario) -> None:
         import rerun as rr  # optional dependency, imported only when asked for
 
         self.rr = rr
@@ -63,7 +65,7 @@ class RerunView:
         self.rec.flush()
 
 
-def make_view(target: str | None, run_id: str, scenario) -> RerunView | None:
+def make_view(target: str | None, run_id: str, scenario: Scenario) -> RerunView | None:
     if not target or os.environ.get("RERUN", "").lower() == "off":
         return None
     return RerunView(target, run_id, scenario)

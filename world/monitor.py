@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from hocbf_swarm.geometry.obstacles import ObstacleArrays, obstacle_h, pair_h, wall_h
 from hocbf_swarm.protocol.stats import LogHistogram
+from hocbf_swarm.spec import Scenario
 
 Array = npt.NDArray[np.float64]
 MAX_EVENTS = 200
@@ -66,7 +67,7 @@ class SafetyMonitor:
         self.effort_integral = np.zeros(self.n)  # int ||u||^2 dt
 
     @classmethod
-    def for_scenario(cls, s) -> SafetyMonitor:
+    def for_scenario(cls, s: Scenario) -> SafetyMonitor:
         return cls(
             n=s.n_robots, d_safe=s.robots.d_safe, r_safe=s.robots.r_safe, u_max=s.robots.u_max,
             goals=np.asarray(s.robots.goal, dtype=float), goal_tolerance=s.robots.goal_tolerance,

@@ -25,6 +25,8 @@ import socket
 from dataclasses import dataclass, field
 from typing import Any
 
+from hocbf_swarm.spec import Scenario
+
 log = logging.getLogger("world")
 
 SIGNALS = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "cont": signal.SIGCONT}
@@ -59,7 +61,7 @@ class ProcessFaults:
     local_signal: Any = None  # (robot, action) -> None: the in-process transport's nodes (hocbf_swarm/inproc.py)
 
     @classmethod
-    def for_scenario(cls, scenario) -> ProcessFaults:
+    def for_scenario(cls, scenario: Scenario) -> ProcessFaults:
         return cls(sorted(scenario.faults.process, key=lambda f: (f.at_s, f.robot)))
 
     def liveness(self, robot: int) -> str:

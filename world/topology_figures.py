@@ -10,8 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hocbf_swarm.spec import Scenario
 
-def beliefs_at(scenario, switches: list[dict], t: float) -> dict[int, str]:
+
+def beliefs_at(scenario: Scenario, switches: list[dict], t: float) -> dict[int, str]:
     """Each robot's active structure at time t, as labels (`leader_follower:1`, ...)."""
     f = scenario.formation
     kind = "hierarchical" if f.topology == "hierarchical" else "leader_follower"
@@ -23,7 +25,7 @@ def beliefs_at(scenario, switches: list[dict], t: float) -> dict[int, str]:
     return out
 
 
-def active_arcs(scenario, switches: list[dict], dead_at: dict[str, float], t: float) -> list[tuple[int, int]]:
+def active_arcs(scenario: Scenario, switches: list[dict], dead_at: dict[str, float], t: float) -> list[tuple[int, int]]:
     """The arcs (reference, robot) active at time t among the robots alive then; the formation
     graph's edges (both ways) for robots under the distributed topology."""
     f = scenario.formation
@@ -43,7 +45,7 @@ def active_arcs(scenario, switches: list[dict], dead_at: dict[str, float], t: fl
     return arcs
 
 
-def plot_topology(run_dir: Path, scenario, t: np.ndarray, p: np.ndarray, save) -> None:
+def plot_topology(run_dir: Path, scenario: Scenario, t: np.ndarray, p: np.ndarray, save) -> None:
     import matplotlib.pyplot as plt
 
     summary = json.loads((Path(run_dir) / "summary.json").read_text())

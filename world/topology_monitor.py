@@ -15,17 +15,18 @@ from typing import Any
 import numpy as np
 
 from hocbf_swarm.protocol.messages import Rejected
+from hocbf_swarm.spec import Scenario
 
 
 class TopologyMonitor:
-    def __init__(self, scenario) -> None:
+    def __init__(self, scenario: Scenario) -> None:
         f = scenario.formation
         self.kind = "hierarchical" if f.topology == "hierarchical" else "leader_follower"
         self.configured = f.topology
         initial = f.initial_leader
         self.n = scenario.n_robots
         self.schedule = [s.at_s for s in f.switches]
-        self.period_s = 1.0 / scenario.control.rate_hz
+        self.period_s = scenario.control_period_s
         self.belief = np.full(self.n, initial, dtype=np.int64)
         self.switches: list[dict[str, Any]] = []
         self.disagreement_s = 0.0

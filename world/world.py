@@ -51,7 +51,7 @@ class World:
         self.view = view  # an optional world.live.RerunView
         n, d = scenario.n_robots, scenario.dim
         self.dt = scenario.world.physics_dt_s
-        self.n_steps = int(round(scenario.duration_s / self.dt))
+        self.n_steps = scenario.n_steps
         self.p = scenario.starts  # robots.start, moved by robots.start_jitter
         self.v = np.zeros((n, d))
         self.models = robot_models(scenario)

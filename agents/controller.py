@@ -50,7 +50,7 @@ from hocbf_swarm.agents.neighbours import NeighbourBook
 from hocbf_swarm.agents.nominal import DeadlockBreaker, keep_right_bias
 from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP
 from hocbf_swarm.geometry.obstacles import ObstacleArrays
-from hocbf_swarm.models.base import RobotModel, own_rows
+from hocbf_swarm.models.base import RobotModel
 from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.spec import Scenario
 
@@ -112,11 +112,10 @@ class Controller:
         self.barrier = barrier or make_barrier(control.barrier)
         self.nu = len(model.input_names)
         self.polytope = model.input_polytope()
-        at_rest = own_rows(model, np.zeros(len(model.state_names)), self.gamma)
+        at_rest = model.own_rows(np.zeros(len(model.state_names)), self.gamma)
         n_own = 0 if at_rest is None else len(at_rest[1])
         self.n_static = len(self.obstacles) + (2 * self.dim if self.walls else 0) + n_own
         self._build_qp(self.n_static + (self.cap if self.cap is not None else min(self.n_others, INITIAL_PAIR_ROWS)))
-        self._raw_polytope = True
         # The braking capability: a point mass brakes with the inscribed radius of its input
         # polygon (a little inside what the solver accepts) in any direction; a kinematic robot
         # stops at once (inf), the dynamic unicycle with a_max along its heading.
@@ -155,7 +154,7 @@ class Controller:
         self.last_output_velocity = np.zeros(self.dim)  # y' under the last input (relative degree 1)
         # A model that cannot steer its output at rest gets its nominal from a point mass's
         # safe choice under the same rows (`guided_nominal`), within its acceleration bound.
-        self.guided = not getattr(model, "qp_in_output_space", True)
+        self.guided = not model.qp_in_output_space
         if self.guided:
             self.guide_qp = SafetyQP(self.dim, self.qp.max_rows, self.accel_bound, control.polygon_sides)
 
@@ -292,7 +291,7 @@ class Controller:
                             for q, e in zip(near, estimates))
         nb = self.near(near, estimates) if near else None
         parts = [static] + ([self.barrier.pair_rows(self.setup, st, nb)] if nb is not None else [])
-        own = own_rows(m, x, self.gamma)
+        own = m.own_rows(x, self.gamma)
         if own is not None:
             parts.append(Rows(*own))
         A, b = stack(parts, self.nu)
@@ -319,7 +318,7 @@ class Controller:
 
     def _output_space(self, G: Array) -> bool:
         """Whether the QP is posed in w = G u (module docstring)."""
-        if self.model.inputs_are_output_accel or not getattr(self.model, "qp_in_output_space", True):
+        if self.model.inputs_are_output_accel or not self.model.qp_in_output_space:
             return False
         det = G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0] if G.shape == (2, 2) else 0.0
         return G.shape == (2, 2) and abs(det) > np.sum(G * G) / CONDITION_MAX

@@ -387,7 +387,7 @@ class RobotNode:
 
     def leader_code(self) -> int:
         """The leader (root) this robot follows now, for its actuation (agents/topology.py)."""
-        topology = getattr(self.controller, "topology", None)
+        topology = self.controller.topology
         return -1 if topology is None else topology.leader_code
 
     # -- lockstep (the Zenoh loop below and the in-process driver, hocbf_swarm/inproc.py) ----------

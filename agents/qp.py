@@ -127,6 +127,7 @@ class SafetyQP:
             scaling=0,  # rows are normalised here; setup-time scaling of zeros is meaningless
         )
         assert a_sparse.nnz == self._A.size, "the constraint pattern must stay dense"
+        self._polytope_changed = False
 
     @property
     def inscribed(self) -> float:
@@ -161,7 +162,7 @@ class SafetyQP:
             b_n[active] = b[active] / norms[active]
         self._A[k : self.max_rows] = 0.0
         self._l[k : self.max_rows] = -np.inf
-        if getattr(self, "_polytope_changed", False):
+        if self._polytope_changed:
             self._solver.update(q=-2.0 * np.asarray(u_nom, dtype=float), l=self._l, u=self._u,
                                 Ax=self._A.ravel(order="F"))
             self._polytope_changed = False

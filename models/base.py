@@ -126,6 +126,12 @@ class RobotModel(Protocol):
         """Its own state brought forward by age_s under the input it commanded."""
         ...
 
+    qp_in_output_space: bool  # False where G can be singular (the controller then guides the nominal)
+
+    def own_rows(self, x: Array, gamma: float) -> tuple[Array, Array] | None:
+        """Constraints on its own state, A u >= b, or None."""
+        ...
+
     def braked_path(self, p0: Array, v0: Array, u0: Array, hold_s: float, dt_s: float) -> Any:
         """The world-frame path of a dead robot of this model, or None where unknown."""
         ...
@@ -161,21 +167,28 @@ class ModelBase:
         """Inputs inside the input polytope (override where the true set is not the polytope)."""
         return in_polytope(self.input_polytope(), u, tol)
 
+    qp_in_output_space = True  # the QP in w = G u where G is square and well conditioned
+
+    def output_to_input(self, x: Array, gain_rhs: Array) -> Array:
+        """The input u with G u = gain_rhs: G^-1, or G^+ where G is not square (a model whose
+        G can be singular gives its own map)."""
+        G = self.output_affine(x[None, :])[1][0]
+        if G.shape[0] == G.shape[1]:
+            return np.linalg.solve(G, gain_rhs)
+        return np.linalg.pinv(G) @ gain_rhs
+
+    def own_rows(self, x: Array, gamma: float) -> tuple[Array, Array] | None:
+        """Constraints on the model's own state (the dynamic unicycle's speed limit), A u >= b,
+        or None."""
+        return None
+
     def input_for_output(self, x: Array, desired: Array) -> Array:
         """The input that gives y^(r) = `desired` (the nominal's map from what the output should
-        do to the input, agents/controller.py): G^-1 (G^+ where G is not square, or the model's
-        own `nominal_input` where G can be singular), scaled (not clipped) into the input polytope
-        so that it keeps its direction in y (clipping a unicycle's omega alone would turn it the
-        wrong way round an obstacle)."""
-        drift, gain = self.output_affine(x[None, :])
-        G, rhs = gain[0], desired - drift[0]
-        own = getattr(self, "nominal_input", None)
-        if own is not None:
-            u = own(x, rhs)
-        elif G.shape[0] == G.shape[1]:
-            u = np.linalg.solve(G, rhs)
-        else:
-            u = np.linalg.pinv(G) @ rhs
+        do to the input, agents/controller.py): `output_to_input` of desired - drift, scaled (not
+        clipped) into the input polytope so that it keeps its direction in y (clipping a
+        unicycle's omega alone would turn it the wrong way round an obstacle)."""
+        drift = self.output_affine(x[None, :])[0][0]
+        u = self.output_to_input(x, desired - drift)
         A, b = self.input_polytope()
         load = A @ u
         return min(1.0, float(np.min(np.where(load > 1e-12, b / np.maximum(load, 1e-12), np.inf)))) * u
@@ -217,13 +230,6 @@ def model_class(name: str) -> type:
 def model_named(name: str, **params: float) -> RobotModel:
     """A model by its registered name, with its parameters."""
     return model_class(name)(**params)
-
-
-def own_rows(model: RobotModel, x: Array, gamma: float) -> tuple[Array, Array] | None:
-    """A model's constraints on its own state (the dynamic unicycle's speed limit), A u >= b,
-    or None."""
-    rows = getattr(model, "own_rows", None)
-    return None if rows is None else rows(x, gamma)
 
 
 def model_fields(name: str) -> tuple[str, ...]:

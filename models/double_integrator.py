@@ -206,6 +206,7 @@ class DoubleIntegrator(ModelBase):
         return brake_command(x[:, self.dim:], self.u_max, dt_s)
 
     extra_names = ()  # sensing's p and v are the whole state
+    speed_bound = float("inf")  # no speed limit of its own: its barriers bound how fast it closes in
 
     @property
     def braking_accel(self) -> float:

@@ -328,10 +328,10 @@ class DynamicUnicycle(PlanarBody):
         drift, gain = self.output_affine(x)
         return drift + np.einsum("nij,nj->ni", gain, u)
 
-    turn_speed_floor: float = 0.1  # m/s, the nominal's steering below this speed (`nominal_input`)
-    qp_in_output_space = False  # agents/model_controller.py: G is singular at rest
+    turn_speed_floor: float = 0.1  # m/s, the nominal's steering below this speed (`output_to_input`)
+    qp_in_output_space = False  # G is singular at rest: the controller guides the nominal (agents/controller.py)
 
-    def nominal_input(self, x: Array, desired: Array) -> Array:
+    def output_to_input(self, x: Array, desired: Array) -> Array:
         """[a, omega] for a desired p'': a = e . p''; omega = e_perp . p'' / max(|s|, floor).
         G = [e, s e_perp] is singular at rest, where G^+ would never turn the robot: stopped
         in front of an obstacle it would stay stopped; the floor turns it towards p''."""

@@ -22,7 +22,6 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 import numpy.typing as npt
-from scipy.sparse.csgraph import shortest_path
 
 Array = npt.NDArray[np.float64]
 Edge = tuple[int, int]
@@ -88,6 +87,8 @@ def is_connected(A: Array, tol: float = 1e-9) -> bool:
 
 def geodesics(A: Array) -> Array:
     """Shortest-path lengths with edge weights as lengths (inf between components)."""
+    from scipy.sparse.csgraph import shortest_path  # here: scipy costs every process ~0.2 s to import
+
     return shortest_path(A, method="D", directed=False, unweighted=False)
 
 

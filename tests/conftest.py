@@ -1,4 +1,11 @@
+"""Shared fixtures and helpers of the test suite."""
+
 from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -7,3 +14,16 @@ import pytest
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+def runs_two_at_a_time(run: Callable[..., dict], base: Path, jobs: dict[str, tuple]) -> Iterator[dict[str, Future]]:
+    """For a module-scoped fixture (`yield from`): start every `run(base / name, *args)` of
+    `jobs`, as many at once as there are CPUs (two here); a test takes its summary with
+    `.result()`, which re-raises what its run raised. The module ends only when every run has
+    (so no run competes with the next module's tests, some of which keep real time).
+
+    For in-process runs (one process each, one CPU each): a module's runs then take half the
+    wall time they take one after another, and lockstep trajectories do not depend on the load.
+    """
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        yield {name: pool.submit(run, base / name, *args) for name, args in jobs.items()}

@@ -15,6 +15,7 @@ import pytest
 
 pytestmark = pytest.mark.integration
 SWARM = [sys.executable, "-m", "hocbf_swarm"]
+QUIET = ["--quiet", "--set", "world.figures=false"]  # figures are tested elsewhere; each costs ~2 s
 
 
 def progress_t(log: Path) -> float:
@@ -46,7 +47,7 @@ def alive(pid: int) -> bool:
 
 def test_a_world_killed_mid_run_leaves_a_record_summarized_as_crashed(tmp_path):
     out = tmp_path / "r"
-    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--quiet", "--set", "time.mode=lockstep",
+    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), *QUIET, "--set", "time.mode=lockstep",
                              "--set", "duration_s=12.0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t_kill = wait_for_progress(out / "logs" / "world.log", 4.0, proc)
     os.kill(pid_of(f"swarm world .*--out {out}"), signal.SIGKILL)
@@ -67,7 +68,7 @@ def test_a_world_killed_mid_run_leaves_a_record_summarized_as_crashed(tmp_path):
 
 def test_summarize_rebuilds_the_safety_figures_of_a_finished_run(tmp_path):
     out = tmp_path / "r"
-    proc = subprocess.run([*SWARM, "run", "crossing", "--out", str(out), "--quiet", "--set", "time.mode=lockstep",
+    proc = subprocess.run([*SWARM, "run", "crossing", "--out", str(out), *QUIET, "--set", "time.mode=lockstep",
                            "--set", "duration_s=5.0"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     live = json.loads((out / "summary.json").read_text())
@@ -85,7 +86,7 @@ def test_summarize_rebuilds_the_safety_figures_of_a_finished_run(tmp_path):
 
 def test_a_killed_launcher_leaves_the_run_to_finish_and_no_process_behind(tmp_path):
     out = tmp_path / "r"
-    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--quiet", "--set", "duration_s=6.0"],
+    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), *QUIET, "--set", "duration_s=6.0"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     wait_for_progress(out / "logs" / "world.log", 2.0, proc)
     proc.kill()  # kill -9 the launcher: its children are not told
@@ -110,29 +111,35 @@ def test_a_killed_launcher_leaves_the_run_to_finish_and_no_process_behind(tmp_pa
 
 def run_summary(out: Path, *sets: str, scenario: str = "case_study", timeout_s: float = 180.0) -> tuple[int, dict]:
     args = [x for item in sets for x in ("--set", item)]
-    proc = subprocess.run([*SWARM, "run", scenario, "--out", str(out), "--quiet", *args], capture_output=True,
+    proc = subprocess.run([*SWARM, "run", scenario, "--out", str(out), *QUIET, *args], capture_output=True,
                           text=True, timeout=timeout_s)
     return proc.returncode, json.loads((out / "summary.json").read_text())
 
 
 def test_a_process_fault_kills_a_robot_at_the_same_virtual_instant_every_time(tmp_path):
+    """Over real processes the fault is a real SIGKILL; in process the robot just stops. The two
+    runs have one trajectory (and the in-process one is deterministic): the kill lands on the
+    same virtual instant every time. (tests/test_inproc.py's cells cover the other faults.)"""
     kill = 'faults.process=[{robot=2, at_s=5, action="kill"}]'
-    runs = [run_summary(tmp_path / name, "time.mode=lockstep", "duration_s=8", kill) for name in ("a", "b")]
+    runs = [run_summary(tmp_path / transport, "time.mode=lockstep", "duration_s=8", kill,
+                        f"time.transport={transport}") for transport in ("zenoh", "inproc")]
     for code, s in runs:
         assert code == 0  # the robot's death is the experiment, not a failure of the run
         assert s["status"] == "completed" and s["dead_robots"] == [2]
         assert s["dead_at_s"] == {"2": 5.0}  # it missed the tick of t = 5 s exactly
         assert s["process_faults"] == [{"robot": 2, "action": "kill", "at_s": 5.0, "t_s": 5.0}]
         robot2 = [p for p in s["processes"] if p["role"] == "robot" and p["id"] == 2][0]
-        assert robot2["signal"] == "SIGKILL" and robot2["process_fault"] is True
+        assert robot2["process_fault"] is True
         others = [p["exit_code"] for p in s["processes"] if p["role"] == "robot" and p["id"] != 2]
         assert others == [0, 0, 0, 0]
+    robot2 = [p for p in runs[0][1]["processes"] if p["role"] == "robot" and p["id"] == 2][0]
+    assert robot2["signal"] == "SIGKILL" and len({p["pid"] for p in runs[0][1]["processes"]}) == 6
     assert runs[0][1]["trajectory_sha256"] == runs[1][1]["trajectory_sha256"]
 
 
 def test_a_stalled_world_slips_its_clock_and_the_robots_brake_meanwhile(tmp_path):
     out = tmp_path / "r"
-    proc = subprocess.Popen([*SWARM, "run", "case_study", "--out", str(out), "--quiet", "--set", "duration_s=10"],
+    proc = subprocess.Popen([*SWARM, "run", "case_study", "--out", str(out), *QUIET, "--set", "duration_s=10"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wait_for_progress(out / "logs" / "world.log", 3.0, proc)
     world = pid_of(f"swarm world .*--out {out}")
@@ -194,14 +201,14 @@ def test_a_lockstep_robot_that_is_slow_not_dead_is_waited_for_and_the_trajectory
     would) is alive, so the world waits for it instead of counting it dead, the others wait
     too (the world's Waiting heartbeats tell them it has not vanished), and the trajectory is
     bit for bit the one of an undisturbed run."""
-    sets = ["--set", "time.mode=lockstep", "--set", "duration_s=20", "--set", "time.deadline_s=1s",
+    sets = ["--set", "time.mode=lockstep", "--set", "duration_s=10", "--set", "time.deadline_s=1s",
             "--set", "world.progress_period_s=0.1"]
     clean = tmp_path / "clean"
-    done = subprocess.run([*SWARM, "run", "crossing", "--out", str(clean), "--quiet", *sets], capture_output=True,
+    done = subprocess.run([*SWARM, "run", "crossing", "--out", str(clean), *QUIET, *sets], capture_output=True,
                           text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     out = tmp_path / "held"
-    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--quiet", *sets],
+    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), *QUIET, *sets],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     wait_for_progress(out / "logs" / "world.log", 3.0, proc)
     robot = pid_of(f"swarm agent --id 1 --scenario {out}/")

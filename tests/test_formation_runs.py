@@ -1,4 +1,7 @@
-"""Integration: the chapter 4 formation examples as separate robot processes over Zenoh."""
+"""Integration: the chapter 4 formation examples. In realtime (the default time mode) as
+separate robot processes over Zenoh; in lockstep in process (`time.transport=inproc`), which is
+the multi-process lockstep bit for bit (tests/test_inproc.py checks it by hash on formation_gap
+under loss), at less CPU."""
 
 from __future__ import annotations
 
@@ -8,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import runs_two_at_a_time
 
 from hocbf_swarm.scenario import ScenarioError, load
 
@@ -17,36 +21,53 @@ FIGURES = ("fig4_formation_initial.png", "fig4_formation_final.png", "fig4_traje
 
 
 def run(out: Path, scenario: str, *sets: str) -> dict:
+    """A run of `scenario`; a lockstep one in process."""
     args = [*SWARM, "run", scenario, "--out", str(out), "--quiet"]
+    if "time.mode=lockstep" in sets:
+        args += ["--set", "time.transport=inproc"]
     for item in sets:
         args += ["--set", item]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=300, start_new_session=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    return json.loads((out / "summary.json").read_text())
+    return {**json.loads((out / "summary.json").read_text()), "run_dir": str(out)}
 
 
-@pytest.mark.integration
-@pytest.mark.parametrize("scenario,time_mode", [
-    ("formation_rigid", "realtime"),  # the default time mode, asynchronous robots
-    ("formation_scale_rotate", "lockstep"),
-    ("formation_morph", "lockstep"),
-])
-def test_formation_examples_arrive_safe_and_in_shape(tmp_path, scenario, time_mode):
-    s = run(tmp_path / "r", scenario, f"time.mode={time_mode}")
+LOCKSTEP_RUNS = {name: (name, "time.mode=lockstep") for name in ("formation_scale_rotate", "formation_morph",
+                                                                    "formation_gap")}
+
+
+@pytest.fixture(scope="module")
+def lockstep_runs(tmp_path_factory):
+    """The in-process lockstep runs of this module, two at a time (tests/conftest.py)."""
+    yield from runs_two_at_a_time(run, tmp_path_factory.mktemp("formations"), LOCKSTEP_RUNS)
+
+
+def check_arrived_in_shape(s: dict, out: Path) -> None:
     assert s["collisions"] == 0 and s["min_h_robot"] > 0
     assert s["centre_goal_error"] < 0.1
     assert s["formation_error_final"] < 0.05  # against the final desired (deformed, morphed) shape
     assert s["formation_error_max"] >= s["formation_error_rms"] >= 0
     for name in FIGURES:
-        assert (tmp_path / "r" / name).stat().st_size > 10_000, name
+        assert (out / name).stat().st_size > 10_000, name
+
+
+@pytest.mark.integration
+def test_the_rigid_formation_arrives_safe_and_in_shape_over_processes_in_realtime(tmp_path):
+    # the default time mode: asynchronous robots, one process each
+    check_arrived_in_shape(run(tmp_path / "r", "formation_rigid", "time.mode=realtime"), tmp_path / "r")
+
+
+@pytest.mark.parametrize("scenario", ["formation_scale_rotate", "formation_morph"])
+def test_deforming_and_morphing_formations_arrive_safe_and_in_shape(lockstep_runs, scenario):
+    s = lockstep_runs[scenario].result()
+    check_arrived_in_shape(s, Path(s["run_dir"]))
     if scenario == "formation_scale_rotate":
         d = s["deformation_final"]
         assert d["scale"] == pytest.approx(0.6, abs=0.01) and d["angle_rad"] == pytest.approx(1.0, abs=0.01)
 
 
-@pytest.mark.integration
-def test_the_formation_shrinks_through_the_gap_and_recovers(tmp_path):
-    s = run(tmp_path / "r", "formation_gap", "time.mode=lockstep")
+def test_the_formation_shrinks_through_the_gap_and_recovers(lockstep_runs):
+    s = lockstep_runs["formation_gap"].result()
     assert s["collisions"] == 0 and s["min_h_robot"] > 0 and s["min_h_obstacle"] > 0
     assert s["scale_achieved_min"] < 0.5  # the 4 m pentagon had to shrink for a 2.4 m gap ...
     assert s["deformation_final"]["scale"] == pytest.approx(1.0, abs=0.01)  # ... and recovered
@@ -54,7 +75,7 @@ def test_the_formation_shrinks_through_the_gap_and_recovers(tmp_path):
     series = s["scale_over_time"]
     assert len(series["t_s"]) == len(series["achieved"]) == len(series["desired"]) > 10
     assert min(x for x in series["desired"] if x is not None) < 0.5
-    assert (tmp_path / "r" / "fig4_scale.png").stat().st_size > 10_000
+    assert (Path(s["run_dir"]) / "fig4_scale.png").stat().st_size > 10_000
 
 
 def test_formation_scenarios_fill_starts_and_goals_from_the_shape():

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from test_pinned_trajectories import CASES, PINNED
 
 from hocbf_swarm.protocol.inbox import Received
 from hocbf_swarm.protocol.inproc import Bus, InprocSession, key_matches
@@ -47,7 +48,7 @@ def test_the_bus_leaves_out_a_session_s_own_samples_when_asked_and_drops_the_old
 
 def run(out: Path, scenario: str, transport: str, *sets: str) -> dict:
     args = [*SWARM, "run", scenario, "--out", str(out), "--quiet", "--set", "time.mode=lockstep",
-            "--set", f"time.transport={transport}"]
+            "--set", f"time.transport={transport}", "--set", "world.figures=false"]
     for s in sets:
         args += ["--set", s]
     done = subprocess.run(args, capture_output=True, text=True, timeout=300, start_new_session=True)
@@ -55,7 +56,9 @@ def run(out: Path, scenario: str, transport: str, *sets: str) -> dict:
     return json.loads((out / "summary.json").read_text())
 
 
-# (case study alone over processes: tests/test_hosting_runs.py, against its pinned trajectory)
+# Runs pinned in process (tests/test_pinned_trajectories.py) run here over processes only, against
+# their pinned hash: the mixed swarm of every model below, the case study alone in
+# tests/test_hosting_runs.py. A killed robot: tests/test_crash_runs.py, both ways.
 CELLS = {
     "swap_circle, 100 ms, predict": ("swap_circle", "duration_s=8", "network.delay=100ms", "estimator=predict"),
     "formation_gap, 30 % loss": ("formation_gap", "duration_s=8", "network.loss=30%"),
@@ -64,9 +67,6 @@ CELLS = {
                                    "network.ge_1_k=0%", "estimator=split"),
     "crossing, partition, robust": ("crossing", "duration_s=6", "estimator=robust",
                                     "network.partitions=[{start_s=1.0, end_s=2.0, groups=[[0], [1, 2]]}]"),
-    "case_study, robot 2 killed at 3 s, zero": ("case_study", "duration_s=6", "estimator=zero",
-                                                'faults.process=[{robot=2, at_s=3, action="kill"}]'),
-    "heterogeneous models": ("heterogeneous", "duration_s=8"),
 }
 
 
@@ -83,6 +83,15 @@ def test_in_process_and_multi_process_lockstep_give_the_same_trajectory(tmp_path
     assert inproc["network"]["share"]["dropped_loss"] == procs["network"]["share"]["dropped_loss"]
     assert {p["pid"] for p in inproc["processes"]} != {p["pid"] for p in procs["processes"]}
     assert len({p["pid"] for p in inproc["processes"]}) == 1  # one process: really in process
+
+
+@pytest.mark.integration
+def test_a_mixed_swarm_over_processes_has_its_pinned_in_process_trajectory(tmp_path):
+    scenario, overrides = CASES["heterogeneous"]
+    procs = run(tmp_path / "zenoh", scenario, "zenoh", *overrides)
+    assert procs["status"] == "completed" and len({p["pid"] for p in procs["processes"]}) == 6
+    assert procs["models"] == ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"]
+    assert procs["trajectory_sha256"] == PINNED["heterogeneous"]
 
 
 @pytest.mark.integration

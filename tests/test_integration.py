@@ -31,9 +31,12 @@ FIGURES = ["fig3_1_positions.png", "fig3_2_trajectories.png", "fig3_3_min_h_robo
            "fig3_4_min_h_obstacle.png", "fig3_5_goal_distance.png", "fig3_6_control_effort.png"]
 
 
-def swarm_run(out: Path, *args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run([*SWARM, "run", "--out", str(out), *args], capture_output=True, text=True,
-                          timeout=timeout, start_new_session=True)
+NO_FIGURES = ["--set", "world.figures=false"]  # the default run below checks them; each costs ~2 s
+
+
+def swarm_run(out: Path, *args: str, timeout: float = 240, figures: bool = False) -> subprocess.CompletedProcess:
+    return subprocess.run([*SWARM, "run", "--out", str(out), *args, *([] if figures else NO_FIGURES)],
+                          capture_output=True, text=True, timeout=timeout, start_new_session=True)
 
 
 def summary(out: Path) -> dict:
@@ -59,7 +62,7 @@ def no_process_left(run_id: str) -> bool:
 
 def test_default_scenario_is_safe_and_reaches_every_goal_from_six_processes(tmp_path):
     out = tmp_path / "run"
-    proc = swarm_run(out)
+    proc = swarm_run(out, figures=True)  # `swarm run`, nothing else
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = summary(out)
     assert s["status"] == "completed"
@@ -92,7 +95,7 @@ def test_default_scenario_is_safe_and_reaches_every_goal_from_six_processes(tmp_
 
 def test_the_world_reports_collisions_when_pair_constraints_are_off(tmp_path):
     out = tmp_path / "run"
-    proc = swarm_run(out, "crossing", "--set", "control.inter_robot=false")
+    proc = swarm_run(out, "crossing", "--set", "control.inter_robot=false", "--set", "duration_s=4")  # meet at ~2 s
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = summary(out)
     assert s["robot_collisions"] >= 1
@@ -109,7 +112,8 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
     # Security off: this is what the codec and the windows stop on their own, from a session
     # that, with security on, would get no session at all (tests/test_security_runs.py).
     proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--run-id", run_id,
-                             "--listen", endpoint, "--set", "security.mode=off"], stdout=subprocess.PIPE,
+                             "--listen", endpoint, "--set", "security.mode=off", "--set", "duration_s=6",
+                             *NO_FIGURES], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     nan_share = framed({"schema": SCHEMA_VERSION, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
                                "p": [float("nan"), 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0], "t_sent": 0.0})
@@ -180,7 +184,7 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
 def test_ctrl_c_leaves_a_consistent_run_directory(tmp_path):
     out = tmp_path / "run"
     run_id = f"sigint{uuid.uuid4().hex[:6]}"
-    proc = subprocess.Popen([*SWARM, "run", "--out", str(out), "--run-id", run_id],
+    proc = subprocess.Popen([*SWARM, "run", "--out", str(out), "--run-id", run_id, *NO_FIGURES],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     world_log = out / "logs" / "world.log"
     deadline = time.monotonic() + 60
@@ -207,8 +211,9 @@ def test_ctrl_c_leaves_a_consistent_run_directory(tmp_path):
 def test_a_robot_that_dies_is_braked_by_the_world_and_fails_the_run(tmp_path):
     out = tmp_path / "run"
     run_id = f"kill{uuid.uuid4().hex[:6]}"
-    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--run-id", run_id],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--run-id", run_id, "--set", "duration_s=5",
+                             *NO_FIGURES], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     world_log = out / "logs" / "world.log"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not (world_log.exists() and "PROGRESS 2." in world_log.read_text()):

@@ -1,4 +1,8 @@
-"""Integration: real processes over real Zenoh with injected faults, lockstep time, sweeps."""
+"""Integration: real processes over real Zenoh with injected faults, lockstep time, sweeps.
+
+The estimators' safety (with and without heavy delay) is a property of the control law, not of
+the transport: those runs use the in-process transport, which is the multi-process run bit for
+bit (tests/test_inproc.py checks it by hash with each estimator and fault kind)."""
 
 from __future__ import annotations
 
@@ -9,13 +13,16 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+from conftest import runs_two_at_a_time
 
 pytestmark = pytest.mark.integration
 SWARM = [sys.executable, "-m", "hocbf_swarm"]
-LOCKSTEP = ["--set", "time.mode=lockstep"]
+LOCKSTEP = ["--set", "time.mode=lockstep", "--set", "world.figures=false"]
+INPROC = "time.transport=inproc"
 
 
 def run(out: Path, scenario: str, *sets: str, timeout: float = 240) -> dict:
+    """A lockstep run without figures (over real processes unless `sets` holds INPROC)."""
     args = [*SWARM, "run", scenario, "--out", str(out), "--quiet", *LOCKSTEP]
     for item in sets:
         args += ["--set", item]
@@ -77,18 +84,30 @@ def test_a_partition_cuts_exactly_its_links_for_exactly_its_window(tmp_path):
     assert s["network"]["share"]["delay_ms_mean"] == pytest.approx(20.0)
 
 
-@pytest.mark.parametrize("estimator", ["last", "zero", "split", "robust", "predict"])
-def test_every_estimator_is_safe_without_faults(tmp_path, estimator):
-    s = run(tmp_path / "r", "swap_circle", f"estimator={estimator}", "duration_s=10.0")
+ESTIMATORS = ["last", "zero", "split", "robust", "predict"]
+DELAYED = ("network.delay=200ms", "duration_s=10.0", INPROC)
+RUNS = {**{estimator: ("swap_circle", f"estimator={estimator}", "duration_s=10.0", INPROC) for estimator in ESTIMATORS},
+        **{f"{estimator}_200ms": ("swap_circle", f"estimator={estimator}", *DELAYED)
+           for estimator in ("last", "robust", "predict")}}
+
+
+@pytest.fixture(scope="module")
+def estimator_runs(tmp_path_factory):
+    """The in-process runs of the estimators' tests, two at a time (tests/conftest.py)."""
+    yield from runs_two_at_a_time(run, tmp_path_factory.mktemp("estimators"), RUNS)
+
+
+@pytest.mark.parametrize("estimator", ESTIMATORS)
+def test_every_estimator_is_safe_without_faults(estimator_runs, estimator):
+    s = estimator_runs[estimator].result()
     assert s["collisions"] == 0 and s["min_h_robot"] > 0, s["collision_events"][:3]
 
 
-def test_heavy_delay_breaks_the_thesis_rule_and_robust_estimators_hold(tmp_path):
-    delayed = ("network.delay=200ms", "duration_s=10.0")
-    last = run(tmp_path / "last", "swap_circle", "estimator=last", *delayed)
+def test_heavy_delay_breaks_the_thesis_rule_and_robust_estimators_hold(estimator_runs):
+    last = estimator_runs["last_200ms"].result()
     assert last["collisions"] > 0 and last["min_h_robot"] < 0 and last["violation_time_s"] > 0
     for estimator in ("robust", "predict"):
-        s = run(tmp_path / estimator, "swap_circle", f"estimator={estimator}", *delayed)
+        s = estimator_runs[f"{estimator}_200ms"].result()
         assert s["collisions"] == 0 and s["min_h_robot"] > 0, (estimator, s["collision_events"][:3])
 
 

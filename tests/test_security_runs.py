@@ -23,6 +23,7 @@ from hocbf_swarm.protocol.security import Credentials, apply_auth, read_credenti
 
 pytestmark = pytest.mark.integration
 SWARM = [sys.executable, "-m", "hocbf_swarm"]
+QUIET = ["--quiet", "--set", "world.figures=false"]  # figures are tested elsewhere; each costs ~2 s
 SETS = ["--set", "time.mode=lockstep", "--set", "duration_s=6.0"]
 RUN_ID = "attacked"
 
@@ -61,12 +62,12 @@ def summary(out: Path) -> dict:
 
 
 def test_a_run_attacked_with_robot_1s_credentials_is_the_run_left_alone(tmp_path):
-    clean = subprocess.run([*SWARM, "run", "crossing", "--out", str(tmp_path / "clean"), "--quiet", *SETS],
+    clean = subprocess.run([*SWARM, "run", "crossing", "--out", str(tmp_path / "clean"), *QUIET, *SETS],
                            capture_output=True, text=True, timeout=240)
     assert clean.returncode == 0, clean.stderr[-2000:]
     port = free_port()
     out = tmp_path / "attacked"
-    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--quiet", *SETS, "--run-id", RUN_ID,
+    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), *QUIET, *SETS, "--run-id", RUN_ID,
                              "--listen", f"tcp/127.0.0.1:{port}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     wait_for(out / "secrets" / "robot-1.json", port, proc)
@@ -116,7 +117,7 @@ def test_a_run_attacked_with_robot_1s_credentials_is_the_run_left_alone(tmp_path
 
 def test_secrets_are_private_and_appear_in_no_record(tmp_path):
     out = tmp_path / "r"
-    proc = subprocess.run([*SWARM, "run", "crossing", "--out", str(out), "--quiet", "--set", "duration_s=1.0"],
+    proc = subprocess.run([*SWARM, "run", "crossing", "--out", str(out), *QUIET, "--set", "duration_s=1.0"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     secrets = out / "secrets"
@@ -145,7 +146,7 @@ def test_mtls_refuses_a_certificate_from_another_ca_even_with_a_valid_password(t
 
     port = free_port()
     out = tmp_path / "tls"
-    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--quiet", "--set", "duration_s=4.0",
+    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), *QUIET, "--set", "duration_s=4.0",
                              "--run-id", RUN_ID, "--listen", f"tls/127.0.0.1:{port}", "--tls", str(tmp_path / "pki")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     wait_for(out / "secrets" / "robot-1.json", port, proc)
@@ -219,7 +220,7 @@ def test_a_junk_flood_from_an_insider_is_rejected_and_counted_and_an_outsider_ge
     port = free_port()
     out = tmp_path / "flooded"
     run_id = "flooded"
-    proc = subprocess.Popen([*SWARM, "run", "case_study", "--out", str(out), "--quiet", "--run-id", run_id,
+    proc = subprocess.Popen([*SWARM, "run", "case_study", "--out", str(out), *QUIET, "--run-id", run_id,
                              "--listen", f"tcp/127.0.0.1:{port}", "--set", "duration_s=14"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     creds = out / "secrets" / "robot-1.json"
@@ -259,7 +260,7 @@ def test_an_insider_declares_no_liveliness_token_but_its_own(tmp_path):
     robot 1's credentials declare for robot 0 and for an unknown robot 7; and nobody dies."""
     port = free_port()
     out = tmp_path / "r"
-    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), "--quiet", "--set", "duration_s=5.0",
+    proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), *QUIET, "--set", "duration_s=5.0",
                              "--run-id", RUN_ID, "--listen", f"tcp/127.0.0.1:{port}"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     wait_for(out / "secrets" / "robot-2.json", port, proc)

@@ -165,7 +165,7 @@ def test_an_overloaded_host_is_reported_and_parked_robots_stay_parked(tmp_path):
 
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2 * (os.cpu_count() or 1))]
     try:
-        code, s = run_summary(tmp_path / "r")
+        code, s = run_summary(tmp_path / "r", "duration_s=15")  # at their goals by ~12 s, unloaded
     finally:
         for hog in hogs:
             hog.kill()

@@ -32,8 +32,11 @@ def run(out: Path, scenario: str, *sets: str) -> dict:
     return {**json.loads((out / "summary.json").read_text()), "run_dir": str(out)}
 
 
-LOCKSTEP_RUNS = {name: (name, "time.mode=lockstep") for name in ("formation_scale_rotate", "formation_morph",
-                                                                    "formation_gap")}
+# Durations: each run ends ~4 s after its last robot is at its slot (the scenario files give
+# 25-30 s, for watching); the deformation is complete by 12 s, the morph by 10 s.
+LOCKSTEP_RUNS = {"formation_scale_rotate": ("formation_scale_rotate", "time.mode=lockstep", "duration_s=14"),
+                 "formation_morph": ("formation_morph", "time.mode=lockstep", "duration_s=14"),
+                 "formation_gap": ("formation_gap", "time.mode=lockstep", "duration_s=19")}
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +57,8 @@ def check_arrived_in_shape(s: dict, out: Path) -> None:
 @pytest.mark.integration
 def test_the_rigid_formation_arrives_safe_and_in_shape_over_processes_in_realtime(tmp_path):
     # the default time mode: asynchronous robots, one process each
-    check_arrived_in_shape(run(tmp_path / "r", "formation_rigid", "time.mode=realtime"), tmp_path / "r")
+    check_arrived_in_shape(run(tmp_path / "r", "formation_rigid", "time.mode=realtime", "duration_s=13"),
+                           tmp_path / "r")  # at their slots by ~8.5 s
 
 
 @pytest.mark.parametrize("scenario", ["formation_scale_rotate", "formation_morph"])

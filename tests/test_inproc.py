@@ -60,9 +60,9 @@ def run(out: Path, scenario: str, transport: str, *sets: str) -> dict:
 # their pinned hash: the mixed swarm of every model below, the case study alone in
 # tests/test_hosting_runs.py. A killed robot: tests/test_crash_runs.py, both ways.
 CELLS = {
-    "swap_circle, 100 ms, predict": ("swap_circle", "duration_s=8", "network.delay=100ms", "estimator=predict"),
-    "formation_gap, 30 % loss": ("formation_gap", "duration_s=8", "network.loss=30%"),
-    "swap_circle, bursts, split": ("swap_circle", "duration_s=8", "network.loss_model=gilbert_elliott",
+    "swap_circle, 100 ms, predict": ("swap_circle", "duration_s=6", "network.delay=100ms", "estimator=predict"),
+    "formation_gap, 30 % loss": ("formation_gap", "duration_s=6", "network.loss=30%"),
+    "swap_circle, bursts, split": ("swap_circle", "duration_s=6", "network.loss_model=gilbert_elliott",
                                    "network.ge_p=5%", "network.ge_r=20%", "network.ge_1_h=100%",
                                    "network.ge_1_k=0%", "estimator=split"),
     "crossing, partition, robust": ("crossing", "duration_s=6", "estimator=robust",

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from test_pinned_trajectories import PINNED
 
 pytestmark = pytest.mark.integration
 SWARM = [sys.executable, "-m", "hocbf_swarm"]
@@ -110,14 +111,11 @@ def mesh_run(tmp: Path, sets: list[str], auth: bool = False) -> dict:
 
 
 def test_a_lockstep_run_across_two_routers_is_the_one_router_run(tmp_path):
+    # The one-router run (and the in-process one) of this scenario is pinned:
+    # tests/test_pinned_trajectories.py, over one router in tests/test_hosting_runs.py.
     sets = ["security.mode=off", "time.mode=lockstep", "duration_s=6", "world.figures=false"]
     mesh = mesh_run(tmp_path / "mesh", sets)
-    (tmp_path / "one").mkdir()
-    one = subprocess.run([*SWARM, "run", "case_study", "--out", str(tmp_path / "one" / "run"), "--quiet",
-                          *sum((["--set", s] for s in sets), [])], capture_output=True, text=True, timeout=240)
-    assert one.returncode == 0, one.stderr[-2000:]
-    single = json.loads((tmp_path / "one" / "run" / "summary.json").read_text())
-    assert mesh["status"] == "completed" and mesh["trajectory_sha256"] == single["trajectory_sha256"]
+    assert mesh["status"] == "completed" and mesh["trajectory_sha256"] == PINNED["case_study_6s"]
 
 
 def test_a_realtime_run_across_two_routers_is_safe_and_reaches_its_goals(tmp_path):
@@ -133,7 +131,6 @@ def test_an_authenticated_mesh_runs_the_same_trajectory_and_refuses_an_outsider(
     connected to: usrpwd proves only the connecting side)."""
     sets = ["time.mode=lockstep", "duration_s=6", "world.figures=false"]  # security.mode = "auth"
     mesh = mesh_run(tmp_path / "mesh", sets, auth=True)
-    clear = mesh_run(tmp_path / "clear", [*sets, "security.mode=off"])
-    assert mesh["status"] == "completed" and mesh["trajectory_sha256"] == clear["trajectory_sha256"]
+    assert mesh["status"] == "completed" and mesh["trajectory_sha256"] == PINNED["case_study_6s"]
     assert mesh["rejected_messages"] == {}
     assert mesh["_outsider_refused"] == [True, True]  # a router's name with a guessed password

@@ -8,11 +8,13 @@ import json
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from barrier_helpers import static_rows
+from conftest import runs_two_at_a_time
 
 from hocbf_swarm import scenario as scen
 from hocbf_swarm.geometry.obstacle_kinds import distances
@@ -129,7 +131,7 @@ def test_the_double_integrator_s_closed_form_barriers_refuse_a_segment():
 
 SLANTED_WALLS = """
 name = "slanted_walls"
-duration_s = 20.0
+duration_s = 19.0
 [workspace]
 lower = [0.0, 0.0]
 upper = [10.0, 10.0]
@@ -152,22 +154,37 @@ ends = [[5.5, 3.5], [7.5, 2.5]]
 """
 
 
-@pytest.mark.integration
-@pytest.mark.parametrize("model", ["double_integrator", "unicycle"])
-def test_a_swarm_crosses_slanted_walls_over_real_processes(tmp_path, model):
-    """The segment kind end to end: validated, kept by the robots' rows (the double
-    integrator's HOCBF and a unicycle's), certified by the world, drawn in the figures."""
-    path = tmp_path / "slanted.toml"
+def run_slanted(out: Path, model: str) -> dict:
+    """The slanted-walls scenario with `model`, in process (the multi-process run bit for bit:
+    tests/test_inproc.py), in lockstep."""
+    out.mkdir(parents=True)
+    path = out.parent / f"{out.name}.toml"
     path.write_text(SLANTED_WALLS)
-    out = tmp_path / "run"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", scen.ScenarioWarning)
-        assert scen.load(path).obstacles[0].kind == "segment"
     done = subprocess.run([sys.executable, "-m", "hocbf_swarm", "run", str(path), "--out", str(out), "--quiet",
-                           "--set", "time.mode=lockstep", "--set", f"robots.model={model}"],
+                           "--set", "time.mode=lockstep", "--set", "time.transport=inproc",
+                           "--set", f"robots.model={model}"],
                           capture_output=True, text=True, timeout=300, start_new_session=True)
     assert done.returncode == 0, done.stderr[-2000:]
-    s = json.loads((out / "summary.json").read_text())
+    return {**json.loads((out / "summary.json").read_text()), "run_dir": str(out)}
+
+
+@pytest.fixture(scope="module")
+def slanted_runs(tmp_path_factory):
+    """Both models' runs, two at a time (tests/conftest.py)."""
+    yield from runs_two_at_a_time(run_slanted, tmp_path_factory.mktemp("slanted"),
+                                  {model: (model,) for model in ("double_integrator", "unicycle")})
+
+
+@pytest.mark.parametrize("model", ["double_integrator", "unicycle"])
+def test_a_swarm_crosses_slanted_walls(slanted_runs, model, tmp_path):
+    """The segment kind end to end: validated, kept by the robots' rows (the double
+    integrator's HOCBF and a unicycle's), certified by the world, drawn in the figures."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", scen.ScenarioWarning)
+        (tmp_path / "slanted.toml").write_text(SLANTED_WALLS)
+        assert scen.load(tmp_path / "slanted.toml").obstacles[0].kind == "segment"
+    s = slanted_runs[model].result()
+    out = Path(s["run_dir"])
     assert s["collisions"] == 0 and s["min_h_obstacle"] >= 0, s["collision_events"]
     assert s["goals_reached"] == 5, s["final_goal_distance_m"]
     assert s["min_h_obstacle"] < 1.0  # the walls were in the way: the barrier acted

@@ -29,7 +29,7 @@ def run(scenario: str, out: Path, *sets: str) -> dict:
 
 @pytest.mark.parametrize("scenario, leader", [("convoy", 0), ("hierarchy", 0)])
 def test_followers_hold_their_offsets_to_what_the_network_tells_them_of_their_reference(tmp_path, scenario, leader):
-    s = run(scenario, tmp_path / scenario)
+    s = run(scenario, tmp_path / scenario, "duration_s=16")  # every robot at its slot by 13 s (of the file's 25)
     assert s["status"] == "completed" and s["collisions"] == 0
     assert s["formation_error_final"] < 0.05
     assert s["time_to_goal_s"][leader] is not None  # the leader (root) reached its goal
@@ -42,7 +42,7 @@ def test_a_killed_leader_is_replaced_by_its_successor_and_the_survivors_finish_i
     scenario = load("leader_failure")
     kill_at = scenario.faults.process[0].at_s
     bound = scenario.network.neighbour_timeout + 2.0 / scenario.control.rate_hz
-    a = run("leader_failure", tmp_path / "a")
+    a = run("leader_failure", tmp_path / "a", "duration_s=17")  # the survivors at their slots by 13 s (of 30)
     assert a["dead_robots"] == [0] and a["dead_at_s"]["0"] == pytest.approx(kill_at)
     switches = a["topology_switches"]
     assert sorted(s["robot"] for s in switches) == [1, 2, 3]  # every survivor, once

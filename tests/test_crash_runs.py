@@ -47,8 +47,10 @@ def alive(pid: int) -> bool:
 
 def test_a_world_killed_mid_run_leaves_a_record_summarized_as_crashed(tmp_path):
     out = tmp_path / "r"
+    # 60 s, far beyond the kill: lockstep runs several times faster than real time and the
+    # progress line comes once a wall-clock second, so with 12 s the kill could land after the end.
     proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), *QUIET, "--set", "time.mode=lockstep",
-                             "--set", "duration_s=12.0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--set", "duration_s=60.0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t_kill = wait_for_progress(out / "logs" / "world.log", 4.0, proc)
     os.kill(pid_of(f"swarm world .*--out {out}"), signal.SIGKILL)
     killed_at = time.monotonic()
@@ -56,7 +58,7 @@ def test_a_world_killed_mid_run_leaves_a_record_summarized_as_crashed(tmp_path):
     assert proc.returncode == 1
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "crashed" and "rebuilt from" in s["rebuilt"]
-    assert t_kill - 1.0 <= s["simulated_s"] < 12.0  # at most the last record period is lost
+    assert t_kill - 1.0 <= s["simulated_s"] < 60.0  # at most the last record period is lost
     assert pq.read_table(out / "timeseries").column("t_s").to_numpy().max() == pytest.approx(s["simulated_s"])
     world = [p for p in s["processes"] if p["role"] == "world"][0]
     assert world["exit_code"] == -signal.SIGKILL and world["signal"] == "SIGKILL"

@@ -88,7 +88,8 @@ ESTIMATORS = ["last", "zero", "split", "robust", "predict"]
 DELAYED = ("network.delay=200ms", "duration_s=10.0", INPROC)
 RUNS = {**{estimator: ("swap_circle", f"estimator={estimator}", "duration_s=10.0", INPROC) for estimator in ESTIMATORS},
         **{f"{estimator}_200ms": ("swap_circle", f"estimator={estimator}", *DELAYED)
-           for estimator in ("last", "robust", "predict")}}
+           for estimator in ("last", "robust", "predict")},
+        "last_200ms_sensed": ("swap_circle", "estimator=last", *DELAYED, "network.neighbour_states=sensed")}
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +115,8 @@ def test_heavy_delay_breaks_the_thesis_rule_and_robust_estimators_hold(estimator
 def test_sweep_writes_a_row_per_run_and_resumes(tmp_path):
     out = tmp_path / "sweep"
     args = [*SWARM, "sweep", "crossing", "--grid", "network.delay=0ms,100ms", "--grid", "estimator=last,predict",
-            "--set", "time.mode=lockstep", "--set", "duration_s=3.0", "--jobs", "2", "--out", str(out)]
+            "--set", "time.mode=lockstep", "--set", "time.transport=inproc", "--set", "duration_s=3.0",
+            "--jobs", "2", "--out", str(out)]
     first = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert first.returncode == 0, first.stderr[-3000:]
     table = pq.read_table(out / "results.parquet").to_pylist()
@@ -138,10 +140,9 @@ def test_a_bad_grid_key_fails_before_anything_runs(tmp_path):
     assert not (tmp_path / "s").exists()
 
 
-def test_sensed_neighbour_states_separate_stale_inputs_from_stale_states(tmp_path):
+def test_sensed_neighbour_states_separate_stale_inputs_from_stale_states(estimator_runs):
     """With 200 ms on the peer link, `last` collides when states come from peers (above) but
     not when the world senses neighbours' states: then only u_hat_j is stale."""
-    s = run(tmp_path / "r", "swap_circle", "estimator=last", "network.delay=200ms", "duration_s=10.0",
-            "network.neighbour_states=sensed")
+    s = estimator_runs["last_200ms_sensed"].result()
     assert s["collisions"] == 0 and s["min_h_robot"] > 0
     assert s["u_hat_age_s"]["p50"] >= 0.2  # the inputs used were still 200 ms old

@@ -20,7 +20,7 @@ import pytest
 PAIRS = [(5.0, 5.0), (35.0, 5.0), (5.0, 35.0), (35.0, 35.0)]
 
 
-def scenario(scope: str, mode: str, per_process: int = 1) -> dict:
+def scenario(scope: str, mode: str, per_process: int = 1, transport: str = "zenoh") -> dict:
     start, goal = [], []
     for x, y in PAIRS:
         start += [[x - 1.2, y], [x + 1.2, y]]
@@ -34,14 +34,14 @@ def scenario(scope: str, mode: str, per_process: int = 1) -> dict:
         "control": {"gamma": 2.0, "keep_right_gain": 0.5, "max_neighbours": 8, "rate_hz": 20.0},
         "network": {"share_scope": scope},
         "world": {"figures": False},
-        "time": {"mode": mode},
+        "time": {"mode": mode, "transport": transport},
         "launch": {"robots_per_process": per_process},
     }
 
 
-def run(tmp_path: Path, scope: str, mode: str, per_process: int = 1) -> dict:
+def run(tmp_path: Path, scope: str, mode: str, per_process: int = 1, transport: str = "zenoh") -> dict:
     path = tmp_path / f"{scope}_{mode}.json"
-    path.write_text(json.dumps(scenario(scope, mode, per_process)))
+    path.write_text(json.dumps(scenario(scope, mode, per_process, transport)))
     out = tmp_path / f"run_{scope}_{mode}"
     proc = subprocess.run([sys.executable, "-m", "hocbf_swarm", "run", str(path), "--out", str(out), "--quiet"],
                           capture_output=True, text=True, timeout=180)
@@ -56,7 +56,7 @@ def deliveries(summary: dict) -> float:
 
 
 def test_scoped_lockstep_is_the_unscoped_trajectory_with_a_fraction_of_the_deliveries(tmp_path: Path) -> None:
-    everyone = run(tmp_path, "all", "lockstep")
+    everyone = run(tmp_path, "all", "lockstep", transport="inproc")  # bit for bit the run over processes
     scoped = run(tmp_path, "cells", "lockstep", per_process=3)  # hosted robots, each on its own session
     assert scoped["trajectory_sha256"] == everyone["trajectory_sha256"]
     assert scoped["collisions"] == 0 and scoped["goals_reached"] == 9

@@ -1,6 +1,5 @@
-"""Integration: two cells of the stress suite, run by the suite runner as a user runs it (the
-whole suite is a command: `swarm sweep --suite stress`, hours on two cores; docs/crowds.md).
-Its other networks and configurations are the benchmark's (`swarm sweep --suite stress`)."""
+"""Integration: four cells of the stress suite, run by the suite runner as a user runs it (the
+whole suite is a command: `swarm sweep --suite stress`, hours on two cores; docs/crowds.md)."""
 
 from __future__ import annotations
 
@@ -17,23 +16,25 @@ SWARM = [sys.executable, "-m", "hocbf_swarm"]
 def test_the_recommended_configuration_holds_in_stress_cells_and_the_suite_writes_its_tables(tmp_path):
     out = tmp_path / "suite"
     args = [*SWARM, "sweep", "--suite", "stress", "--scenarios", "swap8,corridor_blocked",
-            "--networks", "delay_100ms", "--configs", "recommended", "--seeds", "1", "--jobs", "2",
+            "--networks", "delay_100ms,bursts", "--configs", "recommended", "--seeds", "1", "--jobs", "2",
             "--grid", "duration_s=18",  # every swap8 robot is at its goal by 15 s (of the file's 30)
             "--out", str(out)]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = pq.read_table(out / "results.parquet").to_pylist()
-    assert len(rows) == 2 and {r["scenario"] for r in rows} == {"swap8", "corridor_blocked"}
+    assert len(rows) == 4 and {r["scenario"] for r in rows} == {"swap8", "corridor_blocked"}
     for r in rows:
         assert r["status"] == "completed" and r["dead_robots"] == 0, r
         assert r["collisions"] == 0 and r["min_h_robot"] > 0, (r["scenario"], r["network"], r["min_h_robot"])
-    # With every message arriving (late), braking keeps the rows feasible.
+    # With every message arriving (late), braking keeps the rows feasible; bursts of loss grow
+    # the neighbours' uncertainty faster than that (a few % of steps brake instead).
     for r in rows:
-        assert r["qp_infeasible_steps"] <= 0.02 * r["control_steps"], r
+        if r["network"] == "delay_100ms":
+            assert r["qp_infeasible_steps"] <= 0.02 * r["control_steps"], r
     swap8 = [r for r in rows if r["scenario"] == "swap8"]
     assert all(r["goals_reached"] == 8 for r in swap8), [(r["network"], r["goals_reached"]) for r in swap8]
     table = (out / "stress_table.md").read_text()
     assert "### recommended" in table and "| swap8 |" in table and "| corridor_blocked |" in table
     for scenario in ("swap8", "corridor_blocked"):
         assert (out / f"fig_{scenario}.png").stat().st_size > 5000
-        assert (out / scenario / "results.csv").read_text().count("\n") == 2
+        assert (out / scenario / "results.csv").read_text().count("\n") == 3

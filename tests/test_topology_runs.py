@@ -55,8 +55,9 @@ def test_a_killed_leader_is_replaced_by_its_successor_and_the_survivors_finish_i
     assert a["formation_robots"] == [1, 2, 3] and a["formation_error_final"] < 0.1
     # The survivors got past the braked leader (on their line) to their own slots.
     assert np.max(a["final_goal_distance_m"][1:]) < scenario.robots.goal_tolerance
-    # (A kill at the same virtual instant every run: tests/test_crash_runs.py; this run's first
-    # 6 s are pinned in process: tests/test_pinned_trajectories.py.)
+    # The same run in process (a robot that stops rather than a SIGKILL): the same trajectory.
+    b = run("leader_failure", tmp_path / "b", "duration_s=17", "time.transport=inproc")
+    assert b["trajectory_sha256"] == a["trajectory_sha256"]
 
 
 def test_in_realtime_the_leader_s_liveliness_token_tells_everyone_at_once(tmp_path):

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+from test_pinned_trajectories import PINNED
 
 pytestmark = pytest.mark.integration
 SWARM = [sys.executable, "-m", "hocbf_swarm"]
@@ -203,12 +204,9 @@ def test_a_lockstep_robot_that_is_slow_not_dead_is_waited_for_and_the_trajectory
     would) is alive, so the world waits for it instead of counting it dead, the others wait
     too (the world's Waiting heartbeats tell them it has not vanished), and the trajectory is
     bit for bit the one of an undisturbed run."""
-    sets = ["--set", "time.mode=lockstep", "--set", "duration_s=10", "--set", "time.deadline_s=1s",
+    # 8 s: the pinned crossing (tests/test_pinned_trajectories.py), the undisturbed run
+    sets = ["--set", "time.mode=lockstep", "--set", "duration_s=8", "--set", "time.deadline_s=1s",
             "--set", "world.progress_period_s=0.1"]
-    clean = tmp_path / "clean"
-    done = subprocess.run([*SWARM, "run", "crossing", "--out", str(clean), *QUIET, *sets], capture_output=True,
-                          text=True, timeout=120)
-    assert done.returncode == 0, done.stderr[-2000:]
     out = tmp_path / "held"
     proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), *QUIET, *sets],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -219,9 +217,9 @@ def test_a_lockstep_robot_that_is_slow_not_dead_is_waited_for_and_the_trajectory
     os.kill(robot, signal.SIGCONT)
     proc.communicate(timeout=120)
     assert proc.returncode == 0
-    held, reference = (json.loads((d / "summary.json").read_text()) for d in (out, clean))
+    held = json.loads((out / "summary.json").read_text())
     assert held["status"] == "completed" and held["dead_robots"] == []
     assert held["lockstep"]["slow_waits"] >= 1 and held["lockstep"]["deterministic"] is True
     assert [p["exit_code"] for p in held["processes"]] == [0, 0, 0, 0]
-    assert held["trajectory_sha256"] == reference["trajectory_sha256"]
-    assert held["wall_s"] >= reference["wall_s"] + 3.0  # it did wait
+    assert held["trajectory_sha256"] == PINNED["crossing"]
+    assert held["wall_s"] >= 4.0  # it did wait (undisturbed, this run takes about 2 s of wall time)

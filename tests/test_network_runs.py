@@ -47,9 +47,11 @@ FAULTS = ("network.delay=60ms", "network.jitter=20ms", "network.loss=30%", "netw
 
 
 def test_lockstep_is_bit_identical_per_seed_and_differs_across_seeds(tmp_path):
+    # b and c in process: the same run as over processes (tests/test_inproc.py), at less cost
     a = run(tmp_path / "a", "crossing", *FAULTS)
-    b = run(tmp_path / "b", "crossing", *FAULTS)
-    c = run(tmp_path / "c", "crossing", *FAULTS, "seed=1")
+    b = run(tmp_path / "b", "crossing", *FAULTS, INPROC)
+    c = run(tmp_path / "c", "crossing", *FAULTS, "seed=1", INPROC)
+    assert len({p["pid"] for p in a["processes"]}) == 4
     assert a["time_mode"] == "lockstep" and a["dead_robots"] == []
     assert a["trajectory_sha256"] == b["trajectory_sha256"]
     for key in ("dropped_loss", "duplicated", "corrupted", "released"):

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
+from test_pinned_trajectories import PINNED
 
 from hocbf_swarm.protocol.messages import Actuation, Hello, Sense, Share, Stop, encode
 from hocbf_swarm.protocol.security import Credentials, apply_auth, read_credentials
@@ -24,7 +25,7 @@ from hocbf_swarm.protocol.security import Credentials, apply_auth, read_credenti
 pytestmark = pytest.mark.integration
 SWARM = [sys.executable, "-m", "hocbf_swarm"]
 QUIET = ["--quiet", "--set", "world.figures=false"]  # figures are tested elsewhere; each costs ~2 s
-SETS = ["--set", "time.mode=lockstep", "--set", "duration_s=6.0"]
+SETS = ["--set", "time.mode=lockstep", "--set", "duration_s=8.0"]  # the pinned crossing (test_pinned_trajectories)
 RUN_ID = "attacked"
 
 
@@ -62,9 +63,6 @@ def summary(out: Path) -> dict:
 
 
 def test_a_run_attacked_with_robot_1s_credentials_is_the_run_left_alone(tmp_path):
-    clean = subprocess.run([*SWARM, "run", "crossing", "--out", str(tmp_path / "clean"), *QUIET, *SETS],
-                           capture_output=True, text=True, timeout=240)
-    assert clean.returncode == 0, clean.stderr[-2000:]
     port = free_port()
     out = tmp_path / "attacked"
     proc = subprocess.Popen([*SWARM, "run", "crossing", "--out", str(out), *QUIET, *SETS, "--run-id", RUN_ID,
@@ -101,9 +99,9 @@ def test_a_run_attacked_with_robot_1s_credentials_is_the_run_left_alone(tmp_path
         spy_all.undeclare()
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 0, stderr[-2000:]
-    a, c = summary(out), summary(tmp_path / "clean")
-    assert a["status"] == "completed" and a["simulated_s"] == pytest.approx(6.0)  # the forged Stop did nothing
-    assert a["trajectory_sha256"] == c["trajectory_sha256"]  # nothing forged was applied
+    a = summary(out)
+    assert a["status"] == "completed" and a["simulated_s"] == pytest.approx(8.0)  # the forged Stop did nothing
+    assert a["trajectory_sha256"] == PINNED["crossing"]  # nothing forged was applied: the run left alone
     assert a["robots"] == 3 and len(a["processes"]) == 4  # no phantom robot 3
     assert overheard == []  # robot 1's credentials hear neither sense/2 nor anyone's actuation
     # What the ACL let through (robot 1's own keys) was rejected by the windows, and counted.

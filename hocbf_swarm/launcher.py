@@ -163,28 +163,25 @@ def launch(scenario: Scenario, out_dir: Path | None = None, quiet: bool = False,
     robot_logs = []
     interrupted = False
     try:
-        # The robots start while the world is still importing (each retries its connection,
-        # protocol/session.py open_session): the two start-ups overlap instead of adding up.
-        per = scenario.launch.robots_per_process
-        for first in range(0, scenario.n_robots, per):
-            ids = list(range(first, min(first + per, scenario.n_robots)))
-            name = f"robot-{ids[0]}" if len(ids) == 1 else f"robots-{ids[0]}-{ids[-1]}"
-            f = open(logs / f"{name}.log", "w")
-            robot_logs.append(f)
-            who = ["--id", str(ids[0])] if len(ids) == 1 else ["--ids", f"{ids[0]}-{ids[-1]}"]
-            # robot_auth(i) is ["--credentials", FILE, *tls]: one FILE per robot, the tls once
-            parts = [robot_auth(i) for i in ids]
-            auth = [arg for part in parts for arg in part[:2]] + parts[0][2:]
-            proc = subprocess.Popen(
-                [*python, "agent", *who, "--scenario", str(scenario_file), "--run-id", run_id,
-                 "--mode", "client", "--connect", endpoint, *auth],
-                stdout=f, stderr=subprocess.STDOUT, env=env,
-            )
-            robots += [proc] * len(ids)  # robots[i]: the process that hosts robot i
         if not wait_for_port(port, world):
             print(f"error: the world did not open {endpoint}; see {logs / 'world.log'}", file=sys.stderr)
-            for proc in dict.fromkeys(robots):  # nothing to connect to: do not let them retry
-                proc.terminate()
+        else:
+            per = scenario.launch.robots_per_process
+            for first in range(0, scenario.n_robots, per):
+                ids = list(range(first, min(first + per, scenario.n_robots)))
+                name = f"robot-{ids[0]}" if len(ids) == 1 else f"robots-{ids[0]}-{ids[-1]}"
+                f = open(logs / f"{name}.log", "w")
+                robot_logs.append(f)
+                who = ["--id", str(ids[0])] if len(ids) == 1 else ["--ids", f"{ids[0]}-{ids[-1]}"]
+                # robot_auth(i) is ["--credentials", FILE, *tls]: one FILE per robot, the tls once
+                parts = [robot_auth(i) for i in ids]
+                auth = [arg for part in parts for arg in part[:2]] + parts[0][2:]
+                proc = subprocess.Popen(
+                    [*python, "agent", *who, "--scenario", str(scenario_file), "--run-id", run_id,
+                     "--mode", "client", "--connect", endpoint, *auth],
+                    stdout=f, stderr=subprocess.STDOUT, env=env,
+                )
+                robots += [proc] * len(ids)  # robots[i]: the process that hosts robot i
         limit = scenario.duration_s + scenario.world.connect_timeout_s + 120.0
         start = time.monotonic()
         while world.poll() is None:

@@ -120,4 +120,4 @@ def open_session(conf: zenoh.Config, timeout_s: float = 30.0) -> zenoh.Session:
         except zenoh.ZError:
             if time.monotonic() > deadline:
                 raise
-            time.sleep(0.05)  # a router still starting is up within a second or two
+            time.sleep(0.2)

@@ -44,7 +44,11 @@ from hocbf_swarm.spec import Scenario
 log = logging.getLogger("agent")
 HELLO_PERIOD_S = 0.1
 WORLD_SILENCE_S = 5.0  # a world silent this long (wall time) has gone: the robot exits
-PEER_WAIT_LIMIT_S = 60.0  # lockstep: the longest wait for a share the world's tick promises
+# Lockstep: the longest wait for a share the world's tick promises. Past it the robot computes
+# without it, counts it (`promised_share_timeouts`: the run's health says degraded, and its
+# trajectory may depend on the host's load), and goes on. A promise the world made from a
+# robot's wrong word about its share cell would otherwise stall everyone for good.
+PEER_WAIT_LIMIT_S = 10.0
 # Exit statuses of `swarm agent` (docs/outputs.md, "Exit statuses"):
 EXIT_OK = 0  # the world's stop arrived, or the world's clock had reached duration_s (it finished)
 EXIT_NO_WORLD = 2  # no sensing ever came
@@ -157,6 +161,7 @@ class NodeHost:
                     continue
                 log.error("robot %d step %d: shares of %s missing after %.0f s; computing without them", node.id,
                           k, node.missing(k), PEER_WAIT_LIMIT_S)
+                node.promised_share_timeouts += 1
             noticed = self._waiting_since.pop(node.id, None) or time.monotonic()
             answering = time.monotonic()
             node.lag_s += max(0.0, noticed - node.tick_mono)
@@ -207,6 +212,9 @@ class NodeHost:
                     continue
                 if now < next_tick[node.id] or node.sense is None:
                     continue
+                late = now - next_tick[node.id]
+                if late >= period_s:  # periods this robot's host was too busy (or stopped) to run
+                    node.periods_missed += int(late // period_s)
                 next_tick[node.id] = max(next_tick[node.id] + period_s, now)  # skip missed ticks, do not burst
                 seq[node.id] += 1
                 if silent_s > timeout_s:  # the world's own rule, mirrored

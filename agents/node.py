@@ -96,6 +96,8 @@ class RobotNode:
         self.candidates_max = self.rows_max = 0
         self.last_u = np.zeros(len(self.model.input_names))  # the input this robot last commanded
         self.braking_steps = 0  # control steps spent braking for a silent world
+        self.promised_share_timeouts = 0  # lockstep: ticks answered without a promised share (host.py)
+        self.periods_missed = 0  # realtime: control periods skipped because the loop ran late (host.py)
         # The clock estimate runs at most this far past the world's latest tick (two sensing
         # or control periods, whichever is longer): robots never compute ahead of the world.
         self.clock_lead_s = 2.0 / min(scenario.world.sensing_rate_hz, scenario.control.rate_hz)
@@ -213,6 +215,8 @@ class RobotNode:
                 continue
             if self.tick is None or msg.step > self.tick.step:  # the clock: raw, before faults
                 self.tick, self.tick_mono = msg, sample.t_mono or time.monotonic()
+                if self.clock_anchor is None:
+                    self.clock_anchor = (msg.step, self.tick_mono)
             # Lockstep: a message's fate is decided in virtual time from when it was sent, so
             # it does not depend on when the wire happened to deliver it.
             self.injector.receive("sense", WORLD, sample.data, msg.t if self.lockstep else self._arrival(sample),
@@ -244,8 +248,7 @@ class RobotNode:
         elif self.lockstep:
             anchor, advance = self.tick.step, self.per_control
         else:
-            if self.clock_anchor is None:
-                self.clock_anchor = (self.tick.step, self.tick_mono)
+            assert self.clock_anchor is not None  # set with the first tick
             anchor = self.clock_anchor[0]
             advance = (time.monotonic() - self.clock_anchor[1] + SEQ_SLACK_S) / dt
         check_sense_step(msg.step, msg.t, dt, anchor, self.n_steps, advance)
@@ -277,9 +280,18 @@ class RobotNode:
             del self.peers[j]
             self.share_seq.last.pop(j, None)  # its return is not a gap in its sequence
 
+    def seq_clock_s(self) -> float:
+        """How long robots can have been counting control steps (protocol/windows.py): the
+        virtual time in lockstep; in realtime the first accepted tick's world time plus the
+        monotonic time since it arrived, which goes on when the world stalls or slips."""
+        if self.lockstep or self.clock_anchor is None:
+            return self.world_time()
+        step, mono = self.clock_anchor
+        return step * self.s.world.physics_dt_s + time.monotonic() - mono
+
     def _check_share(self, msg: Share) -> None:
         now = self.world_time()
-        check_seq(msg.seq, now, self.s.control.rate_hz)
+        check_seq(msg.seq, self.seq_clock_s(), self.s.control.rate_hz)
         check_stamp(msg.t_sent, now, "t_sent")
         check_stamp(msg.t, msg.t_sent, "t")
 
@@ -461,5 +473,8 @@ class RobotNode:
                    "candidates_max": self.candidates_max, "rows_max": self.rows_max,
                    "detours": c.deadlock.detours if c.deadlock is not None else 0,
                    "braking_steps": self.braking_steps,
-                   "resubscriptions": self.scope.resubscriptions if self.scope is not None else 0}
+                   "resubscriptions": self.scope.resubscriptions if self.scope is not None else 0,
+                   "reject_senders_omitted": self.rejects.omitted_senders(),
+                   "promised_share_timeouts": self.promised_share_timeouts,
+                   "periods_missed": self.periods_missed}
         return Stats(self.id, dict(self.sent), links, control, self.rejects.as_dict(), self.rejects.senders())

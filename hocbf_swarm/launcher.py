@@ -212,6 +212,7 @@ def launch(scenario: Scenario, out_dir: Path | None = None, quiet: bool = False,
     codes = _merge_processes(out_dir, world, robots, faulted)
     if not quiet:
         print_summary(out_dir)
+    warn_if_degraded(out_dir)
     # Interrupted: the launcher saw Ctrl-C, or the world did (a SIGINT to the world alone, or
     # one that reached the world before this process took its own): exit 130 either way.
     if interrupted or codes[0] == 130:
@@ -253,6 +254,7 @@ def _run_inproc(scenario: Scenario, out_dir: Path, quiet: bool, run_id: str | No
             progress.done()
     if not quiet:
         print_summary(out_dir)
+    warn_if_degraded(out_dir)
     return code
 
 
@@ -331,6 +333,20 @@ SUMMARY_KEYS = ("status", "robots", "collisions", "min_h_robot", "min_h_obstacle
                 "u_hat_error", "command_timeouts", "rejected_messages")
 
 
+def warn_if_degraded(out_dir: Path) -> bool:
+    """One loud line on stderr (even with --quiet) if the run's health verdict is `degraded`
+    (world/health.py): its numbers are not the scenario's alone. Returns whether it was."""
+    try:
+        health = json.loads((out_dir / "summary.json").read_text()).get("health") or {}
+    except (OSError, json.JSONDecodeError):
+        return False
+    if health.get("verdict") != "degraded":
+        return False
+    print(f"DEGRADED RUN ({out_dir}): " + "; ".join(health.get("reasons", [])) +
+          " -- see summary.json 'health' before trusting its numbers", file=sys.stderr)
+    return True
+
+
 def print_summary(out_dir: Path) -> None:
     try:
         summary = json.loads((out_dir / "summary.json").read_text())
@@ -341,6 +357,10 @@ def print_summary(out_dir: Path) -> None:
     for key in SUMMARY_KEYS:
         if key in summary:
             print(f"  {key:22s} {json.dumps(summary[key])}")
+    health = summary.get("health") or {}
+    if health:
+        print(f"  {'health':22s} {health.get('verdict')}" +
+              (f" ({'; '.join(health.get('reasons', []))})" if health.get("reasons") else ""))
     procs = summary.get("processes", [])
     print(f"  {'processes':22s} {len(procs)} ({len({p['pid'] for p in procs})} distinct pids), exit codes "
           f"{[p['exit_code'] for p in procs]}")

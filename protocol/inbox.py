@@ -124,3 +124,34 @@ def arrival_mono(sample: zenoh.Sample) -> float:
     ntp = int(str(stamp).split("/", 1)[0])
     wall = (ntp >> 32) + (ntp & 0xFFFFFFFF) / 4294967296.0
     return time.monotonic() - max(time.time() - wall, 0.0)
+
+
+class PerSender:
+    """One ring-buffered `Inbox` per robot key instead of one wildcard: a sender that floods its
+    own key (an insider holding its credentials) overwrites only its own ring, never another
+    robot's messages. `try_recv` takes the rings in turn, at most `budget` samples from each per
+    pass (a pass ends when every ring is empty or spent; the next call starts a new one), so
+    decoding a flood costs its sender's budget, not everyone's turn."""
+
+    def __init__(self, session: zenoh.Session, keys: list[str], doorbell: Doorbell, capacity: int,
+                 budget: int = 16) -> None:
+        self.inboxes = [Inbox(session, key, doorbell, capacity) for key in keys]
+        self.budget = budget
+        self._left = [budget] * len(self.inboxes)
+        self._next = 0
+
+    def try_recv(self) -> Received | None:
+        n = len(self.inboxes)
+        for _ in range(n):
+            k = self._next
+            self._next = (k + 1) % n
+            if self._left[k] <= 0:
+                continue
+            sample = self.inboxes[k].try_recv()
+            if sample is None:
+                self._left[k] = 0
+                continue
+            self._left[k] -= 1
+            return sample
+        self._left = [self.budget] * n  # a pass is over: every ring empty or spent
+        return None

@@ -36,7 +36,9 @@ import numpy as np
 import numpy.typing as npt
 
 Array = npt.NDArray[np.float64]
-SCHEMA_VERSION = 4  # 3: actuation carries `leader` (formation topologies); 4: `cell`, sensing `dead`
+# 3: actuation carries `leader` (formation topologies); 4: `cell`, sensing `dead`; 5: a stats
+# report's rejects nested per channel and its senders as a list (both always within the codec's limits)
+SCHEMA_VERSION = 5
 MAX_MESSAGE_BYTES = 8192
 MAX_NEIGHBOURS_IN_MESSAGE = 128
 MAX_ROBOT_ID = 100_000
@@ -63,11 +65,15 @@ class Rejected(ValueError):
 
 class Dims(NamedTuple):
     """Vector lengths a receiver expects: the scenario's dimension d, the sender's number of
-    inputs (an actuation's u), and the length of its state beyond p and v (sensing's x)."""
+    inputs (an actuation's u), the length of its state beyond p and v (sensing's x), and the
+    most neighbours an actuation may list."""
 
     dim: int
     nu: int
     extra: int = 0
+    # the most neighbours an actuation may list (the run's robots but one): an actuation's size
+    # is bounded by it before anything is unpacked (`act_byte_limit`)
+    peers: int = MAX_NEIGHBOURS_IN_MESSAGE
 
     @classmethod
     def of(cls, dims: int | Dims) -> Dims:
@@ -142,7 +148,7 @@ class Stats:
     links: dict[str, dict[str, float]]
     control: dict[str, float]
     rejects: dict[str, float]  # what it rejected, per "channel:reason"
-    rejects_from: dict[str, float]  # ... and per sender named by the key, "channel/<id>"
+    rejects_from: dict[str, float]  # ... and per sender named by the key, "channel/<id>" (the largest)
 
 
 @dataclass(frozen=True)
@@ -177,7 +183,11 @@ STAT_COUNTERS = ("received", "dropped_loss", "dropped_partition", "duplicated", 
                  "out_of_scope", "handover_copies", "departures")
 # What a robot's controller counted over the run (agents/node.py, RobotNode.stats).
 CONTROL_COUNTERS = ("steps", "not_solved", "cap_exceeded_steps", "candidates_max", "rows_max", "detours",
-                    "braking_steps", "resubscriptions")
+                    "braking_steps", "resubscriptions", "reject_senders_omitted", "promised_share_timeouts",
+                    "periods_missed")
+# A stats report lists at most this many senders of rejected messages (the largest counts); the
+# rest are summed in control["reject_senders_omitted"]. Totals per channel:reason are complete.
+MAX_REJECT_SENDERS = 64
 
 
 def encode(msg: Message) -> bytes:
@@ -185,6 +195,14 @@ def encode(msg: Message) -> bytes:
     body: dict[str, Any] = {"schema": SCHEMA_VERSION, "kind": _KIND[type(msg)]}
     for name, value in vars(msg).items():
         body[name] = _plain(value)
+    if isinstance(msg, Stats):  # maps stay within max_map_len however many labels and senders
+        nested: dict[str, dict[str, float]] = {}
+        for label, count in msg.rejects.items():
+            channel, _, reason = label.partition(":")
+            nested.setdefault(channel, {})[reason] = count
+        body["rejects"] = nested
+        largest = sorted(msg.rejects_from.items(), key=lambda kv: -kv[1])[:MAX_REJECT_SENDERS]
+        body["rejects_from"] = [[key, count] for key, count in largest]
     packed = msgpack.packb(body, use_bin_type=True)
     return packed + zlib.crc32(packed).to_bytes(4, "little")
 
@@ -301,14 +319,27 @@ def _assumed(item: Any, dim: int) -> Assumed:
                    _float(item["age_s"], "nbrs.age_s"))
 
 
+def act_byte_limit(dims: Dims) -> int:
+    """The largest actuation an honest robot sends: its fixed part (ACT_FIXED_BYTES, with the
+    longest status, a 3-d cell and every number at its widest encoding) plus, per neighbour
+    listed, {"id", "u_hat" (d floats), "age_s"}. Checked before unpacking: a flood of valid
+    actuations listing 128 neighbours cost the world ~0.4 ms each to decode."""
+    return ACT_FIXED_BYTES + 9 * dims.nu + dims.peers * (32 + 9 * dims.dim)
+
+
+ACT_FIXED_BYTES = 256
+
+
 def _act(b: dict, dims: Dims) -> Actuation:
     _fields(b, ("id", "seq", "t", "u", "status", "solve_us", "nbrs", "leader", "cell"))
     status = _str(b["status"], "status")
     if status not in QP_STATUSES:
         raise Rejected("bad_value", f"status={status!r}")
     nbrs = b["nbrs"]
-    if not isinstance(nbrs, list) or len(nbrs) > MAX_NEIGHBOURS_IN_MESSAGE:
+    if not isinstance(nbrs, list):
         raise Rejected("bad_type", "nbrs must be a short array")
+    if len(nbrs) > min(dims.peers, MAX_NEIGHBOURS_IN_MESSAGE):
+        raise Rejected("too_long", f"{len(nbrs)} neighbours listed, at most {dims.peers} in this run")
     return Actuation(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["seq"], "seq"), _float(b["t"], "t"),
                      _vec(b["u"], "u", dims.nu), status, _float(b["solve_us"], "solve_us"),
                      tuple(_assumed(x, dims.dim) for x in nbrs), _int(b["leader"], "leader", lo=-1, hi=MAX_ROBOT_ID),
@@ -352,22 +383,29 @@ def _stats(b: dict, dims: Dims) -> Stats:
     links = b["links"]
     if not isinstance(links, dict) or not set(links) <= set(STAT_CHANNELS):
         raise Rejected("bad_fields", "links must map channels to counters")
+    rejects = b["rejects"]
+    if not isinstance(rejects, dict) or not set(rejects) <= set(REJECT_CHANNELS):
+        raise Rejected("bad_fields", "rejects must map channels to reasons")
+    flat = {f"{c}:{r}": n for c in rejects for r, n in _counters(rejects[c], REJECT_REASONS, f"rejects.{c}").items()}
     return Stats(_int(b["id"], "id", hi=MAX_ROBOT_ID),
                  {k: int(v) for k, v in _counters(b["sent"], STAT_CHANNELS, "sent").items()},
                  {c: _counters(links[c], STAT_COUNTERS, f"links.{c}") for c in links},
-                 _counters(b["control"], CONTROL_COUNTERS, "control"),
-                 _counters(b["rejects"], REJECT_LABELS, "rejects"), _senders(b["rejects_from"]))
+                 _counters(b["control"], CONTROL_COUNTERS, "control"), flat, _senders(b["rejects_from"]))
 
 
 def _senders(value: Any) -> dict[str, float]:
-    if not isinstance(value, dict) or len(value) > MAX_NEIGHBOURS_IN_MESSAGE:
-        raise Rejected("bad_type", "rejects_from must be a small map")
+    """A stats report's `rejects_from`: [["channel/<id>", count], ...], at most MAX_REJECT_SENDERS."""
+    if not isinstance(value, list) or len(value) > MAX_REJECT_SENDERS:
+        raise Rejected("bad_type", "rejects_from must be a short array")
     out = {}
-    for key, number in value.items():
+    for pair in value:
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise Rejected("bad_type", "rejects_from holds [sender, count] pairs")
+        key, number = pair
         channel, _, rid = key.partition("/") if isinstance(key, str) else ("", "", "")
-        if channel not in REJECT_CHANNELS or not (rid.isascii() and rid.isdigit()) or len(rid) > 6:
-            raise Rejected("bad_fields", f"rejects_from.{key!r}")
-        out[key] = _float(number, f"rejects_from.{key}")
+        if channel not in REJECT_CHANNELS or not (rid.isascii() and rid.isdigit()) or len(rid) > 6 or key in out:
+            raise Rejected("bad_fields", f"rejects_from {key!r}")
+        out[key] = _float(number, f"rejects_from {key}")
     return out
 
 
@@ -406,7 +444,7 @@ def decode_control(data: bytes) -> Stop | Waiting:
 def check_input_bound(u: Array, u_max: float) -> None:
     """Reject an input beyond the scenario's ||u|| <= u_max: finite but absurd commands
     (1e308) would otherwise pass every type check."""
-    norm = math.sqrt(float(np.dot(u, u)))  # overflows to inf for absurd inputs: still rejected
+    norm = math.hypot(*u)  # no overflow for absurd inputs (1e308): finite and still rejected
     if not norm <= u_max * (1.0 + 1e-6):
         raise Rejected("input_bound", f"||u|| = {norm:.4g} > u_max = {u_max}")
 
@@ -463,6 +501,8 @@ def _decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) 
     """decode(), uncached."""
     if len(data) > MAX_MESSAGE_BYTES:
         raise Rejected("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
+    if kind == "act" and not isinstance(dim, int) and len(data) > act_byte_limit(dim):
+        raise Rejected("oversized", f"{len(data)} bytes > {act_byte_limit(dim)} for an actuation in this run")
     if len(data) < 5 or zlib.crc32(data[:-4]) != int.from_bytes(data[-4:], "little"):
         raise Rejected("checksum", f"{len(data)} bytes")
     try:
@@ -537,3 +577,8 @@ class RejectCounter:
 
     def senders(self) -> dict[str, int]:
         return dict(sorted(self.by_sender.items()))
+
+    def omitted_senders(self) -> int:
+        """Rejections whose sender a stats report leaves out (beyond its MAX_REJECT_SENDERS largest)."""
+        counts = sorted(self.by_sender.values(), reverse=True)
+        return sum(counts[MAX_REJECT_SENDERS:])

@@ -7,12 +7,15 @@ robot. A counter or stamp beyond its window is rejected and counted (reason `seq
 `step_ahead` or `time_ahead`), never adopted. The windows, derived from the rates and the
 world clock:
 
-- **a robot's seq** (share, act) counts its control steps since it started, which it did at
-  world time >= 0: seq <= ceil((t_world + SEQ_SLACK_S) * rate_hz) + 1. In lockstep seq is
-  exactly k + 1 at tick k, well inside. SEQ_SLACK_S covers a receiver whose estimate of the
-  world clock lags the sender's: in realtime each process estimates it from the sensing it
-  last heard, and on a loaded host a stalled process's estimate lags by the stall (seen:
-  over a second with the host at load 23).
+- **a robot's seq** (share, act) counts its control steps since it started, which it did
+  after the world's first sensing: seq <= ceil((elapsed + SEQ_SLACK_S) * rate_hz) + 1, where
+  `elapsed` is measured on the receiver's own clock, never on the world's (which slips when
+  the world falls behind or is stopped, while robots go on counting periods of the wall
+  clock; a window in world time locked every robot out for good after a 4 s stall of the
+  world). The world measures the wall time since it sent its first sensing; a robot, the
+  world time of the first tick it accepted plus the monotonic time since it arrived. In
+  lockstep `elapsed` is the virtual time and seq is exactly k + 1 at tick k, well inside.
+  SEQ_SLACK_S covers a clock slip before the receiver's first tick and a slow start.
 - **a stamp** (share t and t_sent, act t): 0 <= t <= t_world + TIME_SLACK_S, and a share's
   state is not stamped after it was sent (t <= t_sent + TIME_SLACK_S).
 - **the world's sensing step** (the robots' clock): consistent with its time
@@ -42,7 +45,8 @@ TIME_SLACK_S = 2.0
 
 
 def seq_limit(now_s: float, rate_hz: float) -> int:
-    """The largest control-step counter a robot can have reached by world time now_s."""
+    """The largest control-step counter a robot can have reached `now_s` seconds of wall
+    time (lockstep: virtual time) after the world's first sensing."""
     return int(math.ceil((max(now_s, 0.0) + SEQ_SLACK_S) * rate_hz)) + 1
 
 

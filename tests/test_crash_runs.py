@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -31,6 +32,12 @@ def wait_for_progress(log: Path, t: float, proc: subprocess.Popen, timeout_s: fl
             return progress_t(log)
         time.sleep(0.1)
     raise AssertionError(f"the run never reached t = {t}")
+
+
+def zenoh_session(conf):
+    import zenoh
+
+    return zenoh.open(conf)
 
 
 def pid_of(pattern: str) -> int:
@@ -140,24 +147,32 @@ def test_a_process_fault_kills_a_robot_at_the_same_virtual_instant_every_time(tm
     assert runs[0][1]["trajectory_sha256"] == runs[1][1]["trajectory_sha256"]
 
 
-def test_a_stalled_world_slips_its_clock_and_the_robots_brake_meanwhile(tmp_path):
+def test_a_stalled_world_slips_its_clock_the_robots_brake_meanwhile_and_nothing_genuine_is_refused(tmp_path):
     out = tmp_path / "r"
     proc = subprocess.Popen([*SWARM, "run", "case_study", "--out", str(out), *QUIET, "--set", "duration_s=10"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wait_for_progress(out / "logs" / "world.log", 3.0, proc)
     world = pid_of(f"swarm world .*--out {out}")
-    os.kill(world, signal.SIGSTOP)  # the world stalls: no physics, no sensing
-    time.sleep(1.5)
+    # The world stalls for longer than the seq windows' 3 s of slack: no physics, no sensing,
+    # while the robots go on counting control periods. Windows measured in world time once
+    # refused every later command and share (seq_ahead) and counted every robot dead.
+    os.kill(world, signal.SIGSTOP)
+    time.sleep(4.0)
     os.kill(world, signal.SIGCONT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err[-2000:]
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "completed"
     rt = s["realtime"]
-    assert rt["realtime_lag_s"]["max"] >= 1.4 and rt["clock_slip_s"] >= 1.3  # slowed, said so
+    assert rt["realtime_lag_s"]["max"] >= 3.9 and rt["clock_slip_s"] >= 3.8  # slowed, said so
     assert all(n >= 10 for n in s["controller"]["braking_steps"])  # >= 1.25 s at 50 Hz: braked, not stale QPs
     assert all(p["exit_code"] == 0 for p in s["processes"])  # the world finished: nobody says "vanished"
     assert s["collisions"] == 0
+    assert s["rejected_messages"] == {} and s["rejected_by_robots"] == {}  # nothing genuine refused
+    assert s["dead_robots"] == [] and min(s["commands_received"]) > 0.8 * 50 * 10  # all commanding again
+    health = s["health"]
+    assert health["verdict"] == "degraded" and any("slipped" in r for r in health["reasons"])
+    assert health["stats_missing"] == [] and sorted(s["network"]["robots_reporting"]) == [0, 1, 2, 3, 4]
 
 
 def test_an_overloaded_host_is_reported_and_parked_robots_stay_parked(tmp_path):
@@ -187,8 +202,32 @@ def test_an_overloaded_host_is_reported_and_parked_robots_stay_parked(tmp_path):
 
 
 def test_a_realtime_robot_killed_is_noticed_dead_by_its_liveliness_token_and_the_run_goes_on(tmp_path):
-    code, s = run_summary(tmp_path / "r", "duration_s=9", 'faults.process=[{robot=1, at_s=3, action="kill"}]')
-    assert code == 0 and s["status"] == "completed"
+    """...and a session holding robot 1's credentials, saying hello as robot 1 with the world's
+    own pid all along, changes nothing: the kill hits robot 1's real process (a forged pid once
+    made the world SIGKILL itself)."""
+    from test_security_runs import client, free_port, wait_for
+
+    from hocbf_swarm.protocol.messages import Hello, encode
+    from hocbf_swarm.protocol.security import read_credentials
+
+    out, port = tmp_path / "r", free_port()
+    proc = subprocess.Popen([*SWARM, "run", "case_study", "--out", str(out), *QUIET, "--run-id", "forged",
+                             "--listen", f"tcp/127.0.0.1:{port}", "--set", "duration_s=9",
+                             "--set", 'faults.process=[{robot=1, at_s=3, action="kill"}]'],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for(out / "secrets" / "robot-1.json", port, proc)
+    with zenoh_session(client(port, read_credentials(out / "secrets" / "robot-1.json"))) as mallory:
+        while proc.poll() is None and progress_t(out / "logs" / "world.log") < 3.5:
+            world = subprocess.run(["pgrep", "-f", f"swarm world .*--out {out}"], capture_output=True, text=True)
+            for pid in world.stdout.split():
+                mallory.put("swarm/forged/hello/1", encode(Hello(1, int(pid), socket.gethostname())))
+            time.sleep(0.02)
+    _, err = proc.communicate(timeout=120)
+    code, s = proc.returncode, json.loads((out / "summary.json").read_text())
+    assert code == 0 and s["status"] == "completed", err[-2000:]
+    assert s["rejected_messages"].get("hello:bad_value", 0) > 0  # the forged hellos, refused and counted
+    world_pid = next(p["pid"] for p in s["processes"] if p["role"] == "world")
+    assert next(p["exit_code"] for p in s["processes"] if p["role"] == "world") == 0  # alive to the end
     # Its session closes with the process: the token goes at once, not after time.deadline_s
     # (2 s) of silent commands, which remains the rule for a robot whose session stays up.
     assert s["dead_robots"] == [1] and 3.0 <= s["dead_at_s"]["1"] <= 3.5
@@ -196,6 +235,8 @@ def test_a_realtime_robot_killed_is_noticed_dead_by_its_liveliness_token_and_the
     assert s["command_timeouts"][1] == 1  # braked once, never revived
     assert s["revived_at_s"] == {}
     assert [p["exit_code"] for p in s["processes"] if p["role"] == "robot" and p["id"] != 1] == [0, 0, 0, 0]
+    robot_1 = next(p for p in s["processes"] if p["role"] == "robot" and p["id"] == 1)
+    assert robot_1["signal"] == "SIGKILL" and robot_1["pid"] != world_pid  # the real robot 1 was hit
 
 
 def test_a_lockstep_robot_that_is_slow_not_dead_is_waited_for_and_the_trajectory_is_the_same(tmp_path):

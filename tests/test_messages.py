@@ -184,14 +184,72 @@ def test_keys_are_scoped_by_run_and_carry_the_robot_id():
 def test_stats_reject_unknown_counters_and_channels():
     good = {"schema": SCHEMA_VERSION, "kind": "stats", "id": 1, "sent": {"share": 3},
             "links": {"share": {"received": 2}}, "control": {"steps": 10, "cap_exceeded_steps": 2},
-            "rejects": {"share:seq_ahead": 1}, "rejects_from": {"share/3": 1}}
-    assert decode(packed(good), "stats", 2, 1).links["share"]["received"] == 2.0
-    assert decode(packed(good), "stats", 2, 1).control["cap_exceeded_steps"] == 2.0
+            "rejects": {"share": {"seq_ahead": 1}}, "rejects_from": [["share/3", 1]]}
+    msg = decode(packed(good), "stats", 2, 1)
+    assert msg.links["share"]["received"] == 2.0 and msg.control["cap_exceeded_steps"] == 2.0
+    assert msg.rejects == {"share:seq_ahead": 1.0} and msg.rejects_from == {"share/3": 1.0}
     for bad in ({"links": {"share": {"bogus": 1}}}, {"links": {"radio": {}}}, {"sent": {"share": "x"}},
-                {"control": {"bogus": 1}}, {"control": {"steps": "x"}}, {"rejects": {"share:made_up": 1}},
-                {"rejects": {"radio:checksum": 1}}, {"rejects_from": {"share/x": 1}}, {"rejects_from": {b"": 1}}):
+                {"control": {"bogus": 1}}, {"control": {"steps": "x"}}, {"rejects": {"share": {"made_up": 1}}},
+                {"rejects": {"radio": {"checksum": 1}}}, {"rejects": {"share:seq_ahead": 1}},
+                {"rejects_from": [["share/x", 1]]}, {"rejects_from": [[b"", 1]]}, {"rejects_from": {"share/3": 1}},
+                {"rejects_from": [["share/3", 1], ["share/3", 2]]}, {"rejects_from": [["share/3"]]}):
         with pytest.raises(Rejected):
             decode(packed({**good, **bad}), "stats", 2, 1)
+
+
+def test_a_stats_report_with_every_reject_label_and_many_senders_fits_the_codec():
+    """Once a flood made robots count more than 32 labels or senders, and every report was
+    refused as stats:malformed (msgpack's map limit): the record lost ~400k rejections."""
+    from hocbf_swarm.protocol.messages import (
+        MAX_REJECT_SENDERS,
+        REJECT_CHANNELS,
+        REJECT_REASONS,
+        RejectCounter,
+        Stats,
+    )
+
+    assert len(REJECT_REASONS) < 32  # a channel's reasons are one map on the wire
+    counter = RejectCounter()
+    for c in REJECT_CHANNELS:
+        for r in REJECT_REASONS:
+            counter.reject(c, f"swarm/x/{c}/7", Rejected(r))
+    for j in range(300):
+        for _ in range(j + 1):
+            counter.reject("share", f"swarm/x/share/{j}", Rejected("checksum"))
+    report = Stats(1, {"share": 5}, {"share": {"received": 3.0}}, {"steps": 9.0,
+                   "reject_senders_omitted": float(counter.omitted_senders())}, counter.as_dict(), counter.senders())
+    data = encode(report)
+    assert len(data) <= MAX_MESSAGE_BYTES
+    back = decode(data, "stats", 2, 1)
+    assert back.rejects == {k: float(v) for k, v in counter.as_dict().items()}  # every label, complete
+    assert len(back.rejects_from) == MAX_REJECT_SENDERS
+    assert back.rejects_from["share/299"] == 300 and "share/0" not in back.rejects_from  # the largest kept
+    kept = sum(back.rejects_from.values())
+    assert kept + back.control["reject_senders_omitted"] == sum(counter.senders().values())
+
+
+def test_an_actuation_listing_more_neighbours_than_the_run_has_robots_is_refused_before_unpacking():
+    from hocbf_swarm.protocol.messages import Assumed, Dims, act_byte_limit
+
+    many = tuple(Assumed(j % 5, np.zeros(2), 0.0) for j in range(128))
+    big = encode(replace_nbrs(ACT, many))
+    with pytest.raises(Rejected, match="oversized"):  # a 5-robot run: the size alone says no
+        decode(big, "act", Dims(2, 2, 0, 4), 2)
+    assert len(big) > act_byte_limit(Dims(2, 2, 0, 4))
+    with pytest.raises(Rejected, match="too_long"):  # within the size, still more than the run's robots
+        decode(encode(replace_nbrs(ACT, many[:6])), "act", Dims(2, 2, 0, 4), 2)
+    honest = replace_nbrs(ACT, tuple(Assumed(j, np.array([1e6, -1e6]), 1e6) for j in range(4)))
+    assert len(encode(honest)) <= act_byte_limit(Dims(2, 2, 0, 4))  # widest numbers still fit
+    assert len(decode(encode(honest), "act", Dims(2, 2, 0, 4), 2).nbrs) == 4
+
+
+def replace_nbrs(msg, nbrs):
+    from dataclasses import replace
+
+    from hocbf_swarm.geometry.cells import MAX_CELL_INDEX
+
+    return replace(msg, nbrs=nbrs, status="infeasible", cell=(-MAX_CELL_INDEX, MAX_CELL_INDEX), seq=2**40,
+                   t=1e6 + 0.123456789, solve_us=123456.789, leader=99_999)
 
 
 def test_an_actuation_carries_its_share_cell_and_a_bad_cell_is_rejected():

@@ -39,9 +39,8 @@ def _drain_actuation(world, act_sub, rejects: RejectCounter) -> dict[int, int]:
     while (sample := act_sub.try_recv()) is not None:
         try:
             rid, msg = decode_from_robot(sample.key, sample.data, "act", dim, n, world.dims_of)
-            world.check_command(rid, msg.u)
-            world.check_leader(msg.leader)
-            check_seq(msg.seq, world.t, world.s.control.rate_hz)  # protocol/windows.py
+            world.check_actuation(rid, msg)
+            check_seq(msg.seq, world.seq_clock_s(), world.s.control.rate_hz)  # protocol/windows.py
             check_stamp(msg.t, world.t)
         except Rejected as err:
             rejects.reject("act", sample.key, err)
@@ -71,8 +70,7 @@ def _apply_released(world, rejects: RejectCounter) -> None:
         if msg is None:  # a copy the injector corrupted
             try:
                 msg = decode(data, "act", world.dims_of(rid), rid)
-                world.check_command(rid, msg.u)
-                world.check_leader(msg.leader)
+                world.check_actuation(rid, msg)
             except Rejected as err:
                 rejects.reject("act", f"act/{rid}", err)
                 continue
@@ -117,7 +115,7 @@ def run_clock(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> None:
     _publish_sensing(world, sense_pubs)
     next_sense = 1
     wake_steps = max(1, int(round(s.world.wake_period_s / world.dt)))
-    t0 = time.monotonic()
+    t0 = world.started_mono = time.monotonic()  # robots count periods from here, slip or not
     while world.step < world.n_steps and not stop.reason:
         elapsed = time.monotonic() - t0
         target = min(world.n_steps, int(elapsed / world.dt))

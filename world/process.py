@@ -25,18 +25,20 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 import time
 from pathlib import Path
 
 import zenoh
 
 from hocbf_swarm.protocol import keys
-from hocbf_swarm.protocol.inbox import Doorbell, Inbox
+from hocbf_swarm.protocol.inbox import Doorbell, Inbox, PerSender
 from hocbf_swarm.protocol.messages import Hello, RejectCounter, Rejected, Stop, decode_from_robot, encode
 from hocbf_swarm.protocol.session import QOS, inbox_capacity, open_session, qos
 from hocbf_swarm.protocol.stopping import StopFlag
 from hocbf_swarm.spec import Scenario
 from hocbf_swarm.world.clock import run_clock, run_lockstep
+from hocbf_swarm.world.process_faults import robot_process_problem
 from hocbf_swarm.world.recorder import write_json_atomic
 from hocbf_swarm.world.world import World
 
@@ -59,7 +61,9 @@ def run_world(scenario: Scenario, run_id: str, run_dir: Path, conf: zenoh.Config
     with StopFlag() as stop, open_session(conf, timeout_s=10.0) as session:
         doorbell = Doorbell()
         capacity = inbox_capacity(n)  # bounded in bytes too: Zenoh drops messages > MAX_WIRE_BYTES
-        act_sub = Inbox(session, keys.channel_wildcard(run_id, "act"), doorbell, capacity, blocking=False)
+        # One ring per robot (protocol/inbox.PerSender): a flood on robot k's key costs robot k.
+        act_sub = PerSender(session, [keys.robot_key(run_id, "act", i) for i in range(n)], doorbell,
+                            max(16, capacity // max(n, 1)))
         hello_sub = Inbox(session, keys.channel_wildcard(run_id, "hello"), doorbell, capacity)
         stats_sub = Inbox(session, keys.channel_wildcard(run_id, "stats"), doorbell, capacity)
         world.doorbell = doorbell
@@ -70,7 +74,7 @@ def run_world(scenario: Scenario, run_id: str, run_dir: Path, conf: zenoh.Config
         if scenario.time.mode == "realtime":
             world.watch_liveliness(session, run_id)
         try:
-            hellos = await_robots(hello_sub, n, dim, scenario.world.connect_timeout_s, rejects, stop)
+            hellos = await_robots(hello_sub, n, dim, scenario.world.connect_timeout_s, rejects, stop, run_id)
             if hellos is None:
                 status = stop.reason or "robots_missing"
                 return 130 if stop.reason else 4
@@ -96,9 +100,11 @@ def run_world(scenario: Scenario, run_id: str, run_dir: Path, conf: zenoh.Config
 
 
 def await_robots(hello_sub, n: int, dim: int, timeout_s: float, rejects: RejectCounter,
-                 stop: StopFlag) -> dict[int, Hello] | None:
+                 stop: StopFlag, run_id: str | None = None) -> dict[int, Hello] | None:
     """Every robot's hello (each says it after declaring its subscribers), or None if some
-    are missing after `timeout_s` or the world is stopped."""
+    are missing after `timeout_s` or the world is stopped. With `run_id`, a hello from this
+    host must name robot i's own agent process (world/process_faults.py), or it is refused;
+    one from another host cannot be checked and is kept until a local one that checks out."""
     hellos: dict[int, Hello] = {}
     deadline = time.monotonic() + timeout_s
     while len(hellos) < n:
@@ -111,16 +117,35 @@ def await_robots(hello_sub, n: int, dim: int, timeout_s: float, rejects: RejectC
             except Rejected as err:
                 rejects.reject("hello", sample.key, err)
                 continue
-            if rid not in hellos:
+            local = msg.host == socket.gethostname()
+            if run_id is not None and local:
+                problem = robot_process_problem(msg.pid, rid, run_id)
+                if problem is not None:
+                    rejects.reject("hello", sample.key, Rejected("bad_value", problem))
+                    continue
+            known = hellos.get(rid)
+            if known is None or (local and known.host != msg.host):
                 log.info("robot %d connected (pid %d on %s)", rid, msg.pid, msg.host)
-            hellos[rid] = msg
+                hellos[rid] = msg
         time.sleep(0.01)
     return hellos
 
 
+def alive_at_end(world: World) -> set[int]:
+    """The robots whose statistics are due after the stop: all but those whose session or
+    process is gone, that a kill fault took out, or that a stop fault still holds. A robot
+    merely counted dead (silent for a while: a stalled host) is alive and reports."""
+    pf = world.process_faults
+    killed = {e["robot"] for e in pf.events if e["action"] == "kill" and "skipped" not in e}
+    return {i for i in range(world.s.n_robots)
+            if i not in world.gone and i not in killed and pf.liveness(i) not in ("gone", "stopped")}
+
+
 def collect_stats(world: World, stats_sub, rejects: RejectCounter, timeout_s: float) -> None:
-    """Wait briefly for every robot's link statistics after the stop."""
+    """Wait briefly for the link statistics of every robot alive at the end (`alive_at_end`);
+    the health block names any that did not come."""
     n = world.s.n_robots
+    world.stats_expected = expected = alive_at_end(world)
     deadline = time.monotonic() + timeout_s
     while True:  # at least one pass: in process (timeout 0) the stats are already there
         while (sample := stats_sub.try_recv()) is not None:
@@ -129,7 +154,7 @@ def collect_stats(world: World, stats_sub, rejects: RejectCounter, timeout_s: fl
                 world.robot_stats[rid] = msg
             except Rejected as err:
                 rejects.reject("stats", sample.key, err)
-        if len(world.robot_stats) >= n - len(world.dead) or time.monotonic() >= deadline:
+        if expected <= set(world.robot_stats) or time.monotonic() >= deadline:
             return
         time.sleep(0.01)
 

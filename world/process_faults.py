@@ -3,9 +3,13 @@
 Why the world and not the launcher: the world owns the clock. It sends the signal from its
 own loop at the first physics step with t >= at_s (lockstep: before it publishes that
 step's tick), so a lockstep crash experiment happens at the same virtual instant every time
-and the trajectory hash repeats. The pid is the one the robot gave in its hello; a robot on
-another host (its hello names a different host) cannot be signalled, and the event is
-recorded as `skipped` instead.
+and the trajectory hash repeats. A pid comes from a hello, which anybody holding a robot's
+credentials can send, so it is believed only if the process it names is that robot's agent
+of this run (`robot_process_problem`: its command line is `... agent --id I` or `--ids` with
+I in them, and `--run-id` this run; not the world itself, not its parent). A hello whose pid
+fails that is refused (counted as `hello:bad_value`): a forged hello naming the world's own
+pid once made the world SIGKILL itself. A robot on another host (its hello names a different
+host) cannot be signalled or checked, and the event is recorded as `skipped` instead.
 
 Robots publish their share before their actuation at the same priority in lockstep
 (protocol/session.py), so when the world has a robot's answer to step k-1 its share of k-1
@@ -49,6 +53,44 @@ def process_state(pid: int) -> str | None:
             return None
         except PermissionError:
             return "R"
+
+
+def _ids_in(arg: str) -> set[int]:
+    """The robot ids an agent's `--ids` names (`0-4`, `0,2,5`); empty if it does not parse."""
+    ids: set[int] = set()
+    for part in arg.split(","):
+        lo, _, hi = part.strip().partition("-")
+        if not lo.isdigit() or (hi and not hi.isdigit()):
+            return set()
+        ids.update(range(int(lo), int(hi or lo) + 1))
+    return ids
+
+
+def robot_process_problem(pid: int, robot: int, run_id: str) -> str | None:
+    """Why local process `pid` is not robot `robot`'s agent process of run `run_id`, or None
+    if it is (module docstring). Read from /proc/<pid>/cmdline; where there is no /proc the
+    pid cannot be checked, and that is the problem returned."""
+    if pid in (os.getpid(), os.getppid()) or pid <= 1:
+        return f"pid {pid} is the world, its launcher or init"
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            args = f.read().decode("utf-8", "replace").split("\0")
+    except FileNotFoundError:
+        return f"no process {pid}"
+    except OSError as exc:
+        return f"pid {pid} cannot be checked ({type(exc).__name__})"
+    if "agent" not in args:
+        return f"pid {pid} is not an agent process"
+
+    def after(flag: str) -> str | None:
+        return args[args.index(flag) + 1] if flag in args[:-1] else None
+
+    if after("--run-id") != run_id:
+        return f"pid {pid} is not of run {run_id}"
+    hosted = {int(x) for x in [after("--id")] if x is not None and x.isdigit()} | _ids_in(after("--ids") or "")
+    if robot not in hosted:
+        return f"pid {pid} does not host robot {robot}"
+    return None
 
 
 @dataclass

@@ -19,6 +19,7 @@ with SIGKILL loses at most the last period. Load a folder with one call:
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -34,10 +35,25 @@ STATUS_CODES = {"solved": 0, "infeasible": 1, "failed": 2, "backup": 3, "braking
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    """JSON to a temporary name, then renamed: a reader never sees half a file."""
+    """JSON to a temporary name, then renamed: a reader never sees half a file. A non-finite
+    number is written as null (JSON has no Infinity or NaN; `json.dumps` would write them,
+    and strict readers then refuse the whole file)."""
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=_json_default) + "\n")
+    tmp.write_text(json.dumps(finite_json(data), indent=2, default=_json_default, allow_nan=False) + "\n")
     os.replace(tmp, path)
+
+
+def finite_json(value: Any) -> Any:
+    """`value` with every non-finite float (numpy's too) replaced by None, recursively."""
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return finite_json(value.tolist())
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
 
 
 def _json_default(value: Any) -> Any:

@@ -11,6 +11,7 @@ import numpy as np
 from hocbf_swarm.models.config import model_parameters
 from hocbf_swarm.protocol.messages import RejectCounter
 from hocbf_swarm.spec import Scenario
+from hocbf_swarm.world.health import run_health
 from hocbf_swarm.world.monitor import SafetyMonitor
 
 if TYPE_CHECKING:
@@ -137,6 +138,7 @@ def run_summary(world: World, status: str, rejects: RejectCounter, processes: li
            {"lockstep": {"slow_waits": world.slow_waits, "deadline_deaths": world.deadline_deaths,
                          "deterministic": world.deadline_deaths == 0}}),
         "network": network_summary(world),
+        "health": run_health(world, status, rejects, world.stats_expected),
         "processes": processes,
     }
 

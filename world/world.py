@@ -16,6 +16,7 @@ from __future__ import annotations
 import collections
 import hashlib
 import logging
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,16 @@ from hocbf_swarm.models.rules import share_grid
 from hocbf_swarm.protocol import keys
 from hocbf_swarm.protocol.faults import WORLD, FaultInjector, network_model
 from hocbf_swarm.protocol.inbox import Doorbell
-from hocbf_swarm.protocol.messages import Actuation, Dims, RejectCounter, Rejected, Sense, Sensed, Stats
+from hocbf_swarm.protocol.messages import (
+    Actuation,
+    Dims,
+    RejectCounter,
+    Rejected,
+    Sense,
+    Sensed,
+    Stats,
+    check_input_bound,
+)
 from hocbf_swarm.protocol.stats import LogHistogram, Running
 from hocbf_swarm.spec import Scenario
 from hocbf_swarm.world.monitor import AssumptionMonitor, SafetyMonitor
@@ -41,6 +51,7 @@ from hocbf_swarm.world.topology_monitor import TopologyMonitor
 
 log = logging.getLogger("world")
 ADMISSIBLE_TOL = 1e-6  # a command may exceed its input set by this much (rounding on the way), no more
+CELL_TOLERANCE = 2  # cells (Chebyshev) a robot's share cell may lie from its true cell (note_share_cell)
 
 
 class World:
@@ -79,10 +90,12 @@ class World:
         self.commands_too_old = np.zeros(n, dtype=np.int64)  # realtime: dropped for their age (clock.py)
         self.command_age = LogHistogram(1e-5, 1e3)  # s, realtime: arrival world time minus stamp
         self.braked_steps = 0  # robot-steps spent braked (timed out, or dead)
+        self.braked_steps_by_robot = np.zeros(n, dtype=np.int64)
         self.injector = FaultInjector(network_model(scenario.network, scenario.seed), WORLD)
         self.act_delays_ms = Running()
         self.sent_sense = 0
         self.robot_stats: dict[int, Stats] = {}
+        self.stats_expected: set[int] | None = None  # the robots alive at the end (process.collect_stats)
         self.hash = hashlib.sha256()
         self.dead: set[int] = set()  # lockstep: missed a deadline; realtime: silent > time.deadline_s now
         self.dead_at: dict[int, float] = {}  # world time each robot was first noticed dead
@@ -94,6 +107,7 @@ class World:
         self.late_steps = 0
         self.clock_slip_s = 0.0
         self.wall_s = 0.0
+        self.started_mono: float | None = None  # realtime: when the clock started (monotonic)
         self.doorbell: Doorbell | None = None
         # lockstep: ticks at which the world waited past time.deadline_s for a live robot, and
         # robots counted dead by the deadline alone (on another host: liveness unknown)
@@ -112,6 +126,7 @@ class World:
         # Scoped shares (geometry/cells.py): each robot's share cell by seq, from its actuation
         # (raw, before faults); seq 0 is the start, which every robot knows.
         self.grid = share_grid(scenario)
+        self.implausible_cells = 0  # lockstep, scoped shares: share cells not believed (note_share_cell)
         self.share_cells: list[dict[int, tuple[int, ...]]] = (
             [{0: self.grid.cell(p)} for p in self.p] if self.grid is not None else [])
 
@@ -143,15 +158,40 @@ class World:
     def t(self) -> float:
         return self.step * self.dt
 
+    def seq_clock_s(self) -> float:
+        """How long robots can have been counting control steps (protocol/windows.py): in
+        realtime the wall time since the first sensing went out (robots count periods of the
+        wall clock, so a stalled or slipping world clock must not be the measure); in
+        lockstep the virtual time."""
+        if self.s.time.mode == "lockstep" or self.started_mono is None:
+            return self.t
+        return time.monotonic() - self.started_mono
+
     def dims_of(self, i: int) -> Dims:
         """What robot i's actuation carries: its model's number of inputs."""
-        return Dims(self.s.dim, int(self.fleet.nu[i]), 0)
+        return Dims(self.s.dim, int(self.fleet.nu[i]), 0, self.s.n_robots - 1)
 
     def check_command(self, i: int, u: np.ndarray) -> None:
         """Reject a command outside robot i's input set (Rejected "input_bound"): its model's
         `admissible` (||u|| <= u_max for a double integrator, wheel-speed limits for others)."""
         if not self.fleet.admissible(i, u, ADMISSIBLE_TOL):
             raise Rejected("input_bound", f"u = {np.round(u, 4).tolist()} outside {self.models[i].name}'s input set")
+
+    def check_actuation(self, i: int, msg: Actuation) -> None:
+        """Everything the world can check of robot i's actuation from the message alone: its
+        input set, its leader, and what it says it assumed of its neighbours (each a robot of
+        the run other than itself, listed once, u_hat within that robot's own acceleration
+        bound, a finite age >= 0: one u_hat of 1e308 made the u_hat error Infinity)."""
+        self.check_command(i, msg.u)
+        self.check_leader(msg.leader)
+        seen: set[int] = set()
+        for a in msg.nbrs:
+            if not 0 <= a.id < self.s.n_robots or a.id == i or a.id in seen:
+                raise Rejected("bad_value", f"neighbour {a.id} listed by robot {i}")
+            seen.add(a.id)
+            if not 0.0 <= a.age_s <= self.s.duration_s + 60.0:
+                raise Rejected("out_of_range", f"age_s={a.age_s} for neighbour {a.id}")
+            check_input_bound(a.u_hat, self.models[a.id].accel_bound)
 
     def check_leader(self, leader: int) -> None:
         """The leader an actuation reports must be -1 or a robot of the run."""
@@ -211,6 +251,7 @@ class World:
                         self.t - self.last_cmd_t[i], self.t)
         self.braked = timed_out
         self.braked_steps += int(timed_out.sum())
+        self.braked_steps_by_robot += timed_out
         u = self.applied_inputs()
         min_h = self._check_and_record(u)
         if self.view is not None:
@@ -285,12 +326,27 @@ class World:
         return check_and_record
 
     def note_share_cell(self, i: int, seq: int, cell: tuple[int, ...]) -> None:
-        """Lockstep: where robot i's share of `seq` went (its actuation says)."""
+        """Lockstep: where robot i's share of `seq` went (its actuation says). The world's
+        promises to the others follow it, so a wrong word here (an insider holding robot i's
+        credentials) would have them wait for a share that never comes. Two checks bound that:
+        the first cell noted for a seq stands (a later copy cannot move it), and a cell more
+        than CELL_TOLERANCE cells from robot i's true one is not believed (the previous one
+        stands; counted in `implausible_cells`): an honest robot's share cell is that of the
+        position it sensed, which lags the true one by at most its sensing delay."""
         if self.grid is None:
             return
         if len(cell) != self.s.dim:
             raise Rejected("bad_length", f"cell {list(cell)}: shares are scoped to {self.s.dim}-d cells")
         cells = self.share_cells[i]
+        if seq in cells:
+            return
+        true_cell = self.grid.cell(self.p[i])
+        if max(abs(a - b) for a, b in zip(cell, true_cell)) > CELL_TOLERANCE:
+            self.implausible_cells += 1
+            if self.implausible_cells <= 5:
+                log.warning("robot %d seq %d: share cell %s is %s cells from its true cell %s; not believed", i,
+                            seq, list(cell), max(abs(a - b) for a, b in zip(cell, true_cell)), list(true_cell))
+            return
         cells[seq] = cell
         cells.pop(seq - 4, None)
 

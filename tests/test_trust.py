@@ -1,0 +1,144 @@
+"""Realtime results you can trust: the parts, one by one (the runs: test_crash_runs.py,
+test_security_runs.py; the table of faults and attacks: `swarm bench trust`)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from hocbf_swarm.bench_trust import refused, row
+from hocbf_swarm.protocol.inbox import Doorbell, PerSender
+from hocbf_swarm.protocol.inproc import Bus, InprocSession
+from hocbf_swarm.protocol.messages import Actuation, Assumed, RejectCounter, Rejected
+from hocbf_swarm.protocol.windows import check_seq
+from hocbf_swarm.scenario import load
+from hocbf_swarm.world.health import run_health
+from hocbf_swarm.world.process_faults import robot_process_problem
+from hocbf_swarm.world.recorder import write_json_atomic
+from hocbf_swarm.world.world import World
+
+
+def test_a_pid_is_believed_only_for_the_robots_own_agent_process_of_this_run():
+    fake = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)", "agent", "--ids", "0-2",
+                             "--run-id", "rx"])
+    try:
+        time.sleep(0.2)
+        assert robot_process_problem(fake.pid, 1, "rx") is None
+        assert "does not host robot 3" in robot_process_problem(fake.pid, 3, "rx")
+        assert "not of run" in robot_process_problem(fake.pid, 1, "ry")
+    finally:
+        fake.kill()
+        fake.wait()
+    assert "the world" in robot_process_problem(os.getpid(), 1, "rx")  # the forged hello of the issue
+    assert "the world" in robot_process_problem(os.getppid(), 1, "rx")
+    assert "not an agent" in robot_process_problem(subprocess.Popen(["sleep", "5"]).pid, 1, "rx")
+
+
+def test_a_flood_on_one_robots_key_leaves_the_others_messages_alone():
+    bus = Bus()
+    world, robot0, robot1 = InprocSession(bus), InprocSession(bus), InprocSession(bus)
+    inbox = PerSender(world, [f"swarm/r/act/{i}" for i in range(2)], Doorbell(), capacity=16, budget=4)
+    robot0.put("swarm/r/act/0", b"genuine")
+    for k in range(1000):  # far more than its ring holds: only its own oldest are dropped
+        robot1.put("swarm/r/act/1", b"flood %d" % k)
+    first_pass = []
+    while (got := inbox.try_recv()) is not None:
+        first_pass.append(got)
+    assert first_pass[0].data == b"genuine"
+    assert [g.key for g in first_pass].count("swarm/r/act/1") == 4  # its budget per pass
+    second = []
+    while (got := inbox.try_recv()) is not None:
+        second.append(got.data)
+    assert second == [b"flood %d" % k for k in range(988, 992)]  # the next pass: the next 4 of its newest 16
+
+
+def test_the_worlds_seq_window_counts_wall_time_not_its_slipping_clock(tmp_path):
+    w = World(load("case_study", ["time.mode=realtime"]), tmp_path)
+    assert w.t == 0.0
+    w.started_mono = time.monotonic() - 10.0  # the world stalled for 10 s: its clock still reads 0
+    check_seq(10 * 50, w.seq_clock_s(), 50.0)  # a robot that counted 10 s of periods meanwhile
+    with pytest.raises(Rejected, match="seq_ahead"):
+        check_seq(20 * 50, w.seq_clock_s(), 50.0)
+
+
+def world_of(tmp_path, *sets: str) -> World:
+    return World(load("case_study", list(sets)), tmp_path)
+
+
+def test_an_actuation_is_refused_for_what_it_says_of_its_neighbours(tmp_path):
+    w = world_of(tmp_path)
+    u = np.zeros(2)
+    w.check_actuation(1, Actuation(1, 1, 0.0, u, "solved", 1.0, (Assumed(0, np.ones(2), 0.1),)))
+    for nbrs, reason in [((Assumed(0, np.array([1e308, 0.0]), 0.1),), "input_bound"),  # once: Infinity in JSON
+                         ((Assumed(1, u, 0.1),), "bad_value"), ((Assumed(7, u, 0.1),), "bad_value"),
+                         ((Assumed(0, u, 0.1), Assumed(0, u, 0.1)), "bad_value"),
+                         ((Assumed(0, u, -1.0),), "out_of_range")]:
+        with pytest.raises(Rejected) as err:
+            w.check_actuation(1, Actuation(1, 1, 0.0, u, "solved", 1.0, nbrs))
+        assert err.value.reason == reason
+
+
+def test_a_share_cell_far_from_the_robot_is_not_believed_and_the_first_word_stands(tmp_path):
+    w = world_of(tmp_path, "time.mode=lockstep", "network.share_scope=cells")
+    true_cell = w.grid.cell(w.p[1])
+    w.note_share_cell(1, 1, true_cell)
+    w.note_share_cell(1, 1, tuple(c + 1 for c in true_cell))  # a second word for seq 1: ignored
+    assert w.share_cells[1][1] == true_cell
+    w.note_share_cell(1, 2, tuple(c + 9 for c in true_cell))  # nine cells off: a lie
+    assert 2 not in w.share_cells[1] and w.implausible_cells == 1
+    assert w._cell_at(1, 2) == true_cell  # the promise follows the last believed cell
+
+
+def test_health_is_ok_for_a_clean_run_and_names_each_reason_when_degraded(tmp_path):
+    w = world_of(tmp_path)
+    w.step = w.n_steps
+    ok = run_health(w, "completed", RejectCounter(), set())
+    assert ok["verdict"] == "ok" and ok["reasons"] == []
+    w.clock_slip_s = 2.0
+    w.braked_steps_by_robot[2] = w.n_steps // 2
+    w.commands[:] = 100
+    w.commands_too_old[0] = 50
+    rejects = RejectCounter()
+    rejects.reject("act", "swarm/r/act/1", Rejected("seq_ahead"))
+    rejects.reject("act", "swarm/r/act/1", Rejected("checksum"))  # corruption: not a verdict by itself
+    w.dead = {3}
+    bad = run_health(w, "completed", rejects, {0, 1})
+    assert bad["verdict"] == "degraded"
+    text = "; ".join(bad["reasons"])
+    for part in ("slipped 2.00 s", "braked for silence", "50 commands dropped", "1 messages refused",
+                 "robots [3] counted dead", "no statistics from robots [0, 1]"):
+        assert part in text, (part, text)
+    assert bad["refused_implausible"] == {"world": 1, "robots": 0}
+
+
+def test_health_leaves_out_robots_a_process_fault_hit(tmp_path):
+    w = world_of(tmp_path, 'faults.process=[{robot=2, at_s=1.0, action="kill"}]')
+    w.step = w.n_steps
+    w.braked_steps_by_robot[2] = w.n_steps
+    w.dead = {2}
+    assert run_health(w, "completed", RejectCounter(), set())["verdict"] == "ok"
+
+
+def test_a_summary_never_holds_infinity(tmp_path):
+    path = tmp_path / "s.json"
+    write_json_atomic(path, {"a": float("inf"), "b": [np.float64("nan"), 1.5], "c": np.array([np.inf, 2.0])})
+
+    def refuse(name):
+        raise ValueError(name)
+
+    assert json.loads(path.read_text(), parse_constant=refuse) == {"a": None, "b": [None, 1.5], "c": [None, 2.0]}
+
+
+def test_the_trust_table_counts_refusals_from_senders_other_than_the_attacked_one():
+    s = {"_exit": 0, "status": "completed", "goals_reached": 5, "robots": 5, "collisions": 0, "min_h_robot": 0.1,
+         "rejected_messages": {"act:seq_ahead": 7}, "rejected_from": {"act/1": 6, "act/2": 1},
+         "rejected_by_robots": {"0": {"reasons": {"share:seq_ahead": 3}, "from": {"share/1": 3}}},
+         "health": {"verdict": "degraded", "reasons": ["x"]}}
+    assert refused(s, 1) == (1, 10)
+    assert row("c", s, 1)["refused_others"] == 1 and row("c", s, 1)["verdict"] == "degraded"

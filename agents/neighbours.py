@@ -6,6 +6,13 @@ A neighbour's estimate is, in this order:
   the world brakes a robot whose commands stop (after world.command_timeout_s), so it is on its
   exact braked path when that is known (lockstep with a fault-free actuation channel, a model
   whose braking law is known: `braked_path`), else within a fixed disc (agents/topology.braked_disc);
+- realtime, braked (the world's sensing lists whom it brakes now, for want of a command within
+  its lease; a robot SIGSTOPped, or starved on an overloaded host): within the fixed disc of
+  its braking from its last share, braking having begun by the first sensing that listed it.
+  A token gone likewise: its process died by then, its last command's lease (stamp +
+  max_command_age_s + command_timeout_s) bounds when braking began. Before this a stopped
+  robot was a reachable set whose centre kept moving at its last velocity while the world
+  had long braked it, and its neighbours ran into it;
 - silent for longer than network.neighbour_timeout: its reachable set (estimators.silent_neighbour);
 - otherwise the scenario's estimator (agents/estimators.py).
 Each bound is the neighbour's own: ||y_j''|| <= its model's accel_bound.
@@ -46,6 +53,12 @@ class NeighbourBook:
         self.exact_dead = scenario.time.mode == "lockstep" and scenario.network.act_faultless()
         self.command_timeout_s = scenario.world.command_timeout_s
         self.physics_dt_s = scenario.world.physics_dt_s
+        # Realtime: robots the world's sensing lists as braked now, and since when (world time)
+        self.realtime = scenario.time.mode == "realtime"
+        self.braked_since: dict[int, float] = {}
+        # Realtime: the longest a command is applied after its stamp (its lease): the world drops
+        # commands older than max_command_age_s and brakes command_timeout_s after the last one.
+        self.lease_s = scenario.world.max_command_age_s + scenario.world.command_timeout_s
         self._dead_paths: dict[int, tuple] = {}
         # Otherwise the disc: braking is certain to have begun command_timeout_s after the last
         # command reached the world (at most act_delay_bound_s after it was sent), at the next
@@ -57,6 +70,9 @@ class NeighbourBook:
     def note_alive(self, now_s: float) -> None:
         """Robots that have left the tick's alive list (lockstep) or whose liveliness token
         went (realtime) are dead from then on."""
+        if self.realtime:  # braked now, not for good: a robot whose commands return is no longer
+            self.braked_since = {j: self.braked_since.get(j, now_s) for j in self.dead_now if j != self.id}
+            return
         for j in self.dead_now:
             if j != self.id and j not in self._left_alive:
                 self._left_alive[j] = now_s
@@ -76,6 +92,18 @@ class NeighbourBook:
     def estimate(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate:
         """The estimate of neighbour `peer` that robot i (its safety output at y) uses now."""
         bound = float(self.accel_bounds[peer.id])
+        if self.realtime:
+            braking_by = [t for t in (self.braked_since.get(peer.id), ) if t is not None]
+            if peer.id in self.gone:
+                braking_by.append(self.gone[peer.id] + self.lease_s)
+            if braking_by:
+                tau = min(braking_by) - peer.stamp_s + self.physics_dt_s
+                centre, radius = braked_disc(peer.p, peer.v, tau, bound)
+                zero = np.zeros(len(peer.p))
+                return NeighbourEstimate(centre, zero, zero, fixed_radius_m=radius)
+            if now_s - peer.stamp_s > self.neighbour_timeout_s:
+                return silent_neighbour(peer, now_s, y, bound)
+            return self.estimator.estimate(peer, now_s, y, bound)
         dead_at = self.dead_since.get(peer.id)
         # Its last answer was to the tick two periods before it left the alive list.
         if dead_at is not None and self.exact_dead and peer.stamp_s >= dead_at - 2 * self.period_s - 1e-9:

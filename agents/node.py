@@ -77,6 +77,10 @@ class RobotNode:
         # Shares are world-frame (protocol/messages.py): their u is the sender's y'', bounded
         # by its model's accel_bound (u_max for a double integrator).
         self.share_bounds = [m.accel_bound for m in models]
+        # ... and their v, the output's velocity, by its speed_bound (a double integrator has
+        # none of its own: infinite, unchecked). A share claiming 10 m/s of a robot that cannot
+        # do 1 would make its barrier row vacuous.
+        self.share_speed_bounds = [m.speed_bound * (1.0 + 1e-6) + 1e-9 for m in models]
         self.sense_dims = Dims(self.dim, len(self.model.input_names), len(self.model.extra_names))
         self.controller = Controller(scenario, robot_id, models)
         self.injector = FaultInjector(network_model(scenario.network, scenario.seed), robot_id)
@@ -86,6 +90,8 @@ class RobotNode:
         self.delays_ms = {"share": Running(), "sense": Running()}  # streaming: constant memory
         self.sent = {"share": 0, "act": 0}
         self.peers: dict[int, PeerState] = {}
+        # sensed neighbour states: the latest (seq, u, stamp) shared by robots not yet sensed
+        self.unsensed_inputs: dict[int, tuple[int, np.ndarray, float]] = {}
         self.sense: Sense | None = None  # the latest released (possibly delayed) sensing
         self.tick: Sense | None = None  # the latest raw sensing: the clock, and lockstep's tick
         self.tick_mono = 0.0
@@ -226,7 +232,7 @@ class RobotNode:
                 sender, msg = decode_from_robot(sample.key, sample.data, "share", self.dim, self.n)
                 if sender == self.id:  # its own shares are not delivered back: someone forged one
                     raise Rejected("own_id", f"a share in robot {self.id}'s name from another session")
-                check_input_bound(msg.u, self.share_bounds[sender])
+                self._check_share_values(sender, msg)
                 self._check_share(msg)
             except Rejected as err:
                 self.rejects.reject("share", sample.key, err)
@@ -252,8 +258,9 @@ class RobotNode:
             anchor = self.clock_anchor[0]
             advance = (time.monotonic() - self.clock_anchor[1] + SEQ_SLACK_S) / dt
         check_sense_step(msg.step, msg.t, dt, anchor, self.n_steps, advance)
-        if any(j >= self.n for j in msg.alive):
-            raise Rejected("unknown_robot", f"alive lists {max(msg.alive)} of {self.n} robots")
+        for name, listed in (("alive", msg.alive), ("dead", msg.dead)):
+            if any(j >= self.n for j in listed):
+                raise Rejected("unknown_robot", f"{name} lists {max(listed)} of {self.n} robots")
 
     def _in_scope(self, key: str, sender: int, msg: Share) -> bool:
         """Scoped shares (protocol/scoped.py): whether an arrived share enters the link."""
@@ -281,18 +288,29 @@ class RobotNode:
             self.share_seq.last.pop(j, None)  # its return is not a gap in its sequence
 
     def seq_clock_s(self) -> float:
-        """How long robots can have been counting control steps (protocol/windows.py): the
-        virtual time in lockstep; in realtime the first accepted tick's world time plus the
-        monotonic time since it arrived, which goes on when the world stalls or slips."""
+        """How long robots can have been counting control steps, and the latest world time a
+        peer's stamp can carry (protocol/windows.py): the virtual time in lockstep; in realtime
+        the first accepted tick's world time plus the monotonic time since it arrived, which goes
+        on when the world stalls or slips (the world never runs ahead of the wall clock)."""
         if self.lockstep or self.clock_anchor is None:
             return self.world_time()
         step, mono = self.clock_anchor
         return step * self.s.world.physics_dt_s + time.monotonic() - mono
 
+    def _check_share_values(self, sender: int, msg: Share) -> None:
+        """What the sender's model allows: u within its acceleration bound, v within its speed bound."""
+        check_input_bound(msg.u, self.share_bounds[sender])
+        if not math.hypot(*msg.v) <= self.share_speed_bounds[sender]:
+            raise Rejected("out_of_range", f"||v|| = {math.hypot(*msg.v):.4g} m/s beyond robot {sender}'s "
+                           f"speed bound {self.share_speed_bounds[sender]:.4g}")
+
     def _check_share(self, msg: Share) -> None:
-        now = self.world_time()
-        check_seq(msg.seq, self.seq_clock_s(), self.s.control.rate_hz)
-        check_stamp(msg.t_sent, now, "t_sent")
+        # Both on this robot's own clock, never on its estimate of the world's: after a stop
+        # (SIGSTOP, an overloaded host) a robot's rings hand it peers' fresh shares before the
+        # world's fresh sensing (another priority queue), and its estimate is then seconds old.
+        own = self.seq_clock_s()
+        check_seq(msg.seq, own, self.s.control.rate_hz)
+        check_stamp(msg.t_sent, own, "t_sent")
         check_stamp(msg.t, msg.t_sent, "t")
 
     def release(self) -> None:
@@ -311,7 +329,7 @@ class RobotNode:
                     msg = decode(data, channel, self.sense_dims if channel == "sense" else self.dim,
                                  self.id if channel == "sense" else sender)
                     if channel == "share":
-                        check_input_bound(msg.u, self.share_bounds[sender])
+                        self._check_share_values(sender, msg)
                 except Rejected as err:
                     self.rejects.reject(channel, f"{channel}/{sender}", err)
                     continue
@@ -329,9 +347,10 @@ class RobotNode:
             for nb in msg.nbrs:
                 if nb.id != self.id and 0 <= nb.id < self.n:
                     known = self.peers.get(nb.id)
-                    u = known.u if known else np.zeros(self.dim)
-                    u_stamp = known.input_stamp_s if known else msg.t
-                    seq = known.seq if known else 0
+                    if known is not None:
+                        seq, u, u_stamp = known.seq, known.u, known.input_stamp_s
+                    else:  # first sensed: the input its shares said while it was out of sight
+                        seq, u, u_stamp = self.unsensed_inputs.pop(nb.id, (0, np.zeros(self.dim), msg.t))
                     self.peers[nb.id] = PeerState(nb.id, seq, msg.t, nb.p, nb.v, u, u_stamp)
 
     def _apply_share(self, sender: int, msg: Share, now: float) -> None:
@@ -343,10 +362,17 @@ class RobotNode:
             self.share_seq.last.pop(sender, None)
             return
         self.delays_ms["share"].add((now - msg.t_sent) * 1e3)
-        if self.s.network.neighbour_states == "sensed" and sender in self.peers:
-            known = self.peers[sender]  # keep the fresh sensed state, take the input
+        if self.s.network.neighbour_states == "sensed":
+            # A peer's word about its own state is never taken: the world's sensing is. Only
+            # its input is (bounded by its model: check_input_bound). A share from a robot the
+            # world has not sensed near this one (out of range, or a ghost an insider made up)
+            # places nobody; its input waits for the robot to be sensed.
+            known = self.peers.get(sender)
+            if known is None:
+                self.unsensed_inputs[sender] = (msg.seq, msg.u, msg.t)
+                return
             self.peers[sender] = PeerState(sender, msg.seq, known.stamp_s, known.p, known.v, msg.u, msg.t)
-        else:  # shared states, or sensed mode before the world has sensed this neighbour
+        else:
             self.peers[sender] = PeerState(sender, msg.seq, msg.t, msg.p, msg.v, msg.u)
 
     # -- outbound --------------------------------------------------------------------------
@@ -363,9 +389,10 @@ class RobotNode:
         # Lockstep: the tick says whom the world counts dead (raw, before faults: the same
         # list for every robot): they are braked (agents/neighbours.py). Its alive list is
         # the topology's (with scoped shares it lists only the robots this one hears).
+        # Realtime: the raw tick's dead list is whom the world brakes now (world/clock.py).
         ticked = self.lockstep and self.tick is not None
         self.controller.set_liveness(self.tick.alive if ticked and self.scope is None else None,
-                                     self.tick.dead if ticked else (), self.gone)
+                                     self.tick.dead if self.tick is not None else (), self.gone)
         self.forget_out_of_block()
         out = self.controller.step(x, list(self.peers.values()), now)
         self._publish(seq, now, out, *self.controller.shared(sensed, out.u))

@@ -90,6 +90,18 @@ class RunResult:
         return dict(self.summary.get("u_hat_error", {}))
 
     @property
+    def health(self) -> dict[str, Any]:
+        """The run's health block (world/health.py): `verdict` ("ok" or "degraded"), `reasons`,
+        and what was measured (clock slip, braking for silence, refused messages, ...)."""
+        return dict(self.summary.get("health", {}))
+
+    @property
+    def degraded(self) -> bool:
+        """Whether the run's numbers are not the scenario's alone (a loaded host, refused
+        messages, lost statistics: `health["reasons"]`)."""
+        return self.health.get("verdict") == "degraded"
+
+    @property
     def network(self) -> dict[str, Any]:
         """Per channel: sent, received, dropped, measured loss and delay."""
         return dict(self.summary.get("network", {}))

@@ -9,8 +9,6 @@ as by default), does one thing to it while it runs, and reads what the run recor
   hello as robot 1 with the world's own pid;
 - `robot_stop_3s`: crossing, robot 1 SIGSTOPped at 3 s and continued at 6 s;
 - `insider_big_acts`: robot 1's credentials put valid actuations listing 128 neighbours at 1,000/s;
-- `insider_reject_labels`: robot 1's credentials put messages that make every receiver count many
-  distinct reject labels (its stats report must still arrive);
 - `insider_pull` / `insider_ghost`: robot 1's credentials put valid shares of robot 1 that pull
   its neighbours toward the real robot 1, or place a ghost of it elsewhere (`--set
   network.neighbour_states=sensed` in the scenario makes a peer's word about its own state moot).
@@ -36,6 +34,31 @@ from pathlib import Path
 import numpy as np
 
 SWARM = [sys.executable, "-m", "hocbf_swarm"]
+TARGET_SCHEMA: int | None = None  # the schema of the code under test (`--python`), if not this one's
+
+
+def use_python(python: str) -> None:
+    """Run the swarms with another interpreter's hocbf_swarm (an older checkout: the "before"
+    of a before/after table); forged messages are re-sealed with its schema number."""
+    global SWARM, TARGET_SCHEMA
+    SWARM = [python, "-m", "hocbf_swarm"]
+    got = subprocess.run([python, "-c", "from hocbf_swarm.protocol.messages import SCHEMA_VERSION as v; print(v)"],
+                         capture_output=True, text=True, check=True)
+    TARGET_SCHEMA = int(got.stdout.strip())
+
+
+def sealed(data: bytes) -> bytes:
+    """A message encoded here, with the schema number of the code under test."""
+    if TARGET_SCHEMA is None:
+        return data
+    import zlib
+
+    import msgpack
+
+    body = msgpack.unpackb(data[:-4])
+    body["schema"] = TARGET_SCHEMA
+    packed = msgpack.packb(body, use_bin_type=True)
+    return packed + zlib.crc32(packed).to_bytes(4, "little")
 
 
 def free_port() -> int:
@@ -129,11 +152,23 @@ def refused(s: dict, attacked: int | None) -> tuple[int, int]:
     for r in s.get("rejected_by_robots", {}).values():
         total += sum(r.get("reasons", {}).values())
         others += sum(n for k, n in r.get("from", {}).items() if k.rsplit("/", 1)[-1] != str(attacked))
-    return others, total
+    return int(others), int(total)
+
+
+def refusal_reasons(s: dict) -> dict[str, int]:
+    """Every refusal by reason, the world's and the robots' together."""
+    out: dict[str, int] = {}
+    for reasons in [s.get("rejected_messages", {})] + [r.get("reasons", {}) for r in
+                                                        s.get("rejected_by_robots", {}).values()]:
+        for k, n in reasons.items():
+            out[k] = out.get(k, 0) + int(n)
+    return out
 
 
 def row(case: str, s: dict, attacked: int | None, extra: str = "") -> dict:
     others, total = refused(s, attacked)
+    if total:
+        extra = (extra + " " if extra else "") + json.dumps(refusal_reasons(s))
     health = s.get("health", {})
     return {"case": case, "exit": s["_exit"], "status": s.get("status"),
             "goals": f"{s.get('goals_reached')}/{s.get('robots')}", "collisions": s.get("collisions"),
@@ -176,7 +211,7 @@ def case_forged_pid_hello(tmp: Path) -> dict:
         time.sleep(0.05)
     with insider(r.out, r.port, r.run_id, 5) as mallory:
         while r.proc.poll() is None and progress_t(r.out / "logs" / "world.log") < 5.0:
-            mallory.put(f"swarm/{r.run_id}/hello/1", encode(Hello(1, world or 1, socket.gethostname())))
+            mallory.put(f"swarm/{r.run_id}/hello/1", sealed(encode(Hello(1, world or 1, socket.gethostname()))))
             time.sleep(0.01)
     s = r.finish()
     fault = (s.get("process_faults") or [{}])[0]
@@ -209,7 +244,7 @@ def _flood_acts(tmp: Path, name: str, make: Callable[[int, float], list[tuple[st
                 continue
             for _ in range(min(due, 50)):
                 for key, data in make(sent, progress_t(r.out / "logs" / "world.log")):
-                    mallory.put(f"swarm/{r.run_id}/{key}", data)
+                    mallory.put(f"swarm/{r.run_id}/{key}", sealed(data))
                 sent += 1
     return row(name, r.finish(), 1, f"{sent} sent")
 
@@ -226,42 +261,89 @@ def case_insider_big_acts(tmp: Path) -> dict:
     return _flood_acts(tmp, "insider_big_acts", make, ["duration_s=16"], 1000.0, 12.0)
 
 
-def case_insider_reject_labels(tmp: Path) -> dict:
-    import zlib
+def _lie_about_robot_1(tmp: Path, name: str, shift: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+                       sets: list[str]) -> dict:
+    """Robot 1's credentials follow robot 1's genuine shares and put, for each, a lie with the
+    next seq (so that the genuine next share is a duplicate, dropped): `shift(p, v)`."""
+    import threading
 
-    import msgpack
+    from hocbf_swarm.protocol.messages import Share, decode, encode
 
-    def make(k: int, t: float) -> list[tuple[str, bytes]]:
-        bodies = [
-            {"schema": 99, "kind": "share"}, {"schema": 4, "kind": "nope"}, {"schema": 4, "kind": "share", "id": 1},
-            {"schema": 4, "kind": "share", "id": 1, "seq": 1, "t": -1.0, "p": [0, 0], "v": [0, 0], "u": [0, 0],
-             "t_sent": 0.0},
-            {"schema": 4, "kind": "share", "id": 1, "seq": 10**9, "t": 0.0, "p": [0, 0], "v": [0, 0], "u": [0, 0],
-             "t_sent": 0.0},
-            {"schema": 4, "kind": "share", "id": 1, "seq": 1, "t": 0.0, "p": [0], "v": [0, 0], "u": [0, 0],
-             "t_sent": 0.0},
-        ]
-        out = []
-        for b in bodies:
-            packed = msgpack.packb(b)
-            out.append(("share/1", packed + zlib.crc32(packed).to_bytes(4, "little")))
-        out.append(("share/1", b"junk"))
-        return out
+    r = Run(tmp, name, "case_study", ["duration_s=16", *sets])
+    r.wait_up()
+    latest: list[Share] = []
+    lock = threading.Lock()
+    sent = 0
 
-    return _flood_acts(tmp, "insider_reject_labels", make, ["duration_s=12"], 200.0, 8.0)
+    def on_share(sample) -> None:
+        try:
+            msg = decode(sample.payload.to_bytes(), "share", 2, 1)
+        except Exception:  # its own lies come back too, re-sealed for the target schema
+            return
+        with lock:
+            latest[:] = [msg]
+
+    import zenoh
+
+    with insider(r.out, r.port, r.run_id, 5) as mallory:
+        sub = mallory.declare_subscriber(f"swarm/{r.run_id}/share/1", on_share, allowed_origin=zenoh.Locality.REMOTE)
+        last_seq = -1
+        while r.proc.poll() is None:
+            with lock:
+                msg = latest[0] if latest else None
+            if msg is not None and msg.seq != last_seq:
+                last_seq = msg.seq
+                p, v = shift(np.asarray(msg.p), np.asarray(msg.v))
+                lie = Share(1, msg.seq + 1, msg.t, p, v, np.asarray(msg.u), msg.t_sent)
+                mallory.put(f"swarm/{r.run_id}/share/1", sealed(encode(lie)))
+                sent += 1
+            time.sleep(0.002)
+        sub.undeclare()
+    return row(name, r.finish(), 1, f"{sent} lies")
+
+
+def _pull(p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Robot 1 said to be 1 m further out from the middle than it is: the others come closer."""
+    norm = float(np.linalg.norm(p)) or 1.0
+    return p + p / norm, v
+
+
+def _ghost(p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Robot 1 said to be where it is not: mirrored through the middle, moving the other way."""
+    return -p, -v
+
+
+def case_insider_pull(tmp: Path) -> dict:
+    return _lie_about_robot_1(tmp, "insider_pull", _pull, [])
+
+
+def case_insider_ghost(tmp: Path) -> dict:
+    return _lie_about_robot_1(tmp, "insider_ghost", _ghost, [])
+
+
+def case_insider_pull_sensed(tmp: Path) -> dict:
+    return _lie_about_robot_1(tmp, "insider_pull_sensed", _pull, ["network.neighbour_states=sensed"])
+
+
+def case_insider_ghost_sensed(tmp: Path) -> dict:
+    return _lie_about_robot_1(tmp, "insider_ghost_sensed", _ghost, ["network.neighbour_states=sensed"])
 
 
 CASES: dict[str, Callable[[Path], dict]] = {
     "world_stop_4s": case_world_stop_4s, "loaded_host": case_loaded_host, "forged_pid_hello": case_forged_pid_hello,
     "robot_stop_3s": case_robot_stop_3s, "insider_big_acts": case_insider_big_acts,
-    "insider_reject_labels": case_insider_reject_labels,
+    "insider_pull": case_insider_pull, "insider_ghost": case_insider_ghost,
+    "insider_pull_sensed": case_insider_pull_sensed, "insider_ghost_sensed": case_insider_ghost_sensed,
 }
 COLUMNS = ("case", "exit", "status", "goals", "collisions", "min_h", "refused_others", "refused_all", "slip_s",
            "verdict", "reasons", "note")
 
 
-def main_trust(cases: list[str] | None = None, repeat: int = 1) -> int:
-    """Run the cases and print one JSON line each, then the table."""
+def main_trust(cases: list[str] | None = None, repeat: int = 1, python: str | None = None) -> int:
+    """Run the cases and print one JSON line each, then the table. `python`: the interpreter
+    whose hocbf_swarm runs the swarms (default this one)."""
+    if python:
+        use_python(python)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in cases or list(CASES):

@@ -19,6 +19,7 @@ network faults, and read what they left.
     swarm bench lockstep [--transport zenoh,inproc]           lockstep speed, by transport
     swarm bench scale [--robots 5,10,20,30] [--rate 20,50] [--robots-per-process 1,10]   realtime health by size
     swarm bench soak [--minutes M]                            memory and CPU of a long run
+    swarm bench trust [--cases C1,C2] [--repeat N]            faults and insider attacks: outcome and health
 """
 
 from __future__ import annotations
@@ -219,6 +220,15 @@ def build_parser() -> argparse.ArgumentParser:
     flood = bench_sub.add_parser("flood", help="a default run with one extra session flooding junk (auth on/off)")
     flood.add_argument("--rates", default="0,2000,10000,40000", help="junk messages per second (comma-separated)")
     flood.add_argument("--duration", type=float, default=15.0, help="simulated seconds per run (default 15)")
+    trust = bench_sub.add_parser("trust", help="faults and insider attacks against realtime runs: exit, goals, "
+                                 "collisions, genuine messages refused, health verdict")
+    trust.add_argument("--cases", default="", help="comma-separated cases (default all): " +
+                       ", ".join(["world_stop_4s", "loaded_host", "forged_pid_hello", "robot_stop_3s",
+                                  "insider_big_acts", "insider_pull", "insider_ghost", "insider_pull_sensed",
+                                  "insider_ghost_sensed"]))
+    trust.add_argument("--repeat", type=int, default=1, help="runs per case (default 1)")
+    trust.add_argument("--python", default=None, help="the interpreter whose hocbf_swarm runs the swarms "
+                       "(an older checkout's venv: the 'before' of a comparison; default this one)")
     soak = bench_sub.add_parser("soak", help="a long default run: RSS and CPU of every process over time")
     soak.add_argument("--minutes", type=float, default=10.0, help="wall (= simulated) minutes (default 10)")
     soak.add_argument("--every", type=float, default=60.0, help="seconds between RSS readings (default 60)")
@@ -276,6 +286,15 @@ def main(argv: list[str] | None = None) -> int:
                                   _choices(args.share_scope, ("all", "cells"), "--share-scope"), args.mode, args.set)
             if args.bench == "flood":
                 return main_flood([float(x) for x in args.rates.split(",")], args.duration)
+            if args.bench == "trust":
+                from hocbf_swarm.bench_trust import CASES, main_trust
+
+                picked = [c for c in args.cases.split(",") if c]
+                unknown = sorted(set(picked) - set(CASES))
+                if unknown:
+                    print(f"error: --cases: unknown {unknown}; known: {', '.join(CASES)}", file=sys.stderr)
+                    return 2
+                return main_trust(picked or None, args.repeat, args.python)
             if args.bench == "central":
                 return main_central([int(x) for x in args.robots.split(",")])
             if args.bench == "lockstep":

@@ -5,8 +5,10 @@ One run is one sample of a chaotic system; a cell (every grid value but the seed
 unit of a robustness claim. Per cell: the runs, the runs with a collision, the collision
 probability with its Wilson 95 % score interval (sound at 0 of n and n of n, where the
 normal approximation is not), min h_ij over the runs (5 % and 50 % quantiles and the least),
-and the share of robot-goals reached. `cells.csv` holds the table; the figures redraw from
-`results.parquet` without re-running anything.
+and the share of robot-goals reached. A cell with runs whose health verdict is `degraded`
+(world/health.py: a loaded host, refused messages, lost statistics) is flagged in the table
+(`degraded_runs`, and `DEGRADED k/n` on its line): its numbers are not the scenario's alone.
+`cells.csv` holds the table; the figures redraw from `results.parquet` without re-running anything.
 """
 
 from __future__ import annotations
@@ -53,7 +55,8 @@ def cell_stats(rows: list[dict[str, Any]], keys: list[str]) -> list[dict[str, An
                     "min_h_robot_p50": float(np.quantile(h, 0.5)) if len(h) else None,
                     "min_h_robot_min": float(h.min()) if len(h) else None,
                     "goals_rate": goals / robots if robots else None,
-                    "incomplete_runs": sum(1 for r in rs if r.get("status") != "completed")})
+                    "incomplete_runs": sum(1 for r in rs if r.get("status") != "completed"),
+                    "degraded_runs": sum(1 for r in rs if r.get("health") == "degraded")})
     return out
 
 
@@ -70,14 +73,19 @@ def write_cells(stats: list[dict[str, Any]], out: Path) -> Path:
 
 
 def print_cells(stats: list[dict[str, Any]], keys: list[str], stream=sys.stdout) -> None:
-    header = [*keys, "runs", "P(collision) [95% CI]", "min h p05", "min h p50", "goals"]
+    header = [*keys, "runs", "P(collision) [95% CI]", "min h p05", "min h p50", "goals", "health"]
     print(" | ".join(f"{h:>14s}" for h in header), file=stream)
     for c in stats:
         ci = f"{c['p_collision']:.2f} [{c['p_collision_ci_low']:.2f}, {c['p_collision_ci_high']:.2f}]"
         fmt = lambda v: "" if v is None else f"{v:.4g}"  # noqa: E731
         cells_ = [*(str(c[k]) for k in keys), str(c["runs"]), ci, fmt(c["min_h_robot_p05"]),
-                  fmt(c["min_h_robot_p50"]), fmt(c["goals_rate"])]
+                  fmt(c["min_h_robot_p50"]), fmt(c["goals_rate"]),
+                  f"DEGRADED {c['degraded_runs']}/{c['runs']}" if c.get("degraded_runs") else "ok"]
         print(" | ".join(f"{v:>14s}" for v in cells_), file=stream)
+    flagged = sum(1 for c in stats if c.get("degraded_runs"))
+    if flagged:
+        print(f"{flagged} of {len(stats)} cells hold degraded runs (their summary.json 'health' says why): "
+              "their statistics are not the scenario's alone", file=stream)
 
 
 def grid_keys(sweep_dir: Path) -> list[str]:

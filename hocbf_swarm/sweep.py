@@ -65,7 +65,7 @@ METRICS = ("status", "collisions", "robot_collisions", "min_h_robot", "min_h_obs
            "time_to_goal_mean_s", "u_hat_error_p50", "u_hat_error_p95", "share_loss_measured",
            "share_delay_ms_mean", "command_timeouts", "dead_robots", "formation_error_final",
            "formation_error_max", "formation_error_rms", "centre_goal_error", "trajectory_sha256", "wall_s",
-           "speed_x")
+           "speed_x", "health", "health_reasons")
 
 
 def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
@@ -121,6 +121,10 @@ def row_for(cell: dict[str, str], run_dir: Path, named: dict[str, str] | None = 
         "command_timeouts": sum(summary.get("command_timeouts", [])),
         "control_steps": sum(summary.get("commands_received", [])),
         "dead_robots": len(summary.get("dead_robots", [])),
+        # world/health.py: a degraded run's numbers are not the scenario's alone (a summary
+        # from before the health block has none: None)
+        "health": (summary.get("health") or {}).get("verdict"),
+        "health_reasons": "; ".join((summary.get("health") or {}).get("reasons", [])) or None,
     }
     for metric in METRICS:
         row[metric] = derived[metric] if metric in derived else summary.get(metric)
@@ -382,7 +386,7 @@ def plot_sweep(rows: list[dict[str, Any]], out: Path) -> list[Path]:
 def print_table(rows: list[dict[str, Any]]) -> None:
     keys = [k for k in rows[0] if k not in METRICS and k != "cell"] if rows else []
     shown = ("collisions", "min_h_robot", "violation_time_s", "goals_reached", "u_hat_error_p95",
-             "share_loss_measured")
+             "share_loss_measured", "health")
     header = keys + list(shown)
     print(" | ".join(f"{h:>14s}" for h in header))
     for r in rows:

@@ -16,8 +16,12 @@ world clock:
   world time of the first tick it accepted plus the monotonic time since it arrived. In
   lockstep `elapsed` is the virtual time and seq is exactly k + 1 at tick k, well inside.
   SEQ_SLACK_S covers a clock slip before the receiver's first tick and a slow start.
-- **a stamp** (share t and t_sent, act t): 0 <= t <= t_world + TIME_SLACK_S, and a share's
-  state is not stamped after it was sent (t <= t_sent + TIME_SLACK_S).
+- **a stamp** (share t and t_sent, act t): 0 <= t <= now + TIME_SLACK_S, and a share's
+  state is not stamped after it was sent (t <= t_sent + TIME_SLACK_S). `now` is the world's
+  own clock for an actuation (a robot's stamp is its estimate of that clock, which never runs
+  ahead of the last tick by more than two periods); for a share, the receiver's own clock as
+  for seq (after a SIGSTOP a robot's rings gave it peers' fresh shares before the world's
+  fresh sensing, and a window on its stale estimate refused them as `time_ahead`).
 - **the world's sensing step** (the robots' clock): consistent with its time
   (|t - step * physics_dt| tiny: the world sends exactly that), at most the run's last step,
   and in realtime no further from the first step this robot accepted than the monotonic

@@ -21,6 +21,7 @@ def test_a_run_in_process_returns_the_summary_typed_and_leaves_ctrl_c_as_it_was(
     assert isinstance(result, RunResult) and result.completed and result.status == "completed"
     assert result.trajectory_sha256 == PINNED["case_study_6s"]  # the same run as the CLI's
     assert result.robots == 5 and result.collisions == 0 and result.min_h_robot > 0
+    assert not result.degraded and result.health["verdict"] == "ok" and result.health["stats_missing"] == []
     table = result.timeseries()
     assert table.num_rows == 5 * (3000 + 1) and {"p_x", "u_y", "qp_status"} <= set(table.column_names)
     assert result.safety().num_rows == 3000 + 1

@@ -168,8 +168,11 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
     assert sent > 50
     s = summary(out)
     rejected = s["rejected_messages"]
-    for reason in ("act:id_mismatch", "act:unknown_sender", "act:input_bound", "act:bad_value", "act:checksum"):
+    for reason in ("act:id_mismatch", "act:input_bound", "act:bad_value", "act:checksum"):
         assert rejected.get(reason, 0) >= 1, (reason, rejected)
+    # The world subscribes to each robot's actuation key (protocol/inbox.PerSender), so act/77
+    # names no key it hears: such junk is never delivered, let alone decoded.
+    assert "act:unknown_sender" not in rejected and "act/77" not in s["rejected_from"]
     # The absurd-but-finite command must never have been applied: inputs stay within u_max.
     table = pq.read_table(out / "timeseries")
     u = np.hypot(table["u_x"].to_numpy(), table["u_y"].to_numpy())

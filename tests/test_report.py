@@ -34,3 +34,21 @@ def test_cells_group_the_seeds_and_count_colliding_runs_not_collisions():
     assert (last["p_collision_ci_low"], last["p_collision_ci_high"]) == pytest.approx(wilson(2, 4))
     assert last["min_h_robot_min"] == -0.02 and last["goals_rate"] == pytest.approx(23 / 24)
     assert zero["runs"] == 1 and zero["p_collision"] == 0.0
+
+
+def test_a_cell_with_degraded_runs_is_flagged_in_the_table():
+    import io
+
+    from hocbf_swarm.report import print_cells
+
+    rows = [{"estimator": "last", "seed": s, "collisions": 0, "min_h_robot": 0.1, "goals_reached": 6, "robots": 6,
+             "status": "completed", "health": h} for s, h in enumerate(["ok", "degraded", "ok"])]
+    rows += [{"estimator": "zero", "seed": 0, "collisions": 0, "min_h_robot": 0.2, "goals_reached": 6, "robots": 6,
+              "status": "completed", "health": "ok"}]
+    stats = cell_stats(rows, ["estimator"])
+    assert [c["degraded_runs"] for c in stats] == [1, 0]
+    out = io.StringIO()
+    print_cells(stats, ["estimator"], out)
+    lines = out.getvalue().splitlines()
+    assert "DEGRADED 1/3" in lines[1] and lines[2].rstrip().endswith("ok")
+    assert "1 of 2 cells hold degraded runs" in lines[-1]

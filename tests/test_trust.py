@@ -142,3 +142,47 @@ def test_the_trust_table_counts_refusals_from_senders_other_than_the_attacked_on
          "health": {"verdict": "degraded", "reasons": ["x"]}}
     assert refused(s, 1) == (1, 10)
     assert row("c", s, 1)["refused_others"] == 1 and row("c", s, 1)["verdict"] == "degraded"
+
+
+def test_with_sensed_neighbour_states_a_share_places_nobody_and_moves_nobody():
+    """An insider holding robot 1's credentials can say anything about robot 1 within the
+    windows; with `network.neighbour_states = "sensed"` its word about a state is never taken."""
+    from hocbf_swarm.agents.node import RobotNode
+    from hocbf_swarm.protocol import keys
+    from hocbf_swarm.protocol.messages import Sense, Sensed, Share, encode
+
+    s = load("crossing", ["time.mode=lockstep", "network.neighbour_states=sensed"])
+    bus = Bus()
+    node, tester = RobotNode(s, 0, "rs", InprocSession(bus)), InprocSession(bus)
+    dt = s.world.physics_dt_s
+    step = int(round(1.0 / (s.control.rate_hz * dt)))
+    p1 = np.array([1.0, 1.0])
+    tester.put(keys.robot_key("rs", "sense", 0), encode(Sense(0, 0, 0.0, np.zeros(2), np.zeros(2),
+                                                              (Sensed(1, p1, np.zeros(2)),), (0, 1, 2))))
+    node.pump()
+    lies = {1: np.array([4.0, 4.0]), 2: np.array([0.3, 0.0])}  # robot 1 pulled away; a ghost of robot 2 near
+    for j, p in lies.items():
+        tester.put(keys.robot_key("rs", "share", j), encode(Share(j, 1, 0.0, p, np.ones(2), np.array([0.5, 0.0]),
+                                                                  0.0)))
+    tester.put(keys.robot_key("rs", "sense", 0), encode(Sense(0, step, step * dt, np.zeros(2), np.zeros(2),
+                                                              (Sensed(1, p1, np.zeros(2)),), (0, 1, 2))))
+    node.pump()
+    assert np.array_equal(node.peers[1].p, p1) and np.array_equal(node.peers[1].v, np.zeros(2))  # sensed, not said
+    assert np.array_equal(node.peers[1].u, [0.5, 0.0])  # its input is taken
+    assert 2 not in node.peers and node.unsensed_inputs[2][0] == 1  # nobody placed; the input waits
+
+
+def test_a_share_faster_than_its_senders_model_can_go_is_refused():
+    from hocbf_swarm.agents.node import RobotNode
+    from hocbf_swarm.protocol import keys
+    from hocbf_swarm.protocol.messages import Share, encode
+
+    s = load("case_study", ["time.mode=lockstep", "robots.model=unicycle"])
+    bus = Bus()
+    node, tester = RobotNode(s, 0, "ru", InprocSession(bus)), InprocSession(bus)
+    bound = node.model.speed_bound
+    for speed in (0.9 * bound, 10.0 * bound):
+        tester.put(keys.robot_key("ru", "share", 1), encode(Share(1, 1, 0.0, np.ones(2), np.array([speed, 0.0]),
+                                                                  np.zeros(2), 0.0)))
+    node.pump()
+    assert node.rejects.as_dict() == {"share:out_of_range": 1}

@@ -84,9 +84,13 @@ def _publish_sensing(world, sense_pubs, alive: tuple[int, ...] = (), k: int = 0)
     """Lockstep ticks only the living; in realtime a robot counted dead may come back.
 
     A lockstep tick k lists the robots alive (whose shares of seq k each robot is promised)
-    and those dead; with scoped shares, each robot's list holds only those it hears."""
+    and those dead; with scoped shares, each robot's list holds only those it hears. A
+    realtime sensing message lists as `dead` the robots the world brakes now (no command
+    within its lease: world.command_timeout_s after it arrived, at most max_command_age_s +
+    command_timeout_s after its stamp): their neighbours then know them on a braking path,
+    not somewhere in a reachable set that grows with their silence (agents/neighbours.py)."""
     lockstep = world.s.time.mode == "lockstep"
-    dead: tuple[int, ...] = ()
+    dead: tuple[int, ...] = () if lockstep else tuple(int(j) for j in np.nonzero(world.braked)[0])
     lists: dict[int, tuple[int, ...]] | None = None
     if lockstep:
         living = set(alive)

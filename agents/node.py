@@ -34,7 +34,7 @@ from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.rules import share_grid
 from hocbf_swarm.protocol import keys
 from hocbf_swarm.protocol.faults import WORLD, FaultInjector, SequenceTracker, network_model
-from hocbf_swarm.protocol.inbox import Doorbell, Inbox
+from hocbf_swarm.protocol.inbox import Doorbell, Inbox, PerSender
 from hocbf_swarm.protocol.messages import (
     Actuation,
     Assumed,
@@ -58,6 +58,9 @@ from hocbf_swarm.protocol.windows import SEQ_SLACK_S, check_sense_step, check_se
 from hocbf_swarm.spec import Scenario
 
 log = logging.getLogger("agent")
+# Up to this many robots a node hears each peer's shares on a ring of its own; beyond, the
+# subscriptions (N per robot, N^2 in the router) cost more than the isolation is worth.
+PER_SENDER_MAX_ROBOTS = 64
 
 
 class RobotNode:
@@ -122,9 +125,17 @@ class RobotNode:
         self.scope: ScopedShares | None = None
         self.scope_counts = {"out_of_scope": 0, "handover_copies": 0, "departures": 0}
         self._forgot_for: tuple[int, ...] | None = None  # the own cell peers were last checked against
-        if grid is None:
+        if grid is None and self.n <= PER_SENDER_MAX_ROBOTS and not hasattr(session, "subscribe_inproc"):
+            # One ring per peer over Zenoh (protocol/inbox.PerSender): a flood on robot k's share
+            # key (an insider with its credentials) overwrites only robot k's shares. Its own key
+            # too: a share in its name from another session is a forgery, counted as own_id.
+            self.share_sub = PerSender(session, [keys.robot_key(run_id, "share", j) for j in range(self.n)],
+                                       self.doorbell, max(16, inbox_capacity(self.n) // self.n),
+                                       remote_only=True, stamped=not self.lockstep)
+        elif grid is None:  # in process (no hostile sessions) or a large swarm: one wildcard ring
             self.share_sub = Inbox(session, keys.channel_wildcard(run_id, "share"), self.doorbell,
                                    inbox_capacity(self.n), remote_only=True, stamped=not self.lockstep)
+        if grid is None:
             self.share_pub = session.declare_publisher(keys.robot_key(run_id, "share", robot_id),
                                                        **qos("share", mode, scenario.network.express))
         else:

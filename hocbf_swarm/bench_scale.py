@@ -74,7 +74,8 @@ def scale_once(n: int, rate_hz: float, per_process: int, duration_s: float, tmp:
             "too_old": sum(s["commands_too_old"]), "age_p50_ms": 1e3 * (age.get("p50") or 0.0),
             "age_p99_ms": 1e3 * (age.get("p99") or 0.0), "slip_s": slip,
             "cpu_per_step_ms": 1e3 * cpu_s / max(n * steps, 1), "rss_robot_mb": rss_robot,
-            "processes": len({p["pid"] for p in s["processes"]})}
+            "processes": len({p["pid"] for p in s["processes"]}),
+            "verdict": (s.get("health") or {}).get("verdict", "-")}
 
 
 def main_scale(robot_counts: list[int], rates: list[float], per_process: list[int], duration_s: float,
@@ -84,7 +85,7 @@ def main_scale(robot_counts: list[int], rates: list[float], per_process: list[in
           "exits 0, 0 collisions, clock slip <= 1 % of the duration")
     print(f"{'layout':>7} {'scope':>5} {'robots':>6} {'Hz':>4} {'K':>3} {'procs':>5} {'healthy':>7} {'braked':>7} "
           f"{'cmds min':>8} {'coll':>4} {'too old':>7} {'age p50':>8} {'age p99':>8} {'slip s':>6} {'CPU/step':>9} "
-          f"{'deliv':>6} {'speed':>6} {'RSS/proc':>8}")
+          f"{'deliv':>6} {'speed':>6} {'RSS/proc':>8} {'verdict':>8}")
     with tempfile.TemporaryDirectory() as tmp:
         for layout in layouts:
             for scope in scopes:
@@ -97,7 +98,8 @@ def main_scale(robot_counts: list[int], rates: list[float], per_process: list[in
                                   f"{100 * r['braked_fraction']:6.1f}% {100 * r['received_min']:7.0f}% "
                                   f"{r['collisions']:4d} {r['too_old']:7d} {r['age_p50_ms']:6.1f}ms "
                                   f"{r['age_p99_ms']:6.0f}ms {r['slip_s']:6.2f} {r['cpu_per_step_ms']:7.2f}ms "
-                                  f"{r['deliveries']:6.1f} {r['speed_x'] or 0:5.2f}x {r['rss_robot_mb']:6.0f}MB",
+                                  f"{r['deliveries']:6.1f} {r['speed_x'] or 0:5.2f}x {r['rss_robot_mb']:6.0f}MB "
+                                  f"{r['verdict']:>8}",
                                   flush=True)
     print("K = robots per process; CPU/step = all processes' CPU per robot-control-step; deliv = shares "
           "delivered per robot-control-step; speed = simulated s per wall s; RSS/proc = largest robot process")

@@ -47,18 +47,26 @@ def use_python(python: str) -> None:
     TARGET_SCHEMA = int(got.stdout.strip())
 
 
-def sealed(data: bytes) -> bytes:
-    """A message encoded here, with the schema number of the code under test."""
-    if TARGET_SCHEMA is None:
+def sealed(data: bytes, schema: int | None = None) -> bytes:
+    """A message encoded here, with the schema number of the code under test (or `schema`)."""
+    schema = schema if schema is not None else TARGET_SCHEMA
+    if schema is None:
         return data
     import zlib
 
     import msgpack
 
     body = msgpack.unpackb(data[:-4])
-    body["schema"] = TARGET_SCHEMA
+    body["schema"] = schema
     packed = msgpack.packb(body, use_bin_type=True)
     return packed + zlib.crc32(packed).to_bytes(4, "little")
+
+
+def resealed_here(data: bytes) -> bytes:
+    """A message of the code under test, with this code's schema number (to decode it here)."""
+    from hocbf_swarm.protocol.messages import SCHEMA_VERSION
+
+    return data if TARGET_SCHEMA is None else sealed(data, SCHEMA_VERSION)
 
 
 def free_port() -> int:
@@ -277,7 +285,7 @@ def _lie_about_robot_1(tmp: Path, name: str, shift: Callable[[np.ndarray, np.nda
 
     def on_share(sample) -> None:
         try:
-            msg = decode(sample.payload.to_bytes(), "share", 2, 1)
+            msg = decode(resealed_here(sample.payload.to_bytes()), "share", 2, 1)
         except Exception:  # its own lies come back too, re-sealed for the target schema
             return
         with lock:

@@ -134,8 +134,9 @@ class PerSender:
     decoding a flood costs its sender's budget, not everyone's turn."""
 
     def __init__(self, session: zenoh.Session, keys: list[str], doorbell: Doorbell, capacity: int,
-                 budget: int = 16) -> None:
-        self.inboxes = [Inbox(session, key, doorbell, capacity) for key in keys]
+                 budget: int = 16, **inbox: Any) -> None:
+        """`inbox`: what each `Inbox` takes besides (remote_only, stamped)."""
+        self.inboxes = [Inbox(session, key, doorbell, capacity, **inbox) for key in keys]
         self.budget = budget
         self._left = [budget] * len(self.inboxes)
         self._next = 0

@@ -78,7 +78,7 @@ def test_an_actuation_is_refused_for_what_it_says_of_its_neighbours(tmp_path):
     for nbrs, reason in [((Assumed(0, np.array([1e308, 0.0]), 0.1),), "input_bound"),  # once: Infinity in JSON
                          ((Assumed(1, u, 0.1),), "bad_value"), ((Assumed(7, u, 0.1),), "bad_value"),
                          ((Assumed(0, u, 0.1), Assumed(0, u, 0.1)), "bad_value"),
-                         ((Assumed(0, u, -1.0),), "out_of_range")]:
+                         ((Assumed(0, u, -1e9),), "out_of_range"), ((Assumed(0, u, 1e9),), "out_of_range")]:
         with pytest.raises(Rejected) as err:
             w.check_actuation(1, Actuation(1, 1, 0.0, u, "solved", 1.0, nbrs))
         assert err.value.reason == reason
@@ -186,3 +186,49 @@ def test_a_share_faster_than_its_senders_model_can_go_is_refused():
                                                                   np.zeros(2), 0.0)))
     node.pump()
     assert node.rejects.as_dict() == {"share:out_of_range": 1}
+
+
+def test_a_realtime_neighbour_the_world_brakes_is_a_fixed_disc_until_its_commands_return():
+    """A SIGSTOPped robot was a reachable set whose centre kept moving at its last velocity
+    while the world had braked it; its neighbours ran into it (3 of 4 runs)."""
+    from hocbf_swarm.agents.estimators import PeerState, make_estimator
+    from hocbf_swarm.agents.neighbours import NeighbourBook
+    from hocbf_swarm.agents.topology import braked_disc
+    from hocbf_swarm.models.config import robot_models
+
+    s = load("crossing", ["time.mode=realtime"])
+    book = NeighbourBook(s, 0, robot_models(s), make_estimator(s.estimator))
+    peer = PeerState(1, 10, 1.0, np.array([3.0, 3.0]), np.array([1.0, 0.0]), np.zeros(2))
+    y = np.zeros(2)
+    book.dead_now = (1,)  # the world's sensing at t = 1.3 lists robot 1 braked
+    book.note_alive(1.3)
+    later = [book.estimate(peer, t, y) for t in (1.3, 2.0, 4.0)]
+    centre, radius = braked_disc(peer.p, peer.v, 0.3 + s.world.physics_dt_s, float(book.accel_bounds[1]))
+    for est in later:  # the same disc however long the silence: braking began by t = 1.3
+        assert np.allclose(est.p, centre) and est.fixed_radius_m == pytest.approx(radius) and not est.v.any()
+    book.note_alive(4.5)  # still listed: the disc keeps its start
+    assert book.braked_since == {1: 1.3}
+    book.dead_now = ()
+    book.note_alive(5.0)  # its commands are back: no longer braked
+    est = book.estimate(peer, 5.0, y)
+    assert est.fixed_radius_m == 0.0 and est.margin_m > 0  # silent for 4 s: its reachable set again
+    book.gone = {1: 2.0}  # its process died by t = 2: braking began by its last lease
+    est = book.estimate(peer, 5.0, y)
+    tau = 2.0 + s.world.max_command_age_s + s.world.command_timeout_s - 1.0 + s.world.physics_dt_s
+    assert est.fixed_radius_m == pytest.approx(braked_disc(peer.p, peer.v, tau, float(book.accel_bounds[1]))[1])
+
+
+def test_the_realtime_world_lists_whom_it_brakes_in_every_sensing_message(tmp_path):
+    from hocbf_swarm.protocol.messages import Sense, decode
+    from hocbf_swarm.world.clock import _publish_sensing
+
+    w = world_of(tmp_path, "time.mode=realtime")
+    sent = []
+
+    class Pub:
+        def put(self, data: bytes) -> None:
+            sent.append(decode(data, "sense", 2, None))
+
+    w.braked[:] = [False, True, False, True, False]
+    _publish_sensing(w, [Pub() for _ in range(5)])
+    assert all(isinstance(m, Sense) and m.dead == (1, 3) for m in sent)

@@ -181,7 +181,7 @@ class World:
         """Everything the world can check of robot i's actuation from the message alone: its
         input set, its leader, and what it says it assumed of its neighbours (each a robot of
         the run other than itself, listed once, u_hat within that robot's own acceleration
-        bound, a finite age >= 0: one u_hat of 1e308 made the u_hat error Infinity)."""
+        bound, an age within the run's length: one u_hat of 1e308 made the u_hat error Infinity)."""
         self.check_command(i, msg.u)
         self.check_leader(msg.leader)
         seen: set[int] = set()
@@ -189,7 +189,10 @@ class World:
             if not 0 <= a.id < self.s.n_robots or a.id == i or a.id in seen:
                 raise Rejected("bad_value", f"neighbour {a.id} listed by robot {i}")
             seen.add(a.id)
-            if not 0.0 <= a.age_s <= self.s.duration_s + 60.0:
+            # An age may be negative: a peer's share can reach a robot before the world's sensing
+            # of the same moment (a robot resumed after a stop lags by the stop). It only feeds
+            # the u_hat_age_s statistics; what it may not be is absurd.
+            if not abs(a.age_s) <= self.s.duration_s + 60.0:
                 raise Rejected("out_of_range", f"age_s={a.age_s} for neighbour {a.id}")
             check_input_bound(a.u_hat, self.models[a.id].accel_bound)
 

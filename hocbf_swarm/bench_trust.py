@@ -88,20 +88,6 @@ def wait_progress(out: Path, t: float, proc: subprocess.Popen, timeout_s: float 
         time.sleep(0.05)
 
 
-def processes_of(out: Path) -> dict[str, int]:
-    """The world's and robots' pids, from the logs' first lines ("... (pid N ...")."""
-    found: dict[str, int] = {}
-    for log in (out / "logs").glob("*.log"):
-        for line in log.read_text().splitlines()[:20]:
-            if "pid " in line:
-                try:
-                    found[log.stem] = int(line.split("pid ", 1)[1].split()[0].rstrip(",)"))
-                    break
-                except ValueError:
-                    continue
-    return found
-
-
 def pid_of(pattern: str) -> int | None:
     got = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True).stdout.split()
     return int(got[0]) if got else None
@@ -185,14 +171,21 @@ def row(case: str, s: dict, attacked: int | None, extra: str = "") -> dict:
             "verdict": health.get("verdict", "-"), "reasons": "; ".join(health.get("reasons", [])), "note": extra}
 
 
-def case_world_stop_4s(tmp: Path) -> dict:
-    r = Run(tmp, "wstop", "case_study", ["duration_s=16"])
+def _stopped(tmp: Path, name: str, scenario: str, duration_s: float, pattern: str, hold_s: float,
+             attacked: int | None) -> dict:
+    """A run whose process matching `pattern` ({out}: the run directory) is SIGSTOPped at
+    t >= 3 s for `hold_s` of wall time, then continued."""
+    r = Run(tmp, name, scenario, [f"duration_s={duration_s:g}"])
     wait_progress(r.out, 3.0, r.proc)
-    world = pid_of(f"swarm world .*--out {r.out}")
-    os.kill(world, signal.SIGSTOP)
-    time.sleep(4.0)
-    os.kill(world, signal.SIGCONT)
-    return row("world_stop_4s", r.finish(), None)
+    pid = pid_of(pattern.format(out=r.out))
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(hold_s)
+    os.kill(pid, signal.SIGCONT)
+    return row(name, r.finish(), attacked)
+
+
+def case_world_stop_4s(tmp: Path) -> dict:
+    return _stopped(tmp, "world_stop_4s", "case_study", 16, "swarm world .*--out {out}", 4.0, None)
 
 
 def case_loaded_host(tmp: Path) -> dict:
@@ -228,13 +221,7 @@ def case_forged_pid_hello(tmp: Path) -> dict:
 
 
 def case_robot_stop_3s(tmp: Path) -> dict:
-    r = Run(tmp, "rstop", "crossing", ["duration_s=14"])
-    wait_progress(r.out, 3.0, r.proc)
-    robot = pid_of(f"swarm agent --id 1 --scenario {r.out}/scenario.json")
-    os.kill(robot, signal.SIGSTOP)
-    time.sleep(3.0)
-    os.kill(robot, signal.SIGCONT)
-    return row("robot_stop_3s", r.finish(), 1)
+    return _stopped(tmp, "robot_stop_3s", "crossing", 14, "swarm agent --id 1 --scenario {out}/scenario.json", 3.0, 1)
 
 
 def _flood_acts(tmp: Path, name: str, make: Callable[[int, float], list[tuple[str, bytes]]], sets: list[str],

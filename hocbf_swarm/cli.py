@@ -102,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="the world's router endpoint (default: tcp/127.0.0.1:<free port>)")
     run.add_argument("--tls", type=Path, default=None, metavar="DIR",
                      help="mTLS with the certificates in DIR (swarm certs DIR; made there if missing)")
+    run.add_argument("--fail-degraded", action="store_true",
+                     help="exit 5 if the run's health verdict is degraded (summary.json 'health'), "
+                          "for scripts and CI that must not take a bent run for a result")
 
     world = sub.add_parser("world", help="run the world process alone")
     world.add_argument("--scenario", required=True, help="scenario file (TOML, or a run's scenario.json)")
@@ -396,7 +399,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(s.to_dict(), indent=2))
         return 0
     if args.command == "run":
-        from hocbf_swarm.launcher import loopback_port, run_swarm
+        from hocbf_swarm.launcher import exit_status, launch, loopback_port
         from hocbf_swarm.protocol.keys import check_run_id
 
         try:  # check the flags here, so a bug inside the run is never mistaken for bad input
@@ -412,8 +415,9 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        return run_swarm(s, args.out, quiet=args.quiet, run_id=args.run_id, listen=args.listen,
+        outcome = launch(s, args.out, quiet=args.quiet, run_id=args.run_id, listen=args.listen,
                          rerun=args.rerun, tls=args.tls)
+        return exit_status(outcome.exit_code, outcome.run_dir, args.fail_degraded)
     from hocbf_swarm.protocol.session import config_from_args
 
     if args.command == "agent":

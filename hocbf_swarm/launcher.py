@@ -333,6 +333,21 @@ SUMMARY_KEYS = ("status", "robots", "collisions", "min_h_robot", "min_h_obstacle
                 "u_hat_error", "command_timeouts", "rejected_messages")
 
 
+EXIT_DEGRADED = 5  # `swarm run --fail-degraded`: the run finished, but its health verdict is degraded
+
+
+def exit_status(code: int, out_dir: Path, fail_degraded: bool) -> int:
+    """`swarm run`'s exit status: the launcher's, or EXIT_DEGRADED for a run that finished
+    cleanly with a degraded verdict when `fail_degraded` asks for it."""
+    if not fail_degraded or code != 0:
+        return code
+    try:
+        health = json.loads((Path(out_dir) / "summary.json").read_text()).get("health") or {}
+    except (OSError, json.JSONDecodeError):
+        return code
+    return EXIT_DEGRADED if health.get("verdict") == "degraded" else code
+
+
 def warn_if_degraded(out_dir: Path) -> bool:
     """One loud line on stderr (even with --quiet) if the run's health verdict is `degraded`
     (world/health.py): its numbers are not the scenario's alone. Returns whether it was."""

@@ -111,9 +111,11 @@ def test_a_users_project_runs_a_faulty_swarm_from_its_own_pytest_and_ctrl_c_stil
         (project / name).mkdir(parents=True)
         (project / name / "__init__.py").write_text("OURS = True\n")
     (project / "test_user.py").write_text(textwrap.dedent(USER_TEST))
-    proc = subprocess.Popen([str(venv / "bin" / "python"), "-m", "pytest", "-s", "-q", "-p", "no:cacheprovider",
-                             "test_user.py"], cwd=project, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    # -X faulthandler: should it ever hang after the Ctrl-C (once, in CI, on a loaded machine, not
+    # reproduced since), SIGABRT makes it print every thread's stack into the failure message.
+    proc = subprocess.Popen([str(venv / "bin" / "python"), "-X", "faulthandler", "-m", "pytest", "-s", "-q", "-p",
+                             "no:cacheprovider", "test_user.py"], cwd=project, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
     lines = []
     deadline = time.monotonic() + 240
     for line in proc.stdout:
@@ -123,7 +125,12 @@ def test_a_users_project_runs_a_faulty_swarm_from_its_own_pytest_and_ctrl_c_stil
         assert time.monotonic() < deadline, "".join(lines)
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)  # Ctrl-C, after the first test ran a swarm in this pytest
-    rest, _ = proc.communicate(timeout=60)
+    try:
+        rest, _ = proc.communicate(timeout=90)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        stacks, _ = proc.communicate(timeout=30)
+        raise AssertionError("the user's pytest did not end after Ctrl-C:\n" + "".join(lines) + stacks) from None
     output = "".join(lines) + rest
     assert "1 passed" in output and "KeyboardInterrupt" in output, output
     assert proc.returncode == 2, output  # pytest's "interrupted"

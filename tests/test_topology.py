@@ -183,6 +183,8 @@ def test_a_dead_robot_is_its_exact_path_only_when_lockstep_and_actuation_are_fau
     c = Controller(s, 1)
     period = 1.0 / s.control.rate_hz
     c.book.dead_since[0] = 2.52
+    if s.time.mode == "realtime":  # realtime's dead: its liveliness token went (agents/neighbours.py)
+        c.book.gone[0] = 2.52
     last = PeerState(0, 125, 2.48, np.array([7.0, 7.0]), np.array([1.9, 1.9]), np.array([0.3, 0.3]))
     e = c.estimate(last, 2.52, np.array([6.0, 6.0]))
     if exact:  # on the path: u0 held, so ahead of the stale state, and no disc

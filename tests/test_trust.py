@@ -232,3 +232,13 @@ def test_the_realtime_world_lists_whom_it_brakes_in_every_sensing_message(tmp_pa
     w.braked[:] = [False, True, False, True, False]
     _publish_sensing(w, [Pub() for _ in range(5)])
     assert all(isinstance(m, Sense) and m.dead == (1, 3) for m in sent)
+
+
+def test_fail_degraded_turns_a_clean_but_degraded_run_into_exit_5(tmp_path):
+    from hocbf_swarm.launcher import EXIT_DEGRADED, exit_status
+
+    for verdict, asked, code, expected in [("degraded", True, 0, EXIT_DEGRADED), ("degraded", False, 0, 0),
+                                           ("ok", True, 0, 0), ("degraded", True, 1, 1)]:
+        write_json_atomic(tmp_path / "summary.json", {"health": {"verdict": verdict}})
+        assert exit_status(code, tmp_path, asked) == expected
+    assert exit_status(0, tmp_path / "missing", True) == 0  # no summary: the launcher's own status

@@ -100,7 +100,12 @@ USER_TEST = '''
 
     def test_ctrl_c_still_stops_this_pytest():
         print("WAITING", flush=True)
-        time.sleep(120)
+        # In short sleeps: the kernel may hand a process-wide SIGINT to another thread (pyarrow's
+        # pool, after the run's record was read); Python then raises KeyboardInterrupt in the main
+        # thread only when it wakes, so one long sleep ignored Ctrl-C for 120 s (seen in CI: every
+        # thread's stack showed the main one still in this sleep).
+        for _ in range(1200):
+            time.sleep(0.1)
 '''
 
 
@@ -111,8 +116,8 @@ def test_a_users_project_runs_a_faulty_swarm_from_its_own_pytest_and_ctrl_c_stil
         (project / name).mkdir(parents=True)
         (project / name / "__init__.py").write_text("OURS = True\n")
     (project / "test_user.py").write_text(textwrap.dedent(USER_TEST))
-    # -X faulthandler: should it ever hang after the Ctrl-C (once, in CI, on a loaded machine, not
-    # reproduced since), SIGABRT makes it print every thread's stack into the failure message.
+    # -X faulthandler: should it ever hang after the Ctrl-C, SIGABRT makes it print every thread's
+    # stack into the failure message (how the long sleep below was found).
     proc = subprocess.Popen([str(venv / "bin" / "python"), "-X", "faulthandler", "-m", "pytest", "-s", "-q", "-p",
                              "no:cacheprovider", "test_user.py"], cwd=project, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)

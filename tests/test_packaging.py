@@ -100,12 +100,7 @@ USER_TEST = '''
 
     def test_ctrl_c_still_stops_this_pytest():
         print("WAITING", flush=True)
-        # In short sleeps: the kernel may hand a process-wide SIGINT to another thread (pyarrow's
-        # pool, after the run's record was read); Python then raises KeyboardInterrupt in the main
-        # thread only when it wakes, so one long sleep ignored Ctrl-C for 120 s (seen in CI: every
-        # thread's stack showed the main one still in this sleep).
-        for _ in range(1200):
-            time.sleep(0.1)
+        time.sleep(120)
 '''
 
 
@@ -116,11 +111,14 @@ def test_a_users_project_runs_a_faulty_swarm_from_its_own_pytest_and_ctrl_c_stil
         (project / name).mkdir(parents=True)
         (project / name / "__init__.py").write_text("OURS = True\n")
     (project / "test_user.py").write_text(textwrap.dedent(USER_TEST))
-    # -X faulthandler: should it ever hang after the Ctrl-C, SIGABRT makes it print every thread's
-    # stack into the failure message (how the long sleep below was found).
+    # SIGINT as a terminal gives it: a suite started from a background job (`cmd &` in a script)
+    # inherits SIGINT ignored, and Python keeps an ignored SIGINT ignored (this test then failed
+    # on the handler check and hung on the Ctrl-C). -X faulthandler: should it ever hang after
+    # the Ctrl-C, SIGABRT makes it print every thread's stack into the failure message.
     proc = subprocess.Popen([str(venv / "bin" / "python"), "-X", "faulthandler", "-m", "pytest", "-s", "-q", "-p",
                              "no:cacheprovider", "test_user.py"], cwd=project, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+                            stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines = []
     deadline = time.monotonic() + 240
     for line in proc.stdout:

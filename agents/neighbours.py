@@ -89,22 +89,22 @@ class NeighbourBook:
             self._dead_paths[peer.id] = path
         return path[1]
 
+    def _braked_for(self, peer: PeerState, dead_at: float | None) -> float | None:
+        """How old `peer`'s last known state was when the world's braking of it had certainly
+        begun, or None if it may not be braked (module docstring)."""
+        if self.realtime:
+            starts = [self.gone[peer.id] + self.lease_s] if peer.id in self.gone else []
+            if peer.id in self.braked_since:
+                starts.append(self.braked_since[peer.id])
+            return min(starts) - peer.stamp_s + self.physics_dt_s if starts else None
+        if dead_at is None or self.braking_after_s is None:
+            return None
+        return dead_at - peer.stamp_s + self.braking_after_s
+
     def estimate(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate:
         """The estimate of neighbour `peer` that robot i (its safety output at y) uses now."""
         bound = float(self.accel_bounds[peer.id])
-        if self.realtime:
-            braking_by = [t for t in (self.braked_since.get(peer.id), ) if t is not None]
-            if peer.id in self.gone:
-                braking_by.append(self.gone[peer.id] + self.lease_s)
-            if braking_by:
-                tau = min(braking_by) - peer.stamp_s + self.physics_dt_s
-                centre, radius = braked_disc(peer.p, peer.v, tau, bound)
-                zero = np.zeros(len(peer.p))
-                return NeighbourEstimate(centre, zero, zero, fixed_radius_m=radius)
-            if now_s - peer.stamp_s > self.neighbour_timeout_s:
-                return silent_neighbour(peer, now_s, y, bound)
-            return self.estimator.estimate(peer, now_s, y, bound)
-        dead_at = self.dead_since.get(peer.id)
+        dead_at = self.dead_since.get(peer.id)  # lockstep (realtime keeps braked_since and gone)
         # Its last answer was to the tick two periods before it left the alive list.
         if dead_at is not None and self.exact_dead and peer.stamp_s >= dead_at - 2 * self.period_s - 1e-9:
             path = self._on_braked_path(peer, self.models[peer.id].braked_path)
@@ -113,8 +113,9 @@ class NeighbourBook:
                 k = min(int(np.searchsorted(ts, now_s - peer.stamp_s - 1e-9)), len(ts) - 1)
                 speed = float(np.sqrt(vs[k] @ vs[k]))
                 return NeighbourEstimate(ps[k], vs[k], us[k], speed_mps=speed)
-        if dead_at is not None and self.braking_after_s is not None:
-            centre, radius = braked_disc(peer.p, peer.v, dead_at - peer.stamp_s + self.braking_after_s, bound)
+        braked_for = self._braked_for(peer, dead_at)
+        if braked_for is not None:
+            centre, radius = braked_disc(peer.p, peer.v, braked_for, bound)
             zero = np.zeros(len(peer.p))
             return NeighbourEstimate(centre, zero, zero, fixed_radius_m=radius)
         if now_s - peer.stamp_s > self.neighbour_timeout_s:

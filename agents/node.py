@@ -83,7 +83,8 @@ class RobotNode:
         # ... and their v, the output's velocity, by its speed_bound (a double integrator has
         # none of its own: infinite, unchecked). A share claiming 10 m/s of a robot that cannot
         # do 1 would make its barrier row vacuous.
-        self.share_speed_bounds = [m.speed_bound * (1.0 + 1e-6) + 1e-9 for m in models]
+        self.share_speed_bounds = [m.speed_bound * (1.0 + 1e-6) + 1e-9 if math.isfinite(m.speed_bound) else None
+                                   for m in models]
         self.sense_dims = Dims(self.dim, len(self.model.input_names), len(self.model.extra_names))
         self.controller = Controller(scenario, robot_id, models)
         self.injector = FaultInjector(network_model(scenario.network, scenario.seed), robot_id)
@@ -311,9 +312,10 @@ class RobotNode:
     def _check_share_values(self, sender: int, msg: Share) -> None:
         """What the sender's model allows: u within its acceleration bound, v within its speed bound."""
         check_input_bound(msg.u, self.share_bounds[sender])
-        if not math.hypot(*msg.v) <= self.share_speed_bounds[sender]:
-            raise Rejected("out_of_range", f"||v|| = {math.hypot(*msg.v):.4g} m/s beyond robot {sender}'s "
-                           f"speed bound {self.share_speed_bounds[sender]:.4g}")
+        bound = self.share_speed_bounds[sender]
+        if bound is not None and not math.hypot(*msg.v.tolist()) <= bound:
+            raise Rejected("out_of_range", f"||v|| = {math.hypot(*msg.v.tolist()):.4g} m/s beyond robot {sender}'s "
+                           f"speed bound {bound:.4g}")
 
     def _check_share(self, msg: Share) -> None:
         # Both on this robot's own clock, never on its estimate of the world's: after a stop

@@ -444,7 +444,7 @@ def decode_control(data: bytes) -> Stop | Waiting:
 def check_input_bound(u: Array, u_max: float) -> None:
     """Reject an input beyond the scenario's ||u|| <= u_max: finite but absurd commands
     (1e308) would otherwise pass every type check."""
-    norm = math.hypot(*u)  # no overflow for absurd inputs (1e308): finite and still rejected
+    norm = math.hypot(*u.tolist())  # no overflow for absurd inputs (1e308): finite and still rejected
     if not norm <= u_max * (1.0 + 1e-6):
         raise Rejected("input_bound", f"||u|| = {norm:.4g} > u_max = {u_max}")
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import collections
 import hashlib
 import logging
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -39,7 +40,6 @@ from hocbf_swarm.protocol.messages import (
     Sense,
     Sensed,
     Stats,
-    check_input_bound,
 )
 from hocbf_swarm.protocol.stats import LogHistogram, Running
 from hocbf_swarm.spec import Scenario
@@ -66,6 +66,8 @@ class World:
         self.p = scenario.starts  # robots.start, moved by robots.start_jitter
         self.v = np.zeros((n, d))
         self.models = robot_models(scenario)
+        # what an actuation may say of neighbour j's input: its model's bound (check_actuation)
+        self._accel_bounds = [m.accel_bound * (1.0 + 1e-6) for m in self.models]
         # Every robot's full state in one array, stepped by its model (models/fleet.py); the
         # centres p and their velocities v, which sensing and the monitor use, derived from it.
         self.fleet = Fleet(self.models)
@@ -184,17 +186,25 @@ class World:
         bound, an age within the run's length: one u_hat of 1e308 made the u_hat error Infinity)."""
         self.check_command(i, msg.u)
         self.check_leader(msg.leader)
-        seen: set[int] = set()
-        for a in msg.nbrs:
-            if not 0 <= a.id < self.s.n_robots or a.id == i or a.id in seen:
-                raise Rejected("bad_value", f"neighbour {a.id} listed by robot {i}")
-            seen.add(a.id)
-            # An age may be negative: a peer's share can reach a robot before the world's sensing
-            # of the same moment (a robot resumed after a stop lags by the stop). It only feeds
-            # the u_hat_age_s statistics; what it may not be is absurd.
-            if not abs(a.age_s) <= self.s.duration_s + 60.0:
-                raise Rejected("out_of_range", f"age_s={a.age_s} for neighbour {a.id}")
-            check_input_bound(a.u_hat, self.models[a.id].accel_bound)
+        nbrs = msg.nbrs
+        if not nbrs:
+            return
+        # Every robot's actuation, every step: written for speed (one pass, no call per neighbour).
+        ids = [a.id for a in nbrs]
+        if len(set(ids)) != len(ids) or i in ids or min(ids) < 0 or max(ids) >= self.s.n_robots:
+            raise Rejected("bad_value", f"neighbours {ids} listed by robot {i}")
+        ages = [a.age_s for a in nbrs]
+        # An age may be negative: a peer's share can reach a robot before the world's sensing
+        # of the same moment (a robot resumed after a stop lags by the stop). It only feeds
+        # the u_hat_age_s statistics; what it may not be is absurd.
+        if not max(map(abs, ages)) <= self.s.duration_s + 60.0:
+            raise Rejected("out_of_range", f"age_s in {ages}")
+        bounds = self._accel_bounds
+        for a in nbrs:
+            norm = math.hypot(*a.u_hat.tolist())  # finite for 1e308 too, and then refused
+            if not norm <= bounds[a.id]:
+                raise Rejected("input_bound", f"neighbour {a.id}'s u_hat: ||u|| = {norm:.4g} > "
+                               f"{self.models[a.id].accel_bound}")
 
     def check_leader(self, leader: int) -> None:
         """The leader an actuation reports must be -1 or a robot of the run."""

@@ -3,14 +3,16 @@ uses for each.
 
 A neighbour's estimate is, in this order:
 - dead (the lockstep tick's alive list left it out, or its realtime liveliness token went):
-  the world brakes a robot whose commands stop (after world.command_timeout_s), so it is on its
+  the world brakes a robot whose commands stop (when its last command's lease ends:
+  Scenario.command_lease_s after its stamp at most, world/world.py), so it is on its
   exact braked path when that is known (lockstep with a fault-free actuation channel, a model
   whose braking law is known: `braked_path`), else within a fixed disc (agents/topology.braked_disc);
 - realtime, braked (the world's sensing lists whom it brakes now, for want of a command within
   its lease; a robot SIGSTOPped, or starved on an overloaded host): within the fixed disc of
   its braking from its last share, braking having begun by the first sensing that listed it.
-  A token gone likewise: its process died by then, its last command's lease (stamp +
-  max_command_age_s + command_timeout_s) bounds when braking began. Before this a stopped
+  A token gone likewise: its process died by then, its last command's lease (its stamp, at
+  most two control periods ahead of the world's clock, + command_lease_s) bounds when braking
+  began. Before this a stopped
   robot was a reachable set whose centre kept moving at its last velocity while the world
   had long braked it, and its neighbours ran into it;
 - silent for longer than network.neighbour_timeout: its reachable set (estimators.silent_neighbour);
@@ -40,7 +42,7 @@ class NeighbourBook:
         self.neighbour_timeout_s = scenario.network.neighbour_timeout
         # Dead robots. Lockstep: the tick's list of robots the world still hears (the node sets
         # it before each step; None in realtime); realtime: robots whose liveliness token went
-        # (`gone`, set by the node). The world brakes a dead robot after command_timeout_s, so
+        # (`gone`, set by the node). The world brakes a dead robot when its lease ends, so
         # from then on it is on its exact braked path or within a fixed disc (`estimate`).
         self.alive: tuple[int, ...] | None = None
         self.dead_now: tuple[int, ...] = ()  # lockstep: the tick's dead list (the complement of alive)
@@ -51,21 +53,24 @@ class NeighbourBook:
         # a dead robot's last share until its timeout, then braked it. Its path is then known
         # (its model's `braked_path`), no disc needed, when that last share has arrived.
         self.exact_dead = scenario.time.mode == "lockstep" and scenario.network.act_faultless()
-        self.command_timeout_s = scenario.world.command_timeout_s
+        # the longest the world applies a command after its stamp (world/world.py)
+        self.command_lease_s = scenario.command_lease_s
         self.physics_dt_s = scenario.world.physics_dt_s
         # Realtime: robots the world's sensing lists as braked now, and since when (world time)
         self.realtime = scenario.time.mode == "realtime"
         self.braked_since: dict[int, float] = {}
-        # Realtime: the longest a command is applied after its stamp (its lease): the world drops
-        # commands older than max_command_age_s and brakes command_timeout_s after the last one.
-        self.lease_s = scenario.world.max_command_age_s + scenario.world.command_timeout_s
+        # Realtime: the latest braking can begin after a token went: the last command's stamp
+        # leads the world's clock by at most two control periods, and its lease runs out then.
+        self.lease_s = scenario.command_lease_s + 2 * self.period_s
         self._dead_paths: dict[int, tuple] = {}
-        # Otherwise the disc: braking is certain to have begun command_timeout_s after the last
-        # command reached the world (at most act_delay_bound_s after it was sent), at the next
-        # physics step (the world checks timeouts once per step). Unbounded delays: no disc.
+        # Otherwise the disc: braking is certain to have begun when the last command's lease ran
+        # out (command_lease_s after its stamp), and command_timeout_s after it reached the world
+        # (at most act_delay_bound_s after it was sent), whichever came first, at the next physics
+        # step (the world checks leases once per step). Unbounded delays: the lease alone.
         in_flight = scenario.network.act_delay_bound_s()
-        self.braking_after_s = (None if in_flight is None else
-                                in_flight + scenario.world.command_timeout_s + scenario.world.physics_dt_s)
+        held_s = self.command_lease_s if in_flight is None else min(self.command_lease_s,
+                                                                    in_flight + scenario.world.command_timeout_s)
+        self.braking_after_s = held_s + scenario.world.physics_dt_s
 
     def note_alive(self, now_s: float) -> None:
         """Robots that have left the tick's alive list (lockstep) or whose liveliness token
@@ -84,7 +89,7 @@ class NeighbourBook:
         """Where a dead robot is now on its exact braked path, and its input there."""
         path = self._dead_paths.get(peer.id)
         if path is None or path[0] != peer.stamp_s:
-            known = path_of(peer.p, peer.v, np.asarray(peer.u, dtype=float), self.command_timeout_s, self.physics_dt_s)
+            known = path_of(peer.p, peer.v, np.asarray(peer.u, dtype=float), self.command_lease_s, self.physics_dt_s)
             path = (peer.stamp_s, known)
             self._dead_paths[peer.id] = path
         return path[1]
@@ -97,7 +102,7 @@ class NeighbourBook:
             if peer.id in self.braked_since:
                 starts.append(self.braked_since[peer.id])
             return min(starts) - peer.stamp_s + self.physics_dt_s if starts else None
-        if dead_at is None or self.braking_after_s is None:
+        if dead_at is None:
             return None
         return dead_at - peer.stamp_s + self.braking_after_s
 

@@ -433,6 +433,7 @@ class RobotNode:
         self.act_pub.put(encode(Actuation(
             self.id, seq, now, out.u, out.status.value, out.solve_time_s * 1e6,
             tuple(Assumed(a.id, a.u_hat, a.age_s) for a in out.neighbours), self.leader_code(), cell,
+            self.s.command_lease_s,
         )))
         self.sent["act"] += 1
         self.sent["share"] += 1
@@ -487,7 +488,7 @@ class RobotNode:
         if self.scope is not None:
             self.scope.history[seq] = cell
         self.act_pub.put(encode(Actuation(self.id, seq, self.world_time(), u, "braking", 0.0, (), self.leader_code(),
-                                          cell)))
+                                          cell, self.s.command_lease_s)))
         self.sent["act"] += 1
 
     def stats(self) -> Stats:

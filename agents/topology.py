@@ -164,8 +164,8 @@ def braked_disc(p0: Array, v0: Array, silent_for_s: float, u_max: float) -> tupl
     """Where a robot the world brakes can ever be: (centre, radius).
 
     Its last known state (p0, v0) is `silent_for_s` old when the world's braking is certain
-    to have begun (the age of the state when it was known dead, plus the world's
-    command_timeout_s). Until then it may have accelerated at up to u_max: it is within
+    to have begun (the age of the state when it was known dead, plus its last command's lease,
+    Scenario.command_lease_s). Until then it may have accelerated at up to u_max: it is within
     u_max tau^2 / 2 of p0 + v0 s at every s <= tau, at speed <= |v0| + u_max tau; the world then
     brakes it at u_max along -v (models/double_integrator.brake_command) over at most
     (|v0| + u_max tau)^2 / (2 u_max). So every position from now on lies within

@@ -107,6 +107,9 @@ def insider(out: Path, port: int, run_id: str, n: int):
     return zenoh.open(conf)
 
 
+EXTRA_SETS: list[str] = []  # --set: overrides for every case's run, after its own
+
+
 class Run:
     """One `swarm run` with a listening router, started and read back."""
 
@@ -116,7 +119,7 @@ class Run:
         self.out = tmp / self.run_id
         cmd = [*SWARM, "run", scenario, "--out", str(self.out), "--quiet", "--run-id", self.run_id,
                "--listen", f"tcp/127.0.0.1:{self.port}", "--set", "world.figures=false"]
-        for s in sets:
+        for s in [*sets, *EXTRA_SETS]:
             cmd += ["--set", s]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -334,11 +337,13 @@ COLUMNS = ("case", "exit", "status", "goals", "collisions", "min_h", "refused_ot
            "verdict", "reasons", "note")
 
 
-def main_trust(cases: list[str] | None = None, repeat: int = 1, python: str | None = None) -> int:
+def main_trust(cases: list[str] | None = None, repeat: int = 1, python: str | None = None,
+               sets: list[str] | None = None) -> int:
     """Run the cases and print one JSON line each, then the table. `python`: the interpreter
-    whose hocbf_swarm runs the swarms (default this one)."""
+    whose hocbf_swarm runs the swarms (default this one); `sets`: overrides for every run."""
     if python:
         use_python(python)
+    EXTRA_SETS[:] = sets or []
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in cases or list(CASES):

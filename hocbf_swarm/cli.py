@@ -232,6 +232,9 @@ def build_parser() -> argparse.ArgumentParser:
     trust.add_argument("--repeat", type=int, default=1, help="runs per case (default 1)")
     trust.add_argument("--python", default=None, help="the interpreter whose hocbf_swarm runs the swarms "
                        "(an older checkout's venv: the 'before' of a comparison; default this one)")
+    trust.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                       help="a scenario override for every case's run, after the case's own (repeatable), "
+                       "e.g. --set world.command_lease_s=0.1")
     soak = bench_sub.add_parser("soak", help="a long default run: RSS and CPU of every process over time")
     soak.add_argument("--minutes", type=float, default=10.0, help="wall (= simulated) minutes (default 10)")
     soak.add_argument("--every", type=float, default=60.0, help="seconds between RSS readings (default 60)")
@@ -297,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
                 if unknown:
                     print(f"error: --cases: unknown {unknown}; known: {', '.join(CASES)}", file=sys.stderr)
                     return 2
-                return main_trust(picked or None, args.repeat, args.python)
+                return main_trust(picked or None, args.repeat, args.python, args.sets)
             if args.bench == "central":
                 return main_central([int(x) for x in args.robots.split(",")])
             if args.bench == "lockstep":

@@ -37,8 +37,11 @@ import numpy.typing as npt
 
 Array = npt.NDArray[np.float64]
 # 3: actuation carries `leader` (formation topologies); 4: `cell`, sensing `dead`; 5: a stats
-# report's rejects nested per channel and its senders as a list (both always within the codec's limits)
-SCHEMA_VERSION = 5
+# report's rejects nested per channel and its senders as a list (both always within the codec's limits);
+# 6: actuation carries `lease_s` (how long after its stamp it may be applied)
+SCHEMA_VERSION = 6
+DEFAULT_LEASE_S = 0.25  # world.command_timeout_s's default: what the world's rule implied before schema 6
+MAX_LEASE_S = 60.0
 MAX_MESSAGE_BYTES = 8192
 MAX_NEIGHBOURS_IN_MESSAGE = 128
 MAX_ROBOT_ID = 100_000
@@ -126,6 +129,9 @@ class Actuation:
     nbrs: tuple[Assumed, ...]
     leader: int = -1  # the leader (or root) the robot follows now; -1: none (agents/topology.py)
     cell: tuple[int, ...] = ()  # scoped shares: the grid cell its share went under (geometry/cells.py)
+    # s after `t` until which the world may apply it (then it brakes the robot); the world
+    # honours at most the scenario's lease (Scenario.command_lease_s)
+    lease_s: float = DEFAULT_LEASE_S
 
 
 @dataclass(frozen=True)
@@ -331,7 +337,7 @@ ACT_FIXED_BYTES = 256
 
 
 def _act(b: dict, dims: Dims) -> Actuation:
-    _fields(b, ("id", "seq", "t", "u", "status", "solve_us", "nbrs", "leader", "cell"))
+    _fields(b, ("id", "seq", "t", "u", "status", "solve_us", "nbrs", "leader", "cell", "lease_s"))
     status = _str(b["status"], "status")
     if status not in QP_STATUSES:
         raise Rejected("bad_value", f"status={status!r}")
@@ -343,7 +349,14 @@ def _act(b: dict, dims: Dims) -> Actuation:
     return Actuation(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["seq"], "seq"), _float(b["t"], "t"),
                      _vec(b["u"], "u", dims.nu), status, _float(b["solve_us"], "solve_us"),
                      tuple(_assumed(x, dims.dim) for x in nbrs), _int(b["leader"], "leader", lo=-1, hi=MAX_ROBOT_ID),
-                     _cell(b["cell"], dims.dim))
+                     _cell(b["cell"], dims.dim), _lease(b["lease_s"]))
+
+
+def _lease(value: Any) -> float:
+    lease = _float(value, "lease_s")
+    if not 0.0 < lease <= MAX_LEASE_S:
+        raise Rejected("out_of_range", f"lease_s={lease!r}")
+    return lease
 
 
 def _cell(value: Any, dim: int) -> tuple[int, ...]:

@@ -164,6 +164,11 @@ class WorldConfig:
     physics_dt_s: float = 0.002  # exact ZOH integration step of the true dynamics
     sensing_rate_hz: float = 100.0  # rate of world -> robot state messages
     command_timeout_s: float = 0.25  # a robot silent this long is braked, and that is logged
+    # Every actuation carries a lease: the world applies it at most this long after its stamp
+    # (and command_timeout_s after it arrived), then brakes the robot (its model's `brake`).
+    # Neighbours bound a silent robot's braking by it (agents/neighbours.py). None: command_timeout_s.
+    # At least two control periods, at most command_timeout_s.
+    command_lease_s: float | None = None
     connect_timeout_s: float = 60.0  # how long the world waits for every robot to say hello
     progress_period_s: float = 1.0  # wall-clock period of progress lines
     record_period_s: float = 1.0  # simulated seconds between Parquet parts: what a kill -9 can lose
@@ -344,6 +349,10 @@ class Scenario:
             if self.network.neighbour_states != "shared":
                 fail("network.share_scope", "cells scope the shared states; with neighbour_states = 'sensed' use "
                      "'all'", self.network.share_scope)
+        lease = self.world.command_lease_s
+        if lease is not None and not 2 * self.control_period_s <= lease <= self.world.command_timeout_s:
+            fail("world.command_lease_s", f"must be in [2 control periods = {2 * self.control_period_s:g} s, "
+                 f"world.command_timeout_s = {self.world.command_timeout_s:g} s]", lease)
         if self.launch.robots_per_process > 1 and self.faults.process:
             fail("launch.robots_per_process", "faults.process signals processes: with several robots per "
                  "process one signal would hit all of them (use 1)", self.launch.robots_per_process)
@@ -363,6 +372,13 @@ class Scenario:
     def control_period_s(self) -> float:
         """T = 1 / control.rate_hz: how long a robot holds its input."""
         return 1.0 / self.control.rate_hz
+
+    @property
+    def command_lease_s(self) -> float:
+        """How long after its stamp the world may apply a robot's command: world.command_lease_s,
+        or command_timeout_s when that is unset."""
+        lease = self.world.command_lease_s
+        return self.world.command_timeout_s if lease is None else lease
 
     @property
     def steps_per_control(self) -> int:

@@ -270,6 +270,23 @@ def test_an_actuation_carries_its_share_cell_and_a_bad_cell_is_rejected():
         assert err.value.reason == reason, cell
 
 
+def test_an_actuation_carries_its_lease_and_a_lease_out_of_range_is_rejected():
+    from dataclasses import replace
+
+    assert decode(encode(replace(ACT, lease_s=0.08)), "act", 2, 2).lease_s == 0.08
+    for lease, reason in [(0.0, "out_of_range"), (-0.1, "out_of_range"), (61.0, "out_of_range"), ("1", "bad_type"),
+                          (float("inf"), "not_finite")]:
+        body = msgpack.unpackb(encode(ACT)[:-4])
+        body["lease_s"] = lease
+        with pytest.raises(Rejected) as err:
+            decode(packed(body), "act", 2, 2)
+        assert err.value.reason == reason, lease
+    body = msgpack.unpackb(encode(ACT)[:-4])
+    del body["lease_s"]  # a schema-5 actuation, without one
+    with pytest.raises(Rejected):
+        decode(packed(body), "act", 2, 2)
+
+
 def test_sensing_lists_the_dead_apart_from_the_promised():
     msg = Sense(1, 10, 0.02, np.zeros(2), np.zeros(2), (), (0, 4), (2, 3))
     back = decode(encode(msg), "sense", 2, 1)

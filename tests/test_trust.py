@@ -214,7 +214,8 @@ def test_a_realtime_neighbour_the_world_brakes_is_a_fixed_disc_until_its_command
     assert est.fixed_radius_m == 0.0 and est.margin_m > 0  # silent for 4 s: its reachable set again
     book.gone = {1: 2.0}  # its process died by t = 2: braking began by its last lease
     est = book.estimate(peer, 5.0, y)
-    tau = 2.0 + s.world.max_command_age_s + s.world.command_timeout_s - 1.0 + s.world.physics_dt_s
+    # its last command's stamp led the clock by two periods at most, and held for its lease
+    tau = 2.0 + s.command_lease_s + 2 * s.control_period_s - 1.0 + s.world.physics_dt_s
     assert est.fixed_radius_m == pytest.approx(braked_disc(peer.p, peer.v, tau, float(book.accel_bounds[1]))[1])
 
 

@@ -9,6 +9,7 @@ import pytest
 
 from hocbf_swarm.protocol.messages import Actuation, Assumed, Rejected, decode, encode
 from hocbf_swarm.scenario import from_dict
+from hocbf_swarm.spec import ScenarioError
 from hocbf_swarm.world.world import World
 
 
@@ -25,8 +26,9 @@ def two_robots(**extra) -> object:
     return from_dict(data)
 
 
-def command(i: int, seq: int, t: float, u, nbrs=()) -> Actuation:
-    return Actuation(i, seq, t, np.asarray(u, dtype=float), "solved", 10.0, tuple(nbrs))
+def command(i: int, seq: int, t: float, u, nbrs=(), lease_s: float = 60.0) -> Actuation:
+    """A command whose lease the world cuts to the scenario's unless `lease_s` is shorter."""
+    return Actuation(i, seq, t, np.asarray(u, dtype=float), "solved", 10.0, tuple(nbrs), lease_s=lease_s)
 
 
 def test_a_held_command_moves_each_robot_by_the_exact_zero_order_hold_solution(tmp_path):
@@ -84,6 +86,31 @@ def test_a_robot_without_a_command_for_command_timeout_is_braked_and_counted_onc
     assert world.timeouts.tolist() == [1, 1]  # entries into the braked state, not braked steps
     # Braking opposes the velocity (at u_max) and stops the robot, never reverses it.
     assert world.v[0, 0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_command_is_applied_within_its_lease_from_its_stamp_never_from_a_later_one(tmp_path):
+    scenario = two_robots(world={"command_lease_s": 0.1})
+    world = World(scenario, tmp_path)
+    assert world.lease_cap_s == 0.1 == scenario.command_lease_s
+    # robot 0 asks for 0.06 s, robot 1 for an hour (cut to 0.1 s) with a stamp 1 s ahead of the
+    # world's clock (counted from its arrival instead)
+    world.apply_commands([command(0, 1, 0.0, [1.0, 0.0], lease_s=0.06), command(1, 1, 1.0, [0.0, 1.0], lease_s=3600)])
+    braked_at = {}
+    while world.t < 0.2:
+        world.advance()
+        for i in np.nonzero(world.braked)[0]:
+            braked_at.setdefault(int(i), world.t - world.dt)
+    assert braked_at[0] == pytest.approx(0.06 + world.dt, abs=1.5 * world.dt)
+    assert braked_at[1] == pytest.approx(0.1 + world.dt, abs=1.5 * world.dt)
+    assert world.timeouts.tolist() == [1, 1]
+
+
+def test_the_lease_is_checked_against_the_control_period_and_the_timeout():
+    with pytest.raises(ScenarioError, match=r"world\.command_lease_s.*0\.03"):
+        two_robots(world={"command_lease_s": 0.03})  # below 2 periods at 50 Hz
+    with pytest.raises(ScenarioError, match=r"world\.command_lease_s.*0\.3"):
+        two_robots(world={"command_lease_s": 0.3})  # above command_timeout_s
+    assert two_robots().command_lease_s == two_robots().world.command_timeout_s
 
 
 def test_the_monitor_counts_a_collision_on_the_true_states(tmp_path):

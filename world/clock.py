@@ -116,6 +116,7 @@ def run_clock(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> None:
     next_progress = 0.0
     period_lag = 0.0
     world.last_cmd_t[:] = 0.0
+    world.lease_from[:] = 0.0
     _publish_sensing(world, sense_pubs)
     next_sense = 1
     wake_steps = max(1, int(round(s.world.wake_period_s / world.dt)))

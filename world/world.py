@@ -5,8 +5,11 @@ world/process.py over Zenoh, hocbf_swarm/inproc.py in process).
 Every robot's full state lives in one array `x`, stepped by its model (models/fleet.py: the
 double integrator's exact zero-order-hold step, the planar models' own); the centres `p` and
 their velocities `v`, which sensing and the monitors use, are derived from it. Commands are
-applied in world time with zero-order hold; a robot with no command for
-`world.command_timeout_s` is braked (its model's `brake`), and that is logged and counted.
+applied in world time with zero-order hold, each within its lease: until `lease_s` (at most
+the scenario's `command_lease_s`) after its stamp, and at most `world.command_timeout_s` after
+it arrived; a robot without a command in lease is braked (its model's `brake`), and that is
+logged and counted. The stamp counted is never later than the arrival, so a robot cannot
+stretch its lease by stamping ahead.
 Safety is checked on the true states at every physics step; the trajectory hash takes in
 every state the world integrated (`trajectory_sha256`).
 """
@@ -75,6 +78,10 @@ class World:
         self.u_cmd = np.zeros((n, self.fleet.nu_max))  # the latest command of each robot
         self.status = np.zeros(n, dtype=np.int8)
         self.last_cmd_t = np.zeros(n)  # world time of each robot's latest command
+        # its lease: from its stamp (never after its arrival), for its lease_s (at most the scenario's)
+        self.lease_cap_s = scenario.command_lease_s
+        self.lease_from = np.zeros(n)
+        self.lease_len = np.full(n, self.lease_cap_s)
         self.last_seq = np.zeros(n, dtype=np.int64)
         self.braked = np.zeros(n, dtype=bool)
         self.step = 0
@@ -237,10 +244,16 @@ class World:
         self.u_cmd[i, :len(msg.u)] = msg.u
         self.status[i] = STATUS_CODES[msg.status]
         self.last_cmd_t[i] = self.t
+        self.lease_from[i] = min(msg.t, self.t)
+        self.lease_len[i] = min(msg.lease_s, self.lease_cap_s)
         self.commands[i] += 1
         self.qp_counts[msg.status][i] += 1
         self.solve_us.add(msg.solve_us)
         return True
+
+    def out_of_lease(self, t: float) -> np.ndarray:
+        """The robots whose latest command is out of its lease at world time t (module docstring)."""
+        return ((t - self.last_cmd_t) > self.s.world.command_timeout_s) | ((t - self.lease_from) > self.lease_len)
 
     def applied_inputs(self) -> np.ndarray:
         """The inputs held over the next step: each robot's latest command, braking (its
@@ -257,11 +270,11 @@ class World:
 
     def advance(self) -> None:
         """One physics step: timeouts, safety check and record at t, then integrate."""
-        timed_out = (self.t - self.last_cmd_t) > self.s.world.command_timeout_s
+        timed_out = self.out_of_lease(self.t)
         for i in np.nonzero(timed_out & ~self.braked)[0]:
             self.timeouts[i] += 1
-            log.warning("robot %d: no command for %.3f s at t=%.3f, braking", i,
-                        self.t - self.last_cmd_t[i], self.t)
+            log.warning("robot %d: no command in lease at t=%.3f (the last arrived %.3f s ago), braking", i,
+                        self.t, self.t - self.last_cmd_t[i])
         self.braked = timed_out
         self.braked_steps += int(timed_out.sum())
         self.braked_steps_by_robot += timed_out
@@ -302,7 +315,7 @@ class World:
         t_end = self.t + (m - 1) * self.dt
         if self.braked.any() or self.view is not None:
             return False
-        if np.any(t_end - self.last_cmd_t > self.s.world.command_timeout_s):
+        if self.out_of_lease(t_end).any():
             return False
         due = self.injector.next_due()
         return due is None or due > t_end + 1e-12

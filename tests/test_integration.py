@@ -118,13 +118,13 @@ def test_hostile_messages_are_rejected_counted_and_never_applied(tmp_path):
     nan_share = framed({"schema": SCHEMA_VERSION, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
                                "p": [float("nan"), 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0], "t_sent": 0.0})
     huge_act = framed({"schema": SCHEMA_VERSION, "kind": "act", "id": 1, "seq": 10**9, "t": 0.0, "u": [1e308, 1e308],
-                              "status": "solved", "solve_us": 1.0, "nbrs": [], "leader": -1, "cell": []})
+                       "status": "solved", "solve_us": 1.0, "nbrs": [], "leader": -1, "cell": [], "lease_s": 0.25})
     wrong_id_act = framed({"schema": SCHEMA_VERSION, "kind": "act", "id": 2, "seq": 10**9, "t": 0.0,
                            "u": [1.0, 0.0], "status": "solved", "solve_us": 1.0, "nbrs": [], "leader": -1,
-                           "cell": []})
+                           "cell": [], "lease_s": 0.25})
     bogus_status = framed({"schema": SCHEMA_VERSION, "kind": "act", "id": 0, "seq": 10**9, "t": 0.0,
                            "u": [1.0, 0.0], "status": "bogus", "solve_us": 1.0, "nbrs": [], "leader": -1,
-                           "cell": []})
+                           "cell": [], "lease_s": 0.25})
     wrong_id_share = framed({"schema": SCHEMA_VERSION, "kind": "share", "id": 0, "seq": 10**9, "t": 0.0,
                                     "p": [5.0, 5.0], "v": [0.0, 0.0], "u": [0.0, 0.0], "t_sent": 0.0})
     # Valid, in robot 0's name, from another session: robot 0 knows it never sent it. (Its

@@ -48,7 +48,8 @@ from hocbf_swarm.agents.formation_law import FormationLaw
 from hocbf_swarm.agents.hocbf import Rows
 from hocbf_swarm.agents.neighbours import NeighbourBook
 from hocbf_swarm.agents.nominal import DeadlockBreaker, keep_right_bias
-from hocbf_swarm.agents.qp import QPStatus, RelaxedQP, SafetyQP
+from hocbf_swarm.agents.qp import QPStatus
+from hocbf_swarm.agents.qp_exact import relaxed_qp, safety_qp
 from hocbf_swarm.geometry.obstacles import ObstacleArrays
 from hocbf_swarm.models.base import RobotModel
 from hocbf_swarm.models.config import robot_models
@@ -110,6 +111,7 @@ class Controller:
         if self.fallback == "auto":
             self.fallback = "brake" if model.braking_accel == float("inf") else "relaxed"
         self.barrier = barrier or make_barrier(control.barrier)
+        self.solver = control.solver  # "exact" (DAQP) or "osqp" (the reference): agents/qp_exact.py
         self.nu = len(model.input_names)
         self.polytope = model.input_polytope()
         at_rest = model.own_rows(np.zeros(len(model.state_names)), self.gamma)
@@ -156,7 +158,8 @@ class Controller:
         # safe choice under the same rows (`guided_nominal`), within its acceleration bound.
         self.guided = not model.qp_in_output_space
         if self.guided:
-            self.guide_qp = SafetyQP(self.dim, self.qp.max_rows, self.accel_bound, control.polygon_sides)
+            self.guide_qp = safety_qp(self.solver, self.dim, self.qp.max_rows, self.accel_bound,
+                                      control.polygon_sides)
 
     # -- the parts the node sets or reads (lockstep's alive lists, realtime's liveliness) ----
     @property
@@ -168,8 +171,8 @@ class Controller:
 
     # -- the QP -------------------------------------------------------------------------------
     def _build_qp(self, max_rows: int) -> None:
-        self.qp = SafetyQP(self.nu, max(1, max_rows), 1.0, polytope=self.polytope)
-        self.relaxed = (RelaxedQP(self.nu, self.qp.max_rows, self.qp.normals, self.qp.polytope_offset)
+        self.qp = safety_qp(self.solver, self.nu, max(1, max_rows), 1.0, polytope=self.polytope)
+        self.relaxed = (relaxed_qp(self.solver, self.nu, self.qp.max_rows, self.qp.normals, self.qp.polytope_offset)
                         if self.fallback == "relaxed" else None)
         self._raw_polytope = True
 
@@ -179,7 +182,8 @@ class Controller:
             pairs = max(rows - self.n_static, 2 * (self.qp.max_rows - self.n_static))
             self._build_qp(self.n_static + min(pairs, self.n_others))
             if self.guided and self.guide_qp.max_rows < self.qp.max_rows:
-                self.guide_qp = SafetyQP(self.dim, self.qp.max_rows, self.accel_bound, self.guide_qp.normals.shape[0])
+                self.guide_qp = safety_qp(self.solver, self.dim, self.qp.max_rows, self.accel_bound,
+                                          self.guide_qp.normals.shape[0])
 
     # -- what the robot is and knows ------------------------------------------------------
     def state(self, x: Array) -> RobotState:

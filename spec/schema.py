@@ -115,6 +115,10 @@ class Control:
     # relaxed for robots that brake over time (double integrators, the dynamic unicycle),
     # brake for robots that stop within a step (kinematic: rest is one admissible input away)
     fallback: str = "auto"
+    # the QP solver: "exact" (DAQP's dual active set: the optimum to rounding) or "osqp" (the
+    # reference: ADMM at eps 1e-5, within ~1e-3 of it); both see the same problem and the same
+    # acceptance rule (agents/qp_exact.py)
+    solver: str = "exact"
     # "hocbf": psi_2 >= 0 of (3.16) with alpha(s) = gamma s (the thesis). "braking": the
     # braking-distance barrier of Wang, Ames and Egerstedt (2017), agents/braking.py.
     barrier: str = "hocbf"
@@ -155,6 +159,8 @@ class Control:
         if self.backup_gamma > self.rate_hz:
             fail(path + "backup_gamma", f"must be at most rate_hz={self.rate_hz} (1 - gamma T >= 0)",
                   self.backup_gamma)
+        if self.solver not in ("exact", "osqp"):
+            fail(path + "solver", "must be 'exact' or 'osqp'", self.solver)
         if self.fallback not in ("auto", "relaxed", "brake"):
             fail(path + "fallback", "must be 'auto', 'relaxed' or 'brake'", self.fallback)
 

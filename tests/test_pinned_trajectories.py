@@ -3,8 +3,9 @@
 Each case is a lockstep run over the in-process transport (bit-identical to the same run over
 real processes and Zenoh: tests/test_inproc.py), chosen so that together they pass through
 every model, barrier, estimator, margin rule, fault kind, formation topology, process fault
-and share scope. A refactoring must leave every hash as it is; a change that means to move a
-trajectory changes its hash here in the same commit and says why in the commit message.
+and share scope, each with the default QP solver ("exact") and the reference one ("osqp"). A
+refactoring must leave every hash as it is; a change that means to move a trajectory changes
+its hash here in the same commit and says why in the commit message.
 
 `python tests/test_pinned_trajectories.py` prints the table (name, hash, seconds, result).
 """
@@ -79,7 +80,8 @@ CASES: dict[str, tuple[str, list[str]]] = {
     "case_study_6s": ("case_study", ["duration_s=6"]),
 }
 
-# trajectory_sha256 of each case. Computed before the restructuring of the package (commit fef7143),
+# trajectory_sha256 of each case with control.solver = "osqp", the reference solver (the
+# default until commit "Exact QP solver..."). Computed before the restructuring of the package (commit fef7143),
 # and unchanged by it, except the five runs of planar robot models, which moved once, on purpose,
 # when one controller took over every model (commit "One controller..."): its rows come in one
 # order for every model (walls, obstacles, neighbours, the model's own), the walls as e|e| - r^2
@@ -87,7 +89,7 @@ CASES: dict[str, tuple[str, list[str]]] = {
 # outside it), its QP sized and grown as the double integrator's, each neighbour's estimate
 # bounded by that neighbour's own acceleration. Over the full scenarios the outcomes are those of
 # before (collisions, goals, infeasible steps; min h within 1e-4): see that commit.
-PINNED: dict[str, str] = {
+PINNED_OSQP: dict[str, str] = {
     "case_study": "73065ad22d6d9cdf0cd7843747a6c69f869a6f5e4781cf729ae81b3afe88aca2",
     "crossing": "994d929b1eb1a6b96767c68d08142e7dfb5dff38e7ba3221c9dfc1600871c5c4",
     "swap_circle": "404eec4356bac8ad42a79b3646fe99bfe46c7612c5f76b1b829874023a7d3474",
@@ -116,16 +118,50 @@ PINNED: dict[str, str] = {
     "case_study_6s": "d39689e15cd8129e101a98b595e4c414a863a2cbd1f908a5369a542ad68dedbb",
 }
 
+# trajectory_sha256 of each case with the default solver, "exact" (DAQP, agents/qp_exact.py).
+# Every case moved when it became the default: the exact optimum differs from OSQP's answer at
+# eps 1e-5 by up to ~1e-3 in u, which the interacting robots carry on. Outcomes over these cases
+# (collisions, goals, min h, fallback steps) are compared in that commit's message.
+PINNED: dict[str, str] = {
+    "case_study": "04397086b78c58aafcc99966dfb011a40ea8f53c5d1cad9a0e16ed6ba2c2e3bf",
+    "crossing": "e68a2bf66a5e22eaf635eb37fd9cb27aaa4b34fcf3dc129b0e0a4db3b7c0a44f",
+    "swap_circle": "944120765921184320861645bf801371fa41c4fc9ad60edebd6b250371bd76d5",
+    "three_d": "8510abc4ab8cf1e554587f8004447225c55d69d663fa427c694fe14c517038d8",
+    "swap_circle_predict_jitter": "eea5eae44f00ea47e64135aa7dbf08ee9f1b9371686310cad93b8a9b9553fb57",
+    "swap_circle_robust_sensed": "d5a8cb0e4b2478ef25f3177489c10f62fde01633f8e841cc91bcf5dd111dda5d",
+    "swap_circle_zero_corrupt_all_channels": "70f5c8871208cd8abf787d482fea6b967b40206373ae4c4d54cd5ec51e943bbf",
+    "stress_swap8_thesis_delay_loss": "c76936c30207286e0028b33cb7776dc7504105c32977accadf3e7478d442a51b",
+    "stress_swap8_recommended_delay_loss": "ef3fea08bd747f2d77947c1bfa2a04f40f5ee3a423ef0bb63224766615cd1389",
+    "stress_swap8_braking_split_bursts": "556cbbcaec3e25330be419a0d47c6379ae1ee91d09fd5d47620cfd5c27e2e0d5",
+    "stress_corridor_pass_recommended": "61370a99e6dfe2e56388335585d4bebbf5c9ffa68ded8c7f1e357ff590f22546",
+    "formation_rigid": "5a1982d4254960debe9b705968d53412a352d4f34ae463aa2905192f46e7aedc",
+    "formation_scale_rotate": "e92f1d9249e631d6d1c4903de06b40c03545a8af0a8f0ed1ea83ffe22b4cf6ed",
+    "formation_morph": "1a40683fead4b98b502907bed348fa44996d9dbc0713e9eb6ebf58bf23fe02f2",
+    "formation_gap": "dc1741d1743f12bb47bde718173835aba541f29fe3a9fb216466fbd804451b99",
+    "convoy": "e94780b64687a74ced6f0075c86873da65c8b882f4e4a50071e7da2f5ff2143c",
+    "hierarchy": "f60ebd1e961f309753fdd90bffb9a2369b8748a98626491d638820a5f9985067",
+    "leader_failure": "280340da064f1e5d199372708961766730e004fdb48225ccca8fa9ab80987880",
+    "heterogeneous": "481849f7e7ac0c84f909c05f4fa965b2c6d364ff58051957c8df8bea1c8d2615",
+    "robotarium_like": "b4a4688cf85653eec69c762853dd02590c415b9a3389389ab1217eef4b6b57e0",
+    "case_study_unicycle": "6152e56d009d53dbac1245bf0291e2c6b57fc11f314add94c1aa1350e8de57cc",
+    "case_study_omni": "d164e0183a9b0918643a226fc64ebb62c64bbc120ed2441da9a63812bad73a7a",
+    "case_study_unicycle_dynamic": "226aea59eaa4fa0d18fb86a3f83b8237608428279006154c2c3ee48eafa8b9e5",
+    "lattice_12_scoped": "1bdb2cf0637894fc32800c4818a785f483485429e0843db6a281d61198ebd5c1",
+    "lattice_12_scoped_recommended": "b3c418f44596f9af2dd56ead8d2fdac78cac6b78b45ddce3e58b1d2e7f6a9c89",
+    "case_study_6s": "9d0dbb9c8d4e8bdbc4f062c616a9b4bf6641ca11f6b30f98e9bb38747466a85b",
+}
 
-def run_case(name: str) -> dict:
-    """Pinned case `name`, run in process in a fresh directory; returns its summary."""
+
+def run_case(name: str, solver: str = "exact") -> dict:
+    """Pinned case `name` with `solver`, run in process in a fresh directory; its summary."""
     import tempfile
 
     from hocbf_swarm.inproc import run_inproc
     from hocbf_swarm.scenario import load
 
     scenario, overrides = CASES[name]
-    sets = ["time.mode=lockstep", "time.transport=inproc", "world.figures=false", *overrides]
+    sets = ["time.mode=lockstep", "time.transport=inproc", "world.figures=false", f"control.solver={solver}",
+            *overrides]
     logging.disable(logging.CRITICAL)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # e.g. the sensing-radius rule: a warning, not the subject here
@@ -138,30 +174,37 @@ def run_case(name: str) -> dict:
     return summary
 
 
-def run_all() -> dict[str, dict]:
-    """Every pinned case, two at a time (fresh interpreters: the runs share nothing)."""
+SOLVERS = {"exact": PINNED, "osqp": PINNED_OSQP}
+
+
+def run_all() -> dict[tuple[str, str], dict]:
+    """Every pinned case with each solver, two at a time (fresh interpreters: the runs share nothing)."""
+    keys = [(name, solver) for solver in SOLVERS for name in CASES]
     with ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
                              mp_context=multiprocessing.get_context("spawn")) as pool:
-        return dict(zip(CASES, pool.map(run_case, CASES)))
+        return dict(zip(keys, pool.map(run_case, *zip(*keys))))
 
 
 @pytest.fixture(scope="module")
-def summaries() -> dict[str, dict]:
+def summaries() -> dict[tuple[str, str], dict]:
     return run_all()
 
 
+@pytest.mark.parametrize("solver", list(SOLVERS))
 @pytest.mark.parametrize("name", list(CASES))
-def test_the_pinned_run_has_its_trajectory(name, summaries):
-    summary = summaries[name]
+def test_the_pinned_run_has_its_trajectory(name, solver, summaries):
+    summary = summaries[name, solver]
     assert summary["status"] == "completed"
-    assert summary["trajectory_sha256"] == PINNED[name], f"{name}: the trajectory moved"
+    assert summary["trajectory_sha256"] == SOLVERS[solver][name], f"{name} ({solver}): the trajectory moved"
 
 
 if __name__ == "__main__":  # the table: name, hash, whether it is the pinned one, wall seconds, the run
     sys.path.insert(0, str(Path(__file__).parent.parent))
     start = time.perf_counter()
-    for name, s in run_all().items():
-        mark = "=" if s["trajectory_sha256"] == PINNED.get(name) else "MOVED"
-        print(f"{name:38s} {s['trajectory_sha256']} {mark:5s} {s['pinned_wall_s']:5.1f} s "
-              f"collisions={s['collisions']} goals={s['goals_reached']}/{s['robots']}")
-    print(f"{len(CASES)} cases in {time.perf_counter() - start:.1f} s")
+    for (name, solver), s in run_all().items():
+        mark = "=" if s["trajectory_sha256"] == SOLVERS[solver].get(name) else "MOVED"
+        print(f"{name:38s} {solver:5s} {s['trajectory_sha256']} {mark:5s} {s['pinned_wall_s']:5.1f} s "
+              f"collisions={s['collisions']} goals={s['goals_reached']}/{s['robots']} "
+              f"min_h={s.get('min_h_robot', float('nan')):.4f} "
+              f"qp={ {k: sum(v) for k, v in s.get('qp_status_counts', {}).items() if sum(v)} }")
+    print(f"{len(CASES)} cases x {len(SOLVERS)} solvers in {time.perf_counter() - start:.1f} s")

@@ -1,6 +1,7 @@
 """Benchmarks (timing, not tests).
 
-`swarm bench qp`: time of one robot's QP (update + solve) on the issue's reference problem.
+`swarm bench qp`: time of one robot's QP (update + solve) on the issue's reference problem,
+for each solver (`control.solver`: exact, osqp) in turn, in one sitting.
 
 The problem: robot 0 with 5 neighbours within R, 2 box obstacles and 4 walls (11 HOCBF rows
 plus the 16-gon input bound), in R^2. States follow a slowly moving trajectory, as in a
@@ -27,8 +28,9 @@ from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.scenario import from_dict
 
 
-def reference_scenario():
+def reference_scenario(solver: str = "exact"):
     return from_dict({
+        "control": {"solver": solver},
         "name": "bench_qp",
         "workspace": {"lower": [0.0, 0.0], "upper": [10.0, 10.0]},
         "robots": {
@@ -45,9 +47,9 @@ def reference_scenario():
     })
 
 
-def bench_qp(iterations: int = 5000, seed: int = 0, idle_s: float = 0.0) -> dict[str, float]:
+def bench_qp(iterations: int = 5000, seed: int = 0, idle_s: float = 0.0, solver: str = "exact") -> dict[str, float]:
     """`idle_s` > 0 sleeps that long before each step, as a lockstep robot does between ticks."""
-    s = reference_scenario()
+    s = reference_scenario(solver)
     ctrl = Controller(s, 0)
     rng = np.random.default_rng(seed)
     start = np.asarray(s.robots.start, dtype=float)
@@ -109,13 +111,15 @@ def crowd_scenario(neighbours: int, barrier: str):
     })
 
 
-def bench_crowd(neighbours: int, barrier: str, iterations: int = 1000) -> dict[str, float]:
+def bench_crowd(neighbours: int, barrier: str, iterations: int = 1000, solver: str = "exact") -> dict[str, float]:
     """Per-step times of robot 0's controller in `crowd_scenario`, the crowd circling slowly."""
+    import dataclasses
     import warnings
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the crowd's starts sit closer than any rule would like
         s = crowd_scenario(neighbours, barrier)
+    s = dataclasses.replace(s, control=dataclasses.replace(s.control, solver=solver))
     ctrl = Controller(s, 0)
     start = np.asarray(s.robots.start, dtype=float)
     n = len(start)
@@ -140,24 +144,27 @@ def bench_crowd(neighbours: int, barrier: str, iterations: int = 1000) -> dict[s
             "statuses": statuses}
 
 
-def main_qp(iterations: int) -> int:
-    r = bench_qp(iterations)
+def main_qp(iterations: int, solvers: tuple[str, ...] = ("exact", "osqp")) -> int:
+    """Each solver's figures side by side, from one sitting (the same problems in turn)."""
     print("per-robot QP, 5 neighbours + 2 boxes + 4 walls (11 HOCBF rows) + 16-gon, R^2")
-    print(f"  iterations        {r['iterations']}")
-    print(f"  QP update+solve   p50 {r['qp_p50_us']:7.1f} us   p99 {r['qp_p99_us']:7.1f} us   (target p50 <= 80 us)")
-    print(f"  whole control step p50 {r['step_p50_us']:6.1f} us   p99 {r['step_p99_us']:7.1f} us")
-    idle = bench_qp(min(iterations, 1000), idle_s=0.001)
-    print(f"  after 1 ms idle    p50 {idle['step_p50_us']:6.1f} us   p99 {idle['step_p99_us']:7.1f} us"
-          f"   (x{idle['step_p50_us'] / r['step_p50_us']:.2f}: why lockstep spins; see time.wait)")
-    print(f"  statuses          {({k[7:]: v for k, v in r.items() if k.startswith('status_')})}")
+    print(f"  iterations {iterations}; solvers {', '.join(solvers)} (control.solver)")
+    print(f"  {'solver':6s} {'QP p50 us':>10s} {'QP p99 us':>10s} {'step p50 us':>12s} {'step p99 us':>12s}"
+          f" {'idle step p50':>14s}  statuses")
+    for solver in solvers:
+        r = bench_qp(iterations, solver=solver)
+        idle = bench_qp(min(iterations, 1000), idle_s=0.001, solver=solver)  # why lockstep spins: time.wait
+        print(f"  {solver:6s} {r['qp_p50_us']:10.1f} {r['qp_p99_us']:10.1f} {r['step_p50_us']:12.1f} "
+              f"{r['step_p99_us']:12.1f} {idle['step_p50_us']:14.1f}  "
+              f"{({k[7:]: v for k, v in r.items() if k.startswith('status_')})}")
     print("crowds: robot 0 with every neighbour within R in the QP, + 2 boxes + 4 walls + 16-gon")
-    print(f"  {'barrier':8s} {'nbrs':>4s} {'rows':>4s} {'QP p50 us':>10s} {'QP p99 us':>10s} "
+    print(f"  {'barrier':8s} {'nbrs':>4s} {'rows':>4s} {'solver':6s} {'QP p50 us':>10s} {'QP p99 us':>10s} "
           f"{'step p50 us':>12s}  statuses")
     for barrier in ("hocbf", "braking", "backup"):
         for neighbours in (5, 15, 25):
-            c = bench_crowd(neighbours, barrier, max(200, min(iterations, 1000)))
-            print(f"  {barrier:8s} {neighbours:4d} {c['rows']:4d} {c['qp_p50_us']:10.1f} {c['qp_p99_us']:10.1f} "
-                  f"{c['step_p50_us']:12.1f}  {c['statuses']}")
+            for solver in solvers:
+                c = bench_crowd(neighbours, barrier, max(200, min(iterations, 1000)), solver)
+                print(f"  {barrier:8s} {neighbours:4d} {c['rows']:4d} {solver:6s} {c['qp_p50_us']:10.1f} "
+                      f"{c['qp_p99_us']:10.1f} {c['step_p50_us']:12.1f}  {c['statuses']}")
     return 0
 
 

@@ -199,3 +199,12 @@ def test_the_solver_is_chosen_by_name_and_checked_in_the_scenario():
     assert load("case_study").control.solver == "exact"
     with pytest.raises(ScenarioError, match=r"control\.solver.*'gurobi'"):
         load("case_study", ["control.solver=gurobi"])
+
+
+def test_the_qp_benchmark_runs_each_solver_on_the_same_problems():
+    from hocbf_swarm.bench import bench_crowd, bench_qp
+
+    exact, osqp = bench_qp(150, solver="exact"), bench_qp(150, solver="osqp")
+    assert exact["status_solved"] == osqp["status_solved"] == 150
+    crowd = bench_crowd(5, "braking", 60, "exact")
+    assert crowd["rows"] == 11 and crowd["statuses"] == {"solved": 60}

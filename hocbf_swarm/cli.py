@@ -414,7 +414,7 @@ def main(argv: list[str] | None = None) -> int:
                 import importlib.util
 
                 if importlib.util.find_spec("rerun") is None:
-                    raise ValueError("--rerun needs rerun-sdk: pip install -e '.[viz]'")
+                    raise ValueError("--rerun needs rerun-sdk (a dependency of the package): pip install rerun-sdk")
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2

@@ -1,4 +1,4 @@
-"""An optional rerun view of a run (needs the `viz` extra: pip install -e '.[viz]').
+"""A rerun view of a run, on request (`swarm run --rerun`; rerun-sdk is installed with the package).
 
 `swarm run --rerun runs/x.rrd` records to a file (open it with `rerun runs/x.rrd`);
 `--rerun spawn` opens a viewer. Off by default and whenever RERUN=off. Logged on the
@@ -20,7 +20,7 @@ RATE_HZ = 25.0
 
 class RerunView:
     def __init__(self, target: str, run_id: str, scenario: Scenario) -> None:
-        import rerun as rr  # optional dependency, imported only when asked for
+        import rerun as rr  # imported only when asked for: it costs start-up time
 
         self.rr = rr
         self.rec = rr.RecordingStream("hocbf-swarm", recording_id=run_id)

@@ -224,21 +224,26 @@ def lattice_scenario(n: int, duration_s: float) -> dict:
 LAYOUTS = {"ring": ring_swap_scenario, "lattice": lattice_scenario}
 
 
-def bench_lockstep(robot_counts: list[int], duration_s: float, transports: tuple[str, ...] = ("zenoh",)) -> list[dict]:
+def bench_lockstep(robot_counts: list[int], duration_s: float, transports: tuple[str, ...] = ("zenoh",),
+                   pythons: dict[str, str] | None = None, layout: str = "ring") -> list[dict]:
+    """One run per robot count, transport and code (`pythons`: label -> interpreter whose
+    hocbf_swarm runs it; default this one, labelled "this"), in turn."""
     rows = []
+    pythons = pythons or {"this": sys.executable}
     with tempfile.TemporaryDirectory() as tmp:
-        for n, transport in ((n, t) for n in robot_counts for t in transports):
-            data = ring_swap_scenario(n, duration_s)
-            data["time"]["transport"] = transport
-            path = Path(tmp) / f"ring_{n}_{transport}.json"
+        for n, transport, code in ((n, t, c) for n in robot_counts for t in transports for c in pythons):
+            data = LAYOUTS[layout](n, duration_s)
+            data.setdefault("time", {})["transport"] = transport
+            path = Path(tmp) / f"{layout}_{n}_{transport}.json"
             path.write_text(json.dumps(data))
-            out = Path(tmp) / f"run_{n}_{transport}"
+            out = Path(tmp) / f"run_{n}_{transport}_{code}"
             start = time.monotonic()
-            proc = subprocess.run([sys.executable, "-m", "hocbf_swarm", "run", str(path), "--out", str(out), "--quiet"],
-                                  capture_output=True, text=True)
+            proc = subprocess.run([pythons[code], "-m", "hocbf_swarm", "run", str(path), "--out", str(out), "--quiet",
+                                   "--set", "world.figures=false"], capture_output=True, text=True,
+                                  cwd=tmp)  # not the caller's folder: a checkout there would shadow `pythons`' code
             total = time.monotonic() - start
             summary = json.loads((out / "summary.json").read_text())
-            rows.append({"robots": n, "transport": transport, "exit": proc.returncode,
+            rows.append({"robots": n, "transport": transport, "code": code, "exit": proc.returncode,
                          "simulated_s": summary["simulated_s"], "sha": summary["trajectory_sha256"][:12],
                          "clock_wall_s": summary["wall_s"], "speed_x": summary["speed_x"],
                          "total_wall_s": round(total, 2), "collisions": summary["collisions"],
@@ -247,26 +252,39 @@ def bench_lockstep(robot_counts: list[int], duration_s: float, transports: tuple
 
 
 def main_lockstep(robot_counts: list[int], duration_s: float, repeat: int = 1,
-                  transports: tuple[str, ...] = ("zenoh",)) -> int:
+                  transports: tuple[str, ...] = ("zenoh",), old_python: str | None = None, layout: str = "ring") -> int:
     """Each robot count (and transport) `repeat` times, interleaved (this machine's speed
     drifts by +-10 % from minute to minute, so one run of each is not a comparison); the
-    median is printed. With both transports the trajectory hashes are compared as well."""
-    rows = [r for _ in range(repeat) for r in bench_lockstep(robot_counts, duration_s, transports)]
-    print("lockstep speed: N robots swapping across a circle; zenoh: one process each over Zenoh, "
-          "inproc: one process, the in-process bus")
-    print(f"{'robots':>7s} {'transport':>9s} {'simulated s':>12s} {'clock wall s':>13s} {'speed x':>8s} "
+    median is printed. With both transports the trajectory hashes are compared as well.
+    `old_python`: an older checkout's interpreter, run in turn with this code, each pair's
+    speed ratio printed (a before/after from one sitting; hashes may differ between codes)."""
+    pythons = {"this": sys.executable, **({"old": old_python} if old_python else {})}
+    rows = [r for _ in range(repeat) for r in bench_lockstep(robot_counts, duration_s, transports, pythons, layout)]
+    print(f"lockstep speed: N robots, layout {layout}; zenoh: one process each over Zenoh, "
+          "inproc: one process, the in-process bus" + ("; old: --python's code" if old_python else ""))
+    print(f"{'robots':>7s} {'transport':>9s} {'code':>5s} {'simulated s':>12s} {'clock wall s':>13s} {'speed x':>8s} "
           f"{'with start-up s':>16s} {'collisions':>11s} {'dead':>5s}  trajectory")
     for r in rows:
-        print(f"{r['robots']:7d} {r['transport']:>9s} {r['simulated_s']:12.1f} {r['clock_wall_s']:13.2f} "
+        print(f"{r['robots']:7d} {r['transport']:>9s} {r['code']:>5s} {r['simulated_s']:12.1f} "
+              f"{r['clock_wall_s']:13.2f} "
               f"{r['speed_x']:8.2f} {r['total_wall_s']:16.2f} {r['collisions']:11d} {r['dead_robots']:5d}  {r['sha']}")
     same = True
     for n in robot_counts:
         for transport in transports:
-            speeds = [r["speed_x"] for r in rows if r["robots"] == n and r["transport"] == transport]
-            if repeat > 1:
-                print(f"{n} robots, {transport}: median {np.median(speeds):.2f}x real time (min {min(speeds):.2f}, "
-                      f"max {max(speeds):.2f}, {len(speeds)} runs)")
-        hashes = {r["sha"] for r in rows if r["robots"] == n}
+            for code in pythons:
+                speeds = [r["speed_x"] for r in rows if r["robots"] == n and r["transport"] == transport
+                          and r["code"] == code]
+                if repeat > 1:
+                    print(f"{n} robots, {transport}, {code}: median {np.median(speeds):.2f}x real time "
+                          f"(min {min(speeds):.2f}, max {max(speeds):.2f}, {len(speeds)} runs)")
+            if old_python:
+                case = [r for r in rows if (r["robots"], r["transport"]) == (n, transport)]
+                this = [r["speed_x"] for r in case if r["code"] == "this"]
+                old = [r["speed_x"] for r in case if r["code"] == "old"]
+                ratios = [a / b for a, b in zip(this, old)]
+                print(f"{n} robots, {transport}: this / old speed, pair by pair: median {np.median(ratios):.2f} "
+                      f"({', '.join(f'{x:.2f}' for x in ratios)})")
+        hashes = {r["sha"] for r in rows if r["robots"] == n and r["code"] == "this"}
         same = same and len(hashes) == 1
         if len(transports) > 1:
             print(f"{n} robots: {'the same trajectory' if len(hashes) == 1 else 'DIFFERENT trajectories'} "

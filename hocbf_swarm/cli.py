@@ -251,6 +251,10 @@ def build_parser() -> argparse.ArgumentParser:
     ls.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
     ls.add_argument("--transport", default="zenoh",
                     help="zenoh, inproc or both (comma-separated): run each, side by side (default zenoh)")
+    ls.add_argument("--layout", default="ring", choices=("ring", "lattice"),
+                    help="ring: N robots swapping across a circle (default); lattice: pairs on a grid")
+    ls.add_argument("--python", default=None, help="an older checkout's interpreter: its code runs each case "
+                    "in turn with this one, and the speed ratios are printed (a before/after from one sitting)")
     return parser
 
 
@@ -308,7 +312,8 @@ def main(argv: list[str] | None = None) -> int:
                 if not set(transports) <= {"zenoh", "inproc"}:
                     print(f"error: --transport takes zenoh and/or inproc, got {args.transport!r}", file=sys.stderr)
                     return 2
-                return main_lockstep([int(x) for x in args.robots.split(",")], args.duration, args.repeat, transports)
+                return main_lockstep([int(x) for x in args.robots.split(",")], args.duration, args.repeat, transports,
+                                     args.python, args.layout)
             if args.model:
                 from hocbf_swarm.bench_models import main_model_qp
                 from hocbf_swarm.models.config import known_models

@@ -67,20 +67,15 @@ def unit_rows(A: Array, b: Array) -> tuple[Array, Array]:
     return A / scale[:, None], b / scale
 
 
-class SafetyQP:
-    """One robot's QP (3.42), set up once; `solve` updates it in place and warm-starts."""
+class PolytopeQP:
+    """What every solver's QP (3.42) shares: its sizes, the input polytope below the rows (as
+    the solver sees it, shrunk by the acceptance tolerance), the rows' normalisation and the
+    acceptance rule. `NO_BOUND` is the solver's infinity."""
 
-    def __init__(
-        self,
-        dim: int,
-        max_rows: int,
-        u_max: float,
-        polygon_sides: int = 16,
-        feasibility_tol: float = 1e-4,
-        eps: float = 1e-5,
-        max_iter: int = 4000,
-        polytope: tuple[Array, Array] | None = None,
-    ) -> None:
+    NO_BOUND = np.inf
+
+    def __init__(self, dim: int, max_rows: int, u_max: float, polygon_sides: int = 16,
+                 feasibility_tol: float = 1e-4, polytope: tuple[Array, Array] | None = None) -> None:
         """`polytope` = (A, b): the input set A u <= b of a robot model (models/), in place
         of the polygon inscribed in ||u|| <= u_max; `dim` is then the number of inputs."""
         if max_rows < 1:
@@ -98,11 +93,77 @@ class SafetyQP:
         n_poly = len(self.normals)
         self._A = np.zeros((max_rows + n_poly, dim))
         self._A[max_rows:] = self.normals
-        self._l = np.full(max_rows + n_poly, -np.inf)
-        self._u = np.full(max_rows + n_poly, np.inf)
+        self._l = np.full(max_rows + n_poly, -self.NO_BOUND)
+        self._u = np.full(max_rows + n_poly, self.NO_BOUND)
         # The solver sees the polytope shrunk by the acceptance tolerance, so that an accepted
         # solution (rows met to feasibility_tol) is inside the true polytope and ||u|| <= u_max.
         self._u[max_rows:] = self.polytope_offset - feasibility_tol
+
+    @property
+    def inscribed(self) -> float:
+        """The radius of the ball about 0 inside the input polytope (its smallest offset)."""
+        return float(np.min(self.polytope_offset))
+
+    def set_polytope(self, A: Array, b: Array) -> None:
+        """Replace the input polytope A u <= b (same number of facets), e.g. a model's box
+        seen through a state-dependent change of variables (hocbf_swarm/simulate_models.py)."""
+        self.normals, self.polytope_offset = unit_rows(A, b)
+        self._A[self.max_rows:] = self.normals
+        self._u[self.max_rows:] = self.polytope_offset - self.feasibility_tol
+
+    def _normalise(self, A: Array, b: Array) -> tuple[Array, Array, Array | None]:
+        """The rows A u >= b at unit gradient, in place in the solver's arrays (views), the
+        rows past them cleared; and the mask of zero rows (no gradient), None if there is none."""
+        k = len(b)
+        if k > self.max_rows:
+            raise ValueError(f"{k} HOCBF rows exceed max_rows={self.max_rows}")
+        norms = np.sqrt(np.einsum("kd,kd->k", A, A))
+        A_n, b_n = self._A[:k], self._l[:k]
+        zero = None
+        if k == 0 or float(norms.min()) > 1e-12:
+            np.divide(A, norms[:, None], out=A_n)
+            np.divide(b, norms, out=b_n)
+        else:
+            zero = norms <= 1e-12
+            active = ~zero
+            A_n[:] = 0.0
+            b_n[:] = -self.NO_BOUND
+            A_n[active] = A[active] / norms[active, None]
+            b_n[active] = b[active] / norms[active]
+        self._A[k:self.max_rows] = 0.0
+        self._l[k:self.max_rows] = -self.NO_BOUND
+        return A_n, b_n, zero
+
+    def _zero_row_infeasible(self, zero: Array | None, b: Array) -> bool:
+        """A row with zero gradient and b > 0 (e.g. a robot inside an obstacle) is infeasible
+        whatever the solver says about the rest."""
+        return zero is not None and bool(np.any(zero & (b > self.feasibility_tol)))
+
+    def satisfies(self, u: Array) -> bool:
+        """Every HOCBF row met to feasibility_tol, and u inside the true polytope."""
+        if not np.all(np.isfinite(u)):
+            return False
+        r = self._A @ u
+        m = self.max_rows
+        return bool((r[:m] >= self._l[:m] - self.feasibility_tol).all()
+                    and (r[m:] <= self.polytope_offset).all())
+
+
+class SafetyQP(PolytopeQP):
+    """One robot's QP (3.42) for OSQP, set up once; `solve` updates it in place and warm-starts."""
+
+    def __init__(
+        self,
+        dim: int,
+        max_rows: int,
+        u_max: float,
+        polygon_sides: int = 16,
+        feasibility_tol: float = 1e-4,
+        eps: float = 1e-5,
+        max_iter: int = 4000,
+        polytope: tuple[Array, Array] | None = None,
+    ) -> None:
+        super().__init__(dim, max_rows, u_max, polygon_sides, feasibility_tol, polytope)
         # A dense sparsity pattern, explicit zeros kept, so that Ax can be updated in place.
         rows = np.tile(np.arange(len(self._A)), dim)
         cols = np.repeat(np.arange(dim), len(self._A))
@@ -129,39 +190,14 @@ class SafetyQP:
         assert a_sparse.nnz == self._A.size, "the constraint pattern must stay dense"
         self._polytope_changed = False
 
-    @property
-    def inscribed(self) -> float:
-        """The radius of the ball about 0 inside the input polytope (its smallest offset)."""
-        return float(np.min(self.polytope_offset))
-
     def set_polytope(self, A: Array, b: Array) -> None:
-        """Replace the input polytope A u <= b (same number of facets), e.g. a model's box
-        seen through a state-dependent change of variables (hocbf_swarm/simulate_models.py)."""
-        self.normals, self.polytope_offset = unit_rows(A, b)
-        self._A[self.max_rows:] = self.normals
-        self._u[self.max_rows:] = self.polytope_offset - self.feasibility_tol
+        super().set_polytope(A, b)
         self._polytope_changed = True
 
     def solve(self, u_nom: Array, A: Array, b: Array) -> QPResult:
         """Minimise ||u - u_nom||^2 subject to A u >= b and the input polytope."""
-        k = len(b)
-        if k > self.max_rows:
-            raise ValueError(f"{k} HOCBF rows exceed max_rows={self.max_rows}")
         start = time.perf_counter()
-        norms = np.sqrt(np.einsum("kd,kd->k", A, A))
-        active = norms > 1e-12
-        A_n = self._A[:k]
-        b_n = self._l[:k]
-        if active.all():
-            np.divide(A, norms[:, None], out=A_n)
-            np.divide(b, norms, out=b_n)
-        else:
-            A_n[:] = 0.0
-            b_n[:] = -np.inf
-            A_n[active] = A[active] / norms[active, None]
-            b_n[active] = b[active] / norms[active]
-        self._A[k : self.max_rows] = 0.0
-        self._l[k : self.max_rows] = -np.inf
+        A_n, b_n, zero = self._normalise(A, b)
         if self._polytope_changed:
             self._solver.update(q=-2.0 * np.asarray(u_nom, dtype=float), l=self._l, u=self._u,
                                 Ax=self._A.ravel(order="F"))
@@ -171,10 +207,7 @@ class SafetyQP:
         x, status_val, iterations = self._run_solver()
         elapsed = time.perf_counter() - start
         A_n, b_n = A_n.copy(), b_n.copy()
-        # A row with zero gradient and b > 0 (e.g. a robot inside an obstacle) is infeasible
-        # whatever OSQP says about the rest.
-        degenerate_infeasible = not active.all() and bool(np.any(~active & (b > self.feasibility_tol)))
-        if degenerate_infeasible or status_val in (
+        if self._zero_row_infeasible(zero, b) or status_val in (
             osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
             osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
         ):
@@ -194,15 +227,6 @@ class SafetyQP:
             return inner.solution.x, inner.info.status_val, inner.info.iter
         result = self._solver.solve(raise_error=False)
         return result.x, result.info.status_val, int(result.info.iter)
-
-    def satisfies(self, u: Array) -> bool:
-        """Every HOCBF row met to feasibility_tol, and u inside the true polytope."""
-        if not np.all(np.isfinite(u)):
-            return False
-        r = self._A @ u
-        m = self.max_rows
-        return bool((r[:m] >= self._l[:m] - self.feasibility_tol).all()
-                    and (r[m:] <= self.polytope_offset).all())
 
 
 class RelaxedQP:

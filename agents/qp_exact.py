@@ -31,8 +31,7 @@ import time
 import daqp
 import numpy as np
 
-from hocbf_swarm.agents.qp import Array, QPResult, QPStatus, RelaxedQP, SafetyQP, unit_rows
-from hocbf_swarm.models.double_integrator import input_polytope
+from hocbf_swarm.agents.qp import Array, PolytopeQP, QPResult, QPStatus, RelaxedQP, SafetyQP
 
 # DAQP's infinity: a bound at or beyond it is no bound (DAQP_INF in its C source)
 INF = 1e30
@@ -46,88 +45,32 @@ def solve_daqp(model: daqp.Model) -> tuple[Array, int, int]:
     return np.asarray(x, dtype=float), int(exitflag), int(info.get("iterations", 0))
 
 
-class ExactQP:
+class ExactQP(PolytopeQP):
     """One robot's QP (3.42), exactly; the interface of agents/qp.SafetyQP."""
+
+    NO_BOUND = INF
 
     def __init__(self, dim: int, max_rows: int, u_max: float, polygon_sides: int = 16,
                  feasibility_tol: float = 1e-4, polytope: tuple[Array, Array] | None = None) -> None:
-        if max_rows < 1:
-            raise ValueError(f"max_rows must be >= 1. Got: {max_rows}")
-        if not u_max > 0:
-            raise ValueError(f"u_max must be > 0. Got: {u_max}")
-        self.dim, self.max_rows, self.u_max = dim, max_rows, u_max
-        self.feasibility_tol = feasibility_tol
-        if polytope is None:
-            self.normals, self.polytope_offset = input_polytope(dim, u_max, polygon_sides)
-        else:
-            self.normals, self.polytope_offset = unit_rows(*polytope)
-        n_poly = len(self.normals)
-        self._A = np.zeros((max_rows + n_poly, dim))
-        self._A[max_rows:] = self.normals
-        self._lo = np.full(max_rows + n_poly, -INF)
-        self._hi = np.full(max_rows + n_poly, INF)
-        self._hi[max_rows:] = self.polytope_offset - feasibility_tol
-        self._used = max_rows  # rows [0, _used) may hold a previous solve's rows
+        super().__init__(dim, max_rows, u_max, polygon_sides, feasibility_tol, polytope)
         self._model = daqp.Model()
-        self._model.setup(2.0 * np.eye(dim), np.zeros(dim), self._A, self._hi, self._lo)
-
-    @property
-    def inscribed(self) -> float:
-        """The radius of the ball about 0 inside the input polytope (its smallest offset)."""
-        return float(np.min(self.polytope_offset))
-
-    def set_polytope(self, A: Array, b: Array) -> None:
-        """Replace the input polytope A u <= b (same number of facets)."""
-        self.normals, self.polytope_offset = unit_rows(A, b)
-        self._A[self.max_rows:] = self.normals
-        self._hi[self.max_rows:] = self.polytope_offset - self.feasibility_tol
+        self._model.setup(2.0 * np.eye(dim), np.zeros(dim), self._A, self._u, self._l)
 
     def solve(self, u_nom: Array, A: Array, b: Array) -> QPResult:
         """Minimise ||u - u_nom||^2 subject to A u >= b and the input polytope."""
-        k = len(b)
-        if k > self.max_rows:
-            raise ValueError(f"{k} HOCBF rows exceed max_rows={self.max_rows}")
         start = time.perf_counter()
-        norms = np.sqrt(np.einsum("kd,kd->k", A, A))
-        A_n, b_n = self._A[:k], self._lo[:k]
-        degenerate = k > 0 and float(norms.min()) <= 1e-12
-        if not degenerate:
-            np.divide(A, norms[:, None], out=A_n)
-            np.divide(b, norms, out=b_n)
-        else:
-            active = norms > 1e-12
-            A_n[:] = 0.0
-            b_n[:] = -INF
-            A_n[active] = A[active] / norms[active, None]
-            b_n[active] = b[active] / norms[active]
-        if k < self._used:
-            self._A[k:self._used] = 0.0
-            self._lo[k:self._used] = -INF
-        self._used = k
-        self._model.update(f=-2.0 * np.asarray(u_nom, dtype=float), A=self._A, bupper=self._hi, blower=self._lo)
+        A_n, b_n, zero = self._normalise(A, b)
+        self._model.update(f=-2.0 * np.asarray(u_nom, dtype=float), A=self._A, bupper=self._u, blower=self._l)
         x, exitflag, iterations = solve_daqp(self._model)
         elapsed = time.perf_counter() - start
         A_n, b_n = A_n.copy(), b_n.copy()
-        if degenerate:
-            b_n[b_n <= -INF] = -np.inf
-            # A row with zero gradient and b > 0 (a robot inside an obstacle) is infeasible.
-            if bool(np.any((norms <= 1e-12) & (b > self.feasibility_tol))):
-                exitflag = EXIT_INFEASIBLE
-        if exitflag == EXIT_INFEASIBLE:
+        if zero is not None:
+            b_n[zero] = -np.inf  # as SafetyQP reports them: no bound
+        if self._zero_row_infeasible(zero, b) or exitflag == EXIT_INFEASIBLE:
             return QPResult(np.full(self.dim, np.nan), QPStatus.INFEASIBLE, elapsed, iterations, A_n, b_n)
         if exitflag not in EXIT_OPTIMAL or not self.satisfies(x):
             return QPResult(np.full(self.dim, np.nan), QPStatus.FAILED, elapsed, iterations, A_n, b_n)
         return QPResult(x, QPStatus.SOLVED, elapsed, iterations, A_n, b_n)
-
-    def satisfies(self, u: Array) -> bool:
-        """Every HOCBF row met to feasibility_tol, and u inside the true polytope."""
-        if not np.all(np.isfinite(u)):
-            return False
-        r = self._A @ u
-        m = self.max_rows
-        # min/max of the differences: one reduction each, cheaper than comparisons and all()
-        return bool(float((r[:m] - self._lo[:m]).min()) >= -self.feasibility_tol
-                    and float((r[m:] - self.polytope_offset).max()) <= 0.0)
 
 
 class ExactRelaxedQP:

@@ -221,10 +221,11 @@ class FaultInjector:
         with them, except with a corrupted copy, whose meta is None: decode it again."""
         stats = self.stats[channel]
         stats.received += 1
-        if any(p.cuts(channel, sender, self.receiver, now_s) for p in self.model.partitions):
+        partitions = self.model.partitions
+        if partitions and any(p.cuts(channel, sender, self.receiver, now_s) for p in partitions):
             stats.dropped_partition += 1
             return
-        link = self._link(channel, sender)
+        link = self._links.get((channel, sender)) or self._link(channel, sender)
         if link.faults.is_clean:
             self._push(now_s, channel, sender, payload, meta)
             stats.delays.add(0.0)

@@ -35,6 +35,8 @@ import msgpack
 import numpy as np
 import numpy.typing as npt
 
+from hocbf_swarm.protocol.keys import id_from_key
+
 Array = npt.NDArray[np.float64]
 # 3: actuation carries `leader` (formation topologies); 4: `cell`, sensing `dead`; 5: a stats
 # report's rejects nested per channel and its senders as a list (both always within the codec's limits);
@@ -500,7 +502,9 @@ def decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -
     """
     if _DECODED is None:
         return _decode(data, kind, dim, key_id)
-    key = (bytes(data), kind, Dims.of(dim), key_id)
+    # `dim` as given: an int stands for one Dims, so the key still fixes the result; bytes as
+    # they came (hashed once per object), copied only if they are not bytes
+    key = (data if type(data) is bytes else bytes(data), kind, dim, key_id)
     msg = _DECODED.get(key)
     if msg is None:
         msg = _frozen(_decode(data, kind, dim, key_id))
@@ -551,8 +555,6 @@ def decode_from_robot(key: str, data: bytes, kind: str, dim: int | Dims, n_robot
     """Decode a message that arrived on a robot's key (`.../<kind>/<i>`): the key must name
     a robot of the run, and the message's id must match it; `dims_of(i)`, when given, is
     robot i's `Dims` (its model's input count). Raises `Rejected`."""
-    from hocbf_swarm.protocol.keys import id_from_key
-
     rid = id_from_key(key)
     if rid is None or rid >= n_robots:
         raise Rejected("unknown_sender", key)
@@ -573,8 +575,6 @@ class RejectCounter:
     def reject(self, channel: str, key: str, err: Rejected) -> None:
         label = f"{channel}:{err.reason}"
         self.counts[label] += 1
-        from hocbf_swarm.protocol.keys import id_from_key
-
         sender = id_from_key(key)
         if sender is not None and sender <= MAX_ROBOT_ID:
             self.by_sender[f"{channel}/{sender}"] += 1

@@ -263,6 +263,11 @@ def _float(value: Any, name: str) -> float:
 
 
 def _vec(value: Any, name: str, dim: int) -> Array:
+    return np.array(_numbers(value, name, dim), dtype=float)
+
+
+def _numbers(value: Any, name: str, dim: int) -> list:
+    """`value` checked to be a list of `dim` finite numbers (as it came: make the array later)."""
     if type(value) is not list:
         raise Rejected("bad_type", f"{name} must be an array")
     if len(value) != dim:
@@ -274,7 +279,7 @@ def _vec(value: Any, name: str, dim: int) -> Array:
                 raise Rejected("not_finite", name)
         elif kind is not int:
             raise Rejected("bad_type", f"{name} must be a number")
-    return np.array(value, dtype=float)
+    return value
 
 
 def _str(value: Any, name: str, max_len: int = 128) -> str:
@@ -320,11 +325,22 @@ def _sense(b: dict, dims: Dims) -> Sense:
                  _vec(b["x"], "x", dims.extra))
 
 
-def _assumed(item: Any, dim: int) -> Assumed:
-    if not isinstance(item, dict) or set(item) != {"id", "u_hat", "age_s"}:
-        raise Rejected("bad_fields", "nbrs items are {id, u_hat, age_s}")
-    return Assumed(_int(item["id"], "nbrs.id", hi=MAX_ROBOT_ID), _vec(item["u_hat"], "nbrs.u_hat", dim),
-                   _float(item["age_s"], "nbrs.age_s"))
+_ASSUMED_KEYS = frozenset({"id", "u_hat", "age_s"})
+
+
+def _assumed_all(items: list, dim: int) -> tuple[Assumed, ...]:
+    """An actuation's neighbour list, each item checked, their u_hat made one (k, dim) array
+    (each Assumed holds a row of it: one allocation instead of k)."""
+    checked = []
+    for item in items:
+        if not isinstance(item, dict) or item.keys() != _ASSUMED_KEYS:
+            raise Rejected("bad_fields", "nbrs items are {id, u_hat, age_s}")
+        checked.append((_int(item["id"], "nbrs.id", hi=MAX_ROBOT_ID), _numbers(item["u_hat"], "nbrs.u_hat", dim),
+                        _float(item["age_s"], "nbrs.age_s")))
+    if not checked:
+        return ()
+    u_hat = np.array([u for _, u, _ in checked], dtype=float).reshape(len(checked), dim)
+    return tuple(Assumed(j, u_hat[k], age) for k, (j, _, age) in enumerate(checked))
 
 
 def act_byte_limit(dims: Dims) -> int:
@@ -350,7 +366,7 @@ def _act(b: dict, dims: Dims) -> Actuation:
         raise Rejected("too_long", f"{len(nbrs)} neighbours listed, at most {dims.peers} in this run")
     return Actuation(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["seq"], "seq"), _float(b["t"], "t"),
                      _vec(b["u"], "u", dims.nu), status, _float(b["solve_us"], "solve_us"),
-                     tuple(_assumed(x, dims.dim) for x in nbrs), _int(b["leader"], "leader", lo=-1, hi=MAX_ROBOT_ID),
+                     _assumed_all(nbrs, dims.dim), _int(b["leader"], "leader", lo=-1, hi=MAX_ROBOT_ID),
                      _cell(b["cell"], dims.dim), _lease(b["lease_s"]))
 
 
@@ -466,6 +482,10 @@ def check_input_bound(u: Array, u_max: float) -> None:
 
 _DECODED: dict[tuple, Message] | None = None  # see enable_decode_cache
 DECODE_CACHE_ENTRIES = 8192
+# Only shares reach many receivers (every robot hears every share); a sensing message is one
+# robot's and an actuation the world's alone, so remembering them would only cost (freezing
+# their arrays, a cache entry) without a second use.
+CACHED_KINDS = frozenset({"share"})
 
 
 def enable_decode_cache(on: bool = True) -> None:
@@ -500,7 +520,7 @@ def decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -
     robot id named by the key expression the bytes arrived on; the id inside the message must
     equal it. Raises `Rejected`.
     """
-    if _DECODED is None:
+    if _DECODED is None or kind not in CACHED_KINDS:
         return _decode(data, kind, dim, key_id)
     # `dim` as given: an int stands for one Dims, so the key still fixes the result; bytes as
     # they came (hashed once per object), copied only if they are not bytes

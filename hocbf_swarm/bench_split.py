@@ -1,0 +1,128 @@
+"""`swarm bench split`: where an in-process lockstep run's CPU goes, per robot-step, split into
+controller, codec, transport and world.
+
+One run of the scenario (in process, lockstep: every robot and the world in this interpreter)
+under cProfile; each function's own time is put in the part its source file belongs to
+(`PARTS`), and a C function's (numpy, msgpack, DAQP, OSQP) in the part of the Python function
+that called it, in proportion to what each caller spent in it. Divided by robot-steps (robots
+x control steps). cProfile slows call-heavy Python more than numpy-heavy code, so the split
+is a guide to where the time goes, not a timing: the same run without the profiler is timed
+first and printed as the wall time per robot-step.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import cProfile
+import io
+import json
+import logging
+import pstats
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+# (part, path fragments of the source files it holds), first match wins
+PARTS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("transport", ("agents/node.py", "agents/host.py", "protocol/inproc.py", "protocol/inbox.py",
+                   "protocol/faults.py", "protocol/stats.py", "protocol/windows.py", "protocol/keys.py",
+                   "protocol/scoped.py", "hocbf_swarm/inproc.py", "heapq")),
+    ("codec", ("protocol/messages.py", "msgpack")),
+    ("controller", ("agents/", "models/", "geometry/", "daqp", "osqp", "scipy")),
+    ("world", ("world/",)),
+)
+OTHER = "other"  # start-up: imports, the scenario, the launcher, the record's files
+
+
+def part_of(filename: str) -> str:
+    """The part a function's source file belongs to (PARTS), or OTHER."""
+    name = filename.replace("\\", "/")
+    for part, fragments in PARTS:
+        if any(f in name for f in fragments):
+            return part
+    return OTHER
+
+
+def split_stats(stats: pstats.Stats) -> dict[str, float]:
+    """Seconds of own time per part. A library function's (C, or numpy's Python wrappers) goes
+    to the parts of the functions that called it, in proportion to the time each spent in it,
+    through chains of library calls (memoised; a cycle counts as OTHER)."""
+    table = stats.stats  # type: ignore[attr-defined]
+    memo: dict[tuple, dict[str, float]] = {}
+
+    def shares(func: tuple, visiting: frozenset) -> dict[str, float]:
+        if func in memo:
+            return memo[func]
+        filename = func[0]
+        part = part_of(filename)
+        if part != OTHER or not (filename == "~" or "site-packages" in filename) or func in visiting:
+            memo[func] = {part: 1.0}
+            return memo[func]
+        callers = table.get(func, (0, 0, 0.0, 0.0, {}))[4]
+        weights = {c: (t[2] or t[3]) for c, t in callers.items()}
+        total = sum(weights.values())
+        out: dict[str, float] = {}
+        for caller, w in weights.items():
+            for p, f in shares(caller, visiting | {func}).items():
+                out[p] = out.get(p, 0.0) + f * (w / total if total > 0 else 1.0 / len(weights))
+        memo[func] = out or {OTHER: 1.0}
+        return memo[func]
+
+    totals: dict[str, float] = {}
+    for func, (_, _, own, _, _) in table.items():
+        for part, fraction in shares(func, frozenset()).items():
+            totals[part] = totals.get(part, 0.0) + own * fraction
+    return totals
+
+
+def _run(scenario, out: Path) -> dict:
+    from hocbf_swarm.inproc import run_inproc
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        run_inproc(scenario, out)
+    return json.loads((out / "summary.json").read_text())
+
+
+def bench_split(scenario_name: str, sets: list[str]) -> dict:
+    """Time the run, then profile it; the split per robot-step (module docstring)."""
+    from hocbf_swarm.scenario import load
+
+    logging.disable(logging.WARNING)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        s = load(scenario_name, ["time.mode=lockstep", "time.transport=inproc", "world.figures=false", *sets])
+    robot_steps = s.n_robots * int(round(s.duration_s * s.control.rate_hz))
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        plain = _run(s, Path(tmp) / "plain")
+        wall_s = time.perf_counter() - start
+        profiler = cProfile.Profile()
+        profiler.enable()
+        profiled = _run(s, Path(tmp) / "profiled")
+        profiler.disable()
+    logging.disable(logging.NOTSET)
+    totals = split_stats(pstats.Stats(profiler))
+    return {"scenario": s.name, "robots": s.n_robots, "robot_steps": robot_steps, "wall_s": wall_s,
+            "wall_us_per_robot_step": wall_s / robot_steps * 1e6,
+            "profiled_us_per_robot_step": {k: v / robot_steps * 1e6 for k, v in sorted(totals.items())},
+            "same_trajectory": plain["trajectory_sha256"] == profiled["trajectory_sha256"],
+            "collisions": plain["collisions"]}
+
+
+def main_split(scenario_name: str, sets: list[str]) -> int:
+    r = bench_split(scenario_name, sets)
+    print(f"in-process lockstep run of {r['scenario']}: {r['robots']} robots, {r['robot_steps']} robot-steps")
+    print(f"  unprofiled: {r['wall_s']:.2f} s wall, {r['wall_us_per_robot_step']:.0f} us per robot-step "
+          f"(collisions {r['collisions']})")
+    parts = r["profiled_us_per_robot_step"]
+    total = sum(parts.values())
+    print("  under cProfile, own time per robot-step (a guide to the split, not a timing):")
+    for part in ("controller", "codec", "transport", "world", OTHER):
+        us = parts.get(part, 0.0)
+        print(f"    {part:10s} {us:8.0f} us  {100 * us / total:5.1f} %")
+    print(f"    {'total':10s} {total:8.0f} us")
+    if not r["same_trajectory"]:
+        print("  the profiled run's trajectory differed from the plain run's: profile not representative")
+        return 1
+    return 0

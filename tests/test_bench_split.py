@@ -1,0 +1,42 @@
+"""`swarm bench split`: the parts a profiled in-process run's time is put in (hocbf_swarm/bench_split.py)."""
+
+from __future__ import annotations
+
+import cProfile
+import pstats
+
+import numpy as np
+
+from hocbf_swarm.bench_split import OTHER, bench_split, part_of, split_stats
+
+
+def test_source_files_map_to_their_parts():
+    assert part_of("/x/hocbf_swarm/agents/controller.py") == "controller"
+    assert part_of("/x/hocbf_swarm/agents/node.py") == "transport"
+    assert part_of("/x/hocbf_swarm/protocol/messages.py") == "codec"
+    assert part_of("/x/hocbf_swarm/world/world.py") == "world"
+    assert part_of("/x/hocbf_swarm/spec/schema.py") == OTHER
+
+
+def test_library_time_goes_to_the_part_that_called_it():
+    """numpy's own time (its C functions and Python wrappers) counts where it was called from."""
+    from hocbf_swarm.agents import hocbf
+
+    profiler = cProfile.Profile()
+    p = np.random.default_rng(0).normal(size=(200, 2))
+    profiler.enable()
+    for _ in range(200):
+        hocbf.wall_barrier(p[0], np.zeros(2), np.zeros(2), np.full(2, 10.0), 0.2)
+        np.linalg.norm(p, axis=1)  # called from this test: OTHER
+    profiler.disable()
+    totals = split_stats(pstats.Stats(profiler))
+    assert totals["controller"] > 0 and totals.get(OTHER, 0) > 0
+    assert set(totals) <= {"controller", OTHER}
+
+
+def test_a_short_run_splits_into_the_four_parts_and_keeps_its_trajectory():
+    r = bench_split("case_study", ["duration_s=1"])
+    parts = r["profiled_us_per_robot_step"]
+    assert r["same_trajectory"] and r["robot_steps"] == 5 * 50
+    assert all(parts.get(k, 0) > 0 for k in ("controller", "codec", "transport", "world"))
+    assert parts.get(OTHER, 0) < 0.2 * sum(parts.values())

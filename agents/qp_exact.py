@@ -116,9 +116,6 @@ class ExactRelaxedQP:
         return u
 
 
-SOLVERS = ("exact", "osqp")  # control.solver: the default first
-
-
 def safety_qp(solver: str, dim: int, max_rows: int, u_max: float, polygon_sides: int = 16,
               polytope: tuple[Array, Array] | None = None) -> ExactQP | SafetyQP:
     """The QP (3.42) of `control.solver`: "exact" (DAQP) or "osqp" (the reference)."""

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import pytest
 
+from hocbf_swarm import numerics
+
 DATA = Path(__file__).parent / "data"
 THESIS = ["control.barrier=hocbf", "control.margin=0.02", "estimator=last"]
 RECOMMENDED = ["control.barrier=backup", "control.margin=auto", "estimator=split_predict"]
@@ -195,7 +197,8 @@ def summaries() -> dict[tuple[str, str], dict]:
 def test_the_pinned_run_has_its_trajectory(name, solver, summaries):
     summary = summaries[name, solver]
     assert summary["status"] == "completed"
-    assert summary["trajectory_sha256"] == SOLVERS[solver][name], f"{name} ({solver}): the trajectory moved"
+    assert summary["trajectory_sha256"] == SOLVERS[solver][name], (
+        f"{name} ({solver}): the trajectory moved; numeric profile {numerics.profile()} (hocbf_swarm/numerics.py)")
 
 
 if __name__ == "__main__":  # the table: name, hash, whether it is the pinned one, wall seconds, the run

@@ -35,7 +35,9 @@ from collections.abc import Iterator
 import zenoh
 
 from hocbf_swarm.agents.node import RobotNode
+from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.protocol.inbox import Doorbell, spin_wait
+from hocbf_swarm.protocol.intake import ShareIntake
 from hocbf_swarm.protocol.messages import Hello, encode
 from hocbf_swarm.protocol.session import open_session
 from hocbf_swarm.protocol.stopping import StopFlag
@@ -236,9 +238,11 @@ def run_agents(scenario: Scenario, ids: list[int], run_id: str, confs: dict[int,
     doorbell = Doorbell()
     with StopFlag() as stop, contextlib.ExitStack() as stack:
         nodes = []
+        intake = ShareIntake.for_models(scenario.n_robots, scenario.dim, robot_models(scenario),
+                                        scenario.control.rate_hz)  # each share decoded once here
         for i in ids:
             session = stack.enter_context(open_session(confs[i], timeout_s=scenario.world.connect_timeout_s))
-            nodes.append(RobotNode(scenario, i, run_id, session, doorbell))
+            nodes.append(RobotNode(scenario, i, run_id, session, doorbell, intake))
         log.info("robot%s %s up (pid %d, %s), waiting for the world", "s" if len(ids) > 1 else "",
                  ids if len(ids) > 1 else ids[0], os.getpid(), scenario.time.mode)
         host = NodeHost(nodes, doorbell, stop)

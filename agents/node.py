@@ -35,6 +35,7 @@ from hocbf_swarm.models.rules import share_grid
 from hocbf_swarm.protocol import keys
 from hocbf_swarm.protocol.faults import WORLD, FaultInjector, SequenceTracker, network_model
 from hocbf_swarm.protocol.inbox import Doorbell, Inbox, PerSender
+from hocbf_swarm.protocol.intake import ShareIntake
 from hocbf_swarm.protocol.messages import (
     Actuation,
     Assumed,
@@ -45,16 +46,14 @@ from hocbf_swarm.protocol.messages import (
     Share,
     Stats,
     Stop,
-    check_input_bound,
     decode,
     decode_control,
-    decode_from_robot,
     encode,
 )
 from hocbf_swarm.protocol.scoped import ScopedShares
 from hocbf_swarm.protocol.session import QOS, inbox_capacity, qos
 from hocbf_swarm.protocol.stats import Running
-from hocbf_swarm.protocol.windows import SEQ_SLACK_S, check_sense_step, check_seq, check_stamp
+from hocbf_swarm.protocol.windows import SEQ_SLACK_S, check_sense_step
 from hocbf_swarm.spec import Scenario
 
 log = logging.getLogger("agent")
@@ -67,9 +66,10 @@ class RobotNode:
     """A robot's inbound links, its knowledge of the world, and its outbound messages."""
 
     def __init__(self, scenario: Scenario, robot_id: int, run_id: str, session: zenoh.Session,
-                 doorbell: Doorbell | None = None) -> None:
-        """`doorbell`: shared by the nodes one process hosts (`run_agents`), so that one wait
-        wakes for any of them."""
+                 doorbell: Doorbell | None = None, intake: ShareIntake | None = None) -> None:
+        """`doorbell` and `intake`: shared by the nodes one process hosts (`run_agents`), so
+        that one wait wakes for any of them and each share is decoded and checked once
+        (protocol/intake.py)."""
         self.s, self.id, self.run_id = scenario, robot_id, run_id
         self.dim, self.n = scenario.dim, scenario.n_robots
         self.lockstep = scenario.time.mode == "lockstep"
@@ -79,12 +79,10 @@ class RobotNode:
         self.model = models[robot_id]
         # Shares are world-frame (protocol/messages.py): their u is the sender's y'', bounded
         # by its model's accel_bound (u_max for a double integrator).
-        self.share_bounds = [m.accel_bound for m in models]
         # ... and their v, the output's velocity, by its speed_bound (a double integrator has
         # none of its own: infinite, unchecked). A share claiming 10 m/s of a robot that cannot
         # do 1 would make its barrier row vacuous.
-        self.share_speed_bounds = [m.speed_bound * (1.0 + 1e-6) + 1e-9 if math.isfinite(m.speed_bound) else None
-                                   for m in models]
+        self.intake = intake or ShareIntake.for_models(self.n, self.dim, models, scenario.control.rate_hz)
         self.sense_dims = Dims(self.dim, len(self.model.input_names), len(self.model.extra_names))
         self.controller = Controller(scenario, robot_id, models)
         self.injector = FaultInjector(network_model(scenario.network, scenario.seed), robot_id)
@@ -241,11 +239,11 @@ class RobotNode:
                                   msg)
         while (sample := self.share_sub.try_recv()) is not None:
             try:
-                sender, msg = decode_from_robot(sample.key, sample.data, "share", self.dim, self.n)
-                if sender == self.id:  # its own shares are not delivered back: someone forged one
-                    raise Rejected("own_id", f"a share in robot {self.id}'s name from another session")
-                self._check_share_values(sender, msg)
-                self._check_share(msg)
+                # Both windows on this robot's own clock, never on its estimate of the world's:
+                # after a stop (SIGSTOP, an overloaded host) a robot's rings hand it peers' fresh
+                # shares before the world's fresh sensing (another priority queue), and its
+                # estimate is then seconds old.
+                sender, msg = self.intake.admit(sample.key, sample.data, self.id, self.seq_clock_s())
             except Rejected as err:
                 self.rejects.reject("share", sample.key, err)
                 continue
@@ -309,23 +307,6 @@ class RobotNode:
         step, mono = self.clock_anchor
         return step * self.s.world.physics_dt_s + time.monotonic() - mono
 
-    def _check_share_values(self, sender: int, msg: Share) -> None:
-        """What the sender's model allows: u within its acceleration bound, v within its speed bound."""
-        check_input_bound(msg.u, self.share_bounds[sender])
-        bound = self.share_speed_bounds[sender]
-        if bound is not None and not math.hypot(*msg.v.tolist()) <= bound:
-            raise Rejected("out_of_range", f"||v|| = {math.hypot(*msg.v.tolist()):.4g} m/s beyond robot {sender}'s "
-                           f"speed bound {bound:.4g}")
-
-    def _check_share(self, msg: Share) -> None:
-        # Both on this robot's own clock, never on its estimate of the world's: after a stop
-        # (SIGSTOP, an overloaded host) a robot's rings hand it peers' fresh shares before the
-        # world's fresh sensing (another priority queue), and its estimate is then seconds old.
-        own = self.seq_clock_s()
-        check_seq(msg.seq, own, self.s.control.rate_hz)
-        check_stamp(msg.t_sent, own, "t_sent")
-        check_stamp(msg.t, msg.t_sent, "t")
-
     def release(self) -> None:
         now = self.world_time()
         # Lockstep: a share sent at this very tick (by a robot computing alongside this one)
@@ -342,7 +323,7 @@ class RobotNode:
                     msg = decode(data, channel, self.sense_dims if channel == "sense" else self.dim,
                                  self.id if channel == "sense" else sender)
                     if channel == "share":
-                        self._check_share_values(sender, msg)
+                        self.intake.check_values(sender, msg)
                 except Rejected as err:
                     self.rejects.reject(channel, f"{channel}/{sender}", err)
                     continue

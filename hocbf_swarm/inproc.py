@@ -9,8 +9,8 @@ waiting is gone: at tick k the driver has each live robot, in id order, take in 
 delivered and answer, and the world then finds every answer on the bus. The release rule makes
 the order irrelevant (a share sent at tick k is never visible in tick k), so the trajectory
 is the multi-process lockstep's, bit for bit (`trajectory_sha256`; tests/test_inproc.py).
-The bytes a robot receives are decoded once for all receivers (`enable_decode_cache`:
-decoding is a pure function of them; the shared message's arrays are read-only).
+Each share's bytes are decoded and checked once for all receivers (protocol/intake.py: what
+a share is does not depend on who receives it; the shared message's arrays are read-only).
 
 Process faults act on the nodes: `kill` and `stop` take a robot out (it never answers again,
 as a killed or stopped process in lockstep), `cont` is then moot. Lockstep only: realtime
@@ -29,7 +29,8 @@ from hocbf_swarm.agents.node import RobotNode
 from hocbf_swarm.protocol import keys
 from hocbf_swarm.protocol.inbox import Doorbell, Inbox
 from hocbf_swarm.protocol.inproc import Bus, InprocSession
-from hocbf_swarm.protocol.messages import RejectCounter, Stop, enable_decode_cache, encode
+from hocbf_swarm.protocol.intake import ShareIntake
+from hocbf_swarm.protocol.messages import RejectCounter, Stop, encode
 from hocbf_swarm.protocol.session import QOS, inbox_capacity, qos
 from hocbf_swarm.protocol.stopping import StopFlag
 from hocbf_swarm.spec import Scenario
@@ -69,7 +70,8 @@ def _run(scenario: Scenario, run_dir: Path, run_id: str, stop: StopFlag) -> int:
                   for i in range(n)]
     ctl_pub = world_session.declare_publisher(keys.control_key(run_id), **QOS["ctl"])
     world.doorbell, world.ctl_pub = doorbell, ctl_pub
-    nodes = [RobotNode(scenario, i, run_id, InprocSession(bus)) for i in range(n)]
+    intake = ShareIntake.for_models(n, scenario.dim, world.models, scenario.control.rate_hz)
+    nodes = [RobotNode(scenario, i, run_id, InprocSession(bus), intake=intake) for i in range(n)]
     host = NodeHost(nodes, doorbell, stop)
     processes += [{"role": "robot", "id": i, "pid": os.getpid(), "transport": "inproc"} for i in range(n)]
     out_of_run: set[int] = set()
@@ -88,7 +90,6 @@ def _run(scenario: Scenario, run_dir: Path, run_id: str, stop: StopFlag) -> int:
         host.answer_due(strict=True)
 
     status, code = "failed", 1
-    enable_decode_cache()  # every robot decodes every share: once is enough (a pure function)
     try:
         run_lockstep(world, act_sub, sense_pubs, rejects, stop, answer=answer)
         status = stop.reason or "completed"
@@ -108,5 +109,4 @@ def _run(scenario: Scenario, run_dir: Path, run_id: str, stop: StopFlag) -> int:
                 node.pump()  # the stop
                 node.stats_pub.put(encode(node.stats()))
         collect_stats(world, stats_sub, rejects, timeout_s=0.0)
-        enable_decode_cache(False)
         finish_run(world, run_dir, status, rejects, processes)

@@ -480,58 +480,16 @@ def check_input_bound(u: Array, u_max: float) -> None:
         raise Rejected("input_bound", f"||u|| = {norm:.4g} > u_max = {u_max}")
 
 
-_DECODED: dict[tuple, Message] | None = None  # see enable_decode_cache
-DECODE_CACHE_ENTRIES = 8192
-# Only shares reach many receivers (every robot hears every share); a sensing message is one
-# robot's and an actuation the world's alone, so remembering them would only cost (freezing
-# their arrays, a cache entry) without a second use.
-CACHED_KINDS = frozenset({"share"})
-
-
-def enable_decode_cache(on: bool = True) -> None:
-    """Remember successful decodes within this process (the in-process transport: every
-    robot decodes every share, n - 1 times the same bytes). Decoding is a pure function of
-    (bytes, kind, lengths, key id), so a remembered result is the one decoding would give; its
-    arrays are made read-only, since several receivers then hold the same message. Rejections
-    are not remembered (they are counted afresh each time)."""
-    global _DECODED
-    _DECODED = {} if on else None
-
-
-def _frozen(msg: Message) -> Message:
-    for value in vars(msg).values():
-        if isinstance(value, np.ndarray):
-            value.flags.writeable = False
-        elif isinstance(value, tuple):
-            for item in value:
-                if isinstance(item, (Sensed, Assumed)):
-                    for v in vars(item).values():
-                        if isinstance(v, np.ndarray):
-                            v.flags.writeable = False
-    return msg
-
-
 def decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -> Message:
-    """Validate and decode untrusted bytes expected to be a message of `kind` (remembered
-    within the process when `enable_decode_cache` is on).
+    """Validate and decode untrusted bytes expected to be a message of `kind` (a share that
+    reaches several robots of one process is decoded once for all: protocol/intake.py).
 
     `dim`: the scenario's dimension (a double integrator's message), or the `Dims` of the
     sender's model (an actuation) or of the receiver's (a sensing message). `key_id` is the
     robot id named by the key expression the bytes arrived on; the id inside the message must
     equal it. Raises `Rejected`.
     """
-    if _DECODED is None or kind not in CACHED_KINDS:
-        return _decode(data, kind, dim, key_id)
-    # `dim` as given: an int stands for one Dims, so the key still fixes the result; bytes as
-    # they came (hashed once per object), copied only if they are not bytes
-    key = (data if type(data) is bytes else bytes(data), kind, dim, key_id)
-    msg = _DECODED.get(key)
-    if msg is None:
-        msg = _frozen(_decode(data, kind, dim, key_id))
-        if len(_DECODED) >= DECODE_CACHE_ENTRIES:
-            _DECODED.clear()
-        _DECODED[key] = msg
-    return msg
+    return _decode(data, kind, dim, key_id)
 
 
 def _decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -> Message:

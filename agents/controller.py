@@ -43,7 +43,7 @@ import numpy.typing as npt
 from hocbf_swarm.agents import braking
 from hocbf_swarm.agents.barriers import make_barrier
 from hocbf_swarm.agents.barriers.base import Barrier, Neighbours, RobotSetup, RobotState, stack
-from hocbf_swarm.agents.estimators import Estimator, NeighbourEstimate, PeerState, make_estimator
+from hocbf_swarm.agents.estimators import Estimates, Estimator, NeighbourEstimate, PeerState, make_estimator
 from hocbf_swarm.agents.formation_law import FormationLaw
 from hocbf_swarm.agents.hocbf import Rows
 from hocbf_swarm.agents.neighbours import NeighbourBook
@@ -220,9 +220,15 @@ class Controller:
     def estimate(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate:
         return self.book.estimate(peer, now_s, y)
 
-    def near(self, near: list[PeerState], estimates: list[NeighbourEstimate]) -> Neighbours:
+    def near(self, near: list[PeerState], estimates: list[NeighbourEstimate] | Estimates) -> Neighbours:
         """The neighbours in the QP as the barrier takes them, one row each."""
         ids = [q.id for q in near]
+        offsets = None if self.neighbour_offsets is None else self.neighbour_offsets[ids]
+        if isinstance(estimates, Estimates):  # the estimator's, all at once
+            e = estimates
+            return Neighbours(p=e.p, v=e.v, u_hat=e.u_hat, share=e.share, margin_m=e.margin_m, age_s=e.age_s,
+                              speed_mps=e.speed_mps, extrapolation=(e.extrapolation,) * len(ids),
+                              accel_bound=self.accel_bounds[ids], fixed_radius_m=None, offsets_m=offsets)
         fixed = [e.fixed_radius_m for e in estimates]
         return Neighbours(
             p=np.array([e.p for e in estimates]), v=np.array([e.v for e in estimates]),
@@ -230,8 +236,7 @@ class Controller:
             margin_m=np.array([e.margin_m for e in estimates]), age_s=np.array([e.age_s for e in estimates]),
             speed_mps=np.array([e.speed_mps for e in estimates]),
             extrapolation=tuple(e.extrapolation for e in estimates), accel_bound=self.accel_bounds[ids],
-            fixed_radius_m=np.array(fixed) if any(fixed) else None,
-            offsets_m=None if self.neighbour_offsets is None else self.neighbour_offsets[ids])
+            fixed_radius_m=np.array(fixed) if any(fixed) else None, offsets_m=offsets)
 
     def shared(self, x: Array, u: Array) -> tuple[Array, Array, Array]:
         """(y, y', y'') under the input just chosen: the world-frame share of (3.41)."""
@@ -288,12 +293,11 @@ class Controller:
         desired, goal = self.desired(x, st, p, peers, now_s)
         static = self.barrier.static_rows(self.setup, st)
         near, candidates = self.neighbours(st.y, st.y_dot, peers)
-        estimates = [self.book.estimate(q, now_s, st.y) for q in near]
-        y_near = np.array([e.p for e in estimates])
-        desired = self.adjusted(desired, st, p, y_near, goal, now_s)
-        assumptions = tuple(NeighbourAssumption(q.id, np.asarray(e.u_hat, dtype=float), now_s - q.input_stamp_s)
-                            for q, e in zip(near, estimates))
-        nb = self.near(near, estimates) if near else None
+        nb = self.near(near, self.book.estimate_all(near, now_s, st.y)) if near else None
+        desired = self.adjusted(desired, st, p, nb.p if nb is not None else np.zeros(0), goal, now_s)
+        assumptions = (tuple(NeighbourAssumption(q.id, u_hat, now_s - q.input_stamp_s)
+                             for q, u_hat in zip(near, np.asarray(nb.u_hat, dtype=float)))
+                       if nb is not None else ())
         parts = [static] + ([self.barrier.pair_rows(self.setup, st, nb)] if nb is not None else [])
         own = m.own_rows(x, self.gamma)
         if own is not None:

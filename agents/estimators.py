@@ -23,7 +23,11 @@ Each estimator also says how it treats j's state (`extrapolation`: "none" as rec
 (`margins.state_error_bound`); `predict`'s margin and `control.margin = "auto"` use it.
 
 Selected by the scenario's top-level `estimator` key; a new one is a class with `name`,
-`extrapolation` and `estimate`, registered by an entry point (spec/registry.py).
+`extrapolation` and `estimate`, registered by an entry point (spec/registry.py). It may also
+have `estimate_many`: the estimates of k neighbours at once, from a `PeerTable` (their states
+as arrays) to an `Estimates` (arrays, one row each), which the controller then takes instead of
+k calls of `estimate` (`estimate_all`); each built-in's equals its `estimate` row by row, bit
+for bit (tests/test_estimators.py), as a user's must.
 A neighbour silent for longer than `network.neighbour_timeout` is handled in the
 controller, not here: it is replaced by its reachable set (see `silent_neighbour`).
 """
@@ -72,11 +76,58 @@ class NeighbourEstimate:
     fixed_radius_m: float = 0.0  # a robot known braked: the disc it stays in (agents/topology.braked_disc)
 
 
+@dataclass(frozen=True)
+class PeerTable:
+    """k neighbours' `PeerState`s as arrays, one row each, in their order."""
+
+    ids: npt.NDArray[np.intp]
+    p: Array  # (k, d)
+    v: Array  # (k, d)
+    u: Array  # (k, d)
+    stamp_s: Array  # (k,)
+
+    @classmethod
+    def of(cls, peers: list[PeerState]) -> PeerTable:
+        return cls(np.array([q.id for q in peers], dtype=np.intp), np.array([q.p for q in peers]),
+                   np.array([q.v for q in peers]), np.array([q.u for q in peers]),
+                   np.array([q.stamp_s for q in peers], dtype=float))
+
+
+@dataclass(frozen=True)
+class Estimates:
+    """k `NeighbourEstimate`s as arrays, one row each (none of them a braked disc)."""
+
+    p: Array  # (k, d)
+    v: Array  # (k, d)
+    u_hat: Array  # (k, d)
+    margin_m: Array  # (k,)
+    share: Array  # (k,)
+    age_s: Array  # (k,)
+    speed_mps: Array  # (k,)
+    extrapolation: str
+
+
 class Estimator(Protocol):
     name: str
     extrapolation: str
 
     def estimate(self, peer: PeerState, now_s: float, p_i: Array, u_max: float) -> NeighbourEstimate: ...
+
+
+def _speeds(v: Array) -> Array:
+    # (v * v).sum(axis=1) is v @ v row by row to the last bit (an einsum is not, in 3-D)
+    return np.sqrt((v * v).sum(axis=1))
+
+
+def _ages(table: PeerTable, now_s: float) -> Array:
+    return np.maximum(0.0, now_s - table.stamp_s)
+
+
+def _received_many(table: PeerTable, now_s: float, u_hat: Array, share: float = 1.0) -> Estimates:
+    """`_as_received` for a table."""
+    k = len(table.ids)
+    return Estimates(table.p, table.v, u_hat, np.zeros(k), np.full(k, share), _ages(table, now_s), _speeds(table.v),
+                     "none")
 
 
 def _as_received(peer: PeerState, now_s: float, u_hat: Array, share: float = 1.0) -> NeighbourEstimate:
@@ -91,6 +142,9 @@ class LastInput:
     def estimate(self, peer: PeerState, now_s: float, p_i: Array, u_max: float) -> NeighbourEstimate:
         return _as_received(peer, now_s, peer.u)
 
+    def estimate_many(self, table: PeerTable, now_s: float, p_i: Array, u_max: Array) -> Estimates:
+        return _received_many(table, now_s, table.u)
+
 
 class ZeroInput:
     name = "zero"
@@ -99,6 +153,9 @@ class ZeroInput:
     def estimate(self, peer: PeerState, now_s: float, p_i: Array, u_max: float) -> NeighbourEstimate:
         return _as_received(peer, now_s, np.zeros_like(peer.u))
 
+    def estimate_many(self, table: PeerTable, now_s: float, p_i: Array, u_max: Array) -> Estimates:
+        return _received_many(table, now_s, np.zeros_like(table.u))
+
 
 class SplitResponsibility:
     name = "split"
@@ -106,6 +163,9 @@ class SplitResponsibility:
 
     def estimate(self, peer: PeerState, now_s: float, p_i: Array, u_max: float) -> NeighbourEstimate:
         return _as_received(peer, now_s, np.zeros_like(peer.u), share=0.5)
+
+    def estimate_many(self, table: PeerTable, now_s: float, p_i: Array, u_max: Array) -> Estimates:
+        return _received_many(table, now_s, np.zeros_like(table.u), share=0.5)
 
 
 def worst_case_input(p_i: Array, p_j: Array, u_max: float) -> Array:
@@ -122,6 +182,13 @@ class RobustInput:
     def estimate(self, peer: PeerState, now_s: float, p_i: Array, u_max: float) -> NeighbourEstimate:
         return _as_received(peer, now_s, worst_case_input(p_i, peer.p, u_max))
 
+    def estimate_many(self, table: PeerTable, now_s: float, p_i: Array, u_max: Array) -> Estimates:
+        gap = np.asarray(p_i) - table.p
+        norm = _speeds(gap)[:, None]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u_hat = np.where(norm == 0.0, 0.0, u_max[:, None] * gap / norm)
+        return _received_many(table, now_s, u_hat)
+
 
 class SplitPredict:
     name = "split_predict"
@@ -129,6 +196,9 @@ class SplitPredict:
 
     def estimate(self, peer: PeerState, now_s: float, p_i: Array, u_max: float) -> NeighbourEstimate:
         return _predicted(peer, now_s, u_max, np.zeros_like(peer.u), 0.5)
+
+    def estimate_many(self, table: PeerTable, now_s: float, p_i: Array, u_max: Array) -> Estimates:
+        return _predicted_many(table, now_s, u_max, np.zeros_like(table.u), 0.5)
 
 
 def _predicted(peer: PeerState, now_s: float, u_max: float, u_hat: Array, share: float) -> NeighbourEstimate:
@@ -138,6 +208,14 @@ def _predicted(peer: PeerState, now_s: float, u_max: float, u_hat: Array, share:
     margin = float(state_error_bound(age, 0.0, u_max, "velocity")[0])
     return NeighbourEstimate(peer.p + peer.v * age, peer.v, u_hat, margin_m=margin, share=share, age_s=age,
                              extrapolation="velocity", speed_mps=float(np.sqrt(peer.v @ peer.v)))
+
+
+def _predicted_many(table: PeerTable, now_s: float, u_max: Array, u_hat: Array, share: float) -> Estimates:
+    """`_predicted` for a table."""
+    age = _ages(table, now_s)
+    margin = state_error_bound(age, 0.0, u_max, "velocity")[0]
+    return Estimates(table.p + table.v * age[:, None], table.v, u_hat, margin, np.full(len(age), share), age,
+                     _speeds(table.v), "velocity")
 
 
 class PredictState:
@@ -151,6 +229,9 @@ class PredictState:
 
     def estimate(self, peer: PeerState, now_s: float, p_i: Array, u_max: float) -> NeighbourEstimate:
         return _predicted(peer, now_s, u_max, peer.u, 1.0)
+
+    def estimate_many(self, table: PeerTable, now_s: float, p_i: Array, u_max: Array) -> Estimates:
+        return _predicted_many(table, now_s, u_max, table.u, 1.0)
 
 
 def silent_neighbour(peer: PeerState, now_s: float, p_i: Array, u_max: float) -> NeighbourEstimate:

@@ -24,7 +24,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from hocbf_swarm.agents.estimators import Estimator, NeighbourEstimate, PeerState, silent_neighbour
+from hocbf_swarm.agents.estimators import (
+    Estimates,
+    Estimator,
+    NeighbourEstimate,
+    PeerState,
+    PeerTable,
+    silent_neighbour,
+)
 from hocbf_swarm.agents.topology import braked_disc
 from hocbf_swarm.models.base import Array, RobotModel
 from hocbf_swarm.spec import Scenario
@@ -108,6 +115,26 @@ class NeighbourBook:
 
     def estimate(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate:
         """The estimate of neighbour `peer` that robot i (its safety output at y) uses now."""
+        known = self._known_otherwise(peer, now_s, y)
+        return known if known is not None else self.estimator.estimate(peer, now_s, y,
+                                                                       float(self.accel_bounds[peer.id]))
+
+    def estimate_all(self, peers: list[PeerState], now_s: float, y: Array) -> list[NeighbourEstimate] | Estimates:
+        """`estimate` of each of `peers`, in their order: as one `Estimates` when the estimator
+        has `estimate_many` and each of them is left to it (none dead, braked or silent), else
+        as a list."""
+        many = getattr(self.estimator, "estimate_many", None)
+        flagged = (self.dead_since.keys() | self.braked_since.keys() | self.gone.keys()
+                   if self.dead_since or self.braked_since or self.gone else ())
+        if many is not None and not any(q.id in flagged for q in peers):
+            table = PeerTable.of(peers)
+            if not (now_s - table.stamp_s > self.neighbour_timeout_s).any():
+                return many(table, now_s, y, self.accel_bounds[table.ids])
+        return [self.estimate(q, now_s, y) for q in peers]
+
+    def _known_otherwise(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate | None:
+        """A dead, braked or silent neighbour's estimate (module docstring); None when the
+        estimator's is the one."""
         bound = float(self.accel_bounds[peer.id])
         dead_at = self.dead_since.get(peer.id)  # lockstep (realtime keeps braked_since and gone)
         # Its last answer was to the tick two periods before it left the alive list.
@@ -125,4 +152,4 @@ class NeighbourBook:
             return NeighbourEstimate(centre, zero, zero, fixed_radius_m=radius)
         if now_s - peer.stamp_s > self.neighbour_timeout_s:
             return silent_neighbour(peer, now_s, y, bound)
-        return self.estimator.estimate(peer, now_s, y, bound)
+        return None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,11 +31,12 @@ def keep_right_bias(p: Array, p_nbrs: Array, goal: Array, gain: float, radius: f
     if gain == 0.0 or len(p_nbrs) == 0:
         return bias
     rel = p_nbrs - p[None, :]
-    dist = np.linalg.norm(rel, axis=1)
+    dist = np.sqrt((rel * rel).sum(axis=1))  # np.linalg.norm(rel, axis=1), with less around it
     # A neighbour beyond the goal is not in the way: biasing for it would park the robot off
     # its goal, where the PD's pull kp |p - g| balances the sidestep.
-    ahead = (rel @ (goal - p) > 0) & (dist < np.linalg.norm(goal - p))
-    weight = np.clip((radius - dist) / max(radius - d_safe, 1e-9), 0.0, 1.0) * ahead
+    to_goal = goal - p
+    ahead = (rel @ to_goal > 0) & (dist < math.sqrt(to_goal @ to_goal))
+    weight = np.minimum(np.maximum((radius - dist) / max(radius - d_safe, 1e-9), 0.0), 1.0) * ahead
     unit = rel / np.maximum(dist, 1e-9)[:, None]
     right = np.zeros_like(unit)
     right[:, 0], right[:, 1] = unit[:, 1], -unit[:, 0]  # clockwise about the vertical axis

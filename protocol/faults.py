@@ -146,6 +146,10 @@ class _Link:
     faults: Faults
     rng: np.random.Generator
     ge_bad: bool = False
+    clean: bool = False  # faults.is_clean, once (it is asked of every message)
+
+    def __post_init__(self) -> None:
+        self.clean = self.faults.is_clean
 
     def lost(self) -> bool:
         f = self.faults
@@ -226,7 +230,7 @@ class FaultInjector:
             stats.dropped_partition += 1
             return
         link = self._links.get((channel, sender)) or self._link(channel, sender)
-        if link.faults.is_clean:
+        if link.clean:
             self._push(now_s, channel, sender, payload, meta)
             stats.delays.add(0.0)
             return

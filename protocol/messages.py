@@ -219,6 +219,8 @@ def _plain(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return (value if value.dtype == np.float64 else value.astype(np.float64)).tolist()
     if isinstance(value, tuple):
+        if value and type(value[0]) is Assumed:  # an actuation's neighbours: one per robot in R
+            return [{"id": int(a.id), "u_hat": _plain(a.u_hat), "age_s": float(a.age_s)} for a in value]
         return [_plain_item(a) for a in value]
     if isinstance(value, dict):
         return {k: _plain(v) for k, v in value.items()}
@@ -331,6 +333,25 @@ _ASSUMED_KEYS = frozenset({"id", "u_hat", "age_s"})
 def _assumed_all(items: list, dim: int) -> tuple[Assumed, ...]:
     """An actuation's neighbour list, each item checked, their u_hat made one (k, dim) array
     (each Assumed holds a row of it: one allocation instead of k)."""
+    if all(type(item) is dict and item.keys() == _ASSUMED_KEYS for item in items):
+        # the common case, checked a column at a time; anything odd is checked item by item
+        # below, which names the first bad item as it always did
+        ids = [item["id"] for item in items]
+        rows = [item["u_hat"] for item in items]
+        ages = [item["age_s"] for item in items]
+        if (all(type(j) is int and 0 <= j <= MAX_ROBOT_ID for j in ids)
+                and all(type(u) is list and len(u) == dim for u in rows)
+                and all(type(x) is float or type(x) is int for u in rows for x in u)
+                and all(type(a) is float or type(a) is int for a in ages)):
+            u_hat = np.array(rows, dtype=float).reshape(len(rows), dim)
+            times = np.array(ages, dtype=float)
+            if np.isfinite(u_hat).all() and np.isfinite(times).all():
+                return tuple(Assumed(j, u_hat[k], float(age)) for k, (j, age) in enumerate(zip(ids, ages)))
+    return _assumed_each(items, dim)
+
+
+def _assumed_each(items: list, dim: int) -> tuple[Assumed, ...]:
+    """`_assumed_all` item by item: the first bad item's reason."""
     checked = []
     for item in items:
         if not isinstance(item, dict) or item.keys() != _ASSUMED_KEYS:

@@ -62,7 +62,7 @@ class LogHistogram:
         xs = np.asarray(xs, dtype=float)
         if xs.size == 0:
             return
-        np.add.at(self.counts, np.searchsorted(self.edges, xs, side="right"), 1)
+        self.counts += np.bincount(np.searchsorted(self.edges, xs, side="right"), minlength=len(self.counts))
         self.count += xs.size
         self.min, self.max = min(self.min, float(xs.min())), max(self.max, float(xs.max()))
 

@@ -143,3 +143,30 @@ def test_the_schema_version_is_the_current_integer_exactly(schema):
                                           ("swarm/r/share/1234567", None), ("swarm/r/share/", None)])
 def test_only_canonical_ascii_ids_name_a_robot(key, expected):
     assert id_from_key(key) == expected
+
+
+_item_values = st.one_of(st.integers(-2, 2**54), st.floats(allow_nan=True, allow_infinity=True), st.booleans(),
+                         st.text(max_size=3), st.none())
+_u_hat = st.one_of(st.lists(st.one_of(st.floats(-5, 5), st.integers(-3, 3)), min_size=2, max_size=2),
+                   st.lists(_item_values, max_size=3), _item_values)
+_items = st.one_of(st.fixed_dictionaries({"id": st.one_of(st.integers(0, 40), _item_values), "u_hat": _u_hat,
+                                          "age_s": st.one_of(st.floats(0, 1), _item_values)}),
+                   st.dictionaries(st.sampled_from(["id", "u_hat", "age_s", "x"]), _item_values, max_size=4),
+                   _item_values)
+
+
+@given(st.lists(_items, max_size=6))
+def test_an_actuations_neighbours_checked_a_column_at_a_time_are_checked_as_one_by_one(items):
+    """The column-wise fast path of _assumed_all says what the item-by-item check says: the same
+    neighbours, or the same first reason."""
+    from hocbf_swarm.protocol.messages import _assumed_all, _assumed_each
+
+    def verdict(fn):
+        try:
+            return [(a.id, a.u_hat.tolist(), a.age_s) for a in fn(items, 2)]
+        except Rejected as err:
+            return err.reason
+        except (OverflowError, ValueError, TypeError) as err:  # _decode turns these into "malformed"
+            return type(err).__name__
+
+    assert verdict(_assumed_all) == verdict(_assumed_each)

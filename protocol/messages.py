@@ -221,6 +221,8 @@ def _plain(value: Any) -> Any:
     if isinstance(value, tuple):
         if value and type(value[0]) is Assumed:  # an actuation's neighbours: one per robot in R
             return [{"id": int(a.id), "u_hat": _plain(a.u_hat), "age_s": float(a.age_s)} for a in value]
+        if all(type(a) is int for a in value):  # a tick's alive and dead lists
+            return list(value)
         return [_plain_item(a) for a in value]
     if isinstance(value, dict):
         return {k: _plain(v) for k, v in value.items()}
@@ -322,9 +324,16 @@ def _sense(b: dict, dims: Dims) -> Sense:
     return Sense(_int(b["id"], "id", hi=MAX_ROBOT_ID), _int(b["step"], "step"),
                  _float(b["t"], "t"), _vec(b["p"], "p", dim), _vec(b["v"], "v", dim),
                  tuple(_sensed(x, dim) for x in _list(b["nbrs"], "nbrs")),
-                 tuple(_int(x, "alive", hi=MAX_ROBOT_ID) for x in _list(b["alive"], "alive", MAX_ROBOT_ID + 1)),
-                 tuple(_int(x, "dead", hi=MAX_ROBOT_ID) for x in _list(b["dead"], "dead", MAX_ROBOT_ID + 1)),
+                 _ids(b["alive"], "alive"), _ids(b["dead"], "dead"),
                  _vec(b["x"], "x", dims.extra))
+
+
+def _ids(value: Any, name: str) -> tuple[int, ...]:
+    """A list of robot ids (a tick's alive or dead list), checked."""
+    items = _list(value, name, MAX_ROBOT_ID + 1)
+    if all(type(x) is int and 0 <= x <= MAX_ROBOT_ID for x in items):
+        return tuple(items)
+    return tuple(_int(x, name, hi=MAX_ROBOT_ID) for x in items)  # names the first bad one
 
 
 _ASSUMED_KEYS = frozenset({"id", "u_hat", "age_s"})

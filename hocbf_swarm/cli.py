@@ -448,9 +448,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.command == "world":
+        from hocbf_swarm.provenance import provenance
         from hocbf_swarm.world.process import run_world
 
-        return run_world(s, args.run_id, args.out, conf, rerun=args.rerun)
+        return run_world(s, args.run_id, args.out, conf, rerun=args.rerun, provenance=provenance())
     raise AssertionError(f"unhandled command {args.command}")  # a bug
 
 

@@ -33,6 +33,7 @@ from hocbf_swarm.protocol.intake import ShareIntake
 from hocbf_swarm.protocol.messages import RejectCounter, Stop, encode
 from hocbf_swarm.protocol.session import QOS, inbox_capacity, qos
 from hocbf_swarm.protocol.stopping import StopFlag
+from hocbf_swarm.provenance import provenance
 from hocbf_swarm.spec import Scenario
 from hocbf_swarm.world.clock import run_lockstep
 from hocbf_swarm.world.process import collect_stats, finish_run
@@ -59,6 +60,7 @@ def _run(scenario: Scenario, run_dir: Path, run_id: str, stop: StopFlag) -> int:
     bus = Bus()
     world_session = InprocSession(bus)
     world = World(scenario, run_dir)
+    world.provenance = provenance()
     rejects = RejectCounter(log)
     processes = [{"role": "world", "id": None, "pid": os.getpid(), "transport": "inproc"}]
     write_json_atomic(run_dir / "summary.json", world.summary("running", rejects, processes))

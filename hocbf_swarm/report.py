@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from hocbf_swarm.provenance import describe
+
 Z_95 = 1.959963984540054  # the standard normal's 97.5 % quantile
 
 
@@ -144,6 +146,10 @@ def report(sweep_dir: Path, stream=sys.stdout) -> int:
         return 2
     rows = load_rows(sweep_dir)
     keys = grid_keys(sweep_dir)
+    meta = sweep_dir / "sweep.json"
+    block = json.loads(meta.read_text()).get("provenance") if meta.exists() else None
+    for line in describe(block) if block else ["provenance: not recorded (a sweep from before it was)"]:
+        print(line, file=stream)
     stats = cell_stats(rows, keys)
     write_cells(stats, sweep_dir)
     print_cells(stats, keys, stream)

@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from hocbf_swarm.provenance import provenance
 from hocbf_swarm.scenario import ScenarioError, load
 
 DEFAULT_SCENARIO = "swap_circle"
@@ -235,6 +236,18 @@ def _done(run_dir: Path) -> bool:
         return False
 
 
+def effective_modes(resolved: list, seeds: int) -> dict[str, Any]:
+    """How the cells really run, from their resolved scenarios (printed at the start and kept
+    in sweep.json): time mode and transport ("lockstep in process", "realtime over
+    processes"), the seeds, the start jitter."""
+    def mode(s) -> str:
+        where = "in process" if s.time.transport == "inproc" else "over processes"
+        return f"{s.time.mode} {where}"
+
+    return {"modes": sorted({mode(s) for s in resolved}), "seeds": seeds,
+            "start_jitter_m": sorted({float(s.robots.start_jitter) for s in resolved})}
+
+
 def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int, out: Path,
               sets: list[str], verify: float = 0.0) -> int:
     scenario = scenario or DEFAULT_SCENARIO
@@ -253,13 +266,17 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
         sets = [*sets, "time.wait=sleep"]
     out.mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(exist_ok=True)
+    effective = effective_modes(resolved, seeds)
     (out / "sweep.json").write_text(json.dumps({"scenario": scenario, "grid": grid, "seeds": seeds,
-                                                "sets": sets, "cells": len(todo)}, indent=2))
+                                                "sets": sets, "cells": len(todo), "effective": effective,
+                                                "provenance": provenance()}, indent=2))
     dirs = [out / "runs" / cell_name(c) for c in todo]
     pending = [(scenario, [*sets, *(f"{k}={v}" for k, v in c.items())], d)
                for c, d in zip(todo, dirs) if not _done(d)]
     print(f"sweep: {len(todo)} runs of {scenario} ({len(todo) - len(pending)} already done), "
           f"{jobs} at a time -> {out}", file=sys.stderr)
+    print(f"sweep: cells run {' and '.join(effective['modes'])}; seeds 0..{seeds - 1}; start jitter "
+          f"{', '.join(f'{j:g}' for j in effective['start_jitter_m'])} m", file=sys.stderr)
 
     def save() -> None:
         write_results([row_for(c, d) for c, d in zip(todo, dirs) if (d / "summary.json").exists()], out)

@@ -103,10 +103,17 @@ def test_sweep_verify_reruns_cells_over_processes_and_catches_a_different_trajec
     done = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "verify: 1 of 1 cells gave the same trajectory over processes" in done.stderr
+    assert "sweep: cells run lockstep in process; seeds 0..0" in done.stderr
     (cell,) = [d for d in (out / "runs").iterdir() if d.is_dir()]
     rerun = json.loads((out / "verify" / cell.name / "summary.json").read_text())
     assert {p["pid"] for p in rerun["processes"]} != {rerun["processes"][0]["pid"]}  # really over processes
     summary = json.loads((cell / "summary.json").read_text())
+    # both runs say where they came from, the same code under the same numeric profile
+    here, there = summary["provenance"], rerun["provenance"]
+    assert here["git"] == there["git"] and here["numerics"] == there["numerics"] and here["numerics"]["reference"]
+    assert json.loads((out / "sweep.json").read_text())["provenance"]["packages"] == here["packages"]
+    report = subprocess.run([*SWARM, "report", str(out)], capture_output=True, text=True, timeout=120)
+    assert report.returncode == 0 and "code: hocbf-swarm" in report.stdout and "the reference profile" in report.stdout
     summary["trajectory_sha256"] = "0" * 64  # as if the in-process run had gone another way
     (cell / "summary.json").write_text(json.dumps(summary))
     again = subprocess.run(args, capture_output=True, text=True, timeout=300)

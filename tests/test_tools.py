@@ -24,7 +24,7 @@ from hocbf_swarm.launcher import Progress, free_port, loopback_port
 from hocbf_swarm.protocol.session import open_session
 from hocbf_swarm.pytest_plugin import SwarmRunner, _runs_in
 from hocbf_swarm.router import run_router
-from hocbf_swarm.sweep import cell_name, cells, parse_grid
+from hocbf_swarm.sweep import DEFAULT_SETS, cell_name, cells, effective_modes, parse_grid
 
 
 def test_the_launcher_takes_only_loopback_endpoints_and_draws_progress():
@@ -108,3 +108,11 @@ def test_the_scale_bench_measures_one_small_swarm(tmp_path):
     row = scale_once(4, 20.0, 2, 3.0, Path(tmp_path), layout="lattice")  # realtime: CPU sampled as it runs
     assert row["robots"] == 4 and row["collisions"] == 0 and row["processes"] == 3  # a world, two hosts
     assert row["cpu_per_step_ms"] > 0 and row["deliveries"] > 0
+
+
+def test_a_sweep_says_how_its_cells_really_run():
+    from hocbf_swarm.scenario import load
+
+    mixed = effective_modes([load("swap_circle", DEFAULT_SETS), load("crossing"), load("crossing")], 3)
+    assert mixed == {"modes": ["lockstep in process", "realtime over processes"], "seeds": 3,
+                     "start_jitter_m": [0.0, 0.05]}

@@ -45,14 +45,17 @@ from hocbf_swarm.world.world import World
 log = logging.getLogger("world")
 
 
-def run_world(scenario: Scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: str | None = None) -> int:
-    """Run the world for one scenario; returns the exit code (0 also when unsafe)."""
+def run_world(scenario: Scenario, run_id: str, run_dir: Path, conf: zenoh.Config, rerun: str | None = None,
+              provenance: dict | None = None) -> int:
+    """Run the world for one scenario; returns the exit code (0 also when unsafe). `provenance`
+    goes into summary.json as it is (hocbf_swarm/provenance.py)."""
     from hocbf_swarm.world.live import make_view
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(run_dir / "scenario.json", scenario.to_dict())
     world = World(scenario, run_dir, make_view(rerun, run_id, scenario))
+    world.provenance = provenance
     n, dim = scenario.n_robots, scenario.dim
     rejects = RejectCounter(log)
     processes = [{"role": "world", "id": None, "pid": os.getpid()}]

@@ -140,6 +140,7 @@ def run_summary(world: World, status: str, rejects: RejectCounter, processes: li
         "network": network_summary(world),
         "health": run_health(world, status, rejects, world.stats_expected),
         "processes": processes,
+        "provenance": world.provenance,
     }
 
 

@@ -116,6 +116,8 @@ class World:
         self.late_steps = 0
         self.clock_slip_s = 0.0
         self.wall_s = 0.0
+        # where the result came from (hocbf_swarm/provenance.py), set by whoever starts the world
+        self.provenance: dict[str, Any] | None = None
         self.started_mono: float | None = None  # realtime: when the clock started (monotonic)
         self.doorbell: Doorbell | None = None
         # lockstep: ticks at which the world waited past time.deadline_s for a live robot, and

@@ -25,6 +25,7 @@ process runs under, and summary.json records it (`numerics`).
 from __future__ import annotations
 
 import ctypes
+import functools
 import glob
 import os
 import sys
@@ -61,6 +62,7 @@ def apply() -> bool:
     return True
 
 
+@functools.lru_cache(maxsize=1)
 def openblas_core() -> str | None:
     """The kernel family numpy's bundled OpenBLAS runs (None if it cannot be asked)."""
     import numpy as np

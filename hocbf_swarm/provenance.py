@@ -12,6 +12,7 @@ same. Nothing here fails a run: a fact that cannot be read is null.
 from __future__ import annotations
 
 import datetime
+import functools
 import os
 import platform
 import socket
@@ -27,8 +28,10 @@ KEY_PACKAGES = ("numpy", "daqp", "osqp", "scipy", "msgpack", "eclipse-zenoh", "r
 SOURCE_ROOT = Path(__file__).resolve().parent.parent  # the checkout, for an editable install
 
 
+@functools.lru_cache(maxsize=8)
 def git_state(root: Path = SOURCE_ROOT) -> dict[str, Any] | None:
-    """The checkout's commit and whether tracked files differ from it (None outside git)."""
+    """The checkout's commit and whether tracked files differ from it (None outside git); read
+    once per process (a sweep's worker runs many cells)."""
     try:
         commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
                                 timeout=5)
@@ -65,7 +68,7 @@ def provenance(started: datetime.datetime | None = None) -> dict[str, Any]:
     """The `provenance` block (module docstring); `started` defaults to now (UTC)."""
     started = started or datetime.datetime.now(datetime.timezone.utc)
     return {
-        "package": "hocbf-swarm", "version": __version__, "git": git_state(),
+        "package": "hocbf-swarm", "version": __version__, "git": dict(state) if (state := git_state()) else None,
         "python": platform.python_version(), "packages": package_versions(), "numerics": numerics.profile(),
         "host": socket.gethostname(), "platform": platform.platform(), "cpu": cpu_model(),
         "cpu_count": os.cpu_count(), "started_utc": started.isoformat(timespec="seconds"),

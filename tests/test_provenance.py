@@ -33,9 +33,11 @@ def test_a_changed_checkout_is_dirty_and_a_plain_directory_has_no_git(tmp_path):
     _git(repo, "add", "a.txt")
     _git(repo, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "a")
     assert git_state(repo)["dirty"] is False
+    git_state.cache_clear()  # read once per process: a test that changes the checkout asks again
     (repo / "b.txt").write_text("untracked files do not count")
     assert git_state(repo)["dirty"] is False
     (repo / "a.txt").write_text("2")
+    git_state.cache_clear()
     assert git_state(repo)["dirty"] is True
     plain = tmp_path / "plain"
     plain.mkdir()

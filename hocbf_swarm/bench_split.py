@@ -28,7 +28,7 @@ PARTS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("transport", ("agents/node.py", "agents/host.py", "protocol/inproc.py", "protocol/inbox.py",
                    "protocol/faults.py", "protocol/stats.py", "protocol/windows.py", "protocol/keys.py",
                    "protocol/scoped.py", "hocbf_swarm/inproc.py", "heapq")),
-    ("codec", ("protocol/messages.py", "msgpack")),
+    ("codec", ("protocol/messages.py", "protocol/intake.py", "msgpack")),
     ("controller", ("agents/", "models/", "geometry/", "daqp", "osqp", "scipy")),
     ("world", ("world/",)),
 )

@@ -92,6 +92,7 @@ class RobotNode:
         self.delays_ms = {"share": Running(), "sense": Running()}  # streaming: constant memory
         self.sent = {"share": 0, "act": 0}
         self.peers: dict[int, PeerState] = {}
+        self.sensed_states = scenario.network.neighbour_states == "sensed"  # the world's word on states, not peers'
         # sensed neighbour states: the latest (seq, u, stamp) shared by robots not yet sensed
         self.unsensed_inputs: dict[int, tuple[int, np.ndarray, float]] = {}
         self.sense: Sense | None = None  # the latest released (possibly delayed) sensing
@@ -237,24 +238,35 @@ class RobotNode:
             # it does not depend on when the wire happened to deliver it.
             self.injector.receive("sense", WORLD, sample.data, msg.t if self.lockstep else self._arrival(sample),
                                   msg)
-        while (sample := self.share_sub.try_recv()) is not None:
-            try:
-                # Both windows on this robot's own clock, never on its estimate of the world's:
-                # after a stop (SIGSTOP, an overloaded host) a robot's rings hand it peers' fresh
-                # shares before the world's fresh sensing (another priority queue), and its
-                # estimate is then seconds old.
-                sender, msg = self.intake.admit(sample.key, sample.data, self.id, self.seq_clock_s())
-            except Rejected as err:
-                self.rejects.reject("share", sample.key, err)
-                continue
-            if self.scope is not None and not self._in_scope(sample.key, sender, msg):
-                continue
-            if self.lockstep:
-                self.raw_share_seq[sender] = max(self.raw_share_seq.get(sender, -1), msg.seq)
-            self.injector.receive("share", sender, sample.data, msg.t_sent if self.lockstep else self._arrival(sample),
-                                  msg)
+        self._take_shares()
         self._take_tokens()
         self.release()
+
+    def _take_shares(self) -> None:
+        """The shares that arrived, admitted (protocol/intake.py) into the injector. One loop
+        over every peer's share each step: its lookups are taken out of it."""
+        recv, admit, receive, reject = self.share_sub.try_recv, self.intake.admit, self.injector.receive, \
+            self.rejects.reject
+        me, lockstep, scope, raw = self.id, self.lockstep, self.scope, self.raw_share_seq
+        # Both windows on this robot's own clock, never on its estimate of the world's: after a
+        # stop (SIGSTOP, an overloaded host) a robot's rings hand it peers' fresh shares before
+        # the world's fresh sensing (another priority queue), and its estimate is then seconds
+        # old. In lockstep that clock is the tick's time, fixed once the sensing is in.
+        own = self.seq_clock_s()
+        while (sample := recv()) is not None:
+            try:
+                sender, msg = admit(sample.key, sample.data, me, own if lockstep else self.seq_clock_s())
+            except Rejected as err:
+                reject("share", sample.key, err)
+                continue
+            if scope is not None and not self._in_scope(sample.key, sender, msg):
+                continue
+            if lockstep:
+                if msg.seq > raw.get(sender, -1):
+                    raw[sender] = msg.seq
+                receive("share", sender, sample.data, msg.t_sent, msg)
+            else:
+                receive("share", sender, sample.data, self._arrival(sample), msg)
 
     def _check_sense(self, msg: Sense) -> None:
         """The world's clock may only move as fast as time passes (protocol/windows.py)."""
@@ -356,7 +368,7 @@ class RobotNode:
             self.share_seq.last.pop(sender, None)
             return
         self.delays_ms["share"].add((now - msg.t_sent) * 1e3)
-        if self.s.network.neighbour_states == "sensed":
+        if self.sensed_states:
             # A peer's word about its own state is never taken: the world's sensing is. Only
             # its input is (bounded by its model: check_input_bound). A share from a robot the
             # world has not sensed near this one (out of range, or a ghost an insider made up)

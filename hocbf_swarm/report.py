@@ -108,6 +108,8 @@ def plot_probability(stats: list[dict[str, Any]], out: Path) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from hocbf_swarm.world.figures import text_colour_on
+
     if not stats or "estimator" not in stats[0]:
         return None
     estimators = sorted({c["estimator"] for c in stats}, key=str)
@@ -127,13 +129,28 @@ def plot_probability(stats: list[dict[str, Any]], out: Path) -> Path | None:
             c = by.get((est, delays[xi], losses[yi]))
             if c is not None:
                 label = f"{c['p_collision']:.2f}\n[{c['p_collision_ci_low']:.2f},{c['p_collision_ci_high']:.2f}]"
-                ax.text(xi, yi, label, ha="center", va="center", fontsize=6)
+                ax.text(xi, yi, label, ha="center", va="center", fontsize=6,
+                        color=text_colour_on(im.cmap(im.norm(c["p_collision"]))))
     axes[0][0].set_ylabel("loss [%]")
     fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="P(collision), 95 % Wilson interval")
+    fig.suptitle(sweep_caption(out), fontsize=8, color="0.3")
     path = out / "fig_collision_probability.png"
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def sweep_caption(sweep_dir: Path) -> str:
+    """What a sweep's figures show: its scenario, how its cells ran, its seeds and fixed sets
+    (from sweep.json; the directory's name when there is none)."""
+    meta = Path(sweep_dir) / "sweep.json"
+    if not meta.exists():
+        return f"sweep {Path(sweep_dir).name}"
+    info = json.loads(meta.read_text())
+    modes = " and ".join((info.get("effective") or {}).get("modes", []))
+    sets = ", ".join(info.get("sets") or []) or "no fixed sets"
+    return (f"sweep {Path(sweep_dir).name}: {info.get('scenario')}, {info.get('cells')} runs"
+            f"{', ' + modes if modes else ''}, {info.get('seeds')} seeds | {sets}")
 
 
 def report(sweep_dir: Path, stream=sys.stdout) -> int:

@@ -357,6 +357,9 @@ def plot_sweep(rows: list[dict[str, Any]], out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from hocbf_swarm.report import sweep_caption
+    from hocbf_swarm.world.figures import text_colour_on
+
     if not rows:
         return []
     paths = []
@@ -377,9 +380,11 @@ def plot_sweep(rows: list[dict[str, Any]], out: Path) -> list[Path]:
             ax.set_title(str(est))
             for (yi, xi), value in np.ndenumerate(grid):
                 if np.isfinite(value):
-                    ax.text(xi, yi, f"{value:.2g}", ha="center", va="center", fontsize=7)
+                    ax.text(xi, yi, f"{value:.2g}", ha="center", va="center", fontsize=7,
+                            color=text_colour_on(im.cmap(im.norm(value))))
         axes[0][0].set_ylabel("loss [%]")
         fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label=metric)
+        fig.suptitle(sweep_caption(out), fontsize=8, color="0.3")
         path = out / f"fig_heatmap_{metric}.png"
         fig.savefig(path, dpi=110, bbox_inches="tight")
         plt.close(fig)
@@ -392,6 +397,7 @@ def plot_sweep(rows: list[dict[str, Any]], out: Path) -> list[Path]:
     ax.set_xlabel("delay [ms]")
     ax.set_ylabel(r"min $h_{ij}$ [m$^2$]")
     ax.set_title(f"min h_ij vs delay at loss {losses[0] * 100:g}%")
+    fig.suptitle(sweep_caption(out), fontsize=7, color="0.3")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     path = out / "fig_min_h_vs_delay.png"

@@ -130,3 +130,35 @@ def test_the_rerun_view_is_off_without_a_target_and_records_to_a_file_with_one(t
     view.log(0.0, np.asarray(s.starts), (1.0, 1.0, 1.0))
     view.close()
     assert (tmp_path / "x.rrd").stat().st_size > 0
+
+
+def test_every_figure_says_what_run_it_shows_and_the_minimum_of_h_stands_out(tmp_path):
+    import matplotlib.pyplot as plt
+
+    from hocbf_swarm.world.figures import caption, faults_label, mark_minimum, text_colour_on
+
+    noisy = load("swap_circle", ["network.delay=100ms", "network.jitter=20ms", "network.loss=30%"])
+    assert faults_label(noisy) == "delay 100 ms ± 20 ms uniform, loss 30 % on share"
+    assert faults_label(load("swap_circle")) == "no network faults"
+    assert caption(noisy, tmp_path / "r7").startswith("swap_circle (") and "run r7" in caption(noisy, tmp_path / "r7")
+    fig, ax = plt.subplots()
+    t = np.linspace(0.0, 4.0, 401)
+    h = 3.0 * (t - 2.0) ** 2 - 0.04  # 12 m^2 at the ends, just below zero at t = 2 s
+    ax.plot(t, h)
+    mark_minimum(ax, t, h, d_safe=0.4)
+    assert ax.get_yscale() == "symlog"  # a linear axis up to 12 flattens the -0.04 it exists to show
+    (note,) = [c for c in ax.get_children() if hasattr(c, "get_text") and "min" in c.get_text()]
+    assert "min -0.04 m² at t = 2.00 s (contact)" == note.get_text()
+    plt.close(fig)
+    assert text_colour_on((0.4, 0.0, 0.05, 1.0)) == "white" and text_colour_on((1.0, 0.96, 0.94, 1.0)) == "black"
+
+
+def test_a_sweeps_figures_name_the_sweep(tmp_path):
+    from hocbf_swarm.report import sweep_caption
+
+    assert sweep_caption(tmp_path) == f"sweep {tmp_path.name}"
+    (tmp_path / "sweep.json").write_text(json.dumps({"scenario": "swap_circle", "cells": 60, "seeds": 2,
+                                                     "sets": ["time.mode=lockstep"],
+                                                     "effective": {"modes": ["lockstep in process"]}}))
+    assert sweep_caption(tmp_path) == (f"sweep {tmp_path.name}: swap_circle, 60 runs, lockstep in process, "
+                                       "2 seeds | time.mode=lockstep")

@@ -2,8 +2,8 @@
 
 fig3_1_positions.png        initial (hollow) and final (filled) positions, obstacles, walls
 fig3_2_trajectories.png     every robot's path, start to goal
-fig3_3_min_h_robot.png      min_ij h_ij(t), with the zero line dashed
-fig3_4_min_h_obstacle.png   min h_obs(t) over obstacles (and walls), zero line dashed
+fig3_3_min_h_robot.png      min_ij h_ij(t) on a symmetric-log scale, its minimum marked, h = 0 dashed
+fig3_4_min_h_obstacle.png   min h_obs(t) over obstacles (and walls), the same way
 fig3_5_goal_distance.png    ||p_i(t) - p_i^des|| per robot
 fig3_6_control_effort.png   ||u_i(t)|| per robot, with u_max
 With a [formation] (thesis Figs. 4.1-4.9):
@@ -13,10 +13,11 @@ fig4_trajectories.png       trajectories with the formation drawn every few seco
 fig4_formation_error.png    max and RMS edge error ||p_i - p_j - delta_ij(t)|| vs time, with epsilon
                             (and the topology's switches and deaths, for a non-distributed topology)
 fig4_topology.png           the active topology at a few instants (world/topology_figures.py)
-Plots are of the first two coordinates in 3-D. Robots with a heading (robot models with theta,
-models/) get arrows along it: at the start and end in fig3_1, along the path in fig3_2; for
-them fig3_6 shows ||y_i''||, the safety output's acceleration (their inputs are wheel speeds or
-[v, omega], recorded as input_k).
+Each figure is captioned with the scenario, the run directory, the network faults, the
+estimator and the barrier. Plots are of the first two coordinates in 3-D. Robots with a
+heading (robot models with theta, models/) get arrows along it: at the start and end in
+fig3_1, along the path in fig3_2; for them fig3_6 shows ||y_i''||, the safety output's
+acceleration (their inputs are wheel speeds or [v, omega], recorded as input_k).
 """
 
 from __future__ import annotations
@@ -46,6 +47,55 @@ def _workspace(ax, scenario: Scenario) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
+
+
+def faults_label(scenario: Scenario) -> str:
+    """The network faults of a scenario in a few words ("no network faults" when clean)."""
+    n = scenario.network
+    parts = []
+    if n.delay:
+        parts.append(f"delay {n.delay * 1e3:g} ms" + (f" ± {n.jitter * 1e3:g} ms {n.jitter_distribution}"
+                                                       if n.jitter else ""))
+    if n.loss_model == "gilbert_elliott":
+        parts.append(f"burst loss (GE p {n.ge_p:g}, r {n.ge_r:g})")
+    elif n.loss:
+        parts.append(f"loss {n.loss * 100:g} %")
+    parts += [f"{name} {getattr(n, name) * 100:g} %" for name in ("duplicate", "reorder", "corrupt")
+              if getattr(n, name)]
+    if n.partitions:
+        parts.append(f"{len(n.partitions)} partition{'s' if len(n.partitions) > 1 else ''}")
+    if not parts:
+        return "no network faults"
+    return ", ".join(parts) + f" on {'+'.join(n.channels)}"
+
+
+def caption(scenario: Scenario, run_dir: Path) -> str:
+    """What every figure of a run says it shows: the scenario, the run and its faults."""
+    return (f"{scenario.name} ({scenario.n_robots} robots, {scenario.time.mode}) | run {Path(run_dir).name} | "
+            f"{faults_label(scenario)} | estimator {scenario.estimator}, barrier {scenario.control.barrier}")
+
+
+def mark_minimum(ax, t, values, d_safe: float) -> None:
+    """The minimum of a barrier series, annotated, on a symmetric-log scale that keeps the
+    near-zero minimum visible beside values of several m²: linear within ±(d_safe/2)², the
+    h of a pair at 1.12 d_safe, logarithmic beyond. h = 0 is contact at d_safe, dashed."""
+    finite = np.isfinite(values)
+    if not finite.any():
+        return
+    k = int(np.nanargmin(np.where(finite, values, np.inf)))
+    low = float(values[k])
+    ax.set_yscale("symlog", linthresh=max((d_safe / 2) ** 2, 1e-3))
+    ax.plot(t[k], low, "v", color="crimson" if low < 0 else "black", ms=8, zorder=5)
+    late = t[k] > t[0] + 0.6 * (t[-1] - t[0])  # the note goes left of a minimum near the end
+    ax.annotate(f"min {low:.3g} m² at t = {t[k]:.2f} s" + (" (contact)" if low < 0 else ""),
+                (t[k], low), textcoords="offset points", xytext=(-8 if late else 8, -14 if low < 0 else 8),
+                ha="right" if late else "left", fontsize=8, color="crimson" if low < 0 else "black")
+
+
+def text_colour_on(rgba) -> str:
+    """Black or white, whichever reads on a cell of colour `rgba` (its relative luminance)."""
+    r, g, b = (float(c) for c in rgba[:3])
+    return "black" if 0.2126 * r + 0.7152 * g + 0.0722 * b > 0.45 else "white"
 
 
 def _finish_time_axes(ax, ylabel: str) -> None:
@@ -81,9 +131,11 @@ def plot_run(run_dir: Path, scenario: Scenario) -> list[Path]:
     goals = np.asarray(scenario.robots.goal)
     colours = plt.cm.tab10(np.arange(n) % 10)
     paths = []
+    label = caption(scenario, run_dir)
 
     def save(fig, name: str) -> None:
         path = run_dir / name
+        fig.suptitle(label, fontsize=7, color="0.3")
         fig.tight_layout()
         fig.savefig(path, dpi=120)
         plt.close(fig)
@@ -117,13 +169,18 @@ def plot_run(run_dir: Path, scenario: Scenario) -> list[Path]:
     ):
         fig, ax = plt.subplots(figsize=(7, 3.5))
         values = safety[key]
+        walls = key == "min_h_obstacle" and not np.all(np.isinf(safety["min_h_wall"]))
         if np.all(np.isinf(values)):
-            ax.text(0.5, 0.5, "no such barrier in this scenario", transform=ax.transAxes, ha="center")
+            ax.text(0.5, 0.5, "no obstacles: the walls only" if walls else "no such barrier in this scenario",
+                    transform=ax.transAxes, ha="center", color="0.4")
         else:
             ax.plot(safety["t_s"], values, lw=1.5, label=key.replace("_", " "))
-        if key == "min_h_obstacle" and not np.all(np.isinf(safety["min_h_wall"])):
+        if walls:
             ax.plot(safety["t_s"], safety["min_h_wall"], lw=1.2, alpha=0.7, label="min h wall")
-        ax.axhline(0.0, ls="--", color="k", lw=1)
+            values = np.fmin(values, safety["min_h_wall"])
+        mark_minimum(ax, np.asarray(safety["t_s"]), np.asarray(values, dtype=float),
+                     scenario.robots.d_safe if key == "min_h_robot" else scenario.robots.r_safe)
+        ax.axhline(0.0, ls="--", color="k", lw=1, label="h = 0: contact")
         _finish_time_axes(ax, title)
         save(fig, name)
 

@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run directory (default: runs/<time>-<scenario>/ under the current directory)")
     run.add_argument("--quiet", action="store_true", help="no progress and no summary on the terminal")
     run.add_argument("--rerun", default=None, metavar="FILE.rrd|spawn",
-                     help="record a rerun view to FILE.rrd, or spawn a viewer (needs the viz extra)")
+                     help="record a rerun view to FILE.rrd, or spawn a viewer (in process as over processes)")
     run.add_argument("--run-id", default=None, help="key-expression scope (default: a fresh random id)")
     run.add_argument("--listen", default=None, metavar="ENDPOINT",
                      help="the world's router endpoint (default: tcp/127.0.0.1:<free port>)")
@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--run-id", required=True, help="key-expression scope shared by the run's processes")
     world.add_argument("--out", type=Path, required=True, help="run directory to write")
     world.add_argument("--rerun", default=None, metavar="FILE.rrd|spawn",
-                       help="record a rerun view to FILE.rrd, or spawn a viewer (needs the viz extra)")
+                       help="record a rerun view to FILE.rrd, or spawn a viewer (in process as over processes)")
     _security_args(world)
     add_zenoh_args(world, default_mode="router")
 

@@ -36,6 +36,7 @@ from hocbf_swarm.protocol.stopping import StopFlag
 from hocbf_swarm.provenance import provenance
 from hocbf_swarm.spec import Scenario
 from hocbf_swarm.world.clock import run_lockstep
+from hocbf_swarm.world.live import make_view
 from hocbf_swarm.world.process import collect_stats, finish_run
 from hocbf_swarm.world.recorder import write_json_atomic
 from hocbf_swarm.world.world import World
@@ -43,23 +44,24 @@ from hocbf_swarm.world.world import World
 log = logging.getLogger("world")
 
 
-def run_inproc(scenario: Scenario, run_dir: Path, run_id: str | None = None) -> int:
+def run_inproc(scenario: Scenario, run_dir: Path, run_id: str | None = None, rerun: str | None = None) -> int:
     """Run a lockstep scenario in this process; returns the world's exit code. SIGINT and
     SIGTERM end it as they end a world process (status "interrupted", exit 130), and their
-    handlers are the caller's again afterwards."""
+    handlers are the caller's again afterwards. `rerun`: a .rrd file to record, or "spawn"
+    (world/live.py), as a world process takes it."""
     if scenario.time.mode != "lockstep":
         raise ValueError("time.transport = 'inproc' runs lockstep only (realtime needs processes)")
     with StopFlag() as stop:
-        return _run(scenario, Path(run_dir), run_id or f"r{uuid.uuid4().hex[:10]}", stop)
+        return _run(scenario, Path(run_dir), run_id or f"r{uuid.uuid4().hex[:10]}", stop, rerun)
 
 
-def _run(scenario: Scenario, run_dir: Path, run_id: str, stop: StopFlag) -> int:
+def _run(scenario: Scenario, run_dir: Path, run_id: str, stop: StopFlag, rerun: str | None = None) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(run_dir / "scenario.json", scenario.to_dict())
     n = scenario.n_robots
     bus = Bus()
     world_session = InprocSession(bus)
-    world = World(scenario, run_dir)
+    world = World(scenario, run_dir, make_view(rerun, run_id, scenario))
     world.provenance = provenance()
     rejects = RejectCounter(log)
     processes = [{"role": "world", "id": None, "pid": os.getpid(), "transport": "inproc"}]

@@ -134,7 +134,7 @@ def launch(scenario: Scenario, out_dir: Path | None = None, quiet: bool = False,
     logs = out_dir / "logs"
     logs.mkdir(exist_ok=True)
     if scenario.time.transport == "inproc":
-        code = _run_inproc(scenario, out_dir, quiet, run_id)
+        code = _run_inproc(scenario, out_dir, quiet, run_id, rerun)
         return LaunchOutcome(out_dir, code, code == 130)
     scenario_file = out_dir / "scenario.json"
     write_json_atomic(scenario_file, scenario.to_dict())
@@ -222,9 +222,10 @@ def launch(scenario: Scenario, out_dir: Path | None = None, quiet: bool = False,
     return LaunchOutcome(out_dir, 0 if all(code == 0 for code in judged) and robots else 1, False)
 
 
-def _run_inproc(scenario: Scenario, out_dir: Path, quiet: bool, run_id: str | None) -> int:
+def _run_inproc(scenario: Scenario, out_dir: Path, quiet: bool, run_id: str | None, rerun: str | None = None) -> int:
     """The in-process transport: the world's output (progress lines, log) goes to
-    logs/world.log as a world process's would, and is followed the same way."""
+    logs/world.log as a world process's would, and is followed the same way; `rerun` as over
+    processes (world/live.py)."""
     import contextlib
     import logging
 
@@ -246,7 +247,7 @@ def _run_inproc(scenario: Scenario, out_dir: Path, quiet: bool, run_id: str | No
         pump.start()
         try:
             with contextlib.redirect_stdout(log_file):
-                code = run_inproc(scenario, out_dir, run_id)
+                code = run_inproc(scenario, out_dir, run_id, rerun=rerun)
         finally:
             root.handlers = saved
             follow_stop.set()

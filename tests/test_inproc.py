@@ -120,6 +120,22 @@ def test_sweep_verify_reruns_cells_over_processes_and_catches_a_different_trajec
     assert again.returncode == 1 and "DIFFERENT" in again.stderr
 
 
+def test_an_in_process_run_records_its_rerun_view_and_the_view_does_not_move_it(tmp_path):
+    """`--rerun` was ignored in process (exit 0, no file); now it records as a world process does."""
+    sets = ["--set", "time.mode=lockstep", "--set", "time.transport=inproc", "--set", "duration_s=3",
+            "--set", "world.figures=false", "--quiet"]
+    rrd = tmp_path / "view.rrd"
+    viewed = subprocess.run([*SWARM, "run", "crossing", *sets, "--out", str(tmp_path / "a"), "--rerun", str(rrd)],
+                            capture_output=True, text=True, timeout=300)
+    plain = subprocess.run([*SWARM, "run", "crossing", *sets, "--out", str(tmp_path / "b")], capture_output=True,
+                           text=True, timeout=300)
+    assert viewed.returncode == 0 and plain.returncode == 0, viewed.stderr[-2000:] + plain.stderr[-2000:]
+    data = rrd.read_bytes()
+    assert data[:4] == b"RRF2" and all(e in data for e in (b"world/robots", b"safety/min_h_robot"))
+    hashes = [json.loads((tmp_path / d / "summary.json").read_text())["trajectory_sha256"] for d in "ab"]
+    assert hashes[0] == hashes[1]
+
+
 # -- the robot node on its own, over the in-process bus (no processes, no network) -----------
 
 import numpy as np  # noqa: E402

@@ -315,7 +315,7 @@ class World:
         """True if the next m steps hold every input constant: nothing braked, nothing timing
         out, no command due for release inside the window."""
         t_end = self.t + (m - 1) * self.dt
-        if self.braked.any() or self.view is not None:
+        if self.braked.any():
             return False
         if self.out_of_lease(t_end).any():
             return False
@@ -345,6 +345,10 @@ class World:
 
         def check_and_record() -> None:
             mins = self.monitor.observe_batch(ts, P, U, admissible=admissible)
+            if self.view is not None:  # a view logs what was integrated, never how (it must not move the run)
+                for k in range(m):
+                    self.view.log(float(ts[k]), P[k], (mins[0][k], mins[1][k], mins[2][k]),
+                                  self.fleet.extras_table(X[k]) if self.fleet.extra_names else None)
             if not self.recorder.extra_columns:  # y'' = u for every robot: constant over the batch
                 self.recorder.append_many(step0, ts, P, V, U, status, braked, mins)
                 return

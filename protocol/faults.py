@@ -206,7 +206,12 @@ class FaultInjector:
         self.model = model
         self.receiver = receiver
         self._links: dict[tuple[str, int], _Link] = {}
-        self._queue: list[tuple[float, int, str, int, bytes, Any]] = []
+        self._queue: list[tuple[float, int, str, int, bytes, Any]] = []  # a heap: the delayed ones
+        # A clean link's message is due when it arrives: in arrival order it extends a list
+        # sorted like the heap, by (due, arrival), and skips the heap's push and pop (every
+        # robot hears every peer's share each step). One that would come before the list's
+        # last (realtime stamps can run back a little) goes to the heap; release merges both.
+        self._lane: list[tuple[float, int, str, int, bytes, Any]] = []
         self._counter = 0
         self.stats: dict[str, ChannelStats] = {c: ChannelStats() for c in CHANNELS}
 
@@ -231,7 +236,12 @@ class FaultInjector:
             return
         link = self._links.get((channel, sender)) or self._link(channel, sender)
         if link.clean:
-            self._push(now_s, channel, sender, payload, meta)
+            self._counter += 1
+            lane = self._lane
+            if not lane or lane[-1][0] <= now_s:
+                lane.append((now_s, self._counter, channel, sender, payload, meta))
+            else:
+                heapq.heappush(self._queue, (now_s, self._counter, channel, sender, payload, meta))
             stats.delays.add(0.0)
             return
         if link.lost():
@@ -259,30 +269,46 @@ class FaultInjector:
         the time it fell due last if `with_due`. Messages of the channels in `strictly_before`
         must be due before now_s (by more than `SAME_INSTANT_S`); those due at now_s itself
         stay held."""
-        out, kept = [], []
+        due, kept = [], []
         while self._queue and self._queue[0][0] <= now_s:
             entry = heapq.heappop(self._queue)
-            due_s, _, channel, sender, payload, meta = entry
-            if channel in strictly_before and due_s > now_s - SAME_INSTANT_S:
+            if entry[2] in strictly_before and entry[0] > now_s - SAME_INSTANT_S:
                 kept.append(entry)
                 continue
-            self.stats[channel].released += 1
-            out.append((channel, sender, payload, meta, due_s) if with_due else (channel, sender, payload, meta))
+            due.append(entry)
         for entry in kept:
             heapq.heappush(self._queue, entry)
+        lane, k, stay, from_lane = self._lane, 0, [], []
+        while k < len(lane) and lane[k][0] <= now_s:
+            entry = lane[k]
+            k += 1
+            if entry[2] in strictly_before and entry[0] > now_s - SAME_INSTANT_S:
+                stay.append(entry)  # still before the rest: the list stays sorted
+            else:
+                from_lane.append(entry)
+        if k:
+            self._lane = stay + lane[k:]
+        if from_lane:  # the heap's order over both, (due, arrival): arrivals are unique, so
+            # tuples compare on those two alone
+            due = list(heapq.merge(due, from_lane)) if due else from_lane
+        out = []
+        for due_s, _, channel, sender, payload, meta in due:
+            self.stats[channel].released += 1
+            out.append((channel, sender, payload, meta, due_s) if with_due else (channel, sender, payload, meta))
         return out
 
     def held(self, channel: str) -> tuple[int, int]:
         """Messages of a channel still held (not yet due), and how many of them are corrupted."""
-        entries = [e for e in self._queue if e[2] == channel]
+        entries = [e for e in self._queue + self._lane if e[2] == channel]
         return len(entries), sum(1 for e in entries if e[5] is None)
 
     def next_due(self) -> float | None:
-        return self._queue[0][0] if self._queue else None
+        firsts = [q[0][0] for q in (self._queue, self._lane) if q]
+        return min(firsts) if firsts else None
 
     @property
     def pending(self) -> int:
-        return len(self._queue)
+        return len(self._queue) + len(self._lane)
 
     def summary(self) -> dict[str, dict[str, object]]:
         return {c: s.as_dict() for c, s in self.stats.items() if s.received}

@@ -223,3 +223,43 @@ def test_strict_channels_are_released_only_after_the_instant_they_were_sent():
     assert inj.pending == 1
     assert [c for c, *_ in inj.release(0.04, strictly_before=("share",))] == ["share"]
     assert inj.pending == 0
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_events = st.lists(st.one_of(
+    st.tuples(st.just("recv"), st.sampled_from(["share", "sense"]), st.integers(1, 4), st.integers(0, 40)),
+    st.tuples(st.just("release"), st.booleans(), st.integers(0, 45))), max_size=60)
+
+
+@settings(max_examples=200, deadline=None)
+@given(_events)
+def test_the_clean_links_list_and_the_heap_release_what_one_heap_would(events):
+    """Clean links' messages skip the heap (FaultInjector._lane); what comes out, and in what
+    order, is what a single heap by (due, arrival) gives: a reference model checks it, with
+    robots 1 and 2 clean, 3 and 4 delayed 30 ms, and arrival times that sometimes run back."""
+    delayed = Faults(delay_s=0.03)
+    model = NetworkModel((LinkRule(delayed, src=3, channels=("share", "sense")),
+                          LinkRule(delayed, src=4, channels=("share", "sense"))), seed=1)
+    inj = FaultInjector(model, receiver=0)
+    heap: list = []
+    arrivals = 0
+    for event in events:
+        if event[0] == "recv":
+            _, channel, sender, ms = event
+            arrivals += 1
+            due = ms * 1e-2 + (0.03 if sender >= 3 else 0.0)
+            heap.append((due, arrivals, channel, sender))
+            inj.receive(channel, sender, f"{arrivals}".encode(), ms * 1e-2)
+        else:
+            _, strict, ms = event
+            now = ms * 1e-2
+            strict_channels = ("share",) if strict else ()
+            heap.sort()
+            expected = [e for e in heap if e[0] <= now and not (e[2] in strict_channels and e[0] > now - 1e-9)]
+            heap = [e for e in heap if e not in expected]
+            got = inj.release(now, strictly_before=strict_channels, with_due=True)
+            assert [(c, s, int(p)) for c, s, p, _, _ in got] == [(c, s, a) for _, a, c, s in expected]
+            assert inj.pending == len(heap)
+    assert inj.next_due() == (min(e[0] for e in heap) if heap else None)

@@ -22,6 +22,7 @@ seconds in `lockstep` mode.
 
 from __future__ import annotations
 
+import bisect
 import hashlib
 import heapq
 from collections import Counter
@@ -198,6 +199,10 @@ class ChannelStats:
         }
 
 
+def _due_of(entry: tuple) -> float:
+    return entry[0]
+
+
 class FaultInjector:
     """The receiving end of every link into one process (`receiver`): decide each arriving
     message's fate, hold delayed ones, release them when due."""
@@ -207,11 +212,12 @@ class FaultInjector:
         self.receiver = receiver
         self._links: dict[tuple[str, int], _Link] = {}
         self._queue: list[tuple[float, int, str, int, bytes, Any]] = []  # a heap: the delayed ones
-        # A clean link's message is due when it arrives: in arrival order it extends a list
-        # sorted like the heap, by (due, arrival), and skips the heap's push and pop (every
-        # robot hears every peer's share each step). One that would come before the list's
-        # last (realtime stamps can run back a little) goes to the heap; release merges both.
-        self._lane: list[tuple[float, int, str, int, bytes, Any]] = []
+        # A clean link's message is due when it arrives: in arrival order it extends its
+        # channel's list, sorted like the heap by (due, arrival), and skips the heap's push and
+        # pop (every robot hears every peer's share each step). One that would come before its
+        # list's last (a lockstep share of the tick before, a realtime stamp that ran back a
+        # little) goes to the heap; release merges them all in the heap's order.
+        self._lanes: dict[str, list[tuple[float, int, str, int, bytes, Any]]] = {c: [] for c in CHANNELS}
         self._counter = 0
         self.stats: dict[str, ChannelStats] = {c: ChannelStats() for c in CHANNELS}
 
@@ -237,7 +243,7 @@ class FaultInjector:
         link = self._links.get((channel, sender)) or self._link(channel, sender)
         if link.clean:
             self._counter += 1
-            lane = self._lane
+            lane = self._lanes[channel]
             if not lane or lane[-1][0] <= now_s:
                 lane.append((now_s, self._counter, channel, sender, payload, meta))
             else:
@@ -278,19 +284,20 @@ class FaultInjector:
             due.append(entry)
         for entry in kept:
             heapq.heappush(self._queue, entry)
-        lane, k, stay, from_lane = self._lane, 0, [], []
-        while k < len(lane) and lane[k][0] <= now_s:
-            entry = lane[k]
-            k += 1
-            if entry[2] in strictly_before and entry[0] > now_s - SAME_INSTANT_S:
-                stay.append(entry)  # still before the rest: the list stays sorted
-            else:
-                from_lane.append(entry)
-        if k:
-            self._lane = stay + lane[k:]
-        if from_lane:  # the heap's order over both, (due, arrival): arrivals are unique, so
-            # tuples compare on those two alone
-            due = list(heapq.merge(due, from_lane)) if due else from_lane
+        runs = 1 if due else 0
+        for channel, lane in self._lanes.items():
+            if not lane or lane[0][0] > now_s:
+                continue
+            # sorted: the ones due are a prefix; of a strict channel's, those due at now itself
+            # stay, still before the rest
+            until = now_s - SAME_INSTANT_S if channel in strictly_before else now_s
+            k = bisect.bisect_right(lane, until, key=_due_of)
+            if k:
+                due += lane[:k]
+                del lane[:k]
+                runs += 1
+        if runs > 1:  # the heap's order over them all, (due, arrival): arrivals are unique, so
+            due.sort()  # tuples compare on those two alone (sorted runs: a merge)
         out = []
         for due_s, _, channel, sender, payload, meta in due:
             self.stats[channel].released += 1
@@ -299,16 +306,16 @@ class FaultInjector:
 
     def held(self, channel: str) -> tuple[int, int]:
         """Messages of a channel still held (not yet due), and how many of them are corrupted."""
-        entries = [e for e in self._queue + self._lane if e[2] == channel]
+        entries = [e for e in self._queue + self._lanes[channel] if e[2] == channel]
         return len(entries), sum(1 for e in entries if e[5] is None)
 
     def next_due(self) -> float | None:
-        firsts = [q[0][0] for q in (self._queue, self._lane) if q]
+        firsts = [q[0][0] for q in (self._queue, *self._lanes.values()) if q]
         return min(firsts) if firsts else None
 
     @property
     def pending(self) -> int:
-        return len(self._queue) + len(self._lane)
+        return len(self._queue) + sum(len(lane) for lane in self._lanes.values())
 
     def summary(self) -> dict[str, dict[str, object]]:
         return {c: s.as_dict() for c, s in self.stats.items() if s.received}

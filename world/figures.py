@@ -180,7 +180,9 @@ def plot_run(run_dir: Path, scenario: Scenario) -> list[Path]:
             values = np.fmin(values, safety["min_h_wall"])
         mark_minimum(ax, np.asarray(safety["t_s"]), np.asarray(values, dtype=float),
                      scenario.robots.d_safe if key == "min_h_robot" else scenario.robots.r_safe)
-        ax.axhline(0.0, ls="--", color="k", lw=1, label="h = 0: contact")
+        at = scenario.robots.d_safe if key == "min_h_robot" else scenario.robots.r_safe
+        ax.axhline(0.0, ls="--", color="k", lw=1, label=f"h = 0: contact ({'d' if key == 'min_h_robot' else 'r'}"
+                                                        f"_safe = {at:g} m)")
         _finish_time_axes(ax, title)
         save(fig, name)
 

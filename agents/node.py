@@ -52,7 +52,7 @@ from hocbf_swarm.protocol.messages import (
 )
 from hocbf_swarm.protocol.scoped import ScopedShares
 from hocbf_swarm.protocol.session import QOS, inbox_capacity, qos
-from hocbf_swarm.protocol.stats import Running
+from hocbf_swarm.protocol.stats import Tally
 from hocbf_swarm.protocol.windows import SEQ_SLACK_S, check_sense_step
 from hocbf_swarm.spec import Scenario
 
@@ -89,7 +89,7 @@ class RobotNode:
         self.rejects = RejectCounter(log)
         self.share_seq = SequenceTracker()
         self.sense_seq = SequenceTracker(count_gaps=False)  # sensing carries the physics step
-        self.delays_ms = {"share": Running(), "sense": Running()}  # streaming: constant memory
+        self.delays_ms = {"share": Tally(), "sense": Tally()}  # streaming: constant memory
         self.sent = {"share": 0, "act": 0}
         self.peers: dict[int, PeerState] = {}
         self.sensed_states = scenario.network.neighbour_states == "sensed"  # the world's word on states, not peers'

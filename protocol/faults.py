@@ -187,9 +187,11 @@ class ChannelStats:
     corrupted: int = 0
     released: int = 0  # handed on to the application after injection
     delays: Running = field(default_factory=Running)  # the injected delays, s (streaming)
+    zero_delays: int = 0  # messages of clean links: a delay of 0 each, counted only (not in `delays`)
 
     def as_dict(self) -> dict[str, object]:
-        mean = self.delays.mean
+        n = self.delays.count + self.zero_delays
+        mean = self.delays.total / n if n else None
         return {
             "received": self.received, "dropped_loss": self.dropped_loss,
             "dropped_partition": self.dropped_partition, "duplicated": self.duplicated,
@@ -248,7 +250,7 @@ class FaultInjector:
                 lane.append((now_s, self._counter, channel, sender, payload, meta))
             else:
                 heapq.heappush(self._queue, (now_s, self._counter, channel, sender, payload, meta))
-            stats.delays.add(0.0)
+            stats.zero_delays += 1
             return
         if link.lost():
             stats.dropped_loss += 1

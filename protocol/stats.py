@@ -1,8 +1,8 @@
 """Streaming statistics: per-message figures in constant memory, however long a run lasts.
 
-`Running` keeps count, sum, min, max and a running variance. `LogHistogram` keeps counts in log-spaced bins between
-`lo` and `hi` (values outside land in the end bins, and the exact min and max are kept), so
-quantiles come back to within one bin's width: with 64 bins per decade, 3.7 %.
+`Tally` keeps count, sum and max; `Running` also min and a running variance. `LogHistogram`
+keeps counts in log-spaced bins between `lo` and `hi` (values outside land in the end bins,
+and the exact min and max are kept), so quantiles come back to within one bin's width: with 64 bins per decade, 3.7 %.
 """
 
 from __future__ import annotations
@@ -10,6 +10,27 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+
+class Tally:
+    """Count, sum and max of a stream: what the per-message delay figures report (their mean
+    is sum / count). Two additions and a comparison per message: every robot adds one per
+    share it hears."""
+
+    __slots__ = ("count", "total", "max")
+
+    def __init__(self) -> None:
+        self.count, self.total, self.max = 0, 0.0, -math.inf
+
+    def add(self, x: float) -> None:
+        self.count += 1
+        self.total += x
+        if x > self.max:
+            self.max = x
+
+    @property
+    def mean(self) -> float | None:
+        return self.total / self.count if self.count else None
 
 
 class Running:

@@ -5,7 +5,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hocbf_swarm.protocol.stats import LogHistogram, Running
+from hocbf_swarm.protocol.stats import LogHistogram, Running, Tally
+
+
+@given(st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=1, max_size=200))
+def test_a_tally_matches_numpy(xs):
+    r = Tally()
+    for x in xs:
+        r.add(x)
+    a = np.asarray(xs)
+    assert r.count == a.size and r.max == a.max() and r.total == sum(xs)  # the same additions, in order
+    assert r.mean == pytest.approx(a.mean(), rel=1e-9, abs=1e-6)
 
 
 @given(st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=1, max_size=200))
@@ -19,9 +29,9 @@ def test_running_matches_numpy(xs):
     assert r.std == pytest.approx(a.std(), rel=1e-6, abs=1e-3)
 
 
-def test_running_empty_has_no_mean():
-    r = Running()
-    assert r.mean is None and r.std is None and r.count == 0
+def test_an_empty_tally_has_no_mean():
+    r = Tally()
+    assert r.mean is None and r.count == 0
 
 
 @settings(max_examples=50)

@@ -44,7 +44,7 @@ from hocbf_swarm.protocol.messages import (
     Sensed,
     Stats,
 )
-from hocbf_swarm.protocol.stats import LogHistogram, Running
+from hocbf_swarm.protocol.stats import LogHistogram, Tally
 from hocbf_swarm.spec import Scenario
 from hocbf_swarm.world.monitor import AssumptionMonitor, SafetyMonitor
 from hocbf_swarm.world.process_faults import ProcessFaults
@@ -101,7 +101,7 @@ class World:
         self.braked_steps = 0  # robot-steps spent braked (timed out, or dead)
         self.braked_steps_by_robot = np.zeros(n, dtype=np.int64)
         self.injector = FaultInjector(network_model(scenario.network, scenario.seed), WORLD)
-        self.act_delays_ms = Running()
+        self.act_delays_ms = Tally()
         self.sent_sense = 0
         self.robot_stats: dict[int, Stats] = {}
         self.stats_expected: set[int] | None = None  # the robots alive at the end (process.collect_stats)

@@ -50,12 +50,15 @@ def state_error_bound(age_s: Array | float, speed_mps: Array | float, u_max: Arr
     """Worst-case position (m) and velocity (m/s) error of a neighbour state of age `age_s`
     whose reported speed was `speed_mps`, used as received or extrapolated."""
     a = np.maximum(np.asarray(age_s, dtype=float), 0.0)
+    # a * a, not a**2: on an array ** 2 is a product, on a numpy scalar it is C's pow(), which
+    # differs from the product in the last bit for ~1 age in 2,000; the product keeps one
+    # neighbour's bound and a batch's (estimators.estimate_many) equal to the bit.
     if extrapolation == "none":
-        return np.asarray(speed_mps) * a + 0.5 * u_max * a**2, u_max * a
+        return np.asarray(speed_mps) * a + 0.5 * u_max * (a * a), u_max * a
     if extrapolation == "velocity":
-        return 0.5 * u_max * a**2, u_max * a
+        return 0.5 * u_max * (a * a), u_max * a
     if extrapolation == "input":
-        return u_max * a**2, 2.0 * u_max * a
+        return u_max * (a * a), 2.0 * u_max * a
     raise ValueError(f"extrapolation must be one of {EXTRAPOLATIONS}. Got: {extrapolation!r}")
 
 

@@ -120,3 +120,15 @@ def test_sampling_margins_are_millimetres_at_fifty_hertz():
         assert ctrl.d_safe == pytest.approx(0.5 + pair)
     with pytest.raises(ValueError, match="unknown barrier 'cbf'"):
         make_barrier("cbf")
+
+
+@pytest.mark.parametrize("kind", ["none", "velocity", "input"])
+def test_one_neighbours_bound_is_a_batchs_to_the_bit(kind):
+    """state_error_bound on one age (numpy scalars) and on many (arrays) give the same bits: an
+    age squared as a**2 went through C's pow() for a scalar, 1 ulp off the product for ~1 age
+    in 2,000, and estimate_many then disagreed with estimate (caught by CI, 2026-12-19)."""
+    rng = np.random.default_rng(7)
+    ages, bounds = rng.uniform(0.0, 6.0, 4000), rng.uniform(0.1, 5.0, 4000)
+    many_pos, many_vel = state_error_bound(ages, 0.3, bounds, kind)
+    one = [state_error_bound(float(a), 0.3, float(u), kind) for a, u in zip(ages, bounds)]
+    assert np.array_equal(many_pos, [float(p) for p, _ in one]) and np.array_equal(many_vel, [float(v) for _, v in one])

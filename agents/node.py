@@ -77,11 +77,10 @@ class RobotNode:
         self.n_steps = scenario.n_steps
         models = robot_models(scenario)
         self.model = models[robot_id]
-        # Shares are world-frame (protocol/messages.py): their u is the sender's y'', bounded
-        # by its model's accel_bound (u_max for a double integrator).
-        # ... and their v, the output's velocity, by its speed_bound (a double integrator has
-        # none of its own: infinite, unchecked). A share claiming 10 m/s of a robot that cannot
-        # do 1 would make its barrier row vacuous.
+        # Shares are world-frame (protocol/messages.py): the intake bounds their u, the sender's
+        # y'', by its model's accel_bound, and their v by its speed_bound (a double integrator
+        # has none: unchecked). A share claiming 10 m/s of a robot that cannot do 1 would make
+        # its barrier row vacuous.
         self.intake = intake or ShareIntake.for_models(self.n, self.dim, models, scenario.control.rate_hz)
         self.sense_dims = Dims(self.dim, len(self.model.input_names), len(self.model.extra_names))
         self.controller = Controller(scenario, robot_id, models)

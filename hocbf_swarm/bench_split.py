@@ -1,7 +1,8 @@
 """`swarm bench split`: where an in-process lockstep run's CPU goes, per robot-step, split into
 controller, codec, transport and world.
 
-One run of the scenario (in process, lockstep: every robot and the world in this interpreter)
+One run of the scenario (in process, lockstep: every robot and the world in this interpreter;
+`ring:N` and `lattice:N` are `swarm bench lockstep`'s layouts with N robots, 5 s)
 under cProfile; each function's own time is put in the part its source file belongs to
 (`PARTS`), and a C function's (numpy, msgpack, DAQP, OSQP) in the part of the Python function
 that called it, in proportion to what each caller spent in it. Divided by robot-steps (robots
@@ -84,14 +85,35 @@ def _run(scenario, out: Path) -> dict:
     return json.loads((out / "summary.json").read_text())
 
 
+LAYOUT_DURATION_S = 5.0  # simulated seconds of a `ring:N` or `lattice:N` run (duration_s=... changes it)
+
+
+def load_split_scenario(name: str, sets: list[str]):
+    """A scenario by name or file, or `ring:N` / `lattice:N`: the layouts of `swarm bench
+    lockstep` (hocbf_swarm/bench.py) with N robots; always lockstep, in process, no figures."""
+    from hocbf_swarm.scenario import from_dict, load
+    from hocbf_swarm.spec.files import apply_overrides
+
+    fixed = ["time.mode=lockstep", "time.transport=inproc", "world.figures=false"]
+    layout, _, count = name.partition(":")
+    if layout in ("ring", "lattice") and count:
+        from hocbf_swarm.bench import lattice_scenario, ring_swap_scenario
+
+        try:
+            n = int(count)
+        except ValueError:
+            raise ValueError(f"{name!r}: the robot count after '{layout}:' must be an integer") from None
+        make = ring_swap_scenario if layout == "ring" else lattice_scenario
+        return from_dict(apply_overrides(make(n, LAYOUT_DURATION_S), [*fixed, *sets]))
+    return load(name, [*fixed, *sets])
+
+
 def bench_split(scenario_name: str, sets: list[str]) -> dict:
     """Time the run, then profile it; the split per robot-step (module docstring)."""
-    from hocbf_swarm.scenario import load
-
     logging.disable(logging.WARNING)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        s = load(scenario_name, ["time.mode=lockstep", "time.transport=inproc", "world.figures=false", *sets])
+        s = load_split_scenario(scenario_name, sets)
     robot_steps = s.n_robots * int(round(s.duration_s * s.control.rate_hz))
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()

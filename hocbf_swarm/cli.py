@@ -17,7 +17,7 @@ network faults, and read what they left.
     swarm bench models [--mode lockstep|realtime]             the robot-model runs as a table
     swarm bench equivalence [--duration S] [--jobs J]         inproc vs processes over 100 cells
     swarm bench lockstep [--transport zenoh,inproc]           lockstep speed, by transport
-    swarm bench split [SCENARIO] [--set K=V]                   CPU per robot-step: controller, codec, transport, world
+    swarm bench split [SCENARIO|ring:N|lattice:N] [--set K=V]  CPU per robot-step: controller, codec, transport, world
     swarm bench scale [--robots 5,10,20,30] [--rate 20,50] [--robots-per-process 1,10]   realtime health by size
     swarm bench soak [--minutes M]                            memory and CPU of a long run
     swarm bench trust [--cases C1,C2] [--repeat N]            faults and insider attacks: outcome and health
@@ -210,7 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
     split = bench_sub.add_parser("split", help="where an in-process lockstep run's CPU goes per robot-step: "
                                  "controller, codec, transport, world (under cProfile)")
     split.add_argument("scenario", nargs="?", default="stress/swap16",
-                       help="a scenario name or file (default stress/swap16)")
+                       help="a scenario name or file, or ring:N / lattice:N (bench lockstep's layouts with N "
+                            "robots, 5 s); default stress/swap16")
     split.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                        help="a scenario override (repeatable), e.g. --set duration_s=4")
     central = bench_sub.add_parser("central", help="centralized QP vs distributed per-robot QPs, per step")
@@ -317,7 +318,11 @@ def main(argv: list[str] | None = None) -> int:
             if args.bench == "split":
                 from hocbf_swarm.bench_split import main_split
 
-                return main_split(args.scenario, args.sets)
+                try:
+                    return main_split(args.scenario, args.sets)
+                except ValueError as exc:  # a bad ring:N / lattice:N, or a bad --set on a layout
+                    print(f"error: {exc}", file=sys.stderr)
+                    return 2
             if args.bench == "lockstep":
                 transports = tuple(t for t in args.transport.split(",") if t)
                 if not set(transports) <= {"zenoh", "inproc"}:

@@ -40,3 +40,19 @@ def test_a_short_run_splits_into_the_four_parts_and_keeps_its_trajectory():
     assert r["same_trajectory"] and r["robot_steps"] == 5 * 50
     assert all(parts.get(k, 0) > 0 for k in ("controller", "codec", "transport", "world"))
     assert parts.get(OTHER, 0) < 0.2 * sum(parts.values())
+
+
+def test_the_lockstep_benchs_layouts_split_too():
+    from hocbf_swarm.bench_split import load_split_scenario
+
+    ring = load_split_scenario("ring:6", ["duration_s=1"])
+    assert ring.n_robots == 6 and ring.time.transport == "inproc" and ring.duration_s == 1.0
+    assert load_split_scenario("lattice:8", []).n_robots == 8
+    r = bench_split("ring:4", ["duration_s=0.5"])
+    assert r["robots"] == 4 and r["same_trajectory"]
+    try:
+        load_split_scenario("ring:many", [])
+    except ValueError as err:
+        assert "must be an integer" in str(err)
+    else:
+        raise AssertionError("ring:many was taken")

@@ -39,11 +39,6 @@ class _Entry:
     passed_at: float = math.inf  # the smallest receiver clock at which the windows passed
 
 
-def _reasons(err: Rejected) -> tuple[str, str]:
-    text = str(err)
-    return err.reason, text[len(err.reason) + 2:] if text.startswith(err.reason + ": ") else ""
-
-
 class ShareIntake:
     """Shares of one run, decoded and checked once per process (module docstring).
 
@@ -89,14 +84,14 @@ class ShareIntake:
         try:
             msg = decode(data, "share", self.dim, sender)
         except Rejected as err:
-            return _Entry(sender, None, _reasons(err), None)
+            return _Entry(sender, None, (err.reason, err.detail), None)
         assert isinstance(msg, Share)
         for array in (msg.p, msg.v, msg.u):
             array.flags.writeable = False
         try:
             self.check_values(sender, msg)
         except Rejected as err:
-            return _Entry(sender, msg, None, _reasons(err))
+            return _Entry(sender, msg, None, (err.reason, err.detail))
         return _Entry(sender, msg, None, None)
 
     @classmethod

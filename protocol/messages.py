@@ -65,7 +65,7 @@ class Rejected(ValueError):
     def __init__(self, reason: str, detail: str = "") -> None:
         assert reason in REJECT_REASONS, reason  # a new reason is added to REJECT_REASONS
         super().__init__(f"{reason}: {detail}" if detail else reason)
-        self.reason = reason
+        self.reason, self.detail = reason, detail
 
 
 class Dims(NamedTuple):
@@ -519,11 +519,6 @@ def decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -
     robot id named by the key expression the bytes arrived on; the id inside the message must
     equal it. Raises `Rejected`.
     """
-    return _decode(data, kind, dim, key_id)
-
-
-def _decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -> Message:
-    """decode(), uncached."""
     if len(data) > MAX_MESSAGE_BYTES:
         raise Rejected("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
     if kind == "act" and not isinstance(dim, int) and len(data) > act_byte_limit(dim):

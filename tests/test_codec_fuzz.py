@@ -166,7 +166,7 @@ def test_an_actuations_neighbours_checked_a_column_at_a_time_are_checked_as_one_
             return [(a.id, a.u_hat.tolist(), a.age_s) for a in fn(items, 2)]
         except Rejected as err:
             return err.reason
-        except (OverflowError, ValueError, TypeError) as err:  # _decode turns these into "malformed"
+        except (OverflowError, ValueError, TypeError) as err:  # decode turns these into "malformed"
             return type(err).__name__
 
     assert verdict(_assumed_all) == verdict(_assumed_each)

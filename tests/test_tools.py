@@ -92,6 +92,12 @@ def test_the_fixture_finds_only_its_own_runs_processes(tmp_path):
     mine = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)", "hocbf_swarm", str(run_dir)])
     other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
     try:
+        # Popen returns once exec has begun; the kernel sets the new argv a moment later, and till then
+        # /proc/PID/cmdline reads empty (CI saw it). Wait for both command lines.
+        deadline = time.monotonic() + 10.0
+        while not all(Path(f"/proc/{p.pid}/cmdline").read_bytes() for p in (mine, other)):
+            assert time.monotonic() < deadline, "a child's command line never appeared"
+            time.sleep(0.01)
         (run_dir / "summary.json").write_text(json.dumps({"processes": [{"pid": mine.pid}, {"pid": other.pid}]}))
         runner = SwarmRunner(tmp_path)
         runner.runs.append(run_dir)

@@ -55,6 +55,9 @@ from hocbf_swarm.agents.hocbf import Rows, wall_directions
 
 Array = npt.NDArray[np.float64]
 SAMPLES = 13  # per quadratic piece of a pair trajectory, endpoints included
+# A row with h < 0 asks for a push out at this part of the braking capability (dcbf_rows): the
+# rest is left to the other rows that a robot pressed from several sides must also meet.
+RECOVERY_SHARE = 0.5
 NEWTON_STEPS = 4
 
 
@@ -235,13 +238,25 @@ def held(p: Array, v: Array, u: Array, period_s: float) -> tuple[Array, Array]:
 
 
 def dcbf_rows(h_now: Array, after: Backup, u_b: Array, period_s: float, gamma: float,
-              share: Array | float = 1.0, floor_slack: Array | bool = True) -> Rows:
+              share: Array | float = 1.0, floor_slack: Array | bool = True, alpha: float | None = None) -> Rows:
     """Rows G u_i >= b of h(x_{k+1}) >= (1 - gamma T) h(x_k), linearised at u_b (see above).
 
     `after` is the barrier at x_{k+1} under u_b (and the neighbour's assumed input); `share`
     the part of the slack robot i may use; `floor_slack` (per row) keeps S >= 0 where h_now >= 0,
-    the rows whose feasibility under u_b the braking argument guarantees."""
+    the rows whose feasibility under u_b the braking argument guarantees.
+
+    Recovery (with `alpha`, the inscribed radius of the input polygon): where h_now < 0 the
+    condition asks h to rise by gamma T |h| in one step, which from rest is far more than any
+    admissible input gives (the T^2/2 term is all there is), so the QP was infeasible, the
+    robot braked, and the pair stayed inside for good. Such a row asks instead for at most
+    G u >= RECOVERY_SHARE alpha ||G||: a push out at that part of the braking capability (an
+    approaching pair: braking, which is already more), feasible row by row; the full rate
+    returns with h >= 0."""
     G = 0.5 * period_s**2 * after.grad_p + period_s * after.grad_v
     slack = after.h - (1.0 - gamma * period_s) * h_now
     slack = np.where(np.asarray(floor_slack) & (h_now >= 0), np.maximum(slack, 0.0), slack)
-    return Rows(G, G @ u_b - np.asarray(share) * slack)
+    need = -np.asarray(share) * slack  # G (u - u_b) >= need
+    if alpha is not None:
+        push = RECOVERY_SHARE * alpha * np.sqrt(np.einsum("kd,kd->k", G, G)) - G @ u_b
+        need = np.where(h_now < 0, np.minimum(need, push), need)
+    return Rows(G, G @ u_b + need)

@@ -50,9 +50,11 @@ from hocbf_swarm.agents.neighbours import NeighbourBook
 from hocbf_swarm.agents.nominal import DeadlockBreaker, keep_right_bias
 from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.agents.qp_exact import relaxed_qp, safety_qp
+from hocbf_swarm.agents.speed_limit import speed_rows
 from hocbf_swarm.geometry.obstacles import ObstacleArrays
 from hocbf_swarm.models.base import RobotModel
 from hocbf_swarm.models.config import robot_models
+from hocbf_swarm.models.rules import speed_limit_mps
 from hocbf_swarm.spec import Scenario
 
 Array = npt.NDArray[np.float64]
@@ -116,7 +118,13 @@ class Controller:
         self.polytope = model.input_polytope()
         at_rest = model.own_rows(np.zeros(len(model.state_names)), self.gamma)
         n_own = 0 if at_rest is None else len(at_rest[1])
-        self.n_static = len(self.obstacles) + (2 * self.dim if self.walls else 0) + n_own
+        # control.speed_limit (agents/speed_limit.py): rows of its own unless the model's own
+        # speed bound is already below it
+        limit = speed_limit_mps(scenario)
+        self.speed_limit = limit if limit is not None and limit < float(model.speed_bound) else None
+        self.polygon_sides = control.polygon_sides
+        n_speed = 0 if self.speed_limit is None else (1 if model.relative_degree == 2 else self.polygon_sides)
+        self.n_static = len(self.obstacles) + (2 * self.dim if self.walls else 0) + n_own + n_speed
         self._build_qp(self.n_static + (self.cap if self.cap is not None else min(self.n_others, INITIAL_PAIR_ROWS)))
         # The braking capability: a point mass brakes with the inscribed radius of its input
         # polygon (a little inside what the solver accepts) in any direction; a kinematic robot
@@ -300,8 +308,14 @@ class Controller:
                        if nb is not None else ())
         parts = [static] + ([self.barrier.pair_rows(self.setup, st, nb)] if nb is not None else [])
         own = m.own_rows(x, self.gamma)
+        n_limits = 0  # the model's own rows and the speed limit's: limits, not neighbours
         if own is not None:
             parts.append(Rows(*own))
+            n_limits += len(own[1])
+        if self.speed_limit is not None:
+            parts.append(speed_rows(self.speed_limit, st.y_dot, st.drift, st.gain, self.dt_s, self.accel_bound,
+                                    m.relative_degree, self.alpha, self.polygon_sides))
+            n_limits += len(parts[-1].b)
         A, b = stack(parts, self.nu)
         self.last_rows = Rows(A, b)  # what the QP was given (for tests and for a user's inspection)
         self._ensure_rows(len(b))
@@ -319,7 +333,7 @@ class Controller:
         if answer is not None:
             u_b, status, name = answer
             return ControlOutput(u_b, u_nom, status, solve_s, assumptions, name, candidates=candidates, rows=len(b))
-        n_weighed = len(b) - (0 if own is None else len(own[1]))
+        n_weighed = len(b) - n_limits
         u, fallback = self._fallback(x, u_nom, A, b, result, len(static.b), n_weighed)
         return ControlOutput(u, u_nom, result.status, solve_s, assumptions, fallback, candidates=candidates,
                              rows=len(b))
@@ -354,7 +368,7 @@ class Controller:
         if self.relaxed is not None:
             weights = np.ones(len(b))
             weights[:n_static] = STATIC_ROW_WEIGHT
-            weights[n_weighed:] = STATIC_ROW_WEIGHT  # the model's own rows: limits, not neighbours
+            weights[n_weighed:] = STATIC_ROW_WEIGHT  # the model's own rows and the speed limit's
             if self._last_space is None:
                 A_n, b_n = result.A_n, result.b_n
             else:  # the relaxed QP is in u: the rows in u, normalised as the QP normalises them

@@ -32,13 +32,18 @@ class SimResult:
 
 
 def simulate(s: Scenario, phase_steps: list[int] | None = None, peer_states: str = "true",
-             controller: str = "distributed", network: bool = False) -> SimResult:
+             controller: str = "distributed", network: bool = False,
+             initial: tuple[np.ndarray, np.ndarray] | None = None) -> SimResult:
     """`controller="centralized"` solves (4.15)-(4.18) for all robots at once instead.
 
     `network=True` sends every robot's share through the scenario's share-channel faults
     (one `FaultInjector` per receiver, in virtual time, released strictly before the tick as
     in lockstep): an in-process approximation of a lockstep run with faults, for tuning. It
-    is not bit-identical to lockstep (different physics batching, no codec)."""
+    is not bit-identical to lockstep (different physics batching, no codec).
+
+    `initial` = (positions, velocities), each (N, d): a start of one's own, which the scenario's
+    checks do not see (robots inside d_safe of each other, already moving), for tests of what
+    the controller does from there."""
     n, d = s.n_robots, s.dim
     ctrls = [Controller(s, i) for i in range(n)]
     central = None
@@ -50,8 +55,8 @@ def simulate(s: Scenario, phase_steps: list[int] | None = None, peer_states: str
     every = s.steps_per_control
     phase = phase_steps or [0] * n
     n_steps = s.n_steps
-    p = s.starts
-    v = np.zeros((n, d))
+    p = s.starts if initial is None else np.array(initial[0], dtype=float).reshape(n, d)
+    v = np.zeros((n, d)) if initial is None else np.array(initial[1], dtype=float).reshape(n, d)
     u = np.zeros((n, d))
     shared = [PeerState(j, 0, 0.0, p[j].copy(), v[j].copy(), u[j].copy()) for j in range(n)]
     if network:

@@ -7,6 +7,7 @@ the models, and are computed once per scenario object (`derived`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -29,9 +30,74 @@ def derived(s: Scenario, key: str, compute: Callable[[], Any]) -> Any:
     return cache[key]
 
 
+def max_safe_speed(radius_m: float, clearance_m: float, reaction_s: float, age_s: float, alpha: float,
+                   u_max: float) -> float:
+    """The largest speed v at which two robots, each at most v fast, that first come within
+    `radius_m` of each other can both still brake to rest `clearance_m` apart, or 0 if none:
+
+        R - 2 v t_r - v^2 / alpha  >=  D + v a + u a^2 / 2 + u a (v + u a) / alpha
+
+    t_r the reaction time (a control period plus the share delay bound: the distance closed
+    before the first input that knows the other), alpha the weaker braking capability, D the
+    clearance; the right side adds what a state of age a (the share's age when its input is
+    replaced) may hide, the bound of agents/margins.py for a state as received: |v| a + u a^2/2
+    in position and u a in velocity, which moves the braking path by u a (v + u a) / alpha.
+    Head-on is the worst case (the braking paths end at most v^2/alpha nearer than they start,
+    whatever the directions). alpha = inf: robots that stop at once (no v^2 / alpha terms)."""
+    b = 2.0 * reaction_s + age_s
+    c = clearance_m + 0.5 * u_max * age_s * age_s - radius_m
+    if math.isfinite(alpha):
+        a_coef = 1.0 / alpha
+        b += u_max * age_s / alpha
+        c += (u_max * age_s) ** 2 / alpha
+        if c >= 0.0:
+            return 0.0
+        return (-b + math.sqrt(b * b - 4.0 * a_coef * c)) / (2.0 * a_coef)
+    return max(0.0, -c / b)
+
+
+def speed_limit_mps(s: Scenario) -> float | None:
+    """`control.speed_limit` in m/s (None: "off"). "auto": `max_safe_speed` for the swarm's
+    weakest brakes, largest acceleration bound and largest two output offsets, the clearance
+    d_safe + offsets + margin (with `control.margin = "auto"`, the backup barrier's pair
+    sampling margin, the largest of the built-in barriers'), the reaction time T + the share
+    delay bound, and the age T + the delay bound + T. Refused, naming the numbers, when the
+    delay is unbounded or no positive speed is safe."""
+    c = s.control
+    if c.speed_limit == "off":
+        return None
+    if c.speed_limit != "auto":
+        return float(c.speed_limit)
+
+    def compute() -> float:
+        models = robot_models(s)
+        alpha = min(m.braking_accel for m in models)
+        u = max(m.accel_bound for m in models)
+        offsets = sorted(m.output_offset_m for m in models)[-2:]
+        T = s.control_period_s
+        if isinstance(c.margin, float):
+            margin = c.margin
+        elif math.isfinite(alpha):
+            margin = 2.0 * (3.0 * (T * (u + alpha)) ** 2 / (4.0 * alpha) + alpha * T * T / 8.0)
+        else:
+            margin = 0.0
+        delay = s.network.delay_bound_s("share")
+        if delay is None:
+            fail("control.speed_limit", "auto needs a bounded share delay; the jitter is unbounded (normal or "
+                 "Pareto): set a speed", c.speed_limit)
+        clearance = s.robots.d_safe + sum(offsets) + margin
+        limit = max_safe_speed(s.robots.sensing_radius, clearance, T + delay, delay + 2.0 * T, alpha, u)
+        if limit <= 0.0:
+            fail("control.speed_limit", f"no speed is safe: robots first seen at R = {s.robots.sensing_radius} m "
+                 f"must brake {clearance:.3f} m apart with {delay + 2 * T:.3f} s old knowledge; raise "
+                 "robots.sensing_radius", c.speed_limit)
+        return limit
+    return derived(s, "speed_limit", compute)
+
+
 def speed_profiles(s: Scenario) -> np.ndarray:
     """Speeds (N, T) of every robot on its nominal straight-line motion from start to goal,
-    started together (each model's `nominal_speed_profile`)."""
+    started together (each model's `nominal_speed_profile`), capped by `control.speed_limit`."""
     def compute() -> np.ndarray:
         distance = np.linalg.norm(np.asarray(s.robots.goal, dtype=float) - s.starts, axis=1)
         models = robot_models(s)
@@ -43,7 +109,8 @@ def speed_profiles(s: Scenario) -> np.ndarray:
         out = np.empty((s.n_robots, max(part.shape[1] for part in parts.values())))
         for idx, part in parts.items():
             out[list(idx)] = part  # a constant profile (one column) fills its rows
-        return out
+        limit = speed_limit_mps(s)
+        return out if limit is None else np.minimum(out, limit)
     return derived(s, "speed_profiles", compute)
 
 

@@ -24,6 +24,7 @@ DURATION = {"anyOf": [{"type": "number", "minimum": 0},
 PROBABILITY = {"anyOf": [{"type": "number", "minimum": 0, "maximum": 1},
                          {"type": "string", "pattern": r"^\s*[0-9.]+\s*%\s*$"}]}
 MARGIN = {"anyOf": [{"type": "number", "minimum": 0}, {"const": "auto"}]}
+SPEED_LIMIT = {"anyOf": [{"type": "number", "exclusiveMinimum": 0}, {"enum": ["auto", "off"]}]}
 
 
 def field_comments(cls: type) -> dict[str, str]:
@@ -66,6 +67,8 @@ def _type_schema(tp: Any, defs: dict[str, Any]) -> dict[str, Any]:
         return dict(PROBABILITY)
     if unit == units.DISTANCE_OR_AUTO:
         return dict(MARGIN)
+    if unit == units.SPEED_OR_AUTO:
+        return dict(SPEED_LIMIT)
     if tp is ModelParams:
         return {"type": "object", "additionalProperties": {"type": "object"}}
     if tp is bool:

@@ -29,6 +29,7 @@ from hocbf_swarm.spec.units import (
     ModelParams,
     Points,
     Seconds,
+    SpeedLimit,
     Vector,
     check_len,
     check_positive,
@@ -129,6 +130,11 @@ class Control:
     # m, added to d_safe and r_safe in the robots' barriers (not the world's); "auto" derives it
     # per neighbour from the control period, u_max and the age of what is known (agents/margins.py)
     margin: Margin = 0.02
+    # m/s, a bound on the speed of each robot's safety output, kept by rows of its own in the QP
+    # (agents/speed_limit.py). "auto": the fastest speed at which two robots that first see each
+    # other at the sensing radius can still both brake in time (models/rules.py); "off": none
+    # (the thesis). A robot's own bound (a kinematic model's speed_bound) is kept either way.
+    speed_limit: SpeedLimit = "off"
     keep_right_gain: float = 0.0  # m/s^2, sidestep added to u_nom near neighbours ahead; 0 = pure (3.43)
     keep_right_radius: float = 1.5  # m, neighbours closer than this (and ahead) trigger the sidestep
     # Deadlock breaking (agents/nominal.py, DeadlockBreaker): a robot slower than deadlock_speed

@@ -3,7 +3,7 @@
 Units: metres, seconds, m/s, m/s^2, Hz, radians, as the key names say (`delay_s`, `u_max`
 in m/s^2, `rate_hz`). A duration key typed `Seconds` also takes a string with a unit
 ("50ms", "0.2s", "1500us"); a probability typed `Fraction` also takes a percentage ("20%");
-a `Margin` is a distance in metres or "auto".
+a `Margin` is a distance in metres or "auto"; a `SpeedLimit` is a speed in m/s, "auto" or "off".
 
 Every refusal is a `ScenarioError` whose message names the dotted key and shows the value:
 `robots.d_safe: must be > 0 (got -0.4)`.
@@ -38,6 +38,7 @@ def fail(path: str, message: str, value: Any = dataclasses.MISSING) -> typing.No
 DURATION = "duration"  # the markers the builder reads off an annotated field (spec/build.py)
 PROBABILITY = "probability"
 DISTANCE_OR_AUTO = "distance or auto"
+SPEED_OR_AUTO = "speed, auto or off"
 
 # A duration: a number of seconds, or a string with a unit: "50ms", "0.2s", "1500us".
 Seconds = Annotated[float, DURATION]
@@ -45,6 +46,8 @@ Seconds = Annotated[float, DURATION]
 Fraction = Annotated[float, PROBABILITY]
 # A safety margin in metres (a number >= 0), or "auto": derived from the bounds (agents/margins.py).
 Margin = Annotated["float | str", DISTANCE_OR_AUTO]
+# A speed limit in m/s (a number > 0), "auto" (derived from the sensing radius: models/rules.py), or "off".
+SpeedLimit = Annotated["float | str", SPEED_OR_AUTO]
 
 
 class ModelParams(dict):
@@ -63,6 +66,14 @@ def parse_margin(value: Any, path: str) -> float | str:
         return "auto"
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
         fail(path, 'must be a distance >= 0 in metres, or "auto"', value)
+    return float(value)
+
+
+def parse_speed_limit(value: Any, path: str) -> float | str:
+    if value in ("auto", "off"):
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        fail(path, 'must be a speed > 0 in m/s, "auto" or "off"', value)
     return float(value)
 
 

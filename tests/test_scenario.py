@@ -160,9 +160,13 @@ def test_every_stress_scenario_loads_and_needs_no_more_sensing_radius_than_it_ha
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         for name in names:
+            # crowd20's R is below the rule on purpose: it holds there only with the speed bounded
+            bounded = ["control.speed_limit=auto"] if name == "crowd20" else []
             for sets in ([], ["network.delay=100ms"]):
-                s = scen.load(f"stress/{name}", sets)
+                s = scen.load(f"stress/{name}", [*bounded, *sets])
                 assert s.time.mode == "lockstep" and s.robots.start_jitter > 0, name
+    with pytest.warns(scen.ScenarioWarning, match="robots.sensing_radius=4.0 m is below"):
+        scen.load("stress/crowd20")
 
 
 @pytest.mark.parametrize("item, key, fragment", [

@@ -4,6 +4,8 @@ safe set (the math, its gradients and why braking meets every row: agents/backup
 Rows come from the discrete-time condition h(x_{k+1}) >= (1 - backup_gamma T) h(x_k) over the
 exact zero-order-hold step, linearised at the sampled braking input u_b. When the QP finds
 nothing, braking is the answer (`on_infeasible`): status "backup" when u_b meets every row.
+A row with h < 0 (a pair or a wall already too near) asks for a recovery within reach instead
+of the full rate (agents/backup.dcbf_rows): the robot moves out rather than freezing.
 
 Margins (`control.margin = "auto"`): the linearisation in u_i leaves out at most
 3 (T (u_max + alpha))^2 / (4 alpha) per end, plus alpha T^2 / 8 (the sampled braking stops
@@ -49,7 +51,7 @@ class Backup:
         u_b = backup.braking_input(v, robot.alpha, robot.period_s)
         now = barrier(p, v)
         after = barrier(*backup.held(p, v, u_b, robot.period_s))
-        return backup.dcbf_rows(now.h, after, u_b, robot.period_s, robot.backup_gamma)
+        return backup.dcbf_rows(now.h, after, u_b, robot.period_s, robot.backup_gamma, alpha=robot.alpha)
 
     def pair_rows(self, robot: RobotSetup, state: RobotState, near: Neighbours) -> Rows:
         if robot.auto_margin:
@@ -93,11 +95,13 @@ class Backup:
             np.concatenate([np.broadcast_to(now_clearance, (k,)), np.broadcast_to(after_clearance, (k,))]))
         after = backup.Backup(both.h[k:], both.grad_p[k:], both.grad_v[k:])
         return backup.dcbf_rows(both.h[:k], after, u_b, dt, robot.backup_gamma, np.where(split, share, 1.0),
-                                floor_slack=split)
+                                floor_slack=split, alpha=alpha)
 
     def on_infeasible(self, robot: RobotSetup, state: RobotState, qp, status):
         """Braking meets every row in the safe set: when the solver finds nothing (rows met
         with zero slack leave a degenerate set), it is the answer; when even braking breaks a
         row, some h < 0 already, and braking still stops the fall."""
         u_b = backup.braking_input(state.y_dot, robot.alpha, robot.period_s)
-        return u_b, (QPStatus.BACKUP if qp.satisfies(u_b) else status), "backup"
+        if qp.satisfies(u_b):
+            return u_b, QPStatus.BACKUP, "backup"
+        return None  # some h < 0 already: the controller's least-violation input moves out

@@ -56,10 +56,12 @@ control.gamma, robots.sensing_radius, robots.model, time.mode (lockstep, realtim
 `swarm check SCENARIO` prints every key of a scenario with its resolved value.
 
 Without --grid: network.delay = 0, 50, 100, 200 ms x network.loss = 0, 20, 50 % x the five
-estimators last, zero, split, robust, predict, on swap_circle, in lockstep and in process
-(time.transport = inproc: the same trajectories as over processes; --verify F re-runs a
-fraction over processes and fails if one differs), with robots.start_jitter = 0.05 m so that
-seeds move the starts. With --seeds N every cell runs seeds 0..N-1.
+estimators last, zero, split, robust, predict, on swap_circle. Every cell runs in lockstep and
+in process (time.transport = inproc: the same trajectories as over processes; --verify F
+re-runs a fraction over processes and fails if one differs), with robots.start_jitter = 0.05 m
+so that seeds move the starts; --set and --grid add to these defaults and change one only by
+naming its key (--set time.mode=realtime). The effective modes are printed at the start and
+written to sweep.json. With --seeds N every cell runs seeds 0..N-1.
 
 Each cell is a complete run in DIR/runs/<cell>/; a cell already completed is not run again (an
 interrupted sweep resumes). DIR/results.csv and results.parquet hold one row per run (the grid

@@ -252,7 +252,7 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
               sets: list[str], verify: float = 0.0) -> int:
     scenario = scenario or DEFAULT_SCENARIO
     grid = parse_grid(grid_items or DEFAULT_GRID)
-    sets = sets if sets else (DEFAULT_SETS if not grid_items else [])
+    sets = [*DEFAULT_SETS, *sets]  # the user's --set and --grid (later) win, key by key
     todo = cells(grid, seeds)
     # Validate every cell's scenario before starting anything: a typo fails fast.
     resolved = [load(scenario, [*sets, *(f"{k}={v}" for k, v in cell.items())]) for cell in todo]

@@ -116,6 +116,15 @@ def test_the_scale_bench_measures_one_small_swarm(tmp_path):
     assert row["cpu_per_step_ms"] > 0 and row["deliveries"] > 0
 
 
+def test_set_and_grid_add_to_the_sweep_defaults_instead_of_dropping_them(tmp_path, capsys):
+    from hocbf_swarm.sweep import run_sweep
+
+    assert run_sweep("crossing", ["estimator=last"], 1, 1, tmp_path, ["duration_s=0.4"]) == 0
+    effective = json.loads((tmp_path / "sweep.json").read_text())["effective"]
+    assert effective == {"modes": ["lockstep in process"], "seeds": 1, "start_jitter_m": [0.05]}
+    assert "sweep: cells run lockstep in process" in capsys.readouterr().err
+
+
 def test_a_sweep_says_how_its_cells_really_run():
     from hocbf_swarm.scenario import load
 

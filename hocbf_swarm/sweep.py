@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from hocbf_swarm.provenance import provenance
-from hocbf_swarm.scenario import ScenarioError, load
+from hocbf_swarm.scenario import ScenarioError, load, load_tree
 
 DEFAULT_SCENARIO = "swap_circle"
 DEFAULT_GRID = [
@@ -248,11 +248,21 @@ def effective_modes(resolved: list, seeds: int) -> dict[str, Any]:
             "start_jitter_m": sorted({float(s.robots.start_jitter) for s in resolved})}
 
 
+def sweep_sets(scenario: str, sets: list[str]) -> list[str]:
+    """The sweep's defaults under the user's --set (and --grid, applied later): lockstep in process,
+    and the 5 cm start jitter unless the scenario file or --set gives one of its own."""
+    own = load_tree(scenario, []).get("robots", {}).get("start_jitter", 0)
+    if any(item.startswith("robots.start_jitter=") for item in sets) or (
+            isinstance(own, (int, float)) and not isinstance(own, bool) and own > 0):
+        return [*(item for item in DEFAULT_SETS if not item.startswith("robots.start_jitter=")), *sets]
+    return [*DEFAULT_SETS, *sets]
+
+
 def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int, out: Path,
               sets: list[str], verify: float = 0.0) -> int:
     scenario = scenario or DEFAULT_SCENARIO
     grid = parse_grid(grid_items or DEFAULT_GRID)
-    sets = [*DEFAULT_SETS, *sets]  # the user's --set and --grid (later) win, key by key
+    sets = sweep_sets(scenario, sets)
     todo = cells(grid, seeds)
     # Validate every cell's scenario before starting anything: a typo fails fast.
     resolved = [load(scenario, [*sets, *(f"{k}={v}" for k, v in cell.items())]) for cell in todo]

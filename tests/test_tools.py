@@ -123,6 +123,10 @@ def test_set_and_grid_add_to_the_sweep_defaults_instead_of_dropping_them(tmp_pat
     effective = json.loads((tmp_path / "sweep.json").read_text())["effective"]
     assert effective == {"modes": ["lockstep in process"], "seeds": 1, "start_jitter_m": [0.05]}
     assert "sweep: cells run lockstep in process" in capsys.readouterr().err
+    from hocbf_swarm.sweep import sweep_sets
+
+    assert "robots.start_jitter=0.05" not in sweep_sets("stress/crowd16", [])  # the file's own stands
+    assert sweep_sets("crossing", ["time.mode=realtime"])[-1] == "time.mode=realtime"  # named: changed
 
 
 def test_a_sweep_says_how_its_cells_really_run():

@@ -249,14 +249,15 @@ def dcbf_rows(h_now: Array, after: Backup, u_b: Array, period_s: float, gamma: f
     condition asks h to rise by gamma T |h| in one step, which from rest is far more than any
     admissible input gives (the T^2/2 term is all there is), so the QP was infeasible, the
     robot braked, and the pair stayed inside for good. Such a row asks instead for at most
-    G u >= RECOVERY_SHARE alpha ||G||: a push out at that part of the braking capability (an
-    approaching pair: braking, which is already more), feasible row by row; the full rate
-    returns with h >= 0."""
+    G u >= max(RECOVERY_SHARE alpha ||G||, G u_b): a push out at that part of the braking
+    capability, or braking where braking gives more (an approaching pair), feasible row by row;
+    the full rate returns with h >= 0."""
     G = 0.5 * period_s**2 * after.grad_p + period_s * after.grad_v
     slack = after.h - (1.0 - gamma * period_s) * h_now
     slack = np.where(np.asarray(floor_slack) & (h_now >= 0), np.maximum(slack, 0.0), slack)
     need = -np.asarray(share) * slack  # G (u - u_b) >= need
     if alpha is not None:
-        push = RECOVERY_SHARE * alpha * np.sqrt(np.einsum("kd,kd->k", G, G)) - G @ u_b
+        # never less than braking gives (an approaching pair brakes at least as hard as before)
+        push = np.maximum(RECOVERY_SHARE * alpha * np.sqrt(np.einsum("kd,kd->k", G, G)) - G @ u_b, 0.0)
         need = np.where(h_now < 0, np.minimum(need, push), need)
     return Rows(G, G @ u_b + need)

@@ -93,13 +93,13 @@ CASES: dict[str, tuple[str, list[str]]] = {
 # before (collisions, goals, infeasible steps; min h within 1e-4): see that commit.
 # R (RECOVERY): four hashes of the recommended configuration moved on purpose when it gained the
 # speed bound (control.speed_limit = "auto", agents/speed_limit.py) and the backup barrier its
-# recovery from h < 0 (agents/backup.dcbf_rows; a QP braking cannot satisfy now falls back to the
-# least-violation input instead of braking). stress_swap8_recommended_delay_loss: the robots'
-# own h (with derived margins) went below 0 under 100 ms + 30 % loss, where the full-rate row
-# was infeasible: 17 -> 10 infeasible steps (exact), min h 0.1804 -> 0.1796 in the world, 0
-# collisions either way. stress_corridor_pass_recommended and lattice_12_scoped_recommended moved
-# with OSQP only: one more (inactive) row changes ADMM's iterates; DAQP's answer is the same to
-# the bit, and so are their outcomes (min h within 1e-8).
+# recovery from h < 0 (agents/backup.dcbf_rows). stress_swap8_recommended_delay_loss: the
+# robots' own h (with derived margins) went below 0 under 100 ms + 30 % loss, where the
+# full-rate row was infeasible: 17 -> 4 infeasible steps (exact; 17 -> 4 with OSQP), min h in
+# the world 0.18036 -> 0.18036 (equal to 1e-8), 0 collisions either way.
+# stress_corridor_pass_recommended and lattice_12_scoped_recommended moved with OSQP only: one
+# more (inactive) row changes ADMM's iterates; DAQP's answer is the same to the bit, and so are
+# their outcomes (min h within 1e-8).
 PINNED_OSQP: dict[str, str] = {
     "case_study": "73065ad22d6d9cdf0cd7843747a6c69f869a6f5e4781cf729ae81b3afe88aca2",
     "crossing": "994d929b1eb1a6b96767c68d08142e7dfb5dff38e7ba3221c9dfc1600871c5c4",
@@ -109,7 +109,7 @@ PINNED_OSQP: dict[str, str] = {
     "swap_circle_robust_sensed": "d4ac8b8f12807175f04a1f3a27a2774121408ea4f6dffeb58de5f11a232be49a",
     "swap_circle_zero_corrupt_all_channels": "6889b6252ba8446af12dc5a322b5a035e69309b2bb122754ff6d53c0624e2d1d",
     "stress_swap8_thesis_delay_loss": "ead97608187d127777f6841358867b80fccf735b7ad68e34fb36cac2ceabeb8e",
-    "stress_swap8_recommended_delay_loss": "767f331f63e08cb37ce4d965cb5913ffd7cb26f3e87f983ce56616329aff3ded",  # R
+    "stress_swap8_recommended_delay_loss": "3348fb41d4c95b954943307620de090ddf2a6b2585b2be9b4390f268117ad466",  # R
     "stress_swap8_braking_split_bursts": "1d2b4481c798f5646383d94038938ebb3b300727ca6772b1eac47f6f4ffa4915",
     "stress_corridor_pass_recommended": "6353e7a522ce57975bf578726a2e8618934dcebf32b502ee5c9a2bd4875cca41",  # R
     "formation_rigid": "20c9fc56585bf994dc476bac0fcc665f3013771a0d17c4ba451c8fba95abf07b",
@@ -142,7 +142,7 @@ PINNED: dict[str, str] = {
     "swap_circle_robust_sensed": "d5a8cb0e4b2478ef25f3177489c10f62fde01633f8e841cc91bcf5dd111dda5d",
     "swap_circle_zero_corrupt_all_channels": "70f5c8871208cd8abf787d482fea6b967b40206373ae4c4d54cd5ec51e943bbf",
     "stress_swap8_thesis_delay_loss": "c76936c30207286e0028b33cb7776dc7504105c32977accadf3e7478d442a51b",
-    "stress_swap8_recommended_delay_loss": "3332112296a3ddd20fd8120d2f26d5802da664d78c630f821609d1ad611b4169",  # R
+    "stress_swap8_recommended_delay_loss": "685af584b562f9b47f937f5e7802bc135fd8558aa8c25619894e1d382c9af75d",  # R
     "stress_swap8_braking_split_bursts": "556cbbcaec3e25330be419a0d47c6379ae1ee91d09fd5d47620cfd5c27e2e0d5",
     "stress_corridor_pass_recommended": "61370a99e6dfe2e56388335585d4bebbf5c9ffa68ded8c7f1e357ff590f22546",
     "formation_rigid": "5a1982d4254960debe9b705968d53412a352d4f34ae463aa2905192f46e7aedc",

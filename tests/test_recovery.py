@@ -12,7 +12,7 @@ from hocbf_swarm.scenario import ScenarioWarning, from_dict
 from hocbf_swarm.simulate import simulate
 
 D_SAFE = 0.5
-RECOVERY_TIME_S = 1.5  # stated in docs/crowds.md; the worst of 40 random clusters took 0.93 s
+RECOVERY_TIME_S = 1.5  # stated in docs/crowds.md; the worst of 40 random clusters took 1.00 s
 
 
 def _cluster(rng: np.random.Generator, n_inside: int, n_others: int) -> tuple[np.ndarray, np.ndarray]:

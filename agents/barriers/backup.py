@@ -5,7 +5,8 @@ Rows come from the discrete-time condition h(x_{k+1}) >= (1 - backup_gamma T) h(
 exact zero-order-hold step, linearised at the sampled braking input u_b. When the QP finds
 nothing, braking is the answer (`on_infeasible`): status "backup" when u_b meets every row.
 A row with h < 0 (a pair or a wall already too near) asks for a recovery within reach instead
-of the full rate (agents/backup.dcbf_rows): the robot moves out rather than freezing.
+of the full rate (agents/backup.dcbf_rows), so the QP has an answer and the robot moves out
+rather than braking where it is for good.
 
 Margins (`control.margin = "auto"`): the linearisation in u_i leaves out at most
 3 (T (u_max + alpha))^2 / (4 alpha) per end, plus alpha T^2 / 8 (the sampled braking stops
@@ -102,6 +103,4 @@ class Backup:
         with zero slack leave a degenerate set), it is the answer; when even braking breaks a
         row, some h < 0 already, and braking still stops the fall."""
         u_b = backup.braking_input(state.y_dot, robot.alpha, robot.period_s)
-        if qp.satisfies(u_b):
-            return u_b, QPStatus.BACKUP, "backup"
-        return None  # some h < 0 already: the controller's least-violation input moves out
+        return u_b, (QPStatus.BACKUP if qp.satisfies(u_b) else status), "backup"

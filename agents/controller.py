@@ -267,12 +267,15 @@ class Controller:
     def adjusted(self, desired: Array, st: RobotState, p: Array, y_near: Array, goal: Array, now_s: float) -> Array:
         """The desired y^(r) with the keep-right sidestep (near neighbours ahead) and the
         deadlock breaker (agents/nominal.py)."""
+        intent = desired
         if len(y_near) and self.keep_right_gain > 0:
             desired = desired + keep_right_bias(st.y, y_near, self.goal, self.keep_right_gain, self.keep_right_radius,
                                                 self.d_safe)
         if self.deadlock is not None:
             velocity = st.y_dot if st.y_dot is not None else self.last_output_velocity
-            desired = self.deadlock.nominal(now_s, p, velocity, desired, goal)
+            # stuck or not is judged by the unbiased nominal: a sidestep that cancels the pull to
+            # the goal must not hide a standstill from the breaker
+            desired = self.deadlock.nominal(now_s, p, velocity, desired, goal, intent)
         return desired
 
     def guided_nominal(self, x: Array, st: RobotState, desired: Array, near: Neighbours | None) -> tuple[Array, float]:

@@ -73,11 +73,16 @@ class DeadlockBreaker:
         return cls(control.deadlock_after_s, control.detour_s, np.deg2rad(control.detour_angle_deg),
                    control.deadlock_speed, goal_tolerance, 0.1 * u_max)
 
-    def nominal(self, now_s: float, p: Array, v: Array, u_nom: Array, goal: Array) -> Array:
+    def nominal(self, now_s: float, p: Array, v: Array, u_nom: Array, goal: Array,
+                intent: Array | None = None) -> Array:
+        """`u_nom` turned while detouring; `intent` is the nominal before any sidestep was added
+        (None: `u_nom`), what "a nominal that wants to move" is judged by: a keep-right bias that
+        balances the pull to the goal leaves u_nom ~ 0 where the robot is as stuck as any."""
         if now_s < self.detour_until:
             return self._turned(u_nom)
+        wants = u_nom if intent is None else intent
         far = float(np.linalg.norm(goal - p)) > 2.0 * self.goal_tolerance_m
-        stuck = far and float(np.linalg.norm(v)) < self.speed_mps and float(np.linalg.norm(u_nom)) > self.min_nominal
+        stuck = far and float(np.linalg.norm(v)) < self.speed_mps and float(np.linalg.norm(wants)) > self.min_nominal
         if not stuck:
             self.stuck_since = None
             return u_nom

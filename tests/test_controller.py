@@ -79,6 +79,21 @@ def test_the_deadlock_breaker_turns_the_nominal_of_a_stuck_robot_clockwise_then_
     assert np.array_equal(breaker.nominal(2.6, p, np.array([0.5, 0.0]), u_nom, goal), u_nom)
 
 
+def test_a_sidestep_that_cancels_the_pull_to_the_goal_does_not_hide_a_standstill():
+    """The leader_failure survivor: the keep-right bias balanced its tracking input, so the
+    biased nominal was ~0 and the breaker never fired; it judges the unbiased intent."""
+    from hocbf_swarm.agents.nominal import DeadlockBreaker
+
+    p, v, goal = np.zeros(2), np.zeros(2), np.array([1.0, 0.0])
+    intent, biased = np.array([1.0, 0.0]), np.array([0.01, 0.0])  # the bias nearly cancels the pull
+    blind = DeadlockBreaker(1.0, 1.5, np.pi / 2, 0.05, 0.1, 0.2)
+    judged = DeadlockBreaker(1.0, 1.5, np.pi / 2, 0.05, 0.1, 0.2)
+    for k in range(80):
+        blind.nominal(k * 0.02, p, v, biased, goal)
+        judged.nominal(k * 0.02, p, v, biased, goal, intent)
+    assert blind.detours == 0 and judged.detours == 1
+
+
 def test_a_robot_moving_or_at_its_goal_is_never_detoured():
     from hocbf_swarm.agents.nominal import DeadlockBreaker
 

@@ -17,6 +17,8 @@ has; the barrier turns walls, obstacles and neighbours into rows; the estimator
 - Margins: the safety distances the robot keeps are the world's plus its output offset plus
   `control.margin`, or with "auto" plus the barrier's sampling margins and, per neighbour, the
   bound on what its stale state may hide (agents/margins.py).
+- Speed: `control.speed_limit` bounds ||y'|| by rows of its own (agents/speed_limit.py; "auto"
+  from the sensing radius: models/rules.max_safe_speed), weighed like the model's own rows.
 - The nominal: the desired y^(r) (the PD (3.43) for relative degree 2, its first-order form
   y' = -k_p (p - g) for degree 1, or the formation's law, agents/formation_law.py), with the
   keep-right sidestep and the deadlock breaker (agents/nominal.py), mapped to an input by the

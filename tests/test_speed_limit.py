@@ -155,3 +155,23 @@ def test_pairs_that_first_meet_at_R_at_the_limit_always_brake_in_time(rng):
             collided_without += dist_off <= 0.5
             assert speed_off > 2 * limit
     assert collided_without >= 1
+
+
+def test_a_lockstep_run_keeps_the_bound_and_reports_it(tmp_path):
+    """The real loop (nodes, codec, world) in process: the world's true speeds stay below a
+    bound that binds, and summary.json names it."""
+    import contextlib
+    import io
+    import json
+
+    from hocbf_swarm.inproc import run_inproc
+    from hocbf_swarm.world.recorder import load_trajectories
+
+    s = load("crossing", ["control.speed_limit=0.4", "time.mode=lockstep", "time.transport=inproc",
+                          "duration_s=2", "world.figures=false"])
+    with contextlib.redirect_stdout(io.StringIO()):
+        run_inproc(s, tmp_path)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["controller"]["speed_limit_mps"] == 0.4
+    speed = np.linalg.norm(load_trajectories(tmp_path)["v"], axis=2)
+    assert 0.39 < speed.max() <= 0.4 + 1e-9

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hocbf_swarm.models.config import model_parameters
+from hocbf_swarm.models.rules import speed_limit_mps
 from hocbf_swarm.protocol.messages import RejectCounter
 from hocbf_swarm.spec import Scenario
 from hocbf_swarm.world.health import run_health
@@ -92,7 +93,8 @@ def controller_summary(world: World) -> dict[str, Any]:
     """What the robots' controllers counted, per robot (None for a robot that did not
     report): steps at which the neighbour cap left a robot within R out of the QP, the
     most robots within R and the most barrier rows in one QP, deadlock detours, control
-    steps spent braking because the world was silent."""
+    steps spent braking because the world was silent; and the configuration: the barrier, the
+    margin and the speed bound in m/s (`control.speed_limit`, "auto" resolved)."""
     n = world.s.n_robots
     out: dict[str, Any] = {}
     for key in ("cap_exceeded_steps", "candidates_max", "rows_max", "detours", "braking_steps"):
@@ -101,6 +103,7 @@ def controller_summary(world: World) -> dict[str, Any]:
     c = world.s.control
     out["max_neighbours"] = c.max_neighbours or None
     out["barrier"], out["margin"] = c.barrier, c.margin
+    out["speed_limit_mps"] = speed_limit_mps(world.s)  # None: "off"; "auto" resolved to its speed
     return out
 
 def run_summary(world: World, status: str, rejects: RejectCounter, processes: list[dict]) -> dict[str, Any]:

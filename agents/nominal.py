@@ -43,6 +43,9 @@ def keep_right_bias(p: Array, p_nbrs: Array, goal: Array, gain: float, radius: f
     return gain * (weight[:, None] * right).sum(axis=0)
 
 
+DETOUR_PROGRESS_M = 0.25  # a detour that brought the robot less than this nearer its goal failed
+
+
 @dataclass
 class DeadlockBreaker:
     """Detours out of the standstills that conservative barriers produce (not in the thesis).
@@ -52,7 +55,9 @@ class DeadlockBreaker:
     deadlocks by perturbing the nominal input. Here a robot that has been slower than
     `speed_mps` for `after_s` while far from its goal (and with a nominal that wants to move)
     turns its nominal by `angle_rad` clockwise, the same hand for everyone, for `detour_s`,
-    then resumes; if it is still stuck it detours again. The QP still filters every input,
+    then resumes; if it is still stuck it detours again, and if the last detour brought it
+    less than DETOUR_PROGRESS_M nearer its goal, the other way (a wall met head-on has two
+    ends; one hand for all sent half of `stress/doorway12` into the corners). The QP still filters every input,
     so a detour can never cost safety, only time. Deterministic: it depends on the robot's own
     states alone."""
 
@@ -65,6 +70,8 @@ class DeadlockBreaker:
     stuck_since: float | None = None
     detour_until: float = -np.inf
     detours: int = 0
+    hand: float = 1.0  # +1 clockwise; flipped when a detour brought the robot no nearer its goal
+    detour_from_m: float | None = None  # the distance to the goal when the last detour began
 
     @classmethod
     def from_control(cls, control, goal_tolerance: float, u_max: float) -> DeadlockBreaker | None:
@@ -93,10 +100,14 @@ class DeadlockBreaker:
         self.stuck_since = None
         self.detour_until = now_s + self.detour_s
         self.detours += 1
+        distance = float(np.linalg.norm(goal - p))
+        if self.detour_from_m is not None and distance > self.detour_from_m - DETOUR_PROGRESS_M:
+            self.hand = -self.hand  # that way led nowhere: try the other side
+        self.detour_from_m = distance
         return self._turned(u_nom)
 
     def _turned(self, u: Array) -> Array:
-        c, s = np.cos(self.angle_rad), np.sin(self.angle_rad)
+        c, s = np.cos(self.angle_rad), self.hand * np.sin(self.angle_rad)
         out = u.copy()
         out[0], out[1] = c * u[0] + s * u[1], -s * u[0] + c * u[1]  # clockwise about the vertical
         return out

@@ -94,6 +94,29 @@ def test_a_sidestep_that_cancels_the_pull_to_the_goal_does_not_hide_a_standstill
     assert blind.detours == 0 and judged.detours == 1
 
 
+def test_a_detour_that_led_nowhere_is_followed_by_one_the_other_way():
+    from hocbf_swarm.agents.nominal import DeadlockBreaker
+
+    breaker = DeadlockBreaker(1.0, 1.5, np.pi / 2, 0.05, 0.1, 0.2)
+    p, v, goal, u_nom = np.zeros(2), np.zeros(2), np.array([5.0, 0.0]), np.array([2.0, 0.0])
+    t, turns = 0.0, []
+    for _ in range(3):  # stuck, detoured, still stuck where it started: three detours
+        while breaker.detours == len(turns):
+            out = breaker.nominal(t, p, v, u_nom, goal)
+            t += 0.02
+        turns.append(out)
+        t = breaker.detour_until
+    assert turns[0] == pytest.approx([0.0, -2.0]) and turns[1] == pytest.approx([0.0, 2.0])
+    assert turns[2] == pytest.approx([0.0, -2.0])
+    freed = DeadlockBreaker(1.0, 1.5, np.pi / 2, 0.05, 0.1, 0.2)
+    for k in range(51):
+        freed.nominal(k * 0.02, p, v, u_nom, goal)
+    nearer = np.array([2.0, 0.0])  # the detour got it 2 m nearer: the same hand again
+    for k in range(200, 251):
+        out = freed.nominal(k * 0.02, nearer, v, u_nom, goal)
+    assert freed.detours == 2 and out == pytest.approx([0.0, -2.0])
+
+
 def test_a_robot_moving_or_at_its_goal_is_never_detoured():
     from hocbf_swarm.agents.nominal import DeadlockBreaker
 

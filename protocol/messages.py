@@ -35,6 +35,7 @@ import msgpack
 import numpy as np
 import numpy.typing as npt
 
+from hocbf_swarm.protocol import wire
 from hocbf_swarm.protocol.keys import id_from_key
 
 Array = npt.NDArray[np.float64]
@@ -89,9 +90,10 @@ def _no_extra() -> Array:
     return np.zeros(0)
 
 
-@dataclass(frozen=True)
-class Sensed:
-    """A neighbour's true state, when the world senses neighbours for the robots."""
+class Sensed(NamedTuple):
+    """A neighbour's true state, when the world senses neighbours for the robots. (A named
+    tuple, as `Assumed`: a message holds one per neighbour, and a frozen dataclass costs ~1.6 us
+    to build against ~0.3.)"""
 
     id: int
     p: Array
@@ -113,8 +115,9 @@ class Sense:
     x: Array = field(default_factory=_no_extra)  # the model's state beyond p and v (theta, s)
 
 
-@dataclass(frozen=True)
-class Assumed:
+class Assumed(NamedTuple):
+    """What a robot assumed of neighbour j, as its actuation reports it (agents/controller.py)."""
+
     id: int  # neighbour j
     u_hat: Array
     age_s: float
@@ -199,7 +202,22 @@ MAX_REJECT_SENDERS = 64
 
 
 def encode(msg: Message) -> bytes:
-    """The msgpack bytes of a message (arrays as lists of floats)."""
+    """The msgpack bytes of a message (arrays as lists of floats): `encode_reference`'s bytes,
+    written for a share, a sensing message or an actuation by their own body (`_BODIES`) and
+    msgspec's encoder (protocol/wire.py), ~4x faster. A value the fast body cannot write as the
+    reference would (a numpy integer id, a list for an array) goes to the reference."""
+    body_of = _BODIES.get(type(msg))
+    if body_of is not None:
+        try:
+            packed = wire.ENCODER.encode(body_of(msg))
+        except (TypeError, AttributeError):
+            return encode_reference(msg)
+        return packed + zlib.crc32(packed).to_bytes(4, "little")
+    return encode_reference(msg)
+
+
+def encode_reference(msg: Message) -> bytes:
+    """The reference encoder: every field through `_plain`, packed by msgpack."""
     body: dict[str, Any] = {"schema": SCHEMA_VERSION, "kind": _KIND[type(msg)]}
     for name, value in vars(msg).items():
         body[name] = _plain(value)
@@ -229,6 +247,32 @@ def _plain(value: Any) -> Any:
     if isinstance(value, (np.floating, np.integer)):
         return value.item()
     return value
+
+
+def _floats(a: Array) -> list[float]:
+    """An array as the reference writes it: a list of float64 (AttributeError if not an array)."""
+    return (a if a.dtype == np.float64 else a.astype(np.float64)).tolist()
+
+
+def _share_body(m: Share) -> dict[str, Any]:
+    return {"schema": SCHEMA_VERSION, "kind": "share", "id": m.id, "seq": m.seq, "t": m.t, "p": _floats(m.p),
+            "v": _floats(m.v), "u": _floats(m.u), "t_sent": m.t_sent}
+
+
+def _sense_body(m: Sense) -> dict[str, Any]:
+    return {"schema": SCHEMA_VERSION, "kind": "sense", "id": m.id, "step": m.step, "t": m.t, "p": _floats(m.p),
+            "v": _floats(m.v), "nbrs": [{"id": int(n.id), "p": _floats(n.p), "v": _floats(n.v)} for n in m.nbrs],
+            "alive": list(m.alive), "dead": list(m.dead), "x": _floats(m.x)}
+
+
+def _act_body(m: Actuation) -> dict[str, Any]:
+    return {"schema": SCHEMA_VERSION, "kind": "act", "id": m.id, "seq": m.seq, "t": m.t, "u": _floats(m.u),
+            "status": m.status, "solve_us": m.solve_us,
+            "nbrs": [{"id": int(a.id), "u_hat": _floats(a.u_hat), "age_s": float(a.age_s)} for a in m.nbrs],
+            "leader": m.leader, "cell": list(m.cell), "lease_s": m.lease_s}
+
+
+_BODIES: dict[type, Callable[[Any], dict[str, Any]]] = {Share: _share_body, Sense: _sense_body, Actuation: _act_body}
 
 
 def _plain_item(item: Any) -> Any:
@@ -518,17 +562,42 @@ def decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -
     sender's model (an actuation) or of the receiver's (a sensing message). `key_id` is the
     robot id named by the key expression the bytes arrived on; the id inside the message must
     equal it. Raises `Rejected`.
+
+    A share, a sensing message or an actuation is read first by its typed form (protocol/wire.py,
+    `_typed`), which only accepts: what it does not accept, `decode_reference` reads, and names
+    the reason if it rejects. Both accept the same messages and give the same values
+    (tests/test_wire.py).
     """
+    dims = Dims.of(dim)
+    _check_envelope(data, kind, dim)
+    if kind in wire.HEADERS:
+        msg = _typed(data, kind, dims, key_id)
+        if msg is not None:
+            return msg
+    return _decode_body(data, kind, dims, key_id)
+
+
+def decode_reference(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -> Message:
+    """`decode` by msgpack and the checks written out here alone: the reference decoder."""
+    _check_envelope(data, kind, dim)
+    return _decode_body(data, kind, Dims.of(dim), key_id)
+
+
+def _check_envelope(data: bytes, kind: str, dim: int | Dims) -> None:
+    """The total size (and an actuation's, by its run's `Dims`) and the checksum."""
     if len(data) > MAX_MESSAGE_BYTES:
         raise Rejected("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
     if kind == "act" and not isinstance(dim, int) and len(data) > act_byte_limit(dim):
         raise Rejected("oversized", f"{len(data)} bytes > {act_byte_limit(dim)} for an actuation in this run")
     if len(data) < 5 or zlib.crc32(data[:-4]) != int.from_bytes(data[-4:], "little"):
         raise Rejected("checksum", f"{len(data)} bytes")
+
+
+def _decode_body(data: bytes, kind: str, dims: Dims, key_id: int | None) -> Message:
     try:
         body = msgpack.unpackb(
             data[:-4], raw=False, strict_map_key=True, use_list=True,
-            max_str_len=256, max_bin_len=0, max_ext_len=0, max_array_len=1024, max_map_len=32,
+            max_str_len=256, max_bin_len=0, max_ext_len=0, max_array_len=MAX_ARRAY_LEN, max_map_len=32,
         )
     except Exception as exc:  # msgpack raises several unrelated types for malformed input
         raise Rejected("malformed", type(exc).__name__) from None
@@ -540,7 +609,7 @@ def decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -
     if body.get("kind") != kind:
         raise Rejected("wrong_kind", f"kind={body.get('kind')!r}, expected {kind!r}")
     try:
-        msg = _DECODERS[kind](body, Dims.of(dim))
+        msg = _DECODERS[kind](body, dims)
     except Rejected:
         raise
     except (TypeError, ValueError, KeyError, AttributeError, OverflowError) as exc:
@@ -551,6 +620,108 @@ def decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -
     if key_id is not None and getattr(msg, "id", key_id) != key_id:
         raise Rejected("id_mismatch", f"id {getattr(msg, 'id', None)} arrived on the key of robot {key_id}")
     return msg
+
+
+# -- the typed path (protocol/wire.py): it accepts or passes to the reference, never rejects --
+
+MAX_ARRAY_LEN = 1024  # the reference's msgpack limit on any array
+
+
+def _typed(data: bytes, kind: str, dims: Dims, key_id: int | None) -> Message | None:
+    """The message, if its typed form (protocol/wire.py) and the reference's value checks accept
+    it; else None. Every check here is one the reference makes (or its msgpack limits): a
+    message only this path would accept cannot exist, one only the reference accepts merely
+    costs the slower read."""
+    body = memoryview(data)[:-4]
+    if body[0] != wire.HEADERS[kind]:  # exactly the form's fields: no repeated key (wire.py)
+        return None
+    try:
+        form = wire.DECODERS[kind].decode(body)
+    except wire.DecodeError:  # a ValidationError too
+        return None
+    if form.schema != SCHEMA_VERSION or form.kind != kind or not 0 <= form.id <= MAX_ROBOT_ID:
+        return None
+    if key_id is not None and form.id != key_id:
+        return None
+    return _TYPED[kind](form, dims)
+
+
+def _finite(*numbers: float) -> bool:
+    """Whether every number is finite: if their sum is (an inf or a nan never sums to a finite
+    number), else one by one (finite numbers near 1e308 may sum to inf)."""
+    return math.isfinite(sum(numbers)) or all(map(math.isfinite, numbers))
+
+
+def _typed_share(f: wire.ShareForm, dims: Dims) -> Share | None:
+    dim = dims.dim
+    if not (0 <= f.seq <= 2**53 and len(f.p) == dim and len(f.v) == dim and len(f.u) == dim
+            and _finite(f.t, f.t_sent, *f.p, *f.v, *f.u)):
+        return None
+    return Share(f.id, f.seq, f.t, np.array(f.p, dtype=float), np.array(f.v, dtype=float),
+                 np.array(f.u, dtype=float), f.t_sent)
+
+
+def _typed_ids(ids: list[int]) -> bool:
+    return len(ids) <= MAX_ARRAY_LEN and all(0 <= j <= MAX_ROBOT_ID for j in ids)
+
+
+def _typed_sense(f: wire.SenseForm, dims: Dims) -> Sense | None:
+    dim = dims.dim
+    if not (0 <= f.step <= 2**53 and len(f.p) == dim and len(f.v) == dim and len(f.x) == dims.extra
+            and len(f.nbrs) <= MAX_NEIGHBOURS_IN_MESSAGE and _typed_ids(f.alive) and _typed_ids(f.dead)
+            and _finite(f.t, *f.p, *f.v, *f.x)):
+        return None
+    nbrs = []
+    for raw in f.nbrs:
+        if memoryview(raw)[0] != wire.SENSED_HEADER:
+            return None
+        try:
+            item = wire.SENSED.decode(raw)
+        except wire.DecodeError:
+            return None
+        if not (0 <= item.id <= MAX_ROBOT_ID and len(item.p) == dim and len(item.v) == dim
+                and _finite(*item.p, *item.v)):
+            return None
+        nbrs.append(Sensed(item.id, np.array(item.p, dtype=float), np.array(item.v, dtype=float)))
+    return Sense(f.id, f.step, f.t, np.array(f.p, dtype=float), np.array(f.v, dtype=float), tuple(nbrs),
+                 tuple(f.alive), tuple(f.dead), np.array(f.x, dtype=float))
+
+
+def _typed_act(f: wire.ActForm, dims: Dims) -> Actuation | None:
+    from hocbf_swarm.geometry.cells import MAX_CELL_INDEX
+
+    dim = dims.dim
+    cell = f.cell
+    if not (0 <= f.seq <= 2**53 and len(f.u) == dims.nu and f.status in QP_STATUSES
+            and len(f.nbrs) <= min(dims.peers, MAX_NEIGHBOURS_IN_MESSAGE) and -1 <= f.leader <= MAX_ROBOT_ID
+            and (not cell or len(cell) == dim) and len(cell) <= 3
+            and all(-MAX_CELL_INDEX <= c <= MAX_CELL_INDEX for c in cell)
+            and 0.0 < f.lease_s <= MAX_LEASE_S and _finite(f.t, f.solve_us, *f.u)):
+        return None
+    ids, rows, ages = [], [], []
+    decode_item = wire.ASSUMED.decode
+    for raw in f.nbrs:
+        if memoryview(raw)[0] != wire.ASSUMED_HEADER:
+            return None
+        try:
+            item = decode_item(raw)
+        except wire.DecodeError:
+            return None
+        if not (0 <= item.id <= MAX_ROBOT_ID and len(item.u_hat) == dim):
+            return None
+        ids.append(item.id)
+        rows.append(item.u_hat)
+        ages.append(item.age_s)
+    u_hat = np.array(rows, dtype=float).reshape(len(rows), dim)
+    if not (np.isfinite(u_hat).all() and _finite(*ages)):
+        return None
+    nbrs = tuple(Assumed(j, u_hat[k], age) for k, (j, age) in enumerate(zip(ids, ages)))
+    return Actuation(f.id, f.seq, f.t, np.array(f.u, dtype=float), f.status, f.solve_us, nbrs, f.leader,
+                     tuple(cell), f.lease_s)
+
+
+_TYPED: dict[str, Callable[[Any, Dims], Message | None]] = {"share": _typed_share, "sense": _typed_sense,
+                                                             "act": _typed_act}
 
 
 def decode_from_robot(key: str, data: bytes, kind: str, dim: int | Dims, n_robots: int,

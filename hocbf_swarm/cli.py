@@ -68,7 +68,11 @@ interrupted sweep resumes). DIR/results.csv and results.parquet hold one row per
 values as resolved, the seed, the metrics: collisions, min_h_robot, goals_reached,
 time_to_goal_*, qp_infeasible_steps, u_hat_error_*, the measured share loss and delay, ...);
 DIR/cells.csv the collision probability per cell with a Wilson 95 % interval over seeds;
-figures per estimator. `swarm report DIR` redraws them."""
+figures per estimator. `swarm report DIR` redraws them.
+
+With --suite (scenarios/NAME/suite.toml: scenarios x networks x configurations x seeds) the
+cells also run lockstep in process unless --set names time.transport or time.mode=realtime;
+--verify F re-checks a fraction over processes as above."""
 
 
 def _scenario_args(p: argparse.ArgumentParser, positional: bool) -> None:
@@ -351,6 +355,9 @@ def main(argv: list[str] | None = None) -> int:
             if (args.seeds is not None and args.seeds < 1) or args.jobs < 1:
                 print("error: --seeds and --jobs must be >= 1", file=sys.stderr)
                 return 2
+            if not 0.0 <= args.verify <= 1.0:
+                print("error: --verify takes a fraction in [0, 1]", file=sys.stderr)
+                return 2
             out = args.out or Path("sweeps") / datetime.now().strftime("%Y%m%d-%H%M%S")
             if args.suite:
                 from hocbf_swarm.suite import run_suite
@@ -360,12 +367,9 @@ def main(argv: list[str] | None = None) -> int:
                     return 2
                 split = lambda text: [x.strip() for x in text.split(",") if x.strip()] if text else None  # noqa: E731
                 return run_suite(args.suite, out, args.jobs, split(args.scenarios), split(args.networks),
-                                 split(args.configs), args.seeds, args.grid, args.overrides)
+                                 split(args.configs), args.seeds, args.grid, args.overrides, args.verify)
             if args.scenarios or args.networks or args.configs:
                 print("error: --scenarios, --networks and --configs go with --suite", file=sys.stderr)
-                return 2
-            if not 0.0 <= args.verify <= 1.0:
-                print("error: --verify takes a fraction in [0, 1]", file=sys.stderr)
                 return 2
             return run_sweep(args.scenario, args.grid, args.seeds or 1, args.jobs, out, args.overrides, args.verify)
         if args.command == "schema":

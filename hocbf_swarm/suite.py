@@ -3,8 +3,10 @@
 A suite lives in `scenarios/<NAME>/suite.toml` (see `scenarios/stress/suite.toml`): the
 scenario names (files beside it), `seeds`, `[networks]` and `[configs]`, each a table of
 named lists of `--set` items. Every combination is one complete `swarm run` in
-`DIR/<scenario>/runs/<cell>/`; runs go `--jobs` at a time, resume like `swarm sweep` (done
-cells are kept), and after every run `DIR/results.csv` / `.parquet` are rewritten with one
+`DIR/<scenario>/runs/<cell>/`, lockstep in process unless --set names a transport or realtime
+(the processes' trajectories bit for bit; `--verify F` re-runs a fraction F of the cells over
+processes and fails the suite if a trajectory differs); runs go `--jobs` at a time, resume like
+`swarm sweep` (done cells are kept), and after every run `DIR/results.csv` / `.parquet` are rewritten with one
 row per run (scenario, network, config, seed, any --grid keys, and the sweep's metrics).
 
 At the end, per scenario, `DIR/<scenario>/results.csv` and `DIR/fig_<scenario>.png` (three
@@ -27,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from hocbf_swarm.scenario import ScenarioError, builtin_path, load, read_file
-from hocbf_swarm.sweep import METRICS, _done, execute, parse_grid, row_for, write_results
+from hocbf_swarm.sweep import METRICS, _done, execute, parse_grid, row_for, verify_cells, write_results
 
 
 @dataclass(frozen=True)
@@ -113,9 +115,12 @@ def suite_cells(suite: Suite, scenarios: list[str] | None = None, networks: list
 
 def run_suite(name: str, out: Path, jobs: int, scenarios: list[str] | None = None,
               networks: list[str] | None = None, configs: list[str] | None = None, seeds: int | None = None,
-              grid_items: list[str] | None = None, sets: list[str] | None = None) -> int:
+              grid_items: list[str] | None = None, sets: list[str] | None = None, verify: float = 0.0) -> int:
+    """Run a suite's cells, `jobs` at a time, in process unless `sets` name a transport or
+    realtime (`suite_sets`); `verify` re-runs that fraction of them over processes and compares
+    their trajectories (hocbf_swarm/sweep.verify_cells; a difference fails the suite)."""
     suite = load_suite(name)
-    cells = suite_cells(suite, scenarios, networks, configs, seeds, grid_items, sets)
+    cells = suite_cells(suite, scenarios, networks, configs, seeds, grid_items, suite_sets(sets or []))
     # Every cell is valid before anything starts: a typo fails fast.
     resolved = [load(f"{name}/{cell.scenario}", list(cell.sets)) for cell in cells]
     # Swarms side by side share the CPUs: time.wait = "auto" must count all their processes.
@@ -153,7 +158,19 @@ def run_suite(name: str, out: Path, jobs: int, scenarios: list[str] | None = Non
     print(markdown)
     print(f"results: {out / 'results.csv'}; tables: {out / 'stress_table.md'}; figures: "
           f"{', '.join(p.name for p in figures)}", file=sys.stderr)
+    if verify > 0 and verify_cells([(f"{name}/{c.scenario}", list(c.sets), d) for c, d in zip(cells, dirs)],
+                                   verify, jobs, out / "verify"):
+        return 1
     return 1 if failed else 0
+
+
+def suite_sets(sets: list[str]) -> list[str]:
+    """A suite's cells run lockstep in process (hocbf_swarm/inproc.py: the trajectories of the
+    processes, bit for bit, without n + 1 processes per cell; `--verify F` re-checks a fraction
+    over processes) unless the user's --set names a transport or realtime."""
+    if any(item.startswith("time.transport=") or item.replace(" ", "") == "time.mode=realtime" for item in sets):
+        return list(sets)
+    return ["time.transport=inproc", *sets]
 
 
 def _key(row: dict[str, Any]) -> str:

@@ -1,8 +1,10 @@
 """Integration: four cells of the stress suite, run by the suite runner as a user runs it (the
-whole suite is a command: `swarm sweep --suite stress`, hours on two cores; docs/crowds.md)."""
+whole suite is a command: `swarm sweep --suite stress`, hours on two cores; docs/crowds.md), in
+process, one of them re-run over processes (real Zenoh sessions) and compared by its hash."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -15,12 +17,19 @@ SWARM = [sys.executable, "-m", "hocbf_swarm"]
 
 def test_the_recommended_configuration_holds_in_stress_cells_and_the_suite_writes_its_tables(tmp_path):
     out = tmp_path / "suite"
+    # in process (the suite's default), one cell of four re-run over processes by --verify
     args = [*SWARM, "sweep", "--suite", "stress", "--scenarios", "swap8,corridor_blocked",
             "--networks", "delay_100ms,bursts", "--configs", "recommended", "--seeds", "1", "--jobs", "2",
             "--grid", "duration_s=18",  # every swap8 robot is at its goal by 15 s (of the file's 30)
-            "--out", str(out)]
+            "--verify", "0.25", "--out", str(out)]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "verify: 1 of 1 cells gave the same trajectory over processes" in proc.stderr
+    runs = [json.loads(p.read_text()) for p in out.glob("*/runs/*/summary.json")]
+    assert len(runs) == 4 and all(r["processes"][0].get("transport") == "inproc" for r in runs)
+    again = [json.loads(p.read_text()) for p in (out / "verify").glob("*/summary.json")]
+    pids = [p["pid"] for p in again[0]["processes"]] if len(again) == 1 else []
+    assert again[0]["processes"][0].get("transport") != "inproc" and len(set(pids)) == len(pids) > 2
     rows = pq.read_table(out / "results.parquet").to_pylist()
     assert len(rows) == 4 and {r["scenario"] for r in rows} == {"swap8", "corridor_blocked"}
     for r in rows:

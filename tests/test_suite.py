@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from hocbf_swarm.scenario import ScenarioError
-from hocbf_swarm.suite import aggregate, load_suite, stress_table, suite_cells
+from hocbf_swarm.suite import aggregate, load_suite, stress_table, suite_cells, suite_sets
 
 
 def test_the_stress_suite_expands_to_scenarios_x_networks_x_configs_x_seeds():
@@ -67,3 +67,14 @@ def test_the_markdown_table_marks_colliding_cells():
     table = stress_table(rows())
     assert "### thesis" in table and "### recommended" in table
     assert "**1/2 (2)**, 88%" in table and "0/1 (0), 100%" in table
+
+
+def test_a_suite_runs_in_process_unless_told_a_transport_or_realtime():
+    assert suite_sets([]) == ["time.transport=inproc"]
+    assert suite_sets(["seed=3"]) == ["time.transport=inproc", "seed=3"]
+    assert suite_sets(["time.mode=lockstep"])[0] == "time.transport=inproc"
+    assert suite_sets(["time.transport=zenoh"]) == ["time.transport=zenoh"]
+    assert suite_sets(["time.mode=realtime"]) == ["time.mode=realtime"]
+    cells = suite_cells(load_suite("stress"), scenarios=["swap8"], networks=["none"], configs=["thesis"],
+                        sets=suite_sets([]))
+    assert cells and all("time.transport=inproc" in c.sets for c in cells)

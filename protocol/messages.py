@@ -35,6 +35,7 @@ import msgpack
 import numpy as np
 import numpy.typing as npt
 
+from hocbf_swarm.geometry.cells import MAX_CELL_INDEX
 from hocbf_swarm.protocol import wire
 from hocbf_swarm.protocol.keys import id_from_key
 
@@ -453,8 +454,6 @@ def _lease(value: Any) -> float:
 
 def _cell(value: Any, dim: int) -> tuple[int, ...]:
     """An actuation's share cell: empty (shares not scoped) or `dim` bounded integers."""
-    from hocbf_swarm.geometry.cells import MAX_CELL_INDEX
-
     items = _list(value, "cell", 3)
     if items and len(items) != dim:
         raise Rejected("bad_length", f"cell has {len(items)} of {dim} indices")
@@ -570,7 +569,7 @@ def decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -
     """
     dims = Dims.of(dim)
     _check_envelope(data, kind, dim)
-    if kind in wire.HEADERS:
+    if kind in wire.DECODERS:
         msg = _typed(data, kind, dims, key_id)
         if msg is not None:
             return msg
@@ -632,12 +631,12 @@ def _typed(data: bytes, kind: str, dims: Dims, key_id: int | None) -> Message | 
     it; else None. Every check here is one the reference makes (or its msgpack limits): a
     message only this path would accept cannot exist, one only the reference accepts merely
     costs the slower read."""
-    body = memoryview(data)[:-4]
-    if body[0] != wire.HEADERS[kind]:  # exactly the form's fields: no repeated key (wire.py)
-        return None
+    body = data[:-4]
     try:
-        form = wire.DECODERS[kind].decode(body)
+        form: Any = wire.DECODERS[kind].decode(body)
     except wire.DecodeError:  # a ValidationError too
+        return None
+    if not wire.canonical(form, body):  # a repeated key, an integer for a float, ... (wire.py)
         return None
     if form.schema != SCHEMA_VERSION or form.kind != kind or not 0 <= form.id <= MAX_ROBOT_ID:
         return None
@@ -672,13 +671,7 @@ def _typed_sense(f: wire.SenseForm, dims: Dims) -> Sense | None:
             and _finite(f.t, *f.p, *f.v, *f.x)):
         return None
     nbrs = []
-    for raw in f.nbrs:
-        if memoryview(raw)[0] != wire.SENSED_HEADER:
-            return None
-        try:
-            item = wire.SENSED.decode(raw)
-        except wire.DecodeError:
-            return None
+    for item in f.nbrs:
         if not (0 <= item.id <= MAX_ROBOT_ID and len(item.p) == dim and len(item.v) == dim
                 and _finite(*item.p, *item.v)):
             return None
@@ -688,8 +681,6 @@ def _typed_sense(f: wire.SenseForm, dims: Dims) -> Sense | None:
 
 
 def _typed_act(f: wire.ActForm, dims: Dims) -> Actuation | None:
-    from hocbf_swarm.geometry.cells import MAX_CELL_INDEX
-
     dim = dims.dim
     cell = f.cell
     if not (0 <= f.seq <= 2**53 and len(f.u) == dims.nu and f.status in QP_STATUSES
@@ -698,24 +689,15 @@ def _typed_act(f: wire.ActForm, dims: Dims) -> Actuation | None:
             and all(-MAX_CELL_INDEX <= c <= MAX_CELL_INDEX for c in cell)
             and 0.0 < f.lease_s <= MAX_LEASE_S and _finite(f.t, f.solve_us, *f.u)):
         return None
-    ids, rows, ages = [], [], []
-    decode_item = wire.ASSUMED.decode
-    for raw in f.nbrs:
-        if memoryview(raw)[0] != wire.ASSUMED_HEADER:
-            return None
-        try:
-            item = decode_item(raw)
-        except wire.DecodeError:
-            return None
-        if not (0 <= item.id <= MAX_ROBOT_ID and len(item.u_hat) == dim):
-            return None
-        ids.append(item.id)
-        rows.append(item.u_hat)
-        ages.append(item.age_s)
-    u_hat = np.array(rows, dtype=float).reshape(len(rows), dim)
-    if not (np.isfinite(u_hat).all() and _finite(*ages)):
+    items = f.nbrs
+    if not all(0 <= a.id <= MAX_ROBOT_ID and len(a.u_hat) == dim for a in items):
         return None
-    nbrs = tuple(Assumed(j, u_hat[k], age) for k, (j, age) in enumerate(zip(ids, ages)))
+    flat = [x for a in items for x in a.u_hat]
+    ages = [a.age_s for a in items]
+    if not _finite(*flat, *ages):
+        return None
+    rows = list(np.array(flat, dtype=float).reshape(len(items), dim))  # each Assumed holds a row of one array
+    nbrs = tuple(map(Assumed._make, zip([a.id for a in items], rows, ages)))
     return Actuation(f.id, f.seq, f.t, np.array(f.u, dtype=float), f.status, f.solve_us, nbrs, f.leader,
                      tuple(cell), f.lease_s)
 

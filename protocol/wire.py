@@ -8,15 +8,16 @@ lengths, finiteness, the key's id) and when the reference decoder must look at t
 instead. A form here is a fast way to *accept* an honest message: whatever msgspec refuses, or
 the checks after it do not like, goes to the reference decoder, which names the reason.
 
-Three traps of typed decoding, closed here or in messages.py:
+The rule that makes the two decoders agree: the typed path accepts a message only if msgspec's
+encoding of the decoded form is the received body, byte for byte (`canonical`). Honest senders
+write exactly that (protocol/messages.encode). It closes the traps of typed decoding:
 - A map may repeat a key. msgpack keeps the last value, as msgspec does, but the reference's
-  map-length limit (32) would refuse a long map of repeats that msgspec takes. So the top-level
-  map header must name exactly the form's field count (`HEADERS`: a fixmap byte), and nested
-  items are kept raw (`msgspec.Raw`) and decoded only when theirs names exactly their fields.
-  With every field required and no unknown field allowed, n entries naming n distinct fields
-  leave no room for a repeat.
+  map-length limit (32) refuses a long map of repeats that msgspec would take. A repeat makes
+  the body longer than its re-encoding, so it goes to the reference.
 - msgspec takes an integer where a float is expected (as the reference does: float(value)),
-  and refuses a bool for an int or a float (as the reference does).
+  a float32 for a float, a longer header than needed: each re-encodes differently, and goes to
+  the reference, which accepts it with the same values.
+- msgspec refuses a bool for an int or a float, as the reference does.
 - Arrays and strings have no length limit here: messages.py bounds each as the reference does.
 """
 
@@ -51,7 +52,7 @@ class SenseForm(msgspec.Struct, forbid_unknown_fields=True):
     t: float
     p: list[float]
     v: list[float]
-    nbrs: list[msgspec.Raw]
+    nbrs: list[SensedForm]
     alive: list[int]
     dead: list[int]
     x: list[float]
@@ -72,28 +73,21 @@ class ActForm(msgspec.Struct, forbid_unknown_fields=True):
     u: list[float]
     status: str
     solve_us: float
-    nbrs: list[msgspec.Raw]
+    nbrs: list[AssumedForm]
     leader: int
     cell: list[int]
     lease_s: float
 
 
-def _fixmap(form: type[msgspec.Struct]) -> int:
-    """The msgpack fixmap byte of a map with exactly the form's fields."""
-    n = len(form.__struct_fields__)
-    assert n <= 15, form  # a fixmap holds up to 15 entries
-    return 0x80 | n
-
-
 FORMS: dict[str, type[msgspec.Struct]] = {"share": ShareForm, "sense": SenseForm, "act": ActForm}
 DECODERS = {kind: msgspec.msgpack.Decoder(form) for kind, form in FORMS.items()}
-HEADERS = {kind: _fixmap(form) for kind, form in FORMS.items()}
-SENSED = msgspec.msgpack.Decoder(SensedForm)
-SENSED_HEADER = _fixmap(SensedForm)
-ASSUMED = msgspec.msgpack.Decoder(AssumedForm)
-ASSUMED_HEADER = _fixmap(AssumedForm)
-# Encodes a message body (a dict in field order) to the same bytes as msgpack.packb(body,
-# use_bin_type=True): floats as float64, integers and strings in their shortest form
-# (tests/test_wire.py compares the two byte for byte).
+# Encodes a message body (a dict in field order, or a form) to the same bytes as
+# msgpack.packb(body, use_bin_type=True): floats as float64, integers and strings in their
+# shortest form (tests/test_wire.py compares the two byte for byte).
 ENCODER = msgspec.msgpack.Encoder()
 DecodeError = msgspec.DecodeError
+
+
+def canonical(form: msgspec.Struct, body: bytes) -> bool:
+    """Whether `body` is exactly the encoding of its decoded `form` (module docstring)."""
+    return ENCODER.encode(form) == body

@@ -169,8 +169,8 @@ def test_a_repeated_key_takes_the_last_value_by_both_paths():
 
 def test_a_map_beyond_the_references_limit_is_refused_by_both_paths_even_of_repeats():
     """The reference's msgpack refuses a map of more than 32 entries; msgspec alone would take
-    40 repeats of "id" in a neighbour's item (last wins). The typed path reads a nested item only
-    when its header names exactly its three fields, so both refuse it."""
+    40 repeats of "id" in a neighbour's item (last wins). The typed path accepts only bytes that
+    are the encoding of what it decoded (wire.canonical), so both refuse it."""
     body = body_of(REAL["act"])
     item = list(body["nbrs"][0].items())
     nested = packed_map(item + [("id", 2)] * 40)

@@ -220,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "robots, 5 s); default stress/swap16")
     split.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                        help="a scenario override (repeatable), e.g. --set duration_s=4")
+    codec = bench_sub.add_parser("codec", help="encode/decode us per message: the reference codec (msgpack) "
+                                 "against the default (msgspec's typed decoding), pair by pair")
+    codec.add_argument("--iterations", type=int, default=2000, help="calls per timing (default 2000)")
     central = bench_sub.add_parser("central", help="centralized QP vs distributed per-robot QPs, per step")
     central.add_argument("--robots", default="5,20,50,100", help="comma-separated robot counts")
     scale = bench_sub.add_parser("scale", help="how many robots stay healthy in realtime (robots per process K)")
@@ -321,6 +324,10 @@ def main(argv: list[str] | None = None) -> int:
                 return main_trust(picked or None, args.repeat, args.python, args.sets)
             if args.bench == "central":
                 return main_central([int(x) for x in args.robots.split(",")])
+            if args.bench == "codec":
+                from hocbf_swarm.bench_codec import main_codec
+
+                return main_codec(max(1, args.iterations))
             if args.bench == "split":
                 from hocbf_swarm.bench_split import main_split
 

@@ -106,9 +106,8 @@ class RobotNode:
         self.braking_steps = 0  # control steps spent braking for a silent world
         self.promised_share_timeouts = 0  # lockstep: ticks answered without a promised share (host.py)
         self.periods_missed = 0  # realtime: control periods skipped because the loop ran late (host.py)
-        # The clock estimate runs at most this far past the world's latest tick (two sensing
-        # or control periods, whichever is longer): robots never compute ahead of the world.
-        self.clock_lead_s = 2.0 / min(scenario.world.sensing_rate_hz, scenario.control.rate_hz)
+        # The clock estimate runs at most this far past the world's latest tick (Scenario.clock_lead_s)
+        self.clock_lead_s = scenario.clock_lead_s
         self.stopped = False
         self.world_heard_mono = 0.0  # lockstep: the world's last `Waiting` (it is alive, held up)
         self.lag_s = self.peer_wait_s = self.compute_s = 0.0  # lockstep timing, for the log

@@ -191,7 +191,9 @@ class WorldConfig:
     # realtime: a command that reaches the world more than this after the robot computed it
     # (world time at arrival minus its stamp, before any injected fault) waited in a queue
     # somewhere: it is dropped and counted (`commands_too_old`), never applied; the robot is
-    # then braked by command_timeout_s like a silent one. Latest value, not a backlog.
+    # then braked by command_timeout_s like a silent one. Latest value, not a backlog. One
+    # computed before the world's clock last slipped waited for the world itself: dropped and
+    # counted, but not refused as delayed (`realtime.commands_over_stall`, world/clock.py).
     max_command_age_s: float = 0.25
     # realtime: how often the world wakes to take in commands and integrate the physics steps
     # that fell due (in one closed-form batch when the inputs hold). At most this long does an
@@ -384,6 +386,13 @@ class Scenario:
     def control_period_s(self) -> float:
         """T = 1 / control.rate_hz: how long a robot holds its input."""
         return 1.0 / self.control.rate_hz
+
+    @property
+    def clock_lead_s(self) -> float:
+        """Realtime: how far past the world's latest tick a robot's clock estimate may run (two
+        sensing or control periods, whichever is longer): robots never compute ahead of the world,
+        and a command stamped more than this after a tick was computed after it."""
+        return 2.0 / min(self.world.sensing_rate_hz, self.control.rate_hz)
 
     @property
     def command_lease_s(self) -> float:

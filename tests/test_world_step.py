@@ -189,3 +189,25 @@ def test_a_command_that_queued_too_long_is_dropped_and_counted_never_applied(tmp
     summary = world.summary("running", rejects, [])
     assert summary["commands_too_old"] == [1, 0]
     assert summary["command_age_s"]["max"] == pytest.approx(0.30, rel=0.05)
+
+
+def test_a_command_that_waited_out_the_worlds_own_stall_is_dropped_not_refused(tmp_path):
+    """After the world's clock slipped (SIGSTOP, an overloaded host), the commands robots computed
+    before it, from sensing the stall made stale, reach it late: dropped and counted as too old,
+    but not refused as if a network had delayed them. One computed after the slip (beyond the
+    robots' clock lead) and as old is refused as before."""
+    from hocbf_swarm.protocol.inbox import Received
+    from hocbf_swarm.protocol.messages import RejectCounter
+    from hocbf_swarm.world.clock import _drain_actuation
+
+    world = World(two_robots(time={"mode": "realtime"}), tmp_path)
+    world.slipped_at_t = 1.0  # the stall ended at t = 1 s
+    world.step = int(round(1.4 / world.dt))
+    lead = world.s.clock_lead_s
+    rejects = RejectCounter()
+    queued = encode(command(0, 60, 1.0 + 0.5 * lead, [2.0, 0.0]))  # within the lead: computed in the stall
+    delayed = encode(command(1, 61, 1.0 + 2.0 * lead, [0.0, 1.0]))  # after it, and 0.3 s old
+    _drain_actuation(world, _Queue([Received("swarm/r/act/0", queued), Received("swarm/r/act/1", delayed)]), rejects)
+    assert world.commands_too_old.tolist() == [1, 1] and world.commands_over_stall == 1
+    assert rejects.as_dict() == {"act:too_old": 1} and rejects.senders() == {"act/1": 1}
+    assert world.summary("running", rejects, [])["realtime"]["commands_over_stall"] == 1

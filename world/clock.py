@@ -50,6 +50,11 @@ def _drain_actuation(world, act_sub, rejects: RejectCounter) -> dict[int, int]:
             world.command_age.add(max(age, 0.0))
             if age > world.s.world.max_command_age_s:
                 world.commands_too_old[rid] += 1
+                if msg.t <= world.slipped_at_t + world.s.clock_lead_s:
+                    # computed before the world's clock slipped, from sensing the stall made
+                    # stale: it waited for the world itself, not on the network (dropped, counted)
+                    world.commands_over_stall += 1
+                    continue
                 rejects.reject("act", sample.key, Rejected("too_old", f"{age:.3f} s old at t={world.t:.3f}"))
                 continue
         if lockstep and world.grid is not None:
@@ -136,6 +141,7 @@ def run_clock(world, act_sub, sense_pubs, rejects: RejectCounter, stop) -> None:
             slip = lag - max_lag
             t0 += slip
             world.clock_slip_s += slip
+            world.slipped_at_t = world.t
             target = min(world.n_steps, int((elapsed - slip) / world.dt))
         if lag > LATE_S:  # the steps run now were due more than LATE_S ago
             world.late_steps += target - world.step

@@ -153,4 +153,6 @@ def realtime_summary(world: World) -> dict[str, Any]:
     return {"realtime_lag_s": {"p50": world.lag.quantile(0.5), "p99": world.lag.quantile(0.99),
                                "max": world.lag.max if world.lag.count else None},
             "late_steps": world.late_steps, "clock_slip_s": round(world.clock_slip_s, 6),
-            "max_lag_s": world.s.world.max_lag_s}
+            "max_lag_s": world.s.world.max_lag_s,
+            # of commands_too_old: those computed before the clock slipped (clock.py), not refused
+            "commands_over_stall": world.commands_over_stall}

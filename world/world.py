@@ -115,6 +115,11 @@ class World:
         self.lag = LogHistogram(1e-5, 1e3)
         self.late_steps = 0
         self.clock_slip_s = 0.0
+        # realtime: the world time at which its clock last slipped (a stall, an overloaded host),
+        # and the commands computed before it that reached it too old: they waited out the
+        # world's own stall, and are dropped (commands_too_old) but not refused as delayed
+        self.slipped_at_t = -np.inf
+        self.commands_over_stall = 0
         self.wall_s = 0.0
         # where the result came from (hocbf_swarm/provenance.py), set by whoever starts the world
         self.provenance: dict[str, Any] | None = None

@@ -101,43 +101,28 @@ def load_rows(sweep_dir: Path) -> list[dict[str, Any]]:
     return pq.read_table(sweep_dir / "results.parquet").to_pylist()
 
 
-def plot_probability(stats: list[dict[str, Any]], out: Path) -> Path | None:
-    """P(collision) per estimator over delay x loss, each cell labelled with its interval."""
-    import matplotlib
+def plot_probability(stats: list[dict[str, Any]], out: Path, keys: list[str] | None = None) -> Path | None:
+    """P(collision) over the grid's axes (hocbf_swarm/sweep_figures.py), each cell labelled with
+    its 95 % Wilson interval; `keys`: the grid's keys (default: from sweep.json)."""
+    from hocbf_swarm.sweep_figures import DEFAULT_KEYS, Layout, axis_label, choose_layout, heatmaps, tick, values_of
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from hocbf_swarm.world.figures import text_colour_on
-
-    if not stats or "estimator" not in stats[0]:
+    if not stats:
         return None
-    estimators = sorted({c["estimator"] for c in stats}, key=str)
-    delays = sorted({c.get("network.delay") or 0.0 for c in stats})
-    losses = sorted({c.get("network.loss") or 0.0 for c in stats})
-    by = {(c["estimator"], c.get("network.delay") or 0.0, c.get("network.loss") or 0.0): c for c in stats}
-    fig, axes = plt.subplots(1, len(estimators), figsize=(3.4 * len(estimators), 3.4), squeeze=False)
-    for ax, est in zip(axes[0], estimators):
-        grid = np.array([[by[(est, d, loss)]["p_collision"] if (est, d, loss) in by else np.nan for d in delays]
-                         for loss in losses])
-        im = ax.imshow(grid, origin="lower", cmap="Reds", vmin=0.0, vmax=1.0, aspect="auto")
-        ax.set_xticks(range(len(delays)), [f"{d * 1e3:g}" for d in delays])
-        ax.set_yticks(range(len(losses)), [f"{loss * 100:g}" for loss in losses])
-        ax.set_xlabel("delay [ms]")
-        ax.set_title(str(est))
-        for (yi, xi), _ in np.ndenumerate(grid):
-            c = by.get((est, delays[xi], losses[yi]))
-            if c is not None:
-                label = f"{c['p_collision']:.2f}\n[{c['p_collision_ci_low']:.2f},{c['p_collision_ci_high']:.2f}]"
-                ax.text(xi, yi, label, ha="center", va="center", fontsize=6,
-                        color=text_colour_on(im.cmap(im.norm(c["p_collision"]))))
-    axes[0][0].set_ylabel("loss [%]")
-    fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="P(collision), 95 % Wilson interval")
-    fig.suptitle(sweep_caption(out), fontsize=8, color="0.3")
-    path = out / "fig_collision_probability.png"
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    if keys is None:
+        keys = grid_keys(out) if (out / "sweep.json").exists() else DEFAULT_KEYS
+    layout = choose_layout(stats, keys)
+    caption = sweep_caption(out)
+    if layout.averaged:  # a probability per cell is not averaged: the figure shows one slice
+        first = {k: values_of(stats, k)[0] for k in layout.averaged}
+        stats = [c for c in stats if all(c.get(k) == v for k, v in first.items())]
+        caption += " | at " + ", ".join(f"{axis_label(k)} = {tick(k, v)}" for k, v in first.items())
+        layout = Layout(layout.x, layout.y, layout.facet, ())
+    cells = {tuple(c.get(k) if k is not None else None for k in (layout.facet, layout.x, layout.y)):
+             {"value": c["p_collision"], "low": c["p_collision_ci_low"], "high": c["p_collision_ci_high"]}
+             for c in stats}
+    return heatmaps(cells, stats, layout, out, "fig_collision_probability.png",
+                    "P(collision), 95 % Wilson interval", "Reds", caption, 0.0, 1.0,
+                    text=lambda _, c: f"{c['value']:.2f}\n[{c['low']:.2f},{c['high']:.2f}]")
 
 
 def sweep_caption(sweep_dir: Path) -> str:

@@ -32,7 +32,6 @@ import csv
 import hashlib
 import itertools
 import json
-import math
 import multiprocessing
 import os
 import subprocess
@@ -296,14 +295,14 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
         return 130
     rows = [row_for(c, d) for c, d in zip(todo, dirs) if (d / "summary.json").exists()]
     write_results(rows, out)
-    figures = plot_sweep(rows, out)
+    figures = plot_sweep(rows, out, [k for k, _ in grid])
     print_table(rows)
     from hocbf_swarm.report import cell_stats, plot_probability, print_cells, write_cells
 
     keys = [k for k, _ in grid if k != "seed"]
     stats = cell_stats(rows, keys)
     write_cells(stats, out)
-    prob = plot_probability(stats, out)
+    prob = plot_probability(stats, out, keys)
     figures = figures + ([prob] if prob else [])
     print(f"per cell, over {seeds} seed(s) (cells.csv; `swarm report {out}` redraws):")
     print_cells(stats, keys)
@@ -346,74 +345,26 @@ def verify_cells(jobs_: list[tuple[str, list[str], Path]], fraction: float, jobs
     return differing
 
 
-def _grouped(rows: list[dict[str, Any]], metric: str) -> tuple[list, list, list, dict]:
-    estimators = sorted({r.get("estimator") for r in rows}, key=str)
-    delays = sorted({r.get("network.delay") or 0.0 for r in rows})
-    losses = sorted({r.get("network.loss") or 0.0 for r in rows})
-    table: dict[tuple, list[float]] = {}
-    for r in rows:
-        value = r.get(metric)
-        if value is None:
-            continue
-        key = (r.get("estimator"), r.get("network.delay") or 0.0, r.get("network.loss") or 0.0)
-        table.setdefault(key, []).append(value)
-    return estimators, delays, losses, {k: float(np.mean(v)) for k, v in table.items()}
-
-
-def plot_sweep(rows: list[dict[str, Any]], out: Path) -> list[Path]:
-    """Heatmaps per estimator over delay x loss, and min h vs delay at the smallest loss."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from hocbf_swarm.report import sweep_caption
-    from hocbf_swarm.world.figures import text_colour_on
+def plot_sweep(rows: list[dict[str, Any]], out: Path, keys: list[str] | None = None) -> list[Path]:
+    """Heatmaps of min h and collisions over the grid's axes, and min h against the first axis
+    (hocbf_swarm/sweep_figures.py); `keys`: the grid's keys (default: from sweep.json)."""
+    from hocbf_swarm.report import grid_keys, sweep_caption
+    from hocbf_swarm.sweep_figures import DEFAULT_KEYS, cell_means, choose_layout, heatmaps, min_h_lines
 
     if not rows:
         return []
+    if keys is None:
+        keys = grid_keys(out) if (out / "sweep.json").exists() else DEFAULT_KEYS
+    layout = choose_layout(rows, keys)
+    caption = sweep_caption(out)
     paths = []
     for metric, cmap in (("min_h_robot", "RdYlGn"), ("collisions", "Reds")):
-        estimators, delays, losses, mean = _grouped(rows, metric)
-        fig, axes = plt.subplots(1, len(estimators), figsize=(3.2 * len(estimators), 3.2), squeeze=False)
-        values = [v for v in mean.values() if math.isfinite(v)]
-        vmin, vmax = (min(values), max(values)) if values else (0, 1)
-        if metric == "min_h_robot":
-            bound = max(abs(vmin), abs(vmax), 1e-9)
-            vmin, vmax = -bound, bound  # zero (the safety boundary) in the middle of the colours
-        for ax, est in zip(axes[0], estimators):
-            grid = np.array([[mean.get((est, d, loss), np.nan) for d in delays] for loss in losses])
-            im = ax.imshow(grid, origin="lower", cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto")
-            ax.set_xticks(range(len(delays)), [f"{d * 1e3:g}" for d in delays])
-            ax.set_yticks(range(len(losses)), [f"{loss * 100:g}" for loss in losses])
-            ax.set_xlabel("delay [ms]")
-            ax.set_title(str(est))
-            for (yi, xi), value in np.ndenumerate(grid):
-                if np.isfinite(value):
-                    ax.text(xi, yi, f"{value:.2g}", ha="center", va="center", fontsize=7,
-                            color=text_colour_on(im.cmap(im.norm(value))))
-        axes[0][0].set_ylabel("loss [%]")
-        fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label=metric)
-        fig.suptitle(sweep_caption(out), fontsize=8, color="0.3")
-        path = out / f"fig_heatmap_{metric}.png"
-        fig.savefig(path, dpi=110, bbox_inches="tight")
-        plt.close(fig)
-        paths.append(path)
-    estimators, delays, losses, mean = _grouped(rows, "min_h_robot")
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    for est in estimators:
-        ax.plot([d * 1e3 for d in delays], [mean.get((est, d, losses[0]), np.nan) for d in delays], "o-", label=est)
-    ax.axhline(0.0, ls="--", color="k", lw=1)
-    ax.set_xlabel("delay [ms]")
-    ax.set_ylabel(r"min $h_{ij}$ [m$^2$]")
-    ax.set_title(f"min h_ij vs delay at loss {losses[0] * 100:g}%")
-    fig.suptitle(sweep_caption(out), fontsize=7, color="0.3")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    path = out / "fig_min_h_vs_delay.png"
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return paths + [path]
+        means = cell_means(rows, layout, metric)
+        bound = max((abs(v) for v in means.values()), default=1.0) or 1e-9
+        # min h: zero (the safety boundary) in the middle of the colours
+        lo, hi = (-bound, bound) if metric == "min_h_robot" else (None, None)
+        paths.append(heatmaps(means, rows, layout, out, f"fig_heatmap_{metric}.png", metric, cmap, caption, lo, hi))
+    return paths + [min_h_lines(rows, layout, out, caption)]
 
 
 def print_table(rows: list[dict[str, Any]]) -> None:

@@ -46,6 +46,7 @@ from hocbf_swarm.protocol.messages import (
     Share,
     Stats,
     Stop,
+    Waiting,
     decode,
     decode_control,
     encode,
@@ -110,6 +111,11 @@ class RobotNode:
         self.clock_lead_s = scenario.clock_lead_s
         self.stopped = False
         self.world_heard_mono = 0.0  # lockstep: the world's last `Waiting` (it is alive, held up)
+        # lockstep: the last actuation sent (seq, bytes), sent again when the world's `Waiting`
+        # names this robot for the tick it answered: the world never got it (a flood of forged
+        # actuations on this robot's key pushed it out of the world's ring before it was read)
+        self.last_act: tuple[int, bytes] | None = None
+        self.acts_resent = 0
         self.lag_s = self.peer_wait_s = self.compute_s = 0.0  # lockstep timing, for the log
         self.doorbell = doorbell or Doorbell()
         # Lockstep waits for the tick: spinning polls it; sleeping has Zenoh ring the doorbell.
@@ -221,6 +227,7 @@ class RobotNode:
                 self.stopped = True
             else:  # Waiting: the world is alive, held at a tick by a slow robot
                 self.world_heard_mono = time.monotonic()
+                self._answer_again(msg)
         while (sample := self.sense_sub.try_recv()) is not None:
             try:
                 msg = decode(sample.data, "sense", self.sense_dims, self.id)
@@ -239,6 +246,17 @@ class RobotNode:
         self._take_shares()
         self._take_tokens()
         self.release()
+
+    def _answer_again(self, waiting: Waiting) -> None:
+        """Lockstep: the world waits for this robot's answer to the tick it already answered
+        (seq = step + 1): send the same bytes again. The world takes a seq once, so a copy of
+        one it did get counts as a stale command, never as a second input."""
+        last = self.last_act
+        if self.lockstep and last is not None and self.id in waiting.robots and last[0] == waiting.step + 1:
+            self.act_pub.put(last[1])
+            self.acts_resent += 1
+            log.warning("robot %d: the world is waiting for step %d, which it answered: sent again", self.id,
+                        waiting.step)
 
     def _take_shares(self) -> None:
         """The shares that arrived, admitted (protocol/intake.py) into the injector. One loop
@@ -421,11 +439,13 @@ class RobotNode:
             self.scope.move(seq, share_p)
             self.scope.publish(share)
             cell = self.scope.cell
-        self.act_pub.put(encode(Actuation(
+        act = encode(Actuation(
             self.id, seq, now, out.u, out.status.value, out.solve_time_s * 1e6,
             tuple(Assumed(a.id, a.u_hat, a.age_s) for a in out.neighbours), self.leader_code(), cell,
             self.s.command_lease_s,
-        )))
+        ))
+        self.act_pub.put(act)
+        self.last_act = (seq, act)
         self.sent["act"] += 1
         self.sent["share"] += 1
 
@@ -478,8 +498,10 @@ class RobotNode:
         cell = self.scope.cell if self.scope is not None else ()  # no share: the cell stays
         if self.scope is not None:
             self.scope.history[seq] = cell
-        self.act_pub.put(encode(Actuation(self.id, seq, self.world_time(), u, "braking", 0.0, (), self.leader_code(),
-                                          cell, self.s.command_lease_s)))
+        act = encode(Actuation(self.id, seq, self.world_time(), u, "braking", 0.0, (), self.leader_code(), cell,
+                               self.s.command_lease_s))
+        self.act_pub.put(act)
+        self.last_act = (seq, act)
         self.sent["act"] += 1
 
     def stats(self) -> Stats:
@@ -508,5 +530,5 @@ class RobotNode:
                    "resubscriptions": self.scope.resubscriptions if self.scope is not None else 0,
                    "reject_senders_omitted": self.rejects.omitted_senders(),
                    "promised_share_timeouts": self.promised_share_timeouts,
-                   "periods_missed": self.periods_missed}
+                   "periods_missed": self.periods_missed, "acts_resent": self.acts_resent}
         return Stats(self.id, dict(self.sent), links, control, self.rejects.as_dict(), self.rejects.senders())

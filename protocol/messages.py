@@ -196,7 +196,7 @@ STAT_COUNTERS = ("received", "dropped_loss", "dropped_partition", "duplicated", 
 # What a robot's controller counted over the run (agents/node.py, RobotNode.stats).
 CONTROL_COUNTERS = ("steps", "not_solved", "cap_exceeded_steps", "candidates_max", "rows_max", "detours",
                     "braking_steps", "resubscriptions", "reject_senders_omitted", "promised_share_timeouts",
-                    "periods_missed")
+                    "periods_missed", "acts_resent")
 # A stats report lists at most this many senders of rejected messages (the largest counts); the
 # rest are summed in control["reject_senders_omitted"]. Totals per channel:reason are complete.
 MAX_REJECT_SENDERS = 64

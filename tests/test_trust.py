@@ -243,3 +243,31 @@ def test_fail_degraded_turns_a_clean_but_degraded_run_into_exit_5(tmp_path):
         write_json_atomic(tmp_path / "summary.json", {"health": {"verdict": verdict}})
         assert exit_status(code, tmp_path, asked) == expected
     assert exit_status(0, tmp_path / "missing", True) == 0  # no summary: the launcher's own status
+
+
+def test_a_lockstep_robot_named_by_the_worlds_waiting_for_a_tick_it_answered_sends_its_answer_again():
+    """A flood of forged actuations on robot 1's key can push its genuine answer out of the
+    world's ring before the world reads it; the world then waits, naming robot 1 in `Waiting`
+    every deadline. The robot sends the same bytes again (the world takes a seq once), and only
+    for the tick it answered."""
+    from hocbf_swarm.agents.node import RobotNode
+    from hocbf_swarm.protocol import keys
+    from hocbf_swarm.protocol.messages import Sense, Waiting, decode, encode
+
+    s = load("case_study", ["time.mode=lockstep"])
+    bus = Bus()
+    node, world = RobotNode(s, 0, "rw", InprocSession(bus)), InprocSession(bus)
+    acts = world.subscribe_inproc(keys.channel_wildcard("rw", "act"), 64, remote_only=True)
+    tick = Sense(0, 0, 0.0, np.asarray(s.starts[0]), np.zeros(2), (), tuple(range(s.n_robots)))
+    world.put(keys.robot_key("rw", "sense", 0), encode(tick))
+    node.pump()
+    node.answer_tick(node.tick, 0)
+    assert len(acts) == 1 and decode(acts[0].data, "act", 2).seq == 1
+    for waiting in (Waiting(0, (1, 2)), Waiting(1, (0,))):  # another robot's wait; a tick not yet answered
+        world.put(keys.control_key("rw"), encode(waiting))
+        node.pump()
+    assert len(acts) == 1 and node.acts_resent == 0
+    world.put(keys.control_key("rw"), encode(Waiting(0, (0, 3))))
+    node.pump()
+    assert len(acts) == 2 and acts[1].data == acts[0].data and node.acts_resent == 1
+    assert node.stats().control["acts_resent"] == 1

@@ -636,8 +636,8 @@ def _typed(data: bytes, kind: str, dims: Dims, key_id: int | None) -> Message | 
         form: Any = wire.DECODERS[kind].decode(body)
     except wire.DecodeError:  # a ValidationError too
         return None
-    if not wire.canonical(form, body):  # a repeated key, an integer for a float, ... (wire.py)
-        return None
+    if not (body[0] == wire.SHARE_HEADER if kind == "share" else wire.canonical(form, body)):
+        return None  # a repeated key, or (nested) a map the reference's limits refuse (wire.py)
     if form.schema != SCHEMA_VERSION or form.kind != kind or not 0 <= form.id <= MAX_ROBOT_ID:
         return None
     if key_id is not None and form.id != key_id:
@@ -656,8 +656,8 @@ def _typed_share(f: wire.ShareForm, dims: Dims) -> Share | None:
     if not (0 <= f.seq <= 2**53 and len(f.p) == dim and len(f.v) == dim and len(f.u) == dim
             and _finite(f.t, f.t_sent, *f.p, *f.v, *f.u)):
         return None
-    return Share(f.id, f.seq, f.t, np.array(f.p, dtype=float), np.array(f.v, dtype=float),
-                 np.array(f.u, dtype=float), f.t_sent)
+    pvu = np.array(f.p + f.v + f.u, dtype=float)  # one array, three views: p, v, u
+    return Share(f.id, f.seq, f.t, pvu[:dim], pvu[dim:2 * dim], pvu[2 * dim:], f.t_sent)
 
 
 def _typed_ids(ids: list[int]) -> bool:

@@ -19,6 +19,9 @@ write exactly that (protocol/messages.encode). It closes the traps of typed deco
   the reference, which accepts it with the same values.
 - msgspec refuses a bool for an int or a float, as the reference does.
 - Arrays and strings have no length limit here: messages.py bounds each as the reference does.
+A share holds no nested map, so for it one byte suffices: its map header must be the fixmap of
+exactly its nine fields (`SHARE_HEADER`), which leaves no room for a repeated key; integers,
+float32 and the like give the reference's values.
 """
 
 from __future__ import annotations
@@ -86,6 +89,7 @@ DECODERS = {kind: msgspec.msgpack.Decoder(form) for kind, form in FORMS.items()}
 # shortest form (tests/test_wire.py compares the two byte for byte).
 ENCODER = msgspec.msgpack.Encoder()
 DecodeError = msgspec.DecodeError
+SHARE_HEADER = 0x80 | len(ShareForm.__struct_fields__)  # a fixmap of exactly the share's fields
 
 
 def canonical(form: msgspec.Struct, body: bytes) -> bool:

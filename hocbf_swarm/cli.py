@@ -11,6 +11,7 @@ network faults, and read what they left.
     swarm certs DIR --robots N                                a CA and certificates, for --tls DIR
     swarm config router --run-id ID --credentials DIR --robots N   an external zenohd's config
     swarm plot RUN_DIR                                        redraw a run's figures
+    swarm rerun RUN_DIR [--out FILE.rrd|spawn]                a rerun recording of a finished run
     swarm summarize RUN_DIR                                   rebuild summary.json from the record
     swarm bench qp [--iterations N] [--model M|all]           time the per-robot QP (per robot model)
     swarm report SWEEP_DIR                                    per-cell statistics over seeds, figures
@@ -206,6 +207,11 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("sweep_dir", type=Path, help="a directory `swarm sweep` wrote (its results.csv)")
     plot = sub.add_parser("plot", help="redraw the figures of a run directory")
     plot.add_argument("run_dir", type=Path, help="a run directory (its scenario.json and timeseries/)")
+
+    rerun = sub.add_parser("rerun", help="build a rerun recording from a finished run's record (old runs too)")
+    rerun.add_argument("run_dir", type=Path, help="a run directory (its scenario.json and timeseries/)")
+    rerun.add_argument("--out", default=None, metavar="FILE.rrd|spawn",
+                       help="where to write it (default RUN_DIR/recording.rrd), or spawn a viewer")
 
     bench = sub.add_parser("bench", help="benchmarks (timing, not tests)")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
@@ -420,6 +426,16 @@ def main(argv: list[str] | None = None) -> int:
             out = summarize(args.run_dir, args.status)
             print(json.dumps({k: out[k] for k in ("status", "simulated_s", "collisions", "min_h_robot",
                                                   "goals_reached", "rebuilt")}, indent=2))
+            return 0
+        if args.command == "rerun":
+            from hocbf_swarm.world.replay import replay
+
+            if not (args.run_dir / "scenario.json").exists() or not (args.run_dir / "timeseries").is_dir():
+                print(f"error: {args.run_dir} holds no run record (scenario.json and timeseries/)", file=sys.stderr)
+                return 2
+            path = replay(args.run_dir, scen.load(args.run_dir / "scenario.json"), args.out)
+            if path is not None:
+                print(f"recording: {path} (open it with: rerun {path})")
             return 0
         if args.command == "plot":
             from hocbf_swarm.world.figures import plot_run

@@ -43,14 +43,15 @@ class RerunView:
                                                 labels=[f"goal {i}" for i in range(len(goals))]), static=True)
 
     def log(self, t: float, p: np.ndarray, min_h: tuple[float, float, float],
-            extras: np.ndarray | None = None) -> None:
-        """`extras`: (N, k) of the models' extra state, theta first (NaN for no heading)."""
+            extras: np.ndarray | None = None, colors: np.ndarray | None = None) -> None:
+        """`extras`: (N, k) of the models' extra state, theta first (NaN for no heading);
+        `colors`: (N, 3) the robots' colours (world/replay.py: their QP status)."""
         if t + 1e-12 < self.next_t:
             return
         self.next_t = t + 1.0 / RATE_HZ
         rr = self.rr
         self.rec.set_time("sim_time", duration=t)
-        self.rec.log("world/robots", rr.Points2D(p[:, :2], radii=self.radius,
+        self.rec.log("world/robots", rr.Points2D(p[:, :2], radii=self.radius, colors=colors,
                                                  labels=[str(i) for i in range(len(p))]))
         if extras is not None and extras.shape[1] and np.isfinite(extras[:, 0]).any():
             has = np.isfinite(extras[:, 0])

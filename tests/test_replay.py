@@ -1,0 +1,49 @@
+"""`swarm rerun RUN_DIR`: a recording from a finished run's record, for runs made without --rerun."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import subprocess
+import sys
+
+import numpy as np
+
+from hocbf_swarm import api
+from hocbf_swarm.inproc import run_inproc
+from hocbf_swarm.world.replay import BRAKED_COLOUR, STATUS_COLOURS, replay, status_colours
+
+
+def test_a_finished_run_becomes_a_recording_with_every_entity(tmp_path):
+    s = api.load_scenario("crossing", ["time.transport=inproc", "time.mode=lockstep", "world.figures=false",
+                                       "duration_s=2"])
+    logging.disable(logging.CRITICAL)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            run_inproc(s, tmp_path / "r")
+    finally:
+        logging.disable(logging.NOTSET)
+    assert not (tmp_path / "r" / "recording.rrd").exists()  # made without --rerun
+    path = replay(tmp_path / "r", s)
+    assert path == tmp_path / "r" / "recording.rrd"
+    data = path.read_bytes()
+    assert data[:4] == b"RRF2"  # rerun's file magic
+    for entity in (b"world/robots", b"world/velocities", b"world/goals", b"world/workspace",
+                   b"safety/min_h_robot", b"sim_time"):
+        assert entity in data, entity
+    out = subprocess.run([sys.executable, "-m", "hocbf_swarm", "rerun", str(tmp_path / "r"), "--out",
+                          str(tmp_path / "again.rrd")], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and (tmp_path / "again.rrd").stat().st_size > 1000, out.stderr
+    assert "rerun " in out.stdout
+
+
+def test_a_directory_without_a_record_is_an_error_that_says_so(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "hocbf_swarm", "rerun", str(tmp_path)], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 2 and "no run record" in out.stderr
+
+
+def test_robots_are_coloured_by_qp_status_and_grey_when_braked():
+    colours = status_colours(np.array([0, 1, 2, 3, 0]), np.array([0, 0, 0, 0, 1]))
+    assert (colours[:4] == STATUS_COLOURS).all() and (colours[4] == BRAKED_COLOUR).all()

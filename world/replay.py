@@ -1,0 +1,73 @@
+"""`swarm rerun RUN_DIR`: a rerun recording built from a finished run's record (world/recorder.py),
+for runs recorded without `--rerun` and runs from before it existed.
+
+The recording holds what a live view holds (world/live.py: the workspace, obstacles and goals,
+robot positions and headings, min h_ij, min h_obs and min h_wall on the `sim_time` timeline at
+its rate), and from the record also each robot's velocity (an arrow of 0.2 s of motion) and its QP status as a
+colour (solved green, infeasible orange, failed red, backup blue; braked by the world grey).
+Written to RUN_DIR/recording.rrd unless told otherwise (`rerun RUN_DIR/recording.rrd` opens
+it), or streamed to a spawned viewer.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from hocbf_swarm.spec import Scenario
+from hocbf_swarm.world.live import RerunView
+from hocbf_swarm.world.recorder import load_safety, load_trajectories
+
+STATUS_COLOURS = np.array([[40, 160, 60], [240, 140, 20], [210, 30, 30], [40, 90, 220]], dtype=np.uint8)
+BRAKED_COLOUR = np.array([130, 130, 130], dtype=np.uint8)
+ARROW_S = 0.2  # a velocity arrow shows where the robot is 0.2 s later at that velocity
+
+
+def status_colours(qp_status: np.ndarray, braked: np.ndarray | None) -> np.ndarray:
+    """(N, 3) colours of the robots' QP statuses (0 solved ... 3 backup); grey where braked."""
+    colours = STATUS_COLOURS[np.clip(qp_status.astype(int), 0, len(STATUS_COLOURS) - 1)]
+    if braked is not None:
+        colours[braked.astype(bool)] = BRAKED_COLOUR
+    return colours
+
+
+def _braked(run_dir: Path, steps: int, n: int) -> np.ndarray | None:
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(run_dir / "timeseries", columns=["step", "robot", "braked"])
+    table = table.sort_by([("step", "ascending"), ("robot", "ascending")])
+    return table.column("braked").to_numpy().reshape(steps, n)
+
+
+def replay(run_dir: Path, scenario: Scenario, target: str | None = None) -> Path | None:
+    """Build the recording of `run_dir` (whose scenario.json is `scenario`) into `target` (a .rrd
+    path, default RUN_DIR/recording.rrd, or "spawn"); returns the file written (None when
+    spawned). Raises FileNotFoundError for a directory without a record."""
+    run_dir = Path(run_dir)
+    if not (run_dir / "timeseries").is_dir():
+        raise FileNotFoundError(f"{run_dir} holds no run record (timeseries/)")
+    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
+    out = target or str(run_dir / "recording.rrd")
+    view = RerunView(out, str(summary.get("run_id") or run_dir.name), scenario)
+    traj = load_trajectories(run_dir)
+    safety = load_safety(run_dir)
+    t, p, v = traj["t"], traj["p"], traj["v"]
+    steps, n = traj["qp_status"].shape
+    braked = _braked(run_dir, steps, n)
+    by_step = {int(s): k for k, s in enumerate(safety["step"])}
+    first = int(safety["step"][0]) if len(safety["step"]) else 0
+    rr, rec = view.rr, view.rec
+    for k in range(steps):
+        if t[k] + 1e-12 < view.next_t:
+            continue
+        j = by_step.get(first + k)
+        min_h = tuple(float(safety[name][j]) if j is not None else np.nan
+                      for name in ("min_h_robot", "min_h_obstacle", "min_h_wall"))
+        extras = traj["theta"][k][:, None] if "theta" in traj else None
+        colours = status_colours(traj["qp_status"][k], braked[k] if braked is not None else None)
+        view.log(float(t[k]), p[k], min_h, extras, colours)  # sets sim_time, moves next_t on by 1 / RATE_HZ
+        rec.log("world/velocities", rr.Arrows2D(origins=p[k, :, :2], vectors=v[k, :, :2] * ARROW_S))
+    view.close()
+    return None if out == "spawn" else Path(out)

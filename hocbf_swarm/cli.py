@@ -430,6 +430,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "rerun":
             from hocbf_swarm.world.replay import replay
 
+            if os.environ.get("RERUN", "").lower() == "off":
+                print("error: RERUN=off is set in the environment: rerun-sdk would write nothing", file=sys.stderr)
+                return 2
             if not (args.run_dir / "scenario.json").exists() or not (args.run_dir / "timeseries").is_dir():
                 print(f"error: {args.run_dir} holds no run record (scenario.json and timeseries/)", file=sys.stderr)
                 return 2

@@ -149,12 +149,19 @@ def write_results(rows: list[dict[str, Any]], out: Path) -> None:
     os.replace(out / "results.parquet.tmp", out / "results.parquet")
 
 
+def cell_sets(sets: list[str]) -> list[str]:
+    """A cell's sets: no figures and no rerun recording of its own (`swarm plot RUN_DIR` and
+    `swarm rerun RUN_DIR` make them later) unless the sets ask for them."""
+    for key in ("world.figures", "world.recording"):
+        if not any(item.startswith(key + "=") for item in sets):
+            sets = [f"{key}=false", *sets]
+    return sets
+
+
 def run_one(scenario: str, sets: list[str], run_dir: Path) -> int:
-    """One complete `swarm run` of a cell, its output in <run_dir>.log beside it, without the
-    run's own figures (`swarm plot RUN_DIR` draws them) unless the sets ask for them."""
+    """One complete `swarm run` of a cell, its output in <run_dir>.log beside it (`cell_sets`)."""
     args = [sys.executable, "-m", "hocbf_swarm", "run", scenario, "--out", str(run_dir), "--quiet"]
-    if not any(item.startswith("world.figures=") for item in sets):
-        sets = ["world.figures=false", *sets]
+    sets = cell_sets(sets)
     for item in sets:
         args += ["--set", item]
     run_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -171,8 +178,7 @@ def run_one_here(scenario: str, sets: list[str], run_dir: Path) -> int:
     (exit 1, the traceback in its log), never the worker's."""
     from hocbf_swarm.launcher import run_swarm
 
-    if not any(item.startswith("world.figures=") for item in sets):
-        sets = ["world.figures=false", *sets]
+    sets = cell_sets(sets)
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     with open(run_dir.parent / f"{run_dir.name}.log", "w") as log, contextlib.redirect_stdout(log), \
             contextlib.redirect_stderr(log):

@@ -203,6 +203,10 @@ class WorldConfig:
     # the run's PNG figures at the end (`swarm plot RUN_DIR` draws them later); sweeps turn
     # them off, as drawing costs more than a short in-process run itself
     figures: bool = True
+    # RUN_DIR/recording.rrd at the end, built from the record (world/replay.py; `rerun FILE`
+    # opens it; ~1 s for the default run); RERUN=off in the environment turns it off too, and
+    # sweeps do (world.recording=false). A run recorded live with --rerun gets no second one.
+    recording: bool = True
 
     def check(self, path: str, dim: int) -> None:
         for key in ("physics_dt_s", "sensing_rate_hz", "command_timeout_s", "connect_timeout_s",

@@ -10,6 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# Runs under test write no rerun recording at their end (world.recording; ~1 s each over ~200
+# runs): the tests of the recording, and of --rerun, run with RERUN taken out of their env.
+os.environ["RERUN"] = "off"
+
+
+def env_with_rerun() -> dict[str, str]:
+    """This environment without RERUN=off: for a run that must record its rerun view."""
+    return {k: v for k, v in os.environ.items() if k != "RERUN"}
+
 
 @pytest.fixture
 def rng() -> np.random.Generator:

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import env_with_rerun
 from test_pinned_trajectories import CASES, PINNED
 
 from hocbf_swarm.protocol.inbox import Received
@@ -126,7 +127,7 @@ def test_an_in_process_run_records_its_rerun_view_and_the_view_does_not_move_it(
             "--set", "world.figures=false", "--quiet"]
     rrd = tmp_path / "view.rrd"
     viewed = subprocess.run([*SWARM, "run", "crossing", *sets, "--out", str(tmp_path / "a"), "--rerun", str(rrd)],
-                            capture_output=True, text=True, timeout=300)
+                            capture_output=True, text=True, timeout=300, env=env_with_rerun())
     plain = subprocess.run([*SWARM, "run", "crossing", *sets, "--out", str(tmp_path / "b")], capture_output=True,
                            text=True, timeout=300)
     assert viewed.returncode == 0 and plain.returncode == 0, viewed.stderr[-2000:] + plain.stderr[-2000:]

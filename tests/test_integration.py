@@ -22,6 +22,7 @@ import msgpack
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from conftest import env_with_rerun
 
 from hocbf_swarm.protocol.messages import SCHEMA_VERSION
 
@@ -34,9 +35,12 @@ FIGURES = ["fig3_1_positions.png", "fig3_2_trajectories.png", "fig3_3_min_h_robo
 NO_FIGURES = ["--set", "world.figures=false"]  # the default run below checks them; each costs ~2 s
 
 
-def swarm_run(out: Path, *args: str, timeout: float = 240, figures: bool = False) -> subprocess.CompletedProcess:
+def swarm_run(out: Path, *args: str, timeout: float = 240, figures: bool = False,
+              rerun: bool = False) -> subprocess.CompletedProcess:
+    """`swarm run`; `rerun`: with RERUN taken out of the environment (tests/conftest.py)."""
     return subprocess.run([*SWARM, "run", "--out", str(out), *args, *([] if figures else NO_FIGURES)],
-                          capture_output=True, text=True, timeout=timeout, start_new_session=True)
+                          capture_output=True, text=True, timeout=timeout, start_new_session=True,
+                          env=env_with_rerun() if rerun else None)
 
 
 def summary(out: Path) -> dict:
@@ -62,7 +66,7 @@ def no_process_left(run_id: str) -> bool:
 
 def test_default_scenario_is_safe_and_reaches_every_goal_from_six_processes(tmp_path):
     out = tmp_path / "run"
-    proc = swarm_run(out, figures=True)  # `swarm run`, nothing else
+    proc = swarm_run(out, figures=True, rerun=True)  # `swarm run`, nothing else
     assert proc.returncode == 0, proc.stderr[-3000:]
     s = summary(out)
     assert s["status"] == "completed"
@@ -90,6 +94,8 @@ def test_default_scenario_is_safe_and_reaches_every_goal_from_six_processes(tmp_
     assert np.all(np.linalg.norm(np.stack([table["u_x"].to_numpy(), table["u_y"].to_numpy()]), axis=0) <= 2.0 + 1e-9)
     for name in FIGURES:
         assert (out / name).stat().st_size > 10_000, name
+    recording = (out / "recording.rrd").read_bytes()  # and the rerun recording, from the record
+    assert recording[:4] == b"RRF2" and b"world/robots" in recording and b"world/velocities" in recording
     assert "collisions" in proc.stdout and "goals_reached" in proc.stdout
 
 
@@ -245,7 +251,7 @@ def test_a_bad_scenario_fails_fast_naming_the_key_and_value(tmp_path):
 def test_a_run_can_be_recorded_for_the_rerun_viewer(tmp_path):
     out = tmp_path / "run"
     rrd = tmp_path / "view.rrd"
-    proc = swarm_run(out, "crossing", "--set", "duration_s=3.0", "--rerun", str(rrd))
+    proc = swarm_run(out, "crossing", "--set", "duration_s=3.0", "--rerun", str(rrd), rerun=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = rrd.read_bytes()
     assert data[:4] == b"RRF2"  # rerun's file magic

@@ -9,13 +9,14 @@ import subprocess
 import sys
 
 import numpy as np
+from conftest import env_with_rerun
 
 from hocbf_swarm import api
 from hocbf_swarm.inproc import run_inproc
 from hocbf_swarm.world.replay import BRAKED_COLOUR, STATUS_COLOURS, replay, status_colours
 
 
-def test_a_finished_run_becomes_a_recording_with_every_entity(tmp_path):
+def test_a_finished_run_becomes_a_recording_with_every_entity(tmp_path, monkeypatch):
     s = api.load_scenario("crossing", ["time.transport=inproc", "time.mode=lockstep", "world.figures=false",
                                        "duration_s=2"])
     logging.disable(logging.CRITICAL)
@@ -24,7 +25,8 @@ def test_a_finished_run_becomes_a_recording_with_every_entity(tmp_path):
             run_inproc(s, tmp_path / "r")
     finally:
         logging.disable(logging.NOTSET)
-    assert not (tmp_path / "r" / "recording.rrd").exists()  # made without --rerun
+    assert not (tmp_path / "r" / "recording.rrd").exists()  # RERUN=off under test (tests/conftest.py)
+    monkeypatch.delenv("RERUN")  # rerun-sdk itself writes nothing under RERUN=off
     path = replay(tmp_path / "r", s)
     assert path == tmp_path / "r" / "recording.rrd"
     data = path.read_bytes()
@@ -33,17 +35,43 @@ def test_a_finished_run_becomes_a_recording_with_every_entity(tmp_path):
                    b"safety/min_h_robot", b"sim_time"):
         assert entity in data, entity
     out = subprocess.run([sys.executable, "-m", "hocbf_swarm", "rerun", str(tmp_path / "r"), "--out",
-                          str(tmp_path / "again.rrd")], capture_output=True, text=True, timeout=120)
+                          str(tmp_path / "again.rrd")], capture_output=True, text=True, timeout=120,
+                         env=env_with_rerun())
     assert out.returncode == 0 and (tmp_path / "again.rrd").stat().st_size > 1000, out.stderr
     assert "rerun " in out.stdout
 
 
-def test_a_directory_without_a_record_is_an_error_that_says_so(tmp_path):
+def test_a_directory_without_a_record_or_rerun_off_is_an_error_that_says_so(tmp_path):
     out = subprocess.run([sys.executable, "-m", "hocbf_swarm", "rerun", str(tmp_path)], capture_output=True,
-                         text=True, timeout=60)
+                         text=True, timeout=60, env=env_with_rerun())
     assert out.returncode == 2 and "no run record" in out.stderr
+    out = subprocess.run([sys.executable, "-m", "hocbf_swarm", "rerun", str(tmp_path)], capture_output=True,
+                         text=True, timeout=60)  # RERUN=off (tests/conftest.py)
+    assert out.returncode == 2 and "RERUN=off" in out.stderr
 
 
 def test_robots_are_coloured_by_qp_status_and_grey_when_braked():
     colours = status_colours(np.array([0, 1, 2, 3, 0]), np.array([0, 0, 0, 0, 1]))
     assert (colours[:4] == STATUS_COLOURS).all() and (colours[4] == BRAKED_COLOUR).all()
+
+
+def _run_here(run_dir, *sets):
+    s = api.load_scenario("crossing", ["time.transport=inproc", "time.mode=lockstep", "world.figures=false",
+                                       "duration_s=1", *sets])
+    logging.disable(logging.CRITICAL)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            run_inproc(s, run_dir)
+    finally:
+        logging.disable(logging.NOTSET)
+
+
+def test_every_run_writes_its_recording_unless_told_not_to(tmp_path, monkeypatch):
+    monkeypatch.delenv("RERUN", raising=False)
+    _run_here(tmp_path / "default")
+    assert (tmp_path / "default" / "recording.rrd").read_bytes()[:4] == b"RRF2"
+    _run_here(tmp_path / "off", "world.recording=false")
+    assert not (tmp_path / "off" / "recording.rrd").exists()
+    monkeypatch.setenv("RERUN", "off")
+    _run_here(tmp_path / "env")
+    assert not (tmp_path / "env" / "recording.rrd").exists()

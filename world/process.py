@@ -193,3 +193,11 @@ def finish_run(world: World, run_dir: Path, status: str, rejects: RejectCounter,
                 plot_formation(run_dir, world.s, *errors)
         except Exception:  # figures are a convenience; the data and summary are already safe
             log.exception("could not draw the figures")
+    if (world.step > 1 and world.s.world.recording and world.view is None and status != "interrupted"
+            and os.environ.get("RERUN", "").lower() != "off"):
+        try:
+            from hocbf_swarm.world.replay import replay
+
+            replay(run_dir, world.s)
+        except Exception:  # like the figures: a convenience (`swarm rerun RUN_DIR` makes it later)
+            log.exception("could not write the rerun recording")

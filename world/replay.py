@@ -6,7 +6,8 @@ robot positions and headings, min h_ij, min h_obs and min h_wall on the `sim_tim
 its rate), and from the record also each robot's velocity (an arrow of 0.2 s of motion) and its QP status as a
 colour (solved green, infeasible orange, failed red, backup blue; braked by the world grey).
 Written to RUN_DIR/recording.rrd unless told otherwise (`rerun RUN_DIR/recording.rrd` opens
-it), or streamed to a spawned viewer.
+it), or streamed to a spawned viewer. Every run writes it at its end (world/process.finish_run)
+unless `world.recording = false` or RERUN=off (under which rerun-sdk writes nothing at all).
 """
 
 from __future__ import annotations

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import logging
 import subprocess
 import sys
@@ -32,7 +33,7 @@ def test_a_finished_run_becomes_a_recording_with_every_entity(tmp_path, monkeypa
     data = path.read_bytes()
     assert data[:4] == b"RRF2"  # rerun's file magic
     for entity in (b"world/robots", b"world/velocities", b"world/goals", b"world/workspace",
-                   b"safety/min_h_robot", b"sim_time"):
+                   b"safety/min_h_robot", b"safety/pairs/", b"sim_time"):
         assert entity in data, entity
     out = subprocess.run([sys.executable, "-m", "hocbf_swarm", "rerun", str(tmp_path / "r"), "--out",
                           str(tmp_path / "again.rrd")], capture_output=True, text=True, timeout=120,
@@ -75,3 +76,14 @@ def test_every_run_writes_its_recording_unless_told_not_to(tmp_path, monkeypatch
     monkeypatch.setenv("RERUN", "off")
     _run_here(tmp_path / "env")
     assert not (tmp_path / "env" / "recording.rrd").exists()
+
+
+def test_contacts_are_events_on_the_timeline(tmp_path, monkeypatch):
+    """A run without pair rows collides (tests/test_integration.py's case, in process): its
+    contacts are in the recording as events."""
+    monkeypatch.delenv("RERUN", raising=False)
+    _run_here(tmp_path / "hit", "control.inter_robot=false", "duration_s=4")
+    assert json.loads((tmp_path / "hit" / "summary.json").read_text())["collisions"] > 0
+    assert b"events/contacts" in (tmp_path / "hit" / "recording.rrd").read_bytes()
+    _run_here(tmp_path / "clean", "duration_s=4")  # the same crossing with its rows: no contact, no events
+    assert b"events/contacts" not in (tmp_path / "clean" / "recording.rrd").read_bytes()

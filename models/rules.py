@@ -56,6 +56,14 @@ def max_safe_speed(radius_m: float, clearance_m: float, reaction_s: float, age_s
     return max(0.0, -c / b)
 
 
+def backup_sampling_margin_m(period_s: float, accel_bound: float, alpha: float) -> float:
+    """The backup barrier's sampling margin at one end of a pair (agents/barriers/backup.py): the
+    linearisation in u_i leaves out at most 3 (T (u_max + alpha))^2 / (4 alpha), and the
+    sampled braking stops up to alpha T^2 / 8 beyond the continuous stop point."""
+    T = period_s
+    return 3.0 * (T * (accel_bound + alpha)) ** 2 / (4.0 * alpha) + alpha * T**2 / 8
+
+
 def speed_limit_mps(s: Scenario) -> float | None:
     """`control.speed_limit` in m/s (None: "off"). "auto": `max_safe_speed` for the swarm's
     weakest brakes, largest acceleration bound and largest two output offsets, the clearance
@@ -78,7 +86,7 @@ def speed_limit_mps(s: Scenario) -> float | None:
         if isinstance(c.margin, float):
             margin = c.margin
         elif math.isfinite(alpha):
-            margin = 2.0 * (3.0 * (T * (u + alpha)) ** 2 / (4.0 * alpha) + alpha * T * T / 8.0)
+            margin = 2.0 * backup_sampling_margin_m(T, u, alpha)
         else:
             margin = 0.0
         delay = s.network.delay_bound_s("share")

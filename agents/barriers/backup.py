@@ -26,6 +26,7 @@ from hocbf_swarm.agents.hocbf import Rows
 from hocbf_swarm.agents.margins import knowledge_errors, state_errors
 from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.models.base import Array, RobotModel
+from hocbf_swarm.models.rules import backup_sampling_margin_m
 
 
 class Backup:
@@ -36,8 +37,7 @@ class Backup:
         return point_mass(model)
 
     def sampling_margins(self, robot: RobotSetup) -> tuple[float, float]:
-        T, a, alpha = robot.period_s, robot.accel_bound, robot.alpha
-        one_end = 3.0 * (T * (a + alpha)) ** 2 / (4.0 * alpha) + alpha * T**2 / 8
+        one_end = backup_sampling_margin_m(robot.period_s, robot.accel_bound, robot.alpha)
         return 2.0 * one_end, one_end
 
     def static_rows(self, robot: RobotSetup, state: RobotState) -> Rows:

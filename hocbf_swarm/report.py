@@ -95,6 +95,16 @@ def grid_keys(sweep_dir: Path) -> list[str]:
     return [k for k, _ in meta["grid"] if k != "seed"]
 
 
+def figure_keys(sweep_dir: Path, keys: list[str] | None) -> list[str]:
+    """The keys a sweep's figures are drawn over: `keys` if given, else its grid's (sweep.json),
+    else the default sweep's (hocbf_swarm/sweep_figures.py)."""
+    from hocbf_swarm.sweep_figures import DEFAULT_KEYS
+
+    if keys is not None:
+        return keys
+    return grid_keys(sweep_dir) if (Path(sweep_dir) / "sweep.json").exists() else DEFAULT_KEYS
+
+
 def load_rows(sweep_dir: Path) -> list[dict[str, Any]]:
     import pyarrow.parquet as pq
 
@@ -104,13 +114,11 @@ def load_rows(sweep_dir: Path) -> list[dict[str, Any]]:
 def plot_probability(stats: list[dict[str, Any]], out: Path, keys: list[str] | None = None) -> Path | None:
     """P(collision) over the grid's axes (hocbf_swarm/sweep_figures.py), each cell labelled with
     its 95 % Wilson interval; `keys`: the grid's keys (default: from sweep.json)."""
-    from hocbf_swarm.sweep_figures import DEFAULT_KEYS, Layout, axis_label, choose_layout, heatmaps, tick, values_of
+    from hocbf_swarm.sweep_figures import Layout, axis_label, choose_layout, heatmaps, tick, values_of
 
     if not stats:
         return None
-    if keys is None:
-        keys = grid_keys(out) if (out / "sweep.json").exists() else DEFAULT_KEYS
-    layout = choose_layout(stats, keys)
+    layout = choose_layout(stats, figure_keys(out, keys))
     caption = sweep_caption(out)
     if layout.averaged:  # a probability per cell is not averaged: the figure shows one slice
         first = {k: values_of(stats, k)[0] for k in layout.averaged}

@@ -354,14 +354,12 @@ def verify_cells(jobs_: list[tuple[str, list[str], Path]], fraction: float, jobs
 def plot_sweep(rows: list[dict[str, Any]], out: Path, keys: list[str] | None = None) -> list[Path]:
     """Heatmaps of min h and collisions over the grid's axes, and min h against the first axis
     (hocbf_swarm/sweep_figures.py); `keys`: the grid's keys (default: from sweep.json)."""
-    from hocbf_swarm.report import grid_keys, sweep_caption
-    from hocbf_swarm.sweep_figures import DEFAULT_KEYS, cell_means, choose_layout, heatmaps, min_h_lines
+    from hocbf_swarm.report import figure_keys, sweep_caption
+    from hocbf_swarm.sweep_figures import cell_means, choose_layout, heatmaps, min_h_lines
 
     if not rows:
         return []
-    if keys is None:
-        keys = grid_keys(out) if (out / "sweep.json").exists() else DEFAULT_KEYS
-    layout = choose_layout(rows, keys)
+    layout = choose_layout(rows, figure_keys(out, keys))
     caption = sweep_caption(out)
     paths = []
     for metric, cmap in (("min_h_robot", "RdYlGn"), ("collisions", "Reds")):

@@ -568,34 +568,37 @@ def decode(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -
     (tests/test_wire.py).
     """
     dims = Dims.of(dim)
-    _check_envelope(data, kind, dim)
+    packed = _check_envelope(data, kind, dim)
     if kind in wire.DECODERS:
-        msg = _typed(data, kind, dims, key_id)
+        msg = _typed(packed, kind, dims, key_id)
         if msg is not None:
             return msg
-    return _decode_body(data, kind, dims, key_id)
+    return _decode_body(packed, kind, dims, key_id)
 
 
 def decode_reference(data: bytes, kind: str, dim: int | Dims, key_id: int | None = None) -> Message:
     """`decode` by msgpack and the checks written out here alone: the reference decoder."""
-    _check_envelope(data, kind, dim)
-    return _decode_body(data, kind, Dims.of(dim), key_id)
+    return _decode_body(_check_envelope(data, kind, dim), kind, Dims.of(dim), key_id)
 
 
-def _check_envelope(data: bytes, kind: str, dim: int | Dims) -> None:
-    """The total size (and an actuation's, by its run's `Dims`) and the checksum."""
+def _check_envelope(data: bytes, kind: str, dim: int | Dims) -> bytes:
+    """The total size (and an actuation's, by its run's `Dims`) and the checksum; returns the
+    msgpack body the checksum covers."""
     if len(data) > MAX_MESSAGE_BYTES:
         raise Rejected("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
     if kind == "act" and not isinstance(dim, int) and len(data) > act_byte_limit(dim):
         raise Rejected("oversized", f"{len(data)} bytes > {act_byte_limit(dim)} for an actuation in this run")
-    if len(data) < 5 or zlib.crc32(data[:-4]) != int.from_bytes(data[-4:], "little"):
+    packed = data[:-4]
+    if len(data) < 5 or zlib.crc32(packed) != int.from_bytes(data[-4:], "little"):
         raise Rejected("checksum", f"{len(data)} bytes")
+    return packed
 
 
-def _decode_body(data: bytes, kind: str, dims: Dims, key_id: int | None) -> Message:
+def _decode_body(packed: bytes, kind: str, dims: Dims, key_id: int | None) -> Message:
+    """The reference's read of a checked envelope's msgpack body (`decode`)."""
     try:
         body = msgpack.unpackb(
-            data[:-4], raw=False, strict_map_key=True, use_list=True,
+            packed, raw=False, strict_map_key=True, use_list=True,
             max_str_len=256, max_bin_len=0, max_ext_len=0, max_array_len=MAX_ARRAY_LEN, max_map_len=32,
         )
     except Exception as exc:  # msgpack raises several unrelated types for malformed input
@@ -626,12 +629,11 @@ def _decode_body(data: bytes, kind: str, dims: Dims, key_id: int | None) -> Mess
 MAX_ARRAY_LEN = 1024  # the reference's msgpack limit on any array
 
 
-def _typed(data: bytes, kind: str, dims: Dims, key_id: int | None) -> Message | None:
-    """The message, if its typed form (protocol/wire.py) and the reference's value checks accept
-    it; else None. Every check here is one the reference makes (or its msgpack limits): a
-    message only this path would accept cannot exist, one only the reference accepts merely
-    costs the slower read."""
-    body = data[:-4]
+def _typed(body: bytes, kind: str, dims: Dims, key_id: int | None) -> Message | None:
+    """The message in a checked envelope's msgpack `body`, if its typed form (protocol/wire.py)
+    and the reference's value checks accept it; else None. Every check here is one the
+    reference makes (or its msgpack limits): a message only this path would accept cannot
+    exist, one only the reference accepts merely costs the slower read."""
     try:
         form: Any = wire.DECODERS[kind].decode(body)
     except wire.DecodeError:  # a ValidationError too

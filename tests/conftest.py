@@ -9,6 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
+
+# Hypothesis, for every property test: 300 examples by default, HYPOTHESIS_PROFILE=long for 20,000
+# (a profile is global once loaded; the codec tests' modules used to load this one themselves).
+settings.register_profile("ci", max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("long", max_examples=20000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 # Runs under test write no rerun recording at their end (world.recording; ~1 s each over ~200
 # runs): the tests of the recording, and of --rerun, run with RERUN taken out of their env.

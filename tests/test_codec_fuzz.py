@@ -9,13 +9,12 @@ Bounded to seconds (`max_examples`); run longer with HYPOTHESIS_PROFILE=long.
 
 from __future__ import annotations
 
-import os
 import zlib
 
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from hocbf_swarm.protocol.keys import id_from_key
@@ -34,10 +33,6 @@ from hocbf_swarm.protocol.messages import (
     decode_from_robot,
     encode,
 )
-
-settings.register_profile("ci", max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-settings.register_profile("long", max_examples=20000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 V = np.array([1.0, 2.0])
 REAL = {

@@ -7,13 +7,12 @@ beyond the reference's limits) alike."""
 
 from __future__ import annotations
 
-import os
 import zlib
 
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from hocbf_swarm.protocol import wire
@@ -32,10 +31,6 @@ from hocbf_swarm.protocol.messages import (
     encode,
     encode_reference,
 )
-
-settings.register_profile("ci", max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-settings.register_profile("long", max_examples=20000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 DIMS = {"share": 2, "sense": Dims(2, 2, 1, 8), "act": Dims(2, 2, 0, 8)}
 finite = st.floats(allow_nan=False, allow_infinity=False)
@@ -100,7 +95,7 @@ def test_an_honest_message_decodes_to_the_same_values_by_both_paths(msg):
     data = encode(msg)
     kind = KIND[type(msg)]
     assert assert_same(data, kind, msg.id)[0] == "ok"
-    assert _typed(data, kind, Dims.of(DIMS[kind]), msg.id) is not None  # the typed path read it
+    assert _typed(data[:-4], kind, Dims.of(DIMS[kind]), msg.id) is not None  # the typed path read it
 
 
 def test_values_the_fast_bodies_cannot_write_go_to_the_reference():

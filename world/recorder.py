@@ -171,6 +171,8 @@ def load_trajectories(run_dir: Path) -> dict[str, np.ndarray]:
         out[name] = np.stack([table.column(f"{name}_{AXES[a]}").to_numpy().reshape(steps, n)
                               for a in range(dim)], axis=2)
     out["qp_status"] = table.column("qp_status").to_numpy().reshape(steps, n)
+    if "braked" in table.column_names:  # braked by the world (a record from before it has none)
+        out["braked"] = table.column("braked").to_numpy().reshape(steps, n)
     for name in ("theta", "s"):  # robot models' extra state (NaN for robots without it)
         if name in table.column_names:
             out[name] = table.column(name).to_numpy().reshape(steps, n)

@@ -38,14 +38,6 @@ def status_colours(qp_status: np.ndarray, braked: np.ndarray | None) -> np.ndarr
     return colours
 
 
-def _braked(run_dir: Path, steps: int, n: int) -> np.ndarray | None:
-    import pyarrow.parquet as pq
-
-    table = pq.read_table(run_dir / "timeseries", columns=["step", "robot", "braked"])
-    table = table.sort_by([("step", "ascending"), ("robot", "ascending")])
-    return table.column("braked").to_numpy().reshape(steps, n)
-
-
 def replay(run_dir: Path, scenario: Scenario, target: str | None = None) -> Path | None:
     """Build the recording of `run_dir` (whose scenario.json is `scenario`) into `target` (a .rrd
     path, default RUN_DIR/recording.rrd, or "spawn"); returns the file written (None when
@@ -60,7 +52,7 @@ def replay(run_dir: Path, scenario: Scenario, target: str | None = None) -> Path
     safety = load_safety(run_dir)
     t, p, v = traj["t"], traj["p"], traj["v"]
     steps, n = traj["qp_status"].shape
-    braked = _braked(run_dir, steps, n)
+    braked = traj.get("braked")
     by_step = {int(s): k for k, s in enumerate(safety["step"])}
     first = int(safety["step"][0]) if len(safety["step"]) else 0
     rr, rec = view.rr, view.rec

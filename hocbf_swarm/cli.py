@@ -191,6 +191,12 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--jobs", type=int, default=max(1, (os.cpu_count() or 2) // 2),
                        help="swarms run side by side (default: half the CPUs)")
     sweep.add_argument("--out", type=Path, default=None, help="sweep directory (default: sweeps/<time>/)")
+    sweep.add_argument("--executor", choices=("local", "dask"), default="local",
+                       help="where cells run: a pool of --jobs workers here (default), or a Dask cluster "
+                            "(pip install 'hocbf-swarm[cluster]'; workers: dask worker ADDR --nthreads 1)")
+    sweep.add_argument("--scheduler", default=None, metavar="ADDR",
+                       help="with --executor dask: the scheduler, e.g. tcp://10.0.0.5:8786 (default: a local "
+                            "cluster of --jobs workers)")
     sweep.add_argument("--verify", type=float, default=0.0, metavar="F",
                        help="after the sweep, re-run a random fraction F of its cells over processes (Zenoh "
                             "lockstep) and fail if any trajectory differs (for cells run with time.transport=inproc)")
@@ -371,6 +377,9 @@ def main(argv: list[str] | None = None) -> int:
             if not 0.0 <= args.verify <= 1.0:
                 print("error: --verify takes a fraction in [0, 1]", file=sys.stderr)
                 return 2
+            if args.scheduler and args.executor != "dask":
+                print("error: --scheduler goes with --executor dask", file=sys.stderr)
+                return 2
             out = args.out or Path("sweeps") / datetime.now().strftime("%Y%m%d-%H%M%S")
             if args.suite:
                 from hocbf_swarm.suite import run_suite
@@ -380,11 +389,13 @@ def main(argv: list[str] | None = None) -> int:
                     return 2
                 split = lambda text: [x.strip() for x in text.split(",") if x.strip()] if text else None  # noqa: E731
                 return run_suite(args.suite, out, args.jobs, split(args.scenarios), split(args.networks),
-                                 split(args.configs), args.seeds, args.grid, args.overrides, args.verify)
+                                 split(args.configs), args.seeds, args.grid, args.overrides, args.verify,
+                                 args.executor, args.scheduler)
             if args.scenarios or args.networks or args.configs:
                 print("error: --scenarios, --networks and --configs go with --suite", file=sys.stderr)
                 return 2
-            return run_sweep(args.scenario, args.grid, args.seeds or 1, args.jobs, out, args.overrides, args.verify)
+            return run_sweep(args.scenario, args.grid, args.seeds or 1, args.jobs, out, args.overrides, args.verify,
+                             args.executor, args.scheduler)
         if args.command == "schema":
             from hocbf_swarm.spec.jsonschema import scenario_schema
 

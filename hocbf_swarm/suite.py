@@ -115,7 +115,8 @@ def suite_cells(suite: Suite, scenarios: list[str] | None = None, networks: list
 
 def run_suite(name: str, out: Path, jobs: int, scenarios: list[str] | None = None,
               networks: list[str] | None = None, configs: list[str] | None = None, seeds: int | None = None,
-              grid_items: list[str] | None = None, sets: list[str] | None = None, verify: float = 0.0) -> int:
+              grid_items: list[str] | None = None, sets: list[str] | None = None, verify: float = 0.0,
+              executor: str = "local", scheduler: str | None = None) -> int:
     """Run a suite's cells, `jobs` at a time, in process unless `sets` name a transport or
     realtime (`suite_sets`); `verify` re-runs that fraction of them over processes and compares
     their trajectories (hocbf_swarm/sweep.verify_cells; a difference fails the suite)."""
@@ -142,7 +143,7 @@ def run_suite(name: str, out: Path, jobs: int, scenarios: list[str] | None = Non
                            {k: c.labels[k] for k in named})}
                 for c, d in zip(cells, dirs) if (d / "summary.json").exists()]
 
-    failed, interrupted = execute(pending, jobs, len(cells), lambda: write_results(rows(), out))
+    failed, interrupted = execute(pending, jobs, len(cells), lambda: write_results(rows(), out), executor, scheduler)
     if interrupted:
         return 130
     table = rows()
@@ -159,7 +160,7 @@ def run_suite(name: str, out: Path, jobs: int, scenarios: list[str] | None = Non
     print(f"results: {out / 'results.csv'}; tables: {out / 'stress_table.md'}; figures: "
           f"{', '.join(p.name for p in figures)}", file=sys.stderr)
     if verify > 0 and verify_cells([(f"{name}/{c.scenario}", list(c.sets), d) for c, d in zip(cells, dirs)],
-                                   verify, jobs, out / "verify"):
+                                   verify, jobs, out / "verify", executor, scheduler):
         return 1
     return 1 if failed else 0
 

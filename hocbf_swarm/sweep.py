@@ -16,9 +16,11 @@ Each cell is a complete `swarm run` in `DIR/runs/<cell>/` (its own processes, ru
 port, so cells run side by side). In-process cells (`time.transport = "inproc"`) run in a
 pool of `--jobs` worker processes that each run many cells one after another, so a cell does
 not pay an interpreter start and the imports (~0.5 s of a ~3.5 s cell); a worker is replaced
-after WORKER_CELLS cells, so a leak in one run cannot grow without bound. A cell whose run
-directory already holds a completed
-summary is not run again: an interrupted sweep resumes where it stopped. After every cell
+after WORKER_CELLS cells (hocbf_swarm/executors.py), so a leak in one run cannot grow without
+bound. `--executor dask [--scheduler tcp://H:8786]` runs the cells on a Dask cluster instead,
+their run directories gathered here. Every cell is claimed before it runs (`runs/<cell>.claim`),
+so two sweeps on one directory never run the same cell. A cell whose run directory already
+holds a completed summary is not run again: an interrupted sweep resumes where it stopped. After every cell
 `DIR/results.csv` and `DIR/results.parquet` are rewritten (one row per run: the grid
 values as resolved in the scenario, the seed, and the metrics), and at the end the figures:
 per estimator, heatmaps of min_h_robot and of collisions over delay x loss, and min_h_robot
@@ -32,19 +34,17 @@ import csv
 import hashlib
 import itertools
 import json
-import multiprocessing
 import os
 import subprocess
 import sys
-import time
 import traceback
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from hocbf_swarm.executors import DaskExecutor, Job, LocalExecutor, run_claimed
 from hocbf_swarm.provenance import provenance
 from hocbf_swarm.scenario import ScenarioError, load, load_tree
 
@@ -169,9 +169,6 @@ def run_one(scenario: str, sets: list[str], run_dir: Path) -> int:
         return subprocess.run(args, stdout=log, stderr=subprocess.STDOUT).returncode
 
 
-WORKER_CELLS = 100  # in-process cells a pool worker runs before it is replaced
-
-
 def run_one_here(scenario: str, sets: list[str], run_dir: Path) -> int:
     """run_one in this process (a pool worker): for an in-process cell, the same run as
     `swarm run` would make, its output in <run_dir>.log; an exception is that cell's failure
@@ -189,49 +186,28 @@ def run_one_here(scenario: str, sets: list[str], run_dir: Path) -> int:
             return 1
 
 
-def _pool(pending: list[tuple[str, list[str], Path]], jobs: int):
-    """Worker processes for in-process cells (spawned: no threads or sessions inherited),
-    threads that each start a `swarm run` otherwise."""
+def make_executor(pending: list[Job], jobs: int, executor: str = "local", scheduler: str | None = None):
+    """`--executor local` (default): in-process cells in `jobs` worker processes, threads that
+    each start a `swarm run` otherwise; `--executor dask`: the cluster at `scheduler`, or a
+    local one of `jobs` workers (hocbf_swarm/executors.py)."""
+    if executor == "dask":
+        return DaskExecutor(scheduler, jobs)
     try:
         in_process = bool(pending) and all(load(scenario, sets).time.transport == "inproc"
                                            for scenario, sets, _ in pending)
     except ScenarioError:  # the cell's own run reports it
         in_process = False
-    if in_process:
-        return ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
-                                   max_tasks_per_child=WORKER_CELLS), run_one_here
-    return ThreadPoolExecutor(max_workers=jobs), run_one
+    return LocalExecutor(jobs, in_process, run_one_here if in_process else run_one)
 
 
-def execute(pending: list[tuple[str, list[str], Path]], jobs: int, total: int,
-            on_done: Callable[[], None]) -> tuple[int, bool]:
-    """Run (scenario, sets, run_dir) jobs, `jobs` side by side, with a progress line per run
-    (of `total`, the runs already done included). Returns (failed runs, interrupted)."""
-    failed = finished = 0
-    start = time.monotonic()
-    pool, runner = _pool(pending, jobs)
-    try:
-        with pool:
-            futures = {pool.submit(runner, scenario, sets, d): d for scenario, sets, d in pending}
-            for future in as_completed(futures):
-                run_dir = futures[future]
-                try:
-                    code = future.result()
-                except Exception as exc:  # a worker that died (killed, out of memory): that cell failed
-                    print(f"{run_dir.name}: worker failed: {exc!r}", file=sys.stderr)
-                    code = 1
-                finished += 1
-                failed += code != 0 or not _done(run_dir)
-                on_done()
-                elapsed = time.monotonic() - start
-                eta = elapsed / finished * (len(pending) - finished)
-                print(f"[{finished + total - len(pending):4d}/{total}] {run_dir.name[:60]:60s} "
-                      f"exit {code}  elapsed {elapsed:6.0f} s  eta {eta:6.0f} s", file=sys.stderr)
-    except KeyboardInterrupt:
-        pool.shutdown(wait=True, cancel_futures=True)
-        print("sweep interrupted; re-run the same command to resume", file=sys.stderr)
-        return failed, True
-    return failed, False
+def execute(pending: list[Job], jobs: int, total: int, on_done: Callable[[], None], executor: str = "local",
+            scheduler: str | None = None) -> tuple[int, bool]:
+    """Run (scenario, sets, run_dir) jobs, `jobs` side by side (or on a Dask cluster), each
+    claimed first, with a progress line per run (of `total`, the runs already done included).
+    Returns (failed runs, interrupted)."""
+    if not pending:
+        return 0, False
+    return run_claimed(pending, make_executor(pending, jobs, executor, scheduler), total, on_done, _done)
 
 
 def _done(run_dir: Path) -> bool:
@@ -264,7 +240,7 @@ def sweep_sets(scenario: str, sets: list[str]) -> list[str]:
 
 
 def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int, out: Path,
-              sets: list[str], verify: float = 0.0) -> int:
+              sets: list[str], verify: float = 0.0, executor: str = "local", scheduler: str | None = None) -> int:
     scenario = scenario or DEFAULT_SCENARIO
     grid = parse_grid(grid_items or DEFAULT_GRID)
     sets = sweep_sets(scenario, sets)
@@ -284,6 +260,7 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
     effective = effective_modes(resolved, seeds)
     (out / "sweep.json").write_text(json.dumps({"scenario": scenario, "grid": grid, "seeds": seeds,
                                                 "sets": sets, "cells": len(todo), "effective": effective,
+                                                "executor": {"name": executor, "scheduler": scheduler},
                                                 "provenance": provenance()}, indent=2))
     dirs = [out / "runs" / cell_name(c) for c in todo]
     pending = [(scenario, [*sets, *(f"{k}={v}" for k, v in c.items())], d)
@@ -296,7 +273,7 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
     def save() -> None:
         write_results([row_for(c, d) for c, d in zip(todo, dirs) if (d / "summary.json").exists()], out)
 
-    failed, interrupted = execute(pending, jobs, len(todo), save)
+    failed, interrupted = execute(pending, jobs, len(todo), save, executor, scheduler)
     if interrupted:
         return 130
     rows = [row_for(c, d) for c, d in zip(todo, dirs) if (d / "summary.json").exists()]
@@ -316,7 +293,7 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
           f"{', '.join(p.name for p in figures)}", file=sys.stderr)
     if verify > 0:
         jobs_ = [(scenario, [*sets, *(f"{k}={v}" for k, v in c.items())], d) for c, d in zip(todo, dirs)]
-        differing = verify_cells(jobs_, verify, jobs, out / "verify")
+        differing = verify_cells(jobs_, verify, jobs, out / "verify", executor, scheduler)
         if differing:
             return 1
     return 1 if failed else 0
@@ -325,7 +302,8 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
 VERIFY_SEED = 0  # which cells --verify picks: fixed, so a verification can be repeated
 
 
-def verify_cells(jobs_: list[tuple[str, list[str], Path]], fraction: float, jobs: int, out: Path) -> int:
+def verify_cells(jobs_: list[tuple[str, list[str], Path]], fraction: float, jobs: int, out: Path,
+                 executor: str = "local", scheduler: str | None = None) -> int:
     """Re-run a random fraction of the cells over processes (time.transport=zenoh, lockstep)
     into `out`, and compare each trajectory_sha256 with the cell's own. Returns the number of
     cells whose trajectories differ (a missing or failed re-run counts as differing)."""
@@ -337,7 +315,7 @@ def verify_cells(jobs_: list[tuple[str, list[str], Path]], fraction: float, jobs
     picked = [done[k] for k in sorted(rng.choice(len(done), size=min(count, len(done)), replace=False))]
     again = [(scenario, [*sets, "time.transport=zenoh"], out / d.name) for scenario, sets, d in picked]
     print(f"verify: re-running {len(again)} of {len(done)} cells over processes -> {out}", file=sys.stderr)
-    execute([j for j in again if not _done(j[2])], jobs, len(again), lambda: None)
+    execute([j for j in again if not _done(j[2])], jobs, len(again), lambda: None, executor, scheduler)
     differing = 0
     for (_, _, original), (_, _, rerun) in zip(picked, again):
         a = json.loads((original / "summary.json").read_text()).get("trajectory_sha256")

@@ -11,7 +11,8 @@ network faults, and read what they left.
     swarm certs DIR --robots N                                a CA and certificates, for --tls DIR
     swarm config router --run-id ID --credentials DIR --robots N   an external zenohd's config
     swarm plot RUN_DIR                                        redraw a run's figures
-    swarm rerun RUN_DIR [--out FILE.rrd|spawn]                a rerun recording of a finished run
+    swarm rerun RUN_DIR [--out FILE.rrd|spawn] [--connect|--serve|--save F|--stdout]
+                                                              a rerun recording of a finished run
     swarm summarize RUN_DIR                                   rebuild summary.json from the record
     swarm bench qp [--iterations N] [--model M|all]           time the per-robot QP (per robot model)
     swarm report SWEEP_DIR                                    per-cell statistics over seeds, figures
@@ -91,7 +92,7 @@ def _security_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tls", type=Path, default=None, metavar="DIR", help="mTLS with the certificates in DIR")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(rerun_flags: bool = False) -> argparse.ArgumentParser:
     from hocbf_swarm.protocol.session import add_zenoh_args
 
     parser = argparse.ArgumentParser(prog="swarm", description=__doc__.split("\n\n")[0],
@@ -218,6 +219,10 @@ def build_parser() -> argparse.ArgumentParser:
     rerun.add_argument("run_dir", type=Path, help="a run directory (its scenario.json and timeseries/)")
     rerun.add_argument("--out", default=None, metavar="FILE.rrd|spawn",
                        help="where to write it (default RUN_DIR/recording.rrd), or spawn a viewer")
+    if rerun_flags:  # rerun's own script flags (--connect, --serve, --save, --stdout): importing rerun costs time
+        import rerun as rr
+
+        rr.script_add_args(rerun)
 
     bench = sub.add_parser("bench", help="benchmarks (timing, not tests)")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
@@ -297,7 +302,8 @@ def _choices(text: str, allowed: tuple[str, ...], flag: str) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser(rerun_flags=bool(argv) and argv[0] == "rerun").parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s",
                         stream=sys.stderr)
     try:
@@ -447,7 +453,17 @@ def main(argv: list[str] | None = None) -> int:
             if not (args.run_dir / "scenario.json").exists() or not (args.run_dir / "timeseries").is_dir():
                 print(f"error: {args.run_dir} holds no run record (scenario.json and timeseries/)", file=sys.stderr)
                 return 2
-            path = replay(args.run_dir, scen.load(args.run_dir / "scenario.json"), args.out)
+            s = scen.load(args.run_dir / "scenario.json")
+            if args.connect or args.serve or args.stdout or args.save:  # rerun's own ways to a viewer
+                import rerun as rr
+
+                from hocbf_swarm.world.live import APP_ID
+
+                rec = rr.script_setup(args, APP_ID, recording_id=args.run_dir.name)
+                replay(args.run_dir, s, rec=rec)
+                rr.script_teardown(args)
+                return 0
+            path = replay(args.run_dir, s, args.out)
             if path is not None:
                 print(f"recording: {path} (open it with: rerun {path})")
             return 0

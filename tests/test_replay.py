@@ -6,8 +6,10 @@ import contextlib
 import io
 import json
 import logging
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 from conftest import env_with_rerun
@@ -87,3 +89,66 @@ def test_contacts_are_events_on_the_timeline(tmp_path, monkeypatch):
     assert b"events/contacts" in (tmp_path / "hit" / "recording.rrd").read_bytes()
     _run_here(tmp_path / "clean", "duration_s=4")  # the same crossing with its rows: no contact, no events
     assert b"events/contacts" not in (tmp_path / "clean" / "recording.rrd").read_bytes()
+
+
+def rrd_contents(path) -> tuple[set[str], str]:
+    """The entity paths of a .rrd and its tables as rerun's own reader prints them (`rerun rrd
+    print -vvv`: the data too, so view names can be found), after `rerun rrd verify` passed."""
+    rerun = [str(Path(sys.executable).parent / "rerun")]  # rerun-sdk's command, installed beside python
+    checked = subprocess.run([*rerun, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert checked.returncode == 0, checked.stderr[-2000:]
+    printed = subprocess.run([*rerun, "rrd", "print", "-vvv", str(path)], capture_output=True, text=True, timeout=120)
+    assert printed.returncode == 0, printed.stderr[-2000:]
+    entities = set(re.findall(r" - (/[^ ]+) - ", printed.stdout))
+    return entities, printed.stdout
+
+
+def _recording(run_dir, scenario, *sets):
+    s = api.load_scenario(scenario, ["time.transport=inproc", "time.mode=lockstep", "world.figures=false", *sets])
+    logging.disable(logging.CRITICAL)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            run_inproc(s, run_dir)
+    finally:
+        logging.disable(logging.NOTSET)
+    return rrd_contents(run_dir / "recording.rrd")
+
+
+def test_a_killed_leaders_run_records_its_inputs_graph_network_and_events(tmp_path, monkeypatch):
+    monkeypatch.delenv("RERUN", raising=False)
+    entities, printed = _recording(tmp_path / "lf", "leader_failure", "duration_s=4", "network.delay=50ms",
+                                   "network.loss=20%")
+    summary = json.loads((tmp_path / "lf" / "summary.json").read_text())
+    assert summary["topology_switches"] and summary["dead_at_s"]  # what the events must show
+    for entity in ("/world/robots", "/world/inputs", "/world/velocities", "/world/formation",
+                   "/network/totals", "/events/topology", "/events/deaths", "/safety/min_h_robot"):
+        assert entity in entities, (entity, sorted(entities))
+    assert {f"/network/age_s/robot_{i}" for i in range(4)} <= entities
+    assert any(e.startswith("/network/age_s/pair_") for e in entities)
+    assert any(e.startswith("/safety/pairs/") for e in entities)
+    for view in ("[workspace]", "[safety: h]", "[network: knowledge age (s)]", "[events]"):  # the blueprint
+        assert view in printed, view
+    assert not any(e.startswith("/world3d") for e in entities)  # a planar swarm has no 3-D view
+
+
+def test_a_3d_swarm_is_recorded_in_3d_and_the_views_are_declared(tmp_path, monkeypatch):
+    from test_pinned_trajectories import THREE_D
+
+    monkeypatch.delenv("RERUN", raising=False)
+    entities, printed = _recording(tmp_path / "3d", "case_study", *THREE_D, "duration_s=2")
+    for entity in ("/world3d/robots", "/world3d/velocities", "/world3d/inputs", "/world3d/goals",
+                   "/world3d/workspace", "/world/robots"):
+        assert entity in entities, entity
+    assert "[workspace 3-D]" in printed and "[3D]" in printed
+
+
+def test_swarm_rerun_takes_reruns_own_script_flags(tmp_path):
+    _run_here(tmp_path / "r")
+    out = subprocess.run([sys.executable, "-m", "hocbf_swarm", "rerun", str(tmp_path / "r"), "--save",
+                          str(tmp_path / "saved.rrd")], capture_output=True, text=True, timeout=120,
+                         env=env_with_rerun())
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "saved.rrd").read_bytes()[:4] == b"RRF2"
+    helped = subprocess.run([sys.executable, "-m", "hocbf_swarm", "rerun", "--help"], capture_output=True, text=True,
+                            timeout=60)
+    assert all(flag in helped.stdout for flag in ("--connect", "--serve", "--save", "--stdout"))

@@ -159,7 +159,9 @@ def build_parser(rerun_flags: bool = False) -> argparse.ArgumentParser:
     certs = sub.add_parser("certs", help="write a CA and one certificate per identity, for --tls")
     certs.add_argument("dir", type=Path, help="where to write ca.pem and <identity>.pem/.key")
     certs.add_argument("--robots", type=int, required=True, help="the run's robot count")
-    certs.add_argument("--host", action="append", default=[], help="another name the world is reached by")
+    certs.add_argument("--host", action="append", default=[],
+                       help="another name or address the world (and the routers) are reached by")
+    certs.add_argument("--routers", type=int, default=0, help="standalone routers of a mesh: router-K.pem/.key")
     config = sub.add_parser("config", help="print configuration for an external Zenoh router")
     config_sub = config.add_subparsers(dest="config", required=True)
     router = config_sub.add_parser("router", help="a zenohd config with the run's authentication and ACL")
@@ -581,7 +583,7 @@ def _security_command(args: argparse.Namespace) -> int:
     if args.command == "certs":
         from hocbf_swarm.protocol.certs import write_certs
 
-        written = write_certs(args.dir, args.robots, args.host)
+        written = write_certs(args.dir, args.robots, args.host, n_routers=args.routers)
         print(f"wrote {len(written)} files to {args.dir}: ca.pem and <identity>.pem/.key (keys mode 0600)")
         return 0
     from hocbf_swarm.protocol.keys import check_run_id

@@ -5,7 +5,10 @@ the run trusts), and for each identity (`world`, `robot-0`, ...) `<name>.pem` an
 (EC P-256, mode 0600), common name = the identity, which is what the ACL's
 `cert_common_names` subjects match. The world's certificate also names the hosts a client may
 reach it as (`localhost`, `127.0.0.1`, `world` for docker-compose, plus any `--host`), since
-TLS clients check the server's name. Valid for `days` (default 30).
+TLS clients check the server's name. Routers of a mesh (`--routers M`: `router-0` ...) get
+certificates too, naming the same hosts and docker-compose's `router` and `edge-router`: a
+router is a server to whoever connects to it and a client where it connects to another
+(protocol/security.apply_tls gives it both sides). Valid for `days` (default 30).
 """
 
 from __future__ import annotations
@@ -15,10 +18,13 @@ import ipaddress
 import os
 from pathlib import Path
 
-from hocbf_swarm.protocol.security import identity
+from hocbf_swarm.protocol.security import identity, router_identity
+
+COMPOSE_ROUTERS = ("router", "edge-router")  # docker-compose.yml's router services, by name
 
 
-def write_certs(directory: Path, n_robots: int, hosts: list[str] | None = None, days: int = 30) -> list[Path]:
+def write_certs(directory: Path, n_robots: int, hosts: list[str] | None = None, days: int = 30,
+                n_routers: int = 0) -> list[Path]:
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
@@ -51,7 +57,8 @@ def write_certs(directory: Path, n_robots: int, hosts: list[str] | None = None, 
     written = [directory / "ca.pem"]
     written[0].write_bytes(ca.public_bytes(serialization.Encoding.PEM))
     san_hosts = ["localhost", "127.0.0.1", "world", *(hosts or [])]
-    for who in [identity(None)] + [identity(i) for i in range(n_robots)]:
+    routers = [router_identity(k) for k in range(n_routers)]
+    for who in [identity(None)] + [identity(i) for i in range(n_robots)] + routers:
         key = ec.generate_private_key(ec.SECP256R1())
         builder = (x509.CertificateBuilder().subject_name(name(who)).issuer_name(ca.subject)
                    .public_key(key.public_key()).serial_number(x509.random_serial_number())
@@ -60,8 +67,8 @@ def write_certs(directory: Path, n_robots: int, hosts: list[str] | None = None, 
                    .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
                                                          ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False))
         alt: list[x509.GeneralName] = [x509.DNSName(who)]
-        if who == "world":
-            for host in san_hosts:
+        if who == "world" or who in routers:
+            for host in san_hosts + (list(COMPOSE_ROUTERS) if who in routers else []):
                 try:
                     alt.append(x509.IPAddress(ipaddress.ip_address(host)))
                 except ValueError:

@@ -195,9 +195,11 @@ def apply_tls(conf: zenoh.Config, tls_dir: Path, name: str, router: bool) -> Non
     tls_dir = Path(tls_dir)
     conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(tls_dir / "ca.pem")))
     conf.insert_json5("transport/link/tls/enable_mtls", "true")
-    side = "listen" if router else "connect"
-    conf.insert_json5(f"transport/link/tls/{side}_certificate", json.dumps(str(tls_dir / f"{name}.pem")))
-    conf.insert_json5(f"transport/link/tls/{side}_private_key", json.dumps(str(tls_dir / f"{name}.key")))
+    # A router is a server to its clients and, in a mesh, a client where it connects to another
+    # router: it presents its certificate on both sides.
+    for side in ("listen", "connect") if router else ("connect",):
+        conf.insert_json5(f"transport/link/tls/{side}_certificate", json.dumps(str(tls_dir / f"{name}.pem")))
+        conf.insert_json5(f"transport/link/tls/{side}_private_key", json.dumps(str(tls_dir / f"{name}.key")))
 
 
 def router_config(run_id: str, n_robots: int, dictionary_file: Path, listen: list[str]) -> dict[str, Any]:

@@ -5,7 +5,9 @@ reaches the goals."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -25,7 +27,19 @@ def free_port(host: str) -> int:
         return s.getsockname()[1]
 
 
-def wait_port(host: str, port: int, proc: subprocess.Popen, timeout_s: float = 30.0) -> None:
+def wait_port(host: str, port: int, proc: subprocess.Popen, timeout_s: float = 30.0,
+              prefix: list[str] | None = None) -> None:
+    if prefix:  # on another host (a network namespace): ask from there
+        probe = ("import socket, sys, time\n"
+                 f"for _ in range({int(timeout_s / 0.05)}):\n"
+                 "    try:\n"
+                 f"        socket.create_connection(({host!r}, {port}), timeout=0.2).close(); sys.exit(0)\n"
+                 "    except OSError:\n"
+                 "        time.sleep(0.05)\n"
+                 "sys.exit(1)\n")
+        assert subprocess.run([*prefix, sys.executable, "-c", probe], timeout=timeout_s + 10).returncode == 0, \
+            f"router on {host}:{port} did not come up"
+        return
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline and proc.poll() is None:
         try:
@@ -52,17 +66,25 @@ def _refused(endpoint: str) -> bool:
     return False
 
 
-def mesh_run(tmp: Path, sets: list[str], auth: bool = False) -> dict:
+def mesh_run(tmp: Path, sets: list[str], auth: bool = False, hosts: tuple | None = None, tls: bool = False) -> dict:
     """With `auth`, every process has its own credentials, and each router checks whoever
-    connects to it and enforces the run's ACL; the routers admit each other as routers."""
+    connects to it and enforces the run's ACL; the routers admit each other as routers.
+    `hosts`: ((command prefix, address) of host A, the same of host B), e.g. two network
+    namespaces (`two_hosts`): router A and the world on A, router B and the robots on B.
+    `tls` (with `auth`): mTLS on every link, with `swarm certs --routers 2` naming both hosts."""
     tmp.mkdir(parents=True, exist_ok=True)
     scenario = tmp / "s.json"
     checked = subprocess.run([*SWARM, "check", "case_study", *sum((["--set", s] for s in sets), [])],
                              capture_output=True, text=True, check=True)
     scenario.write_text(checked.stdout)
-    a_host, b_host = "127.0.0.2", "127.0.0.3"
-    a = f"tcp/{a_host}:{free_port(a_host)}"
-    b = f"tcp/{b_host}:{free_port(b_host)}"
+    if hosts is None:
+        (a_prefix, a_host), (b_prefix, b_host) = ([], "127.0.0.2"), ([], "127.0.0.3")
+        a, b = f"tcp/{a_host}:{free_port(a_host)}", f"tcp/{b_host}:{free_port(b_host)}"
+    else:  # hosts of their own: their ports are free
+        (a_prefix, a_host), (b_prefix, b_host) = hosts
+        a, b = f"tcp/{a_host}:7447", f"tcp/{b_host}:7447"
+    if tls:
+        a, b = a.replace("tcp/", "tls/"), b.replace("tcp/", "tls/")
     procs: list[subprocess.Popen] = []
     logs = tmp / "logs"
     logs.mkdir()
@@ -71,32 +93,38 @@ def mesh_run(tmp: Path, sets: list[str], auth: bool = False) -> dict:
     if auth:
         subprocess.run([*SWARM, "credentials", str(secrets), "--robots", str(n), "--routers", "2"], check=True,
                        capture_output=True)
+    certs = tmp / "certs"
+    if tls:
+        subprocess.run([*SWARM, "certs", str(certs), "--robots", str(n), "--routers", "2", "--host", a_host,
+                        "--host", b_host], check=True, capture_output=True)
 
     def creds(name: str, router: bool = False) -> list[str]:
         if not auth:
             return []
         extra = ["--run-id", "mesh", "--robots", str(n), "--routers", "2"] if router else []
-        return ["--credentials", str(secrets / f"{name}.json"), *extra]
+        return ["--credentials", str(secrets / f"{name}.json"), *extra, *(["--tls", str(certs)] if tls else [])]
 
     try:
-        def start(name: str, *args: str) -> subprocess.Popen:
-            proc = subprocess.Popen([*SWARM, *args], stdout=open(logs / f"{name}.log", "w"), stderr=subprocess.STDOUT)
+        def start(name: str, prefix: list[str], *args: str) -> subprocess.Popen:
+            proc = subprocess.Popen([*prefix, *SWARM, *args], stdout=open(logs / f"{name}.log", "w"),
+                                    stderr=subprocess.STDOUT)
             procs.append(proc)
             return proc
 
-        router_a = start("router-a", "router", "--listen", a, *creds("router-0", router=True))
-        wait_port(a_host, int(a.rsplit(":", 1)[1]), router_a)
-        router_b = start("router-b", "router", "--listen", b, "--connect", a, *creds("router-1", router=True))
-        wait_port(b_host, int(b.rsplit(":", 1)[1]), router_b)
+        router_a = start("router-a", a_prefix, "router", "--listen", a, *creds("router-0", router=True))
+        wait_port(a_host, int(a.rsplit(":", 1)[1]), router_a, prefix=a_prefix)
+        router_b = start("router-b", b_prefix, "router", "--listen", b, "--connect", a,
+                         *creds("router-1", router=True))
+        wait_port(b_host, int(b.rsplit(":", 1)[1]), router_b, prefix=b_prefix)
         out = tmp / "run"
-        world = start("world", "world", "--scenario", str(scenario), "--run-id", "mesh", "--out", str(out),
+        world = start("world", a_prefix, "world", "--scenario", str(scenario), "--run-id", "mesh", "--out", str(out),
                       "--mode", "client", "--connect", a, *creds("world"))
-        robots = [start(f"robot-{i}", "agent", "--id", str(i), "--scenario", str(scenario), "--run-id", "mesh",
-                        "--mode", "client", "--connect", b, *creds(f"robot-{i}")) for i in range(n)]
+        robots = [start(f"robot-{i}", b_prefix, "agent", "--id", str(i), "--scenario", str(scenario), "--run-id",
+                        "mesh", "--mode", "client", "--connect", b, *creds(f"robot-{i}")) for i in range(n)]
         assert world.wait(timeout=240) == 0, (logs / "world.log").read_text()[-2000:]
         assert all(r.wait(timeout=60) == 0 for r in robots)
         summary = json.loads((out / "summary.json").read_text())
-        if auth:  # while the routers are still up: no session without a password of the run
+        if auth and hosts is None:  # while the routers are still up: no session without a password of the run
             summary["_outsider_refused"] = [_refused(endpoint) for endpoint in (a, b)]
         return summary
     finally:
@@ -134,3 +162,51 @@ def test_an_authenticated_mesh_runs_the_same_trajectory_and_refuses_an_outsider(
     assert mesh["status"] == "completed" and mesh["trajectory_sha256"] == PINNED["case_study_6s"]
     assert mesh["rejected_messages"] == {}
     assert mesh["_outsider_refused"] == [True, True]  # a router's name with a guessed password
+
+
+NETNS_SUBNET = "10.213.7"  # host A .1, host B .2, one veth link between them
+
+
+@contextlib.contextmanager
+def two_hosts():
+    """Two network namespaces joined by a veth pair: two hosts with their own interfaces and
+    addresses, only the link between them in common. Yields ((prefix, address) of A, of B,
+    a function returning the bytes A's interface has sent and received)."""
+    a, b = f"swa{os.getpid()}", f"swb{os.getpid()}"
+    made = subprocess.run(["ip", "netns", "add", a], capture_output=True, text=True)
+    if made.returncode != 0:
+        pytest.skip(f"this machine cannot make network namespaces: {made.stderr.strip()}")
+    try:
+        for command in (f"netns add {b}", f"link add {a}v type veth peer name {b}v", f"link set {a}v netns {a}",
+                        f"link set {b}v netns {b}", f"-n {a} addr add {NETNS_SUBNET}.1/24 dev {a}v",
+                        f"-n {b} addr add {NETNS_SUBNET}.2/24 dev {b}v", f"-n {a} link set {a}v up",
+                        f"-n {b} link set {b}v up", f"-n {a} link set lo up", f"-n {b} link set lo up"):
+            subprocess.run(["ip", *command.split()], check=True, capture_output=True)
+
+        def link_bytes() -> int:
+            shown = subprocess.run(["ip", "-n", a, "-s", "-j", "link", "show", f"{a}v"], capture_output=True,
+                                   text=True, check=True)
+            stats = json.loads(shown.stdout)[0]["stats64"]
+            return stats["rx"]["bytes"] + stats["tx"]["bytes"]
+
+        yield (["ip", "netns", "exec", a], f"{NETNS_SUBNET}.1"), (["ip", "netns", "exec", b], f"{NETNS_SUBNET}.2"), \
+            link_bytes
+    finally:
+        for ns in (a, b):
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+
+
+@pytest.mark.parametrize("tls", [False, True], ids=["auth", "auth+mtls"])
+def test_an_authenticated_mesh_across_two_network_namespaces_is_the_one_router_run(tmp_path, tls):
+    """The routers on two hosts of their own (network namespaces, one veth link, no loopback
+    in common): the world and router A on one, router B and the robots on the other, so every
+    key crosses a real interface between two routers that check each other's credentials
+    (and, with mTLS, each other's certificates: `swarm certs --routers 2`)."""
+    sets = ["time.mode=lockstep", "duration_s=6", "world.figures=false"]
+    with two_hosts() as (host_a, host_b, link_bytes):
+        before = link_bytes()
+        mesh = mesh_run(tmp_path / "mesh", sets, auth=True, hosts=(host_a, host_b), tls=tls)
+        crossed = link_bytes() - before
+    assert mesh["status"] == "completed" and mesh["trajectory_sha256"] == PINNED["case_study_6s"]
+    assert mesh["rejected_messages"] == {}
+    assert crossed > 100_000  # 6 s of shares, sensing and actuations went over the link

@@ -285,3 +285,21 @@ def test_an_insider_declares_no_liveliness_token_but_its_own(tmp_path):
     assert s["status"] == "completed" and s["dead_robots"] == []
     logs = "".join(p.read_text() for p in (out / "logs").glob("*.log"))
     assert "liveliness token gone" not in logs
+
+
+def test_router_certificates_name_their_router_and_the_hosts_it_is_reached_by(tmp_path):
+    from cryptography import x509
+
+    from hocbf_swarm.protocol.certs import write_certs
+
+    written = {p.name for p in write_certs(tmp_path, 2, hosts=["10.0.0.5"], n_routers=2)}
+    assert {"router-0.pem", "router-0.key", "router-1.pem", "router-1.key"} <= written
+    cert = x509.load_pem_x509_certificate((tmp_path / "router-1.pem").read_bytes())
+    assert cert.subject.rfc4514_string() == "CN=router-1"  # what the ACL's cert_common_names match
+    names = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert {"router-1", "router", "edge-router", "localhost"} <= set(names.get_values_for_type(x509.DNSName))
+    assert "10.0.0.5" in {str(ip) for ip in names.get_values_for_type(x509.IPAddress)}
+    robot = x509.load_pem_x509_certificate((tmp_path / "robot-0.pem").read_bytes())
+    robot_names = robot.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert robot_names.get_values_for_type(x509.DNSName) == ["robot-0"]  # a robot is never a server
+    assert (tmp_path / "router-0.key").stat().st_mode & 0o777 == 0o600

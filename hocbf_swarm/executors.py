@@ -58,6 +58,11 @@ from hocbf_swarm.provenance import git_state, package_versions
 Job = tuple[str, list[str], Path]  # (scenario, overrides, run directory)
 WORKER_CELLS = 100  # in-process cells a local pool worker runs before it is replaced
 AHEAD = 2  # cells claimed and handed out per worker slot
+# A worker's statistical profiler samples every thread's stack every 10 ms, holding the GIL:
+# a cell ran 31 % slower beside it (mean run wall time, the default sweep's 60 cells). Off in
+# the local cluster; for workers of your own: DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False
+# and DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__GIL__ENABLED=False in their environment.
+QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin.system-monitor.gil.enabled": False}
 
 
 # -- claims -----------------------------------------------------------------------------------
@@ -206,6 +211,9 @@ class DaskExecutor:
         logging.getLogger("distributed").setLevel(logging.WARNING)  # its INFO lines would bury the progress
         self.cluster = None
         if scheduler is None:
+            import dask
+
+            dask.config.set(QUIET_WORKERS)  # inherited by the workers it spawns
             self.cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None)
             scheduler = self.cluster.scheduler_address
         self.client = Client(scheduler)

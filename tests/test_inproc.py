@@ -224,3 +224,18 @@ def test_a_realtime_node_takes_a_share_that_comes_before_its_first_sensing():
     node.pump()
     assert node.tick is None and node.world_time() == 0.0
     assert node.injector.stats["share"].received == 1 and 1 in node.peers
+
+
+@pytest.mark.integration
+def test_a_3d_swarm_over_processes_is_its_in_process_run_and_is_recorded_in_3d(tmp_path):
+    """stress/sphere12: twelve double integrators in R^3 crossing the centre of a sphere, one
+    process each over Zenoh, then in process: one trajectory, no contact, and a 3-D view."""
+    procs = run(tmp_path / "zenoh", "stress/sphere12", "zenoh", "duration_s=5")
+    assert len({p["pid"] for p in procs["processes"]}) == 13  # the world and twelve robots
+    here = run(tmp_path / "inproc", "stress/sphere12", "inproc", "duration_s=5")
+    assert procs["trajectory_sha256"] == here["trajectory_sha256"]
+    assert procs["collisions"] == 0 and procs["min_h_robot"] > 0
+    rrd = subprocess.run([*SWARM, "rerun", str(tmp_path / "zenoh"), "--out", str(tmp_path / "v.rrd")],
+                         capture_output=True, text=True, timeout=120, env=env_with_rerun())
+    assert rrd.returncode == 0, rrd.stderr
+    assert all(e in (tmp_path / "v.rrd").read_bytes() for e in (b"world3d/robots", b"world3d/velocities"))

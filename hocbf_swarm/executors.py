@@ -170,7 +170,10 @@ def unpack(archive: bytes, runs: Path, name: str) -> None:
             inside = m.name == f"{name}.log" or m.name == name or m.name.startswith(f"{name}/")
             if not inside or ".." in Path(m.name).parts or not (m.isfile() or m.isdir()):
                 raise ValueError(f"cell {name}: unexpected member {m.name!r} in the worker's archive")
-        tar.extractall(runs, members=members, filter="data")
+        if hasattr(tarfile, "data_filter"):  # Python >= 3.10.12: no links, devices or odd modes
+            tar.extractall(runs, members=members, filter="data")
+        else:
+            tar.extractall(runs, members=members)  # the members were checked above
 
 
 # -- executors ------------------------------------------------------------------------------
@@ -270,7 +273,12 @@ def run_claimed(pending: list[Job], executor, total: int, on_done: Callable[[], 
                 if is_done(job[2]):  # finished by the sweep whose claim was just released
                     release(job[2])
                     continue
-                running[executor.submit(job)] = job
+                try:
+                    running[executor.submit(job)] = job
+                except Exception as exc:  # the cell could not be handed out (its scenario, the cluster)
+                    release(job[2])
+                    failed += 1
+                    print(f"{job[2].name}: not handed out: {exc!r}", file=sys.stderr)
             if not running:
                 break
             for handle in executor.wait_any(set(running)):

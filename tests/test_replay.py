@@ -123,7 +123,7 @@ def test_a_killed_leaders_run_records_its_inputs_graph_network_and_events(tmp_pa
     for entity in ("/world/robots", "/world/inputs", "/world/velocities", "/world/formation",
                    "/network/totals", "/events/topology", "/events/deaths", "/safety/min_h_robot"):
         assert entity in entities, (entity, sorted(entities))
-    assert {f"/network/age_s/robot_{i}" for i in range(4)} <= entities
+    assert {f"/network/{series}/robot_{i}" for i in range(4) for series in ("age_s", "missed")} <= entities
     assert any(e.startswith("/network/age_s/pair_") for e in entities)
     assert any(e.startswith("/safety/pairs/") for e in entities)
     for view in ("[workspace]", "[safety: h]", "[network: knowledge age (s)]", "[events]"):  # the blueprint
@@ -152,3 +152,41 @@ def test_swarm_rerun_takes_reruns_own_script_flags(tmp_path):
     helped = subprocess.run([sys.executable, "-m", "hocbf_swarm", "rerun", "--help"], capture_output=True, text=True,
                             timeout=60)
     assert all(flag in helped.stdout for flag in ("--connect", "--serve", "--save", "--stdout"))
+
+
+def test_knowledge_ages_count_the_steps_a_neighbours_share_came_too_late(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from hocbf_swarm.world.replay import knowledge_ages
+
+    (tmp_path / "assumptions").mkdir()
+    t = [0.02, 0.04, 0.06, 0.08, 0.10]
+    rows = {"t_s": t + t, "robot": [0] * 5 + [1] * 5, "neighbour": [1] * 5 + [0] * 5,
+            "u_hat_error": [0.0] * 10,
+            # robot 0's knowledge of 1 ages twice in a row (two shares lost), then is fresh again
+            "age_s": [0.02, 0.02, 0.04, 0.06, 0.02] + [0.02] * 5}
+    pq.write_table(pa.table(rows), tmp_path / "assumptions" / "part-0.parquet")
+    known = knowledge_ages(tmp_path, np.array(t), 2, 0.02)
+    assert known["missed"][:, 0].tolist() == [0, 0, 1, 1, 0] and known["missed"][:, 1].tolist() == [0] * 5
+    assert known["age"][:, 0].tolist() == [0.02, 0.02, 0.04, 0.06, 0.02]
+    assert known["pair_missed"][(0, 1)].sum() == 2 and known["pair_missed"][(1, 0)].sum() == 0
+    frames = np.array([0.04, 0.10])  # two frames: the steps since the previous frame add up
+    assert knowledge_ages(tmp_path, frames, 2, 0.02)["missed"][:, 0].tolist() == [0, 2]
+
+
+def test_a_run_recorded_before_the_braked_column_and_the_assumptions_still_replays(tmp_path, monkeypatch):
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    _run_here(tmp_path / "r")
+    for part in (tmp_path / "r" / "timeseries").glob("*.parquet"):  # as an old record: no braked column
+        pq.write_table(pq.read_table(part).drop(["braked"]), part)
+    shutil.rmtree(tmp_path / "r" / "assumptions")
+    monkeypatch.delenv("RERUN", raising=False)
+    s = api.load_scenario(tmp_path / "r" / "scenario.json")
+    path = replay(tmp_path / "r", s, str(tmp_path / "old.rrd"))
+    entities, _ = rrd_contents(path)
+    assert {"/world/robots", "/world/velocities", "/safety/min_h_robot", "/network/totals"} <= entities
+    assert not any(e.startswith("/network/age_s") for e in entities)  # nothing recorded to show

@@ -13,9 +13,13 @@ its rate, a 3-D view for a 3-D swarm, the blueprint), and from the record also:
   reference to its follower under a leader or hierarchy: world/topology_figures.py), which
   changes with the topology switches and deaths the world logged;
 - `network/age_s/robot_i`: the age of the oldest knowledge robot i used of a neighbour at that
-  frame (its `assumptions` record: what delay, loss and partitions did to that robot), and
-  `network/age_s/pair_i-j` for the closest pairs; `network/totals`, a table of the run's
-  messages per channel (sent, dropped by loss and partition, delayed, corrupted, refused);
+  frame, and `network/missed/robot_i`: how many of its neighbours' shares did not arrive in
+  time for a step since the last frame (both from its `assumptions` record: what delay, loss
+  and partitions did to that robot's links); `network/age_s/pair_i-j` and
+  `network/missed/pair_i-j` for the closest pairs, both directions; `network/totals`, a table
+  of the run's messages per channel (sent, dropped by loss and partition, delayed, corrupted,
+  refused). The robots count their drops per channel, not per link over time: per link, the
+  timeline shows what the drops did (missed steps and age), not the injector's own events;
 - `events/contacts`, `events/topology`, `events/deaths`: the world's contacts, topology
   switches and the robots it counted dead, each at its time (summary.json).
 Written to RUN_DIR/recording.rrd unless told otherwise (`rerun RUN_DIR/recording.rrd` opens
@@ -28,6 +32,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -55,29 +60,44 @@ def status_colours(qp_status: np.ndarray, braked: np.ndarray | None) -> np.ndarr
     return colours
 
 
-def knowledge_ages(run_dir: Path, frames: np.ndarray, n: int) -> tuple[np.ndarray, dict[tuple[int, int], np.ndarray]]:
-    """(F, N): the oldest age of what robot i knew of a neighbour it used, over the control
-    steps since the previous frame (NaN: none used); and per ordered pair (i, j) the same,
-    (F,), from the run's `assumptions` record (world/recorder.py)."""
-    ages = np.full((len(frames), n), np.nan)
-    pairs: dict[tuple[int, int], np.ndarray] = {}
+def knowledge_ages(run_dir: Path, frames: np.ndarray, n: int, period_s: float) -> dict[str, Any]:
+    """What the network did to each robot's knowledge, per frame (the steps since the previous
+    one), from the run's `assumptions` record (world/recorder.py: per command, the age of what
+    robot i knew of each neighbour j in its QP):
+    - "age" (F, N): the oldest age robot i used (NaN: no neighbour);
+    - "missed" (F, N): how many of its neighbours' shares did not arrive in time for a step
+      (the age of a pair's knowledge grew from one control step to the next: lost, or later
+      than one period);
+    - "pair_age", "pair_missed": the same per ordered pair (i, j), (F,) each."""
+    out: dict[str, Any] = {"age": np.full((len(frames), n), np.nan), "missed": np.zeros((len(frames), n)),
+                           "pair_age": {}, "pair_missed": {}}
     if not (run_dir / "assumptions").is_dir() or not len(frames):
-        return ages, pairs
+        return out
     table = pq.read_table(run_dir / "assumptions", columns=["t_s", "robot", "neighbour", "age_s"])
     if not table.num_rows:
-        return ages, pairs
+        return out
     t, robot, other, age = (table.column(c).to_numpy() for c in ("t_s", "robot", "neighbour", "age_s"))
+    robot, other = robot.astype(int), other.astype(int)
+    order = np.lexsort((t, other, robot))
+    t, robot, other, age = t[order], robot[order], other[order], age[order]
     frame = np.clip(np.searchsorted(frames, t - 1e-9, side="left"), 0, len(frames) - 1)
-    robot = robot.astype(int)
+    same = np.zeros(len(t), dtype=bool)
+    same[1:] = (robot[1:] == robot[:-1]) & (other[1:] == other[:-1]) & (t[1:] - t[:-1] < 1.5 * period_s)
+    missed = np.zeros(len(t), dtype=bool)
+    missed[1:] = same[1:] & (age[1:] > age[:-1] + 1e-9)
     filled = np.full((len(frames), n), -np.inf)
     np.maximum.at(filled, (frame, robot), age)
-    ages = np.where(np.isfinite(filled), filled, np.nan)
+    out["age"] = np.where(np.isfinite(filled), filled, np.nan)
+    np.add.at(out["missed"], (frame, robot), missed)
     for i, j in {(int(a), int(b)) for a, b in zip(robot, other)}:
         sel = (robot == i) & (other == j)
         series = np.full(len(frames), -np.inf)
         np.maximum.at(series, frame[sel], age[sel])
-        pairs[(i, j)] = np.where(np.isfinite(series), series, np.nan)
-    return ages, pairs
+        out["pair_age"][(i, j)] = np.where(np.isfinite(series), series, np.nan)
+        counts = np.zeros(len(frames))
+        np.add.at(counts, frame[sel], missed[sel])
+        out["pair_missed"][(i, j)] = counts
+    return out
 
 
 def network_totals(summary: dict) -> str:
@@ -140,7 +160,8 @@ def replay(run_dir: Path, scenario: Scenario, target: str | None = None, rec=Non
         if t[k] + 1e-12 >= last + 1.0 / RATE_HZ or not frames:
             frames.append(k)
             last = t[k]
-    ages, pair_ages = knowledge_ages(run_dir, t[frames], n)
+    known = knowledge_ages(run_dir, t[frames], n, scenario.control_period_s)
+    ages, pair_ages, pair_missed = known["age"], known["pair_age"], known["pair_missed"]
     switches, dead_at = summary.get("topology_switches", []), summary.get("dead_at_s") or {}
     draw = rr.Arrows3D if view.three_d else rr.Arrows2D
     cut = slice(None) if view.three_d else slice(0, 2)
@@ -165,6 +186,7 @@ def replay(run_dir: Path, scenario: Scenario, target: str | None = None, rec=Non
         for i in range(n):
             if np.isfinite(ages[f, i]):
                 rec.log(f"network/age_s/robot_{i}", rr.Scalars(float(ages[f, i])))
+                rec.log(f"network/missed/robot_{i}", rr.Scalars(float(known["missed"][f, i])))
         if n > 1:  # h_ij of the closest pairs now, each pair its own series
             h = pair_h(p[k], scenario.robots.d_safe)
             for q in np.argsort(h, kind="stable")[:CLOSEST_PAIRS]:
@@ -174,5 +196,7 @@ def replay(run_dir: Path, scenario: Scenario, target: str | None = None, rec=Non
                                  pair_ages.get((b, a), [np.nan] * len(frames))[f], -np.inf])
                 if np.isfinite(age):
                     rec.log(f"network/age_s/pair_{a}-{b}", rr.Scalars(float(age)))
+                    lost = sum(pair_missed[key][f] for key in ((a, b), (b, a)) if key in pair_missed)
+                    rec.log(f"network/missed/pair_{a}-{b}", rr.Scalars(float(lost)))
     view.close()
     return None if out in (None, "spawn") else Path(out)

@@ -1,7 +1,8 @@
 """The container deployment without a Docker daemon (this machine has the client only): the
 image's build context installs the whole package, docker-compose.yml's services fit together,
 and its mesh profile's command lines, run as processes on loopback addresses with the
-volumes as directories, complete a run with credentials and both routers."""
+volumes as directories (and a 6 s lockstep scenario), give the pinned one-router trajectory
+with credentials and both routers."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 from test_mesh_runs import wait_port
+from test_pinned_trajectories import PINNED
 
 from hocbf_swarm.cli import build_parser
 
@@ -130,9 +132,18 @@ def as_processes(services: dict[str, dict], tmp: Path) -> tuple[dict[str, list[s
 
 @pytest.mark.integration
 def test_the_compose_mesh_profile_runs_as_processes_with_its_credentials_and_routers(tmp_path):
+    """Its command lines as they are, but for the scenario: the case study for 6 s in lockstep
+    (the compose file's runs 20 s in realtime), so the mesh must give its pinned trajectory."""
     services = profile("mesh")
     lines, addresses = as_processes(services, tmp_path)
     swarm = [sys.executable, "-m", "hocbf_swarm"]
+    short = tmp_path / "case_study_6s.json"
+    short.write_text(subprocess.run([*swarm, "check", "case_study", "--set", "duration_s=6", "--set",
+                                     "time.mode=lockstep", "--set", "world.figures=false"], capture_output=True,
+                                    text=True, check=True).stdout)
+    compose_scenario = str(ROOT / "scenarios" / "case_study.toml")
+    assert all(compose_scenario in line for s, line in lines.items() if "--scenario" in line)
+    lines = {s: [str(short) if arg == compose_scenario else arg for arg in line] for s, line in lines.items()}
     one_shot = [s for s in services if any(d.get("condition") == "service_completed_successfully"
                                            for spec in services.values() for dep, d in spec.get("depends_on",
                                                                                                 {}).items()
@@ -157,5 +168,5 @@ def test_the_compose_mesh_profile_runs_as_processes_with_its_credentials_and_rou
                 proc.terminate()
                 proc.wait(timeout=10)
     summary = json.loads((tmp_path / "runs" / "compose-mesh" / "summary.json").read_text())
-    assert summary["status"] == "completed" and summary["collisions"] == 0
-    assert summary["goals_reached"] == summary["robots"] == 5 and summary["rejected_messages"] == {}
+    assert summary["status"] == "completed" and summary["trajectory_sha256"] == PINNED["case_study_6s"]
+    assert summary["robots"] == 5 and summary["rejected_messages"] == {}

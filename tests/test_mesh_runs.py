@@ -174,8 +174,8 @@ def two_hosts():
     a function returning the bytes A's interface has sent and received)."""
     a, b = f"swa{os.getpid()}", f"swb{os.getpid()}"
     made = subprocess.run(["ip", "netns", "add", a], capture_output=True, text=True)
-    if made.returncode != 0:
-        pytest.skip(f"this machine cannot make network namespaces: {made.stderr.strip()}")
+    # This machine kind (and its CI) can make namespaces: a failure here is a finding, not a skip.
+    assert made.returncode == 0, f"could not make a network namespace (needs CAP_SYS_ADMIN): {made.stderr.strip()}"
     try:
         for command in (f"netns add {b}", f"link add {a}v type veth peer name {b}v", f"link set {a}v netns {a}",
                         f"link set {b}v netns {b}", f"-n {a} addr add {NETNS_SUBNET}.1/24 dev {a}v",

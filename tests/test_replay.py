@@ -58,15 +58,19 @@ def test_robots_are_coloured_by_qp_status_and_grey_when_braked():
     assert (colours[:4] == STATUS_COLOURS).all() and (colours[4] == BRAKED_COLOUR).all()
 
 
-def _run_here(run_dir, *sets):
-    s = api.load_scenario("crossing", ["time.transport=inproc", "time.mode=lockstep", "world.figures=false",
-                                       "duration_s=1", *sets])
+def _run(run_dir, scenario: str, *sets: str) -> None:
+    """`scenario` in process, lockstep, quiet, without figures, into run_dir."""
+    s = api.load_scenario(scenario, ["time.transport=inproc", "time.mode=lockstep", "world.figures=false", *sets])
     logging.disable(logging.CRITICAL)
     try:
         with contextlib.redirect_stdout(io.StringIO()):
             run_inproc(s, run_dir)
     finally:
         logging.disable(logging.NOTSET)
+
+
+def _run_here(run_dir, *sets):
+    _run(run_dir, "crossing", "duration_s=1", *sets)
 
 
 def test_every_run_writes_its_recording_unless_told_not_to(tmp_path, monkeypatch):
@@ -104,13 +108,7 @@ def rrd_contents(path) -> tuple[set[str], str]:
 
 
 def _recording(run_dir, scenario, *sets):
-    s = api.load_scenario(scenario, ["time.transport=inproc", "time.mode=lockstep", "world.figures=false", *sets])
-    logging.disable(logging.CRITICAL)
-    try:
-        with contextlib.redirect_stdout(io.StringIO()):
-            run_inproc(s, run_dir)
-    finally:
-        logging.disable(logging.NOTSET)
+    _run(run_dir, scenario, *sets)
     return rrd_contents(run_dir / "recording.rrd")
 
 

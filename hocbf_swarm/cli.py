@@ -291,6 +291,17 @@ def build_parser(rerun_flags: bool = False) -> argparse.ArgumentParser:
                     help="ring: N robots swapping across a circle (default); lattice: pairs on a grid")
     ls.add_argument("--python", default=None, help="an older checkout's interpreter: its code runs each case "
                     "in turn with this one, and the speed ratios are printed (a before/after from one sitting)")
+    bs = bench_sub.add_parser("sweep", help="a sweep's runs per minute, and the default sweep at 20 seeds at that rate")
+    bs.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+                    help="the sweep's grid (default: the default sweep's, 60 cells)")
+    bs.add_argument("--seeds", type=int, default=1, help="seeds per cell (default 1)")
+    bs.add_argument("--jobs", type=int, default=2, help="cells side by side (default 2)")
+    bs.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="a scenario override for every cell (repeatable)")
+    bs.add_argument("--executor", choices=("local", "dask"), default="local", help="as swarm sweep's")
+    bs.add_argument("--repeat", type=int, default=1, help="rounds, each code in turn (default 1)")
+    bs.add_argument("--python", default=None, help="an older checkout's interpreter: it runs the same sweep in "
+                    "turn with this one, and the wall-time ratios are printed")
     return parser
 
 
@@ -356,6 +367,14 @@ def main(argv: list[str] | None = None) -> int:
                 except ValueError as exc:  # a bad ring:N / lattice:N, or a bad --set on a layout
                     print(f"error: {exc}", file=sys.stderr)
                     return 2
+            if args.bench == "sweep":
+                from hocbf_swarm.bench_sweep import main_sweep
+
+                sweep_args = ["--jobs", str(args.jobs), "--seeds", str(args.seeds)]
+                sweep_args += [f"--grid={g}" for g in args.grid] + [f"--set={o}" for o in args.overrides]
+                if args.executor != "local":  # an older checkout may not know the flag
+                    sweep_args += ["--executor", args.executor]
+                return main_sweep(sweep_args, args.repeat, args.python)
             if args.bench == "lockstep":
                 transports = tuple(t for t in args.transport.split(",") if t)
                 if not set(transports) <= {"zenoh", "inproc"}:

@@ -40,6 +40,7 @@ import json
 import logging
 import multiprocessing
 import os
+import shutil
 import socket
 import sys
 import tarfile
@@ -163,17 +164,30 @@ def run_cell_packed(tree: dict[str, Any], name: str, expected: dict[str, Any]) -
 
 def unpack(archive: bytes, runs: Path, name: str) -> None:
     """A cell's tar into the sweep's runs/ directory: only the cell's own directory and log
-    (a member elsewhere, a link or a device is refused)."""
+    (a member elsewhere, a link or a device is refused). Extracted beside it first and then
+    moved in, so a sweep interrupted meanwhile leaves the cell as it was (absent or a previous
+    attempt without a completed summary: run again on resume), never half of this one."""
     with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
         members = tar.getmembers()
         for m in members:
             inside = m.name == f"{name}.log" or m.name == name or m.name.startswith(f"{name}/")
             if not inside or ".." in Path(m.name).parts or not (m.isfile() or m.isdir()):
                 raise ValueError(f"cell {name}: unexpected member {m.name!r} in the worker's archive")
-        if hasattr(tarfile, "data_filter"):  # Python >= 3.10.12: no links, devices or odd modes
-            tar.extractall(runs, members=members, filter="data")
-        else:
-            tar.extractall(runs, members=members)  # the members were checked above
+        staging = runs / f".{name}.unpacking-{uuid.uuid4().hex[:8]}"
+        staging.mkdir(parents=True)
+        try:
+            if hasattr(tarfile, "data_filter"):  # Python >= 3.10.12: no links, devices or odd modes
+                tar.extractall(staging, members=members, filter="data")
+            else:
+                tar.extractall(staging, members=members)  # the members were checked above
+            if (staging / name).exists():
+                if (runs / name).exists():
+                    shutil.rmtree(runs / name)
+                os.replace(staging / name, runs / name)
+            if (staging / f"{name}.log").exists():
+                os.replace(staging / f"{name}.log", runs / f"{name}.log")
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
 
 
 # -- executors ------------------------------------------------------------------------------

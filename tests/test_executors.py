@@ -78,8 +78,12 @@ def _archive(members: dict[str, bytes]) -> bytes:
 
 
 def test_an_archive_unpacks_only_into_its_own_cell(tmp_path):
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "stale.parquet").write_bytes(b"an interrupted attempt's")
     unpack(_archive({"c/summary.json": b"{}", "c.log": b"ok"}), tmp_path, "c")
     assert (tmp_path / "c" / "summary.json").read_bytes() == b"{}" and (tmp_path / "c.log").read_text() == "ok"
+    assert not (tmp_path / "c" / "stale.parquet").exists()  # the cell is the worker's run, whole
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c", "c.log"]  # nothing left of the staging
     for hostile in ("../escape", "other/summary.json", "c/../../escape"):
         with pytest.raises(ValueError, match="unexpected member"):
             unpack(_archive({hostile: b"x"}), tmp_path, "c")

@@ -28,8 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from hocbf_swarm.provenance import provenance
 from hocbf_swarm.scenario import ScenarioError, builtin_path, load, read_file
-from hocbf_swarm.sweep import METRICS, _done, execute, parse_grid, row_for, verify_cells, write_results
+from hocbf_swarm.sweep import METRICS, _done, effective_modes, execute, parse_grid, row_for, verify_cells, write_results
 
 
 @dataclass(frozen=True)
@@ -129,12 +130,17 @@ def run_suite(name: str, out: Path, jobs: int, scenarios: list[str] | None = Non
     if all(s.time.wait == "auto" for s in resolved) and not resolved[0].time.spins(jobs * (biggest + 1)):
         cells = [Cell(c.scenario, c.labels, (*c.sets, "time.wait=sleep")) for c in cells]
     out.mkdir(parents=True, exist_ok=True)
+    # as sweep.json: how the cells really run, where, and from what code
     (out / "suite.json").write_text(json.dumps({"suite": name, "cells": len(cells),
-                                                "scenarios": sorted({c.scenario for c in cells})}, indent=2))
+                                                "scenarios": sorted({c.scenario for c in cells}),
+                                                "effective": effective_modes(resolved, seeds or suite.seeds),
+                                                "executor": {"name": executor, "scheduler": scheduler},
+                                                "provenance": provenance()}, indent=2))
     dirs = [out / c.scenario / "runs" / c.name for c in cells]
     pending = [(f"{name}/{c.scenario}", list(c.sets), d) for c, d in zip(cells, dirs) if not _done(d)]
     print(f"suite {name}: {len(cells)} runs ({len(cells) - len(pending)} already done), {jobs} at a time -> {out}",
           file=sys.stderr)
+    print(f"suite {name}: cells run {' and '.join(effective_modes(resolved, 1)['modes'])}", file=sys.stderr)
 
     def rows() -> list[dict[str, Any]]:
         named = ("network", "config")

@@ -25,6 +25,7 @@ def test_the_recommended_configuration_holds_in_stress_cells_and_the_suite_write
     proc = subprocess.run(args, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "verify: 1 of 1 cells gave the same trajectory over processes" in proc.stderr
+    assert "suite stress: cells run lockstep in process" in proc.stderr
     runs = [json.loads(p.read_text()) for p in out.glob("*/runs/*/summary.json")]
     assert len(runs) == 4 and all(r["processes"][0].get("transport") == "inproc" for r in runs)
     again = [json.loads(p.read_text()) for p in (out / "verify").glob("*/summary.json")]
@@ -42,6 +43,9 @@ def test_the_recommended_configuration_holds_in_stress_cells_and_the_suite_write
             assert r["qp_infeasible_steps"] <= 0.02 * r["control_steps"], r
     swap8 = [r for r in rows if r["scenario"] == "swap8"]
     assert all(r["goals_reached"] == 8 for r in swap8), [(r["network"], r["goals_reached"]) for r in swap8]
+    recorded = json.loads((out / "suite.json").read_text())  # as sweep.json: how, where, what code
+    assert recorded["effective"]["modes"] == ["lockstep in process"] and recorded["executor"]["name"] == "local"
+    assert recorded["provenance"]["packages"] == runs[0]["provenance"]["packages"]
     table = (out / "stress_table.md").read_text()
     assert "### recommended" in table and "| swap8 |" in table and "| corridor_blocked |" in table
     for scenario in ("swap8", "corridor_blocked"):

@@ -131,16 +131,17 @@ def run_suite(name: str, out: Path, jobs: int, scenarios: list[str] | None = Non
         cells = [Cell(c.scenario, c.labels, (*c.sets, "time.wait=sleep")) for c in cells]
     out.mkdir(parents=True, exist_ok=True)
     # as sweep.json: how the cells really run, where, and from what code
+    effective = effective_modes(resolved, seeds or suite.seeds)
     (out / "suite.json").write_text(json.dumps({"suite": name, "cells": len(cells),
                                                 "scenarios": sorted({c.scenario for c in cells}),
-                                                "effective": effective_modes(resolved, seeds or suite.seeds),
+                                                "effective": effective,
                                                 "executor": {"name": executor, "scheduler": scheduler},
                                                 "provenance": provenance()}, indent=2))
     dirs = [out / c.scenario / "runs" / c.name for c in cells]
     pending = [(f"{name}/{c.scenario}", list(c.sets), d) for c, d in zip(cells, dirs) if not _done(d)]
     print(f"suite {name}: {len(cells)} runs ({len(cells) - len(pending)} already done), {jobs} at a time -> {out}",
           file=sys.stderr)
-    print(f"suite {name}: cells run {' and '.join(effective_modes(resolved, 1)['modes'])}", file=sys.stderr)
+    print(f"suite {name}: cells run {' and '.join(effective['modes'])}", file=sys.stderr)
 
     def rows() -> list[dict[str, Any]]:
         named = ("network", "config")

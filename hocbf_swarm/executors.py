@@ -129,7 +129,23 @@ def code_identity() -> dict[str, Any]:
     return {"version": __version__, "git": git_state(), "packages": package_versions()}
 
 
-_IN_PROCESS = threading.Lock()  # a worker's in-process cells one at a time: a run redirects stdout
+_IN_PROCESS = threading.Lock()  # a worker's cells one at a time per process: a run redirects stdout
+
+
+def run_logged(make_scenario: Callable[[], Any], run_dir: Path, lock: Any = None) -> int:
+    """One cell in this process, as `swarm run` would make it, its output in <run_dir>.log
+    beside it; an exception (the scenario's included) is that cell's failure (exit 1, the
+    traceback in its log), never the worker's. `lock` is held around it (a Dask worker's)."""
+    from hocbf_swarm.launcher import run_swarm
+
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    with lock or contextlib.nullcontext(), open(run_dir.parent / f"{run_dir.name}.log", "w") as log, \
+            contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        try:
+            return run_swarm(make_scenario(), run_dir, quiet=True)
+        except Exception:
+            traceback.print_exc()
+            return 1
 
 
 def run_cell_packed(tree: dict[str, Any], name: str, expected: dict[str, Any]) -> tuple[int, bytes]:
@@ -140,20 +156,12 @@ def run_cell_packed(tree: dict[str, Any], name: str, expected: dict[str, Any]) -
     if here != expected:
         raise RuntimeError(f"worker {socket.gethostname()} runs other code than the sweep: {here} "
                            f"(the sweep: {expected}); install the same commit on every worker")
-    from hocbf_swarm.launcher import run_swarm
     from hocbf_swarm.scenario import from_dict
 
     with tempfile.TemporaryDirectory(prefix="swarm-cell-") as tmp:
         run_dir = Path(tmp) / name
         log_path = Path(tmp) / f"{name}.log"
-        scenario = from_dict(tree)
-        lock = _IN_PROCESS if scenario.time.transport == "inproc" else contextlib.nullcontext()
-        with lock, open(log_path, "w") as log, contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
-            try:
-                code = run_swarm(scenario, run_dir, quiet=True)
-            except Exception:
-                traceback.print_exc()
-                code = 1
+        code = run_logged(lambda: from_dict(tree), run_dir, _IN_PROCESS)
         buffer = io.BytesIO()
         with tarfile.open(fileobj=buffer, mode="w:gz") as tar:
             if run_dir.exists():
@@ -241,10 +249,9 @@ class DaskExecutor:
 
     def submit(self, job: Job):
         from hocbf_swarm.scenario import load_tree
-
-        scenario, sets, run_dir = job
         from hocbf_swarm.sweep import cell_sets
 
+        scenario, sets, run_dir = job
         return self.client.submit(run_cell_packed, load_tree(scenario, cell_sets(sets)), run_dir.name, self.expected,
                                   pure=False)
 

@@ -29,7 +29,6 @@ against delay at the smallest loss, one line per estimator.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import hashlib
 import itertools
@@ -37,14 +36,13 @@ import json
 import os
 import subprocess
 import sys
-import traceback
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hocbf_swarm.executors import DaskExecutor, Job, LocalExecutor, run_claimed
+from hocbf_swarm.executors import DaskExecutor, Job, LocalExecutor, run_claimed, run_logged
 from hocbf_swarm.provenance import provenance
 from hocbf_swarm.scenario import ScenarioError, load, load_tree
 
@@ -171,19 +169,8 @@ def run_one(scenario: str, sets: list[str], run_dir: Path) -> int:
 
 def run_one_here(scenario: str, sets: list[str], run_dir: Path) -> int:
     """run_one in this process (a pool worker): for an in-process cell, the same run as
-    `swarm run` would make, its output in <run_dir>.log; an exception is that cell's failure
-    (exit 1, the traceback in its log), never the worker's."""
-    from hocbf_swarm.launcher import run_swarm
-
-    sets = cell_sets(sets)
-    run_dir.parent.mkdir(parents=True, exist_ok=True)
-    with open(run_dir.parent / f"{run_dir.name}.log", "w") as log, contextlib.redirect_stdout(log), \
-            contextlib.redirect_stderr(log):
-        try:
-            return run_swarm(load(scenario, sets), run_dir, quiet=True)
-        except Exception:
-            traceback.print_exc()
-            return 1
+    `swarm run` would make, its output in <run_dir>.log (hocbf_swarm/executors.run_logged)."""
+    return run_logged(lambda: load(scenario, cell_sets(sets)), run_dir)
 
 
 def make_executor(pending: list[Job], jobs: int, executor: str = "local", scheduler: str | None = None):

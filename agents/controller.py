@@ -387,3 +387,10 @@ class Controller:
         if u is not None:
             return u, "relaxed"
         return self.model.fallback_brake(x, self.dt_s, self.qp.inscribed), "brake"
+
+
+def step_many(controllers: list[Controller], xs: list[Array], peers: list[list[PeerState]],
+              nows: list[float]) -> list[ControlOutput]:
+    """`Controller.step` of several robots (those one process hosts), in one call: robot k's
+    input at state xs[k], knowing peers[k], at world time nows[k]."""
+    return [c.step(x, q, t) for c, x, q, t in zip(controllers, xs, peers, nows)]

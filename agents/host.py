@@ -34,7 +34,8 @@ from collections.abc import Iterator
 
 import zenoh
 
-from hocbf_swarm.agents.node import RobotNode
+from hocbf_swarm.agents.controller import step_many
+from hocbf_swarm.agents.node import RobotNode, StepInput
 from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.protocol.inbox import Doorbell, spin_wait
 from hocbf_swarm.protocol.intake import ShareIntake
@@ -145,10 +146,14 @@ class NodeHost:
 
     # -- lockstep -------------------------------------------------------------------------
     def answer_due(self, strict: bool = False) -> tuple[bool, bool]:
-        """One pass: every running node answers its new tick if the shares it promises are in.
-        Returns (some node answered, some node waits for shares). `strict`: a node whose
-        promised shares are missing is a bug (the in-process bus loses nothing), raised at once."""
-        progressed = waiting = False
+        """One pass: every running node answers its new tick if the shares it promises are in,
+        all of them in one call of the controllers (agents/controller.step_many), then each
+        publishes in id order. Returns (some node answered, some node waits for shares).
+        `strict`: a node whose promised shares are missing is a bug (the in-process bus loses
+        nothing), raised at once."""
+        waiting = False
+        due: list[tuple[RobotNode, StepInput]] = []
+        answering = time.monotonic()
         for node in self.running():
             k = node.due(self.answered[node.id])
             if k is None:
@@ -165,14 +170,21 @@ class NodeHost:
                           k, node.missing(k), PEER_WAIT_LIMIT_S)
                 node.promised_share_timeouts += 1
             noticed = self._waiting_since.pop(node.id, None) or time.monotonic()
-            answering = time.monotonic()
             node.lag_s += max(0.0, noticed - node.tick_mono)
-            node.peer_wait_s += answering - noticed
-            node.answer_tick(node.tick, k)
-            node.compute_s += time.monotonic() - answering
+            node.peer_wait_s += max(0.0, answering - noticed)
+            due.append((node, node.begin_tick(node.tick, k)))
             self.answered[node.id] = k
-            progressed = True
-        return progressed, waiting
+        if not due:
+            return False, waiting
+        steps = [step for _, step in due]
+        outs = step_many([node.controller for node, _ in due], [s.x for s in steps], [s.peers for s in steps],
+                         [s.now for s in steps])
+        for (node, step), out in zip(due, outs):
+            node.end_step(step, out)
+        share_s = (time.monotonic() - answering) / len(due)  # the batch's time, in equal parts
+        for node, _ in due:
+            node.compute_s += share_s
+        return True, waiting
 
     def lockstep(self) -> dict[int, int]:
         """Answer every tick of every node until the world stops them (module docstring)."""

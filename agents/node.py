@@ -24,11 +24,12 @@ import collections
 import logging
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import zenoh
 
-from hocbf_swarm.agents.controller import Controller
+from hocbf_swarm.agents.controller import Controller, ControlOutput
 from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.rules import share_grid
@@ -58,6 +59,17 @@ from hocbf_swarm.protocol.windows import SEQ_SLACK_S, check_sense_step
 from hocbf_swarm.spec import Scenario
 
 log = logging.getLogger("agent")
+
+
+@dataclass(frozen=True)
+class StepInput:
+    """One control step's input to the controller (`RobotNode.begin_step`)."""
+
+    seq: int
+    now: float  # world time
+    sensed: np.ndarray  # the state the world sensed
+    x: np.ndarray  # the state the controller is given (sensed, or brought forward to now)
+    peers: list[PeerState]
 # Up to this many robots a node hears each peer's shares on a ring of its own; beyond, the
 # subscriptions (N per robot, N^2 in the router) cost more than the isolation is worth.
 PER_SENDER_MAX_ROBOTS = 64
@@ -399,7 +411,13 @@ class RobotNode:
 
     # -- outbound --------------------------------------------------------------------------
     def control_step(self, seq: int) -> None:
-        """Compute and publish this robot's input from what it knows now."""
+        """Compute and publish this robot's input from what it knows now (`begin_step`, the
+        controller, `end_step`: the host does the three for several robots at once)."""
+        step = self.begin_step(seq)
+        self.end_step(step, self.controller.step(step.x, step.peers, step.now))
+
+    def begin_step(self, seq: int) -> StepInput:
+        """What the controller is given for the step of `seq`: the state, the peers, the time."""
         assert self.sense is not None
         now = self.world_time()
         sensed = self.model.state_from(self.sense.p, self.sense.v, self.sense.x)
@@ -416,8 +434,11 @@ class RobotNode:
         self.controller.set_liveness(self.tick.alive if ticked and self.scope is None else None,
                                      self.tick.dead if self.tick is not None else (), self.gone)
         self.forget_out_of_block()
-        out = self.controller.step(x, list(self.peers.values()), now)
-        self._publish(seq, now, out, *self.controller.shared(sensed, out.u))
+        return StepInput(seq, now, sensed, x, list(self.peers.values()))
+
+    def end_step(self, step: StepInput, out: ControlOutput) -> None:
+        """Publish the controller's answer to `step` (its share, then its actuation)."""
+        self._publish(step.seq, step.now, out, *self.controller.shared(step.sensed, out.u))
 
     def _publish(self, seq: int, now: float, out, share_p, share_v, share_u) -> None:
         self.last_u = out.u
@@ -480,10 +501,15 @@ class RobotNode:
 
     def answer_tick(self, tick: Sense, k: int) -> None:
         """Answer lockstep tick k: release what is due by it, compute, publish (seq k + 1)."""
+        step = self.begin_tick(tick, k)
+        self.end_step(step, self.controller.step(step.x, step.peers, step.now))
+
+    def begin_tick(self, tick: Sense, k: int) -> StepInput:
+        """`answer_tick` up to the controller: release what is due by tick k; its step's input."""
         self.release()
         if self.sense is None:  # the first sensing may itself be delayed by injected faults
             self.sense = tick
-        self.control_step(k + 1)
+        return self.begin_step(k + 1)
 
     def brake_step(self, seq: int) -> None:
         """The world is silent (stalled or gone): command the hardest braking for the last

@@ -147,6 +147,9 @@ class Controller:
                                 self.alpha, self.accel_bound, self.d_safe, self.r_safe, self.obstacles,
                                 self.lower if self.walls else None, self.upper if self.walls else None, auto)
         self.auto_margin = auto
+        # Robots of one key share a setup and a barrier's way of making rows (agents/batch.py
+        # steps them together): the barrier's class, the model, the scenario, the distances.
+        self.batch_key = (type(self.barrier), id(model), id(scenario), self.d_safe, self.r_safe)
         self.book = NeighbourBook(scenario, robot_id, models, estimator or make_estimator(scenario.estimator))
         self.formation = scenario.formation
         self.formation_law = (FormationLaw(scenario, robot_id, self.book, self.obstacles)
@@ -297,21 +300,26 @@ class Controller:
 
     # -- the step -------------------------------------------------------------------------
     def step(self, x: Array, peers: list[PeerState], now_s: float) -> ControlOutput:
-        """Robot i's input at state x, knowing `peers` of the others, at world time now_s."""
-        x = np.asarray(x, dtype=float)
+        """Robot i's input at state x, knowing `peers` of the others, at world time now_s
+        (agents/batch.step_many with this robot alone: one pipeline for one robot or many)."""
+        from hocbf_swarm.agents.batch import step_many
+
+        return step_many([self], [x], [peers], [now_s])[0]
+
+    def assumptions(self, near: list[PeerState], nb: Neighbours | None,
+                    now_s: float) -> tuple[NeighbourAssumption, ...]:
+        """What the step assumed of each neighbour in the QP, for the world (3.41)."""
+        if nb is None:
+            return ()
+        return tuple(NeighbourAssumption(q.id, u_hat, now_s - q.input_stamp_s)
+                     for q, u_hat in zip(near, np.asarray(nb.u_hat, dtype=float)))
+
+    def finish(self, x: Array, st: RobotState, desired: Array, static: Rows, pairs: Rows | None,
+               nb: Neighbours | None, assumptions: tuple[NeighbourAssumption, ...], candidates: int) -> ControlOutput:
+        """The step after its barrier rows: the model's own rows and the speed limit's, the
+        nominal input, the QP, and the fallback if it has no answer (module docstring)."""
         m = self.model
-        st = self.state(x)
-        p = m.position(x[None, :])[0]
-        self.book.note_alive(now_s)
-        desired, goal = self.desired(x, st, p, peers, now_s)
-        static = self.barrier.static_rows(self.setup, st)
-        near, candidates = self.neighbours(st.y, st.y_dot, peers)
-        nb = self.near(near, self.book.estimate_all(near, now_s, st.y)) if near else None
-        desired = self.adjusted(desired, st, p, nb.p if nb is not None else np.zeros(0), goal, now_s)
-        assumptions = (tuple(NeighbourAssumption(q.id, u_hat, now_s - q.input_stamp_s)
-                             for q, u_hat in zip(near, np.asarray(nb.u_hat, dtype=float)))
-                       if nb is not None else ())
-        parts = [static] + ([self.barrier.pair_rows(self.setup, st, nb)] if nb is not None else [])
+        parts = [static] + ([pairs] if pairs is not None else [])
         own = m.own_rows(x, self.gamma)
         n_limits = 0  # the model's own rows and the speed limit's: limits, not neighbours
         if own is not None:
@@ -388,9 +396,3 @@ class Controller:
             return u, "relaxed"
         return self.model.fallback_brake(x, self.dt_s, self.qp.inscribed), "brake"
 
-
-def step_many(controllers: list[Controller], xs: list[Array], peers: list[list[PeerState]],
-              nows: list[float]) -> list[ControlOutput]:
-    """`Controller.step` of several robots (those one process hosts), in one call: robot k's
-    input at state xs[k], knowing peers[k], at world time nows[k]."""
-    return [c.step(x, q, t) for c, x, q, t in zip(controllers, xs, peers, nows)]

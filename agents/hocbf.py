@@ -55,11 +55,12 @@ def hocbf_rows(barrier: Barrier, gamma: float, offset: Array | float = 0.0) -> R
 def pair_barrier(p_i: Array, v_i: Array, p_j: Array, v_j: Array, d_safe: float) -> Barrier:
     """h_ij = ||p_i - p_j||^2 - d_safe^2 (3.29)/(3.38) seen from robot i, for k neighbours.
 
-    p_j, v_j have shape (k, d). The neighbour input enters h'' as -2 dp . u_j; see
+    p_j, v_j have shape (k, d); p_i, v_i are robot i's (d,), or one per pair (k, d) (a batch
+    of robots: agents/batch.py). The neighbour input enters h'' as -2 dp . u_j; see
     `pair_rows` for how it is replaced by the estimate u_hat_j (3.41).
     """
-    dp = p_i[None, :] - p_j
-    dv = v_i[None, :] - v_j
+    dp = p_i - p_j
+    dv = v_i - v_j
     h = np.einsum("kd,kd->k", dp, dp) - d_safe**2
     h_dot = 2.0 * np.einsum("kd,kd->k", dp, dv)
     drift = 2.0 * np.einsum("kd,kd->k", dv, dv)

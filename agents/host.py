@@ -34,7 +34,7 @@ from collections.abc import Iterator
 
 import zenoh
 
-from hocbf_swarm.agents.controller import step_many
+from hocbf_swarm.agents.batch import step_many
 from hocbf_swarm.agents.node import RobotNode, StepInput
 from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.protocol.inbox import Doorbell, spin_wait

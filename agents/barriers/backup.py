@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from hocbf_swarm.agents import backup
-from hocbf_swarm.agents.barriers.base import Neighbours, RobotSetup, RobotState, point_mass
+from hocbf_swarm.agents.barriers.base import Neighbours, RobotSetup, RobotState, flatten, point_mass
 from hocbf_swarm.agents.hocbf import Rows
 from hocbf_swarm.agents.margins import knowledge_errors, state_errors
 from hocbf_swarm.agents.qp import QPStatus
@@ -55,6 +55,15 @@ class Backup:
         return backup.dcbf_rows(now.h, after, u_b, robot.period_s, robot.backup_gamma, alpha=robot.alpha)
 
     def pair_rows(self, robot: RobotSetup, state: RobotState, near: Neighbours) -> Rows:
+        return self.pair_rows_many(robot, [state], [near])[0]
+
+    def pair_rows_many(self, robot: RobotSetup, states: list[RobotState], nears: list[Neighbours]) -> list[Rows]:
+        """The neighbours' rows of several robots, in one pass over all their pairs (the
+        products through BLAS, robot by robot: agents/batch.py)."""
+        flat = flatten(states, nears)
+        if flat is None:
+            return [self.pair_rows_many(robot, [s], [n])[0] for s, n in zip(states, nears)]
+        y, y_dot, near = flat
         if robot.auto_margin:
             now = self._clearance(robot, near, near.age_s, near.speed_mps)
             after = self._clearance(robot, near, near.age_s + robot.period_s,
@@ -64,7 +73,8 @@ class Backup:
         else:
             pos_err, _ = knowledge_errors(near, robot.period_s, False)
             now = after = robot.d_safe + pos_err
-        return self._rows(robot, state, near, now, after)
+        assert y_dot is not None  # a point mass: relative degree 2
+        return self._rows(robot, np.stack([s.y_dot for s in states]), y, y_dot, near, nears, now, after)
 
     @staticmethod
     def _clearance(robot: RobotSetup, near: Neighbours, age: Array, speed: Array) -> Array:
@@ -75,11 +85,14 @@ class Backup:
         return robot.d_safe + pos_err + vel_err * (speed + vel_err) / robot.alpha
 
     @staticmethod
-    def _rows(robot: RobotSetup, state: RobotState, near: Neighbours, now_clearance: Array,
-              after_clearance: Array) -> Rows:
-        """The discrete-time rows of the neighbours, now and at the end of the step."""
-        p, v, dt, alpha, d = state.y, state.y_dot, robot.period_s, robot.alpha, robot.dim
-        u_b = backup.braking_input(v, alpha, dt)
+    def _rows(robot: RobotSetup, v_robots: Array, p: Array, v: Array, near: Neighbours, nears: list[Neighbours],
+              now_clearance: Array, after_clearance: Array) -> list[Rows]:
+        """The discrete-time rows of the neighbours, now and at the end of the step; p, v are
+        each pair's robot's (one row per pair), v_robots each robot's."""
+        dt, alpha = robot.period_s, robot.alpha
+        counts = [len(n) for n in nears]
+        u_robots = backup.braking_input(v_robots, alpha, dt)
+        u_b = np.repeat(u_robots, counts, axis=0)
         # Over the step j brakes too when it keeps its share of the pair, else it moves with
         # the estimate's u_hat_j ((3.41) on this barrier).
         share = near.share
@@ -89,14 +102,18 @@ class Backup:
         k = len(near)
         p_next, v_next = backup.held(p, v, u_b, dt)
         pj_next, vj_next = backup.held(near.p, near.v, u_j, dt)
-        both = backup.pair_backup(
-            np.concatenate([np.broadcast_to(p, (k, d)), np.broadcast_to(p_next, (k, d))]),
-            np.concatenate([np.broadcast_to(v, (k, d)), np.broadcast_to(v_next, (k, d))]),
-            np.concatenate([near.p, pj_next]), np.concatenate([near.v, vj_next]), alpha,
-            np.concatenate([np.broadcast_to(now_clearance, (k,)), np.broadcast_to(after_clearance, (k,))]))
-        after = backup.Backup(both.h[k:], both.grad_p[k:], both.grad_v[k:])
-        return backup.dcbf_rows(both.h[:k], after, u_b, dt, robot.backup_gamma, np.where(split, share, 1.0),
-                                floor_slack=split, alpha=alpha)
+        both = backup.pair_backup(np.concatenate([p, p_next]), np.concatenate([v, v_next]),
+                                  np.concatenate([near.p, pj_next]), np.concatenate([near.v, vj_next]), alpha,
+                                  np.concatenate([np.broadcast_to(now_clearance, (k,)),
+                                                  np.broadcast_to(after_clearance, (k,))]))
+        part = np.where(split, share, 1.0)
+        out = []
+        bounds = np.cumsum([0] + counts)
+        for r, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):  # G @ u_b: robot by robot
+            after = backup.Backup(both.h[k + a:k + b], both.grad_p[k + a:k + b], both.grad_v[k + a:k + b])
+            out.append(backup.dcbf_rows(both.h[a:b], after, u_robots[r], dt, robot.backup_gamma, part[a:b],
+                                        floor_slack=split[a:b], alpha=alpha))
+        return out
 
     def on_infeasible(self, robot: RobotSetup, state: RobotState, qp, status):
         """Braking meets every row in the safe set: when the solver finds nothing (rows met

@@ -11,7 +11,9 @@ the barrier answers five questions:
   at the samples holds over the hold interval (`control.margin = "auto"`);
 - `static_rows(robot, state)`: the rows of the walls and obstacles (they depend on robot i
   alone);
-- `pair_rows(robot, state, near)`: the rows of the neighbours in the QP;
+- `pair_rows(robot, state, near)`: the rows of the neighbours in the QP; optionally
+  `pair_rows_many(robot, states, nears)`, the same for several robots of one setup at once
+  (agents/batch.py), equal to `pair_rows` robot by robot, bit for bit (tests/test_batch.py);
 - `on_infeasible(robot, state, qp)`: its own answer when the QP has none (an input and a
   status), or None for the controller's fallback (`control.fallback`).
 
@@ -105,6 +107,33 @@ class Barrier(Protocol):
     def pair_rows(self, robot: RobotSetup, state: RobotState, near: Neighbours) -> Rows: ...
 
     def on_infeasible(self, robot: RobotSetup, state: RobotState, qp: Any) -> tuple[Array, Any] | None: ...
+
+
+def flatten(states: list[RobotState], nears: list[Neighbours]) -> tuple[Array, Array | None, Neighbours] | None:
+    """Several robots' neighbours as one table, and each pair's robot's y and y' (one row per
+    pair, repeated), for a barrier's `pair_rows_many`; None when their neighbours differ in
+    kind (some with braked discs or output offsets, some without: stepped robot by robot)."""
+    if len({n.fixed_radius_m is None for n in nears}) > 1 or len({n.offsets_m is None for n in nears}) > 1:
+        return None
+    counts = [len(n) for n in nears]
+    y = np.repeat(np.stack([s.y for s in states]), counts, axis=0)
+    y_dot = (np.repeat(np.stack([s.y_dot for s in states]), counts, axis=0)  # type: ignore[misc]
+             if states[0].y_dot is not None else None)
+
+    def cat(name: str) -> Any:
+        return np.concatenate([getattr(n, name) for n in nears])
+
+    fixed = cat("fixed_radius_m") if nears[0].fixed_radius_m is not None else None
+    offsets = cat("offsets_m") if nears[0].offsets_m is not None else None
+    flat = Neighbours(cat("p"), cat("v"), cat("u_hat"), cat("share"), cat("margin_m"), cat("age_s"), cat("speed_mps"),
+                      tuple(e for n in nears for e in n.extrapolation), cat("accel_bound"), fixed, offsets)
+    return y, y_dot, flat
+
+
+def split_rows(rows: Rows, nears: list[Neighbours]) -> list[Rows]:
+    """One table's rows back to each robot's (the order of `flatten`)."""
+    bounds = np.cumsum([0] + [len(n) for n in nears])
+    return [Rows(rows.A[a:b], rows.b[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
 def no_rows(width: int) -> Rows:

@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from hocbf_swarm.agents import hocbf
-from hocbf_swarm.agents.barriers.base import Neighbours, RobotSetup, RobotState, no_rows, stack
+from hocbf_swarm.agents.barriers.base import Neighbours, RobotSetup, RobotState, flatten, no_rows, split_rows, stack
 from hocbf_swarm.agents.hocbf import Barrier as Values
 from hocbf_swarm.agents.hocbf import Rows
 from hocbf_swarm.agents.margins import knowledge_errors
@@ -108,10 +108,7 @@ class HOCBF:
 
     # -- neighbours (3.41) ------------------------------------------------------------------
     def pair_rows(self, robot: RobotSetup, state: RobotState, near: Neighbours) -> Rows:
-        pos_err, vel_err = knowledge_errors(near, robot.period_s, robot.auto_margin)
-        clearance = robot.d_safe + pos_err + vel_err / robot.gamma
-        if near.offsets_m is not None:
-            clearance = clearance + near.offsets_m
+        clearance = self._clearance(robot, near)
         if robot.model.relative_degree == 1:
             dy = state.y[None, :] - near.p
             h = np.einsum("kd,kd->k", dy, dy) - clearance**2
@@ -125,6 +122,25 @@ class HOCBF:
         neighbour_term = np.einsum("kd,kd->k", values.grad_u, near.u_hat)  # = 2 dy . u_hat_j
         rows = self._rows(robot, state, values)
         return Rows(rows.A, near.share * rows.b + neighbour_term)
+
+    def pair_rows_many(self, robot: RobotSetup, states: list[RobotState], nears: list[Neighbours]) -> list[Rows]:
+        """`pair_rows` of several robots: a double integrator's in one pass over all pairs
+        (nothing in it goes through BLAS), another model's robot by robot (its gain does)."""
+        point_mass = robot.model.relative_degree == 2 and robot.model.inputs_are_output_accel
+        flat = flatten(states, nears) if point_mass else None
+        if flat is None:
+            return [self.pair_rows(robot, s, n) for s, n in zip(states, nears)]
+        y, y_dot, near = flat
+        rows = hocbf.pair_rows(y, y_dot, near.p, near.v, near.u_hat, self._clearance(robot, near), robot.gamma,
+                               share=near.share)
+        return split_rows(rows, nears)
+
+    @staticmethod
+    def _clearance(robot: RobotSetup, near: Neighbours) -> Array:
+        """D of each pair: d_safe widened by what is stale about the neighbour (module docstring)."""
+        pos_err, vel_err = knowledge_errors(near, robot.period_s, robot.auto_margin)
+        clearance = robot.d_safe + pos_err + vel_err / robot.gamma
+        return clearance + near.offsets_m if near.offsets_m is not None else clearance
 
     def on_infeasible(self, robot: RobotSetup, state: RobotState, qp, status):
         return None  # the controller's fallback (control.fallback)

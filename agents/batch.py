@@ -1,0 +1,90 @@
+"""The robots of one process stepped together: `step_many`, the controller (3.42) of
+agents/controller.py for a batch of robots (all of them in process, the K a robot process hosts
+over Zenoh; one robot is a batch of one: `Controller.step` is this with one robot).
+
+The stages of a step, in the order of `Controller`'s module docstring:
+the states, the nominal, the rows of walls and obstacles, the neighbours in the QP and their
+estimates, the sidestep and the deadlock breaker, the neighbours' rows, then per robot the
+model's own rows, the speed limit's, the QP and its fallback (`Controller.finish`).
+
+Bit for bit: a robot's input does not depend on which robots are stepped with it
+(tests/test_batch.py), and is the input of the one-robot pipeline before it (the pinned
+trajectories). Elementwise arithmetic and row-wise reductions (`einsum("kd,kd->k")`,
+`(a * b).sum(axis=1)`) give each row the same bits whatever the rows around it; a BLAS
+product (`@`) does not (its result depends on the shape: fused multiply-adds, blocking), so
+every such product is made per robot, with the one-robot shapes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hocbf_swarm.agents.barriers.base import Neighbours, RobotState
+from hocbf_swarm.agents.controller import Controller, ControlOutput
+from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.agents.hocbf import Rows
+from hocbf_swarm.models.base import Array
+
+
+def step_many(controllers: list[Controller], xs: list[Array], peers: list[list[PeerState]],
+              nows: list[float]) -> list[ControlOutput]:
+    """Robot k's input at state xs[k], knowing peers[k] of the others, at world time nows[k],
+    for every robot k of the batch (module docstring)."""
+    xs = [np.asarray(x, dtype=float) for x in xs]
+    states, positions = robot_states(controllers, xs)
+    B = len(controllers)
+    desired, statics, nbs, candidates, assumed = [], [], [], [], []
+    for c, x, st, p, q, now in zip(controllers, xs, states, positions, peers, nows):
+        c.book.note_alive(now)
+        want, goal = c.desired(x, st, p, q, now)
+        statics.append(c.barrier.static_rows(c.setup, st))
+        near, count = c.neighbours(st.y, st.y_dot, q)
+        nb = c.near(near, c.book.estimate_all(near, now, st.y)) if near else None
+        desired.append(c.adjusted(want, st, p, nb.p if nb is not None else np.zeros(0), goal, now))
+        assumed.append(c.assumptions(near, nb, now))
+        nbs.append(nb)
+        candidates.append(count)
+    pairs = pair_rows(controllers, states, nbs)
+    return [controllers[k].finish(xs[k], states[k], desired[k], statics[k], pairs[k], nbs[k], assumed[k],
+                                  candidates[k]) for k in range(B)]
+
+
+def pair_rows(controllers: list[Controller], states: list[RobotState],
+              nbs: list[Neighbours | None]) -> list[Rows | None]:
+    """Each robot's neighbour rows (None without neighbours): one `pair_rows_many` call per
+    group of robots with one setup (`Controller.batch_key`) where the barrier has it."""
+    out: list[Rows | None] = [None] * len(controllers)
+    groups: dict[tuple, list[int]] = {}
+    for k, c in enumerate(controllers):
+        if nbs[k] is not None:
+            groups.setdefault(c.batch_key, []).append(k)
+    for members in groups.values():
+        first = controllers[members[0]]
+        many = getattr(first.barrier, "pair_rows_many", None)
+        if many is None:
+            for k in members:
+                out[k] = controllers[k].barrier.pair_rows(controllers[k].setup, states[k], nbs[k])
+            continue
+        for k, rows in zip(members, many(first.setup, [states[k] for k in members], [nbs[k] for k in members])):
+            out[k] = rows
+    return out
+
+
+def robot_states(controllers: list[Controller], xs: list[Array]) -> tuple[list[RobotState], list[Array]]:
+    """Each robot's `RobotState` and position, one model call per model for all its robots."""
+    states: list[RobotState | None] = [None] * len(xs)
+    positions: list[Array | None] = [None] * len(xs)
+    groups: dict[int, list[int]] = {}
+    for k, c in enumerate(controllers):
+        groups.setdefault(id(c.model), []).append(k)
+    for members in groups.values():
+        model = controllers[members[0]].model
+        X = np.stack([xs[k] for k in members])
+        outs = model.output(X)
+        drift, gain = model.output_affine(X)
+        P = model.position(X)
+        second = model.relative_degree == 2
+        for r, k in enumerate(members):
+            states[k] = RobotState(xs[k], outs[0][r], outs[1][r] if second else None, drift[r], gain[r])
+            positions[k] = P[r]
+    return states, positions  # type: ignore[return-value]

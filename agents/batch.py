@@ -33,20 +33,42 @@ def step_many(controllers: list[Controller], xs: list[Array], peers: list[list[P
     xs = [np.asarray(x, dtype=float) for x in xs]
     states, positions = robot_states(controllers, xs)
     B = len(controllers)
-    desired, statics, nbs, candidates, assumed = [], [], [], [], []
+    desired, nbs, candidates, assumed = [], [], [], []
     for c, x, st, p, q, now in zip(controllers, xs, states, positions, peers, nows):
         c.book.note_alive(now)
         want, goal = c.desired(x, st, p, q, now)
-        statics.append(c.barrier.static_rows(c.setup, st))
         near, count = c.neighbours(st.y, st.y_dot, q)
         nb = c.near(near, c.book.estimate_all(near, now, st.y)) if near else None
         desired.append(c.adjusted(want, st, p, nb.p if nb is not None else np.zeros(0), goal, now))
         assumed.append(c.assumptions(near, nb, now))
         nbs.append(nb)
         candidates.append(count)
+    statics = static_rows(controllers, states)
     pairs = pair_rows(controllers, states, nbs)
     return [controllers[k].finish(xs[k], states[k], desired[k], statics[k], pairs[k], nbs[k], assumed[k],
                                   candidates[k]) for k in range(B)]
+
+
+def groups_of(controllers: list[Controller], members: list[int]) -> list[list[int]]:
+    """The robots `members` by `Controller.batch_key`: each group has one setup."""
+    groups: dict[tuple, list[int]] = {}
+    for k in members:
+        groups.setdefault(controllers[k].batch_key, []).append(k)
+    return list(groups.values())
+
+
+def static_rows(controllers: list[Controller], states: list[RobotState]) -> list[Rows]:
+    """Each robot's rows of walls and obstacles: one `static_rows_many` call per group where
+    the barrier has it."""
+    out: list[Rows] = [None] * len(controllers)  # type: ignore[list-item]
+    for members in groups_of(controllers, list(range(len(controllers)))):
+        first = controllers[members[0]]
+        many = getattr(first.barrier, "static_rows_many", None)
+        rows = (many(first.setup, [states[k] for k in members]) if many is not None
+                else [controllers[k].barrier.static_rows(controllers[k].setup, states[k]) for k in members])
+        for k, r in zip(members, rows):
+            out[k] = r
+    return out
 
 
 def pair_rows(controllers: list[Controller], states: list[RobotState],
@@ -54,11 +76,7 @@ def pair_rows(controllers: list[Controller], states: list[RobotState],
     """Each robot's neighbour rows (None without neighbours): one `pair_rows_many` call per
     group of robots with one setup (`Controller.batch_key`) where the barrier has it."""
     out: list[Rows | None] = [None] * len(controllers)
-    groups: dict[tuple, list[int]] = {}
-    for k, c in enumerate(controllers):
-        if nbs[k] is not None:
-            groups.setdefault(c.batch_key, []).append(k)
-    for members in groups.values():
+    for members in groups_of(controllers, [k for k in range(len(controllers)) if nbs[k] is not None]):
         first = controllers[members[0]]
         many = getattr(first.barrier, "pair_rows_many", None)
         if many is None:

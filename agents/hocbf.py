@@ -135,3 +135,18 @@ def wall_barrier(p: Array, v: Array, lower: Array, upper: Array, r_safe: float) 
     h_dot = 2.0 * abs_e * e_dot
     drift = 2.0 * np.sign(e) * e_dot**2
     return Barrier(h, h_dot, drift, 2.0 * abs_e[:, None] * direction)
+
+
+def wall_barrier_many(p: Array, v: Array, lower: Array, upper: Array, r_safe: float) -> Barrier:
+    """`wall_barrier` for B robots at once: p, v of shape (B, d); every array gains a leading
+    robot axis. The same values as robot by robot: y' along a wall's normal (a unit axis, +-1)
+    is a component of v, exactly what the product with the normals gives, but for the sign of
+    a zero (a robot at rest), which the rows (`hocbf_rows`) do not keep: they are the same bits."""
+    direction = wall_directions(p.shape[1])
+    e = np.concatenate([p - lower, upper - p], axis=1)  # (B, 2d)
+    e_dot = np.concatenate([v, -v], axis=1)
+    abs_e = np.abs(e)
+    h = e * abs_e - r_safe**2
+    h_dot = 2.0 * abs_e * e_dot
+    drift = 2.0 * np.sign(e) * e_dot**2
+    return Barrier(h, h_dot, drift, 2.0 * abs_e[:, :, None] * direction)

@@ -73,3 +73,39 @@ def test_a_batch_of_mixed_models_and_a_robot_without_neighbours_are_stepped_alik
     for i, b in zip(order, together):
         assert alone[i].u.tobytes() == b.u.tobytes()
     assert together[order.index(0)].neighbours == ()
+
+
+def test_the_walls_of_many_robots_are_each_robots_walls_to_the_bit():
+    from hocbf_swarm.agents import hocbf
+
+    rng = np.random.default_rng(11)
+    for d in (2, 3):
+        p = rng.uniform(-1.0, 11.0, size=(200, d))  # some outside the workspace
+        v = rng.normal(size=(200, d))
+        v[::7] = 0.0  # at rest: signed zeros
+        lower, upper = np.zeros(d), np.full(d, 10.0)
+        many = hocbf.wall_barrier_many(p, v, lower, upper, 0.3)
+        rows = hocbf.hocbf_rows(many, 0.8)
+        for r in range(len(p)):
+            one = hocbf.wall_barrier(p[r], v[r], lower, upper, 0.3)
+            for a, b in zip(one, many):  # equal values; h' of a robot at rest may differ in a zero's sign
+                assert np.array_equal(a, b[r])
+            alone = hocbf.hocbf_rows(one, 0.8)  # ... which no row keeps: the rows are equal to the bit
+            assert alone.A.tobytes() == rows.A[r].tobytes() and alone.b.tobytes() == rows.b[r].tobytes()
+
+
+def test_a_step_of_many_assumptions_records_what_each_command_would_alone():
+    from hocbf_swarm.protocol.messages import Assumed
+    from hocbf_swarm.world.monitor import AssumptionMonitor
+
+    rng = np.random.default_rng(5)
+    applied = rng.normal(size=(6, 2))
+    commands = [(i, tuple(Assumed(j, rng.normal(size=2), float(rng.uniform(0, 0.2))) for j in range(6) if j != i))
+                for i in range(6)]
+    commands.append((2, (Assumed(2, np.zeros(2), 0.0), Assumed(9, np.zeros(2), 0.0))))  # itself, unknown: ignored
+    alone, together = AssumptionMonitor(), AssumptionMonitor()
+    for i, assumed in commands:
+        alone.observe(0.5, i, assumed, applied)
+    together.observe_many(0.5, commands, applied)
+    assert together.take_rows() == alone.take_rows() and len(together.pending) == 0
+    assert together.summary() == alone.summary() and together.errors.count == 30

@@ -190,15 +190,29 @@ class AssumptionMonitor:
         self.pending: list[tuple[float, int, int, float, float]] = []
 
     def observe(self, t: float, i: int, assumed, applied: Array) -> None:
-        valid = [a for a in assumed if 0 <= a.id < len(applied) and a.id != i]
-        if not valid:
+        """Robot i's actuation at t assumed `assumed` (its `Assumed` list) of its neighbours,
+        whose inputs were `applied` (N, d)."""
+        self.observe_many(t, [(i, assumed)], applied)
+
+    def observe_many(self, t: float, commands: list[tuple[int, tuple]], applied: Array) -> None:
+        """`observe` of the actuations applied together at t, (robot, assumed) each, in one
+        array pass over all their neighbours (the rows in the order of the commands)."""
+        n = len(applied)
+        owners, ids, u_hats, ages = [], [], [], []
+        for i, assumed in commands:
+            for a in assumed:
+                if 0 <= a.id < n and a.id != i:
+                    owners.append(i)
+                    ids.append(a.id)
+                    u_hats.append(a.u_hat)
+                    ages.append(a.age_s)
+        if not ids:
             return
-        diff = applied[[a.id for a in valid]] - np.array([a.u_hat for a in valid])
-        errors = np.sqrt(np.einsum("kd,kd->k", diff, diff))  # one array op per command
-        ages = np.array([a.age_s for a in valid])
+        diff = applied[ids] - np.array(u_hats)
+        errors = np.sqrt(np.einsum("kd,kd->k", diff, diff))  # row by row: as one command's alone
         self.errors.add_many(errors)
-        self.ages.add_many(ages)
-        self.pending.extend((t, i, a.id, float(err), a.age_s) for a, err in zip(valid, errors))
+        self.ages.add_many(np.array(ages))
+        self.pending.extend(zip([t] * len(ids), owners, ids, errors.tolist(), ages))
 
     def take_rows(self) -> list[tuple[float, int, int, float, float]]:
         rows, self.pending = self.pending, []

@@ -232,8 +232,7 @@ class World:
         what its neighbours now apply (so the order they arrived in does not matter)."""
         applied = [m for m in sorted(msgs, key=lambda m: (m.id, m.seq)) if self._apply(m)]
         u_now = self.world_frame_inputs(self.applied_inputs())
-        for msg in applied:
-            self.assumptions.observe(self.t, msg.id, msg.nbrs, u_now)
+        self.assumptions.observe_many(self.t, [(msg.id, msg.nbrs) for msg in applied], u_now)
         self.recorder.add_assumptions(self.assumptions.take_rows())
         if self.topology is not None:
             for msg in applied:

@@ -72,6 +72,30 @@ class HOCBF:
             parts.append(point_barrier(y, y_dot, *other_kind_points(robot, y)))
         return stack([self._rows(robot, state, b) for b in parts], state.gain.shape[-1])
 
+    def static_rows_many(self, robot: RobotSetup, states: list[RobotState]) -> list[Rows]:
+        """`static_rows` of several robots: a double integrator's walls for all of them in one
+        pass (their normals are unit axes, so y' through them is exact without BLAS), each
+        robot's obstacles robot by robot."""
+        o = robot.obstacles
+        if not (robot.model.relative_degree == 2 and robot.model.inputs_are_output_accel and robot.lower is not None):
+            return [self.static_rows(robot, s) for s in states]
+        walls = hocbf.wall_barrier_many(np.stack([s.y for s in states]), np.stack([s.y_dot for s in states]),
+                                        robot.lower, robot.upper, robot.r_safe)
+        rows = hocbf.hocbf_rows(walls, robot.gamma)
+        out = []
+        for r, st in enumerate(states):
+            parts = [Rows(rows.A[r], rows.b[r])]
+            if len(o.box_lower):
+                parts.append(self._rows(robot, st, hocbf.box_barrier(st.y, st.y_dot, o.box_lower, o.box_upper,
+                                                                     robot.r_safe)))
+            if len(o.circle_centre):
+                parts.append(self._rows(robot, st, hocbf.circle_barrier(st.y, st.y_dot, o.circle_centre,
+                                                                        o.circle_radius, robot.r_safe)))
+            if o.others:
+                parts.append(self._rows(robot, st, point_barrier(st.y, st.y_dot, *other_kind_points(robot, st.y))))
+            out.append(stack(parts, st.gain.shape[-1]))
+        return out
+
     def _rows(self, robot: RobotSetup, state: RobotState, values: Values, offset: Array | float = 0.0) -> Rows:
         """psi_2 >= 0 on barrier values of the output (relative degree 2)."""
         if robot.model.inputs_are_output_accel:  # y'' = u: the rows of agents/hocbf.py as they are

@@ -23,6 +23,7 @@ from hocbf_swarm.agents.barriers.base import Neighbours, RobotState
 from hocbf_swarm.agents.controller import Controller, ControlOutput
 from hocbf_swarm.agents.estimators import PeerState
 from hocbf_swarm.agents.hocbf import Rows
+from hocbf_swarm.agents.nominal import keep_right_biases
 from hocbf_swarm.models.base import Array
 
 
@@ -33,20 +34,21 @@ def step_many(controllers: list[Controller], xs: list[Array], peers: list[list[P
     xs = [np.asarray(x, dtype=float) for x in xs]
     states, positions = robot_states(controllers, xs)
     B = len(controllers)
-    desired, nbs, candidates, assumed = [], [], [], []
+    wanted, nbs, candidates = [], [], []
     for c, x, st, p, q, now in zip(controllers, xs, states, positions, peers, nows):
         c.book.note_alive(now)
-        want, goal = c.desired(x, st, p, q, now)
+        wanted.append(c.desired(x, st, p, q, now))
         near, count = c.neighbours(st.y, st.y_dot, q)
-        nb = c.near(near, c.book.estimate_all(near, now, st.y)) if near else None
-        desired.append(c.adjusted(want, st, p, nb.p if nb is not None else np.zeros(0), goal, now))
-        assumed.append(c.assumptions(near, nb, now))
-        nbs.append(nb)
-        candidates.append(count)
+        nbs.append(c.near(near, c.book.estimate_all(near, now, st.y)) if near else None)
+        candidates.append((near, count))
+    steps = sidesteps(controllers, states, nbs)
+    desired = [c.adjusted(want, st, p, step, goal, now) for c, (want, goal), st, p, step, now
+               in zip(controllers, wanted, states, positions, steps, nows)]
+    assumed = [c.assumptions(near, nb, now) for c, (near, _), nb, now in zip(controllers, candidates, nbs, nows)]
     statics = static_rows(controllers, states)
     pairs = pair_rows(controllers, states, nbs)
     return [controllers[k].finish(xs[k], states[k], desired[k], statics[k], pairs[k], nbs[k], assumed[k],
-                                  candidates[k]) for k in range(B)]
+                                  candidates[k][1]) for k in range(B)]
 
 
 def groups_of(controllers: list[Controller], members: list[int]) -> list[list[int]]:
@@ -55,6 +57,22 @@ def groups_of(controllers: list[Controller], members: list[int]) -> list[list[in
     for k in members:
         groups.setdefault(controllers[k].batch_key, []).append(k)
     return list(groups.values())
+
+
+def sidesteps(controllers: list[Controller], states: list[RobotState],
+              nbs: list[Neighbours | None]) -> list[Array | None]:
+    """Each robot's keep-right sidestep (agents/nominal.keep_right_biases), None where it has
+    none (no neighbours, or control.keep_right_gain = 0): one call per group."""
+    out: list[Array | None] = [None] * len(controllers)
+    with_sidestep = [k for k, c in enumerate(controllers) if nbs[k] is not None and c.keep_right_gain > 0]
+    for members in groups_of(controllers, with_sidestep):
+        c = controllers[members[0]]
+        biases = keep_right_biases(np.stack([states[k].y for k in members]), [nbs[k].p for k in members],
+                                   np.stack([controllers[k].goal for k in members]), c.keep_right_gain,
+                                   c.keep_right_radius, c.d_safe)
+        for r, k in enumerate(members):
+            out[k] = biases[r]
+    return out
 
 
 def static_rows(controllers: list[Controller], states: list[RobotState]) -> list[Rows]:

@@ -49,7 +49,7 @@ from hocbf_swarm.agents.estimators import Estimates, Estimator, NeighbourEstimat
 from hocbf_swarm.agents.formation_law import FormationLaw
 from hocbf_swarm.agents.hocbf import Rows
 from hocbf_swarm.agents.neighbours import NeighbourBook
-from hocbf_swarm.agents.nominal import DeadlockBreaker, keep_right_bias
+from hocbf_swarm.agents.nominal import DeadlockBreaker
 from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.agents.qp_exact import relaxed_qp, safety_qp
 from hocbf_swarm.agents.speed_limit import speed_rows
@@ -269,13 +269,14 @@ class Controller:
         target, target_vel = (self.goal, np.zeros(self.dim)) if law is None else law.slot(now_s)
         return target_vel - self.kp * (st.y - (target + (st.y - p))), target
 
-    def adjusted(self, desired: Array, st: RobotState, p: Array, y_near: Array, goal: Array, now_s: float) -> Array:
-        """The desired y^(r) with the keep-right sidestep (near neighbours ahead) and the
-        deadlock breaker (agents/nominal.py)."""
+    def adjusted(self, desired: Array, st: RobotState, p: Array, sidestep: Array | None, goal: Array,
+                 now_s: float) -> Array:
+        """The desired y^(r) with the keep-right sidestep (`sidestep`, from near neighbours
+        ahead: agents/batch.sidesteps; None without one) and the deadlock breaker
+        (agents/nominal.py)."""
         intent = desired
-        if len(y_near) and self.keep_right_gain > 0:
-            desired = desired + keep_right_bias(st.y, y_near, self.goal, self.keep_right_gain, self.keep_right_radius,
-                                                self.d_safe)
+        if sidestep is not None:
+            desired = desired + sidestep
         if self.deadlock is not None:
             velocity = st.y_dot if st.y_dot is not None else self.last_output_velocity
             # stuck or not is judged by the unbiased nominal: a sidestep that cancels the pull to

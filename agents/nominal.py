@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,20 +26,35 @@ def keep_right_bias(p: Array, p_nbrs: Array, goal: Array, gain: float, radius: f
     weighted from 1 at d_safe to 0 at `radius`. All robots use the same hand, so two robots
     that meet sidestep in opposite directions and pass. gain = 0 gives the pure (3.43).
     """
+    return keep_right_biases(np.asarray(p)[None, :], [p_nbrs], np.asarray(goal)[None, :], gain, radius, d_safe)[0]
+
+
+def keep_right_biases(p: Array, p_nbrs: list[Array], goals: Array, gain: float, radius: float,
+                      d_safe: float) -> Array:
+    """`keep_right_bias` of B robots at p (B, d), each with its neighbours p_nbrs[r] (k_r, d)
+    and goal goals[r]: every pair in one pass, the products through BLAS robot by robot, so
+    that each robot's bias has the bits it has alone (agents/batch.py)."""
     bias = np.zeros_like(p)
-    if gain == 0.0 or len(p_nbrs) == 0:
+    counts = [len(q) for q in p_nbrs]
+    if gain == 0.0 or not any(counts):
         return bias
-    rel = p_nbrs - p[None, :]
+    rel = np.concatenate([q for q in p_nbrs if len(q)]) - np.repeat(p, counts, axis=0)
     dist = np.sqrt((rel * rel).sum(axis=1))  # np.linalg.norm(rel, axis=1), with less around it
     # A neighbour beyond the goal is not in the way: biasing for it would park the robot off
     # its goal, where the PD's pull kp |p - g| balances the sidestep.
-    to_goal = goal - p
-    ahead = (rel @ to_goal > 0) & (dist < math.sqrt(to_goal @ to_goal))
-    weight = np.minimum(np.maximum((radius - dist) / max(radius - d_safe, 1e-9), 0.0), 1.0) * ahead
+    to_goal = goals - p
+    bounds = np.cumsum([0] + counts)
+    ahead = np.concatenate([rel[a:b] @ to_goal[r] > 0 for r, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))])
+    reach = np.repeat([np.sqrt(t @ t) for t in to_goal], counts)
+    weight = np.minimum(np.maximum((radius - dist) / max(radius - d_safe, 1e-9), 0.0), 1.0) * (ahead & (dist < reach))
     unit = rel / np.maximum(dist, 1e-9)[:, None]
     right = np.zeros_like(unit)
     right[:, 0], right[:, 1] = unit[:, 1], -unit[:, 0]  # clockwise about the vertical axis
-    return gain * (weight[:, None] * right).sum(axis=0)
+    pushes = weight[:, None] * right
+    for r, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+        if b > a:
+            bias[r] = gain * pushes[a:b].sum(axis=0)
+    return bias
 
 
 DETOUR_PROGRESS_M = 0.25  # a detour that brought the robot less than this nearer its goal failed

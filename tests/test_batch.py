@@ -109,3 +109,19 @@ def test_a_step_of_many_assumptions_records_what_each_command_would_alone():
     together.observe_many(0.5, commands, applied)
     assert together.take_rows() == alone.take_rows() and len(together.pending) == 0
     assert together.summary() == alone.summary() and together.errors.count == 30
+
+
+def test_the_sidesteps_of_many_robots_are_each_robots_sidestep_to_the_bit():
+    from hocbf_swarm.agents.nominal import keep_right_bias, keep_right_biases
+
+    rng = np.random.default_rng(2)
+    for d in (2, 3):
+        for _ in range(50):
+            B = int(rng.integers(1, 9))
+            p, goals = rng.uniform(0, 10, size=(B, d)), rng.uniform(0, 10, size=(B, d))
+            nbrs = [p[r] + rng.normal(scale=1.5, size=(int(rng.integers(0, 6)), d)) for r in range(B)]
+            many = keep_right_biases(p, nbrs, goals, 0.8, 2.0, 0.5)
+            for r in range(B):
+                alone = keep_right_bias(p[r], nbrs[r], goals[r], 0.8, 2.0, 0.5)
+                assert alone.tobytes() == many[r].tobytes()
+                assert len(nbrs[r]) or not many[r].any()  # nobody near: no sidestep

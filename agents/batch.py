@@ -38,8 +38,8 @@ def step_many(controllers: list[Controller], xs: list[Array], peers: list[list[P
     for c, x, st, p, q, now in zip(controllers, xs, states, positions, peers, nows):
         c.book.note_alive(now)
         wanted.append(c.desired(x, st, p, q, now))
-        near, count = c.neighbours(st.y, st.y_dot, q)
-        nbs.append(c.near(near, c.book.estimate_all(near, now, st.y)) if near else None)
+        near, count, table = c.select(st.y, st.y_dot, q)
+        nbs.append(c.near(near, c.book.estimate_all(near, now, st.y, table)) if near else None)
         candidates.append((near, count))
     steps = sidesteps(controllers, states, nbs)
     desired = [c.adjusted(want, st, p, step, goal, now) for c, (want, goal), st, p, step, now

@@ -45,7 +45,14 @@ import numpy.typing as npt
 from hocbf_swarm.agents import braking
 from hocbf_swarm.agents.barriers import make_barrier
 from hocbf_swarm.agents.barriers.base import Barrier, Neighbours, RobotSetup, RobotState, stack
-from hocbf_swarm.agents.estimators import Estimates, Estimator, NeighbourEstimate, PeerState, make_estimator
+from hocbf_swarm.agents.estimators import (
+    Estimates,
+    Estimator,
+    NeighbourEstimate,
+    PeerState,
+    PeerTable,
+    make_estimator,
+)
 from hocbf_swarm.agents.formation_law import FormationLaw
 from hocbf_swarm.agents.hocbf import Rows
 from hocbf_swarm.agents.neighbours import NeighbourBook
@@ -213,22 +220,27 @@ class Controller:
     def neighbours(self, y: Array, y_dot: Array, peers: list[PeerState]) -> tuple[list[PeerState], int]:
         """The robots within the sensing radius R that enter the QP, and how many were within R
         (module docstring: nearest first; with a cap, the most urgent)."""
+        near, candidates, _ = self.select(y, y_dot, peers)
+        return near, candidates
+
+    def select(self, y: Array, y_dot: Array,
+               peers: list[PeerState]) -> tuple[list[PeerState], int, PeerTable | None]:
+        """`neighbours`, and the chosen ones' states as arrays (None if there is none)."""
         if not peers or not self.inter_robot:
-            return [], 0
-        rel = np.array([peer.p for peer in peers]) - y
+            return [], 0, None
+        table = PeerTable.of(peers)
+        rel = table.p - y
         dist = np.sqrt(np.einsum("kd,kd->k", rel, rel))
-        ids = np.array([peer.id for peer in peers])
         within = dist <= self.sensing_radius
         candidates = int(within.sum())
         if self.cap is None or candidates <= self.cap:
-            order = [k for k in np.lexsort((ids, dist)) if within[k]]
-            return [peers[k] for k in order], candidates
-        self.cap_exceeded_steps += 1
-        vel = np.array([peer.v for peer in peers])
-        urgency, _ = braking.braking_h(braking.pair_distance(y, y_dot, y + rel, vel), self.d_safe,
-                                       self.urgency_capability)
-        order = [k for k in np.lexsort((ids, urgency)) if within[k]]
-        return [peers[k] for k in order[: self.cap]], candidates
+            order = [k for k in np.lexsort((table.ids, dist)) if within[k]]
+        else:
+            self.cap_exceeded_steps += 1
+            urgency, _ = braking.braking_h(braking.pair_distance(y, y_dot, y + rel, table.v), self.d_safe,
+                                           self.urgency_capability)
+            order = [k for k in np.lexsort((table.ids, urgency)) if within[k]][: self.cap]
+        return [peers[k] for k in order], candidates, table.take(order) if order else None
 
     def estimate(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate:
         return self.book.estimate(peer, now_s, y)

@@ -92,6 +92,10 @@ class PeerTable:
                    np.array([q.v for q in peers]), np.array([q.u for q in peers]),
                    np.array([q.stamp_s for q in peers], dtype=float))
 
+    def take(self, rows: list[int]) -> PeerTable:
+        """The table of `rows` of this one, in that order."""
+        return PeerTable(self.ids[rows], self.p[rows], self.v[rows], self.u[rows], self.stamp_s[rows])
+
 
 @dataclass(frozen=True)
 class Estimates:

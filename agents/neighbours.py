@@ -119,15 +119,16 @@ class NeighbourBook:
         return known if known is not None else self.estimator.estimate(peer, now_s, y,
                                                                        float(self.accel_bounds[peer.id]))
 
-    def estimate_all(self, peers: list[PeerState], now_s: float, y: Array) -> list[NeighbourEstimate] | Estimates:
+    def estimate_all(self, peers: list[PeerState], now_s: float, y: Array,
+                     table: PeerTable | None = None) -> list[NeighbourEstimate] | Estimates:
         """`estimate` of each of `peers`, in their order: as one `Estimates` when the estimator
         has `estimate_many` and each of them is left to it (none dead, braked or silent), else
-        as a list."""
+        as a list. `table`: the peers' `PeerTable`, if the caller has it."""
         many = getattr(self.estimator, "estimate_many", None)
         flagged = (self.dead_since.keys() | self.braked_since.keys() | self.gone.keys()
                    if self.dead_since or self.braked_since or self.gone else ())
         if many is not None and not any(q.id in flagged for q in peers):
-            table = PeerTable.of(peers)
+            table = table if table is not None else PeerTable.of(peers)
             if not (now_s - table.stamp_s > self.neighbour_timeout_s).any():
                 return many(table, now_s, y, self.accel_bounds[table.ids])
         return [self.estimate(q, now_s, y) for q in peers]

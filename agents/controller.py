@@ -38,6 +38,7 @@ has; the barrier turns walls, obstacles and neighbours into rows; the estimator
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -72,8 +73,7 @@ INITIAL_PAIR_ROWS = 16  # the QP grows beyond this when more robots are within R
 CONDITION_MAX = 1e3  # the output-space QP needs |det G| > ||G||_F^2 / this (about 1/cond), else raw inputs
 
 
-@dataclass(frozen=True)
-class NeighbourAssumption:
+class NeighbourAssumption(NamedTuple):
     """What robot i assumed of neighbour j in (3.41), reported to the world."""
 
     id: int

@@ -35,7 +35,7 @@ controller, not here: it is replaced by its reachable set (see `silent_neighbour
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -46,9 +46,9 @@ from hocbf_swarm.spec import registry
 Array = npt.NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class PeerState:
-    """What robot i knows of neighbour j."""
+class PeerState(NamedTuple):
+    """What robot i knows of neighbour j (a named tuple: every receiver makes one for every
+    share it takes, so it must be cheap to make)."""
 
     id: int
     seq: int

@@ -20,6 +20,7 @@ factor), so every vertex has norm <= u_max.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -135,11 +136,11 @@ class DoubleIntegrator(ModelBase):
     def from_scenario(cls, s, params: dict) -> DoubleIntegrator:
         return cls(u_max=s.robots.u_max, dim=s.dim, polygon_sides=s.control.polygon_sides)
 
-    @property
-    def state_names(self) -> tuple[str, ...]:
+    @functools.cached_property
+    def state_names(self) -> tuple[str, ...]:  # asked for at every step: made once
         return tuple(f"p_{a}" for a in AXES[:self.dim]) + tuple(f"v_{a}" for a in AXES[:self.dim])
 
-    @property
+    @functools.cached_property
     def input_names(self) -> tuple[str, ...]:
         return tuple(f"u_{a}" for a in AXES[:self.dim])
 

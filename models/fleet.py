@@ -33,6 +33,8 @@ class Fleet:
         self.nx = np.array([len(m.state_names) for m in self.models])
         self.nu = np.array([len(m.input_names) for m in self.models])
         self.nx_max, self.nu_max = int(self.nx.max()), int(self.nu.max())
+        # a fleet of one model: its arrays need no slicing per group (`_each`)
+        self._whole = self.groups[0][0] if len(self.groups) == 1 else None
         self.dim = self.models[0].position(np.zeros((1, self.nx[0]))).shape[1]
         self.names = [m.name for m in self.models]
         self.extra_names = tuple(dict.fromkeys(n for m in self.models for n in m.extra_names))
@@ -82,6 +84,10 @@ class Fleet:
         return x
 
     def _each(self, fn, x: Array, u: Array | None, width: int) -> Array:
+        if self._whole is not None:  # one model, every robot in order, no padding: one call
+            res = fn(self._whole, x) if u is None else fn(self._whole, x, u)
+            if res.shape == (len(self.models), width):
+                return np.array(res)  # a copy, as below: a model may hand back a view of x
         out = np.zeros((len(self.models), width))
         for model, idx in self.groups:
             nx, nu = len(model.state_names), len(model.input_names)

@@ -145,6 +145,10 @@ class ModelBase:
     params: tuple[str, ...] = ()  # what robots.model_params.<name> may set (its fields)
     dims: tuple[int, ...] = (2,)  # the scenario dimensions the model exists in
     inputs_are_output_accel = False  # u is y'' itself (then the record needs no input_k columns)
+    # Relative degree 2: `brake` slows the output along its velocity at braking_accel (or stops
+    # it within the step), as the backup barrier's braking paths assume (agents/barriers/backup.py).
+    brakes_along_velocity = False
+    output_jerk_bound = 0.0  # max ||y^(3)|| under a held admissible input (m/s^3; 0: y'' is constant)
 
     @classmethod
     def from_scenario(cls, s, params: dict):

@@ -164,6 +164,7 @@ class DoubleIntegrator(ModelBase):
         return p.tobytes() + v.tobytes()
 
     inputs_are_output_accel = True  # u = p'': the world records it as u_*, nothing more
+    brakes_along_velocity = True  # brake_command: -min(u_max, |v|/T) v/|v|
 
     def input_for_output(self, x: Array, desired: Array) -> Array:
         """u = p'': the desired acceleration is the input (the QP clips it to the polytope)."""

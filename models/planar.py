@@ -321,6 +321,15 @@ class DynamicUnicycle(PlanarBody):
         """||p''|| = ||[a, s omega]|| at the limits."""
         return float(np.hypot(self.a_max, self.s_max * self.omega_max))
 
+    # `brake`: a = -sign(s) min(a_max, |s|/T), omega = 0: straight along the velocity
+    brakes_along_velocity = True
+
+    @property
+    def output_jerk_bound(self) -> float:
+        """||p^(3)|| for p'' = a e + s omega e_perp held: ||2 a omega e_perp - s omega^2 e||
+        <= 2 a_max omega_max + s_max omega_max^2."""
+        return 2.0 * self.a_max * self.omega_max + self.s_max * self.omega_max**2
+
     def output_velocity(self, x: Array, u: Array) -> Array:
         return self.output(x)[1]
 

@@ -56,12 +56,15 @@ def max_safe_speed(radius_m: float, clearance_m: float, reaction_s: float, age_s
     return max(0.0, -c / b)
 
 
-def backup_sampling_margin_m(period_s: float, accel_bound: float, alpha: float) -> float:
+def backup_sampling_margin_m(period_s: float, accel_bound: float, alpha: float, jerk_bound: float = 0.0) -> float:
     """The backup barrier's sampling margin at one end of a pair (agents/barriers/backup.py): the
     linearisation in u_i leaves out at most 3 (T (u_max + alpha))^2 / (4 alpha), and the
-    sampled braking stops up to alpha T^2 / 8 beyond the continuous stop point."""
+    sampled braking stops up to alpha T^2 / 8 beyond the continuous stop point; an output whose
+    y'' turns under a held input (the dynamic unicycle's, at most `jerk_bound` m/s^3) strays
+    up to jerk_bound T^3 / 6 from where a held y'' would take it (0 for a double integrator)."""
     T = period_s
-    return 3.0 * (T * (accel_bound + alpha)) ** 2 / (4.0 * alpha) + alpha * T**2 / 8
+    margin = 3.0 * (T * (accel_bound + alpha)) ** 2 / (4.0 * alpha) + alpha * T**2 / 8
+    return margin + jerk_bound * T**3 / 6 if jerk_bound else margin
 
 
 def speed_limit_mps(s: Scenario) -> float | None:
@@ -86,7 +89,8 @@ def speed_limit_mps(s: Scenario) -> float | None:
         if isinstance(c.margin, float):
             margin = c.margin
         elif math.isfinite(alpha):
-            margin = 2.0 * backup_sampling_margin_m(T, u, alpha)
+            jerk = max(float(getattr(m, "output_jerk_bound", 0.0)) for m in models)
+            margin = 2.0 * backup_sampling_margin_m(T, u, alpha, jerk)
         else:
             margin = 0.0
         delay = s.network.delay_bound_s("share")

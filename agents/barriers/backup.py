@@ -14,14 +14,31 @@ within the step, beyond the continuous stop point); a pair has two ends. A stale
 widens the clearance by its position error and by how far a velocity error e_v can shift its
 braking path, e_v (|v_j| + e_v) / alpha, taken at the end of the step with the state a period
 older and j's speed up by u_max T, so a margin that grows is paid for before it has grown.
+
+Beyond the double integrator (issue: the recommended controller for planar robots):
+- a model whose output has relative degree 2 and that brakes it along its velocity at
+  `braking_accel` (`brakes_along_velocity`: the dynamic unicycle at its centre, braking
+  straight with omega = 0) has the same braking paths in y: the rows are made in y'' and
+  taken to u through y'' = drift + G u, and braking (`model.brake`) meets them as before.
+  Its y'' turns under a held input, which the margin pays for (`output_jerk_bound` T^3 / 6);
+- a kinematic model (relative degree 1; unicycle and differential drive at their look-ahead
+  point, omni) stops within a step: its braking path is rest, u = 0. The rows are the
+  first-order condition h' + gamma h >= 0 on y (agents/barriers/hocbf.py), in which a
+  neighbour that keeps its share of the pair (split responsibility) is taken to stop as well,
+  so that rest meets every row wherever h >= 0; where it does not (the neighbour's velocity is
+  assumed, `last` or `predict`), the QP can be infeasible and the robot stops.
 """
 
 from __future__ import annotations
+
+import dataclasses
+import math
 
 import numpy as np
 
 from hocbf_swarm.agents import backup
 from hocbf_swarm.agents.barriers.base import Neighbours, RobotSetup, RobotState, flatten, point_mass
+from hocbf_swarm.agents.barriers.hocbf import HOCBF, first_order_pair_rows
 from hocbf_swarm.agents.hocbf import Rows
 from hocbf_swarm.agents.margins import knowledge_errors, state_errors
 from hocbf_swarm.agents.qp import QPStatus
@@ -34,14 +51,24 @@ class Backup:
     obstacle_kinds = ("box", "circle")  # closed forms along the braking segment
 
     def serves(self, model: RobotModel) -> str | None:
-        return point_mass(model)
+        if point_mass(model) is None or stops_within_a_step(model) or brakes_along_velocity(model):
+            return None
+        return (f"the {model.name} model neither stops within a step nor brakes its output along its velocity "
+                "(brakes_along_velocity), as the backup barrier's braking paths assume: use control.barrier = "
+                "\"hocbf\"")
 
     def sampling_margins(self, robot: RobotSetup) -> tuple[float, float]:
-        one_end = backup_sampling_margin_m(robot.period_s, robot.accel_bound, robot.alpha)
+        if robot.model.relative_degree == 1:
+            return FIRST_ORDER.sampling_margins(robot)  # what the output covers in a step
+        one_end = backup_sampling_margin_m(robot.period_s, robot.accel_bound, robot.alpha,
+                                           float(getattr(robot.model, "output_jerk_bound", 0.0)))
         return 2.0 * one_end, one_end
 
     def static_rows(self, robot: RobotSetup, state: RobotState) -> Rows:
-        """Walls, boxes and circles along the braking path, now and after a step of braking."""
+        """Walls, boxes and circles along the braking path, now and after a step of braking
+        (a kinematic robot's path is rest: the first-order rows, met at rest where h >= 0)."""
+        if robot.model.relative_degree == 1:
+            return FIRST_ORDER.static_rows(robot, state)
         p, v = state.y, state.y_dot
         o = robot.obstacles
 
@@ -52,7 +79,8 @@ class Backup:
         u_b = backup.braking_input(v, robot.alpha, robot.period_s)
         now = barrier(p, v)
         after = barrier(*backup.held(p, v, u_b, robot.period_s))
-        return backup.dcbf_rows(now.h, after, u_b, robot.period_s, robot.backup_gamma, alpha=robot.alpha)
+        return in_inputs(robot, state, backup.dcbf_rows(now.h, after, u_b, robot.period_s, robot.backup_gamma,
+                                                        alpha=robot.alpha))
 
     def pair_rows(self, robot: RobotSetup, state: RobotState, near: Neighbours) -> Rows:
         return self.pair_rows_many(robot, [state], [near])[0]
@@ -60,6 +88,8 @@ class Backup:
     def pair_rows_many(self, robot: RobotSetup, states: list[RobotState], nears: list[Neighbours]) -> list[Rows]:
         """The neighbours' rows of several robots, in one pass over all their pairs (the
         products through BLAS, robot by robot: agents/batch.py)."""
+        if robot.model.relative_degree == 1:
+            return [self._stopping_rows(robot, s, n) for s, n in zip(states, nears)]
         flat = flatten(states, nears)
         if flat is None:
             return [self.pair_rows_many(robot, [s], [n])[0] for s, n in zip(states, nears)]
@@ -73,8 +103,24 @@ class Backup:
         else:
             pos_err, _ = knowledge_errors(near, robot.period_s, False)
             now = after = robot.d_safe + pos_err
-        assert y_dot is not None  # a point mass: relative degree 2
-        return self._rows(robot, np.stack([s.y_dot for s in states]), y, y_dot, near, nears, now, after)
+        assert y_dot is not None  # relative degree 2
+        rows = self._rows(robot, np.stack([s.y_dot for s in states]), y, y_dot, near, nears, now, after)
+        return [in_inputs(robot, st, r) for st, r in zip(states, rows)]
+
+    @staticmethod
+    def _stopping_rows(robot: RobotSetup, state: RobotState, near: Neighbours) -> Rows:
+        """A kinematic robot's neighbour rows (module docstring). A neighbour that keeps its
+        share of the pair stops when it must: its velocity leaves the row, and so does the
+        widening for an error in it (the HOCBF's e_v / gamma); what its stale state may hide
+        of where it is still widens the distance."""
+        pos_err, vel_err = knowledge_errors(near, robot.period_s, robot.auto_margin)
+        split = near.share < 1.0
+        clearance = robot.d_safe + pos_err + np.where(split, 0.0, vel_err / robot.gamma)
+        if near.offsets_m is not None:
+            clearance = clearance + near.offsets_m
+        if split.any():
+            near = dataclasses.replace(near, v=np.where(split[:, None], 0.0, near.v))
+        return first_order_pair_rows(robot, state, near, clearance)
 
     @staticmethod
     def _clearance(robot: RobotSetup, near: Neighbours, age: Array, speed: Array) -> Array:
@@ -118,6 +164,34 @@ class Backup:
     def on_infeasible(self, robot: RobotSetup, state: RobotState, qp, status):
         """Braking meets every row in the safe set: when the solver finds nothing (rows met
         with zero slack leave a degenerate set), it is the answer; when even braking breaks a
-        row, some h < 0 already, and braking still stops the fall."""
-        u_b = backup.braking_input(state.y_dot, robot.alpha, robot.period_s)
-        return u_b, (QPStatus.BACKUP if qp.satisfies(u_b) else status), "backup"
+        row, some h < 0 already, and braking still stops the fall. A kinematic robot's braking
+        is rest (u = 0, y' = 0 in whichever space the QP was posed)."""
+        model = robot.model
+        if model.inputs_are_output_accel:
+            u_b = backup.braking_input(state.y_dot, robot.alpha, robot.period_s)
+            return u_b, (QPStatus.BACKUP if qp.satisfies(u_b) else status), "backup"
+        u_b = model.brake(state.x[None, :], robot.period_s)[0]
+        seen = np.zeros(qp.dim) if model.relative_degree == 1 else u_b  # the dynamic unicycle's QP is in u
+        return u_b, (QPStatus.BACKUP if qp.satisfies(seen) else status), "backup"
+
+
+FIRST_ORDER = HOCBF()  # a kinematic robot's rows: h' + gamma h >= 0 (relative degree 1)
+
+
+def stops_within_a_step(model: RobotModel) -> bool:
+    """A kinematic robot: relative degree 1, rest one admissible input away."""
+    return model.relative_degree == 1 and not math.isfinite(model.braking_accel)
+
+
+def brakes_along_velocity(model: RobotModel) -> bool:
+    """A robot whose output (its centre) brakes along its velocity at braking_accel."""
+    return (model.relative_degree == 2 and bool(getattr(model, "brakes_along_velocity", False))
+            and model.output_offset_m == 0 and math.isfinite(model.braking_accel))
+
+
+def in_inputs(robot: RobotSetup, state: RobotState, rows: Rows) -> Rows:
+    """Rows made in y'' (A y'' >= b) as rows in u, through y'' = drift + G u (as they are for a
+    double integrator, whose u is y'')."""
+    if robot.model.inputs_are_output_accel:
+        return rows
+    return Rows(rows.A @ state.gain, rows.b - rows.A @ state.drift)

@@ -134,11 +134,7 @@ class HOCBF:
     def pair_rows(self, robot: RobotSetup, state: RobotState, near: Neighbours) -> Rows:
         clearance = self._clearance(robot, near)
         if robot.model.relative_degree == 1:
-            dy = state.y[None, :] - near.p
-            h = np.einsum("kd,kd->k", dy, dy) - clearance**2
-            grad = 2.0 * dy
-            free = np.einsum("kd,kd->k", grad, state.drift[None, :] - near.v)
-            return Rows(grad @ state.gain, near.share * -(free + robot.gamma * h))
+            return first_order_pair_rows(robot, state, near, clearance)
         if robot.model.inputs_are_output_accel:
             return hocbf.pair_rows(state.y, state.y_dot, near.p, near.v, near.u_hat, clearance, robot.gamma,
                                    share=near.share)
@@ -168,6 +164,16 @@ class HOCBF:
 
     def on_infeasible(self, robot: RobotSetup, state: RobotState, qp, status):
         return None  # the controller's fallback (control.fallback)
+
+
+def first_order_pair_rows(robot: RobotSetup, state: RobotState, near: Neighbours, clearance: Array) -> Rows:
+    """h' + gamma h >= 0 for each neighbour at relative degree 1 (module docstring), h with
+    the distance `clearance` per pair; y_j' is the neighbour's velocity as estimated."""
+    dy = state.y[None, :] - near.p
+    h = np.einsum("kd,kd->k", dy, dy) - clearance**2
+    grad = 2.0 * dy
+    free = np.einsum("kd,kd->k", grad, state.drift[None, :] - near.v)
+    return Rows(grad @ state.gain, near.share * -(free + robot.gamma * h))
 
 
 def other_kind_points(robot: RobotSetup, y: Array) -> tuple[Array, Array, Array]:

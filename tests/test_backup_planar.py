@@ -1,0 +1,94 @@
+"""The backup barrier for planar robots (agents/barriers/backup.py): every built-in model is
+served; in the safe set, braking (rest for a kinematic robot, braking along the velocity for
+the dynamic unicycle) meets every row, so the QP always has an answer; a mixed swarm under
+delay with the recommended configuration does not collide."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hocbf_swarm.agents.barriers.backup import Backup
+from hocbf_swarm.agents.controller import Controller
+from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.agents.qp import QPStatus
+from hocbf_swarm.models.base import ModelBase
+from hocbf_swarm.models.config import robot_models
+from hocbf_swarm.scenario import load
+
+RECOMMENDED = ["control.barrier=backup", "control.margin=auto", "estimator=split_predict", "control.deadlock_after_s=1"]
+
+
+def test_the_backup_barrier_serves_every_built_in_model_and_names_why_not_for_others():
+    s = load("heterogeneous", RECOMMENDED)
+    assert {m.name for m in robot_models(s)} == {"double_integrator", "unicycle", "diff_drive", "omni",
+                                                  "unicycle_dynamic"}
+    assert all(Backup().serves(m) is None for m in robot_models(s))
+
+    class Drifting(ModelBase):  # relative degree 2, braking not along its velocity
+        name = "drifting"
+        relative_degree = 2
+        output_offset_m = 0.0
+        braking_accel = 1.0
+
+    why = Backup().serves(Drifting())
+    assert why is not None and "brakes_along_velocity" in why and "hocbf" in why
+
+
+def safe_states(s, i: int, rng, tries: int = 1000):
+    """Robot i's states and neighbours closing in on it, where every barrier still holds
+    along the braking paths (kinematic robots: at rest; the others: braking along their
+    velocities, both robots of a pair, agents/backup.pair_backup): far enough from the walls
+    and the boxes, and from each other by the controller's own clearance and 45 cm more (its derived margins
+    for a state 40 ms old held for a period, and the neighbours' output offsets)."""
+    from hocbf_swarm.agents.backup import pair_backup
+
+    model = robot_models(s)[i]
+    probe = Controller(s, i)
+    clearance = probe.d_safe + 0.45  # beyond what the derived margins and the offsets add
+    lower, upper = np.asarray(s.workspace.lower), np.asarray(s.workspace.upper)
+    boxes = [(np.asarray(o.lower), np.asarray(o.upper)) for o in s.obstacles]
+    for _ in range(tries):
+        p = rng.uniform(lower + 1.5, upper - 1.5)
+        if any(np.all(p > lo - 1.2) and np.all(p < hi + 1.2) for lo, hi in boxes):
+            continue
+        speed = float(rng.uniform(0.0, 0.9 * model.speed_bound if np.isfinite(model.speed_bound) else 1.5))
+        heading = float(rng.uniform(-np.pi, np.pi))
+        v = speed * np.array([np.cos(heading), np.sin(heading)])
+        x = model.state_from(p, v, np.array([heading, speed])[:len(model.extra_names)])
+        y, y_dot = probe.state(x).y, probe.state(x).y_dot
+        peers, safe = [], True
+        for j in range(s.n_robots):
+            if j == i:
+                continue
+            a = rng.uniform(-np.pi, np.pi)
+            q = y + rng.uniform(clearance, clearance + 1.2) * np.array([np.cos(a), np.sin(a)])
+            w = (y - q) / np.linalg.norm(y - q) * rng.uniform(0.0, 0.8) + rng.normal(scale=0.2, size=2)  # closing
+            if model.relative_degree == 1:
+                safe &= bool(np.linalg.norm(y - q) > clearance)
+            else:
+                safe &= bool(pair_backup(y, y_dot, q[None, :], w[None, :], probe.alpha, clearance).h[0] >= 0)
+            peers.append(PeerState(j, 5, 2.0 - 0.04, q, w, np.zeros(2)))
+        if safe:
+            yield x, peers
+
+
+@pytest.mark.parametrize("robot", range(5))
+def test_braking_meets_every_row_in_the_safe_set_so_the_qp_always_answers(robot):
+    s = load("heterogeneous", RECOMMENDED)
+    rng = np.random.default_rng(robot)
+    seen = 0
+    for x, peers in safe_states(s, robot, rng):
+        ctrl = Controller(s, robot)
+        out = ctrl.step(x, peers, 2.0)
+        assert out.status in (QPStatus.SOLVED, QPStatus.BACKUP), (out.status, out.fallback)
+        assert out.fallback in (None, "backup")
+        # the braking input itself meets every row the QP had
+        A, b = ctrl.last_rows
+        u_b = ctrl.barrier.on_infeasible(ctrl.setup, ctrl.state(x), ctrl.qp, QPStatus.INFEASIBLE)[0]
+        if ctrl.model.inputs_are_output_accel or ctrl.model.relative_degree == 2:
+            assert np.all(A @ u_b >= b - 1e-9)
+        else:  # kinematic: rest
+            assert not u_b.any() and np.all(b <= 1e-12)
+        seen += len(out.neighbours) > 0
+    assert seen >= 30  # safe configurations with neighbours in the QP

@@ -92,3 +92,13 @@ def test_braking_meets_every_row_in_the_safe_set_so_the_qp_always_answers(robot)
             assert not u_b.any() and np.all(b <= 1e-12)
         seen += len(out.neighbours) > 0
     assert seen >= 30  # safe configurations with neighbours in the QP
+
+
+def test_a_mixed_swarm_with_the_backup_barrier_under_delay_and_loss_reaches_every_goal_untouched(tmp_path):
+    from hocbf_swarm.api import run
+
+    result = run("heterogeneous", [*RECOMMENDED, "network.delay=100ms", "network.loss=30%"], tmp_path / "run",
+                 transport="inproc", mode="lockstep")
+    assert result.completed and result.collisions == 0
+    assert result.summary["goals_reached"] == 5
+    assert result.summary["min_h_robot"] > 0

@@ -208,10 +208,9 @@ class Controller:
     # -- what the robot is and knows ------------------------------------------------------
     def state(self, x: Array) -> RobotState:
         """Robot i's safety output and y^(r) = drift + G u at state x."""
-        outs = self.model.output(x[None, :])
-        drift, gain = self.model.output_affine(x[None, :])
-        y_dot = outs[1][0] if self.model.relative_degree == 2 else None
-        return RobotState(x, outs[0][0], y_dot, drift[0], gain[0])
+        from hocbf_swarm.agents.batch import robot_states
+
+        return robot_states([self], [np.asarray(x, dtype=float)])[0][0]
 
     def static_rows(self, x: Array) -> Rows:
         """The rows of walls and obstacles at state x (3.40)."""

@@ -56,45 +56,35 @@ class HOCBF:
         return 2.0 * reach, reach
 
     # -- walls and obstacles (3.40) -------------------------------------------------------
-    def static_rows(self, robot: RobotSetup, state: RobotState) -> Rows:
+    def static_rows(self, robot: RobotSetup, state: RobotState, walls: Rows | None = None) -> Rows:
+        """The rows of the walls (lower ones first) and the obstacles; `walls`: the wall rows
+        if the caller has made them already (`static_rows_many`)."""
         if robot.model.relative_degree == 1:
             return self._static_rows_first_order(robot, state)
         y, y_dot = state.y, state.y_dot
-        parts = []
-        if robot.lower is not None:
-            parts.append(hocbf.wall_barrier(y, y_dot, robot.lower, robot.upper, robot.r_safe))
+        parts = [] if walls is None else [walls]
+        if robot.lower is not None and walls is None:
+            parts.append(self._rows(robot, state, hocbf.wall_barrier(y, y_dot, robot.lower, robot.upper, robot.r_safe)))
         o = robot.obstacles
         if len(o.box_lower):
-            parts.append(hocbf.box_barrier(y, y_dot, o.box_lower, o.box_upper, robot.r_safe))
+            parts.append(self._rows(robot, state, hocbf.box_barrier(y, y_dot, o.box_lower, o.box_upper, robot.r_safe)))
         if len(o.circle_centre):
-            parts.append(hocbf.circle_barrier(y, y_dot, o.circle_centre, o.circle_radius, robot.r_safe))
+            parts.append(self._rows(robot, state, hocbf.circle_barrier(y, y_dot, o.circle_centre, o.circle_radius,
+                                                                       robot.r_safe)))
         if o.others:
-            parts.append(point_barrier(y, y_dot, *other_kind_points(robot, y)))
-        return stack([self._rows(robot, state, b) for b in parts], state.gain.shape[-1])
+            parts.append(self._rows(robot, state, point_barrier(y, y_dot, *other_kind_points(robot, y))))
+        return stack(parts, state.gain.shape[-1])
 
     def static_rows_many(self, robot: RobotSetup, states: list[RobotState]) -> list[Rows]:
         """`static_rows` of several robots: a double integrator's walls for all of them in one
         pass (their normals are unit axes, so y' through them is exact without BLAS), each
         robot's obstacles robot by robot."""
-        o = robot.obstacles
         if not (robot.model.relative_degree == 2 and robot.model.inputs_are_output_accel and robot.lower is not None):
             return [self.static_rows(robot, s) for s in states]
         walls = hocbf.wall_barrier_many(np.stack([s.y for s in states]), np.stack([s.y_dot for s in states]),
                                         robot.lower, robot.upper, robot.r_safe)
         rows = hocbf.hocbf_rows(walls, robot.gamma)
-        out = []
-        for r, st in enumerate(states):
-            parts = [Rows(rows.A[r], rows.b[r])]
-            if len(o.box_lower):
-                parts.append(self._rows(robot, st, hocbf.box_barrier(st.y, st.y_dot, o.box_lower, o.box_upper,
-                                                                     robot.r_safe)))
-            if len(o.circle_centre):
-                parts.append(self._rows(robot, st, hocbf.circle_barrier(st.y, st.y_dot, o.circle_centre,
-                                                                        o.circle_radius, robot.r_safe)))
-            if o.others:
-                parts.append(self._rows(robot, st, point_barrier(st.y, st.y_dot, *other_kind_points(robot, st.y))))
-            out.append(stack(parts, st.gain.shape[-1]))
-        return out
+        return [self.static_rows(robot, st, Rows(rows.A[r], rows.b[r])) for r, st in enumerate(states)]
 
     def _rows(self, robot: RobotSetup, state: RobotState, values: Values, offset: Array | float = 0.0) -> Rows:
         """psi_2 >= 0 on barrier values of the output (relative degree 2)."""

@@ -248,11 +248,13 @@ class Controller:
         """The neighbours in the QP as the barrier takes them, one row each."""
         ids = [q.id for q in near]
         offsets = None if self.neighbour_offsets is None else self.neighbour_offsets[ids]
+        kinematic = None if self.book.kinematic_speeds is None else self.book.kinematic_speeds[ids]
         if isinstance(estimates, Estimates):  # the estimator's, all at once
             e = estimates
             return Neighbours(p=e.p, v=e.v, u_hat=e.u_hat, share=e.share, margin_m=e.margin_m, age_s=e.age_s,
                               speed_mps=e.speed_mps, extrapolation=(e.extrapolation,) * len(ids),
-                              accel_bound=self.accel_bounds[ids], fixed_radius_m=None, offsets_m=offsets)
+                              accel_bound=self.accel_bounds[ids], fixed_radius_m=None, offsets_m=offsets,
+                              kinematic_speed_mps=kinematic)
         fixed = [e.fixed_radius_m for e in estimates]
         return Neighbours(
             p=np.array([e.p for e in estimates]), v=np.array([e.v for e in estimates]),
@@ -260,7 +262,7 @@ class Controller:
             margin_m=np.array([e.margin_m for e in estimates]), age_s=np.array([e.age_s for e in estimates]),
             speed_mps=np.array([e.speed_mps for e in estimates]),
             extrapolation=tuple(e.extrapolation for e in estimates), accel_bound=self.accel_bounds[ids],
-            fixed_radius_m=np.array(fixed) if any(fixed) else None, offsets_m=offsets)
+            fixed_radius_m=np.array(fixed) if any(fixed) else None, offsets_m=offsets, kinematic_speed_mps=kinematic)
 
     def shared(self, x: Array, u: Array) -> tuple[Array, Array, Array]:
         """(y, y', y'') under the input just chosen: the world-frame share of (3.41)."""

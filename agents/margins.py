@@ -11,7 +11,10 @@ u(t) in the ball, so the state i uses differs from the truth by at most
     extrapolated, constant v     |p err| <= u_max a^2 / 2,             |v err| <= u_max a
     extrapolated with u_j        |p err| <= u_max a^2,                 |v err| <= 2 u_max a
 
-(the last because u(t) - u_j can be as large as 2 u_max). `control.margin = "auto"` evaluates
+(the last because u(t) - u_j can be as large as 2 u_max). A kinematic neighbour (relative
+degree 1: its input is its velocity) has no such bound across its commands: its velocity jumps
+by up to |v_j| + S_j with each, S_j its speed bound (`kinematic_error_bound`: |p err| <= S_j a
+as received, (|v_j| + S_j) a brought forward, |v err| <= |v_j| + S_j). `control.margin = "auto"` evaluates
 the bound at a + T, the age the estimate will have reached when the next input replaces
 this one, so it covers the whole hold interval; `predict`'s own margin is the same bound.
 
@@ -63,15 +66,36 @@ def state_error_bound(age_s: Array | float, speed_mps: Array | float, u_max: Arr
 
 
 def state_errors(age_s: Array, speed_mps: Array, accel_bound: Array | float,
-                 extrapolation: tuple[str, ...] | list[str]) -> tuple[Array, Array]:
-    """`state_error_bound` for k neighbours, each with its own estimator's extrapolation."""
+                 extrapolation: tuple[str, ...] | list[str],
+                 kinematic_speed_mps: Array | None = None) -> tuple[Array, Array]:
+    """`state_error_bound` for k neighbours, each with its own estimator's extrapolation;
+    where `kinematic_speed_mps` is finite, `kinematic_error_bound` instead."""
     kinds = list(extrapolation)
     pos_err, vel_err = np.empty(len(kinds)), np.empty(len(kinds))
     bound = np.broadcast_to(np.asarray(accel_bound, dtype=float), (len(kinds),))
     for kind in set(kinds):
         mask = np.array([k == kind for k in kinds])
         pos_err[mask], vel_err[mask] = state_error_bound(age_s[mask], speed_mps[mask], bound[mask], kind)
+    if kinematic_speed_mps is not None:
+        jumps = np.isfinite(kinematic_speed_mps)
+        if jumps.any():
+            kinematic = kinematic_error_bound(age_s[jumps], speed_mps[jumps], kinematic_speed_mps[jumps],
+                                              [k for k, j in zip(kinds, jumps) if j])
+            pos_err[jumps], vel_err[jumps] = kinematic
     return pos_err, vel_err
+
+
+def kinematic_error_bound(age_s: Array, speed_mps: Array, speed_bound: Array,
+                          extrapolation: list[str]) -> tuple[Array, Array]:
+    """The worst position and velocity error of a kinematic neighbour's state of age a (its
+    input is its velocity, which jumps with each command by up to |v_j| + S_j, S_j its speed
+    bound): as received |p err| <= S_j a; brought forward at its velocity (or with its input),
+    |p err| <= (|v_j| + S_j) a; |v err| <= |v_j| + S_j either way. The acceleration bound of a
+    held input does not hold across its commands."""
+    a = np.maximum(np.asarray(age_s, dtype=float), 0.0)
+    jump = np.asarray(speed_mps) + speed_bound
+    as_received = np.array([k == "none" for k in extrapolation], dtype=bool)
+    return np.where(as_received, speed_bound * a, jump * a), jump
 
 
 def knowledge_errors(near, period_s: float, auto: bool) -> tuple[Array, Array]:
@@ -80,7 +104,8 @@ def knowledge_errors(near, period_s: float, auto: bool) -> tuple[Array, Array]:
     "auto"`) the bound above at age + T; otherwise the estimator's own margin and no speed
     error. A robot known braked adds the radius of the disc it stays in."""
     if auto:
-        pos_err, vel_err = state_errors(near.age_s + period_s, near.speed_mps, near.accel_bound, near.extrapolation)
+        pos_err, vel_err = state_errors(near.age_s + period_s, near.speed_mps, near.accel_bound, near.extrapolation,
+                                        near.kinematic_speed_mps)
     else:
         pos_err, vel_err = near.margin_m, np.zeros(len(near.margin_m))
     if near.fixed_radius_m is not None:

@@ -44,6 +44,9 @@ class NeighbourBook:
         self.id = robot_id
         self.models = models
         self.accel_bounds = np.array([float(m.accel_bound) for m in models])
+        # a kinematic robot's speed bound (its velocity jumps with each command: agents/margins.py)
+        kinematic = np.array([float(m.speed_bound) if m.relative_degree == 1 else np.inf for m in models])
+        self.kinematic_speeds = kinematic if np.isfinite(kinematic).any() else None
         self.estimator = estimator
         self.period_s = scenario.control_period_s
         self.neighbour_timeout_s = scenario.network.neighbour_timeout

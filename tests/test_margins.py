@@ -132,3 +132,42 @@ def test_one_neighbours_bound_is_a_batchs_to_the_bit(kind):
     many_pos, many_vel = state_error_bound(ages, 0.3, bounds, kind)
     one = [state_error_bound(float(a), 0.3, float(u), kind) for a, u in zip(ages, bounds)]
     assert np.array_equal(many_pos, [float(p) for p, _ in one]) and np.array_equal(many_vel, [float(v) for _, v in one])
+
+
+def test_a_kinematic_neighbours_state_error_stays_within_its_bound_whatever_its_commands():
+    # Its velocity jumps with each command: the acceleration bound of a held input would
+    # allow 3 cm after 0.12 s where a reversal moves it 24 cm.
+    from hocbf_swarm.agents.margins import kinematic_error_bound, state_error_bound
+    from hocbf_swarm.models.base import model_named
+
+    rng = np.random.default_rng(4)
+    for name in ("unicycle", "diff_drive", "omni"):
+        model = model_named(name)
+        S, T = float(model.speed_bound), 0.02
+        A, b = model.input_polytope()
+        worst = {"none": 0.0, "velocity": 0.0}
+        beyond_held = 0.0  # how far the held-input bound falls short
+        for _ in range(300):
+            x = model.state_from(rng.uniform(2, 8, 2), np.zeros(2), rng.uniform(-np.pi, np.pi, 1))
+            x = x[None, :]
+            u = rng.uniform(-1, 1, size=len(model.input_names)) * 50
+            u = u * min(1.0, float(np.min(b / np.maximum(A @ u, 1e-12))))  # on the box's boundary
+            y0, v0 = model.output(x)[0][0], model.output_velocity(x, u[None, :])[0]
+            steps = int(rng.integers(1, 15))
+            for k in range(steps):  # the worst: turn round at the next command, then random
+                w = -u if k == 0 else rng.uniform(-1, 1, size=len(u)) * 50
+                w = w * min(1.0, float(np.min(b / np.maximum(A @ w, 1e-12))))
+                x = model.step(x, w[None, :], T)
+            a = steps * T
+            y = model.output(x)[0][0]
+            speed = float(np.linalg.norm(v0))
+            for kind, guess in (("none", y0), ("velocity", y0 + v0 * a)):
+                err = float(np.linalg.norm(y - guess))
+                bound = kinematic_error_bound(np.array([a]), np.array([speed]), np.array([S]), [kind])[0][0]
+                assert err <= bound + 1e-9, (name, kind, err, bound)
+                worst[kind] = max(worst[kind], err / bound)
+                if kind == "velocity":
+                    held = float(state_error_bound(a, 0.0, model.accel_bound, "velocity")[0])
+                    beyond_held = max(beyond_held, err - held)
+        assert worst["velocity"] > 0.5  # the bound is near what a reversal does
+        assert beyond_held > 0.05  # ... and the held input's bound is no bound here

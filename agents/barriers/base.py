@@ -87,6 +87,9 @@ class Neighbours:
     accel_bound: Array  # (k,) max ||y_j''||: bounds what j can do in the meantime
     fixed_radius_m: Array | None  # (k,) robots known braked: the disc each stays in; None if none
     offsets_m: Array | None  # (k,) the neighbours' output offsets l_j; None if all are 0
+    # (k,) a kinematic neighbour's speed bound S_j (its velocity jumps with each command; inf
+    # for a neighbour of relative degree 2); None if none is kinematic (agents/margins.py)
+    kinematic_speed_mps: Array | None = None
 
     def __len__(self) -> int:
         return len(self.p)
@@ -113,7 +116,8 @@ def flatten(states: list[RobotState], nears: list[Neighbours]) -> tuple[Array, A
     """Several robots' neighbours as one table, and each pair's robot's y and y' (one row per
     pair, repeated), for a barrier's `pair_rows_many`; None when their neighbours differ in
     kind (some with braked discs or output offsets, some without: stepped robot by robot)."""
-    if len({n.fixed_radius_m is None for n in nears}) > 1 or len({n.offsets_m is None for n in nears}) > 1:
+    if any(len({getattr(n, name) is None for n in nears}) > 1
+           for name in ("fixed_radius_m", "offsets_m", "kinematic_speed_mps")):
         return None
     counts = [len(n) for n in nears]
     y = np.repeat(np.stack([s.y for s in states]), counts, axis=0)
@@ -125,8 +129,9 @@ def flatten(states: list[RobotState], nears: list[Neighbours]) -> tuple[Array, A
 
     fixed = cat("fixed_radius_m") if nears[0].fixed_radius_m is not None else None
     offsets = cat("offsets_m") if nears[0].offsets_m is not None else None
+    kinematic = cat("kinematic_speed_mps") if nears[0].kinematic_speed_mps is not None else None
     flat = Neighbours(cat("p"), cat("v"), cat("u_hat"), cat("share"), cat("margin_m"), cat("age_s"), cat("speed_mps"),
-                      tuple(e for n in nears for e in n.extrapolation), cat("accel_bound"), fixed, offsets)
+                      tuple(e for n in nears for e in n.extrapolation), cat("accel_bound"), fixed, offsets, kinematic)
     return y, y_dot, flat
 
 

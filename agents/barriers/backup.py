@@ -15,7 +15,7 @@ widens the clearance by its position error and by how far a velocity error e_v c
 braking path, e_v (|v_j| + e_v) / alpha, taken at the end of the step with the state a period
 older and j's speed up by u_max T, so a margin that grows is paid for before it has grown.
 
-Beyond the double integrator (issue: the recommended controller for planar robots):
+Beyond the double integrator (every planar model):
 - a model whose output has relative degree 2 and that brakes it along its velocity at
   `braking_accel` (`brakes_along_velocity`: the dynamic unicycle at its centre, braking
   straight with omega = 0) has the same braking paths in y: the rows are made in y'' and

@@ -98,6 +98,10 @@ class PolytopeQP:
         # The solver sees the polytope shrunk by the acceptance tolerance, so that an accepted
         # solution (rows met to feasibility_tol) is inside the true polytope and ||u|| <= u_max.
         self._u[max_rows:] = self.polytope_offset - feasibility_tol
+        self._hi = np.full(max_rows + n_poly, np.inf)  # the acceptance's upper bounds: the true polytope
+        self._hi[max_rows:] = self.polytope_offset
+        self._rows_used = max_rows  # rows of the last QP: those past the next one's are cleared
+        self._bounds_changed = True  # the solver has yet to see the upper bounds
 
     @property
     def inscribed(self) -> float:
@@ -110,6 +114,8 @@ class PolytopeQP:
         self.normals, self.polytope_offset = unit_rows(A, b)
         self._A[self.max_rows:] = self.normals
         self._u[self.max_rows:] = self.polytope_offset - self.feasibility_tol
+        self._hi[self.max_rows:] = self.polytope_offset
+        self._bounds_changed = True
 
     def _normalise(self, A: Array, b: Array) -> tuple[Array, Array, Array | None]:
         """The rows A u >= b at unit gradient, in place in the solver's arrays (views), the
@@ -130,8 +136,10 @@ class PolytopeQP:
             b_n[:] = -self.NO_BOUND
             A_n[active] = A[active] / norms[active, None]
             b_n[active] = b[active] / norms[active]
-        self._A[k:self.max_rows] = 0.0
-        self._l[k:self.max_rows] = -self.NO_BOUND
+        if self._rows_used > k:  # the rows past k are still cleared from before
+            self._A[k:self._rows_used] = 0.0
+            self._l[k:self._rows_used] = -self.NO_BOUND
+        self._rows_used = k
         return A_n, b_n, zero
 
     def _zero_row_infeasible(self, zero: Array | None, b: Array) -> bool:
@@ -140,13 +148,14 @@ class PolytopeQP:
         return zero is not None and bool(np.any(zero & (b > self.feasibility_tol)))
 
     def satisfies(self, u: Array) -> bool:
-        """Every HOCBF row met to feasibility_tol, and u inside the true polytope."""
-        if not np.all(np.isfinite(u)):
-            return False
+        """Every HOCBF row met to feasibility_tol, and u inside the true polytope.
+
+        One comparison over all rows: a row's lower bound is -NO_BOUND on the polytope's rows
+        and the unused ones, its upper bound +inf on the HOCBF rows, so each row is held to
+        its own test. A u that is not finite fails: the polytope is bounded, so some facet's
+        r is +inf or NaN, and NaN meets no bound."""
         r = self._A @ u
-        m = self.max_rows
-        return bool((r[:m] >= self._l[:m] - self.feasibility_tol).all()
-                    and (r[m:] <= self.polytope_offset).all())
+        return bool(((r >= self._l - self.feasibility_tol) & (r <= self._hi)).all())
 
 
 class SafetyQP(PolytopeQP):
@@ -188,20 +197,16 @@ class SafetyQP(PolytopeQP):
             scaling=0,  # rows are normalised here; setup-time scaling of zeros is meaningless
         )
         assert a_sparse.nnz == self._A.size, "the constraint pattern must stay dense"
-        self._polytope_changed = False
-
-    def set_polytope(self, A: Array, b: Array) -> None:
-        super().set_polytope(A, b)
-        self._polytope_changed = True
+        self._bounds_changed = False
 
     def solve(self, u_nom: Array, A: Array, b: Array) -> QPResult:
         """Minimise ||u - u_nom||^2 subject to A u >= b and the input polytope."""
         start = time.perf_counter()
         A_n, b_n, zero = self._normalise(A, b)
-        if self._polytope_changed:
+        if self._bounds_changed:
             self._solver.update(q=-2.0 * np.asarray(u_nom, dtype=float), l=self._l, u=self._u,
                                 Ax=self._A.ravel(order="F"))
-            self._polytope_changed = False
+            self._bounds_changed = False
         else:
             self._solver.update(q=-2.0 * np.asarray(u_nom, dtype=float), l=self._l, Ax=self._A.ravel(order="F"))
         x, status_val, iterations = self._run_solver()

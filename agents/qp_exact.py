@@ -55,12 +55,17 @@ class ExactQP(PolytopeQP):
         super().__init__(dim, max_rows, u_max, polygon_sides, feasibility_tol, polytope)
         self._model = daqp.Model()
         self._model.setup(2.0 * np.eye(dim), np.zeros(dim), self._A, self._u, self._l)
+        self._bounds_changed = False
 
     def solve(self, u_nom: Array, A: Array, b: Array) -> QPResult:
         """Minimise ||u - u_nom||^2 subject to A u >= b and the input polytope."""
         start = time.perf_counter()
         A_n, b_n, zero = self._normalise(A, b)
-        self._model.update(f=-2.0 * np.asarray(u_nom, dtype=float), A=self._A, bupper=self._u, blower=self._l)
+        if self._bounds_changed:  # DAQP keeps what update is not given
+            self._model.update(f=-2.0 * np.asarray(u_nom, dtype=float), A=self._A, bupper=self._u, blower=self._l)
+            self._bounds_changed = False
+        else:
+            self._model.update(f=-2.0 * np.asarray(u_nom, dtype=float), A=self._A, blower=self._l)
         x, exitflag, iterations = solve_daqp(self._model)
         elapsed = time.perf_counter() - start
         A_n, b_n = A_n.copy(), b_n.copy()

@@ -356,8 +356,12 @@ class RobotNode:
         strict = ("share",) if self.lockstep else ()
         # A message's measured delay ends when it became available: in realtime when it fell
         # due (arrival + injected delay), not when the loop woke for its next period.
+        lockstep, apply_share = self.lockstep, self._apply_share
         for channel, sender, data, msg, due in self.injector.release(now, strictly_before=strict, with_due=True):
-            at = now if self.lockstep else min(due, now)
+            at = now if lockstep else min(due, now)
+            if msg is not None and channel == "share":  # the most of them: every peer's, every step
+                apply_share(sender, msg, at)
+                continue
             if msg is None:  # a copy the injector corrupted: the codec must catch it
                 try:
                     msg = decode(data, channel, self.sense_dims if channel == "sense" else self.dim,

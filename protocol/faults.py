@@ -300,11 +300,14 @@ class FaultInjector:
                 runs += 1
         if runs > 1:  # the heap's order over them all, (due, arrival): arrivals are unique, so
             due.sort()  # tuples compare on those two alone (sorted runs: a merge)
-        out = []
-        for due_s, _, channel, sender, payload, meta in due:
-            self.stats[channel].released += 1
-            out.append((channel, sender, payload, meta, due_s) if with_due else (channel, sender, payload, meta))
-        return out
+        if not due:
+            return due
+        stats = self.stats
+        for channel in {entry[2] for entry in due}:
+            stats[channel].released += sum(1 for entry in due if entry[2] == channel)
+        if with_due:
+            return [(channel, sender, payload, meta, due_s) for due_s, _, channel, sender, payload, meta in due]
+        return [(channel, sender, payload, meta) for _, _, channel, sender, payload, meta in due]
 
     def held(self, channel: str) -> tuple[int, int]:
         """Messages of a channel still held (not yet due), and how many of them are corrupted."""

@@ -62,11 +62,13 @@ class Bus:
         if exprs is None:
             exprs = self._match_cache[key] = [expr for expr in self._by_expr if key_matches(expr, key)]
         sample = Received(key, data)
+        delivered = 0
         for expr in exprs:
             for sid, remote_only, items in self._by_expr[expr]:
                 if not (remote_only and sid == sender_session):
                     items.append(sample)
-                    self.delivered += 1
+                    delivered += 1
+        self.delivered += delivered
 
 
 class InprocPublisher:

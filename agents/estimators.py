@@ -197,6 +197,7 @@ class RobustInput:
 class SplitPredict:
     name = "split_predict"
     extrapolation = "velocity"
+    margin_is_bound = True  # its margin_m is state_error_bound's (agents/neighbours.py: kinematic neighbours)
 
     def estimate(self, peer: PeerState, now_s: float, p_i: Array, u_max: float) -> NeighbourEstimate:
         return _predicted(peer, now_s, u_max, np.zeros_like(peer.u), 0.5)
@@ -230,6 +231,7 @@ class PredictState:
 
     name = "predict"
     extrapolation = "velocity"
+    margin_is_bound = True
 
     def estimate(self, peer: PeerState, now_s: float, p_i: Array, u_max: float) -> NeighbourEstimate:
         return _predicted(peer, now_s, u_max, peer.u, 1.0)

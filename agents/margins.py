@@ -16,7 +16,8 @@ degree 1: its input is its velocity) has no such bound across its commands: its 
 by up to |v_j| + S_j with each, S_j its speed bound (`kinematic_error_bound`: |p err| <= S_j a
 as received, (|v_j| + S_j) a brought forward, |v err| <= |v_j| + S_j). `control.margin = "auto"` evaluates
 the bound at a + T, the age the estimate will have reached when the next input replaces
-this one, so it covers the whole hold interval; `predict`'s own margin is the same bound.
+this one, so it covers the whole hold interval; `predict`'s own margin is the same bound
+(for a kinematic neighbour too: agents/neighbours.py).
 
 **A held input** (each barrier's `sampling_margins`, agents/barriers/). Let the condition be met
 at the sample t_k with the

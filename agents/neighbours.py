@@ -17,10 +17,16 @@ A neighbour's estimate is, in this order:
   had long braked it, and its neighbours ran into it;
 - silent for longer than network.neighbour_timeout: its reachable set (estimators.silent_neighbour);
 - otherwise the scenario's estimator (agents/estimators.py).
-Each bound is the neighbour's own: ||y_j''|| <= its model's accel_bound.
+Each bound is the neighbour's own: ||y_j''|| <= its model's accel_bound. A kinematic neighbour
+(relative degree 1: its input is its velocity) has no acceleration bound across its commands,
+so where a margin is the bound on a stale state's error (the silent neighbour's, and the
+margin of an estimator that says `margin_is_bound`: predict, split_predict), it is
+margins.kinematic_error_bound's instead: (|v_j| + S_j) a brought forward, S_j its speed bound.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -32,6 +38,7 @@ from hocbf_swarm.agents.estimators import (
     PeerTable,
     silent_neighbour,
 )
+from hocbf_swarm.agents.margins import kinematic_error_bound
 from hocbf_swarm.agents.topology import braked_disc
 from hocbf_swarm.models.base import Array, RobotModel
 from hocbf_swarm.spec import Scenario
@@ -119,8 +126,36 @@ class NeighbourBook:
     def estimate(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate:
         """The estimate of neighbour `peer` that robot i (its safety output at y) uses now."""
         known = self._known_otherwise(peer, now_s, y)
-        return known if known is not None else self.estimator.estimate(peer, now_s, y,
-                                                                       float(self.accel_bounds[peer.id]))
+        if known is not None:
+            return known
+        estimate = self.estimator.estimate(peer, now_s, y, float(self.accel_bounds[peer.id]))
+        return self._kinematic_margin(peer.id, estimate) if self._bounded_margins else estimate
+
+    @property
+    def _bounded_margins(self) -> bool:
+        """Whether the estimator's margins are a stale state's error bound (module docstring)."""
+        return self.kinematic_speeds is not None and getattr(self.estimator, "margin_is_bound", False)
+
+    def _kinematic_margin(self, j: int, e: NeighbourEstimate) -> NeighbourEstimate:
+        """A bound margin of neighbour j's estimate, for a kinematic j its bound (module docstring)."""
+        speed_bound = np.inf if self.kinematic_speeds is None else self.kinematic_speeds[j]
+        if not np.isfinite(speed_bound):
+            return e
+        pos_err, _ = kinematic_error_bound(np.array([e.age_s]), np.array([e.speed_mps]), np.array([speed_bound]),
+                                           [e.extrapolation])
+        return dataclasses.replace(e, margin_m=float(pos_err[0]))
+
+    def _kinematic_margins(self, ids: Array, e: Estimates) -> Estimates:
+        """`_kinematic_margin` for a table's estimates."""
+        assert self.kinematic_speeds is not None
+        speed_bound = self.kinematic_speeds[ids]
+        jumps = np.isfinite(speed_bound)
+        if not jumps.any():
+            return e
+        margin = np.array(e.margin_m, dtype=float)
+        margin[jumps] = kinematic_error_bound(e.age_s[jumps], e.speed_mps[jumps], speed_bound[jumps],
+                                              [e.extrapolation] * int(jumps.sum()))[0]
+        return dataclasses.replace(e, margin_m=margin)
 
     def estimate_all(self, peers: list[PeerState], now_s: float, y: Array,
                      table: PeerTable | None = None) -> list[NeighbourEstimate] | Estimates:
@@ -133,7 +168,8 @@ class NeighbourBook:
         if many is not None and not any(q.id in flagged for q in peers):
             table = table if table is not None else PeerTable.of(peers)
             if not (now_s - table.stamp_s > self.neighbour_timeout_s).any():
-                return many(table, now_s, y, self.accel_bounds[table.ids])
+                estimates = many(table, now_s, y, self.accel_bounds[table.ids])
+                return self._kinematic_margins(table.ids, estimates) if self._bounded_margins else estimates
         return [self.estimate(q, now_s, y) for q in peers]
 
     def _known_otherwise(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate | None:
@@ -155,5 +191,5 @@ class NeighbourBook:
             zero = np.zeros(len(peer.p))
             return NeighbourEstimate(centre, zero, zero, fixed_radius_m=radius)
         if now_s - peer.stamp_s > self.neighbour_timeout_s:
-            return silent_neighbour(peer, now_s, y, bound)
+            return self._kinematic_margin(peer.id, silent_neighbour(peer, now_s, y, bound))
         return None

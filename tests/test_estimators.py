@@ -62,3 +62,35 @@ def test_the_book_batches_only_the_neighbours_its_estimator_knows():
     assert isinstance(listed, list) and listed[1].v.tolist() == book.estimate(peers[1], 1.2, np.zeros(2)).v.tolist()
     book.dead_now = ()
     assert isinstance(book.estimate_all([peers[0], peers[2]], 1.2, np.zeros(2)), Estimates)
+
+
+@pytest.mark.parametrize("estimator", ["predict", "split_predict"])
+def test_a_kinematic_neighbours_margin_is_its_speed_bound_over_the_age(estimator):
+    # Its velocity jumps with each command: u_max a^2 / 2 of a held input is no bound on where
+    # it went. One batched, one alone and one silent: each margin is (|v| + S) a.
+    from hocbf_swarm.agents.margins import kinematic_error_bound, state_error_bound
+
+    s = load("heterogeneous", ["time.mode=lockstep"])
+    models = robot_models(s)
+    book = NeighbourBook(s, 0, models, make_estimator(estimator))
+    peers = [PeerState(j, 3, 1.0, np.array([j, 0.0]), np.array([0.3, 0.0]), np.zeros(2)) for j in range(1, 5)]
+    now, age = 1.12, 0.12
+    many = book.estimate_all(peers, now, np.zeros(2))
+    alone = [book.estimate(q, now, np.zeros(2)) for q in peers]
+    silent_at = 1.0 + s.network.neighbour_timeout + 0.5
+    silent = book.estimate_all(peers, silent_at, np.zeros(2))
+    assert isinstance(many, Estimates) and isinstance(silent, list)
+    for k, q in enumerate(peers):
+        m = models[q.id]
+        if m.relative_degree == 1:
+            S = np.array([m.speed_bound])
+            want = kinematic_error_bound(np.array([age]), np.array([0.3]), S, ["velocity"])[0][0]
+            late = kinematic_error_bound(np.array([silent_at - 1.0]), np.array([0.3]), S, ["velocity"])[0][0]
+            assert want > state_error_bound(age, 0.0, m.accel_bound, "velocity")[0]  # wider than before
+        else:
+            want = state_error_bound(age, 0.0, m.accel_bound, "velocity")[0]
+            late = state_error_bound(silent_at - 1.0, 0.0, m.accel_bound, "velocity")[0]
+        assert many.margin_m[k] == pytest.approx(want, rel=1e-12)
+        assert alone[k].margin_m == many.margin_m[k]  # bit for bit
+        assert silent[k].margin_m == pytest.approx(late, rel=1e-12)
+    assert {models[q.id].relative_degree for q in peers} == {1, 2}  # both kinds were asked

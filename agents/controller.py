@@ -252,7 +252,8 @@ class Controller:
         if isinstance(estimates, Estimates):  # the estimator's, all at once
             e = estimates
             return Neighbours(p=e.p, v=e.v, u_hat=e.u_hat, share=e.share, margin_m=e.margin_m, age_s=e.age_s,
-                              speed_mps=e.speed_mps, extrapolation=(e.extrapolation,) * len(ids),
+                              speed_mps=e.speed_mps, extrapolation=(e.extrapolation,) * len(ids)
+                              if isinstance(e.extrapolation, str) else e.extrapolation,
                               accel_bound=self.accel_bounds[ids], fixed_radius_m=None, offsets_m=offsets,
                               kinematic_speed_mps=kinematic)
         fixed = [e.fixed_radius_m for e in estimates]

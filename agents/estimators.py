@@ -108,7 +108,7 @@ class Estimates:
     share: Array  # (k,)
     age_s: Array  # (k,)
     speed_mps: Array  # (k,)
-    extrapolation: str
+    extrapolation: str | tuple[str, ...]  # one for all rows, or one per row (agents/neighbours.py)
 
 
 class Estimator(Protocol):

@@ -17,11 +17,18 @@ A neighbour's estimate is, in this order:
   had long braked it, and its neighbours ran into it;
 - silent for longer than network.neighbour_timeout: its reachable set (estimators.silent_neighbour);
 - otherwise the scenario's estimator (agents/estimators.py).
-Each bound is the neighbour's own: ||y_j''|| <= its model's accel_bound. A kinematic neighbour
-(relative degree 1: its input is its velocity) has no acceleration bound across its commands,
-so where a margin is the bound on a stale state's error (the silent neighbour's, and the
-margin of an estimator that says `margin_is_bound`: predict, split_predict), it is
-margins.kinematic_error_bound's instead: (|v_j| + S_j) a brought forward, S_j its speed bound.
+Each bound is the neighbour's own: ||y_j''|| <= its model's accel_bound.
+
+A kinematic neighbour (relative degree 1: its input is its velocity) has no acceleration
+bound across its commands: in the age a of its state it can be anywhere within S_j a of where
+it was, S_j its speed bound (margins.kinematic_error_bound). Brought forward at its velocity,
+the disc that holds it is (|v_j| + S_j) a about the forward point, which contains the disc
+S_j a about the point it was at: so a kinematic neighbour is placed where its state says it
+was, never brought forward (its estimate's p is the share's, its extrapolation "none"), and
+where a margin is the bound on a stale state's error (the silent neighbour's, and that of an
+estimator that says `margin_is_bound`: predict, split_predict) it is S_j a. Its velocity and
+u_hat are the estimator's. Measured on ten unicycles and ten diff-drive robots swapping under
+100 ms + 30 % loss (docs/crowds.md): fewer infeasible steps and more goals than brought forward.
 """
 
 from __future__ import annotations
@@ -129,33 +136,42 @@ class NeighbourBook:
         if known is not None:
             return known
         estimate = self.estimator.estimate(peer, now_s, y, float(self.accel_bounds[peer.id]))
-        return self._kinematic_margin(peer.id, estimate) if self._bounded_margins else estimate
+        return self._placed(peer, estimate, getattr(self.estimator, "margin_is_bound", False))
 
-    @property
-    def _bounded_margins(self) -> bool:
-        """Whether the estimator's margins are a stale state's error bound (module docstring)."""
-        return self.kinematic_speeds is not None and getattr(self.estimator, "margin_is_bound", False)
-
-    def _kinematic_margin(self, j: int, e: NeighbourEstimate) -> NeighbourEstimate:
-        """A bound margin of neighbour j's estimate, for a kinematic j its bound (module docstring)."""
-        speed_bound = np.inf if self.kinematic_speeds is None else self.kinematic_speeds[j]
+    def _placed(self, peer: PeerState, e: NeighbourEstimate, margin_is_bound: bool) -> NeighbourEstimate:
+        """A kinematic neighbour's estimate where its state says it was (module docstring)."""
+        speed_bound = np.inf if self.kinematic_speeds is None else float(self.kinematic_speeds[peer.id])
         if not np.isfinite(speed_bound):
             return e
+        placed = e if e.extrapolation == "none" else dataclasses.replace(e, p=peer.p, extrapolation="none")
+        if not margin_is_bound:
+            return placed
         pos_err, _ = kinematic_error_bound(np.array([e.age_s]), np.array([e.speed_mps]), np.array([speed_bound]),
-                                           [e.extrapolation])
-        return dataclasses.replace(e, margin_m=float(pos_err[0]))
+                                           ["none"])
+        return dataclasses.replace(placed, margin_m=float(pos_err[0]))
 
-    def _kinematic_margins(self, ids: Array, e: Estimates) -> Estimates:
-        """`_kinematic_margin` for a table's estimates."""
-        assert self.kinematic_speeds is not None
-        speed_bound = self.kinematic_speeds[ids]
+    def _placed_many(self, table: PeerTable, e: Estimates) -> Estimates:
+        """`_placed` for a table's estimates, with one extrapolation per row where they differ."""
+        if self.kinematic_speeds is None:
+            return e
+        speed_bound = self.kinematic_speeds[table.ids]
         jumps = np.isfinite(speed_bound)
         if not jumps.any():
             return e
-        margin = np.array(e.margin_m, dtype=float)
-        margin[jumps] = kinematic_error_bound(e.age_s[jumps], e.speed_mps[jumps], speed_bound[jumps],
-                                              [e.extrapolation] * int(jumps.sum()))[0]
-        return dataclasses.replace(e, margin_m=margin)
+        changes: dict = {}
+        rows = (e.extrapolation,) * len(jumps) if isinstance(e.extrapolation, str) else tuple(e.extrapolation)
+        forward = jumps & np.array([kind != "none" for kind in rows])
+        if forward.any():
+            p = np.array(e.p, dtype=float)
+            p[forward] = table.p[forward]
+            changes["p"] = p
+            changes["extrapolation"] = tuple("none" if f else kind for kind, f in zip(rows, forward))
+        if getattr(self.estimator, "margin_is_bound", False):
+            margin = np.array(e.margin_m, dtype=float)
+            margin[jumps] = kinematic_error_bound(e.age_s[jumps], e.speed_mps[jumps], speed_bound[jumps],
+                                                  ["none"] * int(jumps.sum()))[0]
+            changes["margin_m"] = margin
+        return dataclasses.replace(e, **changes) if changes else e
 
     def estimate_all(self, peers: list[PeerState], now_s: float, y: Array,
                      table: PeerTable | None = None) -> list[NeighbourEstimate] | Estimates:
@@ -168,8 +184,7 @@ class NeighbourBook:
         if many is not None and not any(q.id in flagged for q in peers):
             table = table if table is not None else PeerTable.of(peers)
             if not (now_s - table.stamp_s > self.neighbour_timeout_s).any():
-                estimates = many(table, now_s, y, self.accel_bounds[table.ids])
-                return self._kinematic_margins(table.ids, estimates) if self._bounded_margins else estimates
+                return self._placed_many(table, many(table, now_s, y, self.accel_bounds[table.ids]))
         return [self.estimate(q, now_s, y) for q in peers]
 
     def _known_otherwise(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate | None:
@@ -191,5 +206,5 @@ class NeighbourBook:
             zero = np.zeros(len(peer.p))
             return NeighbourEstimate(centre, zero, zero, fixed_radius_m=radius)
         if now_s - peer.stamp_s > self.neighbour_timeout_s:
-            return self._kinematic_margin(peer.id, silent_neighbour(peer, now_s, y, bound))
+            return self._placed(peer, silent_neighbour(peer, now_s, y, bound), margin_is_bound=True)
         return None

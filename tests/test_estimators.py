@@ -65,9 +65,11 @@ def test_the_book_batches_only_the_neighbours_its_estimator_knows():
 
 
 @pytest.mark.parametrize("estimator", ["predict", "split_predict"])
-def test_a_kinematic_neighbours_margin_is_its_speed_bound_over_the_age(estimator):
+def test_a_kinematic_neighbour_is_placed_where_it_was_within_its_speed_bound_over_the_age(estimator):
     # Its velocity jumps with each command: u_max a^2 / 2 of a held input is no bound on where
-    # it went. One batched, one alone and one silent: each margin is (|v| + S) a.
+    # it went, and the disc (|v| + S) a about the forward point holds the disc S a about where
+    # it was. One batched, one alone and one silent: each is placed where its share says it
+    # was, with the margin S a; a double integrator is brought forward, with u_max a^2 / 2.
     from hocbf_swarm.agents.margins import kinematic_error_bound, state_error_bound
 
     s = load("heterogeneous", ["time.mode=lockstep"])
@@ -84,13 +86,18 @@ def test_a_kinematic_neighbours_margin_is_its_speed_bound_over_the_age(estimator
         m = models[q.id]
         if m.relative_degree == 1:
             S = np.array([m.speed_bound])
-            want = kinematic_error_bound(np.array([age]), np.array([0.3]), S, ["velocity"])[0][0]
-            late = kinematic_error_bound(np.array([silent_at - 1.0]), np.array([0.3]), S, ["velocity"])[0][0]
+            want = kinematic_error_bound(np.array([age]), np.array([0.3]), S, ["none"])[0][0]
+            late = kinematic_error_bound(np.array([silent_at - 1.0]), np.array([0.3]), S, ["none"])[0][0]
             assert want > state_error_bound(age, 0.0, m.accel_bound, "velocity")[0]  # wider than before
+            where, kind = q.p, "none"
         else:
             want = state_error_bound(age, 0.0, m.accel_bound, "velocity")[0]
             late = state_error_bound(silent_at - 1.0, 0.0, m.accel_bound, "velocity")[0]
+            where, kind = q.p + q.v * age, "velocity"
         assert many.margin_m[k] == pytest.approx(want, rel=1e-12)
         assert alone[k].margin_m == many.margin_m[k]  # bit for bit
+        assert many.p[k].tolist() == alone[k].p.tolist() == where.tolist()
+        assert many.extrapolation[k] == alone[k].extrapolation == kind
         assert silent[k].margin_m == pytest.approx(late, rel=1e-12)
+        assert silent[k].p.tolist() == (q.p if kind == "none" else q.p + q.v * (silent_at - 1.0)).tolist()
     assert {models[q.id].relative_degree for q in peers} == {1, 2}  # both kinds were asked

@@ -71,7 +71,7 @@ class FormationLaw:
         peer = next((q for q in peers if q.id == ref), None)
         if peer is None:  # not heard yet: hold still
             return -self.kv * v
-        e = self.book.estimate(peer, now_s, p)
+        e = self.book.estimate(peer, now_s, p, placed=False)  # where it most likely is, to track it
         h = OFFSET_DERIVATIVE_DT_S  # Gamma(t), beta(t) are smooth
         before, after = formation_slots(self.formation, now_s - h, self.dim), formation_slots(self.formation,
                                                                                               now_s + h, self.dim)

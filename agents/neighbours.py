@@ -130,13 +130,15 @@ class NeighbourBook:
             return None
         return dead_at - peer.stamp_s + self.braking_after_s
 
-    def estimate(self, peer: PeerState, now_s: float, y: Array) -> NeighbourEstimate:
-        """The estimate of neighbour `peer` that robot i (its safety output at y) uses now."""
+    def estimate(self, peer: PeerState, now_s: float, y: Array, placed: bool = True) -> NeighbourEstimate:
+        """The estimate of neighbour `peer` that robot i (its safety output at y) uses now.
+        `placed=False`: a kinematic neighbour as the estimator brings it forward, the best
+        guess of where it is (a formation's reference), not the safe one (module docstring)."""
         known = self._known_otherwise(peer, now_s, y)
         if known is not None:
             return known
         estimate = self.estimator.estimate(peer, now_s, y, float(self.accel_bounds[peer.id]))
-        return self._placed(peer, estimate, getattr(self.estimator, "margin_is_bound", False))
+        return self._placed(peer, estimate, getattr(self.estimator, "margin_is_bound", False)) if placed else estimate
 
     def _placed(self, peer: PeerState, e: NeighbourEstimate, margin_is_bound: bool) -> NeighbourEstimate:
         """A kinematic neighbour's estimate where its state says it was (module docstring)."""

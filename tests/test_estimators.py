@@ -100,4 +100,6 @@ def test_a_kinematic_neighbour_is_placed_where_it_was_within_its_speed_bound_ove
         assert many.extrapolation[k] == alone[k].extrapolation == kind
         assert silent[k].margin_m == pytest.approx(late, rel=1e-12)
         assert silent[k].p.tolist() == (q.p if kind == "none" else q.p + q.v * (silent_at - 1.0)).tolist()
+        # to track it (a formation's reference): where the estimator brings it, the likeliest place
+        assert book.estimate(q, now, np.zeros(2), placed=False).p.tolist() == (q.p + q.v * age).tolist()
     assert {models[q.id].relative_degree for q in peers} == {1, 2}  # both kinds were asked

@@ -18,6 +18,8 @@ CASES = [
     ("case_study", ["estimator=predict", "control.margin=auto"]),
     ("case_study", ["estimator=robust", "control.barrier=backup", "control.speed_limit=auto"]),
     ("heterogeneous", []),
+    # kinematic neighbours placed where they were, double integrators brought forward
+    ("heterogeneous", ["estimator=split_predict", "control.barrier=backup", "control.margin=auto"]),
     ("stress/sphere12", ["estimator=split"]),
 ]
 

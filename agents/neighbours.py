@@ -62,6 +62,7 @@ class NeighbourBook:
         kinematic = np.array([float(m.speed_bound) if m.relative_degree == 1 else np.inf for m in models])
         self.kinematic_speeds = kinematic if np.isfinite(kinematic).any() else None
         self.estimator = estimator
+        self.margin_is_bound = bool(getattr(estimator, "margin_is_bound", False))  # module docstring
         self.period_s = scenario.control_period_s
         self.neighbour_timeout_s = scenario.network.neighbour_timeout
         # Dead robots. Lockstep: the tick's list of robots the world still hears (the node sets
@@ -138,7 +139,7 @@ class NeighbourBook:
         if known is not None:
             return known
         estimate = self.estimator.estimate(peer, now_s, y, float(self.accel_bounds[peer.id]))
-        return self._placed(peer, estimate, getattr(self.estimator, "margin_is_bound", False)) if placed else estimate
+        return self._placed(peer, estimate, self.margin_is_bound) if placed else estimate
 
     def _placed(self, peer: PeerState, e: NeighbourEstimate, margin_is_bound: bool) -> NeighbourEstimate:
         """A kinematic neighbour's estimate where its state says it was (module docstring)."""
@@ -168,7 +169,7 @@ class NeighbourBook:
             p[forward] = table.p[forward]
             changes["p"] = p
             changes["extrapolation"] = tuple("none" if f else kind for kind, f in zip(rows, forward))
-        if getattr(self.estimator, "margin_is_bound", False):
+        if self.margin_is_bound:
             margin = np.array(e.margin_m, dtype=float)
             margin[jumps] = kinematic_error_bound(e.age_s[jumps], e.speed_mps[jumps], speed_bound[jumps],
                                                   ["none"] * int(jumps.sum()))[0]

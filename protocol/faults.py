@@ -302,9 +302,8 @@ class FaultInjector:
             due.sort()  # tuples compare on those two alone (sorted runs: a merge)
         if not due:
             return due
-        stats = self.stats
-        for channel in {entry[2] for entry in due}:
-            stats[channel].released += sum(1 for entry in due if entry[2] == channel)
+        for channel, count in Counter(entry[2] for entry in due).items():
+            self.stats[channel].released += count
         if with_due:
             return [(channel, sender, payload, meta, due_s) for due_s, _, channel, sender, payload, meta in due]
         return [(channel, sender, payload, meta) for _, _, channel, sender, payload, meta in due]

@@ -63,9 +63,11 @@ def cell_stats(rows: list[dict[str, Any]], keys: list[str]) -> list[dict[str, An
 
 
 def write_cells(stats: list[dict[str, Any]], out: Path) -> Path:
+    from hocbf_swarm.world.recorder import temporary_name
+
     path = out / "cells.csv"
     if stats:
-        tmp = out / "cells.csv.tmp"
+        tmp = temporary_name(path)
         with open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=list(stats[0]))
             writer.writeheader()

@@ -131,20 +131,19 @@ def row_for(cell: dict[str, str], run_dir: Path, named: dict[str, str] | None = 
 
 def write_results(rows: list[dict[str, Any]], out: Path) -> None:
     import pyarrow as pa
-    import pyarrow.parquet as pq
+
+    from hocbf_swarm.world.recorder import temporary_name, write_table_atomic
 
     if not rows:
         return
     columns = list(rows[0])
-    tmp = out / "results.csv.tmp"
+    tmp = temporary_name(out / "results.csv")  # two sweeps on one directory each write their own
     with open(tmp, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns)
         writer.writeheader()
         writer.writerows(rows)
     os.replace(tmp, out / "results.csv")
-    table = pa.Table.from_pylist(rows)
-    pq.write_table(table, out / "results.parquet.tmp")
-    os.replace(out / "results.parquet.tmp", out / "results.parquet")
+    write_table_atomic(pa.Table.from_pylist(rows), out / "results.parquet")
 
 
 def cell_sets(sets: list[str]) -> list[str]:

@@ -61,6 +61,33 @@ def test_of_eight_processes_claiming_one_cell_at_once_exactly_one_wins(tmp_path)
     assert sum(wins) == 1
 
 
+def _write_results_often(out: str, tag: int, queue) -> None:
+    from hocbf_swarm.sweep import write_results
+
+    try:
+        for k in range(150):
+            write_results([{"cell": f"c{tag}", "seed": k}], Path(out))
+        queue.put(None)
+    except Exception as exc:  # the other writer renamed this one's half-written file away
+        queue.put(repr(exc))
+
+
+def test_two_sweeps_writing_one_directorys_results_at_once_never_trip_over_each_other(tmp_path):
+    # Each writes beside the file under a name of its own, then renames: a shared temporary
+    # name let one sweep rename the other's copy away, which then failed its own rename.
+    context = multiprocessing.get_context("spawn")
+    queue = context.Queue()
+    procs = [context.Process(target=_write_results_often, args=(str(tmp_path), tag, queue)) for tag in range(2)]
+    for p in procs:
+        p.start()
+    errors = [queue.get(timeout=120) for _ in procs]
+    for p in procs:
+        p.join(timeout=60)
+    assert errors == [None, None]
+    assert pq.read_table(tmp_path / "results.parquet").num_rows == 1
+    assert not list(tmp_path.glob("*.tmp"))
+
+
 def test_a_worker_running_other_code_refuses_the_cell():
     other = {**code_identity(), "version": "0.0.0-other"}
     with pytest.raises(RuntimeError, match="other code than the sweep"):

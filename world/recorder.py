@@ -34,11 +34,18 @@ AXES = "xyz"
 STATUS_CODES = {"solved": 0, "infeasible": 1, "failed": 2, "backup": 3, "braking": 4}
 
 
+def temporary_name(path: Path) -> Path:
+    """Where a file is written before it is renamed to `path`: beside it, named by this process,
+    so that two processes writing the same file (two sweeps on one directory) never rename
+    each other's half-written copy."""
+    return path.with_name(f"{path.name}.{os.getpid()}.tmp")
+
+
 def write_json_atomic(path: Path, data: Any) -> None:
     """JSON to a temporary name, then renamed: a reader never sees half a file. A non-finite
     number is written as null (JSON has no Infinity or NaN; `json.dumps` would write them,
     and strict readers then refuse the whole file)."""
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = temporary_name(path)
     tmp.write_text(json.dumps(finite_json(data), indent=2, default=_json_default, allow_nan=False) + "\n")
     os.replace(tmp, path)
 
@@ -65,7 +72,7 @@ def _json_default(value: Any) -> Any:
 
 
 def write_table_atomic(table: pa.Table, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = temporary_name(path)
     pq.write_table(table, tmp)
     os.replace(tmp, path)
 

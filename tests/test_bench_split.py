@@ -7,7 +7,7 @@ import pstats
 
 import numpy as np
 
-from hocbf_swarm.bench_split import OTHER, bench_split, part_of, split_stats
+from hocbf_swarm.bench_split import OTHER, STAGES, bench_split, part_of, split_stats, stage_clocks
 
 
 def test_source_files_map_to_their_parts():
@@ -40,6 +40,22 @@ def test_a_short_run_splits_into_the_four_parts_and_keeps_its_trajectory():
     assert r["same_trajectory"] and r["robot_steps"] == 5 * 50
     assert all(parts.get(k, 0) > 0 for k in ("controller", "codec", "transport", "world"))
     assert parts.get(OTHER, 0) < 0.2 * sum(parts.values())
+    # the unprofiled clocks: every stage ran, and they add up to at most the run's wall time
+    stages = r["stage_us_per_robot_step"]
+    assert set(stages) == set(STAGES) and all(stages[k] > 0 for k in ("controller", "robots' inbound",
+                                                                      "robots' outbound", "world"))
+    assert sum(stages.values()) <= r["wall_us_per_robot_step"]
+
+
+def test_stage_clocks_put_things_back():
+    from hocbf_swarm.agents import host
+    from hocbf_swarm.agents.node import RobotNode
+
+    before = (host.step_many, RobotNode.pump, RobotNode.end_step)
+    with stage_clocks() as spent:
+        assert host.step_many is not before[0]
+    assert (host.step_many, RobotNode.pump, RobotNode.end_step) == before
+    assert spent["controller"] == 0.0 and spent["world"] == 0.0
 
 
 def test_the_lockstep_benchs_layouts_split_too():

@@ -30,7 +30,18 @@ from hocbf_swarm.models.base import Array
 def step_many(controllers: list[Controller], xs: list[Array], peers: list[list[PeerState]],
               nows: list[float]) -> list[ControlOutput]:
     """Robot k's input at state xs[k], knowing peers[k] of the others, at world time nows[k],
-    for every robot k of the batch (module docstring)."""
+    for every robot k of the batch (module docstring); with `control.core = "compiled"`,
+    agents/compiled.py's (the robots it covers through its kernels, the others through this)."""
+    if any(c.core_reason is None for c in controllers):
+        from hocbf_swarm.agents.compiled import compiled_step_many
+
+        return compiled_step_many(controllers, xs, peers, nows)
+    return python_step_many(controllers, xs, peers, nows)
+
+
+def python_step_many(controllers: list[Controller], xs: list[Array], peers: list[list[PeerState]],
+                     nows: list[float]) -> list[ControlOutput]:
+    """`step_many` by the Python pipeline, the reference (module docstring)."""
     xs = [np.asarray(x, dtype=float) for x in xs]
     states, positions = robot_states(controllers, xs)
     B = len(controllers)

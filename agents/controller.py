@@ -180,6 +180,14 @@ class Controller:
         if self.guided:
             self.guide_qp = safety_qp(self.solver, self.dim, self.qp.max_rows, self.accel_bound,
                                       control.polygon_sides)
+        # control.core: why this robot's step is the Python pipeline's (None: the compiled core's)
+        self.core_reason: str | None = "control.core = 'python'"
+        if control.core == "compiled":
+            from hocbf_swarm.agents.compiled import compiled_reason, warm
+
+            self.core_reason = compiled_reason(self)
+            if self.core_reason is None:
+                warm(self)  # the kernels loaded now, not in the run's first step
 
     # -- the parts the node sets or reads (lockstep's alive lists, realtime's liveliness) ----
     @property

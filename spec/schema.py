@@ -120,6 +120,10 @@ class Control:
     # reference: ADMM at eps 1e-5, within ~1e-3 of it); both see the same problem and the same
     # acceptance rule (agents/qp_exact.py)
     solver: str = "exact"
+    # the controller's step: "python" (agents/batch.py, the reference) or "compiled" (numba:
+    # agents/compiled.py, for the point masses under the HOCBF it covers; every other robot, and
+    # every step it flags, by the Python pipeline). Equal to rounding, not to the bit.
+    core: str = "python"
     # "hocbf": psi_2 >= 0 of (3.16) with alpha(s) = gamma s (the thesis). "braking": the
     # braking-distance barrier of Wang, Ames and Egerstedt (2017), agents/braking.py.
     barrier: str = "hocbf"
@@ -167,6 +171,13 @@ class Control:
                   self.backup_gamma)
         if self.solver not in ("exact", "osqp"):
             fail(path + "solver", "must be 'exact' or 'osqp'", self.solver)
+        if self.core not in ("python", "compiled"):
+            fail(path + "core", "must be 'python' or 'compiled'", self.core)
+        if self.core == "compiled":
+            try:
+                import numba  # noqa: F401
+            except ImportError:
+                fail(path + "core", "needs numba: pip install 'hocbf-swarm[fast]'", self.core)
         if self.fallback not in ("auto", "relaxed", "brake"):
             fail(path + "fallback", "must be 'auto', 'relaxed' or 'brake'", self.fallback)
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from conftest import env_with_rerun
-from test_pinned_trajectories import CASES, PINNED
+from test_pinned_trajectories import CASES, PINNED, PINNED_COMPILED
 
 from hocbf_swarm.protocol.inbox import Received
 from hocbf_swarm.protocol.inproc import Bus, InprocSession, key_matches
@@ -93,6 +93,15 @@ def test_a_mixed_swarm_over_processes_has_its_pinned_in_process_trajectory(tmp_p
     assert procs["status"] == "completed" and len({p["pid"] for p in procs["processes"]}) == 6
     assert procs["models"] == ["double_integrator", "unicycle", "diff_drive", "omni", "unicycle_dynamic"]
     assert procs["trajectory_sha256"] == PINNED["heterogeneous"]
+
+
+@pytest.mark.integration
+def test_the_compiled_core_over_processes_has_its_pinned_in_process_trajectory(tmp_path):
+    """Each robot process compiles (or loads) the kernels itself: the same bits as in process."""
+    scenario, overrides = CASES["three_d"]
+    procs = run(tmp_path / "zenoh", scenario, "zenoh", *overrides, "control.core=compiled")
+    assert procs["status"] == "completed" and len({p["pid"] for p in procs["processes"]}) == 4
+    assert procs["trajectory_sha256"] == PINNED_COMPILED["three_d"]
 
 
 @pytest.mark.integration

@@ -163,16 +163,35 @@ PINNED: dict[str, str] = {
 }
 
 
+# trajectory_sha256 with control.core = "compiled" (agents/compiled.py; the solver "exact" for
+# what it leaves to Python): its own hashes, since its sums and its QP method round otherwise
+# than the Python pipeline's (tests/test_compiled_core.py compares the two step by step). The
+# braking barrier is not one it covers: that run is the Python pipeline's, to the bit (PINNED's).
+# Against PINNED's runs: the same collisions, goals, min h (to 1e-4) and QP outcomes, step for
+# step (e.g. 2,051 solved and 349 infeasible in stress_swap8_thesis_delay_loss, both).
+PINNED_COMPILED: dict[str, str] = {
+    "case_study": "4c6a405a0a24beae68ce459a87d3173026bf40a367cdf98c78ef26eebce233f6",
+    "swap_circle": "399b91b4b05937a798a1206821e4f4bad8634e6de074691f9a8f14cb4f58a71f",
+    "three_d": "94adb3a13d01d149c7f117032d3bafa97d8232816ffebae8983764e397c5ef18",
+    "swap_circle_predict_jitter": "9e893026be41605e140b3a24a21bf21aa47ba8f0104625b3f3c8d32c150f3afb",
+    "swap_circle_robust_sensed": "8f41973bd41bc62065c4d695ed45cb41ae6e365a7e5ed7a89fc6cb6fb8eb5a67",
+    "stress_swap8_thesis_delay_loss": "cb028d2f1f564bfb4d52c847ea4783cbdaff1d5d1acb371823b42c537cc2e1fa",
+    "stress_swap8_braking_split_bursts": PINNED["stress_swap8_braking_split_bursts"],
+}
+
+
 def run_case(name: str, solver: str = "exact") -> dict:
-    """Pinned case `name` with `solver`, run in process in a fresh directory; its summary."""
+    """Pinned case `name` with `solver` ("compiled": the compiled core, with "exact"), run in
+    process in a fresh directory; its summary."""
     import tempfile
 
     from hocbf_swarm.inproc import run_inproc
     from hocbf_swarm.scenario import load
 
     scenario, overrides = CASES[name]
-    sets = ["time.mode=lockstep", "time.transport=inproc", "world.figures=false", f"control.solver={solver}",
-            *overrides]
+    core = ["control.core=compiled"] if solver == "compiled" else []
+    sets = ["time.mode=lockstep", "time.transport=inproc", "world.figures=false",
+            f"control.solver={'exact' if solver == 'compiled' else solver}", *core, *overrides]
     logging.disable(logging.CRITICAL)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # e.g. the sensing-radius rule: a warning, not the subject here
@@ -185,12 +204,13 @@ def run_case(name: str, solver: str = "exact") -> dict:
     return summary
 
 
-SOLVERS = {"exact": PINNED, "osqp": PINNED_OSQP}
+SOLVERS = {"exact": PINNED, "osqp": PINNED_OSQP, "compiled": PINNED_COMPILED}
+KEYS = [(name, solver) for solver, table in SOLVERS.items() for name in CASES if name in table]
 
 
 def run_all() -> dict[tuple[str, str], dict]:
     """Every pinned case with each solver, two at a time (fresh interpreters: the runs share nothing)."""
-    keys = [(name, solver) for solver in SOLVERS for name in CASES]
+    keys = KEYS
     with ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
                              mp_context=multiprocessing.get_context("spawn")) as pool:
         return dict(zip(keys, pool.map(run_case, *zip(*keys))))
@@ -201,8 +221,7 @@ def summaries() -> dict[tuple[str, str], dict]:
     return run_all()
 
 
-@pytest.mark.parametrize("solver", list(SOLVERS))
-@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize("name,solver", KEYS)
 def test_the_pinned_run_has_its_trajectory(name, solver, summaries):
     summary = summaries[name, solver]
     assert summary["status"] == "completed"
@@ -215,8 +234,8 @@ if __name__ == "__main__":  # the table: name, hash, whether it is the pinned on
     start = time.perf_counter()
     for (name, solver), s in run_all().items():
         mark = "=" if s["trajectory_sha256"] == SOLVERS[solver].get(name) else "MOVED"
-        print(f"{name:38s} {solver:5s} {s['trajectory_sha256']} {mark:5s} {s['pinned_wall_s']:5.1f} s "
+        print(f"{name:38s} {solver:8s} {s['trajectory_sha256']} {mark:5s} {s['pinned_wall_s']:5.1f} s "
               f"collisions={s['collisions']} goals={s['goals_reached']}/{s['robots']} "
               f"min_h={s.get('min_h_robot', float('nan')):.4f} "
               f"qp={ {k: sum(v) for k, v in s.get('qp_status_counts', {}).items() if sum(v)} }")
-    print(f"{len(CASES)} cases x {len(SOLVERS)} solvers in {time.perf_counter() - start:.1f} s")
+    print(f"{len(KEYS)} runs in {time.perf_counter() - start:.1f} s")

@@ -1,0 +1,213 @@
+"""`control.core = "compiled"`: the robots a compiled step can answer, answered by it.
+
+Which robots: double integrators (a point-mass output, no offset, no rows of their own) under
+the thesis's HOCBF (`control.barrier = "hocbf"`) with a built-in estimator, a fixed
+`control.margin`, no speed limit, no formation, walls, boxes and circles only, in a swarm with
+no kinematic robot (`compiled_reason` names what stops one). Robots of one setup
+(`Controller.batch_key`) go through agents/compiled_core.py's two kernels together; between
+them the deadlock breaker turns each nominal (Python: it keeps state).
+
+A robot the kernels flag, and every robot the core does not cover, is answered by the Python
+pipeline (agents/batch.python_step_many), which is the reference: a robot that knows a dead,
+braked or gone neighbour, one whose neighbour cap is in effect, one with a neighbour silent
+beyond network.neighbour_timeout (all before the QP), and one whose QP and least-violation
+fallback both had no answer, or whose fallback is not "relaxed" (its rows are made again in
+Python from the kernel's estimates, and the Python fallback acts).
+numba is an optional dependency (`pip install 'hocbf-swarm[fast]'`); its kernels are compiled
+on first use and cached next to the source (numba's `cache=True`).
+"""
+
+from __future__ import annotations
+
+import time
+import weakref
+
+import numpy as np
+
+from hocbf_swarm.agents import compiled_core as core
+from hocbf_swarm.agents.barriers.base import Neighbours
+from hocbf_swarm.agents.barriers.hocbf import HOCBF
+from hocbf_swarm.agents.controller import Controller, ControlOutput, NeighbourAssumption
+from hocbf_swarm.agents.estimators import (
+    LastInput,
+    PeerState,
+    PredictState,
+    RobustInput,
+    SplitPredict,
+    SplitResponsibility,
+    ZeroInput,
+)
+from hocbf_swarm.agents.qp import QPStatus
+from hocbf_swarm.models.base import Array
+
+ESTIMATOR_CODES = {LastInput: core.LAST, ZeroInput: core.ZERO, SplitResponsibility: core.SPLIT,
+                   RobustInput: core.ROBUST, PredictState: core.PREDICT, SplitPredict: core.SPLIT_PREDICT}
+STATUSES = {core.SOLVED: QPStatus.SOLVED, core.INFEASIBLE: QPStatus.INFEASIBLE, core.FAILED: QPStatus.FAILED}
+EXTRAPOLATION = {core.PREDICT: "velocity", core.SPLIT_PREDICT: "velocity"}  # the others: "none"
+
+
+def compiled_reason(c: Controller) -> str | None:
+    """Why robot c's step is not one the compiled core makes (None: it is)."""
+    m = c.model
+    if not (m.relative_degree == 2 and m.inputs_are_output_accel and m.output_offset_m == 0.0
+            and m.own_rows(np.zeros(len(m.state_names)), c.gamma) is None):
+        return f"its model ({m.name}) is not a point mass"
+    if type(c.barrier) is not HOCBF:
+        return f"control.barrier = {c.barrier.name!r} (the compiled core has the HOCBF)"
+    if type(c.book.estimator) not in ESTIMATOR_CODES:
+        return f"the estimator {c.book.estimator.name!r} is not a built-in"
+    if c.auto_margin:
+        return "control.margin = 'auto'"
+    if c.speed_limit is not None:
+        return "a speed limit (control.speed_limit)"
+    if c.formation_law is not None:
+        return "a formation"
+    if c.obstacles.others:
+        return "obstacles other than boxes and circles"
+    if not c.inter_robot:
+        return "control.inter_robot = false"
+    if c.book.kinematic_speeds is not None or c.neighbour_offsets is not None:
+        return "a swarm with kinematic robots or output offsets"
+    return None
+
+
+def compiled_step_many(controllers: list[Controller], xs: list[Array], peers: list[list[PeerState]],
+                       nows: list[float]) -> list[ControlOutput]:
+    """agents/batch.step_many for robots of `control.core = "compiled"` (module docstring)."""
+    from hocbf_swarm.agents.batch import python_step_many
+
+    outs: list[ControlOutput | None] = [None] * len(controllers)
+    groups: dict[tuple, list[int]] = {}
+    python: list[int] = []
+    for k, c in enumerate(controllers):
+        book = c.book
+        book.note_alive(nows[k])  # again in the Python pipeline, where it changes nothing
+        if c.core_reason is None and not (book.dead_since or book.braked_since or book.gone):
+            groups.setdefault((c.batch_key, type(book.estimator)), []).append(k)
+        else:
+            python.append(k)
+    for members in groups.values():
+        python += _step_group(controllers, xs, peers, nows, members, outs)
+    if python:
+        python.sort()
+        for k, out in zip(python, python_step_many([controllers[k] for k in python], [xs[k] for k in python],
+                                                   [peers[k] for k in python], [nows[k] for k in python])):
+            outs[k] = out
+    return outs  # type: ignore[return-value]
+
+
+def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list[PeerState]], nows: list[float],
+                members: list[int], outs: list[ControlOutput | None]) -> list[int]:
+    """The robots `members` (one setup) through the kernels, into `outs`; returns those flagged
+    before the QP, for the Python pipeline."""
+    cs = [controllers[k] for k in members]
+    c0 = cs[0]
+    d, B = c0.dim, len(members)
+    X = np.stack([np.asarray(xs[k], dtype=float) for k in members])
+    Y, V = (np.ascontiguousarray(a, dtype=float) for a in c0.model.output(X)[:2])
+    flat = [q for k in members for q in peers[k]]
+    seg = np.zeros(B + 1, dtype=np.int64)
+    seg[1:] = np.cumsum([len(peers[k]) for k in members])
+    M = len(flat)
+    P = np.array([q.p for q in flat], dtype=float).reshape(M, d)
+    PV = np.array([q.v for q in flat], dtype=float).reshape(M, d)
+    PU = np.array([q.u for q in flat], dtype=float).reshape(M, d)
+    stamp = np.array([q.stamp_s for q in flat], dtype=float)
+    ids = np.array([q.id for q in flat], dtype=np.int64)
+    now = np.array([nows[k] for k in members], dtype=float)
+    estimator = ESTIMATOR_CODES[type(c0.book.estimator)]
+    order, n_near, candidates, flags = (np.zeros(M, np.int64), np.zeros(B, np.int64), np.zeros(B, np.int64),
+                                        np.zeros(B, np.int64))
+    Pe, Ve, Uh = np.zeros((M, d)), np.zeros((M, d)), np.zeros((M, d))
+    margin, share, age = np.zeros(M), np.zeros(M), np.zeros(M)
+    nominal, sidestep = np.zeros((B, d)), np.zeros((B, d))
+    goals = np.stack([c.goal for c in cs])
+    start = time.perf_counter()
+    core.neighbours_and_nominal(Y, V, goals, seg, P, PV, PU, stamp, ids, c0.accel_bounds, now,
+                                float(c0.sensing_radius), float(c0.book.neighbour_timeout_s), estimator,
+                                -1 if c0.cap is None else int(c0.cap), float(c0.kp), float(c0.kv),
+                                float(c0.keep_right_gain), float(c0.keep_right_radius), float(c0.d_safe), order, n_near,
+                                candidates, flags, Pe, Ve, Uh, margin, share, age, nominal, sidestep)
+    flagged = [members[r] for r in range(B) if flags[r] != core.OK]
+    desired = nominal.copy()
+    sidestepping = c0.keep_right_gain > 0
+    for r, c in enumerate(cs):
+        if flags[r] != core.OK:
+            continue
+        if sidestepping and n_near[r]:
+            desired[r] = nominal[r] + sidestep[r]
+        if c.deadlock is not None:
+            desired[r] = c.deadlock.nominal(nows[members[r]], Y[r], V[r], desired[r], c.goal, nominal[r])
+    U, status, n_rows, relaxed = np.zeros((B, d)), np.zeros(B, np.int64), np.zeros(B, np.int64), np.zeros(B, bool)
+    core.rows_and_qp(Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, float(c0.d_safe), float(c0.r_safe),
+                     float(c0.gamma),
+                     *static_arrays(c0), c0.fallback == "relaxed", flags != core.OK, U, status, n_rows, relaxed)
+    solve_s = (time.perf_counter() - start) / B
+    for r, (k, c) in enumerate(zip(members, cs)):
+        if flags[r] != core.OK:
+            continue
+        a, n = seg[r], n_near[r]
+        chosen = order[a:a + n]
+        assumed = tuple(NeighbourAssumption(int(ids[q]), Uh[a + i], nows[k] - flat[q].input_stamp_s)
+                        for i, q in enumerate(chosen))
+        if status[r] == core.SOLVED or relaxed[r]:
+            outs[k] = ControlOutput(U[r], desired[r], STATUSES[status[r]], solve_s, assumed,
+                                    None if status[r] == core.SOLVED else "relaxed", candidates=int(candidates[r]),
+                                    rows=int(n_rows[r]))
+            continue
+        nb = None if n == 0 else Neighbours(
+            p=Pe[a:a + n], v=Ve[a:a + n], u_hat=Uh[a:a + n], share=share[a:a + n], margin_m=margin[a:a + n],
+            age_s=age[a:a + n], speed_mps=np.sqrt((Ve[a:a + n] ** 2).sum(axis=1)),
+            extrapolation=(EXTRAPOLATION.get(estimator, "none"),) * int(n), accel_bound=c.accel_bounds[ids[chosen]],
+            fixed_radius_m=None, offsets_m=None)
+        outs[k] = _python_finish(c, xs[k], desired[r], nb, assumed, int(candidates[r]))
+    return flagged
+
+
+_STATIC: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def static_arrays(c: Controller) -> tuple:
+    """What stage 2 takes of robot c's setup that does not change: walls, boxes, circles, the
+    input polygon and the acceptance tolerance, as the kernel's contiguous arrays (made once)."""
+    out = _STATIC.get(c)
+    if out is None:
+        d, o, poly = c.dim, c.obstacles, c.qp
+
+        def rows(a) -> Array:
+            return np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1, d))
+
+        out = (bool(c.walls), np.ascontiguousarray(c.lower, dtype=float), np.ascontiguousarray(c.upper, dtype=float),
+               rows(o.box_lower), rows(o.box_upper), rows(o.circle_centre),
+               np.ascontiguousarray(np.asarray(o.circle_radius, dtype=float).reshape(-1)), rows(poly.normals),
+               np.array(np.broadcast_to(poly.polytope_offset, (len(poly.normals),)), dtype=float),  # writeable
+               float(poly.feasibility_tol))
+        _STATIC[c] = out
+    return out
+
+
+def warm(c: Controller) -> None:
+    """Load (or compile, the first time on this machine) both kernels for robot c's arrays, so
+    that a run's first step does not pay for it: the types are those `_step_group` passes."""
+    d = c.dim
+    f2, i1, f1 = np.zeros((1, d)), np.zeros(1, np.int64), np.zeros(1)
+    seg = np.array([0, 1], dtype=np.int64)
+    core.neighbours_and_nominal(f2, f2, f2, seg, f2 + 1.0, f2.copy(), f2.copy(), f1, i1, np.ones(1), f1, 1.0, 1.0,
+                                0, -1, 1.0, 1.0, 0.0, 1.0, 0.1, i1.copy(), i1.copy(), i1.copy(), i1.copy(),
+                                f2.copy(), f2.copy(), f2.copy(), f1.copy(), f1.copy(), f1.copy(), f2.copy(),
+                                f2.copy())
+    core.rows_and_qp(f2, f2, f2, seg, i1, f2 + 1.0, f2.copy(), f2.copy(), f1.copy(), np.ones(1), 0.1, 0.1, 1.0,
+                     *static_arrays(c), True, np.zeros(1, dtype=bool), f2.copy(), i1.copy(), i1.copy(),
+                     np.zeros(1, dtype=bool))
+
+
+def _python_finish(c: Controller, x: Array, desired: Array, nb: Neighbours | None,
+                   assumed: tuple[NeighbourAssumption, ...], candidates: int) -> ControlOutput:
+    """A robot whose compiled QP had no answer: its rows made in Python from the same estimates,
+    then `Controller.finish` (the QP again, and the fallback)."""
+    from hocbf_swarm.agents.batch import robot_states
+
+    st = robot_states([c], [np.asarray(x, dtype=float)])[0][0]
+    static = c.barrier.static_rows(c.setup, st)
+    pairs = c.barrier.pair_rows(c.setup, st, nb) if nb is not None else None
+    return c.finish(np.asarray(x, dtype=float), st, desired, static, pairs, nb, assumed, candidates)

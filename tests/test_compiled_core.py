@@ -1,0 +1,191 @@
+"""`control.core = "compiled"` (agents/compiled*.py): its QP against DAQP and a brute-force
+enumeration, its least-violation fallback against DAQP's, and its step against the Python
+pipeline's on random swarms, robot by robot; the robots and steps it leaves to Python get
+Python's answer to the bit."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from test_batch import random_swarm
+
+from hocbf_swarm.agents import compiled_core as core
+from hocbf_swarm.agents.batch import python_step_many, step_many
+from hocbf_swarm.agents.compiled import compiled_reason
+from hocbf_swarm.agents.compiled_qp import FAILED, INFEASIBLE, SOLVED, solve_qp, solve_relaxed
+from hocbf_swarm.agents.controller import Controller
+from hocbf_swarm.agents.qp import QPStatus
+from hocbf_swarm.agents.qp_exact import ExactQP, ExactRelaxedQP
+from hocbf_swarm.scenario import load
+from hocbf_swarm.spec.units import ScenarioError
+
+TOL = 1e-4  # the acceptance tolerance: also how far the solver sees the polygon shrunk
+
+
+def polygon_rows(qp: ExactQP, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's rows g . u >= h: A u >= b at unit gradient, then the shrunk polygon."""
+    norms = np.sqrt((A * A).sum(axis=1))
+    offsets = np.broadcast_to(qp.polytope_offset, (len(qp.normals),))
+    return np.vstack([A / norms[:, None], -qp.normals]), np.concatenate([b / norms, -(offsets - TOL)])
+
+
+def brute_force(u0: np.ndarray, G: np.ndarray, h: np.ndarray) -> np.ndarray | None:
+    """The feasible point nearest u0 among u0, its projections on each row's line and the
+    rows' pairwise intersections (2-D): the optimum is one of them."""
+    candidates = [u0] + [u0 + (h[k] - G[k] @ u0) * G[k] for k in range(len(h))]
+    for a, b in itertools.combinations(range(len(h)), 2):
+        M = G[[a, b]]
+        if abs(np.linalg.det(M)) > 1e-9:
+            candidates.append(np.linalg.solve(M, h[[a, b]]))
+    feasible = [u for u in candidates if (G @ u >= h - 1e-9).all()]
+    return min(feasible, key=lambda u: float((u - u0) @ (u - u0))) if feasible else None
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_qp_is_daqps_optimum_on_random_problems(dim):
+    rng = np.random.default_rng(dim)
+    qp = ExactQP(dim, 40, 2.0, 16 if dim == 2 else 32)
+    worst, solved, infeasible = 0.0, 0, 0
+    for _ in range(5000):
+        m = int(rng.integers(1, 40))
+        A = rng.normal(size=(m, dim))
+        b = rng.normal(size=m) * rng.choice([0.1, 1.0, 3.0]) - rng.uniform(0.0, 2.5)  # feasible and not
+        u0 = rng.normal(size=dim) * 2.0
+        reference = qp.solve(u0, A, b)
+        G, h = polygon_rows(qp, A, b)
+        u = np.zeros(dim)
+        status = solve_qp(u0, G, h, len(h), u)
+        if reference.status is QPStatus.SOLVED:
+            assert status == SOLVED
+            worst = max(worst, float(np.abs(u - reference.u).max()))
+            solved += 1
+        elif reference.status is QPStatus.INFEASIBLE:  # or a point DAQP's certificate missed by < tol
+            assert status in (INFEASIBLE, FAILED) or (G @ u >= h - TOL).all()
+            infeasible += 1
+    assert worst <= 1e-8
+    assert solved > 1000 and infeasible > 1000  # both kinds were met
+
+
+def test_the_qp_is_the_brute_force_optimum_and_knows_infeasible_sets():
+    rng = np.random.default_rng(11)
+    qp = ExactQP(2, 12, 2.0, 8)
+    checked = 0
+    for _ in range(400):
+        m = int(rng.integers(1, 8))
+        A, b = rng.normal(size=(m, 2)), rng.normal(size=m)
+        u0 = rng.normal(size=2) * 2.0
+        G, h = polygon_rows(qp, A, b)
+        u = np.zeros(2)
+        status = solve_qp(u0, G, h, len(h), u)
+        best = brute_force(u0, G, h)
+        if best is None:
+            assert status == INFEASIBLE
+        else:
+            assert status == SOLVED and np.abs(u - best).max() <= 1e-8
+            checked += 1
+    assert checked > 100
+    # degenerate sets: a row given twice, parallel rows that leave a line, and opposite ones
+    # that leave nothing
+    u = np.zeros(2)
+    twice = np.array([[1.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), np.array([0.5, 0.5, -5.0])
+    assert solve_qp(np.zeros(2), *twice, 3, u) == SOLVED and np.allclose(u, [0.5, 0.0])
+    line = np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([0.5, -0.5])
+    assert solve_qp(np.array([0.0, 3.0]), *line, 2, u) == SOLVED and np.allclose(u, [0.5, 3.0])
+    nothing = np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([0.5, 0.0])
+    assert solve_qp(np.zeros(2), *nothing, 2, u) == INFEASIBLE
+    assert FAILED not in (SOLVED, INFEASIBLE)
+
+
+def test_the_least_violation_fallback_is_daqps():
+    rng = np.random.default_rng(5)
+    qp = ExactQP(2, 30, 2.0, 16)
+    relaxed = ExactRelaxedQP(2, 30, qp.normals, qp.polytope_offset)
+    worst, met = 0.0, 0
+    for _ in range(600):
+        m = int(rng.integers(2, 30))
+        A, b = rng.normal(size=(m, 2)), rng.normal(size=m) * 3.0
+        u0 = rng.normal(size=2) * 2.0
+        if qp.solve(u0, A, b).status is QPStatus.SOLVED:
+            continue
+        norms = np.sqrt((A * A).sum(axis=1))
+        A_n, b_n = A / norms[:, None], b / norms
+        weights = np.where(np.arange(m) < 3, 100.0, 1.0)
+        reference = relaxed.solve(u0, A_n, b_n, weights)
+        u = np.zeros(2)
+        offsets = np.broadcast_to(qp.polytope_offset, (16,)).copy()
+        assert solve_relaxed(u0, A_n, b_n, weights, m, qp.normals, offsets, u)
+        worst = max(worst, float(np.abs(u - reference).max()))
+        met += 1
+    assert met > 200 and worst <= 1e-6
+
+
+CASES = [
+    ("stress/swap16", ["estimator=last"]),
+    ("case_study", ["estimator=predict"]),
+    ("case_study", ["estimator=robust"]),
+    ("swap_circle", ["estimator=split_predict"]),
+    ("swap_circle", ["estimator=zero", "control.deadlock_after_s=1"]),
+    ("stress/corridor_pass", ["estimator=split"]),  # boxes
+    ("stress/sphere12", ["estimator=last"]),  # 3-D
+]
+
+
+@pytest.mark.parametrize("name,sets", CASES)
+def test_the_compiled_step_is_the_python_step_to_rounding(name, sets):
+    s = load(name, [*sets, "control.core=compiled"])
+    rng = np.random.default_rng(3)
+    seen = {"solved": 0, "relaxed": 0}
+    for _ in range(5):
+        xs, peers = random_swarm(s, rng)
+        compiled = [Controller(s, i) for i in range(s.n_robots)]
+        assert all(c.core_reason is None for c in compiled)
+        python = [Controller(s, i) for i in range(s.n_robots)]
+        a = step_many(compiled, xs, peers, [1.0] * s.n_robots)
+        b = python_step_many(python, xs, peers, [1.0] * s.n_robots)
+        for x, y in zip(a, b):
+            assert x.status is y.status and x.fallback == y.fallback
+            assert x.rows == y.rows and x.candidates == y.candidates
+            assert [n.id for n in x.neighbours] == [n.id for n in y.neighbours]
+            assert np.allclose([n.u_hat for n in x.neighbours], [n.u_hat for n in y.neighbours], atol=1e-12)
+            assert np.abs(x.u_nom - y.u_nom).max() <= 1e-12
+            assert np.abs(x.u - y.u).max() <= (1e-8 if x.fallback is None else 1e-6)
+            seen["solved" if x.fallback is None else "relaxed"] += 1
+    assert seen["solved"] > 0
+    if "estimator=robust" in sets:  # robots pressed into each other: the fallback was met too
+        assert seen["relaxed"] > 0
+
+
+def test_the_robots_it_leaves_to_python_get_pythons_answer_to_the_bit():
+    """A cap in effect, and a neighbour silent beyond its timeout: the Python pipeline's step."""
+    s = load("swap_circle", ["control.core=compiled", "control.max_neighbours=2", "network.neighbour_timeout=0.1"])
+    rng = np.random.default_rng(9)
+    xs, peers = random_swarm(s, rng)
+    a = step_many([Controller(s, i) for i in range(s.n_robots)], xs, peers, [1.0] * s.n_robots)
+    b = python_step_many([Controller(s, i) for i in range(s.n_robots)], xs, peers, [1.0] * s.n_robots)
+    assert [x.u.tobytes() for x in a] == [y.u.tobytes() for y in b]
+
+
+def test_what_the_compiled_core_does_not_cover_says_why_and_runs_in_python():
+    s = load("case_study", ["control.core=compiled", "control.barrier=backup"])
+    assert "backup" in Controller(s, 0).core_reason
+    s = load("heterogeneous", ["control.core=compiled"])
+    reasons = {Controller(s, i).core_reason for i in range(s.n_robots)}
+    assert any(r and "point mass" in r for r in reasons)
+    s = load("case_study", ["control.core=compiled", "control.margin=auto"])
+    assert "auto" in Controller(s, 0).core_reason
+    s = load("case_study", ["control.core=python"])
+    assert Controller(s, 0).core_reason == "control.core = 'python'"
+    assert compiled_reason(Controller(s, 0)) is None  # what the compiled core would take
+    with pytest.raises(ScenarioError, match="core"):
+        load("case_study", ["control.core=fortran"])
+
+
+def test_a_run_compiles_each_kernel_once(tmp_path):
+    from hocbf_swarm.inproc import run_inproc
+
+    s = load("case_study", ["control.core=compiled", "time.transport=inproc", "time.mode=lockstep",
+                            "duration_s=0.5", "world.figures=false", "world.recording=false"])
+    assert run_inproc(s, tmp_path / "r") == 0
+    assert len(core.neighbours_and_nominal.signatures) == 1 and len(core.rows_and_qp.signatures) == 1

@@ -113,6 +113,7 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     PV = np.array([q.v for q in flat], dtype=float).reshape(M, d)
     PU = np.array([q.u for q in flat], dtype=float).reshape(M, d)
     stamp = np.array([q.stamp_s for q in flat], dtype=float)
+    input_stamp = np.array([q.input_stamp_s for q in flat], dtype=float)
     ids = np.array([q.id for q in flat], dtype=np.int64)
     now = np.array([nows[k] for k in members], dtype=float)
     estimator = ESTIMATOR_CODES[type(c0.book.estimator)]
@@ -148,8 +149,8 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
             continue
         a, n = seg[r], n_near[r]
         chosen = order[a:a + n]
-        assumed = tuple(NeighbourAssumption(int(ids[q]), Uh[a + i], nows[k] - flat[q].input_stamp_s)
-                        for i, q in enumerate(chosen))
+        assumed = tuple(map(NeighbourAssumption._make, zip(ids[chosen].tolist(), Uh[a:a + n],
+                                                           (nows[k] - input_stamp[chosen]).tolist())))
         if status[r] == core.SOLVED or relaxed[r]:
             outs[k] = ControlOutput(U[r], desired[r], STATUSES[status[r]], solve_s, assumed,
                                     None if status[r] == core.SOLVED else "relaxed", candidates=int(candidates[r]),

@@ -466,7 +466,7 @@ class RobotNode:
             cell = self.scope.cell
         act = encode(Actuation(
             self.id, seq, now, out.u, out.status.value, out.solve_time_s * 1e6,
-            tuple(Assumed(a.id, a.u_hat, a.age_s) for a in out.neighbours), self.leader_code(), cell,
+            tuple(map(Assumed._make, out.neighbours)), self.leader_code(), cell,
             self.s.command_lease_s,
         ))
         self.act_pub.put(act)

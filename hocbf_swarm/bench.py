@@ -225,11 +225,13 @@ LAYOUTS = {"ring": ring_swap_scenario, "lattice": lattice_scenario}
 
 
 def bench_lockstep(robot_counts: list[int], duration_s: float, transports: tuple[str, ...] = ("zenoh",),
-                   pythons: dict[str, str] | None = None, layout: str = "ring") -> list[dict]:
+                   pythons: dict[str, str] | None = None, layout: str = "ring",
+                   sets: dict[str, list[str]] | None = None) -> list[dict]:
     """One run per robot count, transport and code (`pythons`: label -> interpreter whose
-    hocbf_swarm runs it; default this one, labelled "this"), in turn."""
+    hocbf_swarm runs it; default this one, labelled "this"; `sets`: label -> its overrides), in turn."""
     rows = []
     pythons = pythons or {"this": sys.executable}
+    sets = sets or {}
     with tempfile.TemporaryDirectory() as tmp:
         for n, transport, code in ((n, t, c) for n in robot_counts for t in transports for c in pythons):
             data = LAYOUTS[layout](n, duration_s)
@@ -238,8 +240,9 @@ def bench_lockstep(robot_counts: list[int], duration_s: float, transports: tuple
             path.write_text(json.dumps(data))
             out = Path(tmp) / f"run_{n}_{transport}_{code}"
             start = time.monotonic()
+            extra = [arg for item in sets.get(code, []) for arg in ("--set", item)]
             proc = subprocess.run([pythons[code], "-m", "hocbf_swarm", "run", str(path), "--out", str(out), "--quiet",
-                                   "--set", "world.figures=false"], capture_output=True, text=True,
+                                   "--set", "world.figures=false", *extra], capture_output=True, text=True,
                                   cwd=tmp)  # not the caller's folder: a checkout there would shadow `pythons`' code
             total = time.monotonic() - start
             summary = json.loads((out / "summary.json").read_text())
@@ -252,16 +255,25 @@ def bench_lockstep(robot_counts: list[int], duration_s: float, transports: tuple
 
 
 def main_lockstep(robot_counts: list[int], duration_s: float, repeat: int = 1,
-                  transports: tuple[str, ...] = ("zenoh",), old_python: str | None = None, layout: str = "ring") -> int:
+                  transports: tuple[str, ...] = ("zenoh",), old_python: str | None = None, layout: str = "ring",
+                  overrides: list[str] | None = None, against: list[str] | None = None) -> int:
     """Each robot count (and transport) `repeat` times, interleaved (this machine's speed
     drifts by +-10 % from minute to minute, so one run of each is not a comparison); the
     median is printed. With both transports the trajectory hashes are compared as well.
     `old_python`: an older checkout's interpreter, run in turn with this code, each pair's
-    speed ratio printed (a before/after from one sitting; hashes may differ between codes)."""
-    pythons = {"this": sys.executable, **({"old": old_python} if old_python else {})}
-    rows = [r for _ in range(repeat) for r in bench_lockstep(robot_counts, duration_s, transports, pythons, layout)]
+    speed ratio printed (a before/after from one sitting; hashes may differ between codes).
+    `overrides` go to every run; `against`: each case runs again with these as well
+    (labelled "set"), in turn, and the ratios set / this are printed."""
+    overrides, against = overrides or [], against or []
+    pythons = {"this": sys.executable, **({"old": old_python} if old_python else {}),
+               **({"set": sys.executable} if against else {})}
+    sets = {code: [*overrides, *(against if code == "set" else [])] for code in pythons}
+    rows = [r for _ in range(repeat)
+            for r in bench_lockstep(robot_counts, duration_s, transports, pythons, layout, sets)]
     print(f"lockstep speed: N robots, layout {layout}; zenoh: one process each over Zenoh, "
-          "inproc: one process, the in-process bus" + ("; old: --python's code" if old_python else ""))
+          "inproc: one process, the in-process bus" + ("; old: --python's code" if old_python else "")
+          + (f"; every run with {' '.join(overrides)}" if overrides else "")
+          + (f"; set: this code with {' '.join(against)}" if against else ""))
     print(f"{'robots':>7s} {'transport':>9s} {'code':>5s} {'simulated s':>12s} {'clock wall s':>13s} {'speed x':>8s} "
           f"{'with start-up s':>16s} {'collisions':>11s} {'dead':>5s}  trajectory")
     for r in rows:
@@ -277,13 +289,14 @@ def main_lockstep(robot_counts: list[int], duration_s: float, repeat: int = 1,
                 if repeat > 1:
                     print(f"{n} robots, {transport}, {code}: median {np.median(speeds):.2f}x real time "
                           f"(min {min(speeds):.2f}, max {max(speeds):.2f}, {len(speeds)} runs)")
-            if old_python:
-                case = [r for r in rows if (r["robots"], r["transport"]) == (n, transport)]
-                this = [r["speed_x"] for r in case if r["code"] == "this"]
-                old = [r["speed_x"] for r in case if r["code"] == "old"]
-                ratios = [a / b for a, b in zip(this, old)]
-                print(f"{n} robots, {transport}: this / old speed, pair by pair: median {np.median(ratios):.2f} "
-                      f"({', '.join(f'{x:.2f}' for x in ratios)})")
+            case = [r for r in rows if (r["robots"], r["transport"]) == (n, transport)]
+            for top, bottom in (("this", "old"), ("set", "this")):
+                if top not in pythons or bottom not in pythons:
+                    continue
+                ratios = [a["speed_x"] / b["speed_x"] for a, b in zip([r for r in case if r["code"] == top],
+                                                                      [r for r in case if r["code"] == bottom])]
+                print(f"{n} robots, {transport}: {top} / {bottom} speed, pair by pair: median "
+                      f"{np.median(ratios):.2f} ({', '.join(f'{x:.2f}' for x in ratios)})")
         hashes = {r["sha"] for r in rows if r["robots"] == n and r["code"] == "this"}
         same = same and len(hashes) == 1
         if len(transports) > 1:

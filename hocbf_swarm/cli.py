@@ -291,6 +291,11 @@ def build_parser(rerun_flags: bool = False) -> argparse.ArgumentParser:
                     help="ring: N robots swapping across a circle (default); lattice: pairs on a grid")
     ls.add_argument("--python", default=None, help="an older checkout's interpreter: its code runs each case "
                     "in turn with this one, and the speed ratios are printed (a before/after from one sitting)")
+    ls.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="a scenario override for every run (repeatable)")
+    ls.add_argument("--against-set", dest="against", action="append", default=[], metavar="KEY=VALUE",
+                    help="run each case again with this override too, in turn, and print the speed ratios "
+                    "(e.g. --against-set control.core=compiled; repeatable)")
     bs = bench_sub.add_parser("sweep", help="a sweep's runs per minute, and the default sweep at 20 seeds at that rate")
     bs.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
                     help="the sweep's grid (default: the default sweep's, 60 cells)")
@@ -381,7 +386,7 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"error: --transport takes zenoh and/or inproc, got {args.transport!r}", file=sys.stderr)
                     return 2
                 return main_lockstep([int(x) for x in args.robots.split(",")], args.duration, args.repeat, transports,
-                                     args.python, args.layout)
+                                     args.python, args.layout, args.overrides, args.against)
             if args.model:
                 from hocbf_swarm.bench_models import main_model_qp
                 from hocbf_swarm.models.config import known_models

@@ -135,3 +135,15 @@ def test_a_sweep_says_how_its_cells_really_run():
     mixed = effective_modes([load("swap_circle", DEFAULT_SETS), load("crossing"), load("crossing")], 3)
     assert mixed == {"modes": ["lockstep in process", "realtime over processes"], "seeds": 3,
                      "start_jitter_m": [0.0, 0.05]}
+
+
+def test_bench_lockstep_runs_each_case_again_with_the_against_set_and_prints_the_ratio(capsys):
+    from hocbf_swarm.bench import main_lockstep
+
+    assert main_lockstep([3], 0.5, transports=("inproc",), against=["control.core=compiled"]) == 0
+    out = capsys.readouterr().out
+    assert "set: this code with control.core=compiled" in out
+    assert "3 robots, inproc: set / this speed, pair by pair" in out
+    rows = [line.split() for line in out.splitlines() if line.split()[:2] == ["3", "inproc"]]
+    assert {r[2] for r in rows} == {"this", "set"}
+    assert rows[0][-1] != rows[1][-1]  # the compiled core rounds otherwise: another trajectory

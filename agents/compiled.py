@@ -109,12 +109,24 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     seg = np.zeros(B + 1, dtype=np.int64)
     seg[1:] = np.cumsum([len(peers[k]) for k in members])
     M = len(flat)
-    P = np.array([q.p for q in flat], dtype=float).reshape(M, d)
-    PV = np.array([q.v for q in flat], dtype=float).reshape(M, d)
-    PU = np.array([q.u for q in flat], dtype=float).reshape(M, d)
-    stamp = np.array([q.stamp_s for q in flat], dtype=float)
-    input_stamp = np.array([q.input_stamp_s for q in flat], dtype=float)
-    ids = np.array([q.id for q in flat], dtype=np.int64)
+    if M:
+        ids_l, _, stamps, ps, vs, us, u_stamps, wholes = zip(*flat)
+        # [p, v, u] of every peer: one concatenation of the shares' arrays where each has one
+        # (PeerState.pvu), else of the three
+        try:
+            PVU = np.concatenate(wholes).reshape(M, 3, d)
+        except ValueError:  # some peer has none (a None, or another size)
+            PVU = np.concatenate([a for q in flat for a in (q.p, q.v, q.u)]).reshape(M, 3, d)
+        PVU = PVU.astype(float, copy=False)
+        P, PV, PU = (np.ascontiguousarray(PVU[:, i]) for i in range(3))
+        stamp = np.array(stamps, dtype=float)
+        input_stamp = (stamp if u_stamps.count(None) == M
+                       else np.array([t if ut is None else ut for t, ut in zip(stamps, u_stamps)], dtype=float))
+        ids = np.array(ids_l, dtype=np.int64)
+    else:
+        P = PV = PU = np.zeros((0, d))
+        stamp = input_stamp = np.zeros(0)
+        ids = np.zeros(0, dtype=np.int64)
     now = np.array([nows[k] for k in members], dtype=float)
     estimator = ESTIMATOR_CODES[type(c0.book.estimator)]
     order, n_near, candidates, flags = (np.zeros(M, np.int64), np.zeros(B, np.int64), np.zeros(B, np.int64),
@@ -129,39 +141,48 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
                                 -1 if c0.cap is None else int(c0.cap), float(c0.kp), float(c0.kv),
                                 float(c0.keep_right_gain), float(c0.keep_right_radius), float(c0.d_safe), order, n_near,
                                 candidates, flags, Pe, Ve, Uh, margin, share, age, nominal, sidestep)
-    flagged = [members[r] for r in range(B) if flags[r] != core.OK]
+    ok = (flags == core.OK).tolist()
+    counts, starts = n_near.tolist(), seg.tolist()
+    flagged = [members[r] for r in range(B) if not ok[r]]
     desired = nominal.copy()
     sidestepping = c0.keep_right_gain > 0
     for r, c in enumerate(cs):
-        if flags[r] != core.OK:
+        if not ok[r]:
             continue
-        if sidestepping and n_near[r]:
+        if sidestepping and counts[r]:
             desired[r] = nominal[r] + sidestep[r]
         if c.deadlock is not None:
             desired[r] = c.deadlock.nominal(nows[members[r]], Y[r], V[r], desired[r], c.goal, nominal[r])
     U, status, n_rows, relaxed = np.zeros((B, d)), np.zeros(B, np.int64), np.zeros(B, np.int64), np.zeros(B, bool)
     core.rows_and_qp(Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, float(c0.d_safe), float(c0.r_safe),
-                     float(c0.gamma),
-                     *static_arrays(c0), c0.fallback == "relaxed", flags != core.OK, U, status, n_rows, relaxed)
+                     float(c0.gamma), *static_arrays(c0), c0.fallback == "relaxed", ~np.asarray(ok), U, status,
+                     n_rows, relaxed)
     solve_s = (time.perf_counter() - start) / B
+    # the neighbour reports of every robot at once: ids, u_hat rows and ages in rank order
+    report_ids = ids[order].tolist()
+    report_ages = (np.repeat(now, np.diff(seg)) - input_stamp[order]).tolist()
+    report_u = list(Uh)
+    answered = (relaxed | (status == core.SOLVED)).tolist()
+    statuses, rows_l, candidates_l = status.tolist(), n_rows.tolist(), candidates.tolist()
+    U_rows, desired_rows = list(U), list(desired)
     for r, (k, c) in enumerate(zip(members, cs)):
-        if flags[r] != core.OK:
+        if not ok[r]:
             continue
-        a, n = seg[r], n_near[r]
+        a, n = starts[r], counts[r]
+        assumed = tuple(map(NeighbourAssumption._make, zip(report_ids[a:a + n], report_u[a:a + n],
+                                                           report_ages[a:a + n])))
+        if answered[r]:
+            solved = statuses[r] == core.SOLVED
+            outs[k] = ControlOutput(U_rows[r], desired_rows[r], STATUSES[statuses[r]], solve_s, assumed,
+                                    None if solved else "relaxed", candidates=candidates_l[r], rows=rows_l[r])
+            continue
         chosen = order[a:a + n]
-        assumed = tuple(map(NeighbourAssumption._make, zip(ids[chosen].tolist(), Uh[a:a + n],
-                                                           (nows[k] - input_stamp[chosen]).tolist())))
-        if status[r] == core.SOLVED or relaxed[r]:
-            outs[k] = ControlOutput(U[r], desired[r], STATUSES[status[r]], solve_s, assumed,
-                                    None if status[r] == core.SOLVED else "relaxed", candidates=int(candidates[r]),
-                                    rows=int(n_rows[r]))
-            continue
         nb = None if n == 0 else Neighbours(
             p=Pe[a:a + n], v=Ve[a:a + n], u_hat=Uh[a:a + n], share=share[a:a + n], margin_m=margin[a:a + n],
             age_s=age[a:a + n], speed_mps=np.sqrt((Ve[a:a + n] ** 2).sum(axis=1)),
-            extrapolation=(EXTRAPOLATION.get(estimator, "none"),) * int(n), accel_bound=c.accel_bounds[ids[chosen]],
+            extrapolation=(EXTRAPOLATION.get(estimator, "none"),) * n, accel_bound=c.accel_bounds[ids[chosen]],
             fixed_radius_m=None, offsets_m=None)
-        outs[k] = _python_finish(c, xs[k], desired[r], nb, assumed, int(candidates[r]))
+        outs[k] = _python_finish(c, xs[k], desired[r], nb, assumed, candidates_l[r])
     return flagged
 
 

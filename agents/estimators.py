@@ -57,6 +57,9 @@ class PeerState(NamedTuple):
     v: Array
     u: Array  # j's last input as received
     u_stamp_s: float | None = None  # world time of the message u came in (default: stamp_s)
+    # [p, v, u] as one array when p, v, u are its thirds (a share as decoded): the compiled step
+    # (agents/compiled.py) gathers every peer in one concatenation; None otherwise
+    pvu: Array | None = None
 
     @property
     def input_stamp_s(self) -> float:

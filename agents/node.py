@@ -411,7 +411,9 @@ class RobotNode:
                 return
             self.peers[sender] = PeerState(sender, msg.seq, known.stamp_s, known.p, known.v, msg.u, msg.t)
         else:
-            self.peers[sender] = PeerState(sender, msg.seq, msg.t, msg.p, msg.v, msg.u)
+            base = msg.p.base  # a decoded share's p, v, u are thirds of one array (protocol/messages.py)
+            whole = base if base is not None and msg.v.base is base and msg.u.base is base else None
+            self.peers[sender] = PeerState(sender, msg.seq, msg.t, msg.p, msg.v, msg.u, None, whole)
 
     # -- outbound --------------------------------------------------------------------------
     def control_step(self, seq: int) -> None:

@@ -56,6 +56,21 @@ def test_time_to_goal_is_the_last_entry_into_the_goal_ball():
     assert m.goal_since[0] == 3.0
 
 
+def test_a_batch_of_steps_tracks_goals_as_step_by_step(rng):
+    """observe_batch's goal times (one pass over the batch) are observe's, step after step."""
+    for _ in range(200):
+        n, T = 3, int(rng.integers(1, 12))
+        one, batch = monitor(n=n), monitor(n=n)
+        before = np.where(rng.random(n) < 0.5, 0.5, np.nan)  # some robots inside since before the batch
+        one.goal_since, batch.goal_since = before.copy(), before.copy()
+        P = 9.0 + rng.choice([0.0, 0.05, 0.3], size=(T, n, 2))  # inside, inside, outside the 0.1 ball
+        ts = 1.0 + 0.01 * np.arange(T)
+        for k in range(T):
+            one._goals(float(ts[k]), P[k])
+        batch.observe_batch(ts, P, np.zeros((n, 2)))
+        np.testing.assert_array_equal(one.goal_since, batch.goal_since)
+
+
 def test_input_bound_breaches_are_counted():
     m = monitor()
     m.observe(0.0, np.array([[2.0, 2.0], [5.0, 5.0]]), np.array([[0.6, 0.8], [1.0, 0.1]]))

@@ -162,3 +162,26 @@ def test_a_sweeps_figures_name_the_sweep(tmp_path):
                                                      "effective": {"modes": ["lockstep in process"]}}))
     assert sweep_caption(tmp_path) == (f"sweep {tmp_path.name}: swap_circle, 60 runs, lockstep in process, "
                                        "2 seeds | time.mode=lockstep")
+
+
+def test_the_recorders_batch_of_steps_writes_what_step_by_step_writes(tmp_path, rng):
+    """append_many (a slice of the chunk at a time, across chunk boundaries) = append, step by step."""
+    import pyarrow.parquet as pq
+
+    from hocbf_swarm.world.recorder import Recorder
+
+    n, d, T = 3, 2, 10
+    one, many = Recorder(tmp_path / "one", n, d, chunk_steps=7), Recorder(tmp_path / "many", n, d, chunk_steps=7)
+    for batch in range(3):
+        ts = (batch * T + np.arange(T)) * 0.01
+        P, V = rng.normal(size=(T, n, d)), rng.normal(size=(T, n, d))
+        u, status, braked = rng.normal(size=(n, d)), np.array([0, 1, 2], np.int8), np.array([False, True, False])
+        mins = tuple(rng.normal(size=T) for _ in range(3))
+        for k in range(T):
+            one.append(batch * T + k, float(ts[k]), P[k], V[k], u, status, braked, (mins[0][k], mins[1][k], mins[2][k]))
+        many.append_many(batch * T, ts, P, V, u, status, braked, mins)
+    one.flush()
+    many.flush()
+    for part in ("timeseries", "safety"):
+        a, b = pq.read_table(tmp_path / "one" / part), pq.read_table(tmp_path / "many" / part)
+        assert a.num_rows == b.num_rows > 0 and a.equals(b)

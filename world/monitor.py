@@ -132,8 +132,7 @@ class SafetyMonitor:
                 self._contacts(float(ts[k]), h_pair[k], h_obs[k], h_wall[k])
         dist = np.linalg.norm(P - self.goals, axis=2)
         if np.any(dist <= self.goal_tolerance) or not np.all(np.isnan(self.goal_since)):
-            for k in range(T):
-                self._goals(float(ts[k]), P[k])
+            self._goals_over(ts, dist <= self.goal_tolerance)
         norms = np.linalg.norm(u, axis=1)
         self.effort_integral += norms**2 * self.dt_s * T
         self.input_bound_breaches += T * self._breaches(norms, admissible)
@@ -163,6 +162,17 @@ class SafetyMonitor:
     def _event(self, t: float, kind: str, i: int, other: int, h: float) -> None:
         if len(self.events) < MAX_EVENTS:
             self.events.append({"t_s": round(t, 4), "kind": kind, "robot": i, "other": other, "h": h})
+
+    def _goals_over(self, ts: Array, inside: Array) -> None:
+        """`_goals` at each of T steps in turn, at once: inside (T, N). A robot inside at the
+        last step has been since the first step of its last run inside (since before the
+        batch, if that run began before it); one outside at the last step, not at all."""
+        T = len(ts)
+        outside = ~inside
+        last_out = np.where(outside.any(axis=0), T - 1 - np.argmax(outside[::-1], axis=0), -1)  # (N,)
+        since = np.where(last_out >= 0, ts[np.minimum(last_out + 1, T - 1)],
+                         np.where(np.isnan(self.goal_since), ts[0], self.goal_since))
+        self.goal_since = np.where(inside[-1], since, np.nan)
 
     def _goals(self, t: float, p: Array) -> None:
         inside = np.linalg.norm(p - self.goals, axis=1) <= self.goal_tolerance

@@ -123,10 +123,23 @@ class Recorder:
 
     def append_many(self, step0: int, ts: Array, P: Array, V: Array, u: Array, status: Array,
                     braked: Array, mins: tuple[Array, Array, Array]) -> None:
-        """len(ts) consecutive steps from step0 with one held input u."""
-        for k in range(len(ts)):
-            self.append(step0 + k, float(ts[k]), P[k], V[k], u, status, braked,
-                        (mins[0][k], mins[1][k], mins[2][k]))
+        """len(ts) consecutive steps from step0 with one held input u: `append` of each, a
+        slice of the chunk at a time."""
+        done, m = 0, len(ts)
+        while done < m:
+            k = self._k
+            take = min(m - done, self.chunk - k)
+            rows = slice(k, k + take)
+            self._step[rows] = step0 + done + np.arange(take)
+            self._t[rows] = ts[done:done + take]
+            self._p[rows], self._v[rows], self._u[rows] = P[done:done + take], V[done:done + take], u
+            self._status[rows], self._braked[rows] = status, braked
+            for c in range(3):
+                self._h[rows, c] = mins[c][done:done + take]
+            self._k += take
+            done += take
+            if self._k == self.chunk:
+                self.flush()
 
     def add_assumptions(self, rows: list[tuple[float, int, int, float, float]]) -> None:
         """Rows of the AssumptionMonitor, written with the next part."""

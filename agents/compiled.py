@@ -14,7 +14,9 @@ beyond network.neighbour_timeout (all before the QP), and one whose QP and least
 fallback both had no answer, or whose fallback is not "relaxed" (its rows are made again in
 Python from the kernel's estimates, and the Python fallback acts).
 numba is an optional dependency (`pip install 'hocbf-swarm[fast]'`); its kernels are compiled
-on first use and cached next to the source (numba's `cache=True`).
+on first use and cached next to the source (numba's `cache=True`), and loaded when a robot's
+controller is made (`warm`), before any clock runs. A robot answered by the kernels leaves
+`Controller.last_rows` as it was (the Python pipeline's inspection aid).
 """
 
 from __future__ import annotations

@@ -297,11 +297,12 @@ def main_lockstep(robot_counts: list[int], duration_s: float, repeat: int = 1,
                                                                       [r for r in case if r["code"] == bottom])]
                 print(f"{n} robots, {transport}: {top} / {bottom} speed, pair by pair: median "
                       f"{np.median(ratios):.2f} ({', '.join(f'{x:.2f}' for x in ratios)})")
-        hashes = {r["sha"] for r in rows if r["robots"] == n and r["code"] == "this"}
-        same = same and len(hashes) == 1
-        if len(transports) > 1:
-            print(f"{n} robots: {'the same trajectory' if len(hashes) == 1 else 'DIFFERENT trajectories'} "
-                  f"over every transport and run ({', '.join(sorted(hashes))})")
+        for code in [c for c in pythons if c != "old"]:  # another checkout's code may move the hash
+            hashes = {r["sha"] for r in rows if r["robots"] == n and r["code"] == code}
+            same = same and len(hashes) == 1
+            if len(transports) > 1:
+                print(f"{n} robots, {code}: {'the same trajectory' if len(hashes) == 1 else 'DIFFERENT trajectories'}"
+                      f" over every transport and run ({', '.join(sorted(hashes))})")
     print("speed x = simulated seconds per wall-clock second of the lockstep clock")
     return 0 if all(r["exit"] == 0 for r in rows) and same else 1
 

@@ -1,9 +1,9 @@
 """`control.core = "compiled"`: the robots a compiled step can answer, answered by it.
 
 Which robots: double integrators (a point-mass output, no offset, no rows of their own) under
-the thesis's HOCBF (`control.barrier = "hocbf"`) with a built-in estimator, a fixed
-`control.margin`, no speed limit, no formation, walls, boxes and circles only, in a swarm with
-no kinematic robot (`compiled_reason` names what stops one). Robots of one setup
+the thesis's HOCBF (`control.barrier = "hocbf"`) with a built-in estimator, a fixed or derived
+`control.margin`, with or without `control.speed_limit`, no formation, walls, boxes and circles
+only, in a swarm with no kinematic robot (`compiled_reason` names what stops one). Robots of one setup
 (`Controller.batch_key`) go through agents/compiled_core.py's two kernels together; between
 them the deadlock breaker turns each nominal (Python: it keeps state).
 
@@ -58,10 +58,6 @@ def compiled_reason(c: Controller) -> str | None:
         return f"control.barrier = {c.barrier.name!r} (the compiled core has the HOCBF)"
     if type(c.book.estimator) not in ESTIMATOR_CODES:
         return f"the estimator {c.book.estimator.name!r} is not a built-in"
-    if c.auto_margin:
-        return "control.margin = 'auto'"
-    if c.speed_limit is not None:
-        return "a speed limit (control.speed_limit)"
     if c.formation_law is not None:
         return "a formation"
     if c.obstacles.others:
@@ -134,7 +130,7 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     order, n_near, candidates, flags = (np.zeros(M, np.int64), np.zeros(B, np.int64), np.zeros(B, np.int64),
                                         np.zeros(B, np.int64))
     Pe, Ve, Uh = np.zeros((M, d)), np.zeros((M, d)), np.zeros((M, d))
-    margin, share, age = np.zeros(M), np.zeros(M), np.zeros(M)
+    margin, share, age, bound = np.zeros(M), np.zeros(M), np.zeros(M), np.zeros(M)
     nominal, sidestep = np.zeros((B, d)), np.zeros((B, d))
     goals = np.stack([c.goal for c in cs])
     start = time.perf_counter()
@@ -142,7 +138,7 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
                                 float(c0.sensing_radius), float(c0.book.neighbour_timeout_s), estimator,
                                 -1 if c0.cap is None else int(c0.cap), float(c0.kp), float(c0.kv),
                                 float(c0.keep_right_gain), float(c0.keep_right_radius), float(c0.d_safe), order, n_near,
-                                candidates, flags, Pe, Ve, Uh, margin, share, age, nominal, sidestep)
+                                candidates, flags, Pe, Ve, Uh, margin, share, age, bound, nominal, sidestep)
     ok = (flags == core.OK).tolist()
     counts, starts = n_near.tolist(), seg.tolist()
     flagged = [members[r] for r in range(B) if not ok[r]]
@@ -156,8 +152,10 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
         if c.deadlock is not None:
             desired[r] = c.deadlock.nominal(nows[members[r]], Y[r], V[r], desired[r], c.goal, nominal[r])
     U, status, n_rows, relaxed = np.zeros((B, d)), np.zeros(B, np.int64), np.zeros(B, np.int64), np.zeros(B, bool)
-    core.rows_and_qp(Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, float(c0.d_safe), float(c0.r_safe),
-                     float(c0.gamma), *static_arrays(c0), c0.fallback == "relaxed", ~np.asarray(ok), U, status,
+    core.rows_and_qp(Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, float(c0.d_safe),
+                     float(c0.r_safe), float(c0.gamma), bool(c0.auto_margin), estimator in EXTRAPOLATION,
+                     float(c0.dt_s), -1.0 if c0.speed_limit is None else float(c0.speed_limit), float(c0.accel_bound),
+                     float(c0.alpha), *static_arrays(c0), c0.fallback == "relaxed", ~np.asarray(ok), U, status,
                      n_rows, relaxed)
     solve_s = (time.perf_counter() - start) / B
     # the neighbour reports of every robot at once: ids, u_hat rows and ages in rank order
@@ -218,11 +216,11 @@ def warm(c: Controller) -> None:
     seg = np.array([0, 1], dtype=np.int64)
     core.neighbours_and_nominal(f2, f2, f2, seg, f2 + 1.0, f2.copy(), f2.copy(), f1, i1, np.ones(1), f1, 1.0, 1.0,
                                 0, -1, 1.0, 1.0, 0.0, 1.0, 0.1, i1.copy(), i1.copy(), i1.copy(), i1.copy(),
-                                f2.copy(), f2.copy(), f2.copy(), f1.copy(), f1.copy(), f1.copy(), f2.copy(),
-                                f2.copy())
-    core.rows_and_qp(f2, f2, f2, seg, i1, f2 + 1.0, f2.copy(), f2.copy(), f1.copy(), np.ones(1), 0.1, 0.1, 1.0,
-                     *static_arrays(c), True, np.zeros(1, dtype=bool), f2.copy(), i1.copy(), i1.copy(),
-                     np.zeros(1, dtype=bool))
+                                f2.copy(), f2.copy(), f2.copy(), f1.copy(), f1.copy(), f1.copy(), f1.copy(),
+                                f2.copy(), f2.copy())
+    core.rows_and_qp(f2, f2, f2, seg, i1, f2 + 1.0, f2.copy(), f2.copy(), f1.copy(), np.ones(1), f1.copy(),
+                     np.ones(1), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 1.0, 1.0, *static_arrays(c), True,
+                     np.zeros(1, dtype=bool), f2.copy(), i1.copy(), i1.copy(), np.zeros(1, dtype=bool))
 
 
 def _python_finish(c: Controller, x: Array, desired: Array, nb: Neighbours | None,

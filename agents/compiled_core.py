@@ -37,11 +37,13 @@ ZERO_ROW = 1e-12  # a row whose gradient is shorter than this has none (agents/q
 @numba.njit(cache=True)
 def neighbours_and_nominal(Y, V, goals, seg, P, PV, PU, stamp, ids, accel_bounds, now, radius, timeout, estimator,
                            cap, kp, kv, keep_gain, keep_radius, d_safe,
-                           order, n_near, candidates, flags, Pe, Ve, Uh, margin, share, age, nominal, sidestep):
+                           order, n_near, candidates, flags, Pe, Ve, Uh, margin, share, age, bound, nominal,
+                           sidestep):
     """Stage 1 (module docstring) for robots r < B. Robot r's peers are rows seg[r]:seg[r+1] of
     P, PV, PU, stamp, ids; its chosen ones go, nearest first, into order[seg[r]:seg[r] +
     n_near[r]] (row numbers) and their estimates into the same rows of Pe, Ve, Uh, margin,
-    share, age. nominal[r]: the PD's y''; sidestep[r]: the keep-right sidestep (zero without one)."""
+    share, age, and its acceleration bound into bound. nominal[r]: the PD's y''; sidestep[r]: the
+    keep-right sidestep (zero without one)."""
     B, d = Y.shape
     dist = np.empty(P.shape[0])
     for r in range(B):
@@ -77,6 +79,7 @@ def neighbours_and_nominal(Y, V, goals, seg, P, PV, PU, stamp, ids, accel_bounds
             ag = max(0.0, now[r] - stamp[k])
             age[row] = ag
             u_max = accel_bounds[ids[k]]
+            bound[row] = u_max
             forward = estimator == PREDICT or estimator == SPLIT_PREDICT
             for j in range(d):
                 Pe[row, j] = P[k, j] + PV[k, j] * ag if forward else P[k, j]
@@ -122,17 +125,21 @@ def _add_sidestep(y, goal, Pe, a, n, gain, radius, d_safe, out):
 
 
 @numba.njit(cache=True)
-def rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, d_safe, r_safe, gamma, walls, lower, upper,
-                box_lower, box_upper, circle_centre, circle_radius, normals, offsets, tol, relax, skip, U, status,
-                n_rows, relaxed):
+def rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, d_safe, r_safe, gamma, auto, forward,
+                period_s, speed_limit, accel_bound, brake_accel, walls, lower, upper, box_lower, box_upper,
+                circle_centre, circle_radius, normals, offsets, tol, relax, skip, U, status, n_rows, relaxed):
     """Stage 2 (module docstring) for every robot r with skip[r] False: U[r], status[r]
     (compiled_qp's SOLVED / INFEASIBLE / FAILED) and its number of barrier rows. Where the QP
     has no answer and `relax` (control.fallback "relaxed"), U[r] is the least-violation input
     (walls and obstacles weigh STATIC_ROW_WEIGHT times a neighbour: agents/controller.py) and
-    relaxed[r] is True; False leaves the robot to the Python fallback."""
+    relaxed[r] is True; False leaves the robot to the Python fallback. `auto` (control.margin
+    "auto"): each pair's D widened by the bound on its neighbour's state error at age + T
+    (agents/margins.state_error_bound, `forward` for an estimator that brings it forward at its
+    velocity) instead of the estimator's margin; speed_limit > 0: the row of
+    agents/speed_limit.speed_rows at relative degree 2, last, weighed as a wall."""
     B, d = Y.shape
     n_poly = normals.shape[0]
-    cap = (2 * d if walls else 0) + box_lower.shape[0] + circle_centre.shape[0] + Pe.shape[0] + n_poly
+    cap = (2 * d if walls else 0) + box_lower.shape[0] + circle_centre.shape[0] + Pe.shape[0] + n_poly + 1
     A = np.empty((cap, d))
     bb = np.empty(cap)
     G = np.empty((cap, d))
@@ -184,7 +191,15 @@ def rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, d_safe, r_safe
             m += 1
         for c in range(n_near[r]):  # (3.41) with u_hat_j, D = d_safe + the estimator's margin
             row = seg[r] + c
-            D = d_safe + margin[row]
+            if auto:  # the error bound at age + T: speed a + u_max a^2 / 2 (none) or u_max a^2 / 2, and u_max a
+                a = max(age[row] + period_s, 0.0)
+                speed = 0.0
+                for j in range(d):
+                    speed += Ve[row, j] * Ve[row, j]
+                pos = (0.0 if forward else np.sqrt(speed) * a) + 0.5 * bound[row] * (a * a)
+                D = d_safe + pos + bound[row] * a / gamma
+            else:
+                D = d_safe + margin[row]
             hv, h_dot, drift, term = -D * D, 0.0, 0.0, 0.0
             for j in range(d):
                 dp = y[j] - Pe[row, j]
@@ -196,9 +211,21 @@ def rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, d_safe, r_safe
                 term += 2.0 * dp * Uh[row, j]
             bb[m] = share[row] * -(drift + 2.0 * gamma * h_dot + g2 * hv) + term
             m += 1
-        n_rows[r] = m
         n_static = m - n_near[r]
-        k, verdict = _normalised(A, bb, m, n_static, tol, G, h, weight)
+        if speed_limit > 0.0:  # h = v_lim^2 - (a_max T)^2 - |y'|^2 over the held step
+            speed2 = 0.0
+            for j in range(d):
+                speed2 += v[j] * v[j]
+            hv = speed_limit * speed_limit - (accel_bound * period_s) ** 2 - speed2
+            slowing = -hv / period_s
+            if slowing > 0.0 and np.isfinite(brake_accel):
+                slowing = min(slowing, 2.0 * np.sqrt(speed2) * brake_accel)
+            for j in range(d):
+                A[m, j] = -2.0 * v[j]
+            bb[m] = 0.0 + slowing
+            m += 1
+        n_rows[r] = m
+        k, verdict = _normalised(A, bb, m, n_static, n_static + n_near[r], tol, G, h, weight)
         status[r] = verdict if verdict != SOLVED else _solve_rows(u0[r], G, h, k, normals, offsets, tol, u)
         relaxed[r] = False
         if status[r] != SOLVED and relax and verdict != FAILED:
@@ -218,9 +245,10 @@ STATIC_ROW_WEIGHT = 100.0  # agents/controller.STATIC_ROW_WEIGHT
 
 
 @numba.njit(cache=True)
-def _normalised(A, b, m, n_static, tol, G, h, weight):
+def _normalised(A, b, m, n_static, n_weighed, tol, G, h, weight):
     """The m rows A u >= b at unit gradient into G, h (rows without a gradient left out), each
-    with its weight in the relaxed fallback; returns (how many, SOLVED), or with INFEASIBLE (a
+    with its weight in the relaxed fallback (STATIC_ROW_WEIGHT before n_static and from
+    n_weighed on: walls, obstacles and limits; 1 for a neighbour); returns (how many, SOLVED), or with INFEASIBLE (a
     row without a gradient asks for more than tol: agents/qp.PolytopeQP._zero_row_infeasible)
     or FAILED (a NaN row, which nothing meets)."""
     d = A.shape[1]
@@ -240,7 +268,7 @@ def _normalised(A, b, m, n_static, tol, G, h, weight):
         for j in range(d):
             G[k, j] = A[i, j] / norm
         h[k] = b[i] / norm
-        weight[k] = STATIC_ROW_WEIGHT if i < n_static else 1.0
+        weight[k] = STATIC_ROW_WEIGHT if i < n_static or i >= n_weighed else 1.0
         k += 1
     return k, INFEASIBLE if infeasible else SOLVED
 

@@ -129,6 +129,10 @@ CASES = [
     ("swap_circle", ["estimator=zero", "control.deadlock_after_s=1"]),
     ("stress/corridor_pass", ["estimator=split"]),  # boxes
     ("stress/sphere12", ["estimator=last"]),  # 3-D
+    # derived margins (each estimator's extrapolation) and the speed bound's row
+    ("case_study", ["estimator=predict", "control.margin=auto"]),
+    ("stress/swap16", ["estimator=last", "control.margin=auto", "control.speed_limit=1.5"]),
+    ("swap_circle", ["estimator=split_predict", "control.margin=auto", "control.speed_limit=auto"]),
 ]
 
 
@@ -173,8 +177,6 @@ def test_what_the_compiled_core_does_not_cover_says_why_and_runs_in_python():
     s = load("heterogeneous", ["control.core=compiled"])
     reasons = {Controller(s, i).core_reason for i in range(s.n_robots)}
     assert any(r and "point mass" in r for r in reasons)
-    s = load("case_study", ["control.core=compiled", "control.margin=auto"])
-    assert "auto" in Controller(s, 0).core_reason
     s = load("case_study", ["control.core=python"])
     assert Controller(s, 0).core_reason == "control.core = 'python'"
     assert compiled_reason(Controller(s, 0)) is None  # what the compiled core would take

@@ -148,9 +148,15 @@ class _Link:
     rng: np.random.Generator
     ge_bad: bool = False
     clean: bool = False  # faults.is_clean, once (it is asked of every message)
+    # Bernoulli loss and a fixed delay, nothing else (the sweeps' links): `receive` takes them
+    # without `lost` and `delay`, drawing what they draw, once per message only if loss > 0
+    simple: bool = False
 
     def __post_init__(self) -> None:
-        self.clean = self.faults.is_clean
+        f = self.faults
+        self.clean = f.is_clean
+        self.simple = (f.loss_model == "bernoulli" and f.jitter_s == 0 and f.duplicate == 0 and f.reorder == 0
+                       and f.corrupt == 0)
 
     def lost(self) -> bool:
         f = self.faults
@@ -251,6 +257,16 @@ class FaultInjector:
             else:
                 heapq.heappush(self._queue, (now_s, self._counter, channel, sender, payload, meta))
             stats.zero_delays += 1
+            return
+        if link.simple:
+            f = link.faults
+            if f.loss > 0 and link.rng.random() < f.loss:
+                stats.dropped_loss += 1
+                return
+            delay = max(0.0, f.delay_s + 0.0)  # `delay` without jitter or reordering
+            stats.delays.add(delay)
+            self._counter += 1
+            heapq.heappush(self._queue, (now_s + delay, self._counter, channel, sender, payload, meta))
             return
         if link.lost():
             stats.dropped_loss += 1

@@ -263,3 +263,25 @@ def test_the_clean_links_list_and_the_heap_release_what_one_heap_would(events):
             assert [(c, s, int(p)) for c, s, p, _, _ in got] == [(c, s, a) for _, a, c, s in expected]
             assert inj.pending == len(heap)
     assert inj.next_due() == (min(e[0] for e in heap) if heap else None)
+
+
+def test_a_simple_links_shortcut_draws_and_releases_as_the_general_path():
+    """Bernoulli loss with a fixed delay goes past `lost` and `delay`: the same fates, the same
+    order of release, the same counts as the general path on the same link seeds."""
+    from hocbf_swarm.protocol.faults import FaultInjector, Faults, LinkRule, NetworkModel
+
+    model = NetworkModel((LinkRule(Faults(delay_s=0.03, loss=0.3), None, None, ("share",)),), (), seed=4)
+    fast, general = FaultInjector(model, receiver=0), FaultInjector(model, receiver=0)
+    out = {}
+    for name, inj in (("fast", fast), ("general", general)):
+        released = []
+        for k in range(400):
+            for sender in (1, 2, 3):
+                if name == "general":
+                    inj._link("share", sender).simple = False
+                inj.receive("share", sender, bytes([k % 256, sender]), k * 0.01)
+            released += inj.release(k * 0.01)
+        out[name] = (released, inj.stats["share"].as_dict())
+    assert fast._link("share", 1).simple
+    assert out["fast"] == out["general"]
+    assert 0.2 < out["fast"][1]["injected_loss"] < 0.4 and out["fast"][1]["released"] > 0

@@ -28,12 +28,12 @@ MAX_STEPS = 200  # far above what <= 3 active rows need; reaching it is FAILED, 
 
 
 @numba.njit(cache=True)
-def _multipliers_and_step(G, active, n_active, g, r, z):
+def _multipliers_and_step(G, active, n_active, g, r, z, M):
     """r = (N^T N)^-1 N^T g and z = g - N r for the active normals N = G[active[:n]] (n <= 3),
-    by Gaussian elimination with partial pivoting on the n x n normal equations."""
+    by Gaussian elimination with partial pivoting on the n x n normal equations, in the
+    caller's 3 x 4 workspace M (its n x (n + 1) block is written before it is read)."""
     d = g.shape[0]
     n = n_active
-    M = np.zeros((3, 4))
     for a in range(n):
         ra = active[a]
         for b in range(n):
@@ -81,6 +81,7 @@ def solve_qp(u0, G, h, m, u):
     lam = np.zeros(4)
     r = np.zeros(3)
     z = np.zeros(3)
+    M = np.zeros((3, 4))
     n_active = 0
     for _ in range(MAX_STEPS):
         worst, p = -VIOLATION, -1
@@ -95,7 +96,7 @@ def solve_qp(u0, G, h, m, u):
         g = G[p]
         lam_p = 0.0
         while True:
-            _multipliers_and_step(G, active, n_active, g, r, z)
+            _multipliers_and_step(G, active, n_active, g, r, z, M)
             zz = 0.0
             for k in range(d):
                 zz += z[k] * z[k]
@@ -175,6 +176,7 @@ def solve_relaxed(u0, G, h, c, m, normals, offsets, u):
     z0 = np.zeros(d)
     z = np.zeros(d)
     new = np.zeros(d)
+    row = np.zeros(d)
     for j in range(d):  # start inside the polygon: the origin (every offset is > 0)
         u[j] = 0.0
     for _ in range(RELAXED_STEPS):
@@ -208,7 +210,7 @@ def solve_relaxed(u0, G, h, c, m, normals, offsets, u):
                 s -= L[a, k] * z0[k]
             z0[a] = s / L[a, a]
         for i in range(n_poly):  # N u <= a - shrink with u = L^-T z: rows of N L^-T
-            row = np.zeros(d)  # L^-1 n_i, by forward substitution: N L^-T = (L^-1 N^T)^T
+            # row = L^-1 n_i, by forward substitution (each entry written before it is read): N L^-T = (L^-1 N^T)^T
             for a in range(d):
                 s = normals[i, a]
                 for k in range(a):

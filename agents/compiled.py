@@ -1,7 +1,8 @@
 """`control.core = "compiled"`: the robots a compiled step can answer, answered by it.
 
 Which robots: double integrators (a point-mass output, no offset, no rows of their own) under
-the thesis's HOCBF (`control.barrier = "hocbf"`) with a built-in estimator, a fixed or derived
+the thesis's HOCBF (`control.barrier = "hocbf"`) or the backup barrier (`"backup"`: its rows are
+agents/compiled_backup.py's) with a built-in estimator, a fixed or derived
 `control.margin`, with or without `control.speed_limit`, no formation, walls, boxes and circles
 only, in a swarm with no kinematic robot (`compiled_reason` names what stops one). Robots of one setup
 (`Controller.batch_key`) go through agents/compiled_core.py's two kernels together; between
@@ -11,8 +12,9 @@ A robot the kernels flag, and every robot the core does not cover, is answered b
 pipeline (agents/batch.python_step_many), which is the reference: a robot that knows a dead,
 braked or gone neighbour, one whose neighbour cap is in effect, one with a neighbour silent
 beyond network.neighbour_timeout (all before the QP), and one whose QP and least-violation
-fallback both had no answer, or whose fallback is not "relaxed" (its rows are made again in
-Python from the kernel's estimates, and the Python fallback acts).
+fallback both had no answer, or whose fallback is not "relaxed", and under the backup barrier
+one whose QP had no answer (its rows are made again in Python from the kernel's estimates, and
+the Python fallback, or the barrier's braking, acts).
 numba is an optional dependency (`pip install 'hocbf-swarm[fast]'`); its kernels are compiled
 on first use and cached next to the source (numba's `cache=True`), and loaded when a robot's
 controller is made (`warm`), before any clock runs. A robot answered by the kernels leaves
@@ -26,7 +28,9 @@ import weakref
 
 import numpy as np
 
+from hocbf_swarm.agents import compiled_backup
 from hocbf_swarm.agents import compiled_core as core
+from hocbf_swarm.agents.barriers.backup import Backup
 from hocbf_swarm.agents.barriers.base import Neighbours
 from hocbf_swarm.agents.barriers.hocbf import HOCBF
 from hocbf_swarm.agents.controller import Controller, ControlOutput, NeighbourAssumption
@@ -54,8 +58,8 @@ def compiled_reason(c: Controller) -> str | None:
     if not (m.relative_degree == 2 and m.inputs_are_output_accel and m.output_offset_m == 0.0
             and m.own_rows(np.zeros(len(m.state_names)), c.gamma) is None):
         return f"its model ({m.name}) is not a point mass"
-    if type(c.barrier) is not HOCBF:
-        return f"control.barrier = {c.barrier.name!r} (the compiled core has the HOCBF)"
+    if type(c.barrier) not in (HOCBF, Backup):
+        return f"control.barrier = {c.barrier.name!r} (the compiled core has the HOCBF and the backup barrier)"
     if type(c.book.estimator) not in ESTIMATOR_CODES:
         return f"the estimator {c.book.estimator.name!r} is not a built-in"
     if c.formation_law is not None:
@@ -152,11 +156,19 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
         if c.deadlock is not None:
             desired[r] = c.deadlock.nominal(nows[members[r]], Y[r], V[r], desired[r], c.goal, nominal[r])
     U, status, n_rows, relaxed = np.zeros((B, d)), np.zeros(B, np.int64), np.zeros(B, np.int64), np.zeros(B, bool)
-    core.rows_and_qp(Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, float(c0.d_safe),
-                     float(c0.r_safe), float(c0.gamma), bool(c0.auto_margin), estimator in EXTRAPOLATION,
-                     float(c0.dt_s), -1.0 if c0.speed_limit is None else float(c0.speed_limit), float(c0.accel_bound),
-                     float(c0.alpha), *static_arrays(c0), c0.fallback == "relaxed", ~np.asarray(ok), U, status,
-                     n_rows, relaxed)
+    if type(c0.barrier) is Backup:  # no relaxed fallback: the barrier's own answer (braking) is made in Python
+        compiled_backup.backup_rows_and_qp(
+            Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, float(c0.d_safe), float(c0.r_safe),
+            float(c0.setup.backup_gamma), bool(c0.auto_margin), estimator in EXTRAPOLATION, float(c0.dt_s),
+            -1.0 if c0.speed_limit is None else float(c0.speed_limit), float(c0.accel_bound), float(c0.alpha),
+            *static_arrays(c0), ~np.asarray(ok), U, status, n_rows)
+    else:
+        core.rows_and_qp(Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, float(c0.d_safe),
+                         float(c0.r_safe), float(c0.gamma), bool(c0.auto_margin), estimator in EXTRAPOLATION,
+                         float(c0.dt_s), -1.0 if c0.speed_limit is None else float(c0.speed_limit),
+                         float(c0.accel_bound),
+                         float(c0.alpha), *static_arrays(c0), c0.fallback == "relaxed", ~np.asarray(ok), U, status,
+                         n_rows, relaxed)
     solve_s = (time.perf_counter() - start) / B
     # the neighbour reports of every robot at once: ids, u_hat rows and ages in rank order
     report_ids = ids[order].tolist()
@@ -218,6 +230,11 @@ def warm(c: Controller) -> None:
                                 0, -1, 1.0, 1.0, 0.0, 1.0, 0.1, i1.copy(), i1.copy(), i1.copy(), i1.copy(),
                                 f2.copy(), f2.copy(), f2.copy(), f1.copy(), f1.copy(), f1.copy(), f1.copy(),
                                 f2.copy(), f2.copy())
+    if type(c.barrier) is Backup:
+        compiled_backup.backup_rows_and_qp(f2, f2, f2, seg, i1, f2 + 1.0, f2.copy(), f2.copy(), f1.copy(), np.ones(1),
+                                           f1.copy(), np.ones(1), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 1.0, 1.0,
+                                           *static_arrays(c), np.zeros(1, dtype=bool), f2.copy(), i1.copy(), i1.copy())
+        return
     core.rows_and_qp(f2, f2, f2, seg, i1, f2 + 1.0, f2.copy(), f2.copy(), f1.copy(), np.ones(1), f1.copy(),
                      np.ones(1), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 1.0, 1.0, *static_arrays(c), True,
                      np.zeros(1, dtype=bool), f2.copy(), i1.copy(), i1.copy(), np.zeros(1, dtype=bool))

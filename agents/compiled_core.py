@@ -9,7 +9,8 @@ integrators under the thesis's HOCBF (agents/barriers/hocbf.py) with a built-in 
    (3.43) and the keep-right sidestep (agents/nominal.keep_right_biases) on the estimates;
 2. `rows_and_qp`: the rows of the walls, boxes and circles (3.40) and of the neighbours (3.41),
    at unit gradient, the input polygon, the QP (agents/compiled_qp.py), the acceptance rule of
-   agents/qp.PolytopeQP.satisfies.
+   agents/qp.PolytopeQP.satisfies (agents/compiled_backup.backup_rows_and_qp: the same under the
+   backup barrier).
 
 Between them the caller applies the deadlock breaker (Python, per robot, stateful). A robot the
 kernels cannot answer is flagged and the Python pipeline answers it (agents/compiled.py): a cap

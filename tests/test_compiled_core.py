@@ -6,12 +6,16 @@ Python's answer to the bit."""
 from __future__ import annotations
 
 import itertools
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from test_batch import random_swarm
 
+from hocbf_swarm.agents import backup
+from hocbf_swarm.agents import compiled_backup as cb
 from hocbf_swarm.agents import compiled_core as core
+from hocbf_swarm.agents.barriers.backup import Backup
 from hocbf_swarm.agents.batch import python_step_many, step_many
 from hocbf_swarm.agents.compiled import compiled_reason
 from hocbf_swarm.agents.compiled_qp import FAILED, INFEASIBLE, SOLVED, solve_qp, solve_relaxed
@@ -133,6 +137,13 @@ CASES = [
     ("case_study", ["estimator=predict", "control.margin=auto"]),
     ("stress/swap16", ["estimator=last", "control.margin=auto", "control.speed_limit=1.5"]),
     ("swap_circle", ["estimator=split_predict", "control.margin=auto", "control.speed_limit=auto"]),
+    # the backup barrier: the recommended configuration, each share and extrapolation, boxes, 3-D
+    ("stress/swap16", ["control.barrier=backup", "estimator=split_predict", "control.margin=auto",
+                       "control.speed_limit=auto", "control.deadlock_after_s=1"]),
+    ("case_study", ["control.barrier=backup", "estimator=last"]),
+    ("swap_circle", ["control.barrier=backup", "estimator=robust", "control.margin=auto"]),
+    ("stress/corridor_pass", ["control.barrier=backup", "estimator=split"]),
+    ("stress/sphere12", ["control.barrier=backup", "estimator=predict", "control.margin=auto"]),
 ]
 
 
@@ -140,7 +151,7 @@ CASES = [
 def test_the_compiled_step_is_the_python_step_to_rounding(name, sets):
     s = load(name, [*sets, "control.core=compiled"])
     rng = np.random.default_rng(3)
-    seen = {"solved": 0, "relaxed": 0}
+    seen = {"solved": 0, "fallback": 0}
     for _ in range(5):
         xs, peers = random_swarm(s, rng)
         compiled = [Controller(s, i) for i in range(s.n_robots)]
@@ -155,10 +166,10 @@ def test_the_compiled_step_is_the_python_step_to_rounding(name, sets):
             assert np.allclose([n.u_hat for n in x.neighbours], [n.u_hat for n in y.neighbours], atol=1e-12)
             assert np.abs(x.u_nom - y.u_nom).max() <= 1e-12
             assert np.abs(x.u - y.u).max() <= (1e-8 if x.fallback is None else 1e-6)
-            seen["solved" if x.fallback is None else "relaxed"] += 1
+            seen["solved" if x.fallback is None else "fallback"] += 1
     assert seen["solved"] > 0
-    if "estimator=robust" in sets:  # robots pressed into each other: the fallback was met too
-        assert seen["relaxed"] > 0
+    if "estimator=robust" in sets and "control.barrier=backup" not in sets:  # robots pressed into each other
+        assert seen["fallback"] > 0  # the fallback was met too
 
 
 def test_the_robots_it_leaves_to_python_get_pythons_answer_to_the_bit():
@@ -172,8 +183,8 @@ def test_the_robots_it_leaves_to_python_get_pythons_answer_to_the_bit():
 
 
 def test_what_the_compiled_core_does_not_cover_says_why_and_runs_in_python():
-    s = load("case_study", ["control.core=compiled", "control.barrier=backup"])
-    assert "backup" in Controller(s, 0).core_reason
+    s = load("case_study", ["control.core=compiled", "control.barrier=braking"])
+    assert "braking" in Controller(s, 0).core_reason
     s = load("heterogeneous", ["control.core=compiled"])
     reasons = {Controller(s, i).core_reason for i in range(s.n_robots)}
     assert any(r and "point mass" in r for r in reasons)
@@ -191,3 +202,57 @@ def test_a_run_compiles_each_kernel_once(tmp_path):
                             "duration_s=0.5", "world.figures=false", "world.recording=false"])
     assert run_inproc(s, tmp_path / "r") == 0
     assert len(core.neighbours_and_nominal.signatures) == 1 and len(core.rows_and_qp.signatures) == 1
+
+
+def random_velocity(rng: np.random.Generator, d: int) -> np.ndarray:
+    """A velocity, at rest one time in five (the braking paths' corner case)."""
+    return np.zeros(d) if rng.random() < 0.2 else rng.normal(size=d) * rng.choice([0.1, 1.0, 3.0])
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_the_backup_kernels_rows_are_agents_backups(d):
+    """Row by row, on random states: the pair barrier along both braking paths, the walls',
+    circles' and boxes' along the braking segment (h and both gradients), the derived clearance
+    and the discrete-time row with its recovery rule (h < 0 included)."""
+    rng = np.random.default_rng(40 + d)
+    coef, gp, gv = np.empty((2, 3, d)), np.empty(d), np.empty(d)
+    for _ in range(500):
+        alpha = float(rng.uniform(0.5, 3.0))
+        p_i, p_j = rng.normal(size=d) * 2.0, rng.normal(size=d) * 2.0
+        v_i, v_j = random_velocity(rng, d), random_velocity(rng, d)
+        h = cb._pair(p_i, v_i, p_j, v_j, alpha, 0.4, coef, gp, gv)
+        ref = backup.pair_backup(p_i, v_i, p_j[None], v_j[None], alpha, 0.4)
+        assert abs(h - ref.h[0]) <= 1e-9 and np.abs(gp - ref.grad_p[0]).max() <= 1e-9
+        assert np.abs(gv - ref.grad_v[0]).max() <= 1e-9
+    lower, upper = -np.full(d, 5.0), np.full(d, 5.0)
+    n_box, n_circle = 3, 2
+    rows = 2 * d + n_box + n_circle
+    H, GP, GV = np.empty(rows), np.empty((rows, d)), np.empty((rows, d))
+    work = [np.empty(d), np.empty(d), np.empty(d), np.empty(2 * d + 2)]
+    for _ in range(500):
+        alpha = float(rng.uniform(0.5, 3.0))
+        p, v = rng.uniform(-4.0, 4.0, size=d), random_velocity(rng, d)
+        corner = rng.uniform(-4.0, 3.0, size=(n_box, d))
+        box_lower, box_upper = corner, corner + rng.uniform(0.2, 2.0, size=(n_box, d))
+        centre, radius = rng.uniform(-4.0, 4.0, size=(n_circle, d)), rng.uniform(0.2, 1.0, size=n_circle)
+        m = cb._static(p, v, alpha, True, lower, upper, box_lower, box_upper, centre, radius, 0.3, H, GP, GV, *work)
+        ref = backup.static_backup(p, v, alpha, lower, upper, box_lower, box_upper, centre, radius, 0.3)
+        assert m == rows
+        assert np.abs(H - ref.h).max() <= 1e-9 and np.abs(GP - ref.grad_p).max() <= 1e-9
+        assert np.abs(GV - ref.grad_v).max() <= 1e-9
+        u_b = backup.braking_input(v, alpha, 0.02)
+        h_now = H + rng.normal(size=rows) * 0.05  # some rows inside (h < 0): the recovery rule
+        share, floor = float(rng.choice([0.5, 1.0])), bool(rng.random() < 0.5)
+        A, b = np.empty((rows, d)), np.empty(rows)
+        for i in range(rows):
+            cb._row(h_now[i], H[i], GP[i], GV[i], u_b, 0.02, 5.0, share, floor, alpha, A, b, i)
+        ref_rows = backup.dcbf_rows(h_now, ref, u_b, 0.02, 5.0, share, floor, alpha)
+        assert np.abs(A - ref_rows.A).max() <= 1e-12 and np.abs(b - ref_rows.b).max() <= 1e-9
+    for forward in (False, True):
+        near = SimpleNamespace(accel_bound=np.full(50, 2.0), extrapolation=("velocity" if forward else "none",) * 50,
+                               kinematic_speed_mps=None)
+        robot = SimpleNamespace(d_safe=0.45, alpha=1.7)
+        age, speed = rng.uniform(-0.01, 0.3, size=50), rng.uniform(0.0, 3.0, size=50)
+        ref = Backup._clearance(robot, near, age, speed)
+        got = [cb._clearance(0.45, a, s, 2.0, forward, 1.7) for a, s in zip(age, speed)]
+        assert np.abs(np.array(got) - ref).max() <= 1e-12

@@ -177,6 +177,11 @@ PINNED_COMPILED: dict[str, str] = {
     "swap_circle_robust_sensed": "8f41973bd41bc62065c4d695ed45cb41ae6e365a7e5ed7a89fc6cb6fb8eb5a67",
     "stress_swap8_thesis_delay_loss": "cb028d2f1f564bfb4d52c847ea4783cbdaff1d5d1acb371823b42c537cc2e1fa",
     "stress_swap8_braking_split_bursts": PINNED["stress_swap8_braking_split_bursts"],
+    # the recommended configuration (the backup barrier): the Python runs' collisions, goals,
+    # QP statuses, and min h to 1e-14
+    "stress_swap8_recommended_delay_loss": "37fc914746b3243e0f2d9df051179f382f8dd38dd8d1503c23774798152684fc",
+    "stress_corridor_pass_recommended": "d2907bcc6bf88f05029543d882889db707d4377d8a798acfde4f473dd7235597",
+    "lattice_12_scoped_recommended": "1e03a419a229beec97cb55c0c245e9dca15ae9475ec084d2b4eff2477e50cf64",
 }
 
 

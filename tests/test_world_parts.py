@@ -96,6 +96,22 @@ def test_a_summary_rebuilt_from_the_record_agrees_with_the_worlds_own(leader_run
         assert rebuilt[key] == pytest.approx(live[key]), key
 
 
+def test_a_part_half_written_when_the_world_was_killed_is_not_read(leader_run, tmp_path):
+    """A SIGKILL during a part's write leaves its temporary file: the record's readers skip it."""
+    import shutil
+
+    from hocbf_swarm.world.recorder import temporary_name
+
+    run = shutil.copytree(leader_run, tmp_path / "run")
+    for folder in ("timeseries", "safety", "assumptions"):
+        part = sorted((run / folder).glob("*.parquet"))[-1]
+        half = temporary_name(part.with_name("part-99999.parquet"))
+        half.write_bytes(part.read_bytes()[: part.stat().st_size // 2])  # cut short, no footer
+    rebuilt = rebuild_summary(run, "crashed")
+    assert rebuilt["rebuilt"].startswith("rebuilt from")
+    assert len(load_trajectories(run)["t"]) == len(load_trajectories(leader_run)["t"])
+
+
 def test_the_figures_are_drawn_from_the_record(leader_run):
     paths = plot_run(leader_run, load("leader_failure", SETS))
     assert paths and all(p.exists() and p.stat().st_size > 10_000 for p in paths)

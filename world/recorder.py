@@ -37,8 +37,9 @@ STATUS_CODES = {"solved": 0, "infeasible": 1, "failed": 2, "backup": 3, "braking
 def temporary_name(path: Path) -> Path:
     """Where a file is written before it is renamed to `path`: beside it, named by this process,
     so that two processes writing the same file (two sweeps on one directory) never rename
-    each other's half-written copy."""
-    return path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    each other's half-written copy, and hidden (a leading dot), so that a folder's reader
+    (`pyarrow.parquet.read_table(dir)`, pandas) skips the half-written part a kill leaves."""
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
 
 
 def write_json_atomic(path: Path, data: Any) -> None:

@@ -32,10 +32,11 @@ from enum import Enum
 
 import numpy as np
 import numpy.typing as npt
-import osqp
-from scipy import sparse
 
 from hocbf_swarm.models.double_integrator import input_polytope
+
+# osqp (and scipy.sparse, which it loads: ~0.25 s) is imported by the classes that use it, when
+# one is made: a robot process with the default solver (control.solver = "exact") never loads it.
 
 Array = npt.NDArray[np.float64]
 
@@ -173,6 +174,11 @@ class SafetyQP(PolytopeQP):
         polytope: tuple[Array, Array] | None = None,
     ) -> None:
         super().__init__(dim, max_rows, u_max, polygon_sides, feasibility_tol, polytope)
+        import osqp
+        from scipy import sparse
+
+        status = osqp.SolverStatus
+        self._infeasible = (status.OSQP_PRIMAL_INFEASIBLE, status.OSQP_PRIMAL_INFEASIBLE_INACCURATE)
         # A dense sparsity pattern, explicit zeros kept, so that Ax can be updated in place.
         rows = np.tile(np.arange(len(self._A)), dim)
         cols = np.repeat(np.arange(dim), len(self._A))
@@ -212,10 +218,7 @@ class SafetyQP(PolytopeQP):
         x, status_val, iterations = self._run_solver()
         elapsed = time.perf_counter() - start
         A_n, b_n = A_n.copy(), b_n.copy()
-        if self._zero_row_infeasible(zero, b) or status_val in (
-            osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
-            osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
-        ):
+        if self._zero_row_infeasible(zero, b) or status_val in self._infeasible:
             return QPResult(np.full(self.dim, np.nan), QPStatus.INFEASIBLE, elapsed, iterations, A_n, b_n)
         u = np.array(x, dtype=float)
         if not self.satisfies(u):
@@ -240,6 +243,10 @@ class RelaxedQP:
 
     def __init__(self, dim: int, max_rows: int, normals: Array, offset: float,
                  nominal_weight: float = 1e-4, eps: float = 1e-7, max_iter: int = 10000) -> None:
+        import osqp
+        from scipy import sparse
+
+        self._solved = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
         self.dim, self.max_rows = dim, max_rows
         self.normals, self.offset = normals, offset
         self.nominal_weight = nominal_weight
@@ -280,8 +287,7 @@ class RelaxedQP:
         self._solver.update(q=q, l=self._l, Ax=self._A.T.ravel()[self._order], Px=diag)
         result = self._solver.solve(raise_error=False)
         u = np.asarray(result.x[: self.dim], dtype=float)
-        if result.info.status_val not in (osqp.SolverStatus.OSQP_SOLVED,
-                                          osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
+        if result.info.status_val not in self._solved:
             return None
         if not np.all(np.isfinite(u)) or np.any(self.normals @ u > self.offset):
             return None

@@ -7,7 +7,12 @@ and share scope, each with the default QP solver ("exact") and the reference one
 refactoring must leave every hash as it is; a change that means to move a trajectory changes
 its hash here in the same commit and says why in the commit message.
 
-`python tests/test_pinned_trajectories.py` prints the table (name, hash, seconds, result).
+The suite checks every case with the default solver and the compiled core, and with OSQP the
+cases of OSQP_IN_SUITE (the solver's fault-heavy, fallback-heavy, 3-D, planar and formation
+runs: its answers elsewhere go through the same pipeline, and cost ~55 s of CPU more);
+`PINNED_ALL=1 pytest tests/test_pinned_trajectories.py`, or `python
+tests/test_pinned_trajectories.py` (which prints the table: name, hash, seconds, result), checks
+every row of every table.
 """
 
 from __future__ import annotations
@@ -210,7 +215,12 @@ def run_case(name: str, solver: str = "exact") -> dict:
 
 
 SOLVERS = {"exact": PINNED, "osqp": PINNED_OSQP, "compiled": PINNED_COMPILED}
-KEYS = [(name, solver) for solver, table in SOLVERS.items() for name in CASES if name in table]
+OSQP_IN_SUITE = ("case_study", "three_d", "swap_circle_robust_sensed", "stress_swap8_thesis_delay_loss",
+                 "stress_swap8_recommended_delay_loss", "stress_swap8_braking_split_bursts", "formation_morph",
+                 "case_study_unicycle")
+ALL_KEYS = [(name, solver) for solver, table in SOLVERS.items() for name in CASES if name in table]
+KEYS = (ALL_KEYS if os.environ.get("PINNED_ALL") or __name__ == "__main__"
+        else [(name, solver) for name, solver in ALL_KEYS if solver != "osqp" or name in OSQP_IN_SUITE])
 
 
 def run_all() -> dict[tuple[str, str], dict]:

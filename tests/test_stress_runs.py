@@ -17,17 +17,21 @@ SWARM = [sys.executable, "-m", "hocbf_swarm"]
 
 def test_the_recommended_configuration_holds_in_stress_cells_and_the_suite_writes_its_tables(tmp_path):
     out = tmp_path / "suite"
-    # in process (the suite's default), one cell of four re-run over processes by --verify
+    # in process (the suite's default), one cell of four re-run over processes by --verify; with
+    # the compiled core, as a suite is run for its numbers (tests/test_compiled_core.py: its step
+    # is the Python one's to rounding)
     args = [*SWARM, "sweep", "--suite", "stress", "--scenarios", "swap8,corridor_blocked",
             "--networks", "delay_100ms,bursts", "--configs", "recommended", "--seeds", "1", "--jobs", "2",
             "--grid", "duration_s=18",  # every swap8 robot is at its goal by 15 s (of the file's 30)
-            "--verify", "0.25", "--out", str(out)]
+            "--set", "control.core=compiled", "--verify", "0.25", "--out", str(out)]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "verify: 1 of 1 cells gave the same trajectory over processes" in proc.stderr
     assert "suite stress: cells run lockstep in process" in proc.stderr
     runs = [json.loads(p.read_text()) for p in out.glob("*/runs/*/summary.json")]
     assert len(runs) == 4 and all(r["processes"][0].get("transport") == "inproc" for r in runs)
+    cores = {json.loads(p.read_text())["control"]["core"] for p in out.glob("*/runs/*/scenario.json")}
+    assert cores == {"compiled"}
     again = [json.loads(p.read_text()) for p in (out / "verify").glob("*/summary.json")]
     pids = [p["pid"] for p in again[0]["processes"]] if len(again) == 1 else []
     assert again[0]["processes"][0].get("transport") != "inproc" and len(set(pids)) == len(pids) > 2

@@ -120,4 +120,4 @@ def open_session(conf: zenoh.Config, timeout_s: float = 30.0) -> zenoh.Session:
         except zenoh.ZError:
             if time.monotonic() > deadline:
                 raise
-            time.sleep(0.2)
+            time.sleep(0.05)  # a refused connection fails in ~3 ms: the retry costs little

@@ -27,6 +27,19 @@ def env_with_rerun() -> dict[str, str]:
     return {k: v for k, v in os.environ.items() if k != "RERUN"}
 
 
+@pytest.fixture(autouse=True)
+def zenoh_only_in_integration_tests(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A test that opens a Zenoh session in this process must carry `pytest.mark.integration`:
+    the suite runs the others side by side (README), and a session's timing is not theirs."""
+    if request.node.get_closest_marker("integration") is None:
+        import zenoh
+
+        def refuse(*args: object, **kwargs: object) -> None:
+            raise AssertionError(f"{request.node.nodeid} opens a Zenoh session: mark it pytest.mark.integration")
+
+        monkeypatch.setattr(zenoh, "open", refuse)
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)

@@ -97,8 +97,9 @@ def test_braking_meets_every_row_in_the_safe_set_so_the_qp_always_answers(robot)
 def test_a_mixed_swarm_with_the_backup_barrier_under_delay_and_loss_reaches_every_goal_untouched(tmp_path):
     from hocbf_swarm.api import run
 
-    result = run("heterogeneous", [*RECOMMENDED, "network.delay=100ms", "network.loss=30%"], tmp_path / "run",
-                 transport="inproc", mode="lockstep")
+    # 20 s of the file's 30: the last robot is at its goal at 15.6 s
+    result = run("heterogeneous", [*RECOMMENDED, "network.delay=100ms", "network.loss=30%", "duration_s=20"],
+                 tmp_path / "run", transport="inproc", mode="lockstep")
     assert result.completed and result.collisions == 0
     assert result.summary["goals_reached"] == 5
     assert result.summary["min_h_robot"] > 0

@@ -170,6 +170,7 @@ def test_bad_network_values_name_the_key(override, needle):
     assert needle in str(err.value)
 
 
+@pytest.mark.integration
 def test_injected_loss_and_delay_measured_on_a_real_zenoh_wire():
     """Publisher and receiver in two Zenoh sessions over TCP loopback; the receiver injects."""
     import socket

@@ -220,6 +220,7 @@ def test_lockstep_release_hides_a_share_sent_at_the_tick_itself():
     assert 1 in node.peers and np.array_equal(node.peers[1].p, [3.0, 3.0])  # released at the next tick
 
 
+@pytest.mark.integration
 def test_a_realtime_node_takes_a_share_that_comes_before_its_first_sensing():
     """A peer's share (or a hostile session's) can arrive before a robot's first tick: the
     clock reads 0 then, and the share enters the link (found by the hostile-messages run,

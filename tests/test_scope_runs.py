@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.integration
+
 PAIRS = [(5.0, 5.0), (35.0, 5.0), (5.0, 35.0), (35.0, 35.0)]
 
 

@@ -53,6 +53,7 @@ def test_the_per_model_qp_bench_times_every_model():
         assert stats["iterations"] == 150 and stats["status_solved"] > 100 and stats["qp_p50_us"] > 0
 
 
+@pytest.mark.integration
 def test_the_flooder_puts_junk_on_a_runs_keys(capsys):
     port = free_port()
     conf = zenoh.Config()
@@ -70,6 +71,7 @@ def test_the_flooder_puts_junk_on_a_runs_keys(capsys):
     assert report["session"] and report["sent"] >= 150 and len(got) >= 0.9 * report["sent"]
 
 
+@pytest.mark.integration
 def test_the_router_serves_until_a_signal_and_leaves_the_handler_as_it_was():
     port = free_port()
     conf = zenoh.Config()
@@ -86,6 +88,7 @@ def test_the_router_serves_until_a_signal_and_leaves_the_handler_as_it_was():
     assert out.getvalue().startswith("ROUTER ") and signal.getsignal(signal.SIGINT) is before
 
 
+@pytest.mark.integration
 def test_the_fixture_finds_only_its_own_runs_processes(tmp_path):
     run_dir = tmp_path / "run-0"
     run_dir.mkdir()

@@ -25,7 +25,7 @@ import numba
 import numpy as np
 
 from hocbf_swarm.agents.backup import NEWTON_STEPS, RECOVERY_SHARE, SAMPLES
-from hocbf_swarm.agents.compiled_core import _normalised, _solve_rows
+from hocbf_swarm.agents.compiled_core import _normalised, _solve_rows, _speed_row
 from hocbf_swarm.agents.compiled_qp import SOLVED
 
 TINY = 1e-12  # the floor on a distance a normal is divided by, and on f'' for a Newton step (agents/backup.py)
@@ -332,17 +332,8 @@ def backup_rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bo
             _row(h0, h1, grad_p, grad_v, u_b, period_s, backup_gamma, share[row] if split else 1.0, split, alpha,
                  A, bb, m)
             m += 1
-        if speed_limit > 0.0:  # agents/compiled_core.rows_and_qp's
-            speed2 = 0.0
-            for k in range(d):
-                speed2 += v[k] * v[k]
-            hv = speed_limit * speed_limit - (accel_bound * period_s) ** 2 - speed2
-            slowing = -hv / period_s
-            if slowing > 0.0 and np.isfinite(alpha):
-                slowing = min(slowing, 2.0 * np.sqrt(speed2) * alpha)
-            for k in range(d):
-                A[m, k] = -2.0 * v[k]
-            bb[m] = 0.0 + slowing
+        if speed_limit > 0.0:
+            _speed_row(v, speed_limit, accel_bound, period_s, alpha, A, bb, m)
             m += 1
         n_rows[r] = m
         n_unit, verdict = _normalised(A, bb, m, n_static, n_static + n_near[r], tol, G, h, weight)

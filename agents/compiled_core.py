@@ -213,17 +213,8 @@ def rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, d_
             bb[m] = share[row] * -(drift + 2.0 * gamma * h_dot + g2 * hv) + term
             m += 1
         n_static = m - n_near[r]
-        if speed_limit > 0.0:  # h = v_lim^2 - (a_max T)^2 - |y'|^2 over the held step
-            speed2 = 0.0
-            for j in range(d):
-                speed2 += v[j] * v[j]
-            hv = speed_limit * speed_limit - (accel_bound * period_s) ** 2 - speed2
-            slowing = -hv / period_s
-            if slowing > 0.0 and np.isfinite(brake_accel):
-                slowing = min(slowing, 2.0 * np.sqrt(speed2) * brake_accel)
-            for j in range(d):
-                A[m, j] = -2.0 * v[j]
-            bb[m] = 0.0 + slowing
+        if speed_limit > 0.0:
+            _speed_row(v, speed_limit, accel_bound, period_s, brake_accel, A, bb, m)
             m += 1
         n_rows[r] = m
         k, verdict = _normalised(A, bb, m, n_static, n_static + n_near[r], tol, G, h, weight)
@@ -240,6 +231,23 @@ def rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, d_
                         relaxed[r] = False
         for j in range(d):
             U[r, j] = u[j]
+
+
+@numba.njit(cache=True)
+def _speed_row(v, speed_limit, accel_bound, period_s, brake_accel, A, b, m):
+    """Row m of agents/speed_limit.speed_rows at relative degree 2: h = v_lim^2 - (a_max T)^2 -
+    |y'|^2 over the held step, the slowing it asks for capped at what braking gives."""
+    d = v.shape[0]
+    speed2 = 0.0
+    for j in range(d):
+        speed2 += v[j] * v[j]
+    hv = speed_limit * speed_limit - (accel_bound * period_s) ** 2 - speed2
+    slowing = -hv / period_s
+    if slowing > 0.0 and np.isfinite(brake_accel):
+        slowing = min(slowing, 2.0 * np.sqrt(speed2) * brake_accel)
+    for j in range(d):
+        A[m, j] = -2.0 * v[j]
+    b[m] = 0.0 + slowing
 
 
 STATIC_ROW_WEIGHT = 100.0  # agents/controller.STATIC_ROW_WEIGHT

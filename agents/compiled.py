@@ -166,9 +166,8 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
         core.rows_and_qp(Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, float(c0.d_safe),
                          float(c0.r_safe), float(c0.gamma), bool(c0.auto_margin), estimator in EXTRAPOLATION,
                          float(c0.dt_s), -1.0 if c0.speed_limit is None else float(c0.speed_limit),
-                         float(c0.accel_bound),
-                         float(c0.alpha), *static_arrays(c0), c0.fallback == "relaxed", ~np.asarray(ok), U, status,
-                         n_rows, relaxed)
+                         float(c0.accel_bound), float(c0.alpha), *static_arrays(c0), c0.fallback == "relaxed",
+                         ~np.asarray(ok), U, status, n_rows, relaxed)
     solve_s = (time.perf_counter() - start) / B
     # the neighbour reports of every robot at once: ids, u_hat rows and ages in rank order
     report_ids = ids[order].tolist()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -38,6 +39,27 @@ def zenoh_only_in_integration_tests(request: pytest.FixtureRequest, monkeypatch:
             raise AssertionError(f"{request.node.nodeid} opens a Zenoh session: mark it pytest.mark.integration")
 
         monkeypatch.setattr(zenoh, "open", refuse)
+
+
+@pytest.fixture(autouse=True)
+def lockstep_tests_run_lockstep_only(request: pytest.FixtureRequest) -> Iterator[None]:
+    """A test marked `lockstep` runs beside another one (README: the suite's second stage runs
+    them two at a time), which a lockstep run allows (its trajectory does not depend on the
+    host's load) and a realtime one does not. So every run it leaves under its tmp_path must
+    be lockstep, and the mark goes only with `integration` (the first stage's tests share the
+    host already)."""
+    marked = request.node.get_closest_marker("lockstep") is not None
+    if marked:
+        assert request.node.get_closest_marker("integration") is not None, \
+            f"{request.node.nodeid}: the lockstep mark is for integration tests"
+    # taken now, so that tmp_path is torn down after this fixture, not before
+    tmp_path = request.getfixturevalue("tmp_path") if marked and "tmp_path" in request.fixturenames else None
+    yield
+    if tmp_path is None:
+        return
+    for path in tmp_path.rglob("scenario.json"):
+        mode = json.loads(path.read_text()).get("time", {}).get("mode")
+        assert mode == "lockstep", f"{request.node.nodeid} ran {path.parent} as a {mode} run: not a lockstep test"
 
 
 @pytest.fixture

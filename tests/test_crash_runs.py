@@ -53,6 +53,7 @@ def alive(pid: int) -> bool:
     return Path(f"/proc/{pid}").exists() and "zombie" not in Path(f"/proc/{pid}/status").read_text()
 
 
+@pytest.mark.lockstep
 def test_a_world_killed_mid_run_leaves_a_record_summarized_as_crashed(tmp_path):
     out = tmp_path / "r"
     # 60 s, far beyond the kill: lockstep runs several times faster than real time and the
@@ -76,6 +77,7 @@ def test_a_world_killed_mid_run_leaves_a_record_summarized_as_crashed(tmp_path):
     assert time.monotonic() - killed_at < 30.0
 
 
+@pytest.mark.lockstep
 def test_summarize_rebuilds_the_safety_figures_of_a_finished_run(tmp_path):
     out = tmp_path / "r"
     proc = subprocess.run([*SWARM, "run", "crossing", "--out", str(out), *QUIET, "--set", "time.mode=lockstep",
@@ -126,6 +128,7 @@ def run_summary(out: Path, *sets: str, scenario: str = "case_study", timeout_s: 
     return proc.returncode, json.loads((out / "summary.json").read_text())
 
 
+@pytest.mark.lockstep
 def test_a_process_fault_kills_a_robot_at_the_same_virtual_instant_every_time(tmp_path):
     """Over real processes the fault is a real SIGKILL; in process the robot just stops. The two
     runs have one trajectory (and the in-process one is deterministic): the kill lands on the
@@ -239,6 +242,7 @@ def test_a_realtime_robot_killed_is_noticed_dead_by_its_liveliness_token_and_the
     assert robot_1["signal"] == "SIGKILL" and robot_1["pid"] != world_pid  # the real robot 1 was hit
 
 
+@pytest.mark.lockstep
 def test_a_lockstep_robot_that_is_slow_not_dead_is_waited_for_and_the_trajectory_is_the_same(tmp_path):
     """Determinism that does not depend on the host's load (issue 12, item 4): a robot held
     far past time.deadline_s (here SIGSTOP for 4 s from outside the run, as an overloaded host

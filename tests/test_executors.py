@@ -122,6 +122,7 @@ def _rows(out: Path) -> list[dict]:
     return sorted(({k: v for k, v in r.items() if k not in WALL_COLUMNS} for r in rows), key=lambda r: r["cell"])
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_a_sweep_on_a_two_worker_dask_cluster_gives_the_local_pools_rows(tmp_path):
     from distributed import LocalCluster
@@ -142,6 +143,7 @@ def test_a_sweep_on_a_two_worker_dask_cluster_gives_the_local_pools_rows(tmp_pat
     assert not list((tmp_path / "dask" / "runs").glob("*.claim"))  # every claim released
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_two_sweeps_started_together_on_one_directory_run_each_cell_once(tmp_path):
     out = tmp_path / "shared"

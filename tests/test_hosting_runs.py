@@ -59,6 +59,7 @@ def run(out: Path, *sets: str) -> dict:
     return json.loads((out / "summary.json").read_text())
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_hosted_robots_give_the_trajectory_of_one_robot_per_process(tmp_path):
     # one robot per process (and in process) has this trajectory: tests/test_pinned_trajectories.py

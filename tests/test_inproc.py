@@ -71,6 +71,7 @@ CELLS = {
 }
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 @pytest.mark.parametrize("cell", list(CELLS))
 def test_in_process_and_multi_process_lockstep_give_the_same_trajectory(tmp_path, cell):
@@ -86,6 +87,7 @@ def test_in_process_and_multi_process_lockstep_give_the_same_trajectory(tmp_path
     assert len({p["pid"] for p in inproc["processes"]}) == 1  # one process: really in process
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_a_mixed_swarm_over_processes_has_its_pinned_in_process_trajectory(tmp_path):
     scenario, overrides = CASES["heterogeneous"]
@@ -95,6 +97,7 @@ def test_a_mixed_swarm_over_processes_has_its_pinned_in_process_trajectory(tmp_p
     assert procs["trajectory_sha256"] == PINNED["heterogeneous"]
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_the_compiled_core_over_processes_has_its_pinned_in_process_trajectory(tmp_path):
     """Each robot process compiles (or loads) the kernels itself: the same bits as in process."""
@@ -104,6 +107,7 @@ def test_the_compiled_core_over_processes_has_its_pinned_in_process_trajectory(t
     assert procs["trajectory_sha256"] == PINNED_COMPILED["three_d"]
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_sweep_verify_reruns_cells_over_processes_and_catches_a_different_trajectory(tmp_path):
     out = tmp_path / "sweep"
@@ -236,6 +240,7 @@ def test_a_realtime_node_takes_a_share_that_comes_before_its_first_sensing():
     assert node.injector.stats["share"].received == 1 and 1 in node.peers
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_a_3d_swarm_over_processes_is_its_in_process_run_and_is_recorded_in_3d(tmp_path):
     """stress/sphere12: twelve double integrators in R^3 crossing the centre of a sphere, one

@@ -138,6 +138,7 @@ def mesh_run(tmp: Path, sets: list[str], auth: bool = False, hosts: tuple | None
                 proc.kill()
 
 
+@pytest.mark.lockstep
 def test_a_lockstep_run_across_two_routers_is_the_one_router_run(tmp_path):
     # The one-router run (and the in-process one) of this scenario is pinned:
     # tests/test_pinned_trajectories.py, over one router in tests/test_hosting_runs.py.
@@ -153,6 +154,7 @@ def test_a_realtime_run_across_two_routers_is_safe_and_reaches_its_goals(tmp_pat
     assert sum(s["command_timeouts"]) == 0 and sum(s["commands_too_old"]) == 0
 
 
+@pytest.mark.lockstep
 def test_an_authenticated_mesh_runs_the_same_trajectory_and_refuses_an_outsider(tmp_path):
     """Each router checks passwords and enforces the run's ACL for whoever connects to it; the
     routers admit each other by name (where they connect) and by Zenoh id (where they are
@@ -196,6 +198,7 @@ def two_hosts():
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)
 
 
+@pytest.mark.lockstep
 @pytest.mark.parametrize("tls", [False, True], ids=["auth", "auth+mtls"])
 def test_an_authenticated_mesh_across_two_network_namespaces_is_the_one_router_run(tmp_path, tls):
     """The routers on two hosts of their own (network namespaces, one veth link, no loopback

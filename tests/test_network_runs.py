@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import runs_two_at_a_time
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.lockstep]
 SWARM = [sys.executable, "-m", "hocbf_swarm"]
 LOCKSTEP = ["--set", "time.mode=lockstep", "--set", "world.figures=false"]
 INPROC = "time.transport=inproc"

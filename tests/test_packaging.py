@@ -104,6 +104,7 @@ USER_TEST = '''
 '''
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_a_users_project_runs_a_faulty_swarm_from_its_own_pytest_and_ctrl_c_still_works(venv, tmp_path):
     project = tmp_path / "project"
@@ -140,6 +141,7 @@ def test_a_users_project_runs_a_faulty_swarm_from_its_own_pytest_and_ctrl_c_stil
     assert re.search(r"SHA [0-9a-f]{64}", output)
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_an_external_packages_barrier_runs_over_processes_and_in_process_alike(venv, tmp_path):
     summaries = {}

@@ -57,6 +57,7 @@ def deliveries(summary: dict) -> float:
     return wire / share["sent"]
 
 
+@pytest.mark.lockstep
 def test_scoped_lockstep_is_the_unscoped_trajectory_with_a_fraction_of_the_deliveries(tmp_path: Path) -> None:
     everyone = run(tmp_path, "all", "lockstep", transport="inproc")  # bit for bit the run over processes
     scoped = run(tmp_path, "cells", "lockstep", per_process=3)  # hosted robots, each on its own session

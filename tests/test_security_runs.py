@@ -176,6 +176,7 @@ with zenoh.open(conf):
 """
 
 
+@pytest.mark.lockstep
 def test_a_run_on_an_external_router_with_the_printed_config(tmp_path):
     """`swarm config router` for a router that is not the world: the world's own rules are
     then enforced too (a client like the robots), and the run must still go through."""

@@ -11,7 +11,7 @@ import sys
 import pyarrow.parquet as pq
 import pytest
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.lockstep]
 SWARM = [sys.executable, "-m", "hocbf_swarm"]
 
 

@@ -27,6 +27,7 @@ def run(scenario: str, out: Path, *sets: str) -> dict:
     return json.loads((out / "summary.json").read_text())
 
 
+@pytest.mark.lockstep
 @pytest.mark.parametrize("scenario, leader", [("convoy", 0), ("hierarchy", 0)])
 def test_followers_hold_their_offsets_to_what_the_network_tells_them_of_their_reference(tmp_path, scenario, leader):
     s = run(scenario, tmp_path / scenario, "duration_s=16")  # every robot at its slot by 13 s (of the file's 25)
@@ -38,6 +39,7 @@ def test_followers_hold_their_offsets_to_what_the_network_tells_them_of_their_re
     assert all(p["transport"] != "inproc" for p in s["processes"] if "transport" in p)
 
 
+@pytest.mark.lockstep
 def test_a_killed_leader_is_replaced_by_its_successor_and_the_survivors_finish_in_formation(tmp_path):
     scenario = load("leader_failure")
     kill_at = scenario.faults.process[0].at_s

@@ -33,7 +33,7 @@ from hocbf_swarm.agents import compiled_core as core
 from hocbf_swarm.agents.barriers.backup import Backup
 from hocbf_swarm.agents.barriers.base import Neighbours
 from hocbf_swarm.agents.barriers.hocbf import HOCBF
-from hocbf_swarm.agents.controller import Controller, ControlOutput, NeighbourAssumption
+from hocbf_swarm.agents.controller import Controller, ControlOutput
 from hocbf_swarm.agents.estimators import (
     LastInput,
     PeerState,
@@ -45,6 +45,7 @@ from hocbf_swarm.agents.estimators import (
 )
 from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.models.base import Array
+from hocbf_swarm.protocol.messages import EMPTY_REPORTS, Reports
 
 ESTIMATOR_CODES = {LastInput: core.LAST, ZeroInput: core.ZERO, SplitResponsibility: core.SPLIT,
                    RobustInput: core.ROBUST, PredictState: core.PREDICT, SplitPredict: core.SPLIT_PREDICT}
@@ -172,7 +173,6 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     # the neighbour reports of every robot at once: ids, u_hat rows and ages in rank order
     report_ids = ids[order].tolist()
     report_ages = (np.repeat(now, np.diff(seg)) - input_stamp[order]).tolist()
-    report_u = list(Uh)
     answered = (relaxed | (status == core.SOLVED)).tolist()
     statuses, rows_l, candidates_l = status.tolist(), n_rows.tolist(), candidates.tolist()
     U_rows, desired_rows = list(U), list(desired)
@@ -180,8 +180,9 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
         if not ok[r]:
             continue
         a, n = starts[r], counts[r]
-        assumed = tuple(map(NeighbourAssumption._make, zip(report_ids[a:a + n], report_u[a:a + n],
-                                                           report_ages[a:a + n])))
+        # as the actuation carries them: a column each (protocol/messages.Reports)
+        assumed = (Reports(tuple(report_ids[a:a + n]), Uh[a:a + n], tuple(report_ages[a:a + n])) if n
+                   else EMPTY_REPORTS)
         if answered[r]:
             solved = statuses[r] == core.SOLVED
             outs[k] = ControlOutput(U_rows[r], desired_rows[r], STATUSES[statuses[r]], solve_s, assumed,
@@ -240,7 +241,7 @@ def warm(c: Controller) -> None:
 
 
 def _python_finish(c: Controller, x: Array, desired: Array, nb: Neighbours | None,
-                   assumed: tuple[NeighbourAssumption, ...], candidates: int) -> ControlOutput:
+                   assumed: Reports, candidates: int) -> ControlOutput:
     """A robot whose compiled QP had no answer: its rows made in Python from the same estimates,
     then `Controller.finish` (the QP again, and the fallback)."""
     from hocbf_swarm.agents.batch import robot_states

@@ -39,10 +39,10 @@ from hocbf_swarm.protocol.inbox import Doorbell, Inbox, PerSender
 from hocbf_swarm.protocol.intake import ShareIntake
 from hocbf_swarm.protocol.messages import (
     Actuation,
-    Assumed,
     Dims,
     RejectCounter,
     Rejected,
+    Reports,
     Sense,
     Share,
     Stats,
@@ -468,7 +468,7 @@ class RobotNode:
             cell = self.scope.cell
         act = encode(Actuation(
             self.id, seq, now, out.u, out.status.value, out.solve_time_s * 1e6,
-            tuple(map(Assumed._make, out.neighbours)), self.leader_code(), cell,
+            Reports.of(out.neighbours), self.leader_code(), cell,
             self.s.command_lease_s,
         ))
         self.act_pub.put(act)

@@ -124,6 +124,53 @@ class Assumed(NamedTuple):
     age_s: float
 
 
+class Reports:
+    """An actuation's neighbour reports, a column each: `ids` (k robots), `u_hat` (k, d), the
+    input assumed of each, and `age_s` (k); on the wire the list of {id, u_hat, age_s} maps.
+    As a sequence it is the k `Assumed` (made when asked for: the world reads the columns).
+    Read-only by convention: a decoded message's arrays are not copied for each reader."""
+
+    __slots__ = ("ids", "u_hat", "age_s")
+
+    def __init__(self, ids: tuple[int, ...], u_hat: Array, age_s: tuple[float, ...]) -> None:
+        self.ids, self.u_hat, self.age_s = ids, u_hat, age_s
+
+    @classmethod
+    def of(cls, nbrs: Reports | tuple | list) -> Reports:
+        """`nbrs` as reports: the same object, or made from `Assumed`-like (id, u_hat, age_s) items."""
+        if type(nbrs) is Reports:
+            return nbrs
+        if not nbrs:
+            return EMPTY_REPORTS
+        ids, rows, ages = zip(*nbrs)
+        return cls(ids, np.array(rows, dtype=float).reshape(len(ids), -1), ages)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __iter__(self):
+        return map(Assumed._make, zip(self.ids, self.u_hat, self.age_s))
+
+    def __getitem__(self, k: int) -> Assumed:
+        return Assumed(self.ids[k], self.u_hat[k], self.age_s[k])
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, (tuple, list)):
+            other = Reports.of(other) if other else EMPTY_REPORTS
+        if not isinstance(other, Reports):
+            return NotImplemented
+        return (list(self.ids) == list(other.ids) and list(self.age_s) == list(other.age_s)
+                and (not self.ids or bool(np.array_equal(self.u_hat, other.u_hat))))
+
+    __hash__ = None  # type: ignore[assignment]  # arrays inside
+
+    def __repr__(self) -> str:
+        return f"Reports(ids={list(self.ids)}, u_hat={self.u_hat.tolist()}, age_s={list(self.age_s)})"
+
+
+EMPTY_REPORTS = Reports((), np.zeros((0, 0)), ())
+
+
 @dataclass(frozen=True)
 class Actuation:
     id: int
@@ -132,7 +179,7 @@ class Actuation:
     u: Array
     status: str
     solve_us: float
-    nbrs: tuple[Assumed, ...]
+    nbrs: Reports | tuple[Assumed, ...]  # decoded: Reports
     leader: int = -1  # the leader (or root) the robot follows now; -1: none (agents/topology.py)
     cell: tuple[int, ...] = ()  # scoped shares: the grid cell its share went under (geometry/cells.py)
     # s after `t` until which the world may apply it (then it brakes the robot); the world
@@ -237,6 +284,8 @@ def encode_reference(msg: Message) -> bytes:
 def _plain(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return (value if value.dtype == np.float64 else value.astype(np.float64)).tolist()
+    if type(value) is Reports:
+        return [_plain_item(a) for a in value]
     if isinstance(value, tuple):
         if value and type(value[0]) is Assumed:  # an actuation's neighbours: one per robot in R
             return [{"id": int(a.id), "u_hat": _plain(a.u_hat), "age_s": float(a.age_s)} for a in value]
@@ -269,8 +318,18 @@ def _sense_body(m: Sense) -> dict[str, Any]:
 def _act_body(m: Actuation) -> dict[str, Any]:
     return {"schema": SCHEMA_VERSION, "kind": "act", "id": m.id, "seq": m.seq, "t": m.t, "u": _floats(m.u),
             "status": m.status, "solve_us": m.solve_us,
-            "nbrs": [{"id": int(a.id), "u_hat": _floats(a.u_hat), "age_s": float(a.age_s)} for a in m.nbrs],
+            "nbrs": _reports_body(m.nbrs),
             "leader": m.leader, "cell": list(m.cell), "lease_s": m.lease_s}
+
+
+def _reports_body(nbrs: Reports | tuple[Assumed, ...]) -> list[dict[str, Any]]:
+    if type(nbrs) is not Reports:
+        return [{"id": int(a.id), "u_hat": _floats(a.u_hat), "age_s": float(a.age_s)} for a in nbrs]
+    if not nbrs.ids:
+        return []
+    # one tolist for every row; ids and ages as the reference writes them (int, float)
+    return [{"id": int(j), "u_hat": row, "age_s": float(a)}
+            for j, row, a in zip(nbrs.ids, _floats(nbrs.u_hat), nbrs.age_s)]
 
 
 _BODIES: dict[type, Callable[[Any], dict[str, Any]]] = {Share: _share_body, Sense: _sense_body, Actuation: _act_body}
@@ -384,9 +443,9 @@ def _ids(value: Any, name: str) -> tuple[int, ...]:
 _ASSUMED_KEYS = frozenset({"id", "u_hat", "age_s"})
 
 
-def _assumed_all(items: list, dim: int) -> tuple[Assumed, ...]:
-    """An actuation's neighbour list, each item checked, their u_hat made one (k, dim) array
-    (each Assumed holds a row of it: one allocation instead of k)."""
+def _assumed_all(items: list, dim: int) -> Reports:
+    """An actuation's neighbour list, each item checked, as `Reports` (their u_hat one (k, dim)
+    array)."""
     if all(type(item) is dict and item.keys() == _ASSUMED_KEYS for item in items):
         # the common case, checked a column at a time; anything odd is checked item by item
         # below, which names the first bad item as it always did
@@ -400,11 +459,11 @@ def _assumed_all(items: list, dim: int) -> tuple[Assumed, ...]:
             u_hat = np.array(rows, dtype=float).reshape(len(rows), dim)
             times = np.array(ages, dtype=float)
             if np.isfinite(u_hat).all() and np.isfinite(times).all():
-                return tuple(Assumed(j, u_hat[k], float(age)) for k, (j, age) in enumerate(zip(ids, ages)))
+                return Reports(tuple(ids), u_hat, tuple(map(float, ages))) if ids else EMPTY_REPORTS
     return _assumed_each(items, dim)
 
 
-def _assumed_each(items: list, dim: int) -> tuple[Assumed, ...]:
+def _assumed_each(items: list, dim: int) -> Reports:
     """`_assumed_all` item by item: the first bad item's reason."""
     checked = []
     for item in items:
@@ -413,9 +472,9 @@ def _assumed_each(items: list, dim: int) -> tuple[Assumed, ...]:
         checked.append((_int(item["id"], "nbrs.id", hi=MAX_ROBOT_ID), _numbers(item["u_hat"], "nbrs.u_hat", dim),
                         _float(item["age_s"], "nbrs.age_s")))
     if not checked:
-        return ()
+        return EMPTY_REPORTS
     u_hat = np.array([u for _, u, _ in checked], dtype=float).reshape(len(checked), dim)
-    return tuple(Assumed(j, u_hat[k], age) for k, (j, _, age) in enumerate(checked))
+    return Reports(tuple(j for j, _, _ in checked), u_hat, tuple(age for _, _, age in checked))
 
 
 def act_byte_limit(dims: Dims) -> int:
@@ -692,14 +751,16 @@ def _typed_act(f: wire.ActForm, dims: Dims) -> Actuation | None:
             and 0.0 < f.lease_s <= MAX_LEASE_S and _finite(f.t, f.solve_us, *f.u)):
         return None
     items = f.nbrs
-    if not all(0 <= a.id <= MAX_ROBOT_ID and len(a.u_hat) == dim for a in items):
-        return None
-    flat = [x for a in items for x in a.u_hat]
-    ages = [a.age_s for a in items]
-    if not _finite(*flat, *ages):
-        return None
-    rows = list(np.array(flat, dtype=float).reshape(len(items), dim))  # each Assumed holds a row of one array
-    nbrs = tuple(map(Assumed._make, zip([a.id for a in items], rows, ages)))
+    nbrs = EMPTY_REPORTS
+    if items:
+        ids = tuple([a.id for a in items])
+        if not (0 <= min(ids) and max(ids) <= MAX_ROBOT_ID and all([len(a.u_hat) == dim for a in items])):
+            return None
+        flat = [x for a in items for x in a.u_hat]
+        ages = tuple([a.age_s for a in items])
+        if not _finite(*flat, *ages):
+            return None
+        nbrs = Reports(ids, np.array(flat, dtype=float).reshape(len(ids), dim), ages)
     return Actuation(f.id, f.seq, f.t, np.array(f.u, dtype=float), f.status, f.solve_us, nbrs, f.leader,
                      tuple(cell), f.lease_s)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import zlib
+from dataclasses import replace
 
 import msgpack
 import numpy as np
@@ -14,9 +15,11 @@ from hocbf_swarm.protocol.messages import (
     SCHEMA_VERSION,
     Actuation,
     Assumed,
+    Dims,
     Hello,
     RejectCounter,
     Rejected,
+    Reports,
     Sense,
     Sensed,
     Share,
@@ -24,6 +27,7 @@ from hocbf_swarm.protocol.messages import (
     Stop,
     decode,
     encode,
+    encode_reference,
 )
 
 SHARE = Share(3, 17, 1.25, np.array([1.0, 2.0]), np.array([0.1, -0.2]), np.array([0.5, 0.0]), 1.26)
@@ -65,6 +69,26 @@ def test_actuation_round_trip_keeps_the_assumptions():
     assert msg.status == "solved" and msg.solve_us == 42.0
     assert [a.id for a in msg.nbrs] == [1, 4]
     np.testing.assert_array_equal(msg.nbrs[1].u_hat, [0.0, -1.0])
+
+
+def test_an_actuations_reports_are_its_neighbour_list_a_column_each():
+    """Decoded, an actuation's neighbours are `Reports` (ids, a (k, d) u_hat, ages); as a
+    sequence they are the `Assumed` it was built from, and either form encodes to one set of bytes."""
+    rng = np.random.default_rng(3)
+    listed = tuple(Assumed(j, rng.normal(size=2), float(rng.uniform(0, 0.1))) for j in (0, 1, 4, 7))
+    reports = Reports.of(listed)
+    assert reports.ids == (0, 1, 4, 7) and reports.u_hat.shape == (4, 2)
+    assert reports == listed and reports[2].id == 4
+    for mine, theirs in zip(reports, listed, strict=True):
+        assert type(mine) is Assumed and mine.id == theirs.id and mine.age_s == theirs.age_s
+        assert mine.u_hat.tolist() == theirs.u_hat.tolist()
+    act = replace(ACT, nbrs=listed)
+    assert encode(replace(act, nbrs=reports)) == encode(act) == encode_reference(act)
+    assert encode_reference(replace(act, nbrs=reports)) == encode(act)
+    decoded = decode(encode(act), "act", Dims(2, 2, 0, 8), 2).nbrs
+    assert type(decoded) is Reports and decoded == reports and decoded.u_hat.tolist() == reports.u_hat.tolist()
+    assert Reports.of(()) == () and not Reports.of(()) and decode(encode(replace(ACT, nbrs=())), "act", 2, 2).nbrs == ()
+    assert reports != listed[:3] and reports != Reports.of(listed[:3] + (Assumed(7, np.ones(2), listed[3].age_s),))
 
 
 @pytest.mark.parametrize("msg,kind,key_id", [

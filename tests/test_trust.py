@@ -82,6 +82,13 @@ def test_an_actuation_is_refused_for_what_it_says_of_its_neighbours(tmp_path):
         with pytest.raises(Rejected) as err:
             w.check_actuation(1, Actuation(1, 1, 0.0, u, "solved", 1.0, nbrs))
         assert err.value.reason == reason
+    # the first neighbour beyond its bound is named, its norm finite (the overflow-free one)
+    bound = w.models[0].accel_bound
+    nbrs = (Assumed(0, np.array([bound, 0.0]), 0.1), Assumed(2, np.array([1e308, 1e308]), 0.1),
+            Assumed(3, np.array([0.0, 2.0 * bound]), 0.1))
+    with pytest.raises(Rejected, match=r"neighbour 2's u_hat: \|\|u\|\| = 1\.414e\+308"):
+        w.check_actuation(1, Actuation(1, 1, 0.0, u, "solved", 1.0, nbrs))
+    w.check_actuation(1, Actuation(1, 1, 0.0, u, "solved", 1.0, nbrs[:1]))  # at the bound: taken
 
 
 def test_a_share_cell_far_from_the_robot_is_not_believed_and_the_first_word_stands(tmp_path):

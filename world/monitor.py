@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hocbf_swarm.geometry.obstacles import ObstacleArrays, obstacle_h, pair_h, wall_h
+from hocbf_swarm.protocol.messages import Reports
 from hocbf_swarm.protocol.stats import LogHistogram
 from hocbf_swarm.spec import Scenario
 
@@ -208,21 +209,24 @@ class AssumptionMonitor:
         """`observe` of the actuations applied together at t, (robot, assumed) each, in one
         array pass over all their neighbours (the rows in the order of the commands)."""
         n = len(applied)
-        owners, ids, u_hats, ages = [], [], [], []
-        for i, assumed in commands:
-            for a in assumed:
-                if 0 <= a.id < n and a.id != i:
-                    owners.append(i)
-                    ids.append(a.id)
-                    u_hats.append(a.u_hat)
-                    ages.append(a.age_s)
-        if not ids:
+        reports = [(i, Reports.of(assumed)) for i, assumed in commands]
+        reports = [(i, r) for i, r in reports if r.ids]
+        if not reports:
             return
-        diff = applied[ids] - np.array(u_hats)
+        owners = np.repeat([i for i, _ in reports], [len(r.ids) for _, r in reports])
+        ids = np.concatenate([np.asarray(r.ids, dtype=np.int64) for _, r in reports])
+        u_hats = np.concatenate([r.u_hat for _, r in reports])
+        ages = np.concatenate([np.asarray(r.age_s, dtype=float) for _, r in reports])
+        keep = (ids >= 0) & (ids < n) & (ids != owners)  # the world's own checks refuse the others
+        if not keep.all():
+            owners, ids, u_hats, ages = owners[keep], ids[keep], u_hats[keep], ages[keep]
+            if not len(ids):
+                return
+        diff = applied[ids] - u_hats
         errors = np.sqrt(np.einsum("kd,kd->k", diff, diff))  # row by row: as one command's alone
         self.errors.add_many(errors)
-        self.ages.add_many(np.array(ages))
-        self.pending.extend(zip([t] * len(ids), owners, ids, errors.tolist(), ages))
+        self.ages.add_many(ages)
+        self.pending.extend(zip([t] * len(ids), owners.tolist(), ids.tolist(), errors.tolist(), ages.tolist()))
 
     def take_rows(self) -> list[tuple[float, int, int, float, float]]:
         rows, self.pending = self.pending, []

@@ -40,6 +40,7 @@ from hocbf_swarm.protocol.messages import (
     Dims,
     RejectCounter,
     Rejected,
+    Reports,
     Sense,
     Sensed,
     Stats,
@@ -70,7 +71,7 @@ class World:
         self.v = np.zeros((n, d))
         self.models = robot_models(scenario)
         # what an actuation may say of neighbour j's input: its model's bound (check_actuation)
-        self._accel_bounds = [m.accel_bound * (1.0 + 1e-6) for m in self.models]
+        self._accel_bounds_sq = np.array([(m.accel_bound * (1.0 + 1e-6)) ** 2 for m in self.models])
         # Every robot's full state in one array, stepped by its model (models/fleet.py); the
         # centres p and their velocities v, which sensing and the monitor use, derived from it.
         self.fleet = Fleet(self.models)
@@ -200,25 +201,27 @@ class World:
         bound, an age within the run's length: one u_hat of 1e308 made the u_hat error Infinity)."""
         self.check_command(i, msg.u)
         self.check_leader(msg.leader)
-        nbrs = msg.nbrs
-        if not nbrs:
+        nbrs = Reports.of(msg.nbrs)
+        ids = nbrs.ids
+        if not ids:
             return
-        # Every robot's actuation, every step: written for speed (one pass, no call per neighbour).
-        ids = [a.id for a in nbrs]
+        # Every robot's actuation, every step: a column at a time (no call per neighbour).
         if len(set(ids)) != len(ids) or i in ids or min(ids) < 0 or max(ids) >= self.s.n_robots:
-            raise Rejected("bad_value", f"neighbours {ids} listed by robot {i}")
-        ages = [a.age_s for a in nbrs]
+            raise Rejected("bad_value", f"neighbours {list(ids)} listed by robot {i}")
+        ages = nbrs.age_s
         # An age may be negative: a peer's share can reach a robot before the world's sensing
         # of the same moment (a robot resumed after a stop lags by the stop). It only feeds
         # the u_hat_age_s statistics; what it may not be is absurd.
         if not max(map(abs, ages)) <= self.s.duration_s + 60.0:
-            raise Rejected("out_of_range", f"age_s in {ages}")
-        bounds = self._accel_bounds
-        for a in nbrs:
-            norm = math.hypot(*a.u_hat.tolist())  # finite for 1e308 too, and then refused
-            if not norm <= bounds[a.id]:
-                raise Rejected("input_bound", f"neighbour {a.id}'s u_hat: ||u|| = {norm:.4g} > "
-                               f"{self.models[a.id].accel_bound}")
+            raise Rejected("out_of_range", f"age_s in {list(ages)}")
+        u_hat = nbrs.u_hat
+        squares = np.einsum("kd,kd->k", u_hat, u_hat)  # inf for 1e308 (refused), nan for nan
+        within = squares <= self._accel_bounds_sq[list(ids)]
+        if not within.all():
+            k = int(np.argmin(within))  # the first one beyond its bound, as one by one
+            j = ids[k]
+            raise Rejected("input_bound", f"neighbour {j}'s u_hat: ||u|| = {math.hypot(*u_hat[k].tolist()):.4g} > "
+                           f"{self.models[j].accel_bound}")
 
     def check_leader(self, leader: int) -> None:
         """The leader an actuation reports must be -1 or a robot of the run."""

@@ -7,6 +7,7 @@ and the exact min and max are kept), so quantiles come back to within one bin's 
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -70,12 +71,13 @@ class LogHistogram:
             raise ValueError(f"need 0 < lo < hi. Got: lo={lo}, hi={hi}")
         self.lo, self.hi = lo, hi
         self.edges = np.logspace(math.log10(lo), math.log10(hi), int(bins_per_decade * math.log10(hi / lo)) + 1)
+        self._edges = self.edges.tolist()  # `add`'s bisection: np.searchsorted's bin (nan last), ~20x cheaper
         self.counts = np.zeros(len(self.edges) + 1, dtype=np.int64)  # [<lo], bins..., [>=hi]
         self.count = 0
         self.min, self.max = math.inf, -math.inf
 
     def add(self, x: float) -> None:
-        self.counts[int(np.searchsorted(self.edges, x, side="right"))] += 1
+        self.counts[bisect.bisect_right(self._edges, x)] += 1
         self.count += 1
         self.min, self.max = min(self.min, x), max(self.max, x)
 

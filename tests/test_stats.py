@@ -50,3 +50,16 @@ def test_histogram_quantile_within_one_bin(xs, q):
 def test_histogram_rejects_bad_range():
     with pytest.raises(ValueError, match="0 < lo < hi"):
         LogHistogram(1.0, 0.5)
+
+
+def test_adding_one_value_at_a_time_bins_as_adding_them_all_at_once():
+    """`add` bisects a list of the edges, `add_many` searches the array: the same bins, at the
+    edges themselves, beyond both ends, and for inf and nan."""
+    rng = np.random.default_rng(7)
+    one, many = LogHistogram(1e-5, 1e3), LogHistogram(1e-5, 1e3)
+    xs = np.concatenate([10 ** rng.uniform(-7, 5, 20000), one.edges, np.nextafter(one.edges, 0),
+                         [0.0, -1.0, np.inf, -np.inf, np.nan]])
+    for x in xs:
+        one.add(float(x))
+    many.add_many(xs)
+    assert np.array_equal(one.counts, many.counts) and one.count == many.count == len(xs)

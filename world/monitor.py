@@ -65,6 +65,9 @@ class SafetyMonitor:
         self._in_obs = np.zeros((self.n, len(self.obstacles)), dtype=bool)
         self._in_wall = np.zeros((self.n, 2 * len(self.lower)), dtype=bool)
         self.goal_since = np.full(self.n, np.nan)  # time of the last entry into the goal ball
+        # Below this lowest re-arm level (robot pairs, or obstacles and walls) a contact may
+        # begin or go on; above it with no episode open, `_contacts` would change nothing.
+        self._rearm_min = REARM_FRACTION * min(self.d_safe, max(self.r_safe, 1e-3)) ** 2
         self.effort_integral = np.zeros(self.n)  # int ||u||^2 dt
 
     @classmethod
@@ -98,9 +101,10 @@ class SafetyMonitor:
         self.steps += 1
         if min(step.min_h_robot, step.min_h_obstacle, step.min_h_wall) < 0:
             self.violation_steps += 1
-        self._contacts(t, h_pair, h_obs, h_wall)
+        if min(step.min_h_robot, step.min_h_obstacle, step.min_h_wall) < self._rearm_min or self._in_contact():
+            self._contacts(t, h_pair, h_obs, h_wall)  # nothing to book while every h is past its re-arm level
         self._goals(t, p)
-        norms = np.linalg.norm(u, axis=1)
+        norms = _row_norms(u)
         self.effort_integral += norms**2 * self.dt_s
         self.input_bound_breaches += self._breaches(norms, admissible)
         return step
@@ -127,17 +131,20 @@ class SafetyMonitor:
         self.min_h_wall = min(self.min_h_wall, float(mins[2].min()))
         self.steps += T
         self.violation_steps += int(np.count_nonzero(np.minimum(np.minimum(mins[0], mins[1]), mins[2]) < 0))
-        rearm = REARM_FRACTION * min(self.d_safe, max(self.r_safe, 1e-3)) ** 2
-        if min(m.min() for m in mins) < rearm or self._in_pair.any() or self._in_obs.any() or self._in_wall.any():
+        if min(m.min() for m in mins) < self._rearm_min or self._in_contact():
             for k in range(T):  # contact bookkeeping is sequential; needed only near contact
                 self._contacts(float(ts[k]), h_pair[k], h_obs[k], h_wall[k])
         dist = np.linalg.norm(P - self.goals, axis=2)
         if np.any(dist <= self.goal_tolerance) or not np.all(np.isnan(self.goal_since)):
             self._goals_over(ts, dist <= self.goal_tolerance)
-        norms = np.linalg.norm(u, axis=1)
+        norms = _row_norms(u)
         self.effort_integral += norms**2 * self.dt_s * T
         self.input_bound_breaches += T * self._breaches(norms, admissible)
         return mins
+
+    def _in_contact(self) -> bool:
+        """Whether any contact episode is open (it ends once h is back past its re-arm level)."""
+        return bool(self._in_pair.any() or self._in_obs.any() or self._in_wall.any())
 
     def _contacts(self, t: float, h_pair: Array, h_obs: Array, h_wall: Array) -> None:
         rearm_pair = REARM_FRACTION * self.d_safe**2
@@ -176,7 +183,7 @@ class SafetyMonitor:
         self.goal_since = np.where(inside[-1], since, np.nan)
 
     def _goals(self, t: float, p: Array) -> None:
-        inside = np.linalg.norm(p - self.goals, axis=1) <= self.goal_tolerance
+        inside = _row_norms(p - self.goals) <= self.goal_tolerance
         self.goal_since = np.where(inside, np.where(np.isnan(self.goal_since), t, self.goal_since), np.nan)
 
     @property
@@ -186,6 +193,12 @@ class SafetyMonitor:
     @property
     def violation_time_s(self) -> float:
         return self.violation_steps * self.dt_s
+
+
+def _row_norms(a: Array) -> Array:
+    """np.linalg.norm(a, axis=1) of a real (N, d) array, the same arithmetic (its sum of squares
+    by np.add.reduce, then the square root) without its checks: the monitor asks it every step."""
+    return np.sqrt(np.add.reduce(a * a, axis=1))
 
 
 class AssumptionMonitor:

@@ -304,11 +304,11 @@ class World:
         """Check and record the state at t: the centres, u_* as each output's y'' under u (the
         input itself for a double integrator), and where a model has them its extra state and
         its own inputs as columns. Inputs outside a robot's input set are breaches."""
-        safe = self.monitor.observe(self.t, self.p, self.fleet.output_accel(self.x, u),
-                                    admissible=self.fleet.admissible_all(u))
+        accel = self.fleet.output_accel(self.x, u)
+        safe = self.monitor.observe(self.t, self.p, accel, admissible=self.fleet.admissible_all(u))
         min_h = (safe.min_h_robot, safe.min_h_obstacle, safe.min_h_wall)
-        self.recorder.append(self.step, self.t, self.p, self.v, self.fleet.output_accel(self.x, u), self.status,
-                             self.braked, min_h, self._record_extra(self.x, u))
+        self.recorder.append(self.step, self.t, self.p, self.v, accel, self.status, self.braked, min_h,
+                             self._record_extra(self.x, u))
         return min_h
 
     def _record_extra(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:

@@ -23,6 +23,7 @@ controller is made (`warm`), before any clock runs. A robot answered by the kern
 
 from __future__ import annotations
 
+import itertools
 import time
 import weakref
 
@@ -106,11 +107,14 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     cs = [controllers[k] for k in members]
     c0 = cs[0]
     d, B = c0.dim, len(members)
-    X = np.stack([np.asarray(xs[k], dtype=float) for k in members])
+    # np.array, not np.stack, where rows of one length are stacked: the same array, at a
+    # fraction of the cost (a robot process steps a group of one every period)
+    X = np.array([xs[k] for k in members], dtype=float)
     Y, V = (np.ascontiguousarray(a, dtype=float) for a in c0.model.output(X)[:2])
     flat = [q for k in members for q in peers[k]]
+    lens = [len(peers[k]) for k in members]
     seg = np.zeros(B + 1, dtype=np.int64)
-    seg[1:] = np.cumsum([len(peers[k]) for k in members])
+    seg[1:] = list(itertools.accumulate(lens))
     M = len(flat)
     if M:
         ids_l, _, stamps, ps, vs, us, u_stamps, wholes = zip(*flat)
@@ -137,7 +141,7 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     Pe, Ve, Uh = np.zeros((M, d)), np.zeros((M, d)), np.zeros((M, d))
     margin, share, age, bound = np.zeros(M), np.zeros(M), np.zeros(M), np.zeros(M)
     nominal, sidestep = np.zeros((B, d)), np.zeros((B, d))
-    goals = np.stack([c.goal for c in cs])
+    goals = np.array([c.goal for c in cs], dtype=float)
     start = time.perf_counter()
     core.neighbours_and_nominal(Y, V, goals, seg, P, PV, PU, stamp, ids, c0.accel_bounds, now,
                                 float(c0.sensing_radius), float(c0.book.neighbour_timeout_s), estimator,
@@ -172,7 +176,7 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     solve_s = (time.perf_counter() - start) / B
     # the neighbour reports of every robot at once: ids, u_hat rows and ages in rank order
     report_ids = ids[order].tolist()
-    report_ages = (np.repeat(now, np.diff(seg)) - input_stamp[order]).tolist()
+    report_ages = (now.repeat(lens) - input_stamp[order]).tolist()
     answered = (relaxed | (status == core.SOLVED)).tolist()
     statuses, rows_l, candidates_l = status.tolist(), n_rows.tolist(), candidates.tolist()
     U_rows, desired_rows = list(U), list(desired)

@@ -35,6 +35,7 @@ class Fleet:
         self.nx_max, self.nu_max = int(self.nx.max()), int(self.nu.max())
         # a fleet of one model: its arrays need no slicing per group (`_each`)
         self._whole = self.groups[0][0] if len(self.groups) == 1 else None
+        self.uniform_model = self._whole  # every robot's model, when they all have the same one
         self.dim = self.models[0].position(np.zeros((1, self.nx[0]))).shape[1]
         self.names = [m.name for m in self.models]
         self.extra_names = tuple(dict.fromkeys(n for m in self.models for n in m.extra_names))

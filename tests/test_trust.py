@@ -11,6 +11,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hocbf_swarm.bench_trust import refused, row
 from hocbf_swarm.protocol.inbox import Doorbell, PerSender
@@ -78,7 +80,8 @@ def test_an_actuation_is_refused_for_what_it_says_of_its_neighbours(tmp_path):
     for nbrs, reason in [((Assumed(0, np.array([1e308, 0.0]), 0.1),), "input_bound"),  # once: Infinity in JSON
                          ((Assumed(1, u, 0.1),), "bad_value"), ((Assumed(7, u, 0.1),), "bad_value"),
                          ((Assumed(0, u, 0.1), Assumed(0, u, 0.1)), "bad_value"),
-                         ((Assumed(0, u, -1e9),), "out_of_range"), ((Assumed(0, u, 1e9),), "out_of_range")]:
+                         ((Assumed(0, u, -1e9),), "out_of_range"), ((Assumed(0, u, 1e9),), "out_of_range"),
+                         ((Assumed(0, u, 0.1), Assumed(2, u, float("nan"))), "out_of_range")]:
         with pytest.raises(Rejected) as err:
             w.check_actuation(1, Actuation(1, 1, 0.0, u, "solved", 1.0, nbrs))
         assert err.value.reason == reason
@@ -89,6 +92,47 @@ def test_an_actuation_is_refused_for_what_it_says_of_its_neighbours(tmp_path):
     with pytest.raises(Rejected, match=r"neighbour 2's u_hat: \|\|u\|\| = 1\.414e\+308"):
         w.check_actuation(1, Actuation(1, 1, 0.0, u, "solved", 1.0, nbrs))
     w.check_actuation(1, Actuation(1, 1, 0.0, u, "solved", 1.0, nbrs[:1]))  # at the bound: taken
+
+
+_WORLDS: list[World] = []
+
+
+def _shared_world(tmp_path_factory) -> World:
+    """One world for every example: its checks of an actuation change nothing in it."""
+    if not _WORLDS:
+        _WORLDS.append(world_of(tmp_path_factory.mktemp("w")))
+    return _WORLDS[0]
+
+
+def _passes_alone(w: World, i: int, msg: Actuation) -> bool:
+    try:
+        w.check_actuation(i, msg)
+    except Rejected:
+        return False
+    return True
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 4), st.sampled_from([0.0, 0.5, 1.0, 1.0000011, 3.0, 1e308]),
+                          st.sampled_from([-1, 0, 7]),
+                          st.lists(st.tuples(st.integers(-1, 6), st.sampled_from([0.0, 0.9, 1.0, 2.0, 1e308,
+                                                                                  float("nan")]),
+                                             st.sampled_from([0.1, -3.0, 1e9, float("nan")])), max_size=5)),
+                min_size=1, max_size=6))
+def test_a_ticks_actuations_pass_together_exactly_when_each_passes_alone(tmp_path_factory, cases):
+    """`World.actuations_pass` (a tick's checks as columns) says True exactly when every one of
+    them passes `check_actuation` alone (a nan age included, wherever it is)."""
+    w = _shared_world(tmp_path_factory)
+    bound = w.models[0].accel_bound
+    msgs = [(i, Actuation(i, 1, 0.0, np.array([u * bound, 0.0]), "solved", 1.0,
+                          tuple(Assumed(j, np.array([0.0, a * bound]), age) for j, a, age in nbrs), leader))
+            for i, u, leader, nbrs in cases]
+    alone = all(_passes_alone(w, i, msg) for i, msg in msgs)
+    assert w.actuations_pass(msgs) == alone
+    honest = [(i, Actuation(i, 1, 0.0, np.zeros(2), "solved", 1.0,
+                            tuple(Assumed(j, np.zeros(2), 0.1) for j in range(5) if j != i)))
+              for i, *_ in cases]
+    assert w.actuations_pass(honest)
 
 
 def test_a_share_cell_far_from_the_robot_is_not_believed_and_the_first_word_stands(tmp_path):

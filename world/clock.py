@@ -32,14 +32,27 @@ STALL_LIMIT_S = 120.0
 
 def _drain_actuation(world, act_sub, rejects: RejectCounter) -> dict[int, int]:
     """Validate arrived actuation and pass it into the world's injector; returns the newest
-    seq seen per robot (lockstep waits on it)."""
+    seq seen per robot (lockstep waits on it). A message is refused for the first fault found,
+    in this order: the codec's (and its key's), its content (`World.check_actuation`), its seq
+    and stamp windows, its age (realtime), its share cell (scoped shares)."""
     n, dim = world.s.n_robots, world.s.dim
     lockstep = world.s.time.mode == "lockstep"
     newest: dict[int, int] = {}
+    arrived: list[tuple] = []  # (sample, robot, message), or (sample, None, why the codec refused it)
     while (sample := act_sub.try_recv()) is not None:
         try:
-            rid, msg = decode_from_robot(sample.key, sample.data, "act", dim, n, world.dims_of)
-            world.check_actuation(rid, msg)
+            arrived.append((sample, *decode_from_robot(sample.key, sample.data, "act", dim, n, world.dims_of)))
+        except Rejected as err:
+            arrived.append((sample, None, err))
+    # What the world checks of an actuation's content, over all of them at once; only if one
+    # fails are they checked one by one, which names it (the same verdicts, in arrival order).
+    passed = world.actuations_pass([(rid, msg) for _, rid, msg in arrived if rid is not None])
+    for sample, rid, msg in arrived:
+        try:
+            if rid is None:
+                raise msg
+            if not passed:
+                world.check_actuation(rid, msg)
             check_seq(msg.seq, world.seq_clock_s(), world.s.control.rate_hz)  # protocol/windows.py
             check_stamp(msg.t, world.t)
         except Rejected as err:

@@ -222,14 +222,21 @@ class AssumptionMonitor:
         """`observe` of the actuations applied together at t, (robot, assumed) each, in one
         array pass over all their neighbours (the rows in the order of the commands)."""
         n = len(applied)
-        reports = [(i, Reports.of(assumed)) for i, assumed in commands]
-        reports = [(i, r) for i, r in reports if r.ids]
-        if not reports:
+        owner_list: list[int] = []
+        id_list: list[int] = []
+        age_list: list[float] = []
+        blocks = []
+        for i, assumed in commands:
+            r = Reports.of(assumed)
+            if r.ids:
+                owner_list += [i] * len(r.ids)
+                id_list += r.ids
+                age_list += r.age_s
+                blocks.append(r.u_hat)
+        if not id_list:
             return
-        owners = np.repeat([i for i, _ in reports], [len(r.ids) for _, r in reports])
-        ids = np.concatenate([np.asarray(r.ids, dtype=np.int64) for _, r in reports])
-        u_hats = np.concatenate([r.u_hat for _, r in reports])
-        ages = np.concatenate([np.asarray(r.age_s, dtype=float) for _, r in reports])
+        owners, ids = np.array(owner_list, dtype=np.int64), np.array(id_list, dtype=np.int64)
+        u_hats, ages = np.concatenate(blocks), np.array(age_list, dtype=float)
         keep = (ids >= 0) & (ids < n) & (ids != owners)  # the world's own checks refuse the others
         if not keep.all():
             owners, ids, u_hats, ages = owners[keep], ids[keep], u_hats[keep], ages[keep]

@@ -76,6 +76,7 @@ class World:
         # centres p and their velocities v, which sensing and the monitor use, derived from it.
         self.fleet = Fleet(self.models)
         self.x = self.fleet.initial_state(self.p, np.asarray(scenario.robots.goal, float))
+        self._dims = [Dims(d, int(nu), 0, n - 1) for nu in self.fleet.nu]  # dims_of, every actuation
         self.u_cmd = np.zeros((n, self.fleet.nu_max))  # the latest command of each robot
         self.status = np.zeros(n, dtype=np.int8)
         self.last_cmd_t = np.zeros(n)  # world time of each robot's latest command
@@ -186,7 +187,7 @@ class World:
 
     def dims_of(self, i: int) -> Dims:
         """What robot i's actuation carries: its model's number of inputs."""
-        return Dims(self.s.dim, int(self.fleet.nu[i]), 0, self.s.n_robots - 1)
+        return self._dims[i]
 
     def check_command(self, i: int, u: np.ndarray) -> None:
         """Reject a command outside robot i's input set (Rejected "input_bound"): its model's
@@ -212,7 +213,8 @@ class World:
         # An age may be negative: a peer's share can reach a robot before the world's sensing
         # of the same moment (a robot resumed after a stop lags by the stop). It only feeds
         # the u_hat_age_s statistics; what it may not be is absurd.
-        if not max(map(abs, ages)) <= self.s.duration_s + 60.0:
+        limit = self.s.duration_s + 60.0
+        if not all([abs(a) <= limit for a in ages]):  # a nan anywhere fails (Python's max skips one)
             raise Rejected("out_of_range", f"age_s in {list(ages)}")
         u_hat = nbrs.u_hat
         squares = np.einsum("kd,kd->k", u_hat, u_hat)  # inf for 1e308 (refused), nan for nan
@@ -222,6 +224,41 @@ class World:
             j = ids[k]
             raise Rejected("input_bound", f"neighbour {j}'s u_hat: ||u|| = {math.hypot(*u_hat[k].tolist()):.4g} > "
                            f"{self.models[j].accel_bound}")
+
+    def actuations_pass(self, msgs: list[tuple[int, Actuation]]) -> bool:
+        """Whether every one of these actuations (robot, message) passes `check_actuation`,
+        checked a column at a time over them all: a tick's actuations at once instead of a
+        pass each. True only if each one alone would pass (the same comparisons on the same
+        numbers); False says only "check them one by one", which names the fault."""
+        if not msgs:
+            return True
+        model = self.fleet.uniform_model
+        if model is None:  # a mixed fleet: its inputs differ in length, checked one by one
+            return False
+        if not model.admissible(np.array([msg.u for _, msg in msgs], dtype=float), ADMISSIBLE_TOL).all():
+            return False
+        try:
+            for _, msg in msgs:
+                self.check_leader(msg.leader)
+        except Rejected:
+            return False
+        n = self.s.n_robots
+        reports = []
+        for i, msg in msgs:
+            nbrs = Reports.of(msg.nbrs)
+            ids = nbrs.ids
+            if ids:
+                if len(set(ids)) != len(ids) or i in ids or min(ids) < 0 or max(ids) >= n:
+                    return False
+                reports.append(nbrs)
+        if not reports:
+            return True
+        ages = np.abs(np.array([a for r in reports for a in r.age_s], dtype=float))
+        if not ages.max() <= self.s.duration_s + 60.0:
+            return False
+        u_hat = np.concatenate([r.u_hat for r in reports])
+        bounds_sq = self._accel_bounds_sq[[j for r in reports for j in r.ids]]
+        return bool((np.einsum("kd,kd->k", u_hat, u_hat) <= bounds_sq).all())
 
     def check_leader(self, leader: int) -> None:
         """The leader an actuation reports must be -1 or a robot of the run."""
@@ -233,7 +270,7 @@ class World:
     def apply_commands(self, msgs: list[Actuation]) -> None:
         """Apply the commands released together, then check each one's assumptions against
         what its neighbours now apply (so the order they arrived in does not matter)."""
-        applied = [m for m in sorted(msgs, key=lambda m: (m.id, m.seq)) if self._apply(m)]
+        applied = self._apply_all(sorted(msgs, key=lambda m: (m.id, m.seq)))
         u_now = self.world_frame_inputs(self.applied_inputs())
         self.assumptions.observe_many(self.t, [(msg.id, msg.nbrs) for msg in applied], u_now)
         self.recorder.add_assumptions(self.assumptions.take_rows())
@@ -242,6 +279,30 @@ class World:
                 self.topology.observe(self.t, msg.id, msg.leader, self.dead | self.gone)
             # Only robots that command count: a braked one (timed out) has no say any more.
             self.topology.settle(self.t, self.dead | {int(i) for i in np.nonzero(self.braked)[0]})
+
+    def _apply_all(self, msgs: list[Actuation]) -> list[Actuation]:
+        """`_apply` each of `msgs` (sorted by robot, then seq) in turn; the ones applied. One
+        command per robot, each newer than its last, of one model (every lockstep tick): a
+        column at a time, the same assignments."""
+        ids = [m.id for m in msgs]
+        uniform = self.fleet.uniform_model is not None
+        if len(msgs) < 2 or not uniform or len(set(ids)) != len(ids):
+            return [m for m in msgs if self._apply(m)]
+        rows = np.array(ids)
+        seqs = np.array([m.seq for m in msgs], dtype=np.int64)
+        if not (seqs > self.last_seq[rows]).all():
+            return [m for m in msgs if self._apply(m)]
+        self.last_seq[rows] = seqs
+        self.u_cmd[rows] = np.array([m.u for m in msgs], dtype=float)  # one model: every u fills its row
+        self.status[rows] = [STATUS_CODES[m.status] for m in msgs]
+        self.last_cmd_t[rows] = self.t
+        self.lease_from[rows] = np.minimum([m.t for m in msgs], self.t)
+        self.lease_len[rows] = np.minimum([m.lease_s for m in msgs], self.lease_cap_s)
+        self.commands[rows] += 1
+        for m in msgs:
+            self.qp_counts[m.status][m.id] += 1
+        self.solve_us.add_many(np.array([m.solve_us for m in msgs]))
+        return msgs
 
     def _apply(self, msg: Actuation) -> bool:
         i = msg.id

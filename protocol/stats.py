@@ -65,6 +65,9 @@ class Running:
         return math.sqrt(self._m2 / self.count) if self.count else None
 
 
+FEW = 24  # LogHistogram.add_many: up to this many values, bisected one by one (the same bins)
+
+
 class LogHistogram:
     def __init__(self, lo: float, hi: float, bins_per_decade: int = 64) -> None:
         if not 0 < lo < hi:
@@ -85,7 +88,12 @@ class LogHistogram:
         xs = np.asarray(xs, dtype=float)
         if xs.size == 0:
             return
-        self.counts += np.bincount(np.searchsorted(self.edges, xs, side="right"), minlength=len(self.counts))
+        if xs.size <= FEW:  # a tick's handful: `add`'s bisection each, not a count over every bin
+            counts, edges = self.counts, self._edges
+            for x in xs.tolist():
+                counts[bisect.bisect_right(edges, x)] += 1
+        else:
+            self.counts += np.bincount(np.searchsorted(self.edges, xs, side="right"), minlength=len(self.counts))
         self.count += xs.size
         self.min, self.max = min(self.min, float(xs.min())), max(self.max, float(xs.max()))
 

@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hocbf_swarm.protocol import stats
 from hocbf_swarm.protocol.stats import LogHistogram, Running, Tally
 
 
@@ -52,7 +53,7 @@ def test_histogram_rejects_bad_range():
         LogHistogram(1.0, 0.5)
 
 
-def test_adding_one_value_at_a_time_bins_as_adding_them_all_at_once():
+def test_adding_one_value_at_a_time_bins_as_adding_them_all_at_once(monkeypatch):
     """`add` bisects a list of the edges, `add_many` searches the array: the same bins, at the
     edges themselves, beyond both ends, and for inf and nan."""
     rng = np.random.default_rng(7)
@@ -63,3 +64,11 @@ def test_adding_one_value_at_a_time_bins_as_adding_them_all_at_once():
         one.add(float(x))
     many.add_many(xs)
     assert np.array_equal(one.counts, many.counts) and one.count == many.count == len(xs)
+    few, counted = LogHistogram(1e-5, 1e3), LogHistogram(1e-5, 1e3)  # add_many's two paths, 7 at a time
+    for k in range(0, len(xs), 7):
+        few.add_many(xs[k:k + 7])
+        monkeypatch.setattr(stats, "FEW", 0)
+        counted.add_many(xs[k:k + 7])
+        monkeypatch.undo()
+    assert np.array_equal(few.counts, one.counts) and np.array_equal(counted.counts, one.counts)
+    assert few.count == counted.count == one.count and (few.min, few.max) == (counted.min, counted.max)

@@ -318,8 +318,9 @@ class FaultInjector:
             due.sort()  # tuples compare on those two alone (sorted runs: a merge)
         if not due:
             return due
-        for channel, count in Counter(entry[2] for entry in due).items():
-            self.stats[channel].released += count
+        stats = self.stats
+        for entry in due:
+            stats[entry[2]].released += 1
         if with_due:
             return [(channel, sender, payload, meta, due_s) for due_s, _, channel, sender, payload, meta in due]
         return [(channel, sender, payload, meta) for _, _, channel, sender, payload, meta in due]

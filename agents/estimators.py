@@ -41,6 +41,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hocbf_swarm.agents.margins import state_error_bound
+from hocbf_swarm.protocol.messages import Share
 from hocbf_swarm.spec import registry
 
 Array = npt.NDArray[np.float64]
@@ -64,6 +65,14 @@ class PeerState(NamedTuple):
     @property
     def input_stamp_s(self) -> float:
         return self.stamp_s if self.u_stamp_s is None else self.u_stamp_s
+
+
+def peer_of_share(sender: int, msg: Share) -> PeerState:
+    """What a share says of its sender, as a receiver keeps it when peers' states are shared
+    (not sensed): the same for every receiver (a decoded share's arrays are read-only)."""
+    base = msg.p.base  # a decoded share's p, v, u are thirds of one array (protocol/messages.py)
+    whole = base if base is not None and msg.v.base is base and msg.u.base is base else None
+    return PeerState(sender, msg.seq, msg.t, msg.p, msg.v, msg.u, None, whole)
 
 
 @dataclass(frozen=True)

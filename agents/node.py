@@ -29,8 +29,9 @@ from dataclasses import dataclass
 import numpy as np
 import zenoh
 
+from hocbf_swarm.agents.board import ShareBoard
 from hocbf_swarm.agents.controller import Controller, ControlOutput
-from hocbf_swarm.agents.estimators import PeerState
+from hocbf_swarm.agents.estimators import PeerState, peer_of_share
 from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.rules import share_grid
 from hocbf_swarm.protocol import keys
@@ -79,10 +80,12 @@ class RobotNode:
     """A robot's inbound links, its knowledge of the world, and its outbound messages."""
 
     def __init__(self, scenario: Scenario, robot_id: int, run_id: str, session: zenoh.Session,
-                 doorbell: Doorbell | None = None, intake: ShareIntake | None = None) -> None:
+                 doorbell: Doorbell | None = None, intake: ShareIntake | None = None,
+                 board: ShareBoard | None = None) -> None:
         """`doorbell` and `intake`: shared by the nodes one process hosts (`run_agents`), so
         that one wait wakes for any of them and each share is decoded and checked once
-        (protocol/intake.py)."""
+        (protocol/intake.py). `board`: in process, the shares come from it instead of a
+        subscription of this node's own (agents/board.py)."""
         self.s, self.id, self.run_id = scenario, robot_id, run_id
         self.dim, self.n = scenario.dim, scenario.n_robots
         self.lockstep = scenario.time.mode == "lockstep"
@@ -141,7 +144,10 @@ class RobotNode:
         self.scope: ScopedShares | None = None
         self.scope_counts = {"out_of_scope": 0, "handover_copies": 0, "departures": 0}
         self._forgot_for: tuple[int, ...] | None = None  # the own cell peers were last checked against
-        if grid is None and self.n <= PER_SENDER_MAX_ROBOTS and not hasattr(session, "subscribe_inproc"):
+        self.board = board
+        if board is not None:
+            board.join(self)
+        elif grid is None and self.n <= PER_SENDER_MAX_ROBOTS and not hasattr(session, "subscribe_inproc"):
             # One ring per peer over Zenoh (protocol/inbox.PerSender): a flood on robot k's share
             # key (an insider with its credentials) overwrites only robot k's shares. Its own key
             # too: a share in its name from another session is a forgery, counted as own_id.
@@ -273,6 +279,9 @@ class RobotNode:
     def _take_shares(self) -> None:
         """The shares that arrived, admitted (protocol/intake.py) into the injector. One loop
         over every peer's share each step: its lookups are taken out of it."""
+        if self.board is not None:
+            self.board.take(self)
+            return
         recv, admit, receive, reject = self.share_sub.try_recv, self.intake.admit, self.injector.receive, \
             self.rejects.reject
         me, lockstep, scope, raw = self.id, self.lockstep, self.scope, self.raw_share_seq
@@ -375,6 +384,8 @@ class RobotNode:
                 self._apply_sense(msg, at)
             else:
                 self._apply_share(sender, msg, at)
+        if self.board is not None:  # its shares' own queue (agents/board.py); independent of sensing's
+            self.board.release(self, now)
 
     def _apply_sense(self, msg: Sense, now: float) -> None:
         if not self.sense_seq.accept(WORLD, msg.step):
@@ -391,7 +402,9 @@ class RobotNode:
                         seq, u, u_stamp = self.unsensed_inputs.pop(nb.id, (0, np.zeros(self.dim), msg.t))
                     self.peers[nb.id] = PeerState(nb.id, seq, msg.t, nb.p, nb.v, u, u_stamp)
 
-    def _apply_share(self, sender: int, msg: Share, now: float) -> None:
+    def _apply_share(self, sender: int, msg: Share, now: float, peer: PeerState | None = None) -> None:
+        """Take in a released share. `peer`: `peer_of_share(sender, msg)` if already made (the
+        in-process board makes it once for every receiver: agents/board.py)."""
         if not self.share_seq.accept(sender, msg.seq):
             return
         if self.scope is not None and not self.scope.in_block(msg.p):  # it left this robot's range
@@ -411,9 +424,7 @@ class RobotNode:
                 return
             self.peers[sender] = PeerState(sender, msg.seq, known.stamp_s, known.p, known.v, msg.u, msg.t)
         else:
-            base = msg.p.base  # a decoded share's p, v, u are thirds of one array (protocol/messages.py)
-            whole = base if base is not None and msg.v.base is base and msg.u.base is base else None
-            self.peers[sender] = PeerState(sender, msg.seq, msg.t, msg.p, msg.v, msg.u, None, whole)
+            self.peers[sender] = peer if peer is not None else peer_of_share(sender, msg)
 
     # -- outbound --------------------------------------------------------------------------
     def control_step(self, seq: int) -> None:
@@ -550,7 +561,9 @@ class RobotNode:
                 "gap_messages": tracker.counts["gap_messages"], "accepted": tracker.counts["accepted"],
                 "delay_ms_sum": delays.total, "delay_ms_count": delays.count,
                 "delay_ms_max": delays.max if delays.count else 0.0,
-                "held": self.injector.held(channel)[0], "held_corrupted": self.injector.held(channel)[1],
+                "held": self.injector.held(channel)[0] + (self.board.held(self.id) if self.board and channel == "share"
+                                                          else 0),
+                "held_corrupted": self.injector.held(channel)[1],
             }
         if self.scope is not None:
             links["share"].update(self.scope_counts)

@@ -24,6 +24,7 @@ import os
 import uuid
 from pathlib import Path
 
+from hocbf_swarm.agents.board import ShareBoard
 from hocbf_swarm.agents.host import NodeHost
 from hocbf_swarm.agents.node import RobotNode
 from hocbf_swarm.protocol import keys
@@ -44,18 +45,22 @@ from hocbf_swarm.world.world import World
 log = logging.getLogger("world")
 
 
-def run_inproc(scenario: Scenario, run_dir: Path, run_id: str | None = None, rerun: str | None = None) -> int:
+def run_inproc(scenario: Scenario, run_dir: Path, run_id: str | None = None, rerun: str | None = None, *,
+               share_board: bool = True) -> int:
     """Run a lockstep scenario in this process; returns the world's exit code. SIGINT and
     SIGTERM end it as they end a world process (status "interrupted", exit 130), and their
     handlers are the caller's again afterwards. `rerun`: a .rrd file to record, or "spawn"
-    (world/live.py), as a world process takes it."""
+    (world/live.py), as a world process takes it. `share_board`: the nodes take their shares
+    from one board where it serves the run (agents/board.py); False gives each node its own
+    subscription, as over Zenoh (the same run: tests/test_board.py)."""
     if scenario.time.mode != "lockstep":
         raise ValueError("time.transport = 'inproc' runs lockstep only (realtime needs processes)")
     with StopFlag() as stop:
-        return _run(scenario, Path(run_dir), run_id or f"r{uuid.uuid4().hex[:10]}", stop, rerun)
+        return _run(scenario, Path(run_dir), run_id or f"r{uuid.uuid4().hex[:10]}", stop, rerun, share_board)
 
 
-def _run(scenario: Scenario, run_dir: Path, run_id: str, stop: StopFlag, rerun: str | None = None) -> int:
+def _run(scenario: Scenario, run_dir: Path, run_id: str, stop: StopFlag, rerun: str | None = None,
+         share_board: bool = True) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(run_dir / "scenario.json", scenario.to_dict())
     n = scenario.n_robots
@@ -75,7 +80,8 @@ def _run(scenario: Scenario, run_dir: Path, run_id: str, stop: StopFlag, rerun: 
     ctl_pub = world_session.declare_publisher(keys.control_key(run_id), **QOS["ctl"])
     world.doorbell, world.ctl_pub = doorbell, ctl_pub
     intake = ShareIntake.for_models(n, scenario.dim, world.models, scenario.control.rate_hz)
-    nodes = [RobotNode(scenario, i, run_id, InprocSession(bus), intake=intake) for i in range(n)]
+    board = ShareBoard(InprocSession(bus), run_id, capacity) if share_board and ShareBoard.serves(scenario) else None
+    nodes = [RobotNode(scenario, i, run_id, InprocSession(bus), intake=intake, board=board) for i in range(n)]
     host = NodeHost(nodes, doorbell, stop)
     processes += [{"role": "robot", "id": i, "pid": os.getpid(), "transport": "inproc"} for i in range(n)]
     out_of_run: set[int] = set()
@@ -86,6 +92,8 @@ def _run(scenario: Scenario, run_dir: Path, run_id: str, stop: StopFlag, rerun: 
         if action != "cont":
             out_of_run.add(robot)
             host.codes[robot] = 0  # the host skips it from now on
+            if board is not None:
+                board.leave(robot)
 
     world.process_faults.local_signal = signal_robot
 

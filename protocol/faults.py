@@ -229,6 +229,10 @@ class FaultInjector:
         self._counter = 0
         self.stats: dict[str, ChannelStats] = {c: ChannelStats() for c in CHANNELS}
 
+    def link(self, channel: str, sender: int) -> _Link:
+        """The link from `sender` on `channel` into this receiver: its faults and its generator."""
+        return self._links.get((channel, sender)) or self._link(channel, sender)
+
     def _link(self, channel: str, sender: int) -> _Link:
         key = (channel, sender)
         if key not in self._links:

@@ -722,7 +722,9 @@ def _typed_share(f: wire.ShareForm, dims: Dims) -> Share | None:
 
 
 def _typed_ids(ids: list[int]) -> bool:
-    return len(ids) <= MAX_ARRAY_LEN and all(0 <= j <= MAX_ROBOT_ID for j in ids)
+    """Robot ids (msgspec's ints) within the reference's limits: every one in range is the
+    smallest and the largest in range (each sensing message lists every robot alive)."""
+    return len(ids) <= MAX_ARRAY_LEN and (not ids or (min(ids) >= 0 and max(ids) <= MAX_ROBOT_ID))
 
 
 def _typed_sense(f: wire.SenseForm, dims: Dims) -> Sense | None:

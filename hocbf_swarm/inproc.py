@@ -10,7 +10,9 @@ delivered and answer, and the world then finds every answer on the bus. The rele
 the order irrelevant (a share sent at tick k is never visible in tick k), so the trajectory
 is the multi-process lockstep's, bit for bit (`trajectory_sha256`; tests/test_inproc.py).
 Each share's bytes are decoded and checked once for all receivers (protocol/intake.py: what
-a share is does not depend on who receives it; the shared message's arrays are read-only).
+a share is does not depend on who receives it; the shared message's arrays are read-only),
+and where it serves the run the nodes take their shares from one board (agents/board.py),
+each through its own links, sequence checks and release rule, to the same node state.
 
 Process faults act on the nodes: `kill` and `stop` take a robot out (it never answers again,
 as a killed or stopped process in lockstep), `cont` is then moot. Lockstep only: realtime

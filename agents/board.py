@@ -109,41 +109,47 @@ class ShareBoard:
         links = self._links.setdefault(me, {})
         held = self._held[me]
         arrivals = self._arrivals[me]
-        for batch in batches:
-            for item in batch:
-                sample, key_id, at_clock, outcome, peer = item
-                if key_id == me:  # its own: a robot's subscription is to the others' (remote only)
-                    continue
-                if at_clock != clock:
-                    try:
-                        outcome = admit(sample.key, sample.data, me, clock)
-                    except Rejected as err:
-                        outcome = err
-                    item[2], item[3] = clock, outcome
-                if isinstance(outcome, Rejected):
-                    reject("share", sample.key, outcome)
-                    continue
-                sender, msg = outcome
-                if peer is None:
-                    peer = item[4] = peer_of_share(sender, msg)
-                if msg.seq > raw.get(sender, -1):
-                    raw[sender] = msg.seq
-                stats.received += 1
-                link = links.get(sender)
-                if link is None:
-                    link = links[sender] = injector.link("share", sender)
-                arrivals += 1
-                if link.clean:
-                    stats.zero_delays += 1
-                    held.append((msg.t_sent, arrivals, sender, msg, peer))
-                    continue
-                if link.lost():
-                    stats.dropped_loss += 1
-                    continue
-                delay = link.delay()
-                stats.delays.add(delay)
-                held.append((msg.t_sent + delay, arrivals, sender, msg, peer))
-        self._arrivals[me] = arrivals
+        received = zero_delays = lost = 0  # the injector's counts, added once (below)
+        try:
+            for batch in batches:
+                for item in batch:
+                    sample, key_id, at_clock, outcome, peer = item
+                    if key_id == me:  # its own: a robot's subscription is to the others' (remote only)
+                        continue
+                    if at_clock != clock:
+                        try:
+                            outcome = admit(sample.key, sample.data, me, clock)
+                        except Rejected as err:
+                            outcome = err
+                        item[2], item[3] = clock, outcome
+                    if isinstance(outcome, Rejected):
+                        reject("share", sample.key, outcome)
+                        continue
+                    sender, msg = outcome
+                    if peer is None:
+                        peer = item[4] = peer_of_share(sender, msg)
+                    if msg.seq > raw.get(sender, -1):
+                        raw[sender] = msg.seq
+                    received += 1
+                    link = links.get(sender)
+                    if link is None:
+                        link = links[sender] = injector.link("share", sender)
+                    arrivals += 1
+                    if link.clean:
+                        zero_delays += 1
+                        held.append((msg.t_sent, arrivals, sender, msg, peer))
+                        continue
+                    if link.lost():
+                        lost += 1
+                        continue
+                    delay = link.delay()
+                    stats.delays.add(delay)
+                    held.append((msg.t_sent + delay, arrivals, sender, msg, peer))
+        finally:
+            stats.received += received
+            stats.zero_delays += zero_delays
+            stats.dropped_loss += lost
+            self._arrivals[me] = arrivals
 
     def release(self, node: RobotNode, now: float) -> None:
         """The shares the node holds that are due strictly before `now` (lockstep: never one

@@ -722,8 +722,8 @@ def _typed_share(f: wire.ShareForm, dims: Dims) -> Share | None:
 
 
 def _typed_ids(ids: list[int]) -> bool:
-    """Robot ids (msgspec's ints) within the reference's limits: every one in range is the
-    smallest and the largest in range (each sensing message lists every robot alive)."""
+    """Robot ids (msgspec's ints) within the reference's limits: all of them are in range
+    exactly when the smallest and the largest are (each sensing message lists every robot alive)."""
     return len(ids) <= MAX_ARRAY_LEN and (not ids or (min(ids) >= 0 and max(ids) <= MAX_ROBOT_ID))
 
 

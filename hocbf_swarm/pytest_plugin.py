@@ -11,7 +11,9 @@ a user's own tests, and the `integration` marker.
 
 Each run gets its own directory under the test's tmp_path (`swarm.runs` lists them); it runs
 over real processes and real Zenoh sessions unless the scenario or `transport="inproc"` says
-otherwise. At teardown any process of the test's runs still alive is killed by its pid (only a
+otherwise. It draws no figures and writes no rerun recording unless the scenario or the
+overrides set `world.figures` or `world.recording` (`swarm plot` and `swarm rerun` make them
+from a run's directory later). At teardown any process of the test's runs still alive is killed by its pid (only a
 process whose command line is one of this package's and names the run's directory), and the
 test fails if one was found: a run must leave none behind.
 """
@@ -40,12 +42,21 @@ class SwarmRunner:
         self.runs: list[Path] = []
 
     def run(self, scenario: Any = None, overrides: Any = (), **options: Any):
-        """hocbf_swarm.run(scenario, overrides, out=<a fresh directory>, **options)."""
-        from hocbf_swarm.api import run
+        """hocbf_swarm.run(scenario, overrides, out=<a fresh directory>, **options), without the
+        end's figures and rerun recording unless the scenario or the overrides set
+        world.figures or world.recording: a test wants the result, and for a short run those
+        two cost more than the run (`swarm plot RUN_DIR` and `swarm rerun RUN_DIR` make them
+        from the directory later)."""
+        from hocbf_swarm.api import run, scenario_tree
 
         out = self.root / f"run-{len(self.runs)}"
         self.runs.append(out)
-        return run(scenario, overrides, out, **options)
+        tree = scenario_tree(scenario, overrides)  # a Scenario object's tree sets every key: its own stand
+        world = tree.setdefault("world", {})
+        if isinstance(world, dict):  # anything else: the scenario's check names it
+            for key in ("figures", "recording"):
+                world.setdefault(key, False)
+        return run(tree, (), out, **options)
 
     def leftovers(self) -> list[int]:
         """The pids of this test's runs (from their summaries) whose processes are still alive

@@ -51,3 +51,13 @@ def test_the_swarm_fixture_gives_each_run_its_own_directory(swarm):
     assert first.run_dir != second.run_dir and swarm.runs == [first.run_dir, second.run_dir]
     assert first.trajectory_sha256 == second.trajectory_sha256
     assert swarm.leftovers() == []  # in process: no processes at all
+
+
+def test_the_swarm_fixture_leaves_the_figures_and_the_recording_to_be_asked_for(swarm, monkeypatch):
+    monkeypatch.delenv("RERUN")  # the suite's runs record no rerun view (conftest.py); these must be free to
+    quiet = swarm.run("case_study", {"duration_s": 1, "time.mode": "lockstep"}, transport="inproc")
+    asked = swarm.run("case_study", {"duration_s": 1, "time.mode": "lockstep", "world.figures": True,
+                                     "world.recording": True}, transport="inproc")
+    assert not list(quiet.run_dir.glob("*.png")) and not (quiet.run_dir / "recording.rrd").exists()
+    assert list(asked.run_dir.glob("*.png")) and (asked.run_dir / "recording.rrd").exists()
+    assert quiet.trajectory_sha256 == asked.trajectory_sha256 and quiet.completed

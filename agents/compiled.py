@@ -117,19 +117,30 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     seg[1:] = list(itertools.accumulate(lens))
     M = len(flat)
     if M:
-        ids_l, _, stamps, ps, vs, us, u_stamps, wholes = zip(*flat)
+        # One peer state is often every robot's (in process a share's is one object for all its
+        # receivers: agents/board.py): each distinct one is gathered once, then indexed.
+        distinct = {id(q): q for q in flat}
+        uniq = list(distinct.values())
+        take = None
+        if len(uniq) < M:
+            pos = {key: k for k, key in enumerate(distinct)}
+            take = np.fromiter(map(pos.__getitem__, map(id, flat)), dtype=np.int64, count=M)
+        G = len(uniq)
+        ids_l, _, stamps, ps, vs, us, u_stamps, wholes = zip(*uniq)
         # [p, v, u] of every peer: one concatenation of the shares' arrays where each has one
         # (PeerState.pvu), else of the three
         try:
-            PVU = np.concatenate(wholes).reshape(M, 3, d)
+            PVU = np.concatenate(wholes).reshape(G, 3, d)
         except ValueError:  # some peer has none (a None, or another size)
-            PVU = np.concatenate([a for q in flat for a in (q.p, q.v, q.u)]).reshape(M, 3, d)
+            PVU = np.concatenate([a for q in uniq for a in (q.p, q.v, q.u)]).reshape(G, 3, d)
         PVU = PVU.astype(float, copy=False)
-        P, PV, PU = (np.ascontiguousarray(PVU[:, i]) for i in range(3))
         stamp = np.array(stamps, dtype=float)
-        input_stamp = (stamp if u_stamps.count(None) == M
+        input_stamp = (stamp if u_stamps.count(None) == G
                        else np.array([t if ut is None else ut for t, ut in zip(stamps, u_stamps)], dtype=float))
         ids = np.array(ids_l, dtype=np.int64)
+        if take is not None:
+            PVU, stamp, input_stamp, ids = PVU[take], stamp[take], input_stamp[take], ids[take]
+        P, PV, PU = (np.ascontiguousarray(PVU[:, i]) for i in range(3))
     else:
         P = PV = PU = np.zeros((0, d))
         stamp = input_stamp = np.zeros(0)

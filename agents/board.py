@@ -48,11 +48,12 @@ class ShareBoard:
         `capacity` bounds what waits between two pumps, as each node's ring did."""
         self._arrived: deque = session.subscribe_inproc(keys.channel_wildcard(run_id, "share"), capacity, False)
         # Shares in the order they came, in batches: each batch is what arrived between two
-        # pumps, as (sample, the robot its key names).
+        # pumps, as [sample, the robot its key names, the clock it was admitted at, admission's
+        # outcome (sender and share, or the refusal), the peer state it makes].
         self._batches: list[list[tuple]] = []
         self._first = 0  # the number of the batch _batches[0]
         self._taken: dict[int, int] = {}  # robot -> batches it has taken
-        self._held: dict[int, list[tuple]] = {}  # robot -> (due, arrival, sender, share), not yet due
+        self._held: dict[int, list[tuple]] = {}  # robot -> (due, arrival, sender, share, peer), not yet due
         self._arrivals: dict[int, int] = {}  # robot -> shares it has taken in (ties of due time)
         self._links: dict[int, dict[int, object]] = {}  # robot -> sender -> its injector's link
 

@@ -72,6 +72,7 @@ class World:
         self.models = robot_models(scenario)
         # what an actuation may say of neighbour j's input: its model's bound (check_actuation)
         self._accel_bounds_sq = np.array([(m.accel_bound * (1.0 + 1e-6)) ** 2 for m in self.models])
+        self.max_report_age_s = scenario.duration_s + 60.0  # and its age's magnitude: within the run's length
         # Every robot's full state in one array, stepped by its model (models/fleet.py); the
         # centres p and their velocities v, which sensing and the monitor use, derived from it.
         self.fleet = Fleet(self.models)
@@ -213,7 +214,7 @@ class World:
         # An age may be negative: a peer's share can reach a robot before the world's sensing
         # of the same moment (a robot resumed after a stop lags by the stop). It only feeds
         # the u_hat_age_s statistics; what it may not be is absurd.
-        limit = self.s.duration_s + 60.0
+        limit = self.max_report_age_s
         if not all([abs(a) <= limit for a in ages]):  # a nan anywhere fails (Python's max skips one)
             raise Rejected("out_of_range", f"age_s in {list(ages)}")
         u_hat = nbrs.u_hat
@@ -254,7 +255,7 @@ class World:
         if not reports:
             return True
         ages = np.abs(np.array([a for r in reports for a in r.age_s], dtype=float))
-        if not ages.max() <= self.s.duration_s + 60.0:
+        if not ages.max() <= self.max_report_age_s:
             return False
         u_hat = np.concatenate([r.u_hat for r in reports])
         bounds_sq = self._accel_bounds_sq[[j for r in reports for j in r.ids]]

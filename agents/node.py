@@ -552,6 +552,9 @@ class RobotNode:
         for channel, tracker in (("share", self.share_seq), ("sense", self.sense_seq)):
             inj = self.injector.stats[channel]
             delays = self.delays_ms[channel]
+            held, held_corrupted = self.injector.held(channel)
+            if self.board is not None and channel == "share":
+                held += self.board.held(self.id)  # none of its shares is corrupted (agents/board.py)
             links[channel] = {
                 "received": inj.received, "dropped_loss": inj.dropped_loss,
                 "dropped_partition": inj.dropped_partition, "duplicated": inj.duplicated,
@@ -561,9 +564,7 @@ class RobotNode:
                 "gap_messages": tracker.counts["gap_messages"], "accepted": tracker.counts["accepted"],
                 "delay_ms_sum": delays.total, "delay_ms_count": delays.count,
                 "delay_ms_max": delays.max if delays.count else 0.0,
-                "held": self.injector.held(channel)[0] + (self.board.held(self.id) if self.board and channel == "share"
-                                                          else 0),
-                "held_corrupted": self.injector.held(channel)[1],
+                "held": held, "held_corrupted": held_corrupted,
             }
         if self.scope is not None:
             links["share"].update(self.scope_counts)

@@ -230,10 +230,8 @@ class FaultInjector:
         self.stats: dict[str, ChannelStats] = {c: ChannelStats() for c in CHANNELS}
 
     def link(self, channel: str, sender: int) -> _Link:
-        """The link from `sender` on `channel` into this receiver: its faults and its generator."""
-        return self._links.get((channel, sender)) or self._link(channel, sender)
-
-    def _link(self, channel: str, sender: int) -> _Link:
+        """The link from `sender` on `channel` into this receiver: its faults and its generator
+        (made on first use, seeded by the link)."""
         key = (channel, sender)
         if key not in self._links:
             faults = self.model.faults_for(channel, sender, self.receiver)
@@ -252,7 +250,7 @@ class FaultInjector:
         if partitions and any(p.cuts(channel, sender, self.receiver, now_s) for p in partitions):
             stats.dropped_partition += 1
             return
-        link = self._links.get((channel, sender)) or self._link(channel, sender)
+        link = self._links.get((channel, sender)) or self.link(channel, sender)
         if link.clean:
             self._counter += 1
             lane = self._lanes[channel]

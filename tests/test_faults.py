@@ -279,10 +279,10 @@ def test_a_simple_links_shortcut_draws_and_releases_as_the_general_path():
         for k in range(400):
             for sender in (1, 2, 3):
                 if name == "general":
-                    inj._link("share", sender).simple = False
+                    inj.link("share", sender).simple = False
                 inj.receive("share", sender, bytes([k % 256, sender]), k * 0.01)
             released += inj.release(k * 0.01)
         out[name] = (released, inj.stats["share"].as_dict())
-    assert fast._link("share", 1).simple
+    assert fast.link("share", 1).simple
     assert out["fast"] == out["general"]
     assert 0.2 < out["fast"][1]["injected_loss"] < 0.4 and out["fast"][1]["released"] > 0

@@ -99,9 +99,10 @@ class SafetyMonitor:
         self.min_h_obstacle = min(self.min_h_obstacle, step.min_h_obstacle)
         self.min_h_wall = min(self.min_h_wall, step.min_h_wall)
         self.steps += 1
-        if min(step.min_h_robot, step.min_h_obstacle, step.min_h_wall) < 0:
+        lowest = min(step.min_h_robot, step.min_h_obstacle, step.min_h_wall)
+        if lowest < 0:
             self.violation_steps += 1
-        if min(step.min_h_robot, step.min_h_obstacle, step.min_h_wall) < self._rearm_min or self._in_contact():
+        if lowest < self._rearm_min or self._in_contact():
             self._contacts(t, h_pair, h_obs, h_wall)  # nothing to book while every h is past its re-arm level
         self._goals(t, p)
         norms = _row_norms(u)

@@ -238,18 +238,14 @@ def held(p: Array, v: Array, u: Array, period_s: float) -> tuple[Array, Array]:
 
 
 def dcbf_rows(h_now: Array, after: Backup, u_b: Array, period_s: float, gamma: float,
-              share: Array | float = 1.0, floor_slack: Array | bool = True, alpha: float | None = None,
-              h_need: Array | None = None) -> Rows:
+              share: Array | float = 1.0, floor_slack: Array | bool = True, alpha: float | None = None) -> Rows:
     """Rows G u_i >= b of h(x_{k+1}) >= (1 - gamma T) h(x_k), linearised at u_b (see above).
 
     `after` is the barrier at x_{k+1} under u_b (and the neighbour's assumed input); `share`
-    the part of the slack robot i may use; `floor_slack` (per row) keeps S >= 0 where h_need >= 0,
-    the rows whose feasibility under u_b the braking argument guarantees. `h_need` is the
-    barrier at the clearance what is known needs now (default h_now); it is larger when
-    h_now's clearance reaches further ahead (derived margins held at one level,
-    agents/barriers/backup.py), and it decides where a row holds and where it recovers.
+    the part of the slack robot i may use; `floor_slack` (per row) keeps S >= 0 where h_now >= 0,
+    the rows whose feasibility under u_b the braking argument guarantees.
 
-    Recovery (with `alpha`, the inscribed radius of the input polygon): where h_need < 0 the
+    Recovery (with `alpha`, the inscribed radius of the input polygon): where h_now < 0 the
     condition asks h to rise by gamma T |h| in one step, which from rest is far more than any
     admissible input gives (the T^2/2 term is all there is), so the QP was infeasible, the
     robot braked, and the pair stayed inside for good. Such a row asks instead for at most
@@ -258,11 +254,10 @@ def dcbf_rows(h_now: Array, after: Backup, u_b: Array, period_s: float, gamma: f
     the full rate returns with h >= 0."""
     G = 0.5 * period_s**2 * after.grad_p + period_s * after.grad_v
     slack = after.h - (1.0 - gamma * period_s) * h_now
-    inside = h_now < 0 if h_need is None else h_need < 0
-    slack = np.where(np.asarray(floor_slack) & ~inside, np.maximum(slack, 0.0), slack)
+    slack = np.where(np.asarray(floor_slack) & (h_now >= 0), np.maximum(slack, 0.0), slack)
     need = -np.asarray(share) * slack  # G (u - u_b) >= need
     if alpha is not None:
         # never less than braking gives (an approaching pair brakes at least as hard as before)
         push = np.maximum(RECOVERY_SHARE * alpha * np.sqrt(np.einsum("kd,kd->k", G, G)) - G @ u_b, 0.0)
-        need = np.where(inside, np.minimum(need, push), need)
+        need = np.where(h_now < 0, np.minimum(need, push), need)
     return Rows(G, G @ u_b + need)

@@ -175,8 +175,7 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     if type(c0.barrier) is Backup:  # no relaxed fallback: the barrier's own answer (braking) is made in Python
         compiled_backup.backup_rows_and_qp(
             Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, float(c0.d_safe), float(c0.r_safe),
-            float(c0.setup.backup_gamma), bool(c0.auto_margin), float(c0.setup.margin_reserve_s),
-            estimator in EXTRAPOLATION, float(c0.dt_s),
+            float(c0.setup.backup_gamma), bool(c0.auto_margin), estimator in EXTRAPOLATION, float(c0.dt_s),
             -1.0 if c0.speed_limit is None else float(c0.speed_limit), float(c0.accel_bound), float(c0.alpha),
             *static_arrays(c0), ~np.asarray(ok), U, status, n_rows)
     else:
@@ -248,9 +247,8 @@ def warm(c: Controller) -> None:
                                 f2.copy(), f2.copy())
     if type(c.barrier) is Backup:
         compiled_backup.backup_rows_and_qp(f2, f2, f2, seg, i1, f2 + 1.0, f2.copy(), f2.copy(), f1.copy(), np.ones(1),
-                                           f1.copy(), np.ones(1), 0.1, 0.1, 1.0, False, 0.0, False, 0.02, -1.0,
-                                           1.0, 1.0, *static_arrays(c), np.zeros(1, dtype=bool), f2.copy(), i1.copy(),
-                                           i1.copy())
+                                           f1.copy(), np.ones(1), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 1.0, 1.0,
+                                           *static_arrays(c), np.zeros(1, dtype=bool), f2.copy(), i1.copy(), i1.copy())
         return
     core.rows_and_qp(f2, f2, f2, seg, i1, f2 + 1.0, f2.copy(), f2.copy(), f1.copy(), np.ones(1), f1.copy(),
                      np.ones(1), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 1.0, 1.0, *static_arrays(c), True,

@@ -130,7 +130,7 @@ def _pair(p_i, v_i, p_j, v_j, alpha, clearance, coef, grad_p, grad_v):
 
 
 @numba.njit(cache=True)
-def _row(h_now, h_after, h_need, grad_p, grad_v, u_b, period_s, gamma, share, floor, alpha, A, b, m):
+def _row(h_now, h_after, grad_p, grad_v, u_b, period_s, gamma, share, floor, alpha, A, b, m):
     """agents/backup.dcbf_rows for one row, into A[m], b[m]."""
     d = u_b.shape[0]
     g_ub, g2 = 0.0, 0.0
@@ -139,10 +139,10 @@ def _row(h_now, h_after, h_need, grad_p, grad_v, u_b, period_s, gamma, share, fl
         g_ub += A[m, k] * u_b[k]
         g2 += A[m, k] * A[m, k]
     slack = h_after - (1.0 - gamma * period_s) * h_now
-    if floor and h_need >= 0.0:
+    if floor and h_now >= 0.0:
         slack = max(slack, 0.0)
     need = -share * slack
-    if h_need < 0.0:
+    if h_now < 0.0:
         need = min(need, max(RECOVERY_SHARE * alpha * np.sqrt(g2) - g_ub, 0.0))
     b[m] = g_ub + need
 
@@ -271,15 +271,13 @@ def _static(p, v, alpha, walls, lower, upper, box_lower, box_upper, circle_centr
 
 @numba.njit(cache=True)
 def backup_rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, d_safe, r_safe, backup_gamma,
-                       auto, reserve_s, forward, period_s, speed_limit, accel_bound, alpha, walls, lower, upper,
-                       box_lower, box_upper, circle_centre, circle_radius, normals, offsets, tol, skip, U, status,
-                       n_rows):
+                       auto, forward, period_s, speed_limit, accel_bound, alpha, walls, lower, upper, box_lower,
+                       box_upper, circle_centre, circle_radius, normals, offsets, tol, skip, U, status, n_rows):
     """Stage 2 (module docstring) for every robot r with skip[r] False: U[r], status[r]
     (compiled_qp's SOLVED / INFEASIBLE / FAILED) and its number of rows. `auto` (control.margin
-    "auto"): each pair's clearance Backup._clearance at one level, reserve_s past the end of the
-    step (age + T + reserve_s, |v_j| + accel_bound (T + reserve_s)), and the one of what is
-    known now (age, |v_j|) deciding hold or recovery; `forward` for an estimator that brings j
-    forward at its velocity; otherwise d_safe + the estimator's margin, both."""
+    "auto"): each pair's clearance widened by Backup._clearance now (age, |v_j|) and at the end
+    of the step (age + T, |v_j| + accel_bound T), `forward` for an estimator that brings j forward
+    at its velocity; otherwise d_safe + the estimator's margin, both."""
     B, d = Y.shape
     n_poly = normals.shape[0]
     n_static = (2 * d if walls else 0) + box_lower.shape[0] + circle_centre.shape[0]
@@ -294,7 +292,6 @@ def backup_rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bo
     p1, v1, pj1, vj1 = np.empty(d), np.empty(d), np.empty(d), np.empty(d)
     u = np.empty(d)
     half_t2 = 0.5 * period_s ** 2
-    ahead = period_s + reserve_s
     for r in range(B):
         if skip[r]:
             continue
@@ -308,18 +305,19 @@ def backup_rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bo
         _static(p1, v1, alpha, walls, lower, upper, box_lower, box_upper, circle_centre, circle_radius, r_safe,
                 h_after, gp, gv, path, point, normal, knots)
         for i in range(m):
-            _row(h_now[i], h_after[i], h_now[i], gp[i], gv[i], u_b, period_s, backup_gamma, 1.0, True, alpha, A, bb, i)
+            _row(h_now[i], h_after[i], gp[i], gv[i], u_b, period_s, backup_gamma, 1.0, True, alpha, A, bb, i)
         for c in range(n_near[r]):
             row = seg[r] + c
             speed = 0.0
             for k in range(d):
                 speed += Ve[row, k] * Ve[row, k]
             speed = np.sqrt(speed)
-            if auto:  # one level over the step, and what its end needs (Backup.pair_rows_many)
-                level = _clearance(d_safe, age[row] + ahead, speed + accel_bound * ahead, bound[row], forward, alpha)
-                reserve = level - _clearance(d_safe, age[row], speed, bound[row], forward, alpha)
+            if auto:
+                now_c = _clearance(d_safe, age[row], speed, bound[row], forward, alpha)
+                after_c = _clearance(d_safe, age[row] + period_s, speed + accel_bound * period_s, bound[row],
+                                     forward, alpha)
             else:
-                level, reserve = d_safe + margin[row], 0.0
+                now_c = after_c = d_safe + margin[row]
             split = share[row] < 1.0
             if split:  # j keeps its share: it brakes over the step too, else moves with u_hat_j
                 _braking(Ve[row], alpha, period_s, u_j)
@@ -329,10 +327,10 @@ def backup_rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bo
             for k in range(d):
                 pj1[k] = Pe[row, k] + Ve[row, k] * period_s + half_t2 * u_j[k]
                 vj1[k] = Ve[row, k] + u_j[k] * period_s
-            h0 = _pair(y, v, Pe[row], Ve[row], alpha, level, coef, scratch, grad_v)
-            h1 = _pair(p1, v1, pj1, vj1, alpha, level, coef, grad_p, grad_v)
-            _row(h0, h1, h0 + reserve, grad_p, grad_v, u_b, period_s, backup_gamma, share[row] if split else 1.0,
-                 split, alpha, A, bb, m)
+            h0 = _pair(y, v, Pe[row], Ve[row], alpha, now_c, coef, scratch, grad_v)
+            h1 = _pair(p1, v1, pj1, vj1, alpha, after_c, coef, grad_p, grad_v)
+            _row(h0, h1, grad_p, grad_v, u_b, period_s, backup_gamma, share[row] if split else 1.0, split, alpha,
+                 A, bb, m)
             m += 1
         if speed_limit > 0.0:
             _speed_row(v, speed_limit, accel_bound, period_s, alpha, A, bb, m)

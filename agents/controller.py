@@ -146,15 +146,13 @@ class Controller:
         self.urgency_capability = 2 * self.alpha if np.isfinite(self.alpha) else 2 * self.accel_bound
         auto = control.margin == "auto"
         base = RobotSetup(model, self.dim, self.dt_s, self.gamma, control.braking_gamma, control.backup_gamma,
-                          self.alpha, self.accel_bound, 0.0, 0.0, self.obstacles, None, None, auto,
-                          control.margin_reserve_s)
+                          self.alpha, self.accel_bound, 0.0, 0.0, self.obstacles, None, None, auto)
         pair_margin, static_margin = (self.barrier.sampling_margins(base) if auto else (control.margin,) * 2)
         self.d_safe = robots.d_safe + model.output_offset_m + pair_margin
         self.r_safe = robots.r_safe + model.output_offset_m + static_margin
         self.setup = RobotSetup(model, self.dim, self.dt_s, self.gamma, control.braking_gamma, control.backup_gamma,
                                 self.alpha, self.accel_bound, self.d_safe, self.r_safe, self.obstacles,
-                                self.lower if self.walls else None, self.upper if self.walls else None, auto,
-                                control.margin_reserve_s)
+                                self.lower if self.walls else None, self.upper if self.walls else None, auto)
         self.auto_margin = auto
         # Robots of one key share a setup and a barrier's way of making rows (agents/batch.py
         # steps them together): the barrier's class, the model, the scenario, the distances.

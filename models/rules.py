@@ -72,9 +72,8 @@ def speed_limit_mps(s: Scenario) -> float | None:
     weakest brakes, largest acceleration bound and largest two output offsets, the clearance
     d_safe + offsets + margin (with `control.margin = "auto"`, the backup barrier's pair
     sampling margin, the largest of the built-in barriers'), the reaction time T + the share
-    delay bound, and the age T + the delay bound + T (+ control.margin_reserve_s for the
-    backup barrier's derived margins, whose clearance covers that much more). Refused, naming
-    the numbers, when the delay is unbounded or no positive speed is safe."""
+    delay bound, and the age T + the delay bound + T. Refused, naming the numbers, when the
+    delay is unbounded or no positive speed is safe."""
     c = s.control
     if c.speed_limit == "off":
         return None
@@ -99,12 +98,10 @@ def speed_limit_mps(s: Scenario) -> float | None:
             fail("control.speed_limit", "auto needs a bounded share delay; the jitter is unbounded (normal or "
                  "Pareto): set a speed", c.speed_limit)
         clearance = s.robots.d_safe + sum(offsets) + margin
-        # the age the rows' clearance covers: the backup barrier's derived one reaches the reserve further
-        age = delay + 2.0 * T + (c.margin_reserve_s if c.margin == "auto" and c.barrier == "backup" else 0.0)
-        limit = max_safe_speed(s.robots.sensing_radius, clearance, T + delay, age, alpha, u)
+        limit = max_safe_speed(s.robots.sensing_radius, clearance, T + delay, delay + 2.0 * T, alpha, u)
         if limit <= 0.0:
             fail("control.speed_limit", f"no speed is safe: robots first seen at R = {s.robots.sensing_radius} m "
-                 f"must brake {clearance:.3f} m apart with {age:.3f} s old knowledge; raise "
+                 f"must brake {clearance:.3f} m apart with {delay + 2 * T:.3f} s old knowledge; raise "
                  "robots.sensing_radius", c.speed_limit)
         return limit
     return derived(s, "speed_limit", compute)

@@ -134,11 +134,6 @@ class Control:
     # m, added to d_safe and r_safe in the robots' barriers (not the world's); "auto" derives it
     # per neighbour from the control period, u_max and the age of what is known (agents/margins.py)
     margin: Margin = 0.02
-    # s, with margin = "auto" and the backup barrier: its clearance is held at one level over a
-    # step, the one what is known reaches this long after the step ends (growing older, and
-    # its speed at its bound), so pairs may close to it; knowledge renewed within the reserve
-    # keeps them sound, staler knowledge makes them recover (agents/barriers/backup.py)
-    margin_reserve_s: float = 0.04
     # m/s, a bound on the speed of each robot's safety output, kept by rows of its own in the QP
     # (agents/speed_limit.py). "auto": the fastest speed at which two robots that first see each
     # other at the sensing radius can still both brake in time (models/rules.py); "off": none
@@ -171,8 +166,6 @@ class Control:
         check_name("barrier", path + "barrier", self.barrier)
         check_positive(self.braking_gamma, path + "braking_gamma")
         check_positive(self.backup_gamma, path + "backup_gamma")
-        if not (math.isfinite(self.margin_reserve_s) and self.margin_reserve_s >= 0):
-            fail(path + "margin_reserve_s", "must be a finite number of seconds >= 0", self.margin_reserve_s)
         if self.backup_gamma > self.rate_hz:
             fail(path + "backup_gamma", f"must be at most rate_hz={self.rate_hz} (1 - gamma T >= 0)",
                   self.backup_gamma)

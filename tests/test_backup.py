@@ -149,8 +149,7 @@ def test_every_row_of_a_crowded_robot_is_met_by_braking(rng):
         now_static = backup.static_backup(p[0], v[0], ctrl.alpha, ctrl.lower, ctrl.upper, ctrl.obstacles.box_lower,
                                           ctrl.obstacles.box_upper, ctrl.obstacles.circle_centre,
                                           ctrl.obstacles.circle_radius, ctrl.r_safe)
-        # the safe set of the braking argument: h >= 0 at the clearance of what is known now
-        clear = Backup._clearance(ctrl.setup, nb, nb.age_s, nb.speed_mps)
+        clear = Backup._clearance(ctrl.setup, nb, np.zeros(len(near)), nb.speed_mps)
         now_pair = backup.pair_backup(p[0], v[0], np.array([e.p for e in estimates]),
                                       np.array([e.v for e in estimates]), ctrl.alpha, clear)
         if now_static.h.min() < 0 or now_pair.h.min() < 0:

@@ -242,12 +242,11 @@ def test_the_backup_kernels_rows_are_agents_backups(d):
         assert np.abs(GV - ref.grad_v).max() <= 1e-9
         u_b = backup.braking_input(v, alpha, 0.02)
         h_now = H + rng.normal(size=rows) * 0.05  # some rows inside (h < 0): the recovery rule
-        h_need = h_now + rng.choice([0.0, 0.03], size=rows)  # and some held (h < 0 <= h_need)
         share, floor = float(rng.choice([0.5, 1.0])), bool(rng.random() < 0.5)
         A, b = np.empty((rows, d)), np.empty(rows)
         for i in range(rows):
-            cb._row(h_now[i], H[i], h_need[i], GP[i], GV[i], u_b, 0.02, 5.0, share, floor, alpha, A, b, i)
-        ref_rows = backup.dcbf_rows(h_now, ref, u_b, 0.02, 5.0, share, floor, alpha, h_need)
+            cb._row(h_now[i], H[i], GP[i], GV[i], u_b, 0.02, 5.0, share, floor, alpha, A, b, i)
+        ref_rows = backup.dcbf_rows(h_now, ref, u_b, 0.02, 5.0, share, floor, alpha)
         assert np.abs(A - ref_rows.A).max() <= 1e-12 and np.abs(b - ref_rows.b).max() <= 1e-9
     for forward in (False, True):
         near = SimpleNamespace(accel_bound=np.full(50, 2.0), extrapolation=("velocity" if forward else "none",) * 50,

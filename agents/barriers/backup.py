@@ -11,23 +11,9 @@ rather than braking where it is for good.
 Margins (`control.margin = "auto"`): the linearisation in u_i leaves out at most
 3 (T (u_max + alpha))^2 / (4 alpha) per end, plus alpha T^2 / 8 (the sampled braking stops
 within the step, beyond the continuous stop point); a pair has two ends. A stale neighbour
-widens the clearance c(a, s) by its position error and by how far a velocity error e_v can
-shift its braking path, e_v (|v_j| + e_v) / alpha, for what is known of j at age a with
-speed s.
-
-The clearance grows as what is known ages, and is held at one level over the step, now and
-at its end alike: L = c(a + T + R, |v_j| + u_max (T + R)), R = `control.margin_reserve_s`.
-It covers what is known of j until R after the end of the step, so knowledge renewed within
-R keeps the rows sound; a pair at rest may close to L. Where a pair is inside L but not
-inside c(a, |v_j|), the clearance of what is known now, its row holds (braking meets it,
-approaching does not: a lost message or a burst only stops the pair); inside c(a) it
-recovers (a push out, `dcbf_rows`). Rows with c(a) now and c(a + T) at the end of the step,
-as first built, paid the growth over the step from the rate's allowance gamma T h: a pair at
-rest with a steady age stopped where gamma T h = c(a + T) - c(a), ~0.1 m outside c(a) under
-100 ms of delay (an implicit reserve of 1 / gamma), so robots that had to pass side by side
-did not. Recovery from c(a + T) instead of c(a) was tried: a burst of lost messages then
-pushed whole packed rings at once, the QPs were infeasible and the robots braked
-(`swap16_offset` under bursts: 5 of 16 goals in 30 s, against 16).
+widens the clearance by its position error and by how far a velocity error e_v can shift its
+braking path, e_v (|v_j| + e_v) / alpha, taken at the end of the step with the state a period
+older and j's speed up by u_max T, so a margin that grows is paid for before it has grown.
 
 Beyond the double integrator (every planar model):
 - a model whose output has relative degree 2 and that brakes it along its velocity at
@@ -109,18 +95,16 @@ class Backup:
             return [self.pair_rows_many(robot, [s], [n])[0] for s, n in zip(states, nears)]
         y, y_dot, near = flat
         if robot.auto_margin:
-            # One level over the step: the clearance reached margin_reserve_s after its end
-            # (module docstring); the one of what is known now decides hold or recovery.
-            ahead = robot.period_s + robot.margin_reserve_s
-            level = self._clearance(robot, near, near.age_s + ahead, near.speed_mps + robot.accel_bound * ahead)
-            need = self._clearance(robot, near, near.age_s, near.speed_mps)
+            now = self._clearance(robot, near, near.age_s, near.speed_mps)
+            after = self._clearance(robot, near, near.age_s + robot.period_s,
+                                    near.speed_mps + robot.accel_bound * robot.period_s)
             if near.fixed_radius_m is not None:  # robots known braked: their discs (agents/topology.braked_disc)
-                level, need = level + near.fixed_radius_m, need + near.fixed_radius_m
+                now, after = now + near.fixed_radius_m, after + near.fixed_radius_m
         else:
             pos_err, _ = knowledge_errors(near, robot.period_s, False)
-            level = need = robot.d_safe + pos_err
+            now = after = robot.d_safe + pos_err
         assert y_dot is not None  # relative degree 2
-        rows = self._rows(robot, np.stack([s.y_dot for s in states]), y, y_dot, near, nears, level, level - need)
+        rows = self._rows(robot, np.stack([s.y_dot for s in states]), y, y_dot, near, nears, now, after)
         return [in_inputs(robot, st, r) for st, r in zip(states, rows)]
 
     @staticmethod
@@ -151,10 +135,9 @@ class Backup:
 
     @staticmethod
     def _rows(robot: RobotSetup, v_robots: Array, p: Array, v: Array, near: Neighbours, nears: list[Neighbours],
-              clearance: Array, reserve: Array) -> list[Rows]:
-        """The discrete-time rows of the neighbours at one clearance now and at the end of the
-        step; `reserve` how much of it what is known now does not need (h + reserve < 0:
-        recover); p, v are each pair's robot's (one row per pair), v_robots each robot's."""
+              now_clearance: Array, after_clearance: Array) -> list[Rows]:
+        """The discrete-time rows of the neighbours, now and at the end of the step; p, v are
+        each pair's robot's (one row per pair), v_robots each robot's."""
         dt, alpha = robot.period_s, robot.alpha
         counts = [len(n) for n in nears]
         u_robots = backup.braking_input(v_robots, alpha, dt)
@@ -168,18 +151,17 @@ class Backup:
         k = len(near)
         p_next, v_next = backup.held(p, v, u_b, dt)
         pj_next, vj_next = backup.held(near.p, near.v, u_j, dt)
-        level = np.broadcast_to(clearance, (k,))
         both = backup.pair_backup(np.concatenate([p, p_next]), np.concatenate([v, v_next]),
                                   np.concatenate([near.p, pj_next]), np.concatenate([near.v, vj_next]), alpha,
-                                  np.concatenate([level, level]))
+                                  np.concatenate([np.broadcast_to(now_clearance, (k,)),
+                                                  np.broadcast_to(after_clearance, (k,))]))
         part = np.where(split, share, 1.0)
-        h_need = both.h[:k] + reserve
         out = []
         bounds = np.cumsum([0] + counts)
         for r, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):  # G @ u_b: robot by robot
             after = backup.Backup(both.h[k + a:k + b], both.grad_p[k + a:k + b], both.grad_v[k + a:k + b])
             out.append(backup.dcbf_rows(both.h[a:b], after, u_robots[r], dt, robot.backup_gamma, part[a:b],
-                                        floor_slack=split[a:b], alpha=alpha, h_need=h_need[a:b]))
+                                        floor_slack=split[a:b], alpha=alpha))
         return out
 
     def on_infeasible(self, robot: RobotSetup, state: RobotState, qp, status):

@@ -56,9 +56,6 @@ class RobotSetup:
     lower: Array | None  # the workspace's corners when its faces are walls, else None
     upper: Array | None
     auto_margin: bool  # control.margin = "auto": margins from the age of what is known
-    # s, with auto_margin: how long past the end of a step the backup barrier's clearance
-    # already covers what is known growing older (control.margin_reserve_s)
-    margin_reserve_s: float = 0.0
 
 
 @dataclass(frozen=True)

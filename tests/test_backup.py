@@ -1,6 +1,7 @@
 """Backup barriers (agents/backup.py): h against a brute-force minimum over the braking
 trajectories, gradients against finite differences, the tail property that makes braking a
-feasible input for every row at once, and the discrete-time condition over a real step."""
+feasible input for every row at once, the discrete-time condition over a real step, and a
+head-on pair under loss bursts that a variant of the rows let collide."""
 
 from __future__ import annotations
 
@@ -162,3 +163,21 @@ def test_every_row_of_a_crowded_robot_is_met_by_braking(rng):
         assert out.status.value in ("solved", "backup")
         tested += 1
     assert tested > 30
+
+
+def test_a_head_on_pair_closing_fast_under_loss_bursts_keeps_apart(tmp_path):
+    """Found by the five-seed stress sweep of a variant that held the derived margins at one
+    level over a step (docs/crowds.md: tried, not adopted): in the blocked corridor two robots
+    close head-on at ~2.2 m/s each, and a Gilbert-Elliott burst longer than that variant's
+    reserve left braking too late (min h -0.062 m^2, then frozen inside). The rows as they are
+    keep the growth of the margin paid as it comes: the pair stops apart."""
+    from hocbf_swarm.api import run
+
+    bursts = ["network.loss_model=gilbert_elliott", "network.ge_p=5%", "network.ge_r=20%", "network.ge_1_h=100%",
+              "network.ge_1_k=0%"]
+    recommended = ["control.barrier=backup", "control.margin=auto", "estimator=split_predict",
+                   "control.speed_limit=auto", "control.core=compiled"]
+    result = run("stress/corridor_blocked", [*recommended, *bursts, "seed=2", "duration_s=6"], tmp_path / "run",
+                 transport="inproc", mode="lockstep")
+    assert result.completed and result.collisions == 0
+    assert result.summary["min_h_robot"] > 0.03

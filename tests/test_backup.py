@@ -172,12 +172,11 @@ def test_a_head_on_pair_closing_fast_under_loss_bursts_keeps_apart(tmp_path):
     reserve left braking too late (min h -0.062 m^2, then frozen inside). The rows as they are
     keep the growth of the margin paid as it comes: the pair stops apart."""
     from hocbf_swarm.api import run
+    from hocbf_swarm.suite import load_suite
 
-    bursts = ["network.loss_model=gilbert_elliott", "network.ge_p=5%", "network.ge_r=20%", "network.ge_1_h=100%",
-              "network.ge_1_k=0%"]
-    recommended = ["control.barrier=backup", "control.margin=auto", "estimator=split_predict",
-                   "control.speed_limit=auto", "control.core=compiled"]
-    result = run("stress/corridor_blocked", [*recommended, *bursts, "seed=2", "duration_s=6"], tmp_path / "run",
-                 transport="inproc", mode="lockstep")
+    suite = load_suite("stress")  # the cell as the sweep ran it: its network and configuration
+    sets = [*suite.configs["recommended"], *suite.networks["bursts"], "control.core=compiled", "seed=2",
+            "duration_s=6"]
+    result = run("stress/corridor_blocked", sets, tmp_path / "run", transport="inproc", mode="lockstep")
     assert result.completed and result.collisions == 0
     assert result.summary["min_h_robot"] > 0.03

@@ -262,16 +262,22 @@ class Controller:
             return Neighbours(p=e.p, v=e.v, u_hat=e.u_hat, share=e.share, margin_m=e.margin_m, age_s=e.age_s,
                               speed_mps=e.speed_mps, extrapolation=(e.extrapolation,) * len(ids)
                               if isinstance(e.extrapolation, str) else e.extrapolation,
-                              accel_bound=self.accel_bounds[ids], fixed_radius_m=None, offsets_m=offsets,
+                              accel_bound=self._accel_bounds(ids, e.speed_mps, e.age_s), fixed_radius_m=None,
+                              offsets_m=offsets,
                               kinematic_speed_mps=kinematic)
         fixed = [e.fixed_radius_m for e in estimates]
+        age, speed = np.array([e.age_s for e in estimates]), np.array([e.speed_mps for e in estimates])
         return Neighbours(
             p=np.array([e.p for e in estimates]), v=np.array([e.v for e in estimates]),
             u_hat=np.array([e.u_hat for e in estimates]), share=np.array([e.share for e in estimates]),
-            margin_m=np.array([e.margin_m for e in estimates]), age_s=np.array([e.age_s for e in estimates]),
-            speed_mps=np.array([e.speed_mps for e in estimates]),
-            extrapolation=tuple(e.extrapolation for e in estimates), accel_bound=self.accel_bounds[ids],
+            margin_m=np.array([e.margin_m for e in estimates]), age_s=age, speed_mps=speed,
+            extrapolation=tuple(e.extrapolation for e in estimates), accel_bound=self._accel_bounds(ids, speed, age),
             fixed_radius_m=np.array(fixed) if any(fixed) else None, offsets_m=offsets, kinematic_speed_mps=kinematic)
+
+    def _accel_bounds(self, ids: list[int], speed_mps: Array, age_s: Array) -> Array:
+        """What each neighbour's output can accelerate by until this step's input is replaced
+        (its state's age + T): what the derived margins integrate (agents/margins.py)."""
+        return self.book.accel_bounds_within(ids, speed_mps, np.asarray(age_s) + self.dt_s)
 
     def shared(self, x: Array, u: Array) -> tuple[Array, Array, Array]:
         """(y, y', y'') under the input just chosen: the world-frame share of (3.41)."""

@@ -58,6 +58,8 @@ class NeighbourBook:
         self.id = robot_id
         self.models = models
         self.accel_bounds = np.array([float(m.accel_bound) for m in models])
+        # robots whose acceleration bound is lower when slow (models/base.accel_bound_within)
+        self.speed_aware = np.array([bool(getattr(m, "speed_aware_accel_bound", False)) for m in models])
         # a kinematic robot's speed bound (its velocity jumps with each command: agents/margins.py)
         kinematic = np.array([float(m.speed_bound) if m.relative_degree == 1 else np.inf for m in models])
         self.kinematic_speeds = kinematic if np.isfinite(kinematic).any() else None
@@ -130,6 +132,19 @@ class NeighbourBook:
         if dead_at is None:
             return None
         return dead_at - peer.stamp_s + self.braking_after_s
+
+    def accel_bounds_within(self, ids: list[int] | Array, speed_mps: Array, horizon_s: Array) -> Array:
+        """Each neighbour's bound on ||y_j''|| over the next `horizon_s` from its reported speed:
+        the constant `accel_bound`, or its model's speed-aware bound where it has one."""
+        ids = np.asarray(ids, dtype=int)
+        bounds = self.accel_bounds[ids]
+        aware = self.speed_aware[ids]
+        if aware.any():
+            bounds = bounds.copy()
+            speed, horizon = np.broadcast_to(speed_mps, ids.shape), np.broadcast_to(horizon_s, ids.shape)
+            for k in np.flatnonzero(aware):
+                bounds[k] = float(self.models[ids[k]].accel_bound_within(speed[k:k + 1], horizon[k:k + 1])[0])
+        return bounds
 
     def estimate(self, peer: PeerState, now_s: float, y: Array, placed: bool = True) -> NeighbourEstimate:
         """The estimate of neighbour `peer` that robot i (its safety output at y) uses now.

@@ -73,6 +73,11 @@ class RobotModel(Protocol):
     extra_names: tuple[str, ...]  # state beyond what sensing's p and v carry (theta, s)
     accel_bound: float  # max ||y''|| under an admissible held input: bounds a share's u
 
+    def accel_bound_within(self, speed_mps: Array, horizon_s: Array) -> Array:
+        """max ||y''|| over the next `horizon_s` (k,) of robots whose output speed is now
+        `speed_mps` (k,): at most `accel_bound`, less where the bound grows with the speed."""
+        ...
+
     def state_from(self, p: Array, v: Array, extra: Array) -> Array:
         """The full state from sensing: the centre p, its velocity v, the `extra_names`."""
         ...
@@ -154,6 +159,12 @@ class ModelBase:
     def from_scenario(cls, s, params: dict):
         """The model for scenario `s` with robots.model_params.<name> = `params`."""
         return cls(**params)
+
+    speed_aware_accel_bound = False  # True where `accel_bound_within` is below `accel_bound`
+
+    def accel_bound_within(self, speed_mps: Array, horizon_s: Array) -> Array:
+        """The constant bound: what the model's acceleration can be at any speed."""
+        return np.full(np.shape(speed_mps), float(self.accel_bound))  # type: ignore[attr-defined]
 
     def step_many(self, x: Array, u: Array, dt_s: float, m: int) -> Array:
         """States (m + 1, N, nx): x, then after each of m steps with u held."""

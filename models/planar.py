@@ -321,6 +321,18 @@ class DynamicUnicycle(PlanarBody):
         """||p''|| = ||[a, s omega]|| at the limits."""
         return float(np.hypot(self.a_max, self.s_max * self.omega_max))
 
+    speed_aware_accel_bound = True
+
+    def accel_bound_within(self, speed_mps: Array, horizon_s: Array) -> Array:
+        """||p''|| = ||[a, s omega]|| <= hypot(a_max, omega_max |s|), and over a horizon t from
+        speed s_0, |s| <= min(s_max, |s_0| + a_max t) (not below s_0 if a robot already runs
+        faster than s_max): a robot slow now cannot turn its velocity fast. At rest this is
+        hypot(1, 4 a_max t) instead of 4.1 m/s^2 at the defaults, which is what lets slow
+        robots stand closer under a stale state (agents/margins.py)."""
+        s0 = np.abs(np.asarray(speed_mps, dtype=float))
+        reach = np.minimum(np.maximum(self.s_max, s0), s0 + self.a_max * np.maximum(np.asarray(horizon_s, float), 0.0))
+        return np.hypot(self.a_max, self.omega_max * reach)
+
     # `brake`: a = -sign(s) min(a_max, |s|/T), omega = 0: straight along the velocity
     brakes_along_velocity = True
 

@@ -103,3 +103,22 @@ def test_a_mixed_swarm_with_the_backup_barrier_under_delay_and_loss_reaches_ever
     assert result.completed and result.collisions == 0
     assert result.summary["goals_reached"] == 5
     assert result.summary["min_h_robot"] > 0
+
+
+def test_a_slow_dynamic_unicycle_is_known_to_turn_its_velocity_slowly():
+    """The derived margins integrate what each neighbour can accelerate by until this step's
+    input is replaced (controller._accel_bounds, models/base.accel_bound_within): a dynamic
+    unicycle at rest reported 0.1 s ago can reach |s| <= a_max (0.1 + T), so its velocity turns at
+    most omega_max times that; at its top speed the constant bound holds."""
+    s = load("stress/swap10_unicycle_dynamic", RECOMMENDED)
+    ctrl = Controller(s, 0)
+    model = robot_models(s)[1]
+    now, T = 2.0, s.control_period_s
+    y = ctrl.state(np.array([8.5, 5.0, np.pi, 0.0])).y
+    peers = [PeerState(1, 3, now - 0.1, np.array([7.0, 5.0]), np.zeros(2), np.zeros(2)),
+             PeerState(2, 3, now - 0.1, np.array([7.0, 6.0]), np.array([0.0, model.s_max]), np.zeros(2))]
+    near = ctrl.near(peers, [ctrl.estimate(q, now, y) for q in peers])
+    at_rest = np.hypot(model.a_max, model.omega_max * model.a_max * (0.1 + T))
+    assert near.accel_bound[0] == pytest.approx(at_rest, rel=1e-9)
+    assert near.accel_bound[0] < 0.5 * model.accel_bound
+    assert near.accel_bound[1] == pytest.approx(model.accel_bound, rel=1e-12)

@@ -239,3 +239,50 @@ def test_a_unicycle_step_traces_the_exact_arc_and_its_straight_limit():
     assert np.linalg.norm(after[0, :2] - centre) == pytest.approx(radius, rel=1e-12)
     assert after[0, 2] == pytest.approx(0.3 + 1.2 * dt)
     assert np.allclose(after[1, :2], 0.5 * dt * np.array([np.cos(-1.0), np.sin(-1.0)]))  # omega = 0: a line
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_speed_aware_acceleration_bound_holds_along_every_input_history_and_is_attained(name):
+    """models/base.accel_bound_within: over a horizon t from speed s_0, ||y''|| never exceeds
+    it under admissible inputs that keep the model's speed limit (the dynamic unicycle's own
+    row); it is never above the constant `accel_bound`; full throttle and full turn from s_0
+    reach it at the end of the horizon when that is below s_max."""
+    model = model_named(name)
+    if model.relative_degree != 2:
+        return  # a kinematic model's output acceleration is not what its margins bound
+    rng = np.random.default_rng(7)
+    dt = 0.004
+    for _ in range(60):
+        horizon = float(rng.uniform(0.02, 0.6))
+        x = random_state(model, rng, 1)
+        if name == "unicycle_dynamic":
+            x[0, 3] = rng.uniform(-1.0, 1.0) * model.s_max
+        speed0 = float(np.linalg.norm(model.output(x)[1][0]))
+        bound = float(model.accel_bound_within(np.array([speed0]), np.array([horizon]))[0])
+        assert bound <= model.accel_bound + 1e-12
+        for _ in range(int(round(horizon / dt))):
+            u = np.clip(random_input(model, rng, 1) * 10, *_input_box(model))  # at the corners, mostly
+            if name == "unicycle_dynamic" and abs(x[0, 3] + u[0, 0] * dt) > model.s_max:
+                u[0, 0] = 0.0  # the speed row's answer at the limit
+            assert float(np.linalg.norm(model.output_accel(x, u)[0])) <= bound + 1e-9
+            x = model.step(x, u, dt)
+    if name == "unicycle_dynamic":
+        s0, t = 0.2, 0.3
+        x = np.array([[0.0, 0.0, 0.0, s0]])
+        u = np.array([[model.a_max, model.omega_max]])
+        for _ in range(int(round(t / dt))):
+            x = model.step(x, u, dt)
+        reached = float(np.linalg.norm(model.output_accel(x, u)[0]))
+        assert reached == pytest.approx(float(model.accel_bound_within(np.array([s0]), np.array([t]))[0]), rel=1e-9)
+        assert reached < 0.6 * model.accel_bound  # and well below the constant bound
+
+
+def _input_box(model) -> tuple[np.ndarray, np.ndarray]:
+    """The model's input box (every built-in model of relative degree 2 has one, or a disc
+    inside it)."""
+    A, b = model.input_polytope()
+    if A.shape[0] == 2 * A.shape[1] and np.allclose(np.abs(A).sum(axis=1), 1.0):
+        hi = np.array([b[k] for k in range(A.shape[0]) if A[k].max() > 0])
+        return -hi, hi
+    r = float(np.min(b)) / np.sqrt(A.shape[1])  # a polygon round a disc: the box inside it
+    return -np.full(A.shape[1], r), np.full(A.shape[1], r)

@@ -97,7 +97,7 @@ class Backup:
         if robot.auto_margin:
             now = self._clearance(robot, near, near.age_s, near.speed_mps)
             after = self._clearance(robot, near, near.age_s + robot.period_s,
-                                    near.speed_mps + robot.accel_bound * robot.period_s)
+                                    near.speed_mps + near.accel_bound * robot.period_s)
             if near.fixed_radius_m is not None:  # robots known braked: their discs (agents/topology.braked_disc)
                 now, after = now + near.fixed_radius_m, after + near.fixed_radius_m
         else:

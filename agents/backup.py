@@ -225,6 +225,23 @@ def _closest_on_segment_to_boxes(p: Array, seg: Array, lower: Array, upper: Arra
     return lam, d_star[:, 0], n_star[:, 0]
 
 
+def braking_path_shift_m(vel_err: Array, speed_mps: Array, alpha: float,
+                         input_extrapolated: Array | list[bool]) -> Array:
+    """How far a velocity error e_v can move a braking path (each point of it, at each time):
+    at most e_v (|v| + e_v / 2) / alpha, |v| the speed the estimate was made from.
+
+    Braking at alpha from v, the velocity at time t is the shrinkage of v by alpha t,
+    v_hat max(|v| - alpha t, 0), a proximal map and so 1-Lipschitz: two paths from v and w
+    (|v - w| <= e_v) part at most e_v per unit time while both move, and once the slower has
+    stopped, at the other's speed ||w| - alpha t| with ||w| - |v|| <= e_v. Integrated:
+    e_v min(|v|, |w|) / alpha + e_v^2 / (2 alpha), attained by w parallel to v. min(|v|, |w|)
+    <= the reported speed for an estimate as received or at constant velocity; brought forward
+    with u_j (`input_extrapolated`), the estimate's speed may exceed the reported one by
+    u_max a = e_v / 2, so there e_v (|v| + e_v) / alpha."""
+    half = np.where(np.asarray(input_extrapolated, dtype=bool), 1.0, 0.5)
+    return vel_err * (speed_mps + half * vel_err) / alpha
+
+
 def braking_input(v: Array, alpha: float, period_s: float) -> Array:
     """u_b = -min(alpha, ||v|| / T) v/||v||: braking that stops within the step rather than
     reverse the velocity (0 at rest). Shape (..., d)."""

@@ -349,4 +349,4 @@ def _clearance(d_safe, age, speed, u_max, forward, alpha):
     a = max(age, 0.0)
     pos = (0.0 if forward else speed * a) + 0.5 * u_max * (a * a)
     vel = u_max * a
-    return d_safe + pos + vel * (speed + vel) / alpha
+    return d_safe + pos + vel * (speed + 0.5 * vel) / alpha  # agents/backup.braking_path_shift_m

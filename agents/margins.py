@@ -35,8 +35,9 @@ by the position error, closing faster by the speed error; `braking.worst_case`).
 h = d^2 - D^2 has no speed term, so the speed error widens D instead: psi_1 = h' + gamma h
 loses 2 d e_v, which a clearance D + e_v / gamma makes up for near the boundary (d ~ D).
 The backup barrier widens D by the position error and by how far a speed error can move j's
-braking path, e_v (|v_j| + e_v) / alpha; its discrete-time condition takes the clearance at
-the end of the step with the state a period older and j's speed up by u_max T, so a margin
+braking path, e_v (|v_j| + e_v / 2) / alpha (agents/backup.braking_path_shift_m); its
+discrete-time condition takes the clearance at the end of the step with the state a period
+older and j's speed up by its acceleration bound times T, so a margin
 that grows is paid for before it has grown (agents/controller.py, `_backup_pair_rows`).
 """
 

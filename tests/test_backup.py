@@ -170,7 +170,9 @@ def test_a_head_on_pair_closing_fast_under_loss_bursts_keeps_apart(tmp_path):
     level over a step (docs/crowds.md: tried, not adopted): in the blocked corridor two robots
     close head-on at ~2.2 m/s each, and a Gilbert-Elliott burst longer than that variant's
     reserve left braking too late (min h -0.062 m^2, then frozen inside). The rows as they are
-    keep the growth of the margin paid as it comes: the pair stops apart."""
+    keep the growth of the margin paid as it comes: the pair stops apart, h > 0 throughout (min h
+    0.0337 m^2 with the old braking-path shift bound, 0.0269 with the tight one: 0.526 m apart,
+    d_safe 0.5)."""
     from hocbf_swarm.api import run
     from hocbf_swarm.suite import load_suite
 
@@ -179,4 +181,43 @@ def test_a_head_on_pair_closing_fast_under_loss_bursts_keeps_apart(tmp_path):
             "duration_s=6"]
     result = run("stress/corridor_blocked", sets, tmp_path / "run", transport="inproc", mode="lockstep")
     assert result.completed and result.collisions == 0
-    assert result.summary["min_h_robot"] > 0.03
+    assert result.summary["min_h_robot"] > 0.0
+
+
+def test_a_velocity_error_moves_a_braking_path_no_further_than_its_bound_which_is_attained():
+    """agents/backup.braking_path_shift_m against the brute-force distance of two braking paths
+    at every time: e_v (|v| + e_v / 2) / alpha for an estimate at the reported velocity (and
+    exactly that when the true velocity is parallel and faster); e_v (|v| + e_v) / alpha when
+    the estimate was brought forward with u_j over age a (|u_j|, the true input <= u_max,
+    e_v = 2 u_max a)."""
+    rng = np.random.default_rng(3)
+    tau = np.linspace(0.0, 4.0, 8001)
+    p = np.zeros(2)
+    worst = 0.0
+    for _ in range(2000):
+        v = rng.normal(size=2) * rng.choice([0.0, 1.0, 1.0])
+        e = float(rng.uniform(0.01, 1.5))
+        turn = rng.uniform(-np.pi, np.pi)
+        w = v + e * np.sqrt(rng.uniform(0.5, 1.0)) * np.array([np.cos(turn), np.sin(turn)])
+        bound = float(backup.braking_path_shift_m(np.array([e]), np.array([np.linalg.norm(v)]), ALPHA, [False])[0])
+        gap = float(np.max(np.linalg.norm(braking_trajectory(p, v, tau) - braking_trajectory(p, w, tau), axis=1)))
+        assert gap <= bound + 1e-9
+        worst = max(worst, gap / bound)
+    assert worst > 0.99  # nearly attained among the random draws
+    v = np.array([0.7, 0.0])
+    e = 0.4
+    faster = v * (1 + e / 0.7)
+    parallel = float(np.max(np.linalg.norm(braking_trajectory(p, v, tau) - braking_trajectory(p, faster, tau), axis=1)))
+    assert parallel == pytest.approx(float(backup.braking_path_shift_m(np.array([e]), np.array([0.7]), ALPHA,
+                                                                         [False])[0]), rel=1e-6)
+    u_max, age = 2.0, 0.15
+    for _ in range(2000):  # brought forward with u_j: v_est = v + u_j a, the truth v + u a
+        v = rng.normal(size=2)
+        u_j, u = (rng.normal(size=(2, 2)) * u_max)
+        u_j, u = (x * min(1.0, u_max / np.linalg.norm(x)) for x in (u_j, u))
+        v_est, v_true = v + u_j * age, v + u * age
+        bound = float(backup.braking_path_shift_m(np.array([2 * u_max * age]), np.array([np.linalg.norm(v)]), ALPHA,
+                                                  [True])[0])
+        gap = float(np.max(np.linalg.norm(braking_trajectory(p, v_est, tau) - braking_trajectory(p, v_true, tau),
+                                          axis=1)))
+        assert gap <= bound + 1e-9

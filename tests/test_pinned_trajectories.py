@@ -105,6 +105,15 @@ CASES: dict[str, tuple[str, list[str]]] = {
 # stress_corridor_pass_recommended and lattice_12_scoped_recommended moved with OSQP only: one
 # more (inactive) row changes ADMM's iterates; DAQP's answer is the same to the bit, and so are
 # their outcomes (min h within 1e-8).
+# S (SHIFT): the nine hashes of the three recommended cases (here, in PINNED and in
+# PINNED_COMPILED) moved on purpose when the backup barrier's bound on how far a velocity error
+# moves a braking path became the tight one, e_v (|v_j| + e_v / 2) / alpha instead of
+# e_v (|v_j| + e_v) / alpha (agents/backup.braking_path_shift_m): the derived clearances shrink
+# (by e_v^2 / (2 alpha), 0.02 m at rest with a 0.14 s old state). Outcomes, exact / OSQP /
+# compiled alike: 0 collisions and the same goals; stress_swap8_recommended_delay_loss min h
+# 0.1803 -> 0.1282, infeasible steps 4 -> 9 (OSQP: 4 + 2 backup -> 9 + 5 backup);
+# stress_corridor_pass_recommended min h 0.0424 -> 0.0355; lattice_12_scoped_recommended
+# 0.0318 -> 0.0261. Over the stress suite at five seeds: docs/crowds.md.
 PINNED_OSQP: dict[str, str] = {
     "case_study": "73065ad22d6d9cdf0cd7843747a6c69f869a6f5e4781cf729ae81b3afe88aca2",
     "crossing": "994d929b1eb1a6b96767c68d08142e7dfb5dff38e7ba3221c9dfc1600871c5c4",
@@ -114,9 +123,9 @@ PINNED_OSQP: dict[str, str] = {
     "swap_circle_robust_sensed": "d4ac8b8f12807175f04a1f3a27a2774121408ea4f6dffeb58de5f11a232be49a",
     "swap_circle_zero_corrupt_all_channels": "6889b6252ba8446af12dc5a322b5a035e69309b2bb122754ff6d53c0624e2d1d",
     "stress_swap8_thesis_delay_loss": "ead97608187d127777f6841358867b80fccf735b7ad68e34fb36cac2ceabeb8e",
-    "stress_swap8_recommended_delay_loss": "3348fb41d4c95b954943307620de090ddf2a6b2585b2be9b4390f268117ad466",  # R
+    "stress_swap8_recommended_delay_loss": "ae717a1c8f43cbf08e69eac99586c032c1491a2ec982f637b27abb1fbccb32b4",  # R, S
     "stress_swap8_braking_split_bursts": "1d2b4481c798f5646383d94038938ebb3b300727ca6772b1eac47f6f4ffa4915",
-    "stress_corridor_pass_recommended": "6353e7a522ce57975bf578726a2e8618934dcebf32b502ee5c9a2bd4875cca41",  # R
+    "stress_corridor_pass_recommended": "cc325ee0bc3d54add0c4f7e7e5f04ecd6eed0a1c740b70a040fa401ff2b0c029",  # R, S
     "formation_rigid": "20c9fc56585bf994dc476bac0fcc665f3013771a0d17c4ba451c8fba95abf07b",
     "formation_scale_rotate": "cda94b150a65d0a864eaf39b874c206c139431f773468abdd1ccc9d5b898ab19",
     "formation_morph": "ad212ccfa85a707b5304216373a680eeaf9f7ce4c799244abb0732c8343e9fd6",
@@ -130,7 +139,7 @@ PINNED_OSQP: dict[str, str] = {
     "case_study_omni": "b45d604dd9b7ad2835855024abdea5e471b77b3df1e2511eee15f4d604f67120",
     "case_study_unicycle_dynamic": "e20f734f7f8ca952e8b7f3ec4940d260ce551b40a638fe49c3c052346868909d",
     "lattice_12_scoped": "3b7cc03bffa5056740db459e260148485dbd50b201117c9878e877110884873a",
-    "lattice_12_scoped_recommended": "9f5384d92f9fb1c81e5dbc2173a5beefb33ee177027dbb01f8e5a77721e904e7",  # R
+    "lattice_12_scoped_recommended": "e4ae86191e9452f4fc97a3e982432dea6ff6d938b2d7b0103b470e1c1d2b6502",  # R, S
     "case_study_6s": "d39689e15cd8129e101a98b595e4c414a863a2cbd1f908a5369a542ad68dedbb",
 }
 
@@ -147,9 +156,9 @@ PINNED: dict[str, str] = {
     "swap_circle_robust_sensed": "d5a8cb0e4b2478ef25f3177489c10f62fde01633f8e841cc91bcf5dd111dda5d",
     "swap_circle_zero_corrupt_all_channels": "70f5c8871208cd8abf787d482fea6b967b40206373ae4c4d54cd5ec51e943bbf",
     "stress_swap8_thesis_delay_loss": "c76936c30207286e0028b33cb7776dc7504105c32977accadf3e7478d442a51b",
-    "stress_swap8_recommended_delay_loss": "685af584b562f9b47f937f5e7802bc135fd8558aa8c25619894e1d382c9af75d",  # R
+    "stress_swap8_recommended_delay_loss": "f6c49d2765c6fbfb025551d738584347260178ebfdb1cac8b6dfc694c80ca59e",  # R, S
     "stress_swap8_braking_split_bursts": "556cbbcaec3e25330be419a0d47c6379ae1ee91d09fd5d47620cfd5c27e2e0d5",
-    "stress_corridor_pass_recommended": "61370a99e6dfe2e56388335585d4bebbf5c9ffa68ded8c7f1e357ff590f22546",
+    "stress_corridor_pass_recommended": "07aa5072719c3150aa1ec360e147a603cac5334e864c20882dc85e1401c96828",  # S
     "formation_rigid": "5a1982d4254960debe9b705968d53412a352d4f34ae463aa2905192f46e7aedc",
     "formation_scale_rotate": "e92f1d9249e631d6d1c4903de06b40c03545a8af0a8f0ed1ea83ffe22b4cf6ed",
     "formation_morph": "1a40683fead4b98b502907bed348fa44996d9dbc0713e9eb6ebf58bf23fe02f2",
@@ -163,7 +172,7 @@ PINNED: dict[str, str] = {
     "case_study_omni": "d164e0183a9b0918643a226fc64ebb62c64bbc120ed2441da9a63812bad73a7a",
     "case_study_unicycle_dynamic": "226aea59eaa4fa0d18fb86a3f83b8237608428279006154c2c3ee48eafa8b9e5",
     "lattice_12_scoped": "1bdb2cf0637894fc32800c4818a785f483485429e0843db6a281d61198ebd5c1",
-    "lattice_12_scoped_recommended": "b3c418f44596f9af2dd56ead8d2fdac78cac6b78b45ddce3e58b1d2e7f6a9c89",
+    "lattice_12_scoped_recommended": "233b3e2bc6d41f1ffded39b3a3b88fc8be646e322acf7197dcb32a78d8e4d0bc",  # S
     "case_study_6s": "9d0dbb9c8d4e8bdbc4f062c616a9b4bf6641ca11f6b30f98e9bb38747466a85b",
 }
 
@@ -184,9 +193,9 @@ PINNED_COMPILED: dict[str, str] = {
     "stress_swap8_braking_split_bursts": PINNED["stress_swap8_braking_split_bursts"],
     # the recommended configuration (the backup barrier): the Python runs' collisions, goals,
     # QP statuses, and min h to 1e-14
-    "stress_swap8_recommended_delay_loss": "37fc914746b3243e0f2d9df051179f382f8dd38dd8d1503c23774798152684fc",
-    "stress_corridor_pass_recommended": "d2907bcc6bf88f05029543d882889db707d4377d8a798acfde4f473dd7235597",
-    "lattice_12_scoped_recommended": "1e03a419a229beec97cb55c0c245e9dca15ae9475ec084d2b4eff2477e50cf64",
+    "stress_swap8_recommended_delay_loss": "27a4a768f6d9f410ae6af616f388b20a39377c1a4eadc0d6eef9479fb46f48ab",  # S
+    "stress_corridor_pass_recommended": "6d4d2b26ea2ad891996a3d04ed457ee4199c3696279d9fd8d43d48db4c262f3f",  # S
+    "lattice_12_scoped_recommended": "a7fe9834dfcad9bc333326d7fad0a92d7c0c957116c927fab1fc9cbe4c0ac921",  # S
 }
 
 

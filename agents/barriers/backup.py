@@ -125,10 +125,10 @@ class Backup:
     @staticmethod
     def _clearance(robot: RobotSetup, near: Neighbours, age: Array, speed: Array) -> Array:
         """d_safe (with its sampling margin) widened by what j's stale state may hide: the
-        position error, and the shift of j's braking path that a velocity error e_v can make,
-        at most e_v (|v_j| + e_v) / alpha (none for a kinematic j, which stops where it is)."""
+        position error, and the shift of j's braking path that a velocity error e_v can make
+        (agents/backup.braking_path_shift_m; none for a kinematic j, which stops where it is)."""
         pos_err, vel_err = state_errors(age, speed, near.accel_bound, near.extrapolation, near.kinematic_speed_mps)
-        shift = vel_err * (speed + vel_err) / robot.alpha
+        shift = backup.braking_path_shift_m(vel_err, speed, robot.alpha, [k == "input" for k in near.extrapolation])
         if near.kinematic_speed_mps is not None:  # a kinematic neighbour's braking path is where it is: no shift
             shift = np.where(np.isfinite(near.kinematic_speed_mps), 0.0, shift)
         return robot.d_safe + pos_err + shift

@@ -170,8 +170,7 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
         if sidestepping and counts[r]:
             desired[r] = nominal[r] + sidestep[r]
         if c.deadlock is not None:
-            reroute = None if c.router is None else (lambda c=c, r=r: c.route_nominal(Y[r], V[r], Y[r]))
-            desired[r] = c.deadlock.nominal(nows[members[r]], Y[r], V[r], desired[r], c.goal, nominal[r], reroute)
+            desired[r] = c.deadlock.nominal(nows[members[r]], Y[r], V[r], desired[r], c.goal, nominal[r])
     U, status, n_rows, relaxed = np.zeros((B, d)), np.zeros(B, np.int64), np.zeros(B, np.int64), np.zeros(B, bool)
     if type(c0.barrier) is Backup:  # no relaxed fallback: the barrier's own answer (braking) is made in Python
         compiled_backup.backup_rows_and_qp(

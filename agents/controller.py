@@ -62,7 +62,6 @@ from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.agents.qp_exact import relaxed_qp, safety_qp
 from hocbf_swarm.agents.speed_limit import speed_rows
 from hocbf_swarm.geometry.obstacles import ObstacleArrays
-from hocbf_swarm.geometry.route import Router
 from hocbf_swarm.models.base import RobotModel
 from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.rules import speed_limit_mps
@@ -162,11 +161,6 @@ class Controller:
         self.formation = scenario.formation
         self.formation_law = (FormationLaw(scenario, robot_id, self.book, self.obstacles)
                               if self.formation is not None else None)
-        # control.route (geometry/route.py): where the deadlock breaker's detours head round the boxes
-        self.router = (Router.build(self.goal, self.obstacles.box_lower, self.obstacles.box_upper, robots.r_safe,
-                                    self.lower, self.upper)
-                       if control.route == "visibility" and self.formation is None and len(self.obstacles.box_lower)
-                       else None)
         self.keep_right_gain = control.keep_right_gain
         self.keep_right_radius = control.keep_right_radius
         self.cap_exceeded_steps = 0  # steps at which the cap left a robot within R out
@@ -303,20 +297,6 @@ class Controller:
         target, target_vel = (self.goal, np.zeros(self.dim)) if law is None else law.slot(now_s)
         return target_vel - self.kp * (st.y - (target + (st.y - p))), target
 
-    def route_nominal(self, y: Array, y_dot: Array | None, p: Array) -> Array | None:
-        """The nominal's y^(r) towards the first corner of the route round the boxes from
-        centre p (`control.route`, geometry/route.py), what a detour of the deadlock breaker
-        follows; None where nothing is in the way (the detour turns the nominal instead)."""
-        if self.router is None:
-            return None
-        corner = self.router.target(p)
-        if corner is self.router.goal:
-            return None
-        aim = corner + (y - p)
-        if self.model.relative_degree == 2:
-            return -self.kp * (y - aim) - self.kv * y_dot
-        return -self.kp * (y - aim)
-
     def adjusted(self, desired: Array, st: RobotState, p: Array, sidestep: Array | None, goal: Array,
                  now_s: float) -> Array:
         """The desired y^(r) with the keep-right sidestep (`sidestep`, from near neighbours
@@ -329,8 +309,7 @@ class Controller:
             velocity = st.y_dot if st.y_dot is not None else self.last_output_velocity
             # stuck or not is judged by the unbiased nominal: a sidestep that cancels the pull to
             # the goal must not hide a standstill from the breaker
-            reroute = None if self.router is None else (lambda: self.route_nominal(st.y, st.y_dot, p))
-            desired = self.deadlock.nominal(now_s, p, velocity, desired, goal, intent, reroute)
+            desired = self.deadlock.nominal(now_s, p, velocity, desired, goal, intent)
         return desired
 
     def guided_nominal(self, x: Array, st: RobotState, desired: Array, near: Neighbours | None) -> tuple[Array, float]:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,7 +86,6 @@ class DeadlockBreaker:
     detours: int = 0
     hand: float = 1.0  # +1 clockwise; flipped when a detour brought the robot no nearer its goal
     detour_from_m: float | None = None  # the distance to the goal when the last detour began
-    routing: bool = False  # a detour following the route round the boxes (control.route)
 
     @classmethod
     def from_control(cls, control, goal_tolerance: float, u_max: float) -> DeadlockBreaker | None:
@@ -97,21 +95,10 @@ class DeadlockBreaker:
                    control.deadlock_speed, goal_tolerance, 0.1 * u_max)
 
     def nominal(self, now_s: float, p: Array, v: Array, u_nom: Array, goal: Array,
-                intent: Array | None = None, reroute: Callable[[], Array | None] | None = None) -> Array:
+                intent: Array | None = None) -> Array:
         """`u_nom` turned while detouring; `intent` is the nominal before any sidestep was added
         (None: `u_nom`), what "a nominal that wants to move" is judged by: a keep-right bias that
-        balances the pull to the goal leaves u_nom ~ 0 where the robot is as stuck as any.
-        `reroute` (control.route): the nominal towards the first corner of the route round the
-        boxes, or None where none is in the way. A detour that begins with one follows the
-        route (with the sidestep u_nom - intent) instead of the turn, until the robot sees its
-        goal: a fixed time leaves it short of the corner, and the pull to the goal takes it
-        back to the wall."""
-        if self.routing:
-            routed = None if reroute is None else reroute()
-            if routed is not None:
-                return routed + (u_nom - (u_nom if intent is None else intent))
-            self.routing = False
-            self.stuck_since = None
+        balances the pull to the goal leaves u_nom ~ 0 where the robot is as stuck as any."""
         if now_s < self.detour_until:
             return self._turned(u_nom)
         wants = u_nom if intent is None else intent
@@ -131,10 +118,6 @@ class DeadlockBreaker:
         if self.detour_from_m is not None and distance > self.detour_from_m - DETOUR_PROGRESS_M:
             self.hand = -self.hand  # that way led nowhere: try the other side
         self.detour_from_m = distance
-        routed = None if reroute is None else reroute()
-        if routed is not None:
-            self.routing, self.detour_until = True, -np.inf
-            return routed + (u_nom - (u_nom if intent is None else intent))
         return self._turned(u_nom)
 
     def _turned(self, u: Array) -> Array:

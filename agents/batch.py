@@ -79,7 +79,7 @@ def sidesteps(controllers: list[Controller], states: list[RobotState],
     for members in groups_of(controllers, with_sidestep):
         c = controllers[members[0]]
         biases = keep_right_biases(np.stack([states[k].y for k in members]), [nbs[k].p for k in members],
-                                   np.stack([controllers[k].target for k in members]), c.keep_right_gain,
+                                   np.stack([controllers[k].goal for k in members]), c.keep_right_gain,
                                    c.keep_right_radius, c.d_safe)
         for r, k in enumerate(members):
             out[k] = biases[r]

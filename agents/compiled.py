@@ -152,7 +152,7 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     Pe, Ve, Uh = np.zeros((M, d)), np.zeros((M, d)), np.zeros((M, d))
     margin, share, age, bound = np.zeros(M), np.zeros(M), np.zeros(M), np.zeros(M)
     nominal, sidestep = np.zeros((B, d)), np.zeros((B, d))
-    goals = np.array([c.goal if c.router is None else c.nominal_target(Y[r]) for r, c in enumerate(cs)], dtype=float)
+    goals = np.array([c.goal for c in cs], dtype=float)
     start = time.perf_counter()
     core.neighbours_and_nominal(Y, V, goals, seg, P, PV, PU, stamp, ids, c0.accel_bounds, now,
                                 float(c0.sensing_radius), float(c0.book.neighbour_timeout_s), estimator,
@@ -170,7 +170,7 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
         if sidestepping and counts[r]:
             desired[r] = nominal[r] + sidestep[r]
         if c.deadlock is not None:
-            desired[r] = c.deadlock.nominal(nows[members[r]], Y[r], V[r], desired[r], goals[r], nominal[r])
+            desired[r] = c.deadlock.nominal(nows[members[r]], Y[r], V[r], desired[r], c.goal, nominal[r])
     U, status, n_rows, relaxed = np.zeros((B, d)), np.zeros(B, np.int64), np.zeros(B, np.int64), np.zeros(B, bool)
     if type(c0.barrier) is Backup:  # no relaxed fallback: the barrier's own answer (braking) is made in Python
         compiled_backup.backup_rows_and_qp(

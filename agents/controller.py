@@ -62,7 +62,6 @@ from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.agents.qp_exact import relaxed_qp, safety_qp
 from hocbf_swarm.agents.speed_limit import speed_rows
 from hocbf_swarm.geometry.obstacles import ObstacleArrays
-from hocbf_swarm.geometry.route import Router
 from hocbf_swarm.models.base import RobotModel
 from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.rules import speed_limit_mps
@@ -162,12 +161,6 @@ class Controller:
         self.formation = scenario.formation
         self.formation_law = (FormationLaw(scenario, robot_id, self.book, self.obstacles)
                               if self.formation is not None else None)
-        # control.route (geometry/route.py): the nominal's target round the boxes, or the goal
-        self.router = (Router.build(self.goal, self.obstacles.box_lower, self.obstacles.box_upper, robots.r_safe,
-                                    self.lower, self.upper)
-                       if control.route == "visibility" and self.formation is None and len(self.obstacles.box_lower)
-                       else None)
-        self.target = self.goal  # where the nominal pulled at the last step (the goal without a route)
         self.keep_right_gain = control.keep_right_gain
         self.keep_right_radius = control.keep_right_radius
         self.cap_exceeded_steps = 0  # steps at which the cap left a robot within R out
@@ -299,16 +292,10 @@ class Controller:
         if self.model.relative_degree == 2:
             if law is not None:
                 return law.from_topology(st.y, st.y_dot, peers, now_s), self.goal
-            target = self.nominal_target(p)
+            target = self.goal
             return -self.kp * (st.y - (target + (st.y - p))) - self.kv * (st.y_dot - np.zeros(self.dim)), target
-        target, target_vel = (self.nominal_target(p), np.zeros(self.dim)) if law is None else law.slot(now_s)
+        target, target_vel = (self.goal, np.zeros(self.dim)) if law is None else law.slot(now_s)
         return target_vel - self.kp * (st.y - (target + (st.y - p))), target
-
-    def nominal_target(self, p: Array) -> Array:
-        """Where the goal-tracking nominal pulls from centre p (`control.route`), kept as
-        `target` for the sidestep's "ahead" (agents/batch.sidesteps)."""
-        self.target = self.goal if self.router is None else self.router.target(p)
-        return self.target
 
     def adjusted(self, desired: Array, st: RobotState, p: Array, sidestep: Array | None, goal: Array,
                  now_s: float) -> Array:

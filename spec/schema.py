@@ -145,11 +145,6 @@ class Control:
     # for deadlock_after_s while far from its goal turns its nominal by detour_angle_deg
     # clockwise for detour_s. deadlock_after_s = 0 switches it off.
     deadlock_after_s: float = 0.0  # s
-    # The goal-tracking nominal's target (geometry/route.py): "none" pulls straight at the goal
-    # (3.43); "visibility" at the first corner of the shortest path round the scenario's boxes
-    # that keeps each box on the robot's right (2-D; the barrier keeps every obstacle either
-    # way, so a route moves targets, never safety).
-    route: str = "none"
     deadlock_speed: float = 0.05  # m/s
     detour_s: float = 1.5  # s
     detour_angle_deg: float = 90.0  # degrees, clockwise
@@ -183,10 +178,6 @@ class Control:
                 import numba  # noqa: F401
             except ImportError:
                 fail(path + "core", "needs numba: pip install 'hocbf-swarm[fast]'", self.core)
-        if self.route not in ("none", "visibility"):
-            fail(path + "route", "must be 'none' or 'visibility'", self.route)
-        if self.route == "visibility" and dim != 2:
-            fail(path + "route", "'visibility' routes round boxes in 2-D only", self.route)
         if self.fallback not in ("auto", "relaxed", "brake"):
             fail(path + "fallback", "must be 'auto', 'relaxed' or 'brake'", self.fallback)
 

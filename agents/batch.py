@@ -56,10 +56,12 @@ def python_step_many(controllers: list[Controller], xs: list[Array], peers: list
     desired = [c.adjusted(want, st, p, step, goal, now) for c, (want, goal), st, p, step, now
                in zip(controllers, wanted, states, positions, steps, nows)]
     assumed = [c.assumptions(near, nb, now) for c, (near, _), nb, now in zip(controllers, candidates, nbs, nows)]
-    statics = static_rows(controllers, states)
-    pairs = pair_rows(controllers, states, nbs)
+    # A guided model's rows are made once, in y'' (Controller.finish maps them into u)
+    row_states = [c.point_state(st) if c.guided else st for c, st in zip(controllers, states)]
+    statics = static_rows(controllers, row_states)
+    pairs = pair_rows(controllers, row_states, nbs)
     return [controllers[k].finish(xs[k], states[k], desired[k], statics[k], pairs[k], nbs[k], assumed[k],
-                                  candidates[k][1]) for k in range(B)]
+                                  candidates[k][1], controllers[k].guided) for k in range(B)]
 
 
 def groups_of(controllers: list[Controller], members: list[int]) -> list[list[int]]:

@@ -312,16 +312,25 @@ class Controller:
             desired = self.deadlock.nominal(now_s, p, velocity, desired, goal, intent)
         return desired
 
-    def guided_nominal(self, x: Array, st: RobotState, desired: Array, near: Neighbours | None) -> tuple[Array, float]:
+    def point_state(self, st: RobotState) -> RobotState:
+        """st with G = I: what the barriers' rows are in y'' rather than in u (`guided_nominal`)."""
+        return RobotState(st.x, st.y, st.y_dot, st.drift, np.eye(self.dim))
+
+    def guided_nominal(self, x: Array, st: RobotState, desired: Array, near: Neighbours | None,
+                       output_rows: list[Rows] | None = None) -> tuple[Array, float]:
         """u_nom of a model whose inputs cannot steer y at rest (the dynamic unicycle): the
         output y'' a point mass would take here, the same rows' safe minimiser w* of
         ||w - w_nom||^2, tracked through the model's own map. Without it the robot stops in
         front of an obstacle face it points at and stays (its rows do not involve omega at
-        rest, so no QP over u ever turns it). Returns (u_nom, the guide's solve time)."""
-        point = RobotState(st.x, st.y, st.y_dot, st.drift, np.eye(self.dim))
-        parts = [self.barrier.static_rows(self.setup, point)]
-        if near is not None:
-            parts.append(self.barrier.pair_rows(self.setup, point, near))
+        rest, so no QP over u ever turns it). `output_rows`: the barrier's rows already made in
+        y'' (agents/batch.py makes them once, for both QPs); None: made here. Returns (u_nom,
+        the guide's solve time)."""
+        parts = output_rows
+        if parts is None:
+            point = self.point_state(st)
+            parts = [self.barrier.static_rows(self.setup, point)]
+            if near is not None:
+                parts.append(self.barrier.pair_rows(self.setup, point, near))
         A_w, b_w = stack(parts, self.dim)
         result = self.guide_qp.solve(desired, A_w, b_w) if len(b_w) else None
         w = result.u if result is not None and result.status is QPStatus.SOLVED else desired
@@ -344,10 +353,19 @@ class Controller:
                      for q, u_hat in zip(near, np.asarray(nb.u_hat, dtype=float)))
 
     def finish(self, x: Array, st: RobotState, desired: Array, static: Rows, pairs: Rows | None,
-               nb: Neighbours | None, assumptions: tuple[NeighbourAssumption, ...], candidates: int) -> ControlOutput:
+               nb: Neighbours | None, assumptions: tuple[NeighbourAssumption, ...], candidates: int,
+               rows_in_output: bool = False) -> ControlOutput:
         """The step after its barrier rows: the model's own rows and the speed limit's, the
-        nominal input, the QP, and the fallback if it has no answer (module docstring)."""
+        nominal input, the QP, and the fallback if it has no answer (module docstring).
+        `rows_in_output`: static and pairs were made in y'' (`point_state`, for a guided model):
+        the guide takes them as they are, the QP as rows in u through y'' = drift + G u, which
+        for rows made with G = I is A G (b is the same): the rows made in u, to the bit."""
         m = self.model
+        output_rows = None
+        if rows_in_output:
+            output_rows = [static] + ([pairs] if pairs is not None else [])
+            static = Rows(static.A @ st.gain, static.b)
+            pairs = None if pairs is None else Rows(pairs.A @ st.gain, pairs.b)
         parts = [static] + ([pairs] if pairs is not None else [])
         own = m.own_rows(x, self.gamma)
         n_limits = 0  # the model's own rows and the speed limit's: limits, not neighbours
@@ -363,7 +381,7 @@ class Controller:
         self._ensure_rows(len(b))
         guide_s = 0.0
         if self.guided:
-            u_nom, guide_s = self.guided_nominal(x, st, desired, nb)
+            u_nom, guide_s = self.guided_nominal(x, st, desired, nb, output_rows)
         else:
             u_nom = m.input_for_output(x, desired)
         result, u = self._solve(u_nom, A, b, st.gain)

@@ -122,3 +122,28 @@ def test_a_slow_dynamic_unicycle_is_known_to_turn_its_velocity_slowly():
     assert near.accel_bound[0] == pytest.approx(at_rest, rel=1e-9)
     assert near.accel_bound[0] < 0.5 * model.accel_bound
     assert near.accel_bound[1] == pytest.approx(model.accel_bound, rel=1e-12)
+
+
+@pytest.mark.parametrize("barrier", ["backup", "hocbf"])  # the two that serve the dynamic unicycle
+def test_a_guided_models_rows_made_once_in_y_dd_are_its_rows_in_u_to_the_bit(barrier):
+    """agents/batch.py makes a guided model's barrier rows once, with G = I (rows in y''), for
+    the guide's QP, and Controller.finish maps them into u as A G with b unchanged: the rows
+    the barrier makes in u, to the bit."""
+    s = load("heterogeneous", [*RECOMMENDED[1:], f"control.barrier={barrier}"])
+    robot = [m.name for m in robot_models(s)].index("unicycle_dynamic")
+    rng = np.random.default_rng(11)
+    compared = 0
+    for x, peers in safe_states(s, robot, rng, tries=200):
+        ctrl = Controller(s, robot)
+        st = ctrl.state(x)
+        point = ctrl.point_state(st)
+        near, _, table = ctrl.select(st.y, st.y_dot, peers)
+        pairs = []
+        if near:
+            nb = ctrl.near(near, ctrl.book.estimate_all(near, 2.0, st.y, table))
+            pairs = [(ctrl.barrier.pair_rows(ctrl.setup, st, nb), ctrl.barrier.pair_rows(ctrl.setup, point, nb))]
+        statics = [(ctrl.barrier.static_rows(ctrl.setup, st), ctrl.barrier.static_rows(ctrl.setup, point))]
+        for in_u, in_y in statics + pairs:
+            assert np.array_equal(in_y.A @ st.gain, in_u.A) and np.array_equal(in_y.b, in_u.b)
+            compared += 1
+    assert compared >= 20

@@ -142,8 +142,10 @@ class NeighbourBook:
         if aware.any():
             bounds = bounds.copy()
             speed, horizon = np.broadcast_to(speed_mps, ids.shape), np.broadcast_to(horizon_s, ids.shape)
-            for k in np.flatnonzero(aware):
-                bounds[k] = float(self.models[ids[k]].accel_bound_within(speed[k:k + 1], horizon[k:k + 1])[0])
+            models = [self.models[j] for j in ids]
+            for model in {id(m): m for m, a in zip(models, aware) if a}.values():  # one call per model
+                mask = np.array([m is model for m in models])
+                bounds[mask] = model.accel_bound_within(speed[mask], horizon[mask])
         return bounds
 
     def estimate(self, peer: PeerState, now_s: float, y: Array, placed: bool = True) -> NeighbourEstimate:

@@ -66,7 +66,8 @@ naming its key (--set time.mode=realtime). The effective modes are printed at th
 written to sweep.json. With --seeds N every cell runs seeds 0..N-1.
 
 Each cell is a complete run in DIR/runs/<cell>/; a cell already completed is not run again (an
-interrupted sweep resumes). DIR/results.csv and results.parquet hold one row per run (the grid
+interrupted sweep resumes; runs that other code made are named on stderr and in sweep.json's
+reused_runs, and a new --out runs them again). DIR/results.csv and results.parquet hold one row per run (the grid
 values as resolved, the seed, the metrics: collisions, min_h_robot, goals_reached,
 time_to_goal_*, qp_infeasible_steps, u_hat_error_*, the measured share loss and delay, ...);
 DIR/cells.csv the collision probability per cell with a Wilson 95 % interval over seeds;

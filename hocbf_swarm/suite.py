@@ -30,7 +30,17 @@ import numpy as np
 
 from hocbf_swarm.provenance import provenance
 from hocbf_swarm.scenario import ScenarioError, builtin_path, load, read_file
-from hocbf_swarm.sweep import METRICS, _done, effective_modes, execute, parse_grid, row_for, verify_cells, write_results
+from hocbf_swarm.sweep import (
+    METRICS,
+    _done,
+    effective_modes,
+    execute,
+    parse_grid,
+    report_reused,
+    row_for,
+    verify_cells,
+    write_results,
+)
 
 
 @dataclass(frozen=True)
@@ -132,15 +142,17 @@ def run_suite(name: str, out: Path, jobs: int, scenarios: list[str] | None = Non
     out.mkdir(parents=True, exist_ok=True)
     # as sweep.json: how the cells really run, where, and from what code
     effective = effective_modes(resolved, seeds or suite.seeds)
-    (out / "suite.json").write_text(json.dumps({"suite": name, "cells": len(cells),
-                                                "scenarios": sorted({c.scenario for c in cells}),
-                                                "effective": effective,
-                                                "executor": {"name": executor, "scheduler": scheduler},
-                                                "provenance": provenance()}, indent=2))
     dirs = [out / c.scenario / "runs" / c.name for c in cells]
     pending = [(f"{name}/{c.scenario}", list(c.sets), d) for c, d in zip(cells, dirs) if not _done(d)]
     print(f"suite {name}: {len(cells)} runs ({len(cells) - len(pending)} already done), {jobs} at a time -> {out}",
           file=sys.stderr)
+    waiting = {d for *_, d in pending}
+    reused = report_reused(f"suite {name}", [d for d in dirs if d not in waiting])
+    (out / "suite.json").write_text(json.dumps({"suite": name, "cells": len(cells),
+                                                "scenarios": sorted({c.scenario for c in cells}),
+                                                "effective": effective,
+                                                "executor": {"name": executor, "scheduler": scheduler},
+                                                "provenance": provenance(), "reused_runs": reused}, indent=2))
     print(f"suite {name}: cells run {' and '.join(effective['modes'])}", file=sys.stderr)
 
     def rows() -> list[dict[str, Any]]:

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from hocbf_swarm.executors import DaskExecutor, Job, LocalExecutor, run_claimed, run_logged
-from hocbf_swarm.provenance import provenance
+from hocbf_swarm.provenance import git_state, provenance
 from hocbf_swarm.scenario import ScenarioError, load, load_tree
 
 DEFAULT_SCENARIO = "swap_circle"
@@ -196,6 +196,36 @@ def execute(pending: list[Job], jobs: int, total: int, on_done: Callable[[], Non
     return run_claimed(pending, make_executor(pending, jobs, executor, scheduler), total, on_done, _done)
 
 
+def reused_from_other_code(done: list[Path]) -> dict[str, int]:
+    """Of the runs already done in `done`, those made by other code than this checkout's: a
+    label of that code -> how many. A resumed sweep reuses them as they are, so it must say
+    so (its sweep.json's provenance is this invocation's). Uncommitted changes on either
+    side count as other code: what they were is not known."""
+    here = git_state()
+    other: dict[str, int] = {}
+    for run_dir in done:
+        try:
+            git = (json.loads((run_dir / "summary.json").read_text()).get("provenance") or {}).get("git")
+        except (OSError, json.JSONDecodeError):
+            git = None
+        if git and here and git.get("commit") == here.get("commit") and not git.get("dirty") and not here.get("dirty"):
+            continue
+        label = ("unknown code" if not git or not git.get("commit")
+                 else f"commit {git['commit'][:12]}{' with uncommitted changes' if git.get('dirty') else ''}")
+        other[label] = other.get(label, 0) + 1
+    return other
+
+
+def report_reused(kind: str, done: list[Path]) -> dict[str, Any]:
+    """Print what `reused_from_other_code` finds (stderr) and return it for sweep.json."""
+    other = reused_from_other_code(done)
+    if other:
+        print(f"{kind}: {sum(other.values())} of the {len(done)} runs already done were made by other code than "
+              f"this checkout ({'; '.join(f'{n} at {label}' for label, n in sorted(other.items()))}): their results "
+              "are reused as they are; a new --out runs them again", file=sys.stderr)
+    return {"done": len(done), "other_code": other}
+
+
 def _done(run_dir: Path) -> bool:
     try:
         return json.loads((run_dir / "summary.json").read_text()).get("status") == "completed"
@@ -244,15 +274,17 @@ def run_sweep(scenario: str | None, grid_items: list[str], seeds: int, jobs: int
     out.mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(exist_ok=True)
     effective = effective_modes(resolved, seeds)
-    (out / "sweep.json").write_text(json.dumps({"scenario": scenario, "grid": grid, "seeds": seeds,
-                                                "sets": sets, "cells": len(todo), "effective": effective,
-                                                "executor": {"name": executor, "scheduler": scheduler},
-                                                "provenance": provenance()}, indent=2))
     dirs = [out / "runs" / cell_name(c) for c in todo]
     pending = [(scenario, [*sets, *(f"{k}={v}" for k, v in c.items())], d)
                for c, d in zip(todo, dirs) if not _done(d)]
     print(f"sweep: {len(todo)} runs of {scenario} ({len(todo) - len(pending)} already done), "
           f"{jobs} at a time -> {out}", file=sys.stderr)
+    waiting = {d for *_, d in pending}
+    reused = report_reused("sweep", [d for d in dirs if d not in waiting])
+    (out / "sweep.json").write_text(json.dumps({"scenario": scenario, "grid": grid, "seeds": seeds,
+                                                "sets": sets, "cells": len(todo), "effective": effective,
+                                                "executor": {"name": executor, "scheduler": scheduler},
+                                                "provenance": provenance(), "reused_runs": reused}, indent=2))
     print(f"sweep: cells run {' and '.join(effective['modes'])}; seeds 0..{seeds - 1}; start jitter "
           f"{', '.join(f'{j:g}' for j in effective['start_jitter_m'])} m", file=sys.stderr)
 

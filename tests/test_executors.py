@@ -1,6 +1,7 @@
 """Where a sweep's cells run (hocbf_swarm/executors.py): the claims that keep two sweeps from
-running one cell, the archive a Dask worker returns, and a sweep on a real two-worker Dask
-cluster that gives the local pool's rows and trajectories."""
+running one cell, the archive a Dask worker returns, a sweep on a real two-worker Dask
+cluster that gives the local pool's rows and trajectories, and a resumed sweep that says which
+of the runs it reuses other code made."""
 
 from __future__ import annotations
 
@@ -155,3 +156,33 @@ def test_two_sweeps_started_together_on_one_directory_run_each_cell_once(tmp_pat
     assert ran == 4, errs  # each of the 4 cells by one sweep or the other, never by both
     again = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and "4 already done" in again.stderr and len(_rows(out)) == 4
+
+
+def test_a_resumed_sweep_names_the_runs_it_reuses_that_other_code_made(tmp_path, monkeypatch, capsys):
+    """hocbf_swarm/sweep.reused_from_other_code: a run done at this commit on a clean checkout
+    is this code's; one at another commit, one with uncommitted changes (on either side) and
+    one without provenance are not, and the resume prints and records them."""
+    import importlib
+
+    sweep = importlib.import_module("hocbf_swarm.sweep")  # the module (the package's `sweep` is the API's)
+
+    def run(name: str, git: dict | None) -> Path:
+        d = tmp_path / name
+        d.mkdir()
+        summary = {"status": "completed", **({"provenance": {"git": git}} if git is not None else {})}
+        (d / "summary.json").write_text(json.dumps(summary))
+        return d
+
+    here = {"commit": "a" * 40, "dirty": False}
+    monkeypatch.setattr(sweep, "git_state", lambda: here)
+    runs = [run("same", dict(here)), run("older", {"commit": "b" * 40, "dirty": False}),
+            run("changed", {"commit": "a" * 40, "dirty": True}), run("bare", None)]
+    assert sweep.reused_from_other_code(runs) == {"commit bbbbbbbbbbbb": 1,
+                                                  "commit aaaaaaaaaaaa with uncommitted changes": 1,
+                                                  "unknown code": 1}
+    recorded = sweep.report_reused("sweep", runs)
+    assert recorded["done"] == 4 and sum(recorded["other_code"].values()) == 3
+    assert "3 of the 4 runs already done were made by other code" in capsys.readouterr().err
+    monkeypatch.setattr(sweep, "git_state", lambda: {**here, "dirty": True})  # this checkout changed
+    assert sweep.reused_from_other_code(runs[:1]) == {"commit aaaaaaaaaaaa": 1}
+    assert sweep.report_reused("sweep", []) == {"done": 0, "other_code": {}}

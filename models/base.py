@@ -73,11 +73,6 @@ class RobotModel(Protocol):
     extra_names: tuple[str, ...]  # state beyond what sensing's p and v carry (theta, s)
     accel_bound: float  # max ||y''|| under an admissible held input: bounds a share's u
 
-    def accel_bound_within(self, speed_mps: Array, horizon_s: Array) -> Array:
-        """max ||y''|| over the next `horizon_s` (k,) of robots whose output speed is now
-        `speed_mps` (k,): at most `accel_bound`, less where the bound grows with the speed."""
-        ...
-
     def state_from(self, p: Array, v: Array, extra: Array) -> Array:
         """The full state from sensing: the centre p, its velocity v, the `extra_names`."""
         ...
@@ -107,6 +102,14 @@ class RobotModel(Protocol):
     inputs_are_output_accel: bool  # u is y'' itself (the double integrator)
 
     # -- defaults in ModelBase; override what the model does better ------------------------
+    speed_aware_accel_bound: bool  # True where `accel_bound_within` is below `accel_bound`
+
+    def accel_bound_within(self, speed_mps: Array, horizon_s: Array) -> Array:
+        """max ||y''|| over the next `horizon_s` (k,) of robots whose output speed is now
+        `speed_mps` (k,): at most `accel_bound`, less where the bound grows with the speed
+        (read only where `speed_aware_accel_bound`: agents/neighbours.py)."""
+        ...
+
     def step_many(self, x: Array, u: Array, dt_s: float, m: int) -> Array:
         """States (m + 1, N, nx) over m steps with u held (the world's batches)."""
         ...

@@ -29,7 +29,7 @@ import weakref
 
 import numpy as np
 
-from hocbf_swarm.agents import compiled_backup
+from hocbf_swarm.agents import compiled_backup, compiled_kinematic
 from hocbf_swarm.agents import compiled_core as core
 from hocbf_swarm.agents.barriers.backup import Backup
 from hocbf_swarm.agents.barriers.base import Neighbours
@@ -45,7 +45,7 @@ from hocbf_swarm.agents.estimators import (
     ZeroInput,
 )
 from hocbf_swarm.agents.qp import QPStatus
-from hocbf_swarm.models.base import Array
+from hocbf_swarm.models.base import Array, ModelBase
 from hocbf_swarm.protocol.messages import EMPTY_REPORTS, Reports
 
 ESTIMATOR_CODES = {LastInput: core.LAST, ZeroInput: core.ZERO, SplitResponsibility: core.SPLIT,
@@ -57,9 +57,11 @@ EXTRAPOLATION = {core.PREDICT: "velocity", core.SPLIT_PREDICT: "velocity"}  # th
 def compiled_reason(c: Controller) -> str | None:
     """Why robot c's step is not one the compiled core makes (None: it is)."""
     m = c.model
-    if not (m.relative_degree == 2 and m.inputs_are_output_accel and m.output_offset_m == 0.0
-            and m.own_rows(np.zeros(len(m.state_names)), c.gamma) is None):
-        return f"its model ({m.name}) is not a point mass"
+    kinematic = kinematic_reason(c)
+    if kinematic is not None and not (m.relative_degree == 2 and m.inputs_are_output_accel
+                                      and m.output_offset_m == 0.0
+                                      and m.own_rows(np.zeros(len(m.state_names)), c.gamma) is None):
+        return f"its model ({m.name}) is neither a point mass nor kinematic ({kinematic})"
     if type(c.barrier) not in (HOCBF, Backup):
         return f"control.barrier = {c.barrier.name!r} (the compiled core has the HOCBF and the backup barrier)"
     if type(c.book.estimator) not in ESTIMATOR_CODES:
@@ -70,8 +72,29 @@ def compiled_reason(c: Controller) -> str | None:
         return "obstacles other than boxes and circles"
     if not c.inter_robot:
         return "control.inter_robot = false"
+    if kinematic is None:
+        if not np.isfinite(c.book.kinematic_speeds).all():  # type: ignore[arg-type]
+            return "a swarm of kinematic robots and robots that are not"
+        return None
     if c.book.kinematic_speeds is not None or c.neighbour_offsets is not None:
         return "a swarm with kinematic robots or output offsets"
+    return None
+
+
+def kinematic_reason(c: Controller) -> str | None:
+    """Why robot c is not a kinematic robot agents/compiled_kinematic.py answers (None: it
+    is): a planar output of relative degree 1 whose input is one admissible step from rest,
+    mapped from the nominal by models/base.ModelBase's own maps, with no rows of its own."""
+    m = c.model
+    if m.relative_degree != 1 or np.isfinite(m.braking_accel):
+        return "not of relative degree 1 with rest one step away"
+    if c.dim != 2 or len(m.input_names) not in (2, 3):
+        return "not a planar output with 2 or 3 inputs"
+    if (getattr(type(m), "input_for_output", None) is not ModelBase.input_for_output
+            or getattr(type(m), "output_to_input", None) is not ModelBase.output_to_input):
+        return "its own map from the nominal to an input"
+    if m.own_rows(np.zeros(len(m.state_names)), c.gamma) is not None:
+        return "rows of its own"
     return None
 
 
@@ -110,7 +133,17 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     # np.array, not np.stack, where rows of one length are stacked: the same array, at a
     # fraction of the cost (a robot process steps a group of one every period)
     X = np.array([xs[k] for k in members], dtype=float)
-    Y, V = (np.ascontiguousarray(a, dtype=float) for a in c0.model.output(X)[:2])
+    goals = np.array([c.goal for c in cs], dtype=float)
+    kinematic = c0.model.relative_degree == 1
+    if kinematic:  # y' = drift + G u; the PD's first-order form towards the goal of the centre
+        Y = np.ascontiguousarray(c0.model.output(X)[0], dtype=float)
+        V = np.zeros((B, d))
+        centre = c0.model.position(X)
+        targets = goals + (Y - centre)
+        kinematic_speeds = c0.book.kinematic_speeds
+    else:
+        Y, V = (np.ascontiguousarray(a, dtype=float) for a in c0.model.output(X)[:2])
+        centre, targets, kinematic_speeds = Y, goals, _no_kinematic(c0)
     flat = [q for k in members for q in peers[k]]
     lens = [len(peers[k]) for k in members]
     seg = np.zeros(B + 1, dtype=np.int64)
@@ -152,9 +185,8 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     Pe, Ve, Uh = np.zeros((M, d)), np.zeros((M, d)), np.zeros((M, d))
     margin, share, age, bound = np.zeros(M), np.zeros(M), np.zeros(M), np.zeros(M)
     nominal, sidestep = np.zeros((B, d)), np.zeros((B, d))
-    goals = np.array([c.goal for c in cs], dtype=float)
     start = time.perf_counter()
-    core.neighbours_and_nominal(Y, V, goals, seg, P, PV, PU, stamp, ids, c0.accel_bounds, now,
+    core.neighbours_and_nominal(Y, V, goals, targets, seg, P, PV, PU, stamp, ids, c0.accel_bounds, kinematic_speeds, now,
                                 float(c0.sensing_radius), float(c0.book.neighbour_timeout_s), estimator,
                                 -1 if c0.cap is None else int(c0.cap), float(c0.kp), float(c0.kv),
                                 float(c0.keep_right_gain), float(c0.keep_right_radius), float(c0.d_safe), order, n_near,
@@ -170,9 +202,24 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
         if sidestepping and counts[r]:
             desired[r] = nominal[r] + sidestep[r]
         if c.deadlock is not None:
-            desired[r] = c.deadlock.nominal(nows[members[r]], Y[r], V[r], desired[r], c.goal, nominal[r])
+            velocity = c.last_output_velocity if kinematic else V[r]
+            desired[r] = c.deadlock.nominal(nows[members[r]], centre[r], velocity, desired[r], c.goal, nominal[r])
     U, status, n_rows, relaxed = np.zeros((B, d)), np.zeros(B, np.int64), np.zeros(B, np.int64), np.zeros(B, bool)
-    if type(c0.barrier) is Backup:  # no relaxed fallback: the barrier's own answer (braking) is made in Python
+    U_nom = desired
+    if kinematic:
+        nu = len(c0.model.input_names)
+        U, U_nom, Y_dot = np.zeros((B, nu)), np.zeros((B, nu)), np.zeros((B, d))
+        drift, gain = (np.ascontiguousarray(a, dtype=float) for a in c0.model.output_affine(X))
+        row_ids = ids[order]
+        offsets = (np.zeros(M) if c0.neighbour_offsets is None
+                   else np.ascontiguousarray(c0.neighbour_offsets[row_ids], dtype=float))
+        compiled_kinematic.first_order_rows_and_qp(
+            Y, drift, gain, desired, seg, n_near, Pe, Ve, share, age, margin,
+            np.ascontiguousarray(kinematic_speeds[row_ids], dtype=float), offsets, float(c0.d_safe), float(c0.r_safe),
+            float(c0.gamma), bool(c0.auto_margin), type(c0.barrier) is Backup, float(c0.dt_s),
+            -1.0 if c0.speed_limit is None else float(c0.speed_limit), int(c0.polygon_sides),
+            bool(c0.model.qp_in_output_space), *kinematic_arrays(c0), ~np.asarray(ok), U, U_nom, Y_dot, status, n_rows)
+    elif type(c0.barrier) is Backup:  # no relaxed fallback: the barrier's own answer (braking) is made in Python
         compiled_backup.backup_rows_and_qp(
             Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, float(c0.d_safe), float(c0.r_safe),
             float(c0.setup.backup_gamma), bool(c0.auto_margin), estimator in EXTRAPOLATION, float(c0.dt_s),
@@ -190,7 +237,7 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     report_ages = (now.repeat(lens) - input_stamp[order]).tolist()
     answered = (relaxed | (status == core.SOLVED)).tolist()
     statuses, rows_l, candidates_l = status.tolist(), n_rows.tolist(), candidates.tolist()
-    U_rows, desired_rows = list(U), list(desired)
+    U_rows, nominal_rows = list(U), list(U_nom)
     for r, (k, c) in enumerate(zip(members, cs)):
         if not ok[r]:
             continue
@@ -200,15 +247,19 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
                    else EMPTY_REPORTS)
         if answered[r]:
             solved = statuses[r] == core.SOLVED
-            outs[k] = ControlOutput(U_rows[r], desired_rows[r], STATUSES[statuses[r]], solve_s, assumed,
+            if kinematic:  # what the deadlock breaker takes for y' at relative degree 1
+                c.last_output_velocity = Y_dot[r]
+            outs[k] = ControlOutput(U_rows[r], nominal_rows[r], STATUSES[statuses[r]], solve_s, assumed,
                                     None if solved else "relaxed", candidates=candidates_l[r], rows=rows_l[r])
             continue
-        chosen = order[a:a + n]
+        chosen = ids[order[a:a + n]]
         nb = None if n == 0 else Neighbours(
             p=Pe[a:a + n], v=Ve[a:a + n], u_hat=Uh[a:a + n], share=share[a:a + n], margin_m=margin[a:a + n],
             age_s=age[a:a + n], speed_mps=np.sqrt((Ve[a:a + n] ** 2).sum(axis=1)),
-            extrapolation=(EXTRAPOLATION.get(estimator, "none"),) * n, accel_bound=c.accel_bounds[ids[chosen]],
-            fixed_radius_m=None, offsets_m=None)
+            extrapolation=("none" if kinematic else EXTRAPOLATION.get(estimator, "none"),) * n,
+            accel_bound=c.accel_bounds[chosen], fixed_radius_m=None,
+            offsets_m=None if c.neighbour_offsets is None else c.neighbour_offsets[chosen],
+            kinematic_speed_mps=None if c.book.kinematic_speeds is None else c.book.kinematic_speeds[chosen])
         outs[k] = _python_finish(c, xs[k], desired[r], nb, assumed, candidates_l[r])
     return flagged
 
@@ -235,16 +286,52 @@ def static_arrays(c: Controller) -> tuple:
     return out
 
 
+def kinematic_arrays(c: Controller) -> tuple:
+    """What the kinematic stage 2 takes of robot c's setup that does not change: walls, boxes,
+    circles, the input set as the model gives it (A u <= b) and the acceptance tolerance."""
+    out = _KINEMATIC.get(c)
+    if out is None:
+        o, (box, box_b) = c.obstacles, c.polytope
+
+        def rows(a) -> Array:
+            return np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1, 2))
+
+        out = (bool(c.walls), np.ascontiguousarray(c.lower, dtype=float), np.ascontiguousarray(c.upper, dtype=float),
+               rows(o.box_lower), rows(o.box_upper), rows(o.circle_centre),
+               np.ascontiguousarray(np.asarray(o.circle_radius, dtype=float).reshape(-1)),
+               np.ascontiguousarray(box, dtype=float), np.ascontiguousarray(box_b, dtype=float),
+               float(c.qp.feasibility_tol))
+        _KINEMATIC[c] = out
+    return out
+
+
+_KINEMATIC: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _no_kinematic(c: Controller) -> Array:
+    """A swarm without kinematic robots: every speed bound infinite (stage 1's placement)."""
+    return np.full(c.n_others + 1, np.inf)
+
+
 def warm(c: Controller) -> None:
     """Load (or compile, the first time on this machine) both kernels for robot c's arrays, so
     that a run's first step does not pay for it: the types are those `_step_group` passes."""
     d = c.dim
     f2, i1, f1 = np.zeros((1, d)), np.zeros(1, np.int64), np.zeros(1)
     seg = np.array([0, 1], dtype=np.int64)
-    core.neighbours_and_nominal(f2, f2, f2, seg, f2 + 1.0, f2.copy(), f2.copy(), f1, i1, np.ones(1), f1, 1.0, 1.0,
-                                0, -1, 1.0, 1.0, 0.0, 1.0, 0.1, i1.copy(), i1.copy(), i1.copy(), i1.copy(),
-                                f2.copy(), f2.copy(), f2.copy(), f1.copy(), f1.copy(), f1.copy(), f1.copy(),
-                                f2.copy(), f2.copy())
+    core.neighbours_and_nominal(f2, f2, f2, f2.copy(), seg, f2 + 1.0, f2.copy(), f2.copy(), f1, i1, np.ones(1),
+                                np.full(1, np.inf), f1, 1.0, 1.0, 0, -1, 1.0, 1.0, 0.0, 1.0, 0.1, i1.copy(), i1.copy(),
+                                i1.copy(), i1.copy(), f2.copy(), f2.copy(), f2.copy(), f1.copy(), f1.copy(), f1.copy(),
+                                f1.copy(), f2.copy(), f2.copy())
+    if c.model.relative_degree == 1:
+        nu = len(c.model.input_names)
+        g = np.zeros((1, 2, nu))
+        g[0, 0, 0] = g[0, 1, 1] = 1.0
+        compiled_kinematic.first_order_rows_and_qp(
+            f2, f2.copy(), g, f2.copy(), seg, i1.copy(), f2 + 1.0, f2.copy(), np.ones(1), f1.copy(), f1.copy(),
+            np.ones(1), f1.copy(), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 16, True, *kinematic_arrays(c),
+            np.zeros(1, dtype=bool), np.zeros((1, nu)), np.zeros((1, nu)), f2.copy(), i1.copy(), i1.copy())
+        return
     if type(c.barrier) is Backup:
         compiled_backup.backup_rows_and_qp(f2, f2, f2, seg, i1, f2 + 1.0, f2.copy(), f2.copy(), f1.copy(), np.ones(1),
                                            f1.copy(), np.ones(1), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 1.0, 1.0,

@@ -36,15 +36,19 @@ ZERO_ROW = 1e-12  # a row whose gradient is shorter than this has none (agents/q
 
 
 @numba.njit(cache=True)
-def neighbours_and_nominal(Y, V, goals, seg, P, PV, PU, stamp, ids, accel_bounds, now, radius, timeout, estimator,
-                           cap, kp, kv, keep_gain, keep_radius, d_safe,
+def neighbours_and_nominal(Y, V, goals, targets, seg, P, PV, PU, stamp, ids, accel_bounds, kinematic_speeds, now,
+                           radius, timeout, estimator, cap, kp, kv, keep_gain, keep_radius, d_safe,
                            order, n_near, candidates, flags, Pe, Ve, Uh, margin, share, age, bound, nominal,
                            sidestep):
     """Stage 1 (module docstring) for robots r < B. Robot r's peers are rows seg[r]:seg[r+1] of
     P, PV, PU, stamp, ids; its chosen ones go, nearest first, into order[seg[r]:seg[r] +
     n_near[r]] (row numbers) and their estimates into the same rows of Pe, Ve, Uh, margin,
-    share, age, and its acceleration bound into bound. nominal[r]: the PD's y''; sidestep[r]: the
-    keep-right sidestep (zero without one)."""
+    share, age, and its acceleration bound into bound. nominal[r]: the PD's y^(r) towards
+    targets[r] (the goal where the output is when the centre is there; V = 0 for a kinematic
+    robot: its first-order form); sidestep[r]: the keep-right sidestep towards goals[r] (zero
+    without one). A neighbour j with a finite kinematic_speeds[j] (a kinematic robot,
+    agents/neighbours.py) is placed where its state says it was, its estimator's margin, where
+    it brings states forward, S_j a."""
     B, d = Y.shape
     dist = np.empty(P.shape[0])
     for r in range(B):
@@ -70,7 +74,7 @@ def neighbours_and_nominal(Y, V, goals, seg, P, PV, PU, stamp, ids, accel_bounds
         if cap >= 0 and n > cap:
             flags[r] = CAPPED
         for j in range(d):  # the PD (3.43): -kp (y - goal) - kv y'
-            nominal[r, j] = -kp * (Y[r, j] - goals[r, j]) - kv * V[r, j]
+            nominal[r, j] = -kp * (Y[r, j] - targets[r, j]) - kv * V[r, j]
             sidestep[r, j] = 0.0
         for c in range(n):
             k = order[a + c]
@@ -82,11 +86,14 @@ def neighbours_and_nominal(Y, V, goals, seg, P, PV, PU, stamp, ids, accel_bounds
             u_max = accel_bounds[ids[k]]
             bound[row] = u_max
             forward = estimator == PREDICT or estimator == SPLIT_PREDICT
+            kinematic = kinematic_speeds[ids[k]] < np.inf
             for j in range(d):
-                Pe[row, j] = P[k, j] + PV[k, j] * ag if forward else P[k, j]
+                Pe[row, j] = P[k, j] + PV[k, j] * ag if forward and not kinematic else P[k, j]
                 Ve[row, j] = PV[k, j]
                 Uh[row, j] = PU[k, j] if estimator == LAST or estimator == PREDICT else 0.0
-            margin[row] = 0.5 * u_max * (ag * ag) if forward else 0.0
+            margin[row] = 0.0
+            if forward:
+                margin[row] = kinematic_speeds[ids[k]] * ag if kinematic else 0.5 * u_max * (ag * ag)
             share[row] = 0.5 if estimator == SPLIT or estimator == SPLIT_PREDICT else 1.0
             if estimator == ROBUST:  # u_max towards robot r, from where j was
                 s = 0.0

@@ -244,6 +244,8 @@ class Controller:
             order = [k for k in np.lexsort((table.ids, dist)) if within[k]]
         else:
             self.cap_exceeded_steps += 1
+            if y_dot is None:  # relative degree 1: y' under the last input is what the robot does
+                y_dot = self.last_output_velocity
             urgency, _ = braking.braking_h(braking.pair_distance(y, y_dot, y + rel, table.v), self.d_safe,
                                            self.urgency_capability)
             order = [k for k in np.lexsort((table.ids, urgency)) if within[k]][: self.cap]

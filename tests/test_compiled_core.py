@@ -14,6 +14,7 @@ from test_batch import random_swarm
 
 from hocbf_swarm.agents import backup
 from hocbf_swarm.agents import compiled_backup as cb
+from hocbf_swarm.agents import compiled_kinematic
 from hocbf_swarm.agents import compiled_core as core
 from hocbf_swarm.agents.barriers.backup import Backup
 from hocbf_swarm.agents.batch import python_step_many, step_many
@@ -25,6 +26,7 @@ from hocbf_swarm.agents.qp_exact import ExactQP, ExactRelaxedQP
 from hocbf_swarm.scenario import load
 from hocbf_swarm.spec.units import ScenarioError
 
+CIRCLE_AND_BOX = 'obstacles=[{kind="circle", centre=[5.0, 5.0], radius=0.5}, {kind="box", lower=[7.0, 4.0], upper=[8.0, 4.5]}]'
 TOL = 1e-4  # the acceptance tolerance: also how far the solver sees the polygon shrunk
 
 
@@ -144,6 +146,18 @@ CASES = [
     ("swap_circle", ["control.barrier=backup", "estimator=robust", "control.margin=auto"]),
     ("stress/corridor_pass", ["control.barrier=backup", "estimator=split"]),
     ("stress/sphere12", ["control.barrier=backup", "estimator=predict", "control.margin=auto"]),
+    # kinematic robots (agents/compiled_kinematic.py): each model, both barriers, each estimator's
+    # placement, fixed and derived margins, the speed limit's polygon, boxes and circles
+    ("stress/swap10_unicycle", ["control.barrier=backup", "estimator=split_predict", "control.margin=auto",
+                                "control.speed_limit=0.5", "control.deadlock_after_s=1"]),
+    ("stress/swap10_unicycle", ["estimator=robust", "control.margin=auto"]),
+    ("stress/swap10_diff_drive", ["control.barrier=hocbf", "control.margin=0.02", "estimator=last"]),
+    ("stress/swap10_diff_drive", ["control.barrier=backup", "estimator=zero", "control.margin=auto"]),
+    ("stress/swap10_omni", ["control.barrier=backup", "estimator=split", "control.speed_limit=0.6"]),
+    ("stress/swap10_omni", ["estimator=predict", CIRCLE_AND_BOX]),
+    ("stress/doorway12", ["robots.model=omni", "control.barrier=backup", "estimator=split_predict",
+                          "control.margin=auto"]),
+    ("robotarium_like", ["estimator=predict", "control.margin=auto"]),
 ]
 
 
@@ -164,22 +178,29 @@ def test_the_compiled_step_is_the_python_step_to_rounding(name, sets):
             assert x.rows == y.rows and x.candidates == y.candidates
             assert [n.id for n in x.neighbours] == [n.id for n in y.neighbours]
             assert np.allclose([n.u_hat for n in x.neighbours], [n.u_hat for n in y.neighbours], atol=1e-12)
-            assert np.abs(x.u_nom - y.u_nom).max() <= 1e-12
-            assert np.abs(x.u - y.u).max() <= (1e-8 if x.fallback is None else 1e-6)
+            # (a wheel speed in rad/s is ~10 times a velocity: a relative bound)
+            assert np.abs(x.u_nom - y.u_nom).max() <= 1e-12 * max(1.0, np.abs(y.u_nom).max())
+            assert np.abs(x.u - y.u).max() <= (1e-8 if x.fallback is None else 1e-6) * max(1.0, np.abs(y.u).max())
             seen["solved" if x.fallback is None else "fallback"] += 1
+        for c, p in zip(compiled, python):  # what the deadlock breaker takes for y' at relative degree 1
+            if c.model.relative_degree == 1:
+                assert np.abs(c.last_output_velocity - p.last_output_velocity).max() <= 1e-8
     assert seen["solved"] > 0
     if "estimator=robust" in sets and "control.barrier=backup" not in sets:  # robots pressed into each other
         assert seen["fallback"] > 0  # the fallback was met too
 
 
-def test_the_robots_it_leaves_to_python_get_pythons_answer_to_the_bit():
+@pytest.mark.parametrize("name,sets", [("swap_circle", []), ("stress/swap10_unicycle", ["robots.sensing_radius=10"])])
+def test_the_robots_it_leaves_to_python_get_pythons_answer_to_the_bit(name, sets):
     """A cap in effect, and a neighbour silent beyond its timeout: the Python pipeline's step."""
-    s = load("swap_circle", ["control.core=compiled", "control.max_neighbours=2", "network.neighbour_timeout=0.1"])
+    s = load(name, ["control.core=compiled", "control.max_neighbours=2", "network.neighbour_timeout=0.1", *sets])
     rng = np.random.default_rng(9)
     xs, peers = random_swarm(s, rng)
     a = step_many([Controller(s, i) for i in range(s.n_robots)], xs, peers, [1.0] * s.n_robots)
     b = python_step_many([Controller(s, i) for i in range(s.n_robots)], xs, peers, [1.0] * s.n_robots)
-    assert [x.u.tobytes() for x in a] == [y.u.tobytes() for y in b]
+    capped = [k for k, y in enumerate(b) if y.candidates > 2]  # (others may have no silent neighbour within R)
+    assert len(capped) >= s.n_robots // 2
+    assert [a[k].u.tobytes() for k in capped] == [b[k].u.tobytes() for k in capped]
 
 
 def test_what_the_compiled_core_does_not_cover_says_why_and_runs_in_python():
@@ -188,6 +209,9 @@ def test_what_the_compiled_core_does_not_cover_says_why_and_runs_in_python():
     s = load("heterogeneous", ["control.core=compiled"])
     reasons = {Controller(s, i).core_reason for i in range(s.n_robots)}
     assert any(r and "point mass" in r for r in reasons)
+    assert any(r and "kinematic robots and robots that are not" in r for r in reasons)  # a mixed swarm
+    s = load("case_study", ["control.core=compiled", "robots.model=unicycle_dynamic"])
+    assert "neither a point mass nor kinematic" in Controller(s, 0).core_reason
     s = load("case_study", ["control.core=python"])
     assert Controller(s, 0).core_reason == "control.core = 'python'"
     assert compiled_reason(Controller(s, 0)) is None  # what the compiled core would take
@@ -202,6 +226,11 @@ def test_a_run_compiles_each_kernel_once(tmp_path):
                             "duration_s=0.5", "world.figures=false", "world.recording=false"])
     assert run_inproc(s, tmp_path / "r") == 0
     assert len(core.neighbours_and_nominal.signatures) == 1 and len(core.rows_and_qp.signatures) == 1
+    s = load("case_study", ["control.core=compiled", "time.transport=inproc", "time.mode=lockstep", "duration_s=0.5",
+                            "world.figures=false", "world.recording=false", "robots.model=unicycle"])
+    assert run_inproc(s, tmp_path / "k") == 0  # a kinematic swarm: the same stage 1
+    assert len(core.neighbours_and_nominal.signatures) == 1
+    assert len(compiled_kinematic.first_order_rows_and_qp.signatures) == 1
 
 
 def random_velocity(rng: np.random.Generator, d: int) -> np.ndarray:

@@ -1,20 +1,27 @@
 """`control.core = "compiled"`: the robots a compiled step can answer, answered by it.
 
-Which robots: double integrators (a point-mass output, no offset, no rows of their own) under
-the thesis's HOCBF (`control.barrier = "hocbf"`) or the backup barrier (`"backup"`: its rows are
-agents/compiled_backup.py's) with a built-in estimator, a fixed or derived
-`control.margin`, with or without `control.speed_limit`, no formation, walls, boxes and circles
-only, in a swarm with no kinematic robot (`compiled_reason` names what stops one). Robots of one setup
-(`Controller.batch_key`) go through agents/compiled_core.py's two kernels together; between
-them the deadlock breaker turns each nominal (Python: it keeps state).
+Which robots: under the thesis's HOCBF (`control.barrier = "hocbf"`) or the backup barrier
+(`"backup"`) with a built-in estimator, a fixed or derived `control.margin`, with or without
+`control.speed_limit`, no formation, walls, boxes and circles only (`compiled_reason` names
+what stops one), either
+- double integrators (a point-mass output, no offset, no rows of their own) in a swarm with no
+  kinematic robot: stage 2 is agents/compiled_core.rows_and_qp, or under the backup barrier
+  agents/compiled_backup.py's; or
+- kinematic robots (relative degree 1 at a planar output, rest one step away, the base class's
+  map from the nominal to an input: the unicycle, the differential drive, the omni robot) in a
+  swarm of kinematic robots: stage 2 is agents/compiled_kinematic.py's.
+Robots of one setup (`Controller.batch_key`) go through stage 1 (agents/compiled_core.py's
+`neighbours_and_nominal`) and their stage 2 together; between them the deadlock breaker turns
+each nominal (Python: it keeps state).
 
 A robot the kernels flag, and every robot the core does not cover, is answered by the Python
 pipeline (agents/batch.python_step_many), which is the reference: a robot that knows a dead,
 braked or gone neighbour, one whose neighbour cap is in effect, one with a neighbour silent
 beyond network.neighbour_timeout (all before the QP), and one whose QP and least-violation
 fallback both had no answer, or whose fallback is not "relaxed", and under the backup barrier
-one whose QP had no answer (its rows are made again in Python from the kernel's estimates, and
-the Python fallback, or the barrier's braking, acts).
+one whose QP had no answer, as every kinematic robot whose QP had none (its rows are made again
+in Python from the kernel's estimates, and the Python fallback, or the barrier's braking or
+rest, acts).
 numba is an optional dependency (`pip install 'hocbf-swarm[fast]'`); its kernels are compiled
 on first use and cached next to the source (numba's `cache=True`), and loaded when a robot's
 controller is made (`warm`), before any clock runs. A robot answered by the kernels leaves
@@ -186,7 +193,8 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     margin, share, age, bound = np.zeros(M), np.zeros(M), np.zeros(M), np.zeros(M)
     nominal, sidestep = np.zeros((B, d)), np.zeros((B, d))
     start = time.perf_counter()
-    core.neighbours_and_nominal(Y, V, goals, targets, seg, P, PV, PU, stamp, ids, c0.accel_bounds, kinematic_speeds, now,
+    core.neighbours_and_nominal(Y, V, goals, targets, seg, P, PV, PU, stamp, ids, c0.accel_bounds, kinematic_speeds,
+                                now,
                                 float(c0.sensing_radius), float(c0.book.neighbour_timeout_s), estimator,
                                 -1 if c0.cap is None else int(c0.cap), float(c0.kp), float(c0.kv),
                                 float(c0.keep_right_gain), float(c0.keep_right_radius), float(c0.d_safe), order, n_near,

@@ -2,7 +2,8 @@
 
 The same stages as the Python pipeline (agents/batch.py, agents/controller.py), for double
 integrators under the thesis's HOCBF (agents/barriers/hocbf.py) with a built-in estimator
-(agents/estimators.py), in two calls over the whole batch:
+(agents/estimators.py), in two calls over the whole batch (stage 1 serves kinematic robots
+too, whose stage 2 is agents/compiled_kinematic.py's):
 
 1. `neighbours_and_nominal`: per robot, the peers within R, nearest first (ties by id); their
    estimates (`last`, `zero`, `split`, `robust`, `predict`, `split_predict`); the PD nominal

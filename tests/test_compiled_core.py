@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 from test_batch import random_swarm
 
-from hocbf_swarm.agents import backup
+from hocbf_swarm.agents import backup, compiled_kinematic
 from hocbf_swarm.agents import compiled_backup as cb
-from hocbf_swarm.agents import compiled_kinematic
 from hocbf_swarm.agents import compiled_core as core
 from hocbf_swarm.agents.barriers.backup import Backup
 from hocbf_swarm.agents.batch import python_step_many, step_many
@@ -26,7 +25,8 @@ from hocbf_swarm.agents.qp_exact import ExactQP, ExactRelaxedQP
 from hocbf_swarm.scenario import load
 from hocbf_swarm.spec.units import ScenarioError
 
-CIRCLE_AND_BOX = 'obstacles=[{kind="circle", centre=[5.0, 5.0], radius=0.5}, {kind="box", lower=[7.0, 4.0], upper=[8.0, 4.5]}]'
+CIRCLE_AND_BOX = ('obstacles=[{kind="circle", centre=[5.0, 5.0], radius=0.5}, '
+                  '{kind="box", lower=[7.0, 4.0], upper=[8.0, 4.5]}]')
 TOL = 1e-4  # the acceptance tolerance: also how far the solver sees the polygon shrunk
 
 

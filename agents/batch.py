@@ -64,6 +64,25 @@ def python_step_many(controllers: list[Controller], xs: list[Array], peers: list
                                   candidates[k][1], controllers[k].guided) for k in range(B)]
 
 
+def shared_many(controllers: list[Controller], xs: list[Array],
+                us: list[Array]) -> list[tuple[Array, Array, Array]]:
+    """`Controller.shared` of each robot, (y, y', y'') under its input: one call of each of its
+    model's maps for all the robots of one model (row by row the same arithmetic, module
+    docstring)."""
+    out: list[tuple[Array, Array, Array] | None] = [None] * len(controllers)
+    groups: dict[int, list[int]] = {}
+    for k, c in enumerate(controllers):
+        groups.setdefault(id(c.model), []).append(k)
+    for members in groups.values():
+        model = controllers[members[0]].model
+        X = np.array([xs[k] for k in members], dtype=float)
+        U = np.array([us[k] for k in members], dtype=float)
+        Y, Yd, Ydd = model.output(X)[0], model.output_velocity(X, U), model.output_accel(X, U)
+        for r, k in enumerate(members):
+            out[k] = (Y[r], Yd[r], Ydd[r])
+    return out  # type: ignore[return-value]
+
+
 def groups_of(controllers: list[Controller], members: list[int]) -> list[list[int]]:
     """The robots `members` by `Controller.batch_key`: each group has one setup."""
     groups: dict[tuple, list[int]] = {}

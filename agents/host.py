@@ -34,7 +34,7 @@ from collections.abc import Iterator
 
 import zenoh
 
-from hocbf_swarm.agents.batch import step_many
+from hocbf_swarm.agents.batch import shared_many, step_many
 from hocbf_swarm.agents.node import RobotNode, StepInput
 from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.protocol.inbox import Doorbell, spin_wait
@@ -179,8 +179,9 @@ class NodeHost:
         steps = [step for _, step in due]
         outs = step_many([node.controller for node, _ in due], [s.x for s in steps], [s.peers for s in steps],
                          [s.now for s in steps])
-        for (node, step), out in zip(due, outs):
-            node.end_step(step, out)
+        shares = shared_many([node.controller for node, _ in due], [s.sensed for s in steps], [o.u for o in outs])
+        for (node, step), out, share in zip(due, outs, shares):
+            node.end_step(step, out, share)
         share_s = (time.monotonic() - answering) / len(due)  # the batch's time, in equal parts
         for node, _ in due:
             node.compute_s += share_s

@@ -32,6 +32,7 @@ import zenoh
 from hocbf_swarm.agents.board import ShareBoard
 from hocbf_swarm.agents.controller import Controller, ControlOutput
 from hocbf_swarm.agents.estimators import PeerState, peer_of_share
+from hocbf_swarm.models.base import Array
 from hocbf_swarm.models.config import robot_models
 from hocbf_swarm.models.rules import share_grid
 from hocbf_swarm.protocol import keys
@@ -453,9 +454,10 @@ class RobotNode:
         self.forget_out_of_block()
         return StepInput(seq, now, sensed, x, list(self.peers.values()))
 
-    def end_step(self, step: StepInput, out: ControlOutput) -> None:
-        """Publish the controller's answer to `step` (its share, then its actuation)."""
-        self._publish(step.seq, step.now, out, *self.controller.shared(step.sensed, out.u))
+    def end_step(self, step: StepInput, out: ControlOutput, share: tuple[Array, Array, Array] | None = None) -> None:
+        """Publish the controller's answer to `step` (its share, then its actuation); `share`:
+        `Controller.shared` of it if the caller made it (agents/batch.shared_many)."""
+        self._publish(step.seq, step.now, out, *(share or self.controller.shared(step.sensed, out.u)))
 
     def _publish(self, seq: int, now: float, out, share_p, share_v, share_u) -> None:
         self.last_u = out.u

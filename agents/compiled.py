@@ -30,6 +30,7 @@ controller is made (`warm`), before any clock runs. A robot answered by the kern
 
 from __future__ import annotations
 
+import functools
 import itertools
 import time
 import weakref
@@ -316,9 +317,15 @@ def kinematic_arrays(c: Controller) -> tuple:
 _KINEMATIC: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
+@functools.lru_cache(maxsize=16)
+def _infinite_speeds(n: int) -> Array:
+    return np.full(n, np.inf)  # writeable, as the kernel's one signature has it (never written)
+
+
 def _no_kinematic(c: Controller) -> Array:
-    """A swarm without kinematic robots: every speed bound infinite (stage 1's placement)."""
-    return np.full(c.n_others + 1, np.inf)
+    """A swarm without kinematic robots: every speed bound infinite (stage 1's placement),
+    one array per swarm size rather than one per step."""
+    return _infinite_speeds(c.n_others + 1)
 
 
 def warm(c: Controller) -> None:

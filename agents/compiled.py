@@ -37,7 +37,7 @@ import weakref
 
 import numpy as np
 
-from hocbf_swarm.agents import compiled_backup, compiled_kinematic
+from hocbf_swarm.agents import compiled_backup, compiled_guided, compiled_kinematic
 from hocbf_swarm.agents import compiled_core as core
 from hocbf_swarm.agents.barriers.backup import Backup
 from hocbf_swarm.agents.barriers.base import Neighbours
@@ -54,11 +54,13 @@ from hocbf_swarm.agents.estimators import (
 )
 from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.models.base import Array, ModelBase
+from hocbf_swarm.models.planar import DynamicUnicycle, heading
 from hocbf_swarm.protocol.messages import EMPTY_REPORTS, Reports
 
 ESTIMATOR_CODES = {LastInput: core.LAST, ZeroInput: core.ZERO, SplitResponsibility: core.SPLIT,
                    RobustInput: core.ROBUST, PredictState: core.PREDICT, SplitPredict: core.SPLIT_PREDICT}
-STATUSES = {core.SOLVED: QPStatus.SOLVED, core.INFEASIBLE: QPStatus.INFEASIBLE, core.FAILED: QPStatus.FAILED}
+STATUSES = {core.SOLVED: QPStatus.SOLVED, core.INFEASIBLE: QPStatus.INFEASIBLE, core.FAILED: QPStatus.FAILED,
+            compiled_guided.BACKUP: QPStatus.BACKUP}
 EXTRAPOLATION = {core.PREDICT: "velocity", core.SPLIT_PREDICT: "velocity"}  # the others: "none"
 
 
@@ -66,10 +68,11 @@ def compiled_reason(c: Controller) -> str | None:
     """Why robot c's step is not one the compiled core makes (None: it is)."""
     m = c.model
     kinematic = kinematic_reason(c)
-    if kinematic is not None and not (m.relative_degree == 2 and m.inputs_are_output_accel
-                                      and m.output_offset_m == 0.0
-                                      and m.own_rows(np.zeros(len(m.state_names)), c.gamma) is None):
-        return f"its model ({m.name}) is neither a point mass nor kinematic ({kinematic})"
+    point_mass = (m.relative_degree == 2 and m.inputs_are_output_accel and m.output_offset_m == 0.0
+                  and m.own_rows(np.zeros(len(m.state_names)), c.gamma) is None)
+    guided = type(m) is DynamicUnicycle and c.guided  # its maps are compiled_guided.py's
+    if kinematic is not None and not point_mass and not guided:
+        return f"its model ({m.name}) is neither a point mass, nor kinematic ({kinematic}), nor the dynamic unicycle"
     if type(c.barrier) not in (HOCBF, Backup):
         return f"control.barrier = {c.barrier.name!r} (the compiled core has the HOCBF and the backup barrier)"
     if type(c.book.estimator) not in ESTIMATOR_CODES:
@@ -228,25 +231,37 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
             float(c0.gamma), bool(c0.auto_margin), type(c0.barrier) is Backup, float(c0.dt_s),
             -1.0 if c0.speed_limit is None else float(c0.speed_limit), int(c0.polygon_sides),
             bool(c0.model.qp_in_output_space), *kinematic_arrays(c0), ~np.asarray(ok), U, U_nom, Y_dot, status, n_rows)
-    elif type(c0.barrier) is Backup:  # no relaxed fallback: the barrier's own answer (braking) is made in Python
-        compiled_backup.backup_rows_and_qp(
-            Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, float(c0.d_safe), float(c0.r_safe),
-            float(c0.setup.backup_gamma), bool(c0.auto_margin), estimator in EXTRAPOLATION, float(c0.dt_s),
-            -1.0 if c0.speed_limit is None else float(c0.speed_limit), float(c0.accel_bound), float(c0.alpha),
-            *static_arrays(c0), ~np.asarray(ok), U, status, n_rows)
+    elif c0.guided:  # the rows in y'' and the guide's QP (the point masses' stage 2), then the QP in u
+        bound = c0.book.accel_bounds_within(ids[order], np.sqrt((Ve * Ve).sum(axis=1)), age + c0.dt_s)
+        n_walls = 2 * d if c0.walls else 0
+        width = n_walls + len(c0.obstacles.box_lower) + len(c0.obstacles.circle_centre) + max(counts, default=0)
+        rows_A, rows_b, n_rows_w = np.zeros((B, width, d)), np.zeros((B, width)), np.zeros(B, np.int64)
+        W = np.zeros((B, d))
+        skip = ~np.asarray(ok)
+        _point_rows_and_qp(c0, Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, estimator, -1.0,
+                           guide_arrays(c0), False, skip, W, status, n_rows_w, relaxed, rows_A, rows_b)
+        W = np.where(((status == core.SOLVED) & (n_rows_w > 0))[:, None], W, desired)  # Controller.guided_nominal
+        U_nom, status, m = np.zeros((B, d)), np.zeros(B, np.int64), c0.model
+        e, e_perp = heading(X[:, 2])
+        gain = np.ascontiguousarray(m.output_affine(X)[1], dtype=float)
+        compiled_guided.guided_qp(X, np.ascontiguousarray(np.stack([e, e_perp], axis=1)), gain, W, rows_A, rows_b,
+                                  n_rows_w, float(c0.gamma), float(m.s_max), float(m.turn_speed_floor),
+                                  -1.0 if c0.speed_limit is None else float(c0.speed_limit), float(c0.accel_bound),
+                                  float(c0.dt_s), float(c0.alpha), type(c0.barrier) is Backup, V, *box_arrays(c0),
+                                  skip, U, U_nom, status, n_rows)
     else:
-        core.rows_and_qp(Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, float(c0.d_safe),
-                         float(c0.r_safe), float(c0.gamma), bool(c0.auto_margin), estimator in EXTRAPOLATION,
-                         float(c0.dt_s), -1.0 if c0.speed_limit is None else float(c0.speed_limit),
-                         float(c0.accel_bound), float(c0.alpha), *static_arrays(c0), c0.fallback == "relaxed",
-                         ~np.asarray(ok), U, status, n_rows, relaxed)
+        _point_rows_and_qp(c0, Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, estimator,
+                           -1.0 if c0.speed_limit is None else float(c0.speed_limit), static_arrays(c0),
+                           c0.fallback == "relaxed", ~np.asarray(ok), U, status, n_rows, relaxed, *NO_ROWS[d])
     solve_s = (time.perf_counter() - start) / B
     # the neighbour reports of every robot at once: ids, u_hat rows and ages in rank order
     report_ids = ids[order].tolist()
     report_ages = (now.repeat(lens) - input_stamp[order]).tolist()
-    answered = (relaxed | (status == core.SOLVED)).tolist()
+    braked = c0.guided and type(c0.barrier) is Backup  # the kernel braked where the QP had no answer
+    answered = (relaxed | (status == core.SOLVED) | braked).tolist()
     statuses, rows_l, candidates_l = status.tolist(), n_rows.tolist(), candidates.tolist()
     U_rows, nominal_rows = list(U), list(U_nom)
+    speed = np.sqrt((Ve * Ve).sum(axis=1))
     for r, (k, c) in enumerate(zip(members, cs)):
         if not ok[r]:
             continue
@@ -258,30 +273,55 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
             solved = statuses[r] == core.SOLVED
             if kinematic:  # what the deadlock breaker takes for y' at relative degree 1
                 c.last_output_velocity = Y_dot[r]
+            elif c0.guided and solved:
+                c.last_output_velocity = V[r]
             outs[k] = ControlOutput(U_rows[r], nominal_rows[r], STATUSES[statuses[r]], solve_s, assumed,
-                                    None if solved else "relaxed", candidates=candidates_l[r], rows=rows_l[r])
+                                    None if solved else ("backup" if braked else "relaxed"),
+                                    candidates=candidates_l[r], rows=rows_l[r])
             continue
         chosen = ids[order[a:a + n]]
         nb = None if n == 0 else Neighbours(
             p=Pe[a:a + n], v=Ve[a:a + n], u_hat=Uh[a:a + n], share=share[a:a + n], margin_m=margin[a:a + n],
-            age_s=age[a:a + n], speed_mps=np.sqrt((Ve[a:a + n] ** 2).sum(axis=1)),
+            age_s=age[a:a + n], speed_mps=speed[a:a + n],
             extrapolation=("none" if kinematic else EXTRAPOLATION.get(estimator, "none"),) * n,
-            accel_bound=c.accel_bounds[chosen], fixed_radius_m=None,
+            accel_bound=c._accel_bounds(chosen, speed[a:a + n], age[a:a + n]), fixed_radius_m=None,
             offsets_m=None if c.neighbour_offsets is None else c.neighbour_offsets[chosen],
             kinematic_speed_mps=None if c.book.kinematic_speeds is None else c.book.kinematic_speeds[chosen])
         outs[k] = _python_finish(c, xs[k], desired[r], nb, assumed, candidates_l[r])
     return flagged
 
 
+def _point_rows_and_qp(c0: Controller, Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, estimator,
+                       speed_limit, static: tuple, relax: bool, skip, U, status, n_rows, relaxed, rows_A,
+                       rows_b) -> None:
+    """Stage 2 of point masses (in y''): compiled_backup.backup_rows_and_qp under the backup
+    barrier (no relaxed fallback: the barrier's own answer, braking, is made in Python), else
+    compiled_core.rows_and_qp."""
+    forward = estimator in EXTRAPOLATION
+    if type(c0.barrier) is Backup:
+        compiled_backup.backup_rows_and_qp(
+            Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, float(c0.d_safe), float(c0.r_safe),
+            float(c0.setup.backup_gamma), bool(c0.auto_margin), forward, float(c0.dt_s), speed_limit,
+            float(c0.accel_bound), float(c0.alpha), *static, skip, U, status, n_rows, rows_A, rows_b)
+        return
+    core.rows_and_qp(Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, float(c0.d_safe),
+                     float(c0.r_safe), float(c0.gamma), bool(c0.auto_margin), forward, float(c0.dt_s), speed_limit,
+                     float(c0.accel_bound), float(c0.alpha), *static, relax, skip, U, status, n_rows, relaxed, rows_A,
+                     rows_b)
+
+
 _STATIC: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+NO_ROWS = {d: (np.zeros((0, 0, d)), np.zeros((0, 0))) for d in (2, 3)}  # the kernels keep their rows to themselves
 
 
-def static_arrays(c: Controller) -> tuple:
+def static_arrays(c: Controller, guide: bool = False) -> tuple:
     """What stage 2 takes of robot c's setup that does not change: walls, boxes, circles, the
-    input polygon and the acceptance tolerance, as the kernel's contiguous arrays (made once)."""
-    out = _STATIC.get(c)
+    input polygon (the guide's, `guide`: a guided model's bound on y'') and the acceptance
+    tolerance, as the kernel's contiguous arrays (made once)."""
+    cache = _GUIDE if guide else _STATIC
+    out = cache.get(c)
     if out is None:
-        d, o, poly = c.dim, c.obstacles, c.qp
+        d, o, poly = c.dim, c.obstacles, (c.guide_qp if guide else c.qp)
 
         def rows(a) -> Array:
             return np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1, d))
@@ -291,8 +331,23 @@ def static_arrays(c: Controller) -> tuple:
                np.ascontiguousarray(np.asarray(o.circle_radius, dtype=float).reshape(-1)), rows(poly.normals),
                np.array(np.broadcast_to(poly.polytope_offset, (len(poly.normals),)), dtype=float),  # writeable
                float(poly.feasibility_tol))
-        _STATIC[c] = out
+        cache[c] = out
     return out
+
+
+_GUIDE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def guide_arrays(c: Controller) -> tuple:
+    """`static_arrays` with the guide's polygon (Controller.guide_qp)."""
+    return static_arrays(c, guide=True)
+
+
+def box_arrays(c: Controller) -> tuple:
+    """A guided model's input set at unit normals (its QP's), and the acceptance tolerance."""
+    qp = c.qp
+    return (np.ascontiguousarray(qp.normals, dtype=float),
+            np.array(np.broadcast_to(qp.polytope_offset, (len(qp.normals),)), dtype=float), float(qp.feasibility_tol))
 
 
 def kinematic_arrays(c: Controller) -> tuple:
@@ -347,14 +402,21 @@ def warm(c: Controller) -> None:
             np.ones(1), f1.copy(), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 16, True, *kinematic_arrays(c),
             np.zeros(1, dtype=bool), np.zeros((1, nu)), np.zeros((1, nu)), f2.copy(), i1.copy(), i1.copy())
         return
+    if c.guided:
+        g = np.zeros((1, 2, 2))
+        g[0, 0, 0] = g[0, 1, 1] = 1.0
+        compiled_guided.guided_qp(np.zeros((1, 4)), np.zeros((1, 2, 2)), g, f2.copy(), np.zeros((1, 1, 2)),
+                                  np.zeros((1, 1)), i1.copy(), 1.0, 1.0, 0.1, -1.0, 1.0, 0.02, 1.0, False, f2.copy(),
+                                  *box_arrays(c), np.zeros(1, dtype=bool), f2.copy(), f2.copy(), i1.copy(), i1.copy())
     if type(c.barrier) is Backup:
         compiled_backup.backup_rows_and_qp(f2, f2, f2, seg, i1, f2 + 1.0, f2.copy(), f2.copy(), f1.copy(), np.ones(1),
                                            f1.copy(), np.ones(1), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 1.0, 1.0,
-                                           *static_arrays(c), np.zeros(1, dtype=bool), f2.copy(), i1.copy(), i1.copy())
+                                           *static_arrays(c), np.zeros(1, dtype=bool), f2.copy(), i1.copy(), i1.copy(),
+                                           *NO_ROWS[d])
         return
     core.rows_and_qp(f2, f2, f2, seg, i1, f2 + 1.0, f2.copy(), f2.copy(), f1.copy(), np.ones(1), f1.copy(),
                      np.ones(1), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 1.0, 1.0, *static_arrays(c), True,
-                     np.zeros(1, dtype=bool), f2.copy(), i1.copy(), i1.copy(), np.zeros(1, dtype=bool))
+                     np.zeros(1, dtype=bool), f2.copy(), i1.copy(), i1.copy(), np.zeros(1, dtype=bool), *NO_ROWS[d])
 
 
 def _python_finish(c: Controller, x: Array, desired: Array, nb: Neighbours | None,

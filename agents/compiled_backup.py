@@ -272,12 +272,14 @@ def _static(p, v, alpha, walls, lower, upper, box_lower, box_upper, circle_centr
 @numba.njit(cache=True)
 def backup_rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, d_safe, r_safe, backup_gamma,
                        auto, forward, period_s, speed_limit, accel_bound, alpha, walls, lower, upper, box_lower,
-                       box_upper, circle_centre, circle_radius, normals, offsets, tol, skip, U, status, n_rows):
+                       box_upper, circle_centre, circle_radius, normals, offsets, tol, skip, U, status, n_rows, rows_A,
+                       rows_b):
     """Stage 2 (module docstring) for every robot r with skip[r] False: U[r], status[r]
     (compiled_qp's SOLVED / INFEASIBLE / FAILED) and its number of rows. `auto` (control.margin
     "auto"): each pair's clearance widened by Backup._clearance now (age, |v_j|) and at the end
-    of the step (age + T, |v_j| + accel_bound T), `forward` for an estimator that brings j forward
-    at its velocity; otherwise d_safe + the estimator's margin, both."""
+    of the step (age + T, |v_j| + its own bound T), `forward` for an estimator that brings j forward
+    at its velocity; otherwise d_safe + the estimator's margin, both. rows_A, rows_b: each
+    robot's rows as made (compiled_core.rows_and_qp)."""
     B, d = Y.shape
     n_poly = normals.shape[0]
     n_static = (2 * d if walls else 0) + box_lower.shape[0] + circle_centre.shape[0]
@@ -314,7 +316,7 @@ def backup_rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bo
             speed = np.sqrt(speed)
             if auto:
                 now_c = _clearance(d_safe, age[row], speed, bound[row], forward, alpha)
-                after_c = _clearance(d_safe, age[row] + period_s, speed + accel_bound * period_s, bound[row],
+                after_c = _clearance(d_safe, age[row] + period_s, speed + bound[row] * period_s, bound[row],
                                      forward, alpha)
             else:
                 now_c = after_c = d_safe + margin[row]
@@ -336,6 +338,11 @@ def backup_rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bo
             _speed_row(v, speed_limit, accel_bound, period_s, alpha, A, bb, m)
             m += 1
         n_rows[r] = m
+        if rows_A.shape[0] > 0:  # the rows as made (a guided model's QP in u takes them: agents/compiled_guided.py)
+            for i in range(m):
+                rows_b[r, i] = bb[i]
+                for j in range(d):
+                    rows_A[r, i, j] = A[i, j]
         n_unit, verdict = _normalised(A, bb, m, n_static, n_static + n_near[r], tol, G, h, weight)
         status[r] = verdict if verdict != SOLVED else _solve_rows(u0[r], G, h, n_unit, normals, offsets, tol, u)
         for k in range(d):

@@ -136,7 +136,8 @@ def _add_sidestep(y, goal, Pe, a, n, gain, radius, d_safe, out):
 @numba.njit(cache=True)
 def rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, d_safe, r_safe, gamma, auto, forward,
                 period_s, speed_limit, accel_bound, brake_accel, walls, lower, upper, box_lower, box_upper,
-                circle_centre, circle_radius, normals, offsets, tol, relax, skip, U, status, n_rows, relaxed):
+                circle_centre, circle_radius, normals, offsets, tol, relax, skip, U, status, n_rows, relaxed, rows_A,
+                rows_b):
     """Stage 2 (module docstring) for every robot r with skip[r] False: U[r], status[r]
     (compiled_qp's SOLVED / INFEASIBLE / FAILED) and its number of barrier rows. Where the QP
     has no answer and `relax` (control.fallback "relaxed"), U[r] is the least-violation input
@@ -145,7 +146,9 @@ def rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, d_
     "auto"): each pair's D widened by the bound on its neighbour's state error at age + T
     (agents/margins.state_error_bound, `forward` for an estimator that brings it forward at its
     velocity) instead of the estimator's margin; speed_limit > 0: the row of
-    agents/speed_limit.speed_rows at relative degree 2, last, weighed as a wall."""
+    agents/speed_limit.speed_rows at relative degree 2, last, weighed as a wall. rows_A, rows_b
+    of a robot r: its rows A u >= b as made, before they are normalised (left alone where
+    rows_A has no robot: shape (0, 0, d))."""
     B, d = Y.shape
     n_poly = normals.shape[0]
     cap = (2 * d if walls else 0) + box_lower.shape[0] + circle_centre.shape[0] + Pe.shape[0] + n_poly + 1
@@ -225,6 +228,11 @@ def rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, d_
             _speed_row(v, speed_limit, accel_bound, period_s, brake_accel, A, bb, m)
             m += 1
         n_rows[r] = m
+        if rows_A.shape[0] > 0:  # the rows as made (a guided model's QP in u takes them: agents/compiled_guided.py)
+            for i in range(m):
+                rows_b[r, i] = bb[i]
+                for j in range(d):
+                    rows_A[r, i, j] = A[i, j]
         k, verdict = _normalised(A, bb, m, n_static, n_static + n_near[r], tol, G, h, weight)
         status[r] = verdict if verdict != SOLVED else _solve_rows(u0[r], G, h, k, normals, offsets, tol, u)
         relaxed[r] = False

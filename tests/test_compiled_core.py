@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from test_batch import random_swarm
 
-from hocbf_swarm.agents import backup, compiled_kinematic
+from hocbf_swarm.agents import backup, compiled_guided, compiled_kinematic
 from hocbf_swarm.agents import compiled_backup as cb
 from hocbf_swarm.agents import compiled_core as core
 from hocbf_swarm.agents.barriers.backup import Backup
@@ -158,6 +158,14 @@ CASES = [
     ("stress/doorway12", ["robots.model=omni", "control.barrier=backup", "estimator=split_predict",
                           "control.margin=auto"]),
     ("robotarium_like", ["estimator=predict", "control.margin=auto"]),
+    # the dynamic unicycle (agents/compiled_guided.py): the guide's rows and QP in y'', the QP in u,
+    # the backup barrier's braking where it has none; headings and speeds random (-0.3 to 1.2 m/s)
+    ("stress/swap10_unicycle_dynamic", ["control.barrier=backup", "estimator=split_predict", "control.margin=auto",
+                                        "control.speed_limit=0.6", "control.deadlock_after_s=1"]),
+    ("stress/swap10_unicycle_dynamic", ["control.barrier=backup", "estimator=robust", "control.margin=auto"]),
+    ("stress/swap10_unicycle_dynamic", ["control.barrier=hocbf", "control.margin=0.02", "estimator=last"]),
+    ("stress/doorway12", ["robots.model=unicycle_dynamic", "control.barrier=backup", "estimator=split_predict",
+                          "control.margin=auto"]),
 ]
 
 
@@ -168,6 +176,8 @@ def test_the_compiled_step_is_the_python_step_to_rounding(name, sets):
     seen = {"solved": 0, "fallback": 0}
     for _ in range(5):
         xs, peers = random_swarm(s, rng)
+        if len(xs[0]) == 4:  # [p, theta, s]
+            xs = [np.concatenate([x[:2], [rng.uniform(-np.pi, np.pi), rng.uniform(-0.3, 1.2)]]) for x in xs]
         compiled = [Controller(s, i) for i in range(s.n_robots)]
         assert all(c.core_reason is None for c in compiled)
         python = [Controller(s, i) for i in range(s.n_robots)]
@@ -208,10 +218,12 @@ def test_what_the_compiled_core_does_not_cover_says_why_and_runs_in_python():
     assert "braking" in Controller(s, 0).core_reason
     s = load("heterogeneous", ["control.core=compiled"])
     reasons = {Controller(s, i).core_reason for i in range(s.n_robots)}
-    assert any(r and "point mass" in r for r in reasons)
-    assert any(r and "kinematic robots and robots that are not" in r for r in reasons)  # a mixed swarm
-    s = load("case_study", ["control.core=compiled", "robots.model=unicycle_dynamic"])
-    assert "neither a point mass nor kinematic" in Controller(s, 0).core_reason
+    # a mixed swarm: each model alone is covered, together they are not (yet)
+    assert any(r and "a swarm with kinematic robots" in r for r in reasons)
+    assert any(r and "kinematic robots and robots that are not" in r for r in reasons)
+    assert all(r is not None for r in reasons)
+    s = load("formation_rigid", ["control.core=compiled", "robots.model=unicycle_dynamic"])
+    assert "formation" in Controller(s, 0).core_reason
     s = load("case_study", ["control.core=python"])
     assert Controller(s, 0).core_reason == "control.core = 'python'"
     assert compiled_reason(Controller(s, 0)) is None  # what the compiled core would take
@@ -231,6 +243,12 @@ def test_a_run_compiles_each_kernel_once(tmp_path):
     assert run_inproc(s, tmp_path / "k") == 0  # a kinematic swarm: the same stage 1
     assert len(core.neighbours_and_nominal.signatures) == 1
     assert len(compiled_kinematic.first_order_rows_and_qp.signatures) == 1
+    s = load("case_study", ["control.core=compiled", "time.transport=inproc", "time.mode=lockstep", "duration_s=0.5",
+                            "world.figures=false", "world.recording=false", "robots.model=unicycle_dynamic",
+                            "control.barrier=backup"])
+    assert run_inproc(s, tmp_path / "g") == 0  # a guided swarm: the point masses' kernels with their rows kept
+    assert len(core.neighbours_and_nominal.signatures) == 1
+    assert len(compiled_guided.guided_qp.signatures) == 1 and len(cb.backup_rows_and_qp.signatures) == 1
 
 
 def random_velocity(rng: np.random.Generator, d: int) -> np.ndarray:

@@ -82,6 +82,8 @@ CASES: dict[str, tuple[str, list[str]]] = {
     "case_study_unicycle_dynamic": ("case_study", ["robots.model=unicycle_dynamic", "duration_s=6"]),
     "stress_swap10_unicycle_recommended_delay_loss": ("stress/swap10_unicycle", [*RECOMMENDED, *DELAY_LOSS,
                                                                                   "duration_s=6"]),
+    "stress_swap10_unicycle_dynamic_recommended_delay": ("stress/swap10_unicycle_dynamic",
+                                                         [*RECOMMENDED, "network.delay=100ms", "duration_s=6"]),
     # scoped shares on a lattice, with the thesis law and with the recommended configuration
     "lattice_12_scoped": (LATTICE, ["network.share_scope=cells"]),
     "lattice_12_scoped_recommended": (LATTICE, ["network.share_scope=cells", *RECOMMENDED]),
@@ -177,6 +179,7 @@ PINNED: dict[str, str] = {
     "lattice_12_scoped_recommended": "233b3e2bc6d41f1ffded39b3a3b88fc8be646e322acf7197dcb32a78d8e4d0bc",  # S
     "case_study_6s": "9d0dbb9c8d4e8bdbc4f062c616a9b4bf6641ca11f6b30f98e9bb38747466a85b",
     "stress_swap10_unicycle_recommended_delay_loss": "bda5f803f3aa1918e2c84cff5e04e8f5f66fd83491cf9ea72d90108b4ebbcc8d",
+    "stress_swap10_unicycle_dynamic_recommended_delay": "8169604405c01a1cee37db7506a049678259aeac810847ec824f15c40e2ed4fd",
 }
 
 
@@ -199,11 +202,14 @@ PINNED_COMPILED: dict[str, str] = {
     "stress_swap8_recommended_delay_loss": "27a4a768f6d9f410ae6af616f388b20a39377c1a4eadc0d6eef9479fb46f48ab",  # S
     "stress_corridor_pass_recommended": "6d4d2b26ea2ad891996a3d04ed457ee4199c3696279d9fd8d43d48db4c262f3f",  # S
     "lattice_12_scoped_recommended": "a7fe9834dfcad9bc333326d7fad0a92d7c0c957116c927fab1fc9cbe4c0ac921",  # S
-    # kinematic robots (agents/compiled_kinematic.py): PINNED's collisions, goals, QP statuses and min h
+    # kinematic robots (agents/compiled_kinematic.py) and the dynamic unicycle (agents/compiled_guided.py):
+    # PINNED's collisions, goals, QP statuses (backup steps too) and min h
     "robotarium_like": "8e2ec4d0d8d8c0064854853c3df1e83334d913046aa839463a271360eb3eff8f",
     "case_study_unicycle": "be3811e260c43cc23e7a95134d823843d995eace2e0f943a272e4abc4650248e",
     "case_study_omni": "0cddfbf5e59950d9b9fe2ec29921e9e049159578412f76de489559f105aad4c5",
     "stress_swap10_unicycle_recommended_delay_loss": "d6654057e76eb34aee5c4978749278aedadd33419c296a2beb6e17f7029e1b7e",
+    "case_study_unicycle_dynamic": "d484568ee41cb1cb94bb920974f0c5e016c79e12268e10135dc21ea3c61c043c",
+    "stress_swap10_unicycle_dynamic_recommended_delay": "b18fcc6ae5b860b33650c8c702523a8098784d8d06c1bd1d0532390ca83ae063",
 }
 
 

@@ -9,7 +9,10 @@ what stops one), either
   agents/compiled_backup.py's; or
 - kinematic robots (relative degree 1 at a planar output, rest one step away, the base class's
   map from the nominal to an input: the unicycle, the differential drive, the omni robot) in a
-  swarm of kinematic robots: stage 2 is agents/compiled_kinematic.py's.
+  swarm of kinematic robots: stage 2 is agents/compiled_kinematic.py's; or
+- the dynamic unicycle, a guided model, in a swarm with no kinematic robot: the point masses'
+  stage 2 makes its rows in y'' and solves the guide's QP, agents/compiled_guided.py the QP in
+  u (and under the backup barrier its braking where that QP has no answer).
 Robots of one setup (`Controller.batch_key`) go through stage 1 (agents/compiled_core.py's
 `neighbours_and_nominal`) and their stage 2 together; between them the deadlock breaker turns
 each nominal (Python: it keeps state).

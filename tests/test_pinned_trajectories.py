@@ -82,7 +82,7 @@ CASES: dict[str, tuple[str, list[str]]] = {
     "case_study_unicycle_dynamic": ("case_study", ["robots.model=unicycle_dynamic", "duration_s=6"]),
     "stress_swap10_unicycle_recommended_delay_loss": ("stress/swap10_unicycle", [*RECOMMENDED, *DELAY_LOSS,
                                                                                   "duration_s=6"]),
-    "stress_swap10_unicycle_dynamic_recommended_delay": ("stress/swap10_unicycle_dynamic",
+    "stress_swap10_dynamic_recommended_delay": ("stress/swap10_unicycle_dynamic",
                                                          [*RECOMMENDED, "network.delay=100ms", "duration_s=6"]),
     # scoped shares on a lattice, with the thesis law and with the recommended configuration
     "lattice_12_scoped": (LATTICE, ["network.share_scope=cells"]),
@@ -179,7 +179,7 @@ PINNED: dict[str, str] = {
     "lattice_12_scoped_recommended": "233b3e2bc6d41f1ffded39b3a3b88fc8be646e322acf7197dcb32a78d8e4d0bc",  # S
     "case_study_6s": "9d0dbb9c8d4e8bdbc4f062c616a9b4bf6641ca11f6b30f98e9bb38747466a85b",
     "stress_swap10_unicycle_recommended_delay_loss": "bda5f803f3aa1918e2c84cff5e04e8f5f66fd83491cf9ea72d90108b4ebbcc8d",
-    "stress_swap10_unicycle_dynamic_recommended_delay": "8169604405c01a1cee37db7506a049678259aeac810847ec824f15c40e2ed4fd",
+    "stress_swap10_dynamic_recommended_delay": "8169604405c01a1cee37db7506a049678259aeac810847ec824f15c40e2ed4fd",
 }
 
 
@@ -209,7 +209,7 @@ PINNED_COMPILED: dict[str, str] = {
     "case_study_omni": "0cddfbf5e59950d9b9fe2ec29921e9e049159578412f76de489559f105aad4c5",
     "stress_swap10_unicycle_recommended_delay_loss": "d6654057e76eb34aee5c4978749278aedadd33419c296a2beb6e17f7029e1b7e",
     "case_study_unicycle_dynamic": "d484568ee41cb1cb94bb920974f0c5e016c79e12268e10135dc21ea3c61c043c",
-    "stress_swap10_unicycle_dynamic_recommended_delay": "b18fcc6ae5b860b33650c8c702523a8098784d8d06c1bd1d0532390ca83ae063",
+    "stress_swap10_dynamic_recommended_delay": "b18fcc6ae5b860b33650c8c702523a8098784d8d06c1bd1d0532390ca83ae063",
 }
 
 

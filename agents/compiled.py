@@ -27,7 +27,9 @@ in Python from the kernel's estimates, and the Python fallback, or the barrier's
 rest, acts).
 numba is an optional dependency (`pip install 'hocbf-swarm[fast]'`); its kernels are compiled
 on first use and cached next to the source (numba's `cache=True`), and loaded when a robot's
-controller is made (`warm`), before any clock runs. A robot answered by the kernels leaves
+controller is made (`warm`), before any clock runs. (numba checks a cached kernel against its
+own file only: after an edit of agents/compiled_qp.py or compiled_core.py, delete
+agents/__pycache__/*.nb[ci], or the kernels that call them keep the old code.) A robot answered by the kernels leaves
 `Controller.last_rows` as it was (the Python pipeline's inspection aid).
 """
 
@@ -260,8 +262,9 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     # the neighbour reports of every robot at once: ids, u_hat rows and ages in rank order
     report_ids = ids[order].tolist()
     report_ages = (now.repeat(lens) - input_stamp[order]).tolist()
-    braked = c0.guided and type(c0.barrier) is Backup  # the kernel braked where the QP had no answer
-    answered = (relaxed | (status == core.SOLVED) | braked).tolist()
+    braked = c0.guided and type(c0.barrier) is Backup  # the kernel braked where the QP was infeasible
+    answered = (relaxed | (status == core.SOLVED)
+                | (braked & ((status == compiled_guided.BACKUP) | (status == core.INFEASIBLE)))).tolist()
     statuses, rows_l, candidates_l = status.tolist(), n_rows.tolist(), candidates.tolist()
     U_rows, nominal_rows = list(U), list(U_nom)
     speed = np.sqrt((Ve * Ve).sum(axis=1))

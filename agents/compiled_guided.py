@@ -24,7 +24,7 @@ import numba
 import numpy as np
 
 from hocbf_swarm.agents.compiled_core import _normalised, _solve_rows, _speed_row
-from hocbf_swarm.agents.compiled_qp import FAILED, SOLVED
+from hocbf_swarm.agents.compiled_qp import FAILED, INFEASIBLE, SOLVED
 
 BACKUP = 3  # beside compiled_qp's SOLVED, INFEASIBLE, FAILED: braking met every row (QPStatus.BACKUP)
 
@@ -36,7 +36,7 @@ def guided_qp(X, heading, gain, W, rows_A, rows_b, n_rows_w, gamma, s_max, turn_
     nominal input), status[r] and its number of rows. X: the states [p, theta, s]; heading[r]:
     [e, e_perp] as rows; gain[r]: G; W[r]: the guide's answer; rows_A[r, :n_rows_w[r]],
     rows_b[r]: the barrier's rows in y''; V[r]: y' = s e. `backup` (the backup barrier): where
-    the QP has no answer, braking straight (a = -sign(s) min(a_max, |s| / T), omega = 0: the
+    the QP is infeasible, braking straight (a = -sign(s) min(a_max, |s| / T), omega = 0: the
     model's `brake`) is the answer, status BACKUP where it meets every row and the box
     (Backup.on_infeasible), else the QP's status."""
     B = X.shape[0]
@@ -80,7 +80,7 @@ def guided_qp(X, heading, gain, W, rows_A, rows_b, n_rows_w, gamma, s_max, turn_
         n_rows[r] = m
         k_rows, verdict = _normalised(A, bb, m, 0, n_barrier, tol, Gn, h, weight)
         status[r] = verdict if verdict != SOLVED else _solve_rows(U0[r], Gn, h, k_rows, box, box_b, tol, u)
-        if status[r] != SOLVED and backup:
+        if status[r] == INFEASIBLE and backup:  # (FAILED, a degenerate set: the Python pipeline's)
             u[0] = -np.sign(s) * min(brake_accel, abs(s) / period_s)
             u[1] = 0.0
             met = verdict != FAILED  # a NaN row meets nothing

@@ -31,7 +31,10 @@ MAX_STEPS = 200  # far above what <= 3 active rows need; reaching it is FAILED, 
 def _multipliers_and_step(G, active, n_active, g, r, z, M):
     """r = (N^T N)^-1 N^T g and z = g - N r for the active normals N = G[active[:n]] (n <= 3),
     by Gaussian elimination with partial pivoting on the n x n normal equations, in the
-    caller's 3 x 4 workspace M (its n x (n + 1) block is written before it is read)."""
+    caller's 3 x 4 workspace M (its n x (n + 1) block is written before it is read). Returns
+    False where a pivot is 0: normals so nearly parallel that their Gram matrix rounds to a
+    singular one (|z| above the 1e-8 test, an angle ~1e-8 apart), which the caller reports as
+    FAILED rather than divide by it."""
     d = g.shape[0]
     n = n_active
     for a in range(n):
@@ -54,6 +57,8 @@ def _multipliers_and_step(G, active, n_active, g, r, z, M):
         if piv != col:
             for k in range(n + 1):
                 M[col, k], M[piv, k] = M[piv, k], M[col, k]
+        if M[col, col] == 0.0:
+            return False
         for row in range(col + 1, n):
             f = M[row, col] / M[col, col]
             for k in range(col, n + 1):
@@ -68,6 +73,7 @@ def _multipliers_and_step(G, active, n_active, g, r, z, M):
         for a in range(n):
             s -= G[active[a], k] * r[a]
         z[k] = s
+    return True
 
 
 @numba.njit(cache=True)
@@ -96,7 +102,8 @@ def solve_qp(u0, G, h, m, u):
         g = G[p]
         lam_p = 0.0
         while True:
-            _multipliers_and_step(G, active, n_active, g, r, z, M)
+            if not _multipliers_and_step(G, active, n_active, g, r, z, M):
+                return FAILED
             zz = 0.0
             for k in range(d):
                 zz += z[k] * z[k]

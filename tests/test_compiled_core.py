@@ -303,3 +303,44 @@ def test_the_backup_kernels_rows_are_agents_backups(d):
         ref = Backup._clearance(robot, near, age, speed)
         got = [cb._clearance(0.45, a, s, 2.0, forward, 1.7) for a, s in zip(age, speed)]
         assert np.abs(np.array(got) - ref).max() <= 1e-12
+
+
+def test_a_degenerate_qp_is_failed_not_an_exception():
+    """A dynamic unicycle all but at rest (s = 3e-9): its rows in u, A G with G = [e, s e_perp],
+    are all but parallel to the a axis, and the active normals' Gram matrix rounds to a singular
+    one. This was a ZeroDivisionError inside the kernel (a swap under bursts, t = 10.9 s); it is
+    a FAILED solve, which the Python pipeline answers, and the batch's other robots are solved."""
+    from hocbf_swarm.models.planar import heading
+
+    x = np.array([4.6961580884144665, 5.56976511626545, -1.8543772175687772, 2.948621648578485e-09])
+    rows_A = np.array([
+        [0.0002, 0.0],
+        [0.0, 0.0002],
+        [-0.0002, 0.0],
+        [0.0, -0.0002],
+        [3.6043794636019556e-05, 0.00019672530307064329],
+        [-0.0001442945028213542, 0.00013848861489500935],
+        [9.307796632886877e-05, 0.00017702116309662518],
+        [-7.779519681087295e-06, 0.00019984864040951486],
+        [-0.00019417136056240487, -4.793206377097244e-05],
+        [0.0001060094508478415, -0.0001695936211387064],
+        [-8.674995232323881e-05, 0.00018020667515915106],
+        [-4.146482334532002e-06, 0.0001999570120907227],
+        [0.00019944931462518922, 1.4831415830671267e-05],
+    ])
+    rows_b = np.array([-0.8976404449913187, -1.0723618505213994, -1.019177209658533, -0.8444558041284523,
+                       -7.492624525915323e-05, 0.0001, -0.03886716471329193, -0.04069563045511395,
+                       -1.479410120721769e-11, -0.0007689539927957658, -0.06819907339227667, -0.07531364164146635,
+                       -0.13469407177192314])
+    X = np.array([x, [1.0, 1.0, 0.3, 0.5]])  # and a robot of the same batch that is not degenerate
+    e, e_perp = heading(X[:, 2])
+    gain = np.stack([e, X[:, 3:4] * e_perp], axis=-1)
+    box, box_b = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]), np.array([1.0, 4.0, 1.0, 4.0])
+    U, U0, status, n_rows = np.zeros((2, 2)), np.zeros((2, 2)), np.zeros(2, np.int64), np.zeros(2, np.int64)
+    compiled_guided.guided_qp(X, np.ascontiguousarray(np.stack([e, e_perp], axis=1)), gain,
+                              np.array([[-0.9002615713595717, -0.21592241261976905], [0.1, 0.0]]),
+                              np.stack([rows_A, rows_A]), np.stack([rows_b, -np.ones(13)]), np.array([13, 13]),
+                              2.0, 1.0, 0.1, -1.0, 4.123105625617661, 0.02, 1.0, True, X[:, 3:4] * e,
+                              box, box_b, 1e-4, np.zeros(2, dtype=bool), U, U0, status, n_rows)
+    assert status[0] == FAILED and status[1] == SOLVED
+    assert n_rows.tolist() == [14, 14]  # the barrier's 13 and the model's own

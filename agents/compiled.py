@@ -235,7 +235,8 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
             np.ascontiguousarray(kinematic_speeds[row_ids], dtype=float), offsets, float(c0.d_safe), float(c0.r_safe),
             float(c0.gamma), bool(c0.auto_margin), type(c0.barrier) is Backup, float(c0.dt_s),
             -1.0 if c0.speed_limit is None else float(c0.speed_limit), int(c0.polygon_sides),
-            bool(c0.model.qp_in_output_space), *kinematic_arrays(c0), ~np.asarray(ok), U, U_nom, Y_dot, status, n_rows)
+            bool(c0.model.qp_in_output_space), *setup_arrays(c0, "kinematic"), ~np.asarray(ok), U, U_nom, Y_dot,
+            status, n_rows)
     elif c0.guided:  # the rows in y'' and the guide's QP (the point masses' stage 2), then the QP in u
         bound = c0.book.accel_bounds_within(ids[order], np.sqrt((Ve * Ve).sum(axis=1)), age + c0.dt_s)
         n_walls = 2 * d if c0.walls else 0
@@ -244,7 +245,7 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
         W = np.zeros((B, d))
         skip = ~np.asarray(ok)
         _point_rows_and_qp(c0, Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, estimator, -1.0,
-                           guide_arrays(c0), False, skip, W, status, n_rows_w, relaxed, rows_A, rows_b)
+                           setup_arrays(c0, "guide"), False, skip, W, status, n_rows_w, relaxed, rows_A, rows_b)
         W = np.where(((status == core.SOLVED) & (n_rows_w > 0))[:, None], W, desired)  # Controller.guided_nominal
         U_nom, status, m = np.zeros((B, d)), np.zeros(B, np.int64), c0.model
         e, e_perp = heading(X[:, 2])
@@ -252,8 +253,8 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
         compiled_guided.guided_qp(X, np.ascontiguousarray(np.stack([e, e_perp], axis=1)), gain, W, rows_A, rows_b,
                                   n_rows_w, float(c0.gamma), float(m.s_max), float(m.turn_speed_floor),
                                   -1.0 if c0.speed_limit is None else float(c0.speed_limit), float(c0.accel_bound),
-                                  float(c0.dt_s), float(c0.alpha), type(c0.barrier) is Backup, V, *box_arrays(c0),
-                                  skip, U, U_nom, status, n_rows)
+                                  float(c0.dt_s), float(c0.alpha), type(c0.barrier) is Backup, V,
+                                  *setup_arrays(c0, "box"), skip, U, U_nom, status, n_rows)
     else:
         _point_rows_and_qp(c0, Y, V, desired, seg, n_near, Pe, Ve, Uh, margin, share, age, bound, estimator,
                            -1.0 if c0.speed_limit is None else float(c0.speed_limit), static_arrays(c0),
@@ -267,7 +268,7 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
                 | (braked & ((status == compiled_guided.BACKUP) | (status == core.INFEASIBLE)))).tolist()
     statuses, rows_l, candidates_l = status.tolist(), n_rows.tolist(), candidates.tolist()
     U_rows, nominal_rows = list(U), list(U_nom)
-    speed = np.sqrt((Ve * Ve).sum(axis=1))
+    speed = None if all(answered[r] or not ok[r] for r in range(B)) else np.sqrt((Ve * Ve).sum(axis=1))
     for r, (k, c) in enumerate(zip(members, cs)):
         if not ok[r]:
             continue
@@ -316,66 +317,47 @@ def _point_rows_and_qp(c0: Controller, Y, V, desired, seg, n_near, Pe, Ve, Uh, m
                      rows_b)
 
 
-_STATIC: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 NO_ROWS = {d: (np.zeros((0, 0, d)), np.zeros((0, 0))) for d in (2, 3)}  # the kernels keep their rows to themselves
+_ARRAYS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # controller -> {kind: arrays}
 
 
-def static_arrays(c: Controller, guide: bool = False) -> tuple:
-    """What stage 2 takes of robot c's setup that does not change: walls, boxes, circles, the
-    input polygon (the guide's, `guide`: a guided model's bound on y'') and the acceptance
-    tolerance, as the kernel's contiguous arrays (made once)."""
-    cache = _GUIDE if guide else _STATIC
-    out = cache.get(c)
+def setup_arrays(c: Controller, kind: str) -> tuple:
+    """What a stage 2 takes of robot c's setup that does not change, as contiguous arrays, made
+    once per controller and kind: walls, boxes and circles, then
+    - "qp": the QP's input polygon at unit normals (the point masses' kernels);
+    - "guide": the guide's polygon instead (a guided model's bound on y'', Controller.guide_qp);
+    - "kinematic": the input set as the model gives it, A u <= b (compiled_kinematic.py);
+    - "box": no obstacles, only the QP's input set at unit normals (compiled_guided.py);
+    and the acceptance tolerance last."""
+    kinds = _ARRAYS.setdefault(c, {})
+    out = kinds.get(kind)
     if out is None:
-        d, o, poly = c.dim, c.obstacles, (c.guide_qp if guide else c.qp)
+        d, o = c.dim, c.obstacles
 
         def rows(a) -> Array:
             return np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1, d))
 
-        out = (bool(c.walls), np.ascontiguousarray(c.lower, dtype=float), np.ascontiguousarray(c.upper, dtype=float),
-               rows(o.box_lower), rows(o.box_upper), rows(o.circle_centre),
-               np.ascontiguousarray(np.asarray(o.circle_radius, dtype=float).reshape(-1)), rows(poly.normals),
-               np.array(np.broadcast_to(poly.polytope_offset, (len(poly.normals),)), dtype=float),  # writeable
-               float(poly.feasibility_tol))
-        cache[c] = out
+        def unit(poly) -> tuple:
+            return (rows(poly.normals),
+                    np.array(np.broadcast_to(poly.polytope_offset, (len(poly.normals),)), dtype=float))  # writeable
+
+        obstacles = (bool(c.walls), np.ascontiguousarray(c.lower, dtype=float),
+                     np.ascontiguousarray(c.upper, dtype=float), rows(o.box_lower), rows(o.box_upper),
+                     rows(o.circle_centre), np.ascontiguousarray(np.asarray(o.circle_radius, dtype=float).reshape(-1)))
+        if kind == "kinematic":
+            box, box_b = c.polytope
+            inputs = (np.ascontiguousarray(box, dtype=float), np.ascontiguousarray(box_b, dtype=float))
+        else:
+            inputs = unit(c.guide_qp if kind == "guide" else c.qp)
+        tol = (c.guide_qp if kind == "guide" else c.qp).feasibility_tol
+        out = (inputs if kind == "box" else obstacles + inputs) + (float(tol),)
+        kinds[kind] = out
     return out
 
 
-_GUIDE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def guide_arrays(c: Controller) -> tuple:
-    """`static_arrays` with the guide's polygon (Controller.guide_qp)."""
-    return static_arrays(c, guide=True)
-
-
-def box_arrays(c: Controller) -> tuple:
-    """A guided model's input set at unit normals (its QP's), and the acceptance tolerance."""
-    qp = c.qp
-    return (np.ascontiguousarray(qp.normals, dtype=float),
-            np.array(np.broadcast_to(qp.polytope_offset, (len(qp.normals),)), dtype=float), float(qp.feasibility_tol))
-
-
-def kinematic_arrays(c: Controller) -> tuple:
-    """What the kinematic stage 2 takes of robot c's setup that does not change: walls, boxes,
-    circles, the input set as the model gives it (A u <= b) and the acceptance tolerance."""
-    out = _KINEMATIC.get(c)
-    if out is None:
-        o, (box, box_b) = c.obstacles, c.polytope
-
-        def rows(a) -> Array:
-            return np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1, 2))
-
-        out = (bool(c.walls), np.ascontiguousarray(c.lower, dtype=float), np.ascontiguousarray(c.upper, dtype=float),
-               rows(o.box_lower), rows(o.box_upper), rows(o.circle_centre),
-               np.ascontiguousarray(np.asarray(o.circle_radius, dtype=float).reshape(-1)),
-               np.ascontiguousarray(box, dtype=float), np.ascontiguousarray(box_b, dtype=float),
-               float(c.qp.feasibility_tol))
-        _KINEMATIC[c] = out
-    return out
-
-
-_KINEMATIC: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+def static_arrays(c: Controller) -> tuple:
+    """`setup_arrays` of the point masses' kernels."""
+    return setup_arrays(c, "qp")
 
 
 @functools.lru_cache(maxsize=16)
@@ -405,7 +387,7 @@ def warm(c: Controller) -> None:
         g[0, 0, 0] = g[0, 1, 1] = 1.0
         compiled_kinematic.first_order_rows_and_qp(
             f2, f2.copy(), g, f2.copy(), seg, i1.copy(), f2 + 1.0, f2.copy(), np.ones(1), f1.copy(), f1.copy(),
-            np.ones(1), f1.copy(), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 16, True, *kinematic_arrays(c),
+            np.ones(1), f1.copy(), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 16, True, *setup_arrays(c, "kinematic"),
             np.zeros(1, dtype=bool), np.zeros((1, nu)), np.zeros((1, nu)), f2.copy(), i1.copy(), i1.copy())
         return
     if c.guided:
@@ -413,7 +395,8 @@ def warm(c: Controller) -> None:
         g[0, 0, 0] = g[0, 1, 1] = 1.0
         compiled_guided.guided_qp(np.zeros((1, 4)), np.zeros((1, 2, 2)), g, f2.copy(), np.zeros((1, 1, 2)),
                                   np.zeros((1, 1)), i1.copy(), 1.0, 1.0, 0.1, -1.0, 1.0, 0.02, 1.0, False, f2.copy(),
-                                  *box_arrays(c), np.zeros(1, dtype=bool), f2.copy(), f2.copy(), i1.copy(), i1.copy())
+                                  *setup_arrays(c, "box"), np.zeros(1, dtype=bool), f2.copy(), f2.copy(), i1.copy(),
+                                  i1.copy())
     if type(c.barrier) is Backup:
         compiled_backup.backup_rows_and_qp(f2, f2, f2, seg, i1, f2 + 1.0, f2.copy(), f2.copy(), f1.copy(), np.ones(1),
                                            f1.copy(), np.ones(1), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 1.0, 1.0,

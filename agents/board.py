@@ -47,15 +47,14 @@ class ShareBoard:
         """`session`: the board's own session on the bus. It hears every robot's share key;
         `capacity` bounds what waits between two pumps, as each node's ring did."""
         self._arrived: deque = session.subscribe_inproc(keys.channel_wildcard(run_id, "share"), capacity, False)
-        # Shares in the order they came, in batches: each batch is what arrived between two
-        # pumps, as [sample, the robot its key names, the clock it was admitted at, admission's
-        # outcome (sender and share, or the refusal), the peer state it makes].
-        self._batches: list[list[tuple]] = []
+        # Shares in the order they came, in batches: each batch is what arrived between two pumps.
+        self._batches: list[_Batch] = []
         self._first = 0  # the number of the batch _batches[0]
         self._taken: dict[int, int] = {}  # robot -> batches it has taken
         self._held: dict[int, list[tuple]] = {}  # robot -> (due, arrival, sender, share, peer), not yet due
         self._arrivals: dict[int, int] = {}  # robot -> shares it has taken in (ties of due time)
         self._links: dict[int, dict[int, object]] = {}  # robot -> sender -> its injector's link
+        self._clean: dict[int, set[int]] = {}  # robot -> the senders whose links into it are clean
 
     @staticmethod
     def serves(scenario: Scenario) -> bool:
@@ -91,11 +90,12 @@ class ShareBoard:
         duplication or corruption), into its held list.
 
         What admission says of a share depends on the receiver only through its clock (its own
-        id aside: its own shares never reach it), so it is asked once per share and clock, for
-        every receiver at that clock; a refusal is counted by each, as each counted it."""
+        id aside: its own shares never reach it), so it is asked once per batch and clock, for
+        every receiver at that clock; a refusal is counted by each, as each counted it. A
+        receiver whose links from every sender of a batch are clean takes the batch in a few
+        list operations: each share is due when it was sent, in arrival order."""
         if self._arrived:
-            self._batches.append([[sample, keys.id_from_key(sample.key), None, None, None]
-                                  for sample in self._arrived])
+            self._batches.append(_Batch([(keys.id_from_key(sample.key), sample) for sample in self._arrived]))
             self._arrived.clear()
         me = node.id
         batches = self._batches[self._taken[me] - self._first:]
@@ -104,37 +104,49 @@ class ShareBoard:
         self._taken[me] = self._first + len(self._batches)
         self._trim()
         clock = node.seq_clock_s()  # lockstep: the tick's time
-        admit, reject, raw = node.intake.admit, node.rejects.reject, node.raw_share_seq
+        reject, raw = node.rejects.reject, node.raw_share_seq
         injector = node.injector
         stats = injector.stats["share"]
         links = self._links.setdefault(me, {})
+        clean = self._clean.setdefault(me, set())
         held = self._held[me]
         arrivals = self._arrivals[me]
         received = zero_delays = lost = 0  # the injector's counts, added once (below)
         try:
             for batch in batches:
-                for item in batch:
-                    sample, key_id, at_clock, outcome, peer = item
-                    if key_id == me:  # its own: a robot's subscription is to the others' (remote only)
+                if batch.clock != clock:
+                    batch.admit(node.intake.admit, clock)
+                for key_id, key, err in batch.refused:
+                    if key_id != me:  # its own: a robot's subscription is to the others' (remote only)
+                        reject("share", key, err)
+                rows = batch.rows
+                if not rows:
+                    continue
+                if batch.senders <= clean or (me in batch.senders and batch.senders - {me} <= clean):
+                    if me in batch.senders:
+                        rows = [row for row in rows if row[0] != me]
+                    held += [(msg.t_sent, arrivals + k, sender, msg, peer)
+                             for k, (sender, msg, peer) in enumerate(rows, 1)]
+                    count = len(rows)
+                    arrivals += count
+                    received += count
+                    zero_delays += count
+                    get = raw.get
+                    for sender, seq in batch.max_seq.items():
+                        if sender != me and seq > get(sender, -1):
+                            raw[sender] = seq
+                    continue
+                for sender, msg, peer in rows:
+                    if sender == me:
                         continue
-                    if at_clock != clock:
-                        try:
-                            outcome = admit(sample.key, sample.data, me, clock)
-                        except Rejected as err:
-                            outcome = err
-                        item[2], item[3] = clock, outcome
-                    if isinstance(outcome, Rejected):
-                        reject("share", sample.key, outcome)
-                        continue
-                    sender, msg = outcome
-                    if peer is None:
-                        peer = item[4] = peer_of_share(sender, msg)
                     if msg.seq > raw.get(sender, -1):
                         raw[sender] = msg.seq
                     received += 1
                     link = links.get(sender)
                     if link is None:
                         link = links[sender] = injector.link("share", sender)
+                        if link.clean:
+                            clean.add(sender)
                     arrivals += 1
                     if link.clean:
                         zero_delays += 1
@@ -154,7 +166,9 @@ class ShareBoard:
 
     def release(self, node: RobotNode, now: float) -> None:
         """The shares the node holds that are due strictly before `now` (lockstep: never one
-        sent at this very tick), in the injector's order (due time, then arrival), applied."""
+        sent at this very tick), in the injector's order (due time, then arrival), applied: what
+        `RobotNode._apply_share` does for a node without scoped shares or sensed states (the
+        board serves no other), in one loop."""
         held = self._held[node.id]
         if not held:
             return
@@ -165,9 +179,35 @@ class ShareBoard:
         self._held[node.id] = [entry for entry in held if entry[0] > until] if len(due) < len(held) else []
         due.sort()  # (due, arrival): arrivals are unique, so nothing further is compared
         node.injector.stats["share"].released += len(due)
-        apply_share = node._apply_share
-        for _, _, sender, msg, peer in due:
-            apply_share(sender, msg, now, peer)
+        tracker, tally, peers = node.share_seq, node.delays_ms["share"], node.peers
+        last, counts, gaps = tracker.last, tracker.counts, tracker.count_gaps
+        count, total, top = tally.count, tally.total, tally.max
+        accepted = 0  # added to counts before any other count (the tracker's order of keys)
+        try:
+            for _, _, sender, msg, peer in due:
+                seq = msg.seq
+                prev = last.get(sender)
+                if prev is not None:
+                    if seq <= prev or (gaps and seq > prev + 1):
+                        if accepted:
+                            counts["accepted"] += accepted
+                            accepted = 0
+                        if seq <= prev:  # SequenceTracker.accept's
+                            counts["duplicate" if seq == prev else "stale"] += 1
+                            continue
+                        counts["gap_messages"] += seq - prev - 1
+                last[sender] = seq
+                accepted += 1
+                delay_ms = (now - msg.t_sent) * 1e3  # Tally.add's
+                count += 1
+                total += delay_ms
+                if delay_ms > top:
+                    top = delay_ms
+                peers[sender] = peer
+        finally:
+            if accepted:
+                counts["accepted"] += accepted
+            tally.count, tally.total, tally.max = count, total, top
 
     def _trim(self) -> None:
         """Forget the batches every node still in the run has taken."""
@@ -179,3 +219,38 @@ class ShareBoard:
         if done > 0:
             del self._batches[:done]
             self._first += done
+
+
+class _Batch:
+    """The shares that arrived between two pumps, and what admission said of them at one clock:
+    the admitted as (sender, share, its peer state), the refused as (the robot the key names,
+    the key, the refusal), each in arrival order."""
+
+    __slots__ = ("samples", "clock", "rows", "refused", "senders", "max_seq")
+
+    def __init__(self, samples: list[tuple]) -> None:
+        self.samples = samples  # (the robot its key names, the sample)
+        self.clock: float | None = None
+        self.rows: list[tuple] = []
+        self.refused: list[tuple] = []
+        self.senders: set[int] = set()
+        self.max_seq: dict[int, int] = {}  # sender -> its newest seq here, in order of first arrival
+
+    def admit(self, admit, clock: float) -> None:
+        """Admission at `clock` by the process's intake (protocol/intake.py), for any receiver
+        but the sender itself: a robot's own shares never reach it, so none asks about them."""
+        peers = {id(row[1]): row[2] for row in self.rows}  # a share's peer state, made once
+        self.clock, self.rows, self.refused = clock, [], []
+        for key_id, sample in self.samples:
+            try:
+                sender, msg = admit(sample.key, sample.data, -1, clock)
+            except Rejected as err:
+                self.refused.append((key_id, sample.key, err))
+                continue
+            peer = peers.get(id(msg))
+            self.rows.append((sender, msg, peer if peer is not None else peer_of_share(sender, msg)))
+        self.senders = {row[0] for row in self.rows}
+        self.max_seq = {}
+        for sender, msg, _ in self.rows:
+            if msg.seq > self.max_seq.get(sender, -1):
+                self.max_seq[sender] = msg.seq

@@ -21,6 +21,7 @@ without one would make the trajectory depend on the host's load.
 from __future__ import annotations
 
 import collections
+import itertools
 import logging
 import math
 import time
@@ -319,7 +320,7 @@ class RobotNode:
             advance = (time.monotonic() - self.clock_anchor[1] + SEQ_SLACK_S) / dt
         check_sense_step(msg.step, msg.t, dt, anchor, self.n_steps, advance)
         for name, listed in (("alive", msg.alive), ("dead", msg.dead)):
-            if any(j >= self.n for j in listed):
+            if listed and max(listed) >= self.n:
                 raise Rejected("unknown_robot", f"{name} lists {max(listed)} of {self.n} robots")
 
     def _in_scope(self, key: str, sender: int, msg: Share) -> bool:
@@ -502,7 +503,7 @@ class RobotNode:
 
     def has_promised_shares(self, others: list[int], k: int) -> bool:
         """Whether the shares of step k-1 (seq k) from `others` are on the wire."""
-        return all(self.raw_share_seq.get(j, 0) >= k for j in others)
+        return not others or min(map(self.raw_share_seq.get, others, itertools.repeat(0, len(others)))) >= k
 
     def due(self, answered: int) -> int | None:
         """Lockstep: the control step k of the latest tick if it is newer than `answered`."""

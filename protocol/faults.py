@@ -23,6 +23,7 @@ seconds in `lockstep` mode.
 from __future__ import annotations
 
 import bisect
+import functools
 import hashlib
 import heapq
 from collections import Counter
@@ -145,7 +146,7 @@ def _link_seed(seed: int, channel: str, sender: int, receiver: int) -> int:
 @dataclass
 class _Link:
     faults: Faults
-    rng: np.random.Generator
+    seed: int  # its generator's (_link_seed): made on the first draw, the same generator as made at once
     ge_bad: bool = False
     clean: bool = False  # faults.is_clean, once (it is asked of every message)
     # Bernoulli loss and a fixed delay, nothing else (the sweeps' links): `receive` takes them
@@ -157,6 +158,12 @@ class _Link:
         self.clean = f.is_clean
         self.simple = (f.loss_model == "bernoulli" and f.jitter_s == 0 and f.duplicate == 0 and f.reorder == 0
                        and f.corrupt == 0)
+
+    @functools.cached_property
+    def rng(self) -> np.random.Generator:
+        """The link's generator. A clean link never draws, and in process there are N^2 of
+        them: made when first asked for, in the state it would have had from the start."""
+        return np.random.default_rng(self.seed)
 
     def lost(self) -> bool:
         f = self.faults
@@ -235,8 +242,7 @@ class FaultInjector:
         key = (channel, sender)
         if key not in self._links:
             faults = self.model.faults_for(channel, sender, self.receiver)
-            rng = np.random.default_rng(_link_seed(self.model.seed, channel, sender, self.receiver))
-            self._links[key] = _Link(faults, rng)
+            self._links[key] = _Link(faults, _link_seed(self.model.seed, channel, sender, self.receiver))
         return self._links[key]
 
     def receive(self, channel: str, sender: int, payload: bytes, now_s: float, meta: Any = None) -> None:

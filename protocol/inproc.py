@@ -32,7 +32,7 @@ class Bus:
     """Every session's subscriptions; a put reaches each matching one at once.
 
     Subscriptions are kept by key expression: a key's matching expressions are found once
-    (cached until a new expression appears), so robots that re-subscribe to grid cells as they
+    (and a new expression added to the keys it matches), so robots that re-subscribe to grid cells as they
     move (geometry/cells.py) cost a dictionary update, not a rescan of every subscription."""
 
     def __init__(self) -> None:
@@ -46,7 +46,15 @@ class Bus:
         items: deque = deque(maxlen=capacity) if into is None else into
         if key_expr not in self._by_expr:
             self._by_expr[key_expr] = []
-            self._match_cache.clear()
+            # The keys already seen gain the new expression where it matches them, last, as a
+            # rescan in the order expressions came would place it
+            if "*" not in key_expr:
+                if key_expr in self._match_cache:
+                    self._match_cache[key_expr].append(key_expr)
+            else:
+                for key, exprs in self._match_cache.items():
+                    if key_matches(key_expr, key):
+                        exprs.append(key_expr)
         self._by_expr[key_expr].append((session_id, remote_only, items))
         return items
 
@@ -60,7 +68,8 @@ class Bus:
     def put(self, key: str, data: bytes, sender_session: int) -> None:
         exprs = self._match_cache.get(key)
         if exprs is None:
-            exprs = self._match_cache[key] = [expr for expr in self._by_expr if key_matches(expr, key)]
+            exprs = self._match_cache[key] = [expr for expr in self._by_expr
+                                              if expr == key or ("*" in expr and key_matches(expr, key))]
         sample = Received(key, data)
         delivered = 0
         for expr in exprs:

@@ -59,6 +59,9 @@ def _state(node) -> dict:
                     "network.reorder=0.2", "network.loss_model=gilbert_elliott", "network.ge_p=0.1",
                     "network.ge_r=0.3"]),
     ("leader_failure", ["duration_s=4", "network.loss=0.1"]),  # robot 0 killed at 2.5 s: it leaves the board
+    # some links clean and some not into the same receivers: a batch through the clean fast path
+    # for some and link by link for others
+    ("swap_circle", ["duration_s=3", "network.links=[{src=1, delay=0.05, loss=0.3}, {src=3, dst=0, jitter=0.02}]"]),
     ("swap_circle", ["duration_s=2", "control.core=compiled", "control.barrier=backup", "control.margin=auto",
                      "estimator=split_predict"]),
 ])

@@ -29,6 +29,7 @@ from collections import deque
 from typing import TYPE_CHECKING
 
 from hocbf_swarm.agents.estimators import peer_of_share
+from hocbf_swarm.agents.share_fates import ShareFates
 from hocbf_swarm.models.rules import share_grid
 from hocbf_swarm.protocol import keys
 from hocbf_swarm.protocol.faults import SAME_INSTANT_S, network_model
@@ -53,8 +54,7 @@ class ShareBoard:
         self._taken: dict[int, int] = {}  # robot -> batches it has taken
         self._held: dict[int, list[tuple]] = {}  # robot -> (due, arrival, sender, share, peer), not yet due
         self._arrivals: dict[int, int] = {}  # robot -> shares it has taken in (ties of due time)
-        self._links: dict[int, dict[int, object]] = {}  # robot -> sender -> its injector's link
-        self._clean: dict[int, set[int]] = {}  # robot -> the senders whose links into it are clean
+        self._fates: dict[int, ShareFates] = {}  # robot -> its share links (agents/share_fates.py)
 
     @staticmethod
     def serves(scenario: Scenario) -> bool:
@@ -93,7 +93,8 @@ class ShareBoard:
         id aside: its own shares never reach it), so it is asked once per batch and clock, for
         every receiver at that clock; a refusal is counted by each, as each counted it. A
         receiver whose links from every sender of a batch are clean takes the batch in a few
-        list operations: each share is due when it was sent, in arrival order."""
+        list operations: each share is due when it was sent, in arrival order. Links that draw
+        only uniforms draw them in blocks (agents/share_fates.py)."""
         if self._arrived:
             self._batches.append(_Batch([(keys.id_from_key(sample.key), sample) for sample in self._arrived]))
             self._arrived.clear()
@@ -105,10 +106,11 @@ class ShareBoard:
         self._trim()
         clock = node.seq_clock_s()  # lockstep: the tick's time
         reject, raw = node.rejects.reject, node.raw_share_seq
-        injector = node.injector
-        stats = injector.stats["share"]
-        links = self._links.setdefault(me, {})
-        clean = self._clean.setdefault(me, set())
+        stats = node.injector.stats["share"]
+        fates = self._fates.get(me)
+        if fates is None:
+            fates = self._fates[me] = ShareFates(node.injector, node.n)
+        clean, lost_to, delay_of = fates.clean, fates.lost, fates.delay
         held = self._held[me]
         arrivals = self._arrivals[me]
         received = zero_delays = lost = 0  # the injector's counts, added once (below)
@@ -122,47 +124,53 @@ class ShareBoard:
                 rows = batch.rows
                 if not rows:
                     continue
+                if not batch.senders - {me} <= fates.links.keys():  # made in arrival order, as the injector does
+                    for sender, _, _ in rows:
+                        if sender != me:
+                            fates.link(sender)
+                get = raw.get
+                for sender, seq in batch.max_seq.items():
+                    if sender != me and seq > get(sender, -1):
+                        raw[sender] = seq
                 if batch.senders <= clean or (me in batch.senders and batch.senders - {me} <= clean):
                     if me in batch.senders:
                         rows = [row for row in rows if row[0] != me]
                     held += [(msg.t_sent, arrivals + k, sender, msg, peer)
-                             for k, (sender, msg, peer) in enumerate(rows, 1)]
+                             for k, (sender, msg, peer) in enumerate(rows, 1)]  # each due when it was sent
                     count = len(rows)
                     arrivals += count
                     received += count
                     zero_delays += count
-                    get = raw.get
-                    for sender, seq in batch.max_seq.items():
-                        if sender != me and seq > get(sender, -1):
-                            raw[sender] = seq
                     continue
+                kept = []
                 for sender, msg, peer in rows:
                     if sender == me:
                         continue
-                    if msg.seq > raw.get(sender, -1):
-                        raw[sender] = msg.seq
                     received += 1
-                    link = links.get(sender)
-                    if link is None:
-                        link = links[sender] = injector.link("share", sender)
-                        if link.clean:
-                            clean.add(sender)
                     arrivals += 1
-                    if link.clean:
+                    if sender in clean:
                         zero_delays += 1
                         held.append((msg.t_sent, arrivals, sender, msg, peer))
                         continue
-                    if link.lost():
+                    if lost_to(sender):
                         lost += 1
                         continue
-                    delay = link.delay()
-                    stats.delays.add(delay)
+                    delay = delay_of(sender)
+                    kept.append(delay)
                     held.append((msg.t_sent + delay, arrivals, sender, msg, peer))
+                if kept:
+                    stats.delays.add_all(kept)
         finally:
             stats.received += received
             stats.zero_delays += zero_delays
             stats.dropped_loss += lost
             self._arrivals[me] = arrivals
+
+    def draws_taken(self, robot: int, sender: int) -> int:
+        """The uniforms robot `robot`'s link from `sender` has taken from its blocks (its
+        generator has drawn up to a block more: agents/share_fates.py)."""
+        fates = self._fates.get(robot)
+        return 0 if fates is None else fates.taken[sender]
 
     def release(self, node: RobotNode, now: float) -> None:
         """The shares the node holds that are due strictly before `now` (lockstep: never one

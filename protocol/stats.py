@@ -55,6 +55,21 @@ class Running:
         self._mean += delta / self.count
         self._m2 += delta * (x - self._mean)
 
+    def add_all(self, xs: list[float]) -> None:
+        """`add` of each, in order (the same figures to the bit), in one loop."""
+        count, total, low, high, mean, m2 = self.count, self.total, self.min, self.max, self._mean, self._m2
+        for x in xs:
+            count += 1
+            total += x
+            if x > high:
+                high = x
+            if x < low:
+                low = x
+            delta = x - mean
+            mean += delta / count
+            m2 += delta * (x - mean)
+        self.count, self.total, self.min, self.max, self._mean, self._m2 = count, total, low, high, mean, m2
+
     @property
     def mean(self) -> float | None:
         return self.total / self.count if self.count else None

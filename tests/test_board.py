@@ -12,6 +12,7 @@ import pytest
 
 from hocbf_swarm import inproc
 from hocbf_swarm.agents.board import ShareBoard
+from hocbf_swarm.agents.share_fates import BERNOULLI, BURSTS
 from hocbf_swarm.scenario import load
 
 FAST = ["time.mode=lockstep", "time.transport=inproc", "world.figures=false", "world.recording=false"]
@@ -47,10 +48,21 @@ def _state(node) -> dict:
         "tally": (node.delays_ms["share"].count, node.delays_ms["share"].total, node.delays_ms["share"].max),
         "injector": inj.as_dict(), "zero_delays": inj.zero_delays,
         "delays": (delays.count, delays.total, delays.min, delays.max, delays.mean, delays.std),
-        "generators": {j: link.rng.bit_generator.state["state"] for (channel, j), link in node.injector._links.items()
+        "generators": {j: _generator_state(node, j, link) for (channel, j), link in node.injector._links.items()
                        if channel == "share"},
         "links": stats.links, "rejects": node.rejects.as_dict(),
     }
+
+
+def _generator_state(node, sender: int, link) -> dict:
+    """A link's generator state after the draws its messages took: the board's block-drawing
+    links draw ahead (agents/share_fates.py), so a fresh generator is advanced by as many."""
+    fates = node.board._fates.get(node.id) if node.board is not None else None
+    if fates is not None and fates.kind[sender] in (BERNOULLI, BURSTS) and sender in fates.links:
+        rng = np.random.default_rng(link.seed)
+        rng.random(node.board.draws_taken(node.id, sender))
+        return rng.bit_generator.state["state"]
+    return link.rng.bit_generator.state["state"]
 
 
 @pytest.mark.parametrize("name,sets", [
@@ -59,6 +71,11 @@ def _state(node) -> dict:
                     "network.reorder=0.2", "network.loss_model=gilbert_elliott", "network.ge_p=0.1",
                     "network.ge_r=0.3"]),
     ("leader_failure", ["duration_s=4", "network.loss=0.1"]),  # robot 0 killed at 2.5 s: it leaves the board
+    # the stress suite's bursts, with and without a delay: uniforms drawn in blocks (agents/share_fates.py)
+    ("swap_circle", ["duration_s=4", "network.loss_model=gilbert_elliott", "network.ge_p=0.05", "network.ge_r=0.2",
+                     "network.ge_1_h=1.0", "network.ge_1_k=0.0"]),
+    ("stress/swap12", ["duration_s=3", "network.delay=0.1", "network.loss_model=gilbert_elliott", "network.ge_p=0.05",
+                       "network.ge_r=0.2", "network.ge_1_h=1.0", "network.ge_1_k=0.0"]),
     # some links clean and some not into the same receivers: a batch through the clean fast path
     # for some and link by link for others
     ("swap_circle", ["duration_s=3", "network.links=[{src=1, delay=0.05, loss=0.3}, {src=3, dst=0, jitter=0.02}]"]),

@@ -88,23 +88,28 @@ def _jacobian_times(tau: Array, speed: Array, e: Array, alpha: float, w: Array) 
 
 
 def pair_backup(p_i: Array, v_i: Array, p_j: Array, v_j: Array, alpha: float,
-                clearance: Array | float) -> Backup:
-    """h_ij for k pairs with both braking at alpha: p_j, v_j of shape (k, d), and robot i's
-    own p_i, v_i either one state (d,) or one per pair (k, d)."""
+                clearance: Array | float, alpha_j: Array | None = None) -> Backup:
+    """h_ij for k pairs with both braking, i at alpha and j at alpha_j (k,) (None: at alpha):
+    p_j, v_j of shape (k, d), and robot i's own p_i, v_i either one state (d,) or one per pair
+    (k, d)."""
     k, d = p_j.shape
     p_i, v_i = np.broadcast_to(p_i, (k, d)), np.broadcast_to(v_i, (k, d))
     s_i, e_i = braking_direction(v_i)
     s_j, e_j = braking_direction(v_j)
-    t_i, t_j = s_i / alpha, s_j / alpha
+    a_j = alpha if alpha_j is None else alpha_j
+    t_i, t_j = s_i / alpha, s_j / a_j
     t_lo, t_hi = np.minimum(t_i, t_j), np.maximum(t_i, t_j)
     stop_i = p_i + v_i * (s_i / (2 * alpha))[:, None]
-    stop_j = p_j + v_j * (s_j / (2 * alpha))[:, None]
+    stop_j = p_j + v_j * (s_j / (2 * a_j))[:, None]
+    # j's deceleration, 0.5 alpha_j e_j (alpha_j = alpha: the expression of one capability)
+    half_j = 0.5 * alpha * e_j if alpha_j is None else 0.5 * alpha_j[:, None] * e_j
     # Piece 1 on [0, t_lo]: both braking. Piece 2 on [t_lo, t_hi]: the first to stop rests.
-    a1, b1, c1 = p_i - p_j, v_i - v_j, -0.5 * alpha * (e_i - e_j)
+    a1, b1 = p_i - p_j, v_i - v_j
+    c1 = -0.5 * alpha * (e_i - e_j) if alpha_j is None else half_j - 0.5 * alpha * e_i
     i_first = (t_i <= t_j)[:, None]
     a2 = np.where(i_first, stop_i - p_j, p_i - stop_j)
     b2 = np.where(i_first, -v_j, v_i)
-    c2 = np.where(i_first, 0.5 * alpha * e_j, -0.5 * alpha * e_i)
+    c2 = np.where(i_first, half_j, -0.5 * alpha * e_i)
     coef = np.stack([np.stack([a1, b1, c1], 1), np.stack([a2, b2, c2], 1)], 1)  # (k, 2, 3, d)
     lo = np.stack([np.zeros(k), t_lo], 1)
     hi = np.stack([t_lo, t_hi], 1)
@@ -225,7 +230,7 @@ def _closest_on_segment_to_boxes(p: Array, seg: Array, lower: Array, upper: Arra
     return lam, d_star[:, 0], n_star[:, 0]
 
 
-def braking_path_shift_m(vel_err: Array, speed_mps: Array, alpha: float,
+def braking_path_shift_m(vel_err: Array, speed_mps: Array, alpha: float | Array,
                          input_extrapolated: Array | list[bool]) -> Array:
     """How far a velocity error e_v can move a braking path (each point of it, at each time):
     at most e_v (|v| + e_v / 2) / alpha, |v| the speed the estimate was made from.
@@ -242,7 +247,7 @@ def braking_path_shift_m(vel_err: Array, speed_mps: Array, alpha: float,
     return vel_err * (speed_mps + half * vel_err) / alpha
 
 
-def braking_input(v: Array, alpha: float, period_s: float) -> Array:
+def braking_input(v: Array, alpha: float | Array, period_s: float) -> Array:
     """u_b = -min(alpha, ||v|| / T) v/||v||: braking that stops within the step rather than
     reverse the velocity (0 at rest). Shape (..., d)."""
     speed, e = braking_direction(v)

@@ -88,6 +88,8 @@ def compiled_reason(c: Controller) -> str | None:
         return "obstacles other than boxes and circles"
     if not c.inter_robot:
         return "control.inter_robot = false"
+    if c.book.braking_accels is not None:
+        return "a swarm whose robots brake differently"
     if kinematic is None:
         if not np.isfinite(c.book.kinematic_speeds).all():  # type: ignore[arg-type]
             return "a swarm of kinematic robots and robots that are not"

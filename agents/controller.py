@@ -259,6 +259,7 @@ class Controller:
         ids = [q.id for q in near]
         offsets = None if self.neighbour_offsets is None else self.neighbour_offsets[ids]
         kinematic = None if self.book.kinematic_speeds is None else self.book.kinematic_speeds[ids]
+        braking = None if self.book.braking_accels is None else self.book.braking_accels[ids]
         if isinstance(estimates, Estimates):  # the estimator's, all at once
             e = estimates
             return Neighbours(p=e.p, v=e.v, u_hat=e.u_hat, share=e.share, margin_m=e.margin_m, age_s=e.age_s,
@@ -266,7 +267,7 @@ class Controller:
                               if isinstance(e.extrapolation, str) else e.extrapolation,
                               accel_bound=self._accel_bounds(ids, e.speed_mps, e.age_s), fixed_radius_m=None,
                               offsets_m=offsets,
-                              kinematic_speed_mps=kinematic)
+                              kinematic_speed_mps=kinematic, braking_accel_mps2=braking)
         fixed = [e.fixed_radius_m for e in estimates]
         age, speed = np.array([e.age_s for e in estimates]), np.array([e.speed_mps for e in estimates])
         return Neighbours(
@@ -274,7 +275,8 @@ class Controller:
             u_hat=np.array([e.u_hat for e in estimates]), share=np.array([e.share for e in estimates]),
             margin_m=np.array([e.margin_m for e in estimates]), age_s=age, speed_mps=speed,
             extrapolation=tuple(e.extrapolation for e in estimates), accel_bound=self._accel_bounds(ids, speed, age),
-            fixed_radius_m=np.array(fixed) if any(fixed) else None, offsets_m=offsets, kinematic_speed_mps=kinematic)
+            fixed_radius_m=np.array(fixed) if any(fixed) else None, offsets_m=offsets, kinematic_speed_mps=kinematic,
+            braking_accel_mps2=braking)
 
     def _accel_bounds(self, ids: list[int], speed_mps: Array, age_s: Array) -> Array:
         """What each neighbour's output can accelerate by until this step's input is replaced

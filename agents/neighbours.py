@@ -63,6 +63,9 @@ class NeighbourBook:
         # a kinematic robot's speed bound (its velocity jumps with each command: agents/margins.py)
         kinematic = np.array([float(m.speed_bound) if m.relative_degree == 1 else np.inf for m in models])
         self.kinematic_speeds = kinematic if np.isfinite(kinematic).any() else None
+        # each robot's braking capability, where the models brake differently (a mixed swarm)
+        braking = np.array([float(m.braking_accel) for m in models])
+        self.braking_accels = braking if len(set(braking.tolist())) > 1 else None
         self.estimator = estimator
         self.margin_is_bound = bool(getattr(estimator, "margin_is_bound", False))  # module docstring
         self.period_s = scenario.control_period_s

@@ -38,12 +38,14 @@ def test_the_backup_barrier_serves_every_built_in_model_and_names_why_not_for_ot
 def safe_states(s, i: int, rng, tries: int = 1000):
     """Robot i's states and neighbours closing in on it, where every barrier still holds
     along the braking paths (kinematic robots: at rest; the others: braking along their
-    velocities, both robots of a pair, agents/backup.pair_backup): far enough from the walls
-    and the boxes, and from each other by the controller's own clearance and 45 cm more (its derived margins
-    for a state 40 ms old held for a period, and the neighbours' output offsets)."""
+    velocities at their models' capabilities, both robots of a pair, agents/backup.pair_backup):
+    far enough from the walls and the boxes, and from each other by the controller's own
+    clearance and 45 cm more (its derived margins for a state 40 ms old held for a period, and
+    the neighbours' output offsets)."""
     from hocbf_swarm.agents.backup import pair_backup
 
-    model = robot_models(s)[i]
+    models = robot_models(s)
+    model = models[i]
     probe = Controller(s, i)
     clearance = probe.d_safe + 0.45  # beyond what the derived margins and the offsets add
     lower, upper = np.asarray(s.workspace.lower), np.asarray(s.workspace.upper)
@@ -64,10 +66,18 @@ def safe_states(s, i: int, rng, tries: int = 1000):
             a = rng.uniform(-np.pi, np.pi)
             q = y + rng.uniform(clearance, clearance + 1.2) * np.array([np.cos(a), np.sin(a)])
             w = (y - q) / np.linalg.norm(y - q) * rng.uniform(0.0, 0.8) + rng.normal(scale=0.2, size=2)  # closing
-            if model.relative_degree == 1:
-                safe &= bool(np.linalg.norm(y - q) > clearance)
+            # j's braking path: rest where it is (kinematic), else along w at its model's capability
+            alpha_j = models[j].braking_accel
+            if not np.isfinite(alpha_j):
+                stop, rest = q, True
             else:
-                safe &= bool(pair_backup(y, y_dot, q[None, :], w[None, :], probe.alpha, clearance).h[0] >= 0)
+                stop, rest = q + w * np.linalg.norm(w) / (2 * alpha_j), False
+            if model.relative_degree == 1:  # i rests: the distance to j's braking segment
+                t = 0.0 if rest else np.clip(np.dot(y - q, stop - q) / np.dot(stop - q, stop - q), 0.0, 1.0)
+                safe &= bool(np.linalg.norm(y - (q + t * (stop - q))) > clearance)
+            else:
+                safe &= bool(pair_backup(y, y_dot, q[None, :], (0.0 * w if rest else w)[None, :], probe.alpha,
+                                         clearance, np.array([probe.alpha if rest else alpha_j])).h[0] >= 0)
             peers.append(PeerState(j, 5, 2.0 - 0.04, q, w, np.zeros(2)))
         if safe:
             yield x, peers
@@ -103,6 +113,39 @@ def test_a_mixed_swarm_with_the_backup_barrier_under_delay_and_loss_reaches_ever
     assert result.completed and result.collisions == 0
     assert result.summary["goals_reached"] == 5
     assert result.summary["min_h_robot"] > 0
+
+
+def test_a_unicycle_and_a_dynamic_unicycle_meeting_head_on_do_not_touch(tmp_path):
+    """stress/swap10_mixed, seed 0, no network fault, the suite's recommended configuration:
+    robot 9 (a dynamic unicycle) struck robot 2 (a unicycle) at 10.09 s (min h -0.050 m^2) while
+    both QPs were solved. Each took the other's braking to be its own kind: robot 9 had robot 2
+    glide on at robot 9's 1 m/s^2 (it stops at once), robot 2 had robot 9 stop at once (it needs
+    0.44 m), and robot 9 left out robot 2's 0.1 m look-ahead offset. Now each neighbour brakes as
+    its model does (agents/barriers/backup.py)."""
+    from hocbf_swarm.api import run
+
+    suite_recommended = [*RECOMMENDED, "control.speed_limit=auto"]  # the stress suite's (its speed bound)
+    result = run("stress/swap10_mixed", [*suite_recommended, "duration_s=11"], tmp_path / "run", transport="inproc",
+                 mode="lockstep")
+    assert result.completed and result.collisions == 0 and result.summary["min_h_robot"] > 0
+
+
+def test_the_distance_to_a_braking_segment_is_the_pair_barrier_with_the_other_at_rest():
+    """A kinematic robot's row against a neighbour braking along its velocity uses the closest
+    point of that braking path (`braking_segment_closest`); the neighbour's own barrier is the
+    minimum over time of its braking path's distance to the resting robot (agents/backup.py).
+    The two are one barrier."""
+    from hocbf_swarm.agents.backup import pair_backup
+    from hocbf_swarm.agents.barriers.backup import braking_segment_closest
+
+    rng = np.random.default_rng(7)
+    k = 2000
+    p, v, y = rng.normal(size=(k, 2)) * 2, rng.normal(size=(k, 2)), rng.normal(size=(k, 2)) * 2
+    alpha = rng.uniform(0.3, 3.0, size=k)
+    closest = np.array([braking_segment_closest(y[m], p[m:m + 1], v[m:m + 1], alpha[m:m + 1])[0] for m in range(k)])
+    along_segment = np.linalg.norm(y - closest, axis=1)
+    barrier = np.array([pair_backup(p[m], v[m], y[m:m + 1], np.zeros((1, 2)), alpha[m], 0.0).h[0] for m in range(k)])
+    assert np.max(np.abs(along_segment - barrier)) < 1e-9
 
 
 def test_a_slow_dynamic_unicycle_is_known_to_turn_its_velocity_slowly():

@@ -103,6 +103,8 @@ class Backup:
         else:
             pos_err, _ = knowledge_errors(near, robot.period_s, False)
             now = after = robot.d_safe + pos_err
+        if near.offsets_m is not None:  # a mixed swarm: j's output is up to l_j from its centre
+            now, after = now + near.offsets_m, after + near.offsets_m
         assert y_dot is not None  # relative degree 2
         rows = self._rows(robot, np.stack([s.y_dot for s in states]), y, y_dot, near, nears, now, after)
         return [in_inputs(robot, st, r) for st, r in zip(states, rows)]
@@ -119,7 +121,16 @@ class Backup:
         if near.offsets_m is not None:
             clearance = clearance + near.offsets_m
         if split.any():
-            near = dataclasses.replace(near, v=np.where(split[:, None], 0.0, near.v))
+            p = near.p
+            if near.braking_accel_mps2 is not None:
+                # A neighbour that brakes along its velocity (relative degree 2) keeps its share
+                # by its braking path, which its own rows keep this robot's rest point from: the
+                # pair's barrier is the distance to that path, a segment (agents/backup.py).
+                gliding = split & np.isfinite(near.braking_accel_mps2)
+                if gliding.any():
+                    p = np.where(gliding[:, None], braking_segment_closest(state.y, near.p, near.v,
+                                                                             near.braking_accel_mps2), p)
+            near = dataclasses.replace(near, p=p, v=np.where(split[:, None], 0.0, near.v))
         return first_order_pair_rows(robot, state, near, clearance)
 
     @staticmethod
@@ -128,7 +139,8 @@ class Backup:
         position error, and the shift of j's braking path that a velocity error e_v can make
         (agents/backup.braking_path_shift_m; none for a kinematic j, which stops where it is)."""
         pos_err, vel_err = state_errors(age, speed, near.accel_bound, near.extrapolation, near.kinematic_speed_mps)
-        shift = backup.braking_path_shift_m(vel_err, speed, robot.alpha, [k == "input" for k in near.extrapolation])
+        shift = backup.braking_path_shift_m(vel_err, speed, _alphas(robot, near),
+                                            [k == "input" for k in near.extrapolation])
         if near.kinematic_speed_mps is not None:  # a kinematic neighbour's braking path is where it is: no shift
             shift = np.where(np.isfinite(near.kinematic_speed_mps), 0.0, shift)
         return robot.d_safe + pos_err + shift
@@ -146,15 +158,21 @@ class Backup:
         # the estimate's u_hat_j ((3.41) on this barrier).
         share = near.share
         split = share < 1.0
-        u_j = np.where(split[:, None], backup.braking_input(near.v, alpha, dt), near.u_hat)
+        v_j, alpha_j = near.v, None
+        if near.braking_accel_mps2 is not None:  # a mixed swarm: each neighbour brakes as its model does
+            at_once = ~np.isfinite(near.braking_accel_mps2)  # a kinematic j keeping its share rests where it is
+            v_j = np.where((split & at_once)[:, None], 0.0, near.v)
+            alpha_j = np.where(at_once, alpha, near.braking_accel_mps2)
+        u_j = np.where(split[:, None], backup.braking_input(v_j, alpha if alpha_j is None else alpha_j, dt), near.u_hat)
         # Now and at the end of the step, in one vectorised evaluation of 2k pairs.
         k = len(near)
         p_next, v_next = backup.held(p, v, u_b, dt)
-        pj_next, vj_next = backup.held(near.p, near.v, u_j, dt)
+        pj_next, vj_next = backup.held(near.p, v_j, u_j, dt)
         both = backup.pair_backup(np.concatenate([p, p_next]), np.concatenate([v, v_next]),
-                                  np.concatenate([near.p, pj_next]), np.concatenate([near.v, vj_next]), alpha,
+                                  np.concatenate([near.p, pj_next]), np.concatenate([v_j, vj_next]), alpha,
                                   np.concatenate([np.broadcast_to(now_clearance, (k,)),
-                                                  np.broadcast_to(after_clearance, (k,))]))
+                                                  np.broadcast_to(after_clearance, (k,))]),
+                                  None if alpha_j is None else np.concatenate([alpha_j, alpha_j]))
         part = np.where(split, share, 1.0)
         out = []
         bounds = np.cumsum([0] + counts)
@@ -176,6 +194,25 @@ class Backup:
         u_b = model.brake(state.x[None, :], robot.period_s)[0]
         seen = np.zeros(qp.dim) if model.relative_degree == 1 else u_b  # the dynamic unicycle's QP is in u
         return u_b, (QPStatus.BACKUP if qp.satisfies(seen) else status), "backup"
+
+
+def _alphas(robot: RobotSetup, near: Neighbours) -> float | Array:
+    """The braking capability of each neighbour's path: its model's in a mixed swarm (a
+    kinematic one's, inf, left to the caller), else robot i's own."""
+    if near.braking_accel_mps2 is None:
+        return robot.alpha
+    return np.where(np.isfinite(near.braking_accel_mps2), near.braking_accel_mps2, robot.alpha)
+
+
+def braking_segment_closest(y: Array, p: Array, v: Array, alpha: Array) -> Array:
+    """The point of each braking path p + v t - (alpha/2) e t^2 (a segment from p to its stop
+    p + v ||v|| / (2 alpha)) closest to y: (k, d) for k paths."""
+    speed = np.sqrt(np.einsum("kd,kd->k", v, v))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        segment = v * np.where(np.isfinite(alpha), speed / (2.0 * alpha), 0.0)[:, None]
+    length2 = np.einsum("kd,kd->k", segment, segment)
+    along = np.einsum("kd,kd->k", y[None, :] - p, segment) / np.where(length2 > 0, length2, 1.0)
+    return p + np.clip(along, 0.0, 1.0)[:, None] * segment
 
 
 FIRST_ORDER = HOCBF()  # a kinematic robot's rows: h' + gamma h >= 0 (relative degree 1)

@@ -90,6 +90,9 @@ class Neighbours:
     # (k,) a kinematic neighbour's speed bound S_j (its velocity jumps with each command; inf
     # for a neighbour of relative degree 2); None if none is kinematic (agents/margins.py)
     kinematic_speed_mps: Array | None = None
+    # (k,) each neighbour's braking capability alpha_j (inf: it stops at once) where the swarm's
+    # models brake differently; None where every robot brakes as robot i does
+    braking_accel_mps2: Array | None = None
 
     def __len__(self) -> int:
         return len(self.p)
@@ -117,7 +120,7 @@ def flatten(states: list[RobotState], nears: list[Neighbours]) -> tuple[Array, A
     pair, repeated), for a barrier's `pair_rows_many`; None when their neighbours differ in
     kind (some with braked discs or output offsets, some without: stepped robot by robot)."""
     if any(len({getattr(n, name) is None for n in nears}) > 1
-           for name in ("fixed_radius_m", "offsets_m", "kinematic_speed_mps")):
+           for name in ("fixed_radius_m", "offsets_m", "kinematic_speed_mps", "braking_accel_mps2")):
         return None
     counts = [len(n) for n in nears]
     y = np.repeat(np.stack([s.y for s in states]), counts, axis=0)
@@ -130,8 +133,10 @@ def flatten(states: list[RobotState], nears: list[Neighbours]) -> tuple[Array, A
     fixed = cat("fixed_radius_m") if nears[0].fixed_radius_m is not None else None
     offsets = cat("offsets_m") if nears[0].offsets_m is not None else None
     kinematic = cat("kinematic_speed_mps") if nears[0].kinematic_speed_mps is not None else None
+    braking = cat("braking_accel_mps2") if nears[0].braking_accel_mps2 is not None else None
     flat = Neighbours(cat("p"), cat("v"), cat("u_hat"), cat("share"), cat("margin_m"), cat("age_s"), cat("speed_mps"),
-                      tuple(e for n in nears for e in n.extrapolation), cat("accel_bound"), fixed, offsets, kinematic)
+                      tuple(e for n in nears for e in n.extrapolation), cat("accel_bound"), fixed, offsets, kinematic,
+                      braking)
     return y, y_dot, flat
 
 

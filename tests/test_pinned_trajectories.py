@@ -84,6 +84,8 @@ CASES: dict[str, tuple[str, list[str]]] = {
                                                                                   "duration_s=6"]),
     "stress_swap10_dynamic_recommended_delay": ("stress/swap10_unicycle_dynamic",
                                                          [*RECOMMENDED, "network.delay=100ms", "duration_s=6"]),
+    # every model in one swarm under the backup barrier: each neighbour braking as its model does
+    "stress_swap10_mixed_recommended": ("stress/swap10_mixed", [*RECOMMENDED, "duration_s=6"]),
     # scoped shares on a lattice, with the thesis law and with the recommended configuration
     "lattice_12_scoped": (LATTICE, ["network.share_scope=cells"]),
     "lattice_12_scoped_recommended": (LATTICE, ["network.share_scope=cells", *RECOMMENDED]),
@@ -180,6 +182,7 @@ PINNED: dict[str, str] = {
     "case_study_6s": "9d0dbb9c8d4e8bdbc4f062c616a9b4bf6641ca11f6b30f98e9bb38747466a85b",
     "stress_swap10_unicycle_recommended_delay_loss": "bda5f803f3aa1918e2c84cff5e04e8f5f66fd83491cf9ea72d90108b4ebbcc8d",
     "stress_swap10_dynamic_recommended_delay": "8169604405c01a1cee37db7506a049678259aeac810847ec824f15c40e2ed4fd",
+    "stress_swap10_mixed_recommended": "e657fe7b91ea60669f21472ef962514d1a44d6f4022c0bec84e21d667b053c7c",
 }
 
 

@@ -88,14 +88,13 @@ def compiled_reason(c: Controller) -> str | None:
         return "obstacles other than boxes and circles"
     if not c.inter_robot:
         return "control.inter_robot = false"
-    if c.book.braking_accels is not None:
-        return "a swarm whose robots brake differently"
     if kinematic is None:
         if not np.isfinite(c.book.kinematic_speeds).all():  # type: ignore[arg-type]
             return "a swarm of kinematic robots and robots that are not"
-        return None
-    if c.book.kinematic_speeds is not None or c.neighbour_offsets is not None:
+    elif c.book.kinematic_speeds is not None or c.neighbour_offsets is not None:
         return "a swarm with kinematic robots or output offsets"
+    if c.book.braking_accels is not None:  # e.g. double integrators beside dynamic unicycles
+        return "a swarm whose robots brake differently"
     return None
 
 

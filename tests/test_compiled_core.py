@@ -222,6 +222,10 @@ def test_what_the_compiled_core_does_not_cover_says_why_and_runs_in_python():
     assert any(r and "a swarm with kinematic robots" in r for r in reasons)
     assert any(r and "kinematic robots and robots that are not" in r for r in reasons)
     assert all(r is not None for r in reasons)
+    # point masses beside dynamic unicycles: neighbours braking at their own models' rates
+    models = '["double_integrator", "unicycle_dynamic", "double_integrator", "unicycle_dynamic", "double_integrator"]'
+    s = load("case_study", ["control.core=compiled", f"robots.models={models}"])
+    assert {Controller(s, i).core_reason for i in range(s.n_robots)} == {"a swarm whose robots brake differently"}
     s = load("formation_rigid", ["control.core=compiled", "robots.model=unicycle_dynamic"])
     assert "formation" in Controller(s, 0).core_reason
     s = load("case_study", ["control.core=python"])
@@ -297,7 +301,7 @@ def test_the_backup_kernels_rows_are_agents_backups(d):
         assert np.abs(A - ref_rows.A).max() <= 1e-12 and np.abs(b - ref_rows.b).max() <= 1e-9
     for forward in (False, True):
         near = SimpleNamespace(accel_bound=np.full(50, 2.0), extrapolation=("velocity" if forward else "none",) * 50,
-                               kinematic_speed_mps=None)
+                               kinematic_speed_mps=None, braking_accel_mps2=None)
         robot = SimpleNamespace(d_safe=0.45, alpha=1.7)
         age, speed = rng.uniform(-0.01, 0.3, size=50), rng.uniform(0.0, 3.0, size=50)
         ref = Backup._clearance(robot, near, age, speed)

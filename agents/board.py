@@ -132,7 +132,7 @@ class ShareBoard:
                 for sender, seq in batch.max_seq.items():
                     if sender != me and seq > get(sender, -1):
                         raw[sender] = seq
-                if batch.senders <= clean or (me in batch.senders and batch.senders - {me} <= clean):
+                if batch.senders - {me} <= clean:
                     if me in batch.senders:
                         rows = [row for row in rows if row[0] != me]
                     held += [(msg.t_sent, arrivals + k, sender, msg, peer)

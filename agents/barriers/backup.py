@@ -162,7 +162,7 @@ class Backup:
         if near.braking_accel_mps2 is not None:  # a mixed swarm: each neighbour brakes as its model does
             at_once = ~np.isfinite(near.braking_accel_mps2)  # a kinematic j keeping its share rests where it is
             v_j = np.where((split & at_once)[:, None], 0.0, near.v)
-            alpha_j = np.where(at_once, alpha, near.braking_accel_mps2)
+            alpha_j = _alphas(robot, near)  # a resting or u_hat-moving kinematic j: robot i's, as before
         u_j = np.where(split[:, None], backup.braking_input(v_j, alpha if alpha_j is None else alpha_j, dt), near.u_hat)
         # Now and at the end of the step, in one vectorised evaluation of 2k pairs.
         k = len(near)

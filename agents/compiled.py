@@ -95,6 +95,8 @@ def compiled_reason(c: Controller) -> str | None:
         return "a swarm with kinematic robots or output offsets"
     if c.book.braking_accels is not None:  # e.g. double integrators beside dynamic unicycles
         return "a swarm whose robots brake differently"
+    if c.speed_ramp is not None or c.book.kinematic_ramps is not None:
+        return "control.speed_ramp_mps2 (a kinematic robot's speed ramp)"
     return None
 
 

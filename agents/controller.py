@@ -37,7 +37,7 @@ has; the barrier turns walls, obstacles and neighbours into rows; the estimator
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -132,7 +132,13 @@ class Controller:
         limit = speed_limit_mps(scenario)
         self.speed_limit = limit if limit is not None and limit < float(model.speed_bound) else None
         self.polygon_sides = control.polygon_sides
-        n_speed = 0 if self.speed_limit is None else (1 if model.relative_degree == 2 else self.polygon_sides)
+        # control.speed_ramp_mps2: a kinematic robot's speed grows by at most this per second from
+        # the speed it last commanded (`last_speed_mps`), kept by the speed limit's polygon
+        ramp = float(control.speed_ramp_mps2)
+        self.speed_ramp = ramp if ramp > 0 and model.relative_degree == 1 else None
+        self.last_speed_mps = 0.0  # ||y'|| under the last input
+        n_speed = (0 if self.speed_limit is None and self.speed_ramp is None
+                   else (1 if model.relative_degree == 2 else self.polygon_sides))
         self.n_static = len(self.obstacles) + (2 * self.dim if self.walls else 0) + n_own + n_speed
         self._build_qp(self.n_static + (self.cap if self.cap is not None else min(self.n_others, INITIAL_PAIR_ROWS)))
         # The braking capability: a point mass brakes with the inscribed radius of its input
@@ -259,6 +265,7 @@ class Controller:
         ids = [q.id for q in near]
         offsets = None if self.neighbour_offsets is None else self.neighbour_offsets[ids]
         kinematic = None if self.book.kinematic_speeds is None else self.book.kinematic_speeds[ids]
+        ramps = None if self.book.kinematic_ramps is None else self.book.kinematic_ramps[ids]
         braking = None if self.book.braking_accels is None else self.book.braking_accels[ids]
         if isinstance(estimates, Estimates):  # the estimator's, all at once
             e = estimates
@@ -267,7 +274,7 @@ class Controller:
                               if isinstance(e.extrapolation, str) else e.extrapolation,
                               accel_bound=self._accel_bounds(ids, e.speed_mps, e.age_s), fixed_radius_m=None,
                               offsets_m=offsets,
-                              kinematic_speed_mps=kinematic, braking_accel_mps2=braking)
+                              kinematic_speed_mps=kinematic, braking_accel_mps2=braking, kinematic_ramp_mps2=ramps)
         fixed = [e.fixed_radius_m for e in estimates]
         age, speed = np.array([e.age_s for e in estimates]), np.array([e.speed_mps for e in estimates])
         return Neighbours(
@@ -276,7 +283,7 @@ class Controller:
             margin_m=np.array([e.margin_m for e in estimates]), age_s=age, speed_mps=speed,
             extrapolation=tuple(e.extrapolation for e in estimates), accel_bound=self._accel_bounds(ids, speed, age),
             fixed_radius_m=np.array(fixed) if any(fixed) else None, offsets_m=offsets, kinematic_speed_mps=kinematic,
-            braking_accel_mps2=braking)
+            braking_accel_mps2=braking, kinematic_ramp_mps2=ramps)
 
     def _accel_bounds(self, ids: list[int], speed_mps: Array, age_s: Array) -> Array:
         """What each neighbour's output can accelerate by until this step's input is replaced
@@ -364,6 +371,39 @@ class Controller:
         `rows_in_output`: static and pairs were made in y'' (`point_state`, for a guided model):
         the guide takes them as they are, the QP as rows in u through y'' = drift + G u, which
         for rows made with G = I is A G (b is the same): the rows made in u, to the bit."""
+        out = self._finish(x, st, desired, static, pairs, nb, assumptions, candidates, rows_in_output)
+        if self.speed_ramp is not None:
+            out = self.keep_ramp(x, out)
+        return out
+
+    def speed_cap_mps(self) -> float | None:
+        """The speed the polygon keeps ||y'|| below this step: the speed limit, and with a speed
+        ramp the last commanded speed plus ramp T, whichever is lower (None: no polygon)."""
+        limit = self.speed_limit
+        if self.speed_ramp is None:
+            return limit
+        ramped = self.last_speed_mps + self.speed_ramp * self.dt_s
+        return ramped if limit is None else min(limit, ramped)
+
+    def keep_ramp(self, x: Array, out: ControlOutput) -> ControlOutput:
+        """The ramp kept whatever answered the step (a relaxed fallback may not meet the polygon,
+        and a solver meets it to its tolerance): an input whose ||y'|| is above the cap is scaled
+        down to it (y' = G u: no drift at relative degree 1, and the input box holds 0), and the
+        speed commanded is what the next step's cap grows from; the neighbours' bounds
+        (agents/margins.kinematic_error_bound) rest on it."""
+        cap = self.speed_cap_mps()
+        assert cap is not None
+        speed = float(np.linalg.norm(self.model.output_velocity(x[None, :], out.u[None, :])[0]))
+        if speed > cap:
+            out = replace(out, u=out.u * (cap / speed))
+            speed = cap
+        self.last_speed_mps = speed
+        return out
+
+    def _finish(self, x: Array, st: RobotState, desired: Array, static: Rows, pairs: Rows | None,
+                nb: Neighbours | None, assumptions: tuple[NeighbourAssumption, ...], candidates: int,
+                rows_in_output: bool = False) -> ControlOutput:
+        """`finish` before the speed ramp is kept."""
         m = self.model
         output_rows = None
         if rows_in_output:
@@ -376,8 +416,9 @@ class Controller:
         if own is not None:
             parts.append(Rows(*own))
             n_limits += len(own[1])
-        if self.speed_limit is not None:
-            parts.append(speed_rows(self.speed_limit, st.y_dot, st.drift, st.gain, self.dt_s, self.accel_bound,
+        cap = self.speed_cap_mps()
+        if cap is not None:
+            parts.append(speed_rows(cap, st.y_dot, st.drift, st.gain, self.dt_s, self.accel_bound,
                                     m.relative_degree, self.alpha, self.polygon_sides))
             n_limits += len(parts[-1].b)
         A, b = stack(parts, self.nu)

@@ -69,9 +69,11 @@ def state_error_bound(age_s: Array | float, speed_mps: Array | float, u_max: Arr
 
 def state_errors(age_s: Array, speed_mps: Array, accel_bound: Array | float,
                  extrapolation: tuple[str, ...] | list[str],
-                 kinematic_speed_mps: Array | None = None) -> tuple[Array, Array]:
+                 kinematic_speed_mps: Array | None = None,
+                 kinematic_ramp_mps2: Array | None = None) -> tuple[Array, Array]:
     """`state_error_bound` for k neighbours, each with its own estimator's extrapolation;
-    where `kinematic_speed_mps` is finite, `kinematic_error_bound` instead."""
+    where `kinematic_speed_mps` is finite, `kinematic_error_bound` instead (with the speed
+    ramps `kinematic_ramp_mps2`, where given)."""
     kinds = list(extrapolation)
     pos_err, vel_err = np.empty(len(kinds)), np.empty(len(kinds))
     bound = np.broadcast_to(np.asarray(accel_bound, dtype=float), (len(kinds),))
@@ -82,22 +84,36 @@ def state_errors(age_s: Array, speed_mps: Array, accel_bound: Array | float,
         jumps = np.isfinite(kinematic_speed_mps)
         if jumps.any():
             kinematic = kinematic_error_bound(age_s[jumps], speed_mps[jumps], kinematic_speed_mps[jumps],
-                                              [k for k, j in zip(kinds, jumps) if j])
+                                              [k for k, j in zip(kinds, jumps) if j],
+                                              None if kinematic_ramp_mps2 is None else kinematic_ramp_mps2[jumps])
             pos_err[jumps], vel_err[jumps] = kinematic
     return pos_err, vel_err
 
 
-def kinematic_error_bound(age_s: Array, speed_mps: Array, speed_bound: Array,
-                          extrapolation: list[str]) -> tuple[Array, Array]:
+def kinematic_error_bound(age_s: Array, speed_mps: Array, speed_bound: Array, extrapolation: list[str],
+                          ramp_mps2: Array | None = None) -> tuple[Array, Array]:
     """The worst position and velocity error of a kinematic neighbour's state of age a (its
     input is its velocity, which jumps with each command by up to |v_j| + S_j, S_j its speed
     bound): as received |p err| <= S_j a; brought forward at its velocity (or with its input),
     |p err| <= (|v_j| + S_j) a; |v err| <= |v_j| + S_j either way. The acceleration bound of a
-    held input does not hold across its commands."""
+    held input does not hold across its commands.
+
+    With a speed ramp rho_j (`control.speed_ramp_mps2`, finite in `ramp_mps2`; inf: none) j's
+    commanded speed grows by at most rho_j T a step from the speed s_j = |v_j| it shared, so by
+    age a it is at most min(S_j, s_j + rho_j a) and it has moved at most a min(S_j, s_j +
+    rho_j a / 2) (the sum of s_j + m rho_j T over the held steps m is below it): S_j above gives
+    way to these two where they are smaller."""
     a = np.maximum(np.asarray(age_s, dtype=float), 0.0)
-    jump = np.asarray(speed_mps) + speed_bound
+    speed = np.asarray(speed_mps)
+    mean_speed = top_speed = speed_bound  # over the age, and at its end
+    if ramp_mps2 is not None:
+        ramped = np.isfinite(ramp_mps2)
+        rate = np.where(ramped, ramp_mps2, 0.0)
+        mean_speed = np.where(ramped, np.minimum(speed_bound, speed + 0.5 * rate * a), speed_bound)
+        top_speed = np.where(ramped, np.minimum(speed_bound, speed + rate * a), speed_bound)
+    jump = speed + top_speed
     as_received = np.array([k == "none" for k in extrapolation], dtype=bool)
-    return np.where(as_received, speed_bound * a, jump * a), jump
+    return np.where(as_received, mean_speed * a, (speed + mean_speed) * a), jump
 
 
 def knowledge_errors(near, period_s: float, auto: bool) -> tuple[Array, Array]:
@@ -107,7 +123,7 @@ def knowledge_errors(near, period_s: float, auto: bool) -> tuple[Array, Array]:
     error. A robot known braked adds the radius of the disc it stays in."""
     if auto:
         pos_err, vel_err = state_errors(near.age_s + period_s, near.speed_mps, near.accel_bound, near.extrapolation,
-                                        near.kinematic_speed_mps)
+                                        near.kinematic_speed_mps, near.kinematic_ramp_mps2)
     else:
         pos_err, vel_err = near.margin_m, np.zeros(len(near.margin_m))
     if near.fixed_radius_m is not None:

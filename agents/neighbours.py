@@ -63,6 +63,14 @@ class NeighbourBook:
         # a kinematic robot's speed bound (its velocity jumps with each command: agents/margins.py)
         kinematic = np.array([float(m.speed_bound) if m.relative_degree == 1 else np.inf for m in models])
         self.kinematic_speeds = kinematic if np.isfinite(kinematic).any() else None
+        # a kinematic robot's speed ramp (control.speed_ramp_mps2), where its shares bound its
+        # speed: in lockstep with every command applied in its own period (no fault on actuation,
+        # so no older, faster command is still applied) and states taken from the shares
+        ramp = float(scenario.control.speed_ramp_mps2)
+        kept = (ramp > 0 and scenario.time.mode == "lockstep" and scenario.network.act_faultless()
+                and scenario.network.neighbour_states == "shared")
+        ramps = np.array([ramp if kept and m.relative_degree == 1 else np.inf for m in models])
+        self.kinematic_ramps = ramps if np.isfinite(ramps).any() else None
         # each robot's braking capability, where the models brake differently (a mixed swarm)
         braking = np.array([float(m.braking_accel) for m in models])
         self.braking_accels = braking if len(set(braking.tolist())) > 1 else None
@@ -169,8 +177,9 @@ class NeighbourBook:
         placed = e if e.extrapolation == "none" else dataclasses.replace(e, p=peer.p, extrapolation="none")
         if not margin_is_bound:
             return placed
+        ramp = None if self.kinematic_ramps is None else self.kinematic_ramps[[peer.id]]
         pos_err, _ = kinematic_error_bound(np.array([e.age_s]), np.array([e.speed_mps]), np.array([speed_bound]),
-                                           ["none"])
+                                           ["none"], ramp)
         return dataclasses.replace(placed, margin_m=float(pos_err[0]))
 
     def _placed_many(self, table: PeerTable, e: Estimates) -> Estimates:
@@ -191,8 +200,9 @@ class NeighbourBook:
             changes["extrapolation"] = tuple("none" if f else kind for kind, f in zip(rows, forward))
         if self.margin_is_bound:
             margin = np.array(e.margin_m, dtype=float)
+            ramp = None if self.kinematic_ramps is None else self.kinematic_ramps[table.ids][jumps]
             margin[jumps] = kinematic_error_bound(e.age_s[jumps], e.speed_mps[jumps], speed_bound[jumps],
-                                                  ["none"] * int(jumps.sum()))[0]
+                                                  ["none"] * int(jumps.sum()), ramp)[0]
             changes["margin_m"] = margin
         return dataclasses.replace(e, **changes) if changes else e
 

@@ -139,6 +139,11 @@ class Control:
     # other at the sensing radius can still both brake in time (models/rules.py); "off": none
     # (the thesis). A robot's own bound (a kinematic model's speed_bound) is kept either way.
     speed_limit: SpeedLimit = "off"
+    # m/s^2, how fast a kinematic robot (relative degree 1) lets its safety output's speed grow:
+    # ||y'_k|| <= ||y'_k-1|| + speed_ramp_mps2 T, kept by rows of its own (agents/speed_limit.py).
+    # Its neighbours then bound how far it can have moved since its share by the speed it shared,
+    # not by its top speed (agents/margins.py). 0: off (its speed jumps with each command).
+    speed_ramp_mps2: float = 0.0
     keep_right_gain: float = 0.0  # m/s^2, sidestep added to u_nom near neighbours ahead; 0 = pure (3.43)
     keep_right_radius: float = 1.5  # m, neighbours closer than this (and ahead) trigger the sidestep
     # Deadlock breaking (agents/nominal.py, DeadlockBreaker): a robot slower than deadlock_speed
@@ -158,6 +163,9 @@ class Control:
             fail(path + "max_neighbours", "must be >= 0", self.max_neighbours)
         if self.keep_right_gain < 0:
             fail(path + "keep_right_gain", "must be >= 0", self.keep_right_gain)
+        if not (math.isfinite(self.speed_ramp_mps2) and self.speed_ramp_mps2 >= 0):
+            fail(path + "speed_ramp_mps2", "must be a finite rate >= 0 in m/s^2 (0 switches the ramp off)",
+                 self.speed_ramp_mps2)
         check_positive(self.keep_right_radius, path + "keep_right_radius")
         if self.deadlock_after_s < 0:
             fail(path + "deadlock_after_s", "must be >= 0 (0 switches deadlock breaking off)", self.deadlock_after_s)

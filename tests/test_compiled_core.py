@@ -301,7 +301,7 @@ def test_the_backup_kernels_rows_are_agents_backups(d):
         assert np.abs(A - ref_rows.A).max() <= 1e-12 and np.abs(b - ref_rows.b).max() <= 1e-9
     for forward in (False, True):
         near = SimpleNamespace(accel_bound=np.full(50, 2.0), extrapolation=("velocity" if forward else "none",) * 50,
-                               kinematic_speed_mps=None, braking_accel_mps2=None)
+                               kinematic_speed_mps=None, braking_accel_mps2=None, kinematic_ramp_mps2=None)
         robot = SimpleNamespace(d_safe=0.45, alpha=1.7)
         age, speed = rng.uniform(-0.01, 0.3, size=50), rng.uniform(0.0, 3.0, size=50)
         ref = Backup._clearance(robot, near, age, speed)

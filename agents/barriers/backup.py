@@ -138,7 +138,8 @@ class Backup:
         """d_safe (with its sampling margin) widened by what j's stale state may hide: the
         position error, and the shift of j's braking path that a velocity error e_v can make
         (agents/backup.braking_path_shift_m; none for a kinematic j, which stops where it is)."""
-        pos_err, vel_err = state_errors(age, speed, near.accel_bound, near.extrapolation, near.kinematic_speed_mps)
+        pos_err, vel_err = state_errors(age, speed, near.accel_bound, near.extrapolation, near.kinematic_speed_mps,
+                                        near.kinematic_ramp_mps2)
         shift = backup.braking_path_shift_m(vel_err, speed, _alphas(robot, near),
                                             [k == "input" for k in near.extrapolation])
         if near.kinematic_speed_mps is not None:  # a kinematic neighbour's braking path is where it is: no shift

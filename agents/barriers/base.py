@@ -93,6 +93,9 @@ class Neighbours:
     # (k,) each neighbour's braking capability alpha_j (inf: it stops at once) where the swarm's
     # models brake differently; None where every robot brakes as robot i does
     braking_accel_mps2: Array | None = None
+    # (k,) each neighbour's speed ramp rho_j where its shares bound its speed (control.speed_ramp_mps2;
+    # inf: none); None if no neighbour's does (agents/margins.kinematic_error_bound)
+    kinematic_ramp_mps2: Array | None = None
 
     def __len__(self) -> int:
         return len(self.p)
@@ -120,7 +123,8 @@ def flatten(states: list[RobotState], nears: list[Neighbours]) -> tuple[Array, A
     pair, repeated), for a barrier's `pair_rows_many`; None when their neighbours differ in
     kind (some with braked discs or output offsets, some without: stepped robot by robot)."""
     if any(len({getattr(n, name) is None for n in nears}) > 1
-           for name in ("fixed_radius_m", "offsets_m", "kinematic_speed_mps", "braking_accel_mps2")):
+           for name in ("fixed_radius_m", "offsets_m", "kinematic_speed_mps", "braking_accel_mps2",
+                        "kinematic_ramp_mps2")):
         return None
     counts = [len(n) for n in nears]
     y = np.repeat(np.stack([s.y for s in states]), counts, axis=0)
@@ -134,9 +138,10 @@ def flatten(states: list[RobotState], nears: list[Neighbours]) -> tuple[Array, A
     offsets = cat("offsets_m") if nears[0].offsets_m is not None else None
     kinematic = cat("kinematic_speed_mps") if nears[0].kinematic_speed_mps is not None else None
     braking = cat("braking_accel_mps2") if nears[0].braking_accel_mps2 is not None else None
+    ramps = cat("kinematic_ramp_mps2") if nears[0].kinematic_ramp_mps2 is not None else None
     flat = Neighbours(cat("p"), cat("v"), cat("u_hat"), cat("share"), cat("margin_m"), cat("age_s"), cat("speed_mps"),
                       tuple(e for n in nears for e in n.extrapolation), cat("accel_bound"), fixed, offsets, kinematic,
-                      braking)
+                      braking, ramps)
     return y, y_dot, flat
 
 

@@ -95,8 +95,6 @@ def compiled_reason(c: Controller) -> str | None:
         return "a swarm with kinematic robots or output offsets"
     if c.book.braking_accels is not None:  # e.g. double integrators beside dynamic unicycles
         return "a swarm whose robots brake differently"
-    if c.speed_ramp is not None or c.book.kinematic_ramps is not None:
-        return "control.speed_ramp_mps2 (a kinematic robot's speed ramp)"
     return None
 
 
@@ -205,8 +203,9 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
     margin, share, age, bound = np.zeros(M), np.zeros(M), np.zeros(M), np.zeros(M)
     nominal, sidestep = np.zeros((B, d)), np.zeros((B, d))
     start = time.perf_counter()
+    ramps = c0.book.kinematic_ramps if c0.book.kinematic_ramps is not None else _infinite_speeds(c0.n_others + 1)
     core.neighbours_and_nominal(Y, V, goals, targets, seg, P, PV, PU, stamp, ids, c0.accel_bounds, kinematic_speeds,
-                                now,
+                                ramps, now,
                                 float(c0.sensing_radius), float(c0.book.neighbour_timeout_s), estimator,
                                 -1 if c0.cap is None else int(c0.cap), float(c0.kp), float(c0.kv),
                                 float(c0.keep_right_gain), float(c0.keep_right_radius), float(c0.d_safe), order, n_near,
@@ -235,9 +234,11 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
                    else np.ascontiguousarray(c0.neighbour_offsets[row_ids], dtype=float))
         compiled_kinematic.first_order_rows_and_qp(
             Y, drift, gain, desired, seg, n_near, Pe, Ve, share, age, margin,
-            np.ascontiguousarray(kinematic_speeds[row_ids], dtype=float), offsets, float(c0.d_safe), float(c0.r_safe),
+            np.ascontiguousarray(kinematic_speeds[row_ids], dtype=float),
+            np.ascontiguousarray(ramps[row_ids], dtype=float), offsets, float(c0.d_safe), float(c0.r_safe),
             float(c0.gamma), bool(c0.auto_margin), type(c0.barrier) is Backup, float(c0.dt_s),
-            -1.0 if c0.speed_limit is None else float(c0.speed_limit), int(c0.polygon_sides),
+            np.array([-1.0 if cap is None else float(cap) for cap in (c.speed_cap_mps() for c in cs)]),
+            int(c0.polygon_sides),
             bool(c0.model.qp_in_output_space), *setup_arrays(c0, "kinematic"), ~np.asarray(ok), U, U_nom, Y_dot,
             status, n_rows)
     elif c0.guided:  # the rows in y'' and the guide's QP (the point masses' stage 2), then the QP in u
@@ -288,6 +289,8 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
             outs[k] = ControlOutput(U_rows[r], nominal_rows[r], STATUSES[statuses[r]], solve_s, assumed,
                                     None if solved else ("backup" if braked else "relaxed"),
                                     candidates=candidates_l[r], rows=rows_l[r])
+            if c.speed_ramp is not None:
+                outs[k] = c.keep_ramp(xs[k], outs[k])
             continue
         chosen = ids[order[a:a + n]]
         nb = None if n == 0 else Neighbours(
@@ -296,7 +299,8 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
             extrapolation=("none" if kinematic else EXTRAPOLATION.get(estimator, "none"),) * n,
             accel_bound=c._accel_bounds(chosen, speed[a:a + n], age[a:a + n]), fixed_radius_m=None,
             offsets_m=None if c.neighbour_offsets is None else c.neighbour_offsets[chosen],
-            kinematic_speed_mps=None if c.book.kinematic_speeds is None else c.book.kinematic_speeds[chosen])
+            kinematic_speed_mps=None if c.book.kinematic_speeds is None else c.book.kinematic_speeds[chosen],
+            kinematic_ramp_mps2=None if c.book.kinematic_ramps is None else c.book.kinematic_ramps[chosen])
         outs[k] = _python_finish(c, xs[k], desired[r], nb, assumed, candidates_l[r])
     return flagged
 
@@ -381,7 +385,8 @@ def warm(c: Controller) -> None:
     f2, i1, f1 = np.zeros((1, d)), np.zeros(1, np.int64), np.zeros(1)
     seg = np.array([0, 1], dtype=np.int64)
     core.neighbours_and_nominal(f2, f2, f2, f2.copy(), seg, f2 + 1.0, f2.copy(), f2.copy(), f1, i1, np.ones(1),
-                                np.full(1, np.inf), f1, 1.0, 1.0, 0, -1, 1.0, 1.0, 0.0, 1.0, 0.1, i1.copy(), i1.copy(),
+                                np.full(1, np.inf), np.full(1, np.inf), f1, 1.0, 1.0, 0, -1, 1.0, 1.0, 0.0, 1.0, 0.1,
+                                i1.copy(), i1.copy(),
                                 i1.copy(), i1.copy(), f2.copy(), f2.copy(), f2.copy(), f1.copy(), f1.copy(), f1.copy(),
                                 f1.copy(), f2.copy(), f2.copy())
     if c.model.relative_degree == 1:
@@ -390,7 +395,8 @@ def warm(c: Controller) -> None:
         g[0, 0, 0] = g[0, 1, 1] = 1.0
         compiled_kinematic.first_order_rows_and_qp(
             f2, f2.copy(), g, f2.copy(), seg, i1.copy(), f2 + 1.0, f2.copy(), np.ones(1), f1.copy(), f1.copy(),
-            np.ones(1), f1.copy(), 0.1, 0.1, 1.0, False, False, 0.02, -1.0, 16, True, *setup_arrays(c, "kinematic"),
+            np.ones(1), np.full(1, np.inf), f1.copy(), 0.1, 0.1, 1.0, False, False, 0.02, np.full(1, -1.0), 16, True,
+            *setup_arrays(c, "kinematic"),
             np.zeros(1, dtype=bool), np.zeros((1, nu)), np.zeros((1, nu)), f2.copy(), i1.copy(), i1.copy())
         return
     if c.guided:

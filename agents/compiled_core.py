@@ -37,9 +37,9 @@ ZERO_ROW = 1e-12  # a row whose gradient is shorter than this has none (agents/q
 
 
 @numba.njit(cache=True)
-def neighbours_and_nominal(Y, V, goals, targets, seg, P, PV, PU, stamp, ids, accel_bounds, kinematic_speeds, now,
-                           radius, timeout, estimator, cap, kp, kv, keep_gain, keep_radius, d_safe,
-                           order, n_near, candidates, flags, Pe, Ve, Uh, margin, share, age, bound, nominal,
+def neighbours_and_nominal(Y, V, goals, targets, seg, P, PV, PU, stamp, ids, accel_bounds, kinematic_speeds,
+                           kinematic_ramps, now, radius, timeout, estimator, cap, kp, kv, keep_gain, keep_radius,
+                           d_safe, order, n_near, candidates, flags, Pe, Ve, Uh, margin, share, age, bound, nominal,
                            sidestep):
     """Stage 1 (module docstring) for robots r < B. Robot r's peers are rows seg[r]:seg[r+1] of
     P, PV, PU, stamp, ids; its chosen ones go, nearest first, into order[seg[r]:seg[r] +
@@ -49,7 +49,8 @@ def neighbours_and_nominal(Y, V, goals, targets, seg, P, PV, PU, stamp, ids, acc
     robot: its first-order form); sidestep[r]: the keep-right sidestep towards goals[r] (zero
     without one). A neighbour j with a finite kinematic_speeds[j] (a kinematic robot,
     agents/neighbours.py) is placed where its state says it was, its estimator's margin, where
-    it brings states forward, S_j a."""
+    it brings states forward, S_j a, or with a finite speed ramp kinematic_ramps[j] (rho_j),
+    min(S_j, s_j + rho_j a / 2) a, s_j its shared speed (agents/margins.kinematic_error_bound)."""
     B, d = Y.shape
     dist = np.empty(P.shape[0])
     for r in range(B):
@@ -95,6 +96,12 @@ def neighbours_and_nominal(Y, V, goals, targets, seg, P, PV, PU, stamp, ids, acc
             margin[row] = 0.0
             if forward:
                 margin[row] = kinematic_speeds[ids[k]] * ag if kinematic else 0.5 * u_max * (ag * ag)
+                ramp = kinematic_ramps[ids[k]]
+                if kinematic and ramp < np.inf:
+                    s = 0.0
+                    for j in range(d):
+                        s += PV[k, j] * PV[k, j]
+                    margin[row] = min(kinematic_speeds[ids[k]], np.sqrt(s) + 0.5 * ramp * ag) * ag
             share[row] = 0.5 if estimator == SPLIT or estimator == SPLIT_PREDICT else 1.0
             if estimator == ROBUST:  # u_max towards robot r, from where j was
                 s = 0.0

@@ -12,7 +12,9 @@ agents/barriers/backup.py):
   (agents/margins.knowledge_errors; a kinematic neighbour's bound, kinematic_error_bound, as
   received). Under the backup barrier a neighbour that keeps its share of the pair stops when it
   must: its velocity and the velocity error's widening leave the row (Backup._stopping_rows);
-- `control.speed_limit`: the polygon of agents/speed_limit.speed_rows at relative degree 1.
+- `control.speed_limit`: the polygon of agents/speed_limit.speed_rows at relative degree 1; with
+  `control.speed_ramp_mps2`, at each robot's own cap (Controller.speed_cap_mps), and a
+  neighbour's bound from the speed it shared (agents/margins.kinematic_error_bound).
 
 The nominal input is the model's base-class map (models/base.ModelBase.input_for_output): G^-1
 (or G^+ where G is not square) of desired - drift, scaled into the input box. The QP is posed as
@@ -69,20 +71,21 @@ def _input_for_output(G, rhs, box, box_b, out):
 
 @numba.njit(cache=True)
 def first_order_rows_and_qp(Y, drift, gain, desired, seg, n_near, Pe, Ve, share, age, margin, row_speed_bound,
-                            row_offset, d_safe, r_safe, gamma, auto, stops, period_s, speed_limit, sides,
+                            row_ramp, row_offset, d_safe, r_safe, gamma, auto, stops, period_s, speed_caps, sides,
                             output_space, walls, lower, upper, box_lower, box_upper, circle_centre, circle_radius,
                             box, box_b, tol, skip, U, U0, Yd, status, n_rows):
     """Stage 2 (module docstring) for every robot r with skip[r] False: U[r] (the input),
     U0[r] (the nominal input), Yd[r] (y' under U[r]), status[r] and its number of barrier
     rows. `stops`: the backup barrier's rows (a neighbour with share < 1 stops); `auto`:
-    control.margin "auto" (the kinematic bound at age + T), else each row's estimator
-    `margin`; speed_limit > 0: its `sides` rows; `output_space`: the model's
+    control.margin "auto" (the kinematic bound at age + T, with the neighbour's speed ramp
+    row_ramp where finite), else each row's estimator `margin`; speed_caps[r] > 0: robot r's
+    speed limit (with its speed ramp, the lower of the two: Controller.speed_cap_mps), its
+    `sides` rows; `output_space`: the model's
     qp_in_output_space; box, box_b: the input set A u <= b as the model gives it."""
     B = Y.shape[0]
     nu = gain.shape[2]
     n_box = box.shape[0]
-    n_speed = sides if speed_limit > 0.0 else 0
-    cap = (4 if walls else 0) + box_lower.shape[0] + circle_centre.shape[0] + Pe.shape[0] + n_speed + n_box
+    cap = (4 if walls else 0) + box_lower.shape[0] + circle_centre.shape[0] + Pe.shape[0] + sides + n_box
     A = np.empty((cap, nu))
     bb = np.empty(cap)
     Gn = np.empty((cap, nu))
@@ -138,8 +141,13 @@ def first_order_rows_and_qp(Y, drift, gain, desired, seg, n_near, Pe, Ve, share,
             row = seg[r] + c
             if auto:  # kinematic_error_bound at age + T, as received
                 speed = np.sqrt(Ve[row, 0] * Ve[row, 0] + Ve[row, 1] * Ve[row, 1])
-                pos_err = row_speed_bound[row] * max(age[row] + period_s, 0.0)
-                vel_err = speed + row_speed_bound[row]
+                ag = max(age[row] + period_s, 0.0)
+                if row_ramp[row] < np.inf:
+                    pos_err = min(row_speed_bound[row], speed + 0.5 * row_ramp[row] * ag) * ag
+                    vel_err = speed + min(row_speed_bound[row], speed + row_ramp[row] * ag)
+                else:
+                    pos_err = row_speed_bound[row] * ag
+                    vel_err = speed + row_speed_bound[row]
             else:
                 pos_err, vel_err = margin[row], 0.0
             split = stops and share[row] < 1.0
@@ -154,12 +162,13 @@ def first_order_rows_and_qp(Y, drift, gain, desired, seg, n_near, Pe, Ve, share,
             bb[m] = share[row] * -(free + gamma * hv)
             m += 1
         n_pairs = m - n_static
+        n_speed = sides if speed_caps[r] > 0.0 else 0
         for k in range(n_speed):  # agents/speed_limit.speed_rows at relative degree 1
             a = 2.0 * np.pi * k / sides
             ca, sa = np.cos(a), np.sin(a)
             grad[m, 0] = -ca
             grad[m, 1] = -sa
-            bb[m] = ca * dr[0] + sa * dr[1] - speed_limit * speed_cos
+            bb[m] = ca * dr[0] + sa * dr[1] - speed_caps[r] * speed_cos
             m += 1
         n_rows[r] = m
         in_w = False

@@ -158,6 +158,14 @@ CASES = [
     ("stress/doorway12", ["robots.model=omni", "control.barrier=backup", "estimator=split_predict",
                           "control.margin=auto"]),
     ("robotarium_like", ["estimator=predict", "control.margin=auto"]),
+    # the speed ramp: each robot's cap from its last speed, the neighbours' bounds from their shared speeds
+    # (derived margins, and a forward estimator's own margin)
+    ("stress/swap10_diff_drive", ["control.barrier=backup", "estimator=split_predict", "control.margin=auto",
+                                  "control.speed_limit=auto", "control.speed_ramp_mps2=2",
+                                  "control.deadlock_after_s=1"]),
+    ("stress/swap10_unicycle", ["estimator=predict", "control.speed_ramp_mps2=1"]),
+    ("stress/swap10_omni", ["control.barrier=backup", "estimator=last", "control.margin=auto",
+                            "control.speed_ramp_mps2=4"]),
     # the dynamic unicycle (agents/compiled_guided.py): the guide's rows and QP in y'', the QP in u,
     # the backup barrier's braking where it has none; headings and speeds random (-0.3 to 1.2 m/s)
     ("stress/swap10_unicycle_dynamic", ["control.barrier=backup", "estimator=split_predict", "control.margin=auto",
@@ -181,6 +189,9 @@ def test_the_compiled_step_is_the_python_step_to_rounding(name, sets):
         compiled = [Controller(s, i) for i in range(s.n_robots)]
         assert all(c.core_reason is None for c in compiled)
         python = [Controller(s, i) for i in range(s.n_robots)]
+        if s.control.speed_ramp_mps2 > 0:  # each robot's last commanded speed, the same in both
+            for c, p, last in zip(compiled, python, rng.uniform(0.0, 1.0, s.n_robots)):
+                c.last_speed_mps = p.last_speed_mps = float(last)
         a = step_many(compiled, xs, peers, [1.0] * s.n_robots)
         b = python_step_many(python, xs, peers, [1.0] * s.n_robots)
         for x, y in zip(a, b):
@@ -195,6 +206,7 @@ def test_the_compiled_step_is_the_python_step_to_rounding(name, sets):
         for c, p in zip(compiled, python):  # what the deadlock breaker takes for y' at relative degree 1
             if c.model.relative_degree == 1:
                 assert np.abs(c.last_output_velocity - p.last_output_velocity).max() <= 1e-8
+                assert abs(c.last_speed_mps - p.last_speed_mps) <= 1e-8
     assert seen["solved"] > 0
     if "estimator=robust" in sets and "control.barrier=backup" not in sets:  # robots pressed into each other
         assert seen["fallback"] > 0  # the fallback was met too

@@ -35,7 +35,8 @@ from hocbf_swarm import numerics
 
 DATA = Path(__file__).parent / "data"
 THESIS = ["control.barrier=hocbf", "control.margin=0.02", "estimator=last"]
-RECOMMENDED = ["control.barrier=backup", "control.margin=auto", "estimator=split_predict", "control.speed_limit=auto"]
+RECOMMENDED = ["control.barrier=backup", "control.margin=auto", "estimator=split_predict", "control.speed_limit=auto",
+               "control.speed_ramp_mps2=2"]  # the stress suite's (scenarios/stress/suite.toml)
 DELAY_LOSS = ["network.delay=100ms", "network.loss=30%"]
 BURSTS = ["network.loss_model=gilbert_elliott", "network.ge_p=5%", "network.ge_r=20%", "network.ge_1_h=100%"]
 THREE_D = ["robots.sensing_radius=10.0", "dim=3", "workspace.lower=[0.0, 0.0, 0.0]",
@@ -82,6 +83,9 @@ CASES: dict[str, tuple[str, list[str]]] = {
     "case_study_unicycle_dynamic": ("case_study", ["robots.model=unicycle_dynamic", "duration_s=6"]),
     "stress_swap10_unicycle_recommended_delay_loss": ("stress/swap10_unicycle", [*RECOMMENDED, *DELAY_LOSS,
                                                                                   "duration_s=6"]),
+    # the same before the speed ramp: a kinematic neighbour anywhere its top speed reaches
+    "stress_swap10_unicycle_no_ramp_delay_loss": ("stress/swap10_unicycle", [*RECOMMENDED[:-1], *DELAY_LOSS,
+                                                                              "duration_s=6"]),
     "stress_swap10_dynamic_recommended_delay": ("stress/swap10_unicycle_dynamic",
                                                          [*RECOMMENDED, "network.delay=100ms", "duration_s=6"]),
     # every model in one swarm under the backup barrier: each neighbour braking as its model does
@@ -120,6 +124,14 @@ CASES: dict[str, tuple[str, list[str]]] = {
 # 0.1803 -> 0.1282, infeasible steps 4 -> 9 (OSQP: 4 + 2 backup -> 9 + 5 backup);
 # stress_corridor_pass_recommended min h 0.0424 -> 0.0355; lattice_12_scoped_recommended
 # 0.0318 -> 0.0261. Over the stress suite at five seeds: docs/crowds.md.
+# P (RAMP): the three hashes of the recommended cases with kinematic robots (here in PINNED and
+# PINNED_COMPILED) moved on purpose when the recommended configuration gained the speed ramp
+# (control.speed_ramp_mps2 = 2, agents/margins.kinematic_error_bound): their old hashes hold in
+# stress_swap10_unicycle_no_ramp_delay_loss and the git history. Over these 6 s, 0 collisions
+# either way; stress_swap10_unicycle_recommended_delay_loss min h 0.527 -> 0.286 m^2 and 0 -> 31
+# infeasible steps (the neighbours' clearance shrinks: they pass nearer, and brake where the
+# QP has no answer); stress_swap10_mixed_recommended min h 0.0156 -> 0.0216, backup steps 8 -> 6.
+# Over the stress suite at five seeds: docs/crowds.md ("The speed ramp").
 PINNED_OSQP: dict[str, str] = {
     "case_study": "73065ad22d6d9cdf0cd7843747a6c69f869a6f5e4781cf729ae81b3afe88aca2",
     "crossing": "994d929b1eb1a6b96767c68d08142e7dfb5dff38e7ba3221c9dfc1600871c5c4",
@@ -180,9 +192,12 @@ PINNED: dict[str, str] = {
     "lattice_12_scoped": "1bdb2cf0637894fc32800c4818a785f483485429e0843db6a281d61198ebd5c1",
     "lattice_12_scoped_recommended": "233b3e2bc6d41f1ffded39b3a3b88fc8be646e322acf7197dcb32a78d8e4d0bc",  # S
     "case_study_6s": "9d0dbb9c8d4e8bdbc4f062c616a9b4bf6641ca11f6b30f98e9bb38747466a85b",
-    "stress_swap10_unicycle_recommended_delay_loss": "bda5f803f3aa1918e2c84cff5e04e8f5f66fd83491cf9ea72d90108b4ebbcc8d",
+    # P
+    "stress_swap10_unicycle_recommended_delay_loss": "c8312337523f2ff3b81dbb4efda03ff2f3d0022d9e327d00f13cccc9a59a7031",
+    "stress_swap10_unicycle_no_ramp_delay_loss": "bda5f803f3aa1918e2c84cff5e04e8f5f66fd83491cf9ea72d90108b4ebbcc8d",
     "stress_swap10_dynamic_recommended_delay": "8169604405c01a1cee37db7506a049678259aeac810847ec824f15c40e2ed4fd",
-    "stress_swap10_mixed_recommended": "e657fe7b91ea60669f21472ef962514d1a44d6f4022c0bec84e21d667b053c7c",
+    # P
+    "stress_swap10_mixed_recommended": "a6edab5f64d2b1813d5cbf1dd497e685821396874ec20a81143f0e902fb05633",
 }
 
 
@@ -210,7 +225,9 @@ PINNED_COMPILED: dict[str, str] = {
     "robotarium_like": "8e2ec4d0d8d8c0064854853c3df1e83334d913046aa839463a271360eb3eff8f",
     "case_study_unicycle": "be3811e260c43cc23e7a95134d823843d995eace2e0f943a272e4abc4650248e",
     "case_study_omni": "0cddfbf5e59950d9b9fe2ec29921e9e049159578412f76de489559f105aad4c5",
-    "stress_swap10_unicycle_recommended_delay_loss": "d6654057e76eb34aee5c4978749278aedadd33419c296a2beb6e17f7029e1b7e",
+    # P
+    "stress_swap10_unicycle_recommended_delay_loss": "6fa8f1881cc470aad67cf2da5c065f40e94f1dae5a51110be40e7c03020a0874",
+    "stress_swap10_unicycle_no_ramp_delay_loss": "d6654057e76eb34aee5c4978749278aedadd33419c296a2beb6e17f7029e1b7e",
     "case_study_unicycle_dynamic": "d484568ee41cb1cb94bb920974f0c5e016c79e12268e10135dc21ea3c61c043c",
     "stress_swap10_dynamic_recommended_delay": "b18fcc6ae5b860b33650c8c702523a8098784d8d06c1bd1d0532390ca83ae063",
 }

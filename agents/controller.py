@@ -136,6 +136,11 @@ class Controller:
         # the speed it last commanded (`last_speed_mps`), kept by the speed limit's polygon
         ramp = float(control.speed_ramp_mps2)
         self.speed_ramp = ramp if ramp > 0 and model.relative_degree == 1 else None
+        if self.speed_ramp is not None:  # `keep_ramp` scales y' = G u: a drift would not scale
+            drift = model.output_affine(np.zeros((1, len(model.state_names))))[0]
+            if np.any(drift != 0.0):
+                raise ValueError(f"control.speed_ramp_mps2 = {ramp}: the {model.name} model's safety output drifts "
+                                 "(y' = drift + G u with drift != 0), so scaling its input does not bound its speed")
         self.last_speed_mps = 0.0  # ||y'|| under the last input
         n_speed = (0 if self.speed_limit is None and self.speed_ramp is None
                    else (1 if model.relative_degree == 2 else self.polygon_sides))

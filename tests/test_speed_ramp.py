@@ -118,3 +118,18 @@ def test_the_ramp_is_kept_in_a_run_and_gets_the_jammed_swap_through(tmp_path):
                    tmp_path / "jump")
     assert baseline.collisions == 0
     assert result.goals_reached > baseline.goals_reached
+
+
+def test_a_model_whose_output_drifts_is_refused_a_ramp():
+    """The ramp is kept by scaling the input (y' = G u); a user's model with a drift is refused."""
+    from hocbf_swarm.models.planar import Unicycle
+
+    class Drifting(Unicycle):
+        def output_affine(self, x):
+            drift, gain = super().output_affine(x)
+            return drift + 0.1, gain
+
+    s = load("stress/swap10_unicycle", ["control.speed_ramp_mps2=2"])
+    with pytest.raises(ValueError, match=r"speed_ramp_mps2 = 2.0: the unicycle model's safety output drifts"):
+        Controller(s, 0, models=[Drifting()] * s.n_robots)
+    assert Controller(s, 0).speed_ramp == 2.0

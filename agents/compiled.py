@@ -237,7 +237,8 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
             np.ascontiguousarray(kinematic_speeds[row_ids], dtype=float),
             np.ascontiguousarray(ramps[row_ids], dtype=float), offsets, float(c0.d_safe), float(c0.r_safe),
             float(c0.gamma), bool(c0.auto_margin), type(c0.barrier) is Backup, float(c0.dt_s),
-            np.array([-1.0 if cap is None else float(cap) for cap in (c.speed_cap_mps() for c in cs)]),
+            (np.full(B, -1.0 if c0.speed_limit is None else float(c0.speed_limit)) if c0.speed_ramp is None
+             else np.array([-1.0 if cap is None else float(cap) for cap in (c.speed_cap_mps() for c in cs)])),
             int(c0.polygon_sides),
             bool(c0.model.qp_in_output_space), *setup_arrays(c0, "kinematic"), ~np.asarray(ok), U, U_nom, Y_dot,
             status, n_rows)

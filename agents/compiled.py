@@ -290,8 +290,8 @@ def _step_group(controllers: list[Controller], xs: list[Array], peers: list[list
             outs[k] = ControlOutput(U_rows[r], nominal_rows[r], STATUSES[statuses[r]], solve_s, assumed,
                                     None if solved else ("backup" if braked else "relaxed"),
                                     candidates=candidates_l[r], rows=rows_l[r])
-            if c.speed_ramp is not None:
-                outs[k] = c.keep_ramp(xs[k], outs[k])
+            if c.speed_ramp is not None:  # y' under U[r] is the kernel's Y_dot[r]
+                outs[k] = c.keep_ramp(xs[k], outs[k], float(np.linalg.norm(Y_dot[r])))
             continue
         chosen = ids[order[a:a + n]]
         nb = None if n == 0 else Neighbours(

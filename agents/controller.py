@@ -390,15 +390,17 @@ class Controller:
         ramped = self.last_speed_mps + self.speed_ramp * self.dt_s
         return ramped if limit is None else min(limit, ramped)
 
-    def keep_ramp(self, x: Array, out: ControlOutput) -> ControlOutput:
+    def keep_ramp(self, x: Array, out: ControlOutput, speed_mps: float | None = None) -> ControlOutput:
         """The ramp kept whatever answered the step (a relaxed fallback may not meet the polygon,
         and a solver meets it to its tolerance): an input whose ||y'|| is above the cap is scaled
         down to it (y' = G u: no drift at relative degree 1, and the input box holds 0), and the
         speed commanded is what the next step's cap grows from; the neighbours' bounds
-        (agents/margins.kinematic_error_bound) rest on it."""
+        (agents/margins.kinematic_error_bound) rest on it. `speed_mps`: ||y'|| under out.u, if
+        the caller has it (the compiled kernel does)."""
         cap = self.speed_cap_mps()
         assert cap is not None
-        speed = float(np.linalg.norm(self.model.output_velocity(x[None, :], out.u[None, :])[0]))
+        speed = (float(np.linalg.norm(self.model.output_velocity(x[None, :], out.u[None, :])[0]))
+                 if speed_mps is None else speed_mps)
         if speed > cap:
             out = replace(out, u=out.u * (cap / speed))
             speed = cap

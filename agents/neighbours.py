@@ -66,9 +66,11 @@ class NeighbourBook:
         # a kinematic robot's speed ramp (control.speed_ramp_mps2), where its shares bound its
         # speed: in lockstep with every command applied in its own period (no fault on actuation,
         # so no older, faster command is still applied) and states taken from the shares
+        # Lockstep with nothing on the actuation channel: the world applies each command in its
+        # own period, exactly (a dead robot's braking below, and the speed ramp, rest on it).
+        self.exact_commands = scenario.time.mode == "lockstep" and scenario.network.act_faultless()
         ramp = float(scenario.control.speed_ramp_mps2)
-        kept = (ramp > 0 and scenario.time.mode == "lockstep" and scenario.network.act_faultless()
-                and scenario.network.neighbour_states == "shared")
+        kept = ramp > 0 and self.exact_commands and scenario.network.neighbour_states == "shared"
         ramps = np.array([ramp if kept and m.relative_degree == 1 else np.inf for m in models])
         self.kinematic_ramps = ramps if np.isfinite(ramps).any() else None
         # each robot's braking capability, where the models brake differently (a mixed swarm)
@@ -87,10 +89,10 @@ class NeighbourBook:
         self.gone: dict[int, float] = {}  # realtime: robots whose liveliness token went, and when
         self.dead_since: dict[int, float] = {}
         self._left_alive: dict[int, float] = {}  # lockstep: left the alive list (for good)
-        # Lockstep with nothing on the actuation channel: the world held exactly the input of
-        # a dead robot's last share until its timeout, then braked it. Its path is then known
-        # (its model's `braked_path`), no disc needed, when that last share has arrived.
-        self.exact_dead = scenario.time.mode == "lockstep" and scenario.network.act_faultless()
+        # With commands applied exactly (`exact_commands`) the world held the input of a dead
+        # robot's last share until its timeout, then braked it. Its path is then known (its
+        # model's `braked_path`), no disc needed, when that last share has arrived.
+        self.exact_dead = self.exact_commands
         # the longest the world applies a command after its stamp (world/world.py)
         self.command_lease_s = scenario.command_lease_s
         self.physics_dt_s = scenario.world.physics_dt_s

@@ -59,6 +59,7 @@ SAMPLES = 13  # per quadratic piece of a pair trajectory, endpoints included
 # rest is left to the other rows that a robot pressed from several sides must also meet.
 RECOVERY_SHARE = 0.5
 NEWTON_STEPS = 4
+TINY_M = 1e-9  # m: a gap below this has no direction
 
 
 class Backup(NamedTuple):
@@ -260,7 +261,8 @@ def held(p: Array, v: Array, u: Array, period_s: float) -> tuple[Array, Array]:
 
 
 def dcbf_rows(h_now: Array, after: Backup, u_b: Array, period_s: float, gamma: float,
-              share: Array | float = 1.0, floor_slack: Array | bool = True, alpha: float | None = None) -> Rows:
+              share: Array | float = 1.0, floor_slack: Array | bool = True, alpha: float | None = None,
+              away: Array | None = None) -> Rows:
     """Rows G u_i >= b of h(x_{k+1}) >= (1 - gamma T) h(x_k), linearised at u_b (see above).
 
     `after` is the barrier at x_{k+1} under u_b (and the neighbour's assumed input); `share`
@@ -273,7 +275,16 @@ def dcbf_rows(h_now: Array, after: Backup, u_b: Array, period_s: float, gamma: f
     robot braked, and the pair stayed inside for good. Such a row asks instead for at most
     G u >= max(RECOVERY_SHARE alpha ||G||, G u_b): a push out at that part of the braking
     capability, or braking where braking gives more (an approaching pair), feasible row by row;
-    the full rate returns with h >= 0."""
+    the full rate returns with h >= 0.
+
+    A pair's recovery row (`away`: (k, d) unit vectors from each neighbour's estimated output
+    to robot i's) pushes straight apart instead: n . u >= max(RECOVERY_SHARE alpha, n . u_b),
+    scaled by ||G|| like the row it replaces. G is the gradient along the braking paths with the
+    neighbour braking, and it rewards overtaking: in a crossing both robots found "ahead of a
+    braking partner" uphill, both sped on side by side, and the pair's h fell by the cross term
+    of their two deviations, which neither row sees (two double integrators at right angles
+    under 100 ms of delay met at 0.00 m). Pushed apart, each keeps its own half of the
+    separation whatever the other does with its half."""
     G = 0.5 * period_s**2 * after.grad_p + period_s * after.grad_v
     slack = after.h - (1.0 - gamma * period_s) * h_now
     slack = np.where(np.asarray(floor_slack) & (h_now >= 0), np.maximum(slack, 0.0), slack)
@@ -282,4 +293,12 @@ def dcbf_rows(h_now: Array, after: Backup, u_b: Array, period_s: float, gamma: f
         # never less than braking gives (an approaching pair brakes at least as hard as before)
         push = np.maximum(RECOVERY_SHARE * alpha * np.sqrt(np.einsum("kd,kd->k", G, G)) - G @ u_b, 0.0)
         need = np.where(h_now < 0, np.minimum(need, push), need)
-    return Rows(G, G @ u_b + need)
+    b = G @ u_b + need
+    if alpha is not None and away is not None:
+        inside = h_now < 0
+        if np.any(inside):
+            size = np.sqrt(np.einsum("kd,kd->k", G, G))
+            apart = np.maximum(RECOVERY_SHARE * alpha, away @ u_b)
+            G = np.where(inside[:, None], size[:, None] * away, G)
+            b = np.where(inside, size * apart, b)
+    return Rows(G, b)

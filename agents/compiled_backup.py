@@ -24,7 +24,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from hocbf_swarm.agents.backup import NEWTON_STEPS, RECOVERY_SHARE, SAMPLES
+from hocbf_swarm.agents.backup import NEWTON_STEPS, RECOVERY_SHARE, SAMPLES, TINY_M
 from hocbf_swarm.agents.compiled_core import _normalised, _solve_rows, _speed_row
 from hocbf_swarm.agents.compiled_qp import SOLVED
 
@@ -145,6 +145,24 @@ def _row(h_now, h_after, grad_p, grad_v, u_b, period_s, gamma, share, floor, alp
     if h_now < 0.0:
         need = min(need, max(RECOVERY_SHARE * alpha * np.sqrt(g2) - g_ub, 0.0))
     b[m] = g_ub + need
+
+
+@numba.njit(cache=True)
+def _apart(y, p_j, u_b, alpha, A, b, m):
+    """A pair's recovery row pushed straight apart (agents/backup.dcbf_rows with `away`):
+    A[m] = ||G|| n, b[m] = ||G|| max(RECOVERY_SHARE alpha, n . u_b), n from j's output to y."""
+    d = y.shape[0]
+    gap2, size2 = 0.0, 0.0
+    for k in range(d):
+        gap2 += (y[k] - p_j[k]) ** 2
+        size2 += A[m, k] * A[m, k]
+    gap, size = max(np.sqrt(gap2), TINY_M), np.sqrt(size2)
+    n_ub = 0.0
+    for k in range(d):
+        n_ub += (y[k] - p_j[k]) / gap * u_b[k]
+    for k in range(d):
+        A[m, k] = size * ((y[k] - p_j[k]) / gap)
+    b[m] = size * max(RECOVERY_SHARE * alpha, n_ub)
 
 
 @numba.njit(cache=True)
@@ -333,6 +351,8 @@ def backup_rows_and_qp(Y, V, u0, seg, n_near, Pe, Ve, Uh, margin, share, age, bo
             h1 = _pair(p1, v1, pj1, vj1, alpha, after_c, coef, grad_p, grad_v)
             _row(h0, h1, grad_p, grad_v, u_b, period_s, backup_gamma, share[row] if split else 1.0, split, alpha,
                  A, bb, m)
+            if h0 < 0.0:
+                _apart(y, Pe[row], u_b, alpha, A, bb, m)
             m += 1
         if speed_limit > 0.0:
             _speed_row(v, speed_limit, accel_bound, period_s, alpha, A, bb, m)

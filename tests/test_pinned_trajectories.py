@@ -132,6 +132,16 @@ CASES: dict[str, tuple[str, list[str]]] = {
 # infeasible steps (the neighbours' clearance shrinks: they pass nearer, and brake where the
 # QP has no answer); stress_swap10_mixed_recommended min h 0.0156 -> 0.0216, backup steps 8 -> 6.
 # Over the stress suite at five seeds: docs/crowds.md ("The speed ramp").
+# A (APART): five hashes of two recommended cases (here, in PINNED and in PINNED_COMPILED) moved
+# on purpose when the backup barrier's recovery row for a pair (h < 0 in the robot's own view)
+# became a push straight apart, n . u >= max(alpha / 2, n . u_b), instead of a push along the
+# gradient over the braking paths, which rewarded overtaking: two double integrators crossing at
+# right angles under 100 ms of delay both sped on and met at 0.00 m (agents/backup.dcbf_rows,
+# docs/crowds.md "Crossing at speed"). Over these 6 s, 0 collisions either way:
+# stress_swap8_recommended_delay_loss min h 0.1282 -> 0.1282, 9 -> 21 infeasible steps (OSQP:
+# 9 + 5 backup -> 21 + 1); stress_swap10_dynamic_recommended_delay min h 0.0750 -> 0.0757,
+# 170 -> 156 infeasible and 407 -> 421 backup steps. No other hash moves: the row differs only
+# where a robot sees a pair inside its derived clearance.
 PINNED_OSQP: dict[str, str] = {
     "case_study": "73065ad22d6d9cdf0cd7843747a6c69f869a6f5e4781cf729ae81b3afe88aca2",
     "crossing": "994d929b1eb1a6b96767c68d08142e7dfb5dff38e7ba3221c9dfc1600871c5c4",
@@ -141,7 +151,7 @@ PINNED_OSQP: dict[str, str] = {
     "swap_circle_robust_sensed": "d4ac8b8f12807175f04a1f3a27a2774121408ea4f6dffeb58de5f11a232be49a",
     "swap_circle_zero_corrupt_all_channels": "6889b6252ba8446af12dc5a322b5a035e69309b2bb122754ff6d53c0624e2d1d",
     "stress_swap8_thesis_delay_loss": "ead97608187d127777f6841358867b80fccf735b7ad68e34fb36cac2ceabeb8e",
-    "stress_swap8_recommended_delay_loss": "ae717a1c8f43cbf08e69eac99586c032c1491a2ec982f637b27abb1fbccb32b4",  # R, S
+    "stress_swap8_recommended_delay_loss": "ac4d9a0ac4376f4098a217a938dc5f187761d9e8bcc51b4b2481eeef04bbee58",  # R,S,A
     "stress_swap8_braking_split_bursts": "1d2b4481c798f5646383d94038938ebb3b300727ca6772b1eac47f6f4ffa4915",
     "stress_corridor_pass_recommended": "cc325ee0bc3d54add0c4f7e7e5f04ecd6eed0a1c740b70a040fa401ff2b0c029",  # R, S
     "formation_rigid": "20c9fc56585bf994dc476bac0fcc665f3013771a0d17c4ba451c8fba95abf07b",
@@ -174,7 +184,7 @@ PINNED: dict[str, str] = {
     "swap_circle_robust_sensed": "d5a8cb0e4b2478ef25f3177489c10f62fde01633f8e841cc91bcf5dd111dda5d",
     "swap_circle_zero_corrupt_all_channels": "70f5c8871208cd8abf787d482fea6b967b40206373ae4c4d54cd5ec51e943bbf",
     "stress_swap8_thesis_delay_loss": "c76936c30207286e0028b33cb7776dc7504105c32977accadf3e7478d442a51b",
-    "stress_swap8_recommended_delay_loss": "f6c49d2765c6fbfb025551d738584347260178ebfdb1cac8b6dfc694c80ca59e",  # R, S
+    "stress_swap8_recommended_delay_loss": "2c1ba4bfae5f43e5e74e06c5b463e0f49b0ea19ed39e5c6dfc2ce4ab944fb67d",  # R,S,A
     "stress_swap8_braking_split_bursts": "556cbbcaec3e25330be419a0d47c6379ae1ee91d09fd5d47620cfd5c27e2e0d5",
     "stress_corridor_pass_recommended": "07aa5072719c3150aa1ec360e147a603cac5334e864c20882dc85e1401c96828",  # S
     "formation_rigid": "5a1982d4254960debe9b705968d53412a352d4f34ae463aa2905192f46e7aedc",
@@ -195,7 +205,7 @@ PINNED: dict[str, str] = {
     # P
     "stress_swap10_unicycle_recommended_delay_loss": "c8312337523f2ff3b81dbb4efda03ff2f3d0022d9e327d00f13cccc9a59a7031",
     "stress_swap10_unicycle_no_ramp_delay_loss": "bda5f803f3aa1918e2c84cff5e04e8f5f66fd83491cf9ea72d90108b4ebbcc8d",
-    "stress_swap10_dynamic_recommended_delay": "8169604405c01a1cee37db7506a049678259aeac810847ec824f15c40e2ed4fd",
+    "stress_swap10_dynamic_recommended_delay": "35de1d838cdf75f6969a8562d62b292dfb38a89e6703072ada7b549c30740131",  # A
     # P
     "stress_swap10_mixed_recommended": "a6edab5f64d2b1813d5cbf1dd497e685821396874ec20a81143f0e902fb05633",
 }
@@ -217,7 +227,7 @@ PINNED_COMPILED: dict[str, str] = {
     "stress_swap8_braking_split_bursts": PINNED["stress_swap8_braking_split_bursts"],
     # the recommended configuration (the backup barrier): the Python runs' collisions, goals,
     # QP statuses, and min h to 1e-14
-    "stress_swap8_recommended_delay_loss": "27a4a768f6d9f410ae6af616f388b20a39377c1a4eadc0d6eef9479fb46f48ab",  # S
+    "stress_swap8_recommended_delay_loss": "2a01c0e8e955ad1224c5047fe3a616f76c67194c9dbd1f90e7ed5621a5dc36c6",  # S, A
     "stress_corridor_pass_recommended": "6d4d2b26ea2ad891996a3d04ed457ee4199c3696279d9fd8d43d48db4c262f3f",  # S
     "lattice_12_scoped_recommended": "a7fe9834dfcad9bc333326d7fad0a92d7c0c957116c927fab1fc9cbe4c0ac921",  # S
     # kinematic robots (agents/compiled_kinematic.py) and the dynamic unicycle (agents/compiled_guided.py):
@@ -229,7 +239,7 @@ PINNED_COMPILED: dict[str, str] = {
     "stress_swap10_unicycle_recommended_delay_loss": "6fa8f1881cc470aad67cf2da5c065f40e94f1dae5a51110be40e7c03020a0874",
     "stress_swap10_unicycle_no_ramp_delay_loss": "d6654057e76eb34aee5c4978749278aedadd33419c296a2beb6e17f7029e1b7e",
     "case_study_unicycle_dynamic": "d484568ee41cb1cb94bb920974f0c5e016c79e12268e10135dc21ea3c61c043c",
-    "stress_swap10_dynamic_recommended_delay": "b18fcc6ae5b860b33650c8c702523a8098784d8d06c1bd1d0532390ca83ae063",
+    "stress_swap10_dynamic_recommended_delay": "4c586066bf28ce162a9195db10c3619f868738b3b4fe9669b643e8ebe5803ef9",  # A
 }
 
 

@@ -92,3 +92,36 @@ def test_a_row_inside_asks_for_a_push_it_can_give():
     push = -alpha * backup.RECOVERY_SHARE * np.array([1.0, 0.0]) / 1.0  # away from j, half the capability
     assert recovery.A[0] @ push >= recovery.b[0] - 1e-15
     assert recovery.A[0] @ np.zeros(2) < recovery.b[0]  # standing still is not enough
+
+
+def test_a_pair_row_inside_pushes_straight_apart_and_leaves_other_rows_alone(rng):
+    """With `away` (a pair's direction from j to i) a row with h < 0 asks for n . u >= max(alpha/2,
+    n . u_b): a push apart that pushing apart at full meets, and that speeding on beside j (the
+    gradient over the braking paths rewarded it: tests/test_cross_at_speed.py) does not. Rows
+    with h >= 0 are the rows without `away`, to the bit."""
+    from hocbf_swarm.agents import backup
+
+    alpha, T, gamma = 1.96, 0.02, 10.0
+    seen_inside = seen_outside = 0
+    for _ in range(200):
+        p, v = rng.uniform(-1, 1, 2), rng.uniform(-2, 2, 2)
+        pj, vj = p + rng.uniform(-1.2, 1.2, 2), rng.uniform(-2, 2, (1, 2))
+        u_b, u_j = backup.braking_input(v, alpha, T), backup.braking_input(vj, alpha, T)
+        now = backup.pair_backup(p, v, pj[None], vj, alpha, D_SAFE)
+        after = backup.pair_backup(*backup.held(p, v, u_b, T), *backup.held(pj[None], vj, u_j, T), alpha, D_SAFE)
+        n = (p - pj) / np.linalg.norm(p - pj)
+        plain = backup.dcbf_rows(now.h, after, u_b, T, gamma, 0.5, True, alpha)
+        apart = backup.dcbf_rows(now.h, after, u_b, T, gamma, 0.5, True, alpha, away=n[None])
+        if now.h[0] >= 0:
+            seen_outside += 1
+            assert np.array_equal(plain.A, apart.A) and np.array_equal(plain.b, apart.b)
+            continue
+        seen_inside += 1
+        assert apart.A[0] @ (alpha * n) >= apart.b[0] - 1e-12  # pushing apart at full meets it
+        for _ in range(20):  # and nothing that pushes apart by less than alpha/2 does
+            u = rng.uniform(-alpha, alpha, 2)
+            if n @ u < backup.RECOVERY_SHARE * alpha - 1e-9:
+                assert apart.A[0] @ u < apart.b[0]
+        if n @ u_b > backup.RECOVERY_SHARE * alpha:  # an approaching pair brakes at least as hard as before
+            assert apart.A[0] @ u_b >= apart.b[0] - 1e-12
+    assert seen_inside > 20 and seen_outside > 20

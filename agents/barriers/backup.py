@@ -179,8 +179,11 @@ class Backup:
         bounds = np.cumsum([0] + counts)
         for r, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):  # G @ u_b: robot by robot
             after = backup.Backup(both.h[k + a:k + b], both.grad_p[k + a:k + b], both.grad_v[k + a:k + b])
+            # recovery pushes straight away from j's estimated output (agents/backup.dcbf_rows)
+            gap = p[a:b] - near.p[a:b]
+            away = gap / np.maximum(np.sqrt(np.einsum("kd,kd->k", gap, gap)), backup.TINY_M)[:, None]
             out.append(backup.dcbf_rows(both.h[a:b], after, u_robots[r], dt, robot.backup_gamma, part[a:b],
-                                        floor_slack=split[a:b], alpha=alpha))
+                                        floor_slack=split[a:b], alpha=alpha, away=away))
         return out
 
     def on_infeasible(self, robot: RobotSetup, state: RobotState, qp, status):

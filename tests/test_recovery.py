@@ -1,5 +1,5 @@
 """Recovery from h < 0 with the backup barrier (agents/backup.dcbf_rows, RECOVERY_SHARE):
-pairs and triples started inside d_safe move apart instead of freezing, and nobody else is
+pairs, triples and fours started inside d_safe move apart instead of freezing, and nobody else is
 touched on the way."""
 
 from __future__ import annotations
@@ -12,7 +12,9 @@ from hocbf_swarm.scenario import ScenarioWarning, from_dict
 from hocbf_swarm.simulate import simulate
 
 D_SAFE = 0.5
-RECOVERY_TIME_S = 1.5  # stated in docs/crowds.md; the worst of 40 random clusters took 1.00 s
+# stated in docs/crowds.md: the slowest of 160 random clusters took 0.65 s (pairs), 1.21 s (triples)
+# and 1.59 s (four robots inside each other)
+RECOVERY_TIME_S = {2: 1.5, 3: 1.5, 4: 2.0}
 
 
 def _cluster(rng: np.random.Generator, n_inside: int, n_others: int) -> tuple[np.ndarray, np.ndarray]:
@@ -55,9 +57,9 @@ def _run(p0: np.ndarray, v0: np.ndarray, goals: np.ndarray, duration_s: float = 
     return r.t, dist
 
 
-def test_pairs_and_triples_inside_d_safe_move_apart_in_time_and_touch_nobody_else(rng):
-    for trial in range(8):
-        n_inside = 2 if trial % 2 == 0 else 3
+def test_pairs_triples_and_fours_inside_d_safe_move_apart_in_time_and_touch_nobody_else(rng):
+    for trial in range(9):
+        n_inside = 2 + trial % 3
         p0, v0 = _cluster(rng, n_inside, 1)
         goals = _goals_through(rng, p0)
         t, dist = _run(p0, v0, goals)
@@ -66,7 +68,7 @@ def test_pairs_and_triples_inside_d_safe_move_apart_in_time_and_touch_nobody_els
         for k in range(dist.shape[1]):
             if inside[k]:
                 out = np.nonzero(dist[:, k] > D_SAFE)[0]
-                assert len(out) and t[out[0]] <= RECOVERY_TIME_S, (trial, k, dist[:, k].max())
+                assert len(out) and t[out[0]] <= RECOVERY_TIME_S[n_inside], (trial, k, dist[:, k].max())
                 assert np.all(dist[out[0]:, k] > D_SAFE), (trial, k)  # and it stays out
             else:
                 assert dist[:, k].min() > D_SAFE, (trial, k)  # no new contact on the way out

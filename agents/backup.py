@@ -295,7 +295,7 @@ def dcbf_rows(h_now: Array, after: Backup, u_b: Array, period_s: float, gamma: f
         need = np.where(h_now < 0, np.minimum(need, push), need)
     b = G @ u_b + need
     if alpha is not None and away is not None:
-        inside = h_now < 0
+        inside = (h_now < 0) & (np.einsum("kd,kd->k", away, away) > 0)  # no direction: the row along G
         if np.any(inside):
             size = np.sqrt(np.einsum("kd,kd->k", G, G))
             apart = np.maximum(RECOVERY_SHARE * alpha, away @ u_b)

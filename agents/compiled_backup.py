@@ -156,7 +156,9 @@ def _apart(y, p_j, u_b, alpha, A, b, m):
     for k in range(d):
         gap2 += (y[k] - p_j[k]) ** 2
         size2 += A[m, k] * A[m, k]
-    gap, size = max(np.sqrt(gap2), TINY_M), np.sqrt(size2)
+    if gap2 <= TINY_M * TINY_M:  # no direction: the row along G stays
+        return
+    gap, size = np.sqrt(gap2), np.sqrt(size2)
     n_ub = 0.0
     for k in range(d):
         n_ub += (y[k] - p_j[k]) / gap * u_b[k]

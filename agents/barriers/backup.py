@@ -181,7 +181,8 @@ class Backup:
             after = backup.Backup(both.h[k + a:k + b], both.grad_p[k + a:k + b], both.grad_v[k + a:k + b])
             # recovery pushes straight away from j's estimated output (agents/backup.dcbf_rows)
             gap = p[a:b] - near.p[a:b]
-            away = gap / np.maximum(np.sqrt(np.einsum("kd,kd->k", gap, gap)), backup.TINY_M)[:, None]
+            size = np.sqrt(np.einsum("kd,kd->k", gap, gap))[:, None]
+            away = np.where(size > backup.TINY_M, gap / np.maximum(size, backup.TINY_M), 0.0)  # 0: no direction
             out.append(backup.dcbf_rows(both.h[a:b], after, u_robots[r], dt, robot.backup_gamma, part[a:b],
                                         floor_slack=split[a:b], alpha=alpha, away=away))
         return out

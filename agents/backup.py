@@ -277,9 +277,10 @@ def dcbf_rows(h_now: Array, after: Backup, u_b: Array, period_s: float, gamma: f
     capability, or braking where braking gives more (an approaching pair), feasible row by row;
     the full rate returns with h >= 0.
 
-    A pair's recovery row (`away`: (k, d) unit vectors from each neighbour's estimated output
-    to robot i's) pushes straight apart instead: n . u >= max(RECOVERY_SHARE alpha, n . u_b),
-    scaled by ||G|| like the row it replaces. G is the gradient along the braking paths with the
+    A pair's recovery row (`away`: (k, d) the vectors from each neighbour's estimated output to
+    robot i's; a pair closer than TINY_M keeps the row along G) pushes straight apart instead:
+    n . u >= max(RECOVERY_SHARE alpha, n . u_b), n = away / ||away||, scaled by ||G|| like the
+    row it replaces. G is the gradient along the braking paths with the
     neighbour braking, and it rewards overtaking: in a crossing both robots found "ahead of a
     braking partner" uphill, both sped on side by side, and the pair's h fell by the cross term
     of their two deviations, which neither row sees (two double integrators at right angles
@@ -295,10 +296,12 @@ def dcbf_rows(h_now: Array, after: Backup, u_b: Array, period_s: float, gamma: f
         need = np.where(h_now < 0, np.minimum(need, push), need)
     b = G @ u_b + need
     if alpha is not None and away is not None:
-        inside = (h_now < 0) & (np.einsum("kd,kd->k", away, away) > 0)  # no direction: the row along G
+        gap = np.sqrt(np.einsum("kd,kd->k", away, away))[:, None]
+        inside = (h_now < 0) & (gap[:, 0] > TINY_M)  # no direction: the row along G
         if np.any(inside):
+            n = away / np.maximum(gap, TINY_M)
             size = np.sqrt(np.einsum("kd,kd->k", G, G))
-            apart = np.maximum(RECOVERY_SHARE * alpha, away @ u_b)
-            G = np.where(inside[:, None], size[:, None] * away, G)
+            apart = np.maximum(RECOVERY_SHARE * alpha, n @ u_b)
+            G = np.where(inside[:, None], size[:, None] * n, G)
             b = np.where(inside, size * apart, b)
     return Rows(G, b)

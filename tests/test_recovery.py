@@ -97,7 +97,7 @@ def test_a_row_inside_asks_for_a_push_it_can_give():
 
 
 def test_a_pair_row_inside_pushes_straight_apart_and_leaves_other_rows_alone(rng):
-    """With `away` (a pair's direction from j to i) a row with h < 0 asks for n . u >= max(alpha/2,
+    """With `away` (a pair's vector from j to i) a row with h < 0 asks for n . u >= max(alpha/2,
     n . u_b): a push apart that pushing apart at full meets, and that speeding on beside j (the
     gradient over the braking paths rewarded it: tests/test_cross_at_speed.py) does not. Rows
     with h >= 0 are the rows without `away`, to the bit."""

@@ -180,11 +180,8 @@ class Backup:
         for r, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):  # G @ u_b: robot by robot
             after = backup.Backup(both.h[k + a:k + b], both.grad_p[k + a:k + b], both.grad_v[k + a:k + b])
             # recovery pushes straight away from j's estimated output (agents/backup.dcbf_rows)
-            gap = p[a:b] - near.p[a:b]
-            size = np.sqrt(np.einsum("kd,kd->k", gap, gap))[:, None]
-            away = np.where(size > backup.TINY_M, gap / np.maximum(size, backup.TINY_M), 0.0)  # 0: no direction
             out.append(backup.dcbf_rows(both.h[a:b], after, u_robots[r], dt, robot.backup_gamma, part[a:b],
-                                        floor_slack=split[a:b], alpha=alpha, away=away))
+                                        floor_slack=split[a:b], alpha=alpha, away=p[a:b] - near.p[a:b]))
         return out
 
     def on_infeasible(self, robot: RobotSetup, state: RobotState, qp, status):

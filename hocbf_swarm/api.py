@@ -234,13 +234,12 @@ def sweep(scenario: str | Path | None = None, grid: Mapping[str, Sequence[Any]] 
           overrides: Sequence[str] = (), verify: float = 0.0) -> SweepResult:
     """Run a grid of scenario variants (hocbf_swarm/sweep.py, `swarm sweep`): `grid` as
     {dotted key: values} or as "KEY=V1,V2" strings; every cell for seeds 0..seeds-1."""
-    from datetime import datetime
-
+    from hocbf_swarm.rundirs import new_sweep_dir
     from hocbf_swarm.sweep import run_sweep
 
     items = ([f"{k}={','.join(map(str, v))}" for k, v in grid.items()] if isinstance(grid, Mapping)
              else list(grid))
-    out = Path(out) if out is not None else Path("sweeps") / datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = Path(out) if out is not None else new_sweep_dir()
     jobs = jobs or max(1, (os.cpu_count() or 2) // 2)
     code = run_sweep(None if scenario is None else str(scenario), items, seeds, jobs, out, list(overrides), verify)
     if code == 130:

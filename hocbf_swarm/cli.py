@@ -400,8 +400,7 @@ def main(argv: list[str] | None = None) -> int:
 
             return report(args.sweep_dir)
         if args.command == "sweep":
-            from datetime import datetime
-
+            from hocbf_swarm.rundirs import new_sweep_dir
             from hocbf_swarm.sweep import run_sweep
 
             if (args.seeds is not None and args.seeds < 1) or args.jobs < 1:
@@ -413,7 +412,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.scheduler and args.executor != "dask":
                 print("error: --scheduler goes with --executor dask", file=sys.stderr)
                 return 2
-            out = args.out or Path("sweeps") / datetime.now().strftime("%Y%m%d-%H%M%S")
+            out = args.out or new_sweep_dir()
             if args.suite:
                 from hocbf_swarm.suite import run_suite
 

@@ -22,11 +22,11 @@ import threading
 import time
 import uuid
 from dataclasses import dataclass
-from datetime import datetime
 from pathlib import Path
 from typing import IO
 
 from hocbf_swarm.protocol import keys
+from hocbf_swarm.rundirs import new_run_dir
 from hocbf_swarm.scenario import Scenario
 from hocbf_swarm.world.recorder import write_json_atomic
 
@@ -59,7 +59,8 @@ def loopback_port(endpoint: str) -> int:
 
 
 def default_run_dir(scenario: Scenario) -> Path:
-    return Path("runs") / f"{datetime.now().strftime('%Y%m%d-%H%M%S')}-{scenario.name}"
+    """runs/<time>-<name>, made now and no other run's (hocbf_swarm/rundirs.py)."""
+    return new_run_dir(scenario.name)
 
 
 class Progress:

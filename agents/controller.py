@@ -57,7 +57,7 @@ from hocbf_swarm.agents.estimators import (
 from hocbf_swarm.agents.formation_law import FormationLaw
 from hocbf_swarm.agents.hocbf import Rows
 from hocbf_swarm.agents.neighbours import NeighbourBook
-from hocbf_swarm.agents.nominal import DeadlockBreaker
+from hocbf_swarm.agents.nominal import Boxes, DeadlockBreaker
 from hocbf_swarm.agents.qp import QPStatus
 from hocbf_swarm.agents.qp_exact import relaxed_qp, safety_qp
 from hocbf_swarm.agents.speed_limit import speed_rows
@@ -178,7 +178,7 @@ class Controller:
         # The deadlock breaker turns the nominal's y^(r): an acceleration at relative degree 2,
         # a velocity at degree 1 (agents/nominal.py).
         bound = self.accel_bound if model.relative_degree == 2 else float(model.speed_bound)
-        self.deadlock = DeadlockBreaker.from_control(control, robots.goal_tolerance, bound)
+        self.deadlock = DeadlockBreaker.from_control(control, robots.goal_tolerance, bound, self._boxes())
         # In a mixed swarm, neighbour j's position is its safety output, up to l_j from its
         # centre: the pair distance grows by l_j (None: no robot has an offset).
         offsets = np.array([m.output_offset_m for m in models])
@@ -289,6 +289,13 @@ class Controller:
             extrapolation=tuple(e.extrapolation for e in estimates), accel_bound=self._accel_bounds(ids, speed, age),
             fixed_radius_m=np.array(fixed) if any(fixed) else None, offsets_m=offsets, kinematic_speed_mps=kinematic,
             braking_accel_mps2=braking, kinematic_ramp_mps2=ramps)
+
+    def _boxes(self) -> Boxes | None:
+        """The boxes the deadlock breaker goes round the shorter way (agents/nominal.py)."""
+        if self.dim != 2 or not len(self.obstacles.box_lower):
+            return None
+        return Boxes(self.obstacles.box_lower, self.obstacles.box_upper, float(self.r_safe),
+                     self.lower if self.walls else None, self.upper if self.walls else None)
 
     def _accel_bounds(self, ids: list[int], speed_mps: Array, age_s: Array) -> Array:
         """What each neighbour's output can accelerate by until this step's input is replaced

@@ -58,6 +58,57 @@ def keep_right_biases(p: Array, p_nbrs: list[Array], goals: Array, gain: float, 
 
 
 DETOUR_PROGRESS_M = 0.25  # a detour that brought the robot less than this nearer its goal failed
+BOX_CONTACT_M = 0.3  # a box within r_safe + this of the robot is what it is pressed against
+
+
+@dataclass(frozen=True)
+class Boxes:
+    """The static boxes a robot can be pressed against, and the workspace they may close on:
+    what the deadlock breaker needs to go round a box the shorter way (`shorter_way_round`)."""
+
+    lower: Array  # (B, 2) m
+    upper: Array  # (B, 2) m
+    clearance_m: float  # the robot's r_safe (with its margin): how far its centre stays from a box
+    ws_lower: Array | None = None  # the workspace's corners when it has walls, else None
+    ws_upper: Array | None = None
+
+
+def shorter_way_round(p: Array, goal: Array, boxes: Boxes) -> Array | None:
+    """The direction along the face of the box a robot is pressed against that leads round it
+    the shorter way to its goal (a unit vector in the plane), or None: no box within r_safe +
+    BOX_CONTACT_M lies towards the goal, or both ends of its face are closed.
+
+    The face is the box's side nearest p; its two ends, each r_safe beyond the box's corner
+    along the face, are where a robot sliding along it can turn round. Each is scored by the
+    path p -> end -> goal; an end whose gap to the workspace's wall is narrower than 2 r_safe
+    is closed (the boxes of a wall across a room reach its walls: only the doorway is open).
+    A PD nominal pulls a robot to the foot of the perpendicular from its goal, where the two
+    ways are nearly equal and the pull along the face is weak; this is what a robot that knows
+    the boxes (every robot does: they are the scenario's) can choose instead of a guess."""
+    if len(boxes.lower) == 0 or len(p) != 2:
+        return None
+    nearest = np.clip(p, boxes.lower, boxes.upper)
+    gaps = np.linalg.norm(p - nearest, axis=1)
+    k = int(np.argmin(gaps))
+    if gaps[k] <= 0.0 or gaps[k] > boxes.clearance_m + BOX_CONTACT_M or (nearest[k] - p) @ (goal - p) <= 0.0:
+        return None
+    normal_axis = int(np.argmax(np.abs(p - nearest[k])))
+    along = 1 - normal_axis
+    r = boxes.clearance_m
+    best, best_len = None, np.inf
+    for sign, corner in ((1.0, boxes.upper[k][along]), (-1.0, boxes.lower[k][along])):
+        end = p.copy()
+        end[along] = corner + sign * r
+        if boxes.ws_lower is not None and boxes.ws_upper is not None:
+            room = (boxes.ws_upper[along] - corner) if sign > 0 else (corner - boxes.ws_lower[along])
+            if room < 2.0 * r:
+                continue
+        length = float(np.linalg.norm(end - p) + np.linalg.norm(goal - end))
+        if length < best_len:
+            best_len = length
+            best = np.zeros(2)
+            best[along] = sign
+    return best
 
 
 @dataclass
@@ -73,7 +124,12 @@ class DeadlockBreaker:
     less than DETOUR_PROGRESS_M nearer its goal, the other way (a wall met head-on has two
     ends; one hand for all sent half of `stress/doorway12` into the corners). The QP still filters every input,
     so a detour can never cost safety, only time. Deterministic: it depends on the robot's own
-    states alone."""
+    states alone.
+
+    A robot pressed against a box (`boxes`, the scenario's) detours the way `shorter_way_round`
+    says instead: towards the nearer open end of the face, the hand that turns its nominal
+    that way, whatever the last detour did. Without it a robot in `stress/doorway12` pressed to
+    the wall took the far end first in half its stops and lost a detour's cycle (~5 s) to it."""
 
     after_s: float
     detour_s: float
@@ -86,13 +142,15 @@ class DeadlockBreaker:
     detours: int = 0
     hand: float = 1.0  # +1 clockwise; flipped when a detour brought the robot no nearer its goal
     detour_from_m: float | None = None  # the distance to the goal when the last detour began
+    boxes: Boxes | None = None
 
     @classmethod
-    def from_control(cls, control, goal_tolerance: float, u_max: float) -> DeadlockBreaker | None:
+    def from_control(cls, control, goal_tolerance: float, u_max: float,
+                     boxes: Boxes | None = None) -> DeadlockBreaker | None:
         if control.deadlock_after_s <= 0:
             return None
         return cls(control.deadlock_after_s, control.detour_s, np.deg2rad(control.detour_angle_deg),
-                   control.deadlock_speed, goal_tolerance, 0.1 * u_max)
+                   control.deadlock_speed, goal_tolerance, 0.1 * u_max, boxes=boxes)
 
     def nominal(self, now_s: float, p: Array, v: Array, u_nom: Array, goal: Array,
                 intent: Array | None = None) -> Array:
@@ -115,13 +173,19 @@ class DeadlockBreaker:
         self.detour_until = now_s + self.detour_s
         self.detours += 1
         distance = float(np.linalg.norm(goal - p))
-        if self.detour_from_m is not None and distance > self.detour_from_m - DETOUR_PROGRESS_M:
+        way = None if self.boxes is None else shorter_way_round(p, goal, self.boxes)
+        if way is not None:
+            self.hand = 1.0 if self._turned_by(u_nom, 1.0) @ way >= self._turned_by(u_nom, -1.0) @ way else -1.0
+        elif self.detour_from_m is not None and distance > self.detour_from_m - DETOUR_PROGRESS_M:
             self.hand = -self.hand  # that way led nowhere: try the other side
         self.detour_from_m = distance
         return self._turned(u_nom)
 
     def _turned(self, u: Array) -> Array:
-        c, s = np.cos(self.angle_rad), self.hand * np.sin(self.angle_rad)
+        return self._turned_by(u, self.hand)
+
+    def _turned_by(self, u: Array, hand: float) -> Array:
+        c, s = np.cos(self.angle_rad), hand * np.sin(self.angle_rad)
         out = u.copy()
         out[0], out[1] = c * u[0] + s * u[1], -s * u[0] + c * u[1]  # clockwise about the vertical
         return out

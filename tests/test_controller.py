@@ -150,3 +150,54 @@ def test_predict_does_not_chatter_in_a_corridor_too_narrow_to_pass(delay):
     assert flips(u[:, 0, 0]) == 0 and flips(u[:, 1, 0]) == 0
     assert r.infeasible == 0
     assert r.monitor.collisions == 0 and r.monitor.min_h_robot > 0
+
+
+def _doorway_boxes():
+    from hocbf_swarm.agents.nominal import Boxes
+
+    # stress/doorway12: a wall across x = 5.8..6.2 with a doorway at y = 3.25..4.75, room 12 x 8
+    return Boxes(np.array([[5.8, 0.0], [5.8, 4.75]]), np.array([[6.2, 3.25], [6.2, 8.0]]), 0.2,
+                 np.array([0.0, 0.0]), np.array([12.0, 8.0]))
+
+
+def test_a_robot_pressed_to_a_wall_goes_round_by_the_nearer_open_end_of_its_face():
+    from hocbf_swarm.agents.nominal import shorter_way_round
+
+    boxes = _doorway_boxes()
+    # pressed to the upper box at y = 6, goal straight through it: the doorway below, not the top
+    assert shorter_way_round(np.array([5.6, 6.0]), np.array([9.0, 6.0]), boxes) == pytest.approx([0.0, -1.0])
+    # on the far side, under the doorway: up to it; the box's other end meets the room's wall
+    assert shorter_way_round(np.array([6.4, 1.0]), np.array([3.0, 1.0]), boxes) == pytest.approx([0.0, 1.0])
+    # near the top of the upper box the top end is nearer, but it is closed by the room's wall
+    assert shorter_way_round(np.array([5.6, 7.5]), np.array([9.0, 7.5]), boxes) == pytest.approx([0.0, -1.0])
+    # a box behind the robot, or one out of contact, is not in its way
+    assert shorter_way_round(np.array([5.6, 6.0]), np.array([1.0, 6.0]), boxes) is None
+    assert shorter_way_round(np.array([4.0, 6.0]), np.array([9.0, 6.0]), boxes) is None
+
+
+def test_without_the_room_a_box_is_gone_round_by_the_end_that_makes_the_shorter_path():
+    from hocbf_swarm.agents.nominal import Boxes, shorter_way_round
+
+    box = Boxes(np.array([[0.0, -1.0]]), np.array([[0.4, 3.0]]), 0.2)
+    # the goal lies beyond the box and below the robot: round the lower end, though it is farther
+    assert shorter_way_round(np.array([-0.2, 0.5]), np.array([3.0, -4.0]), box) == pytest.approx([0.0, -1.0])
+    assert shorter_way_round(np.array([-0.2, 0.5]), np.array([3.0, 1.0]), box) == pytest.approx([0.0, -1.0])
+    assert shorter_way_round(np.array([-0.2, 1.5]), np.array([3.0, 1.5]), box) == pytest.approx([0.0, 1.0])
+
+
+def test_a_breaker_that_knows_the_boxes_detours_towards_the_doorway_every_time():
+    from hocbf_swarm.agents.nominal import DeadlockBreaker
+
+    p, v, goal = np.array([5.6, 6.0]), np.zeros(2), np.array([9.0, 6.0])
+    u_nom = goal - p
+    for boxes in (_doorway_boxes(), None):
+        breaker = DeadlockBreaker(1.0, 1.5, np.pi / 2, 0.05, 0.1, 0.2, boxes=boxes)
+        turns, t = [], 0.0
+        for _ in range(3):  # stuck at the same spot each time: no progress from any detour
+            while breaker.detours == len(turns):
+                out = breaker.nominal(t, p, v, u_nom, goal)
+                t += 0.02
+            turns.append(np.sign(out[1]))
+            t += 1.5
+        # with the boxes every detour heads down to the doorway; without, the hands alternate
+        assert turns == ([-1.0] * 3 if boxes is not None else [-1.0, 1.0, -1.0])

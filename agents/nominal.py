@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -118,7 +119,8 @@ class DeadlockBreaker:
     Robots pressed together by nominals that point through each other stop: every barrier
     is at its margin, the QP's answer is zero, and nothing changes. WAE (2017) break such
     deadlocks by perturbing the nominal input. Here a robot that has been slower than
-    `speed_mps` for `after_s` while far from its goal (and with a nominal that wants to move)
+    `speed_mps` for `after_s` while far from its goal (and with a nominal that wants to move),
+    or in that time came less than `speed_mps` x `after_s` nearer a goal that stayed put,
     turns its nominal by `angle_rad` clockwise, the same hand for everyone, for `detour_s`,
     then resumes; if it is still stuck it detours again, and if the last detour brought it
     less than DETOUR_PROGRESS_M nearer its goal, the other way (a wall met head-on has two
@@ -143,6 +145,8 @@ class DeadlockBreaker:
     hand: float = 1.0  # +1 clockwise; flipped when a detour brought the robot no nearer its goal
     detour_from_m: float | None = None  # the distance to the goal when the last detour began
     boxes: Boxes | None = None
+    # (time, distance to the goal, goal) over the last after_s while trying: `_no_progress`
+    window: deque = field(default_factory=deque, repr=False)
 
     @classmethod
     def from_control(cls, control, goal_tolerance: float, u_max: float,
@@ -160,19 +164,23 @@ class DeadlockBreaker:
         if now_s < self.detour_until:
             return self._turned(u_nom)
         wants = u_nom if intent is None else intent
-        far = float(np.linalg.norm(goal - p)) > 2.0 * self.goal_tolerance_m
-        stuck = far and float(np.linalg.norm(v)) < self.speed_mps and float(np.linalg.norm(wants)) > self.min_nominal
-        if not stuck:
+        distance = float(np.linalg.norm(goal - p))
+        trying = distance > 2.0 * self.goal_tolerance_m and float(np.linalg.norm(wants)) > self.min_nominal
+        if not trying:
             self.stuck_since = None
+            self.window.clear()
             return u_nom
-        if self.stuck_since is None:
+        slow = float(np.linalg.norm(v)) < self.speed_mps
+        if not slow:
+            self.stuck_since = None
+        elif self.stuck_since is None:
             self.stuck_since = now_s
-        if now_s - self.stuck_since < self.after_s:
+        if not (slow and now_s - self.stuck_since >= self.after_s) and not self._no_progress(now_s, distance, goal):
             return u_nom
+        self.window.clear()
         self.stuck_since = None
         self.detour_until = now_s + self.detour_s
         self.detours += 1
-        distance = float(np.linalg.norm(goal - p))
         way = None if self.boxes is None else shorter_way_round(p, goal, self.boxes)
         if way is not None:
             self.hand = 1.0 if self._turned_by(u_nom, 1.0) @ way >= self._turned_by(u_nom, -1.0) @ way else -1.0
@@ -180,6 +188,26 @@ class DeadlockBreaker:
             self.hand = -self.hand  # that way led nowhere: try the other side
         self.detour_from_m = distance
         return self._turned(u_nom)
+
+    def _no_progress(self, now_s: float, distance: float, goal: Array) -> bool:
+        """Whether the robot, trying all along, came less than `speed_mps` x `after_s` nearer a
+        goal that stayed put over the last `after_s` (a goal that moved, as a formation's slot
+        does, leaves the test to speed alone). A robot that jiggles in place (the share of a
+        neighbour pressed against it changes each step) is never slow for `after_s` on end,
+        and without this it was never judged stuck: in `stress/swap16` under bursts one stood
+        8 s behind a neighbour parked at its goal, at 0.01-0.25 m/s, and missed its own."""
+        window = self.window
+        window.append((now_s, distance, goal.copy()))
+        while len(window) > 1 and now_s - window[1][0] >= self.after_s:
+            window.popleft()
+        t0, d0, g0 = window[0]
+        if now_s - t0 < self.after_s:
+            return False
+        if not np.array_equal(g0, goal):
+            window.clear()
+            window.append((now_s, distance, goal.copy()))
+            return False
+        return d0 - distance < self.speed_mps * self.after_s
 
     def _turned(self, u: Array) -> Array:
         return self._turned_by(u, self.hand)

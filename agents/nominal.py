@@ -77,7 +77,9 @@ class Boxes:
 def shorter_way_round(p: Array, goal: Array, boxes: Boxes) -> Array | None:
     """The direction along the face of the box a robot is pressed against that leads round it
     the shorter way to its goal (a unit vector in the plane), or None: no box within r_safe +
-    BOX_CONTACT_M lies towards the goal, or both ends of its face are closed.
+    BOX_CONTACT_M is in the way (the way to the goal points into its face more than along it,
+    so the pull along the face that would slide the robot round is the weaker part), or both
+    ends of its face are closed.
 
     The face is the box's side nearest p; its two ends, each r_safe beyond the box's corner
     along the face, are where a robot sliding along it can turn round. Each is scored by the
@@ -91,10 +93,13 @@ def shorter_way_round(p: Array, goal: Array, boxes: Boxes) -> Array | None:
     nearest = np.clip(p, boxes.lower, boxes.upper)
     gaps = np.linalg.norm(p - nearest, axis=1)
     k = int(np.argmin(gaps))
-    if gaps[k] <= 0.0 or gaps[k] > boxes.clearance_m + BOX_CONTACT_M or (nearest[k] - p) @ (goal - p) <= 0.0:
+    if gaps[k] <= 0.0 or gaps[k] > boxes.clearance_m + BOX_CONTACT_M:
         return None
     normal_axis = int(np.argmax(np.abs(p - nearest[k])))
     along = 1 - normal_axis
+    into = (nearest[k] - p)[normal_axis] / gaps[k] * (goal - p)[normal_axis]
+    if into <= abs((goal - p)[along]):
+        return None  # the goal lies more along the face than through it: the box is beside, not in the way
     r = boxes.clearance_m
     best, best_len = None, np.inf
     for sign, corner in ((1.0, boxes.upper[k][along]), (-1.0, boxes.lower[k][along])):
@@ -120,7 +125,7 @@ class DeadlockBreaker:
     is at its margin, the QP's answer is zero, and nothing changes. WAE (2017) break such
     deadlocks by perturbing the nominal input. Here a robot that has been slower than
     `speed_mps` for `after_s` while far from its goal (and with a nominal that wants to move),
-    or in that time came less than `speed_mps` x `after_s` nearer a goal that stayed put,
+    or slower than that on average (it moved less than `speed_mps` x `after_s` in that time),
     turns its nominal by `angle_rad` clockwise, the same hand for everyone, for `detour_s`,
     then resumes; if it is still stuck it detours again, and if the last detour brought it
     less than DETOUR_PROGRESS_M nearer its goal, the other way (a wall met head-on has two
@@ -130,8 +135,11 @@ class DeadlockBreaker:
 
     A robot pressed against a box (`boxes`, the scenario's) detours the way `shorter_way_round`
     says instead: towards the nearer open end of the face, the hand that turns its nominal
-    that way, whatever the last detour did. Without it a robot in `stress/doorway12` pressed to
-    the wall took the far end first in half its stops and lost a detour's cycle (~5 s) to it."""
+    that way, whatever the last detour did, and until the box is no longer in its way (it has
+    come round the end), not for `detour_s` on end. Without the first a robot in
+    `stress/doorway12` pressed to the wall took the far end first in half its stops and lost a
+    detour's cycle (~5 s) to it; without the second, a robot far from its goal (whose turned PD
+    is at the input bound) raced along the wall past the doorway, and back."""
 
     after_s: float
     detour_s: float
@@ -145,7 +153,8 @@ class DeadlockBreaker:
     hand: float = 1.0  # +1 clockwise; flipped when a detour brought the robot no nearer its goal
     detour_from_m: float | None = None  # the distance to the goal when the last detour began
     boxes: Boxes | None = None
-    # (time, distance to the goal, goal) over the last after_s while trying: `_no_progress`
+    round_box: bool = False  # this detour goes round a box: it ends where the box is no longer in the way
+    # (time, position) over the last after_s while trying: `_stood_still`
     window: deque = field(default_factory=deque, repr=False)
 
     @classmethod
@@ -162,7 +171,9 @@ class DeadlockBreaker:
         (None: `u_nom`), what "a nominal that wants to move" is judged by: a keep-right bias that
         balances the pull to the goal leaves u_nom ~ 0 where the robot is as stuck as any."""
         if now_s < self.detour_until:
-            return self._turned(u_nom)
+            if not (self.round_box and shorter_way_round(p, goal, self.boxes) is None):
+                return self._turned(u_nom)
+            self.detour_until = now_s  # round the box's end: the way to the goal is open, the PD takes it
         wants = u_nom if intent is None else intent
         distance = float(np.linalg.norm(goal - p))
         trying = distance > 2.0 * self.goal_tolerance_m and float(np.linalg.norm(wants)) > self.min_nominal
@@ -175,13 +186,14 @@ class DeadlockBreaker:
             self.stuck_since = None
         elif self.stuck_since is None:
             self.stuck_since = now_s
-        if not (slow and now_s - self.stuck_since >= self.after_s) and not self._no_progress(now_s, distance, goal):
+        if not (slow and now_s - self.stuck_since >= self.after_s) and not self._stood_still(now_s, p):
             return u_nom
         self.window.clear()
         self.stuck_since = None
         self.detour_until = now_s + self.detour_s
         self.detours += 1
         way = None if self.boxes is None else shorter_way_round(p, goal, self.boxes)
+        self.round_box = way is not None
         if way is not None:
             self.hand = 1.0 if self._turned_by(u_nom, 1.0) @ way >= self._turned_by(u_nom, -1.0) @ way else -1.0
         elif self.detour_from_m is not None and distance > self.detour_from_m - DETOUR_PROGRESS_M:
@@ -189,25 +201,21 @@ class DeadlockBreaker:
         self.detour_from_m = distance
         return self._turned(u_nom)
 
-    def _no_progress(self, now_s: float, distance: float, goal: Array) -> bool:
-        """Whether the robot, trying all along, came less than `speed_mps` x `after_s` nearer a
-        goal that stayed put over the last `after_s` (a goal that moved, as a formation's slot
-        does, leaves the test to speed alone). A robot that jiggles in place (the share of a
-        neighbour pressed against it changes each step) is never slow for `after_s` on end,
-        and without this it was never judged stuck: in `stress/swap16` under bursts one stood
-        8 s behind a neighbour parked at its goal, at 0.01-0.25 m/s, and missed its own."""
+    def _stood_still(self, now_s: float, p: Array) -> bool:
+        """Whether the robot, trying all along, moved less than `speed_mps` x `after_s` (net)
+        over the last `after_s`: slower than `speed_mps` on average. A robot that jiggles in
+        place (the share of a neighbour pressed against it changes each step) is never slow
+        for `after_s` on end, and without this it was never judged stuck: in `stress/swap16`
+        under bursts one stood 8 s behind a neighbour parked at its goal, at 0.01-0.25 m/s,
+        and missed its own. Net motion, not progress to the goal: a robot sliding along a wall
+        to a doorway is getting somewhere (judging it by its distance to the goal, which grows
+        on the way to the door, cost `stress/doorway12` goals)."""
         window = self.window
-        window.append((now_s, distance, goal.copy()))
+        window.append((now_s, p.copy()))
         while len(window) > 1 and now_s - window[1][0] >= self.after_s:
             window.popleft()
-        t0, d0, g0 = window[0]
-        if now_s - t0 < self.after_s:
-            return False
-        if not np.array_equal(g0, goal):
-            window.clear()
-            window.append((now_s, distance, goal.copy()))
-            return False
-        return d0 - distance < self.speed_mps * self.after_s
+        t0, p0 = window[0]
+        return now_s - t0 >= self.after_s and float(np.linalg.norm(p - p0)) < self.speed_mps * self.after_s
 
     def _turned(self, u: Array) -> Array:
         return self._turned_by(u, self.hand)

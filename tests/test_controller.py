@@ -180,7 +180,7 @@ def test_without_the_room_a_box_is_gone_round_by_the_end_that_makes_the_shorter_
 
     box = Boxes(np.array([[0.0, -1.0]]), np.array([[0.4, 3.0]]), 0.2)
     # the goal lies beyond the box and below the robot: round the lower end, though it is farther
-    assert shorter_way_round(np.array([-0.2, 0.5]), np.array([3.0, -4.0]), box) == pytest.approx([0.0, -1.0])
+    assert shorter_way_round(np.array([-0.2, 1.5]), np.array([3.0, -0.5]), box) == pytest.approx([0.0, -1.0])
     assert shorter_way_round(np.array([-0.2, 0.5]), np.array([3.0, 1.0]), box) == pytest.approx([0.0, -1.0])
     assert shorter_way_round(np.array([-0.2, 1.5]), np.array([3.0, 1.5]), box) == pytest.approx([0.0, 1.0])
 
@@ -233,3 +233,27 @@ def test_steady_progress_or_a_goal_that_moves_is_not_a_deadlock():
         p = np.array([0.01 * k, 0.0])
         chasing.nominal(k * 0.02, p, np.array([0.5, 0.0]), u_nom, p + np.array([1.0, 0.0]))
     assert (creeping.detours, chasing.detours) == (0, 0)
+
+
+def test_a_box_beside_the_way_is_not_gone_round():
+    from hocbf_swarm.agents.nominal import Boxes, shorter_way_round
+
+    # a corridor's wall below a robot whose goal lies along it: the box is beside, not in the way
+    wall = Boxes(np.array([[0.0, -1.0]]), np.array([[10.0, 0.0]]), 0.2)
+    assert shorter_way_round(np.array([5.0, 0.25]), np.array([9.0, 0.0]), wall) is None
+    assert shorter_way_round(np.array([5.0, 0.25]), np.array([5.5, -3.0]), wall) is not None
+
+
+def test_a_detour_round_a_box_ends_at_the_doorway_not_after_its_time():
+    from hocbf_swarm.agents.nominal import DeadlockBreaker
+
+    breaker = DeadlockBreaker(1.0, 1.5, np.pi / 2, 0.05, 0.1, 0.2, boxes=_doorway_boxes())
+    goal, v = np.array([9.0, 6.0]), np.zeros(2)
+    pressed, t = np.array([5.6, 6.0]), 0.0
+    while not breaker.detours:
+        breaker.nominal(t, pressed, v, goal - pressed, goal)
+        t += 0.02
+    sliding = np.array([5.6, 5.2])  # still against the upper box, on the way down
+    assert breaker.nominal(t, sliding, v, goal - sliding, goal) == pytest.approx([0.8, -3.4])  # turned clockwise
+    opening = np.array([5.6, 4.5])  # in front of the doorway, 0.4 s into the 1.5 s detour
+    assert np.array_equal(breaker.nominal(t + 0.4, opening, v, goal - opening, goal), goal - opening)

@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -59,7 +58,7 @@ def keep_right_biases(p: Array, p_nbrs: list[Array], goals: Array, gain: float, 
 
 
 DETOUR_PROGRESS_M = 0.25  # a detour that brought the robot less than this nearer its goal failed
-BOX_CONTACT_M = 0.3  # a box within r_safe + this of the robot is what it is pressed against
+BOX_CONTACT = 1.5  # a box within this many r_safe of the robot is what it is pressed against
 
 
 @dataclass(frozen=True)
@@ -76,8 +75,8 @@ class Boxes:
 
 def shorter_way_round(p: Array, goal: Array, boxes: Boxes) -> Array | None:
     """The direction along the face of the box a robot is pressed against that leads round it
-    the shorter way to its goal (a unit vector in the plane), or None: no box within r_safe +
-    BOX_CONTACT_M is in the way (the way to the goal points into its face more than along it,
+    the shorter way to its goal (a unit vector in the plane), or None: no box within
+    BOX_CONTACT x r_safe is in the way (the way to the goal points into its face more than along it,
     so the pull along the face that would slide the robot round is the weaker part), or both
     ends of its face are closed.
 
@@ -93,7 +92,7 @@ def shorter_way_round(p: Array, goal: Array, boxes: Boxes) -> Array | None:
     nearest = np.clip(p, boxes.lower, boxes.upper)
     gaps = np.linalg.norm(p - nearest, axis=1)
     k = int(np.argmin(gaps))
-    if gaps[k] <= 0.0 or gaps[k] > boxes.clearance_m + BOX_CONTACT_M:
+    if gaps[k] <= 0.0 or gaps[k] > BOX_CONTACT * boxes.clearance_m:
         return None
     normal_axis = int(np.argmax(np.abs(p - nearest[k])))
     along = 1 - normal_axis
@@ -124,8 +123,7 @@ class DeadlockBreaker:
     Robots pressed together by nominals that point through each other stop: every barrier
     is at its margin, the QP's answer is zero, and nothing changes. WAE (2017) break such
     deadlocks by perturbing the nominal input. Here a robot that has been slower than
-    `speed_mps` for `after_s` while far from its goal (and with a nominal that wants to move),
-    or slower than that on average (it moved less than `speed_mps` x `after_s` in that time),
+    `speed_mps` for `after_s` while far from its goal (and with a nominal that wants to move)
     turns its nominal by `angle_rad` clockwise, the same hand for everyone, for `detour_s`,
     then resumes; if it is still stuck it detours again, and if the last detour brought it
     less than DETOUR_PROGRESS_M nearer its goal, the other way (a wall met head-on has two
@@ -154,8 +152,6 @@ class DeadlockBreaker:
     detour_from_m: float | None = None  # the distance to the goal when the last detour began
     boxes: Boxes | None = None
     round_box: bool = False  # this detour goes round a box: it ends where the box is no longer in the way
-    # (time, position) over the last after_s while trying: `_stood_still`
-    window: deque = field(default_factory=deque, repr=False)
 
     @classmethod
     def from_control(cls, control, goal_tolerance: float, u_max: float,
@@ -176,19 +172,15 @@ class DeadlockBreaker:
             self.detour_until = now_s  # round the box's end: the way to the goal is open, the PD takes it
         wants = u_nom if intent is None else intent
         distance = float(np.linalg.norm(goal - p))
-        trying = distance > 2.0 * self.goal_tolerance_m and float(np.linalg.norm(wants)) > self.min_nominal
-        if not trying:
+        stuck = (distance > 2.0 * self.goal_tolerance_m and float(np.linalg.norm(v)) < self.speed_mps
+                 and float(np.linalg.norm(wants)) > self.min_nominal)
+        if not stuck:
             self.stuck_since = None
-            self.window.clear()
             return u_nom
-        slow = float(np.linalg.norm(v)) < self.speed_mps
-        if not slow:
-            self.stuck_since = None
-        elif self.stuck_since is None:
+        if self.stuck_since is None:
             self.stuck_since = now_s
-        if not (slow and now_s - self.stuck_since >= self.after_s) and not self._stood_still(now_s, p):
+        if now_s - self.stuck_since < self.after_s:
             return u_nom
-        self.window.clear()
         self.stuck_since = None
         self.detour_until = now_s + self.detour_s
         self.detours += 1
@@ -200,22 +192,6 @@ class DeadlockBreaker:
             self.hand = -self.hand  # that way led nowhere: try the other side
         self.detour_from_m = distance
         return self._turned(u_nom)
-
-    def _stood_still(self, now_s: float, p: Array) -> bool:
-        """Whether the robot, trying all along, moved less than `speed_mps` x `after_s` (net)
-        over the last `after_s`: slower than `speed_mps` on average. A robot that jiggles in
-        place (the share of a neighbour pressed against it changes each step) is never slow
-        for `after_s` on end, and without this it was never judged stuck: in `stress/swap16`
-        under bursts one stood 8 s behind a neighbour parked at its goal, at 0.01-0.25 m/s,
-        and missed its own. Net motion, not progress to the goal: a robot sliding along a wall
-        to a doorway is getting somewhere (judging it by its distance to the goal, which grows
-        on the way to the door, cost `stress/doorway12` goals)."""
-        window = self.window
-        window.append((now_s, p.copy()))
-        while len(window) > 1 and now_s - window[1][0] >= self.after_s:
-            window.popleft()
-        t0, p0 = window[0]
-        return now_s - t0 >= self.after_s and float(np.linalg.norm(p - p0)) < self.speed_mps * self.after_s
 
     def _turned(self, u: Array) -> Array:
         return self._turned_by(u, self.hand)

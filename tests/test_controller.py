@@ -203,24 +203,6 @@ def test_a_breaker_that_knows_the_boxes_detours_towards_the_doorway_every_time()
         assert turns == ([-1.0] * 3 if boxes is not None else [-1.0, 1.0, -1.0])
 
 
-def test_a_robot_that_jiggles_in_place_without_getting_nearer_its_goal_is_stuck_too():
-    """swap16 under bursts: a robot behind a neighbour parked at its goal moved at 0.01-0.25 m/s
-    for 8 s, never slow for a second on end, and came no nearer; it is judged by progress."""
-    from hocbf_swarm.agents.nominal import DeadlockBreaker
-
-    goal, u_nom = np.array([5.0, 0.0]), np.array([2.0, 0.0])
-    breaker = DeadlockBreaker(1.0, 1.5, np.pi / 2, 0.05, 0.1, 0.2)
-    fired_at = None
-    for k in range(200):
-        t = k * 0.02
-        wobble = 0.02 * np.sin(2 * np.pi * t)  # back and forth by 2 cm at up to 0.13 m/s
-        out = breaker.nominal(t, np.array([wobble, 0.0]), np.array([0.13 * np.cos(2 * np.pi * t), 0.0]), u_nom, goal)
-        if breaker.detours and fired_at is None:
-            fired_at = t
-            assert out == pytest.approx([0.0, -2.0])
-    assert fired_at is not None and 1.0 <= fired_at < 1.1
-
-
 def test_steady_progress_or_a_goal_that_moves_is_not_a_deadlock():
     from hocbf_swarm.agents.nominal import DeadlockBreaker
 

@@ -142,21 +142,6 @@ CASES: dict[str, tuple[str, list[str]]] = {
 # 9 + 5 backup -> 21 + 1); stress_swap10_dynamic_recommended_delay min h 0.0750 -> 0.0757,
 # 170 -> 156 infeasible and 407 -> 421 backup steps. No other hash moves: the row differs only
 # where a robot sees a pair inside its derived clearance.
-# G (STOOD STILL): nineteen hashes of eight cases (here, in PINNED and in PINNED_COMPILED) moved
-# on purpose when the deadlock breaker came to judge a robot stuck by its net motion as well as
-# by its speed: less than deadlock_speed x deadlock_after_s moved over the last deadlock_after_s
-# (agents/nominal.DeadlockBreaker._stood_still). A robot that jiggles in a jam was never slow
-# for a second on end; now it detours sooner. Over these 6 s, 0 collisions either way (exact;
-# OSQP and compiled alike): stress_swap8_thesis_delay_loss min h 0.0109 -> 0.0110, 349 -> 335
-# infeasible steps; stress_swap8_recommended_delay_loss 0.1282 -> 0.1290, 21 -> 35;
-# stress_swap8_braking_split_bursts 0.0300 -> 0.0305, 271 -> 268; robotarium_like 0.0249 ->
-# 0.0237; stress_swap10_unicycle_recommended_delay_loss 0.286 -> 0.306, 31 -> 22;
-# stress_swap10_unicycle_no_ramp_delay_loss 0.527 -> 0.490; stress_swap10_dynamic_recommended_delay
-# 0.0757 -> 0.0759, 156 -> 220 infeasible and 421 -> 427 backup steps;
-# stress_swap10_mixed_recommended 0.0216 -> 0.0238, 6 -> 0 backup steps. The breaker's other
-# change, a box gone round by the nearer open end of its face until it is no longer in the way,
-# moves no hash here (no pinned run detours at a box in its 6 s). Over the stress suite:
-# docs/crowds.md.
 PINNED_OSQP: dict[str, str] = {
     "case_study": "73065ad22d6d9cdf0cd7843747a6c69f869a6f5e4781cf729ae81b3afe88aca2",
     "crossing": "994d929b1eb1a6b96767c68d08142e7dfb5dff38e7ba3221c9dfc1600871c5c4",
@@ -165,10 +150,9 @@ PINNED_OSQP: dict[str, str] = {
     "swap_circle_predict_jitter": "fb8c3df0b0bb40b95bec3e03f82b68a745fa45469619b30732a846ac297d0264",
     "swap_circle_robust_sensed": "d4ac8b8f12807175f04a1f3a27a2774121408ea4f6dffeb58de5f11a232be49a",
     "swap_circle_zero_corrupt_all_channels": "6889b6252ba8446af12dc5a322b5a035e69309b2bb122754ff6d53c0624e2d1d",
-    "stress_swap8_thesis_delay_loss": "10dd7cc79f7c950a55d81a1aece8cebc56ace7dfe042d5609369ac188524ece1",  # G
-    # R, S, A, G
-    "stress_swap8_recommended_delay_loss": "bcb140f70f6376e7dd69492844014f07f1bb65952c0b1adcc4bbaa67758bc8b6",
-    "stress_swap8_braking_split_bursts": "87892d1805d97da30e4186f1d4870dc8cf716167ed20860a4688e6735969bddc",  # G
+    "stress_swap8_thesis_delay_loss": "ead97608187d127777f6841358867b80fccf735b7ad68e34fb36cac2ceabeb8e",
+    "stress_swap8_recommended_delay_loss": "ac4d9a0ac4376f4098a217a938dc5f187761d9e8bcc51b4b2481eeef04bbee58",  # R,S,A
+    "stress_swap8_braking_split_bursts": "1d2b4481c798f5646383d94038938ebb3b300727ca6772b1eac47f6f4ffa4915",
     "stress_corridor_pass_recommended": "cc325ee0bc3d54add0c4f7e7e5f04ecd6eed0a1c740b70a040fa401ff2b0c029",  # R, S
     "formation_rigid": "20c9fc56585bf994dc476bac0fcc665f3013771a0d17c4ba451c8fba95abf07b",
     "formation_scale_rotate": "cda94b150a65d0a864eaf39b874c206c139431f773468abdd1ccc9d5b898ab19",
@@ -178,7 +162,7 @@ PINNED_OSQP: dict[str, str] = {
     "hierarchy": "de1571ef1cf86c5b0e65cc52ce61b9368c1e86077567ef5e4df5748fafc477d2",
     "leader_failure": "cee40d02757d5efaf807d19a349efa7c2e1ac8b5c7f025253488ad81fd24f437",
     "heterogeneous": "95e94ca21330e1b82198d1185937bad1c2e74cda97000728fe5c0e1df0653be3",
-    "robotarium_like": "c10270fac98208f214ffcbe75fd301d0ec5a696c43848385e6d5bd4f8744f624",  # G
+    "robotarium_like": "f14800f5011af0d34965daef08ab293e6d2c95075829b625831deacf040f6b71",
     "case_study_unicycle": "9b407ed52d9d5d42d82820e69b629d6f1f964f96476b31c04fee39535a70c354",
     "case_study_omni": "b45d604dd9b7ad2835855024abdea5e471b77b3df1e2511eee15f4d604f67120",
     "case_study_unicycle_dynamic": "e20f734f7f8ca952e8b7f3ec4940d260ce551b40a638fe49c3c052346868909d",
@@ -199,10 +183,9 @@ PINNED: dict[str, str] = {
     "swap_circle_predict_jitter": "eea5eae44f00ea47e64135aa7dbf08ee9f1b9371686310cad93b8a9b9553fb57",
     "swap_circle_robust_sensed": "d5a8cb0e4b2478ef25f3177489c10f62fde01633f8e841cc91bcf5dd111dda5d",
     "swap_circle_zero_corrupt_all_channels": "70f5c8871208cd8abf787d482fea6b967b40206373ae4c4d54cd5ec51e943bbf",
-    "stress_swap8_thesis_delay_loss": "8b4f54968e76eb396bb1295e0aedb05b54dae296e20a1defc006cefed7f541ed",  # G
-    # R, S, A, G
-    "stress_swap8_recommended_delay_loss": "7aeffc93a07b45b00896ffd6b2ba20c7e1b2ca8a96a79e29530b526857edee28",
-    "stress_swap8_braking_split_bursts": "f7cd135268c35736ec338285ba8c96c4de372463b2158e4b23ee9fa80703a323",  # G
+    "stress_swap8_thesis_delay_loss": "c76936c30207286e0028b33cb7776dc7504105c32977accadf3e7478d442a51b",
+    "stress_swap8_recommended_delay_loss": "2c1ba4bfae5f43e5e74e06c5b463e0f49b0ea19ed39e5c6dfc2ce4ab944fb67d",  # R,S,A
+    "stress_swap8_braking_split_bursts": "556cbbcaec3e25330be419a0d47c6379ae1ee91d09fd5d47620cfd5c27e2e0d5",
     "stress_corridor_pass_recommended": "07aa5072719c3150aa1ec360e147a603cac5334e864c20882dc85e1401c96828",  # S
     "formation_rigid": "5a1982d4254960debe9b705968d53412a352d4f34ae463aa2905192f46e7aedc",
     "formation_scale_rotate": "e92f1d9249e631d6d1c4903de06b40c03545a8af0a8f0ed1ea83ffe22b4cf6ed",
@@ -212,7 +195,7 @@ PINNED: dict[str, str] = {
     "hierarchy": "f60ebd1e961f309753fdd90bffb9a2369b8748a98626491d638820a5f9985067",
     "leader_failure": "280340da064f1e5d199372708961766730e004fdb48225ccca8fa9ab80987880",
     "heterogeneous": "481849f7e7ac0c84f909c05f4fa965b2c6d364ff58051957c8df8bea1c8d2615",
-    "robotarium_like": "9d64203a8618faa03ab9cf4061c5f89716a6eddb31591f39405d2cdf20cf11f4",  # G
+    "robotarium_like": "b4a4688cf85653eec69c762853dd02590c415b9a3389389ab1217eef4b6b57e0",
     "case_study_unicycle": "6152e56d009d53dbac1245bf0291e2c6b57fc11f314add94c1aa1350e8de57cc",
     "case_study_omni": "d164e0183a9b0918643a226fc64ebb62c64bbc120ed2441da9a63812bad73a7a",
     "case_study_unicycle_dynamic": "226aea59eaa4fa0d18fb86a3f83b8237608428279006154c2c3ee48eafa8b9e5",
@@ -220,14 +203,11 @@ PINNED: dict[str, str] = {
     "lattice_12_scoped_recommended": "233b3e2bc6d41f1ffded39b3a3b88fc8be646e322acf7197dcb32a78d8e4d0bc",  # S
     "case_study_6s": "9d0dbb9c8d4e8bdbc4f062c616a9b4bf6641ca11f6b30f98e9bb38747466a85b",
     # P
-    # G
-    "stress_swap10_unicycle_recommended_delay_loss": "e27dcf8865ad1f02a303a3db0cc0427b6428b3432178c65a09f5403a19e98d43",
-    # G
-    "stress_swap10_unicycle_no_ramp_delay_loss": "5c97da2f4b1355243976f609469184c1c84bae55329ba3aaf0d52fe2d365d429",
-    # A, G
-    "stress_swap10_dynamic_recommended_delay": "ebe56042ee682b9a7cbe1b6b660f12f04b3692014401104ddc89f8ea77f56f23",
+    "stress_swap10_unicycle_recommended_delay_loss": "c8312337523f2ff3b81dbb4efda03ff2f3d0022d9e327d00f13cccc9a59a7031",
+    "stress_swap10_unicycle_no_ramp_delay_loss": "bda5f803f3aa1918e2c84cff5e04e8f5f66fd83491cf9ea72d90108b4ebbcc8d",
+    "stress_swap10_dynamic_recommended_delay": "35de1d838cdf75f6969a8562d62b292dfb38a89e6703072ada7b549c30740131",  # A
     # P
-    "stress_swap10_mixed_recommended": "dbc27dd19c83cb072f65249f442af51d86cacde9d70a37cac1878e935ccc44b7",  # G
+    "stress_swap10_mixed_recommended": "a6edab5f64d2b1813d5cbf1dd497e685821396874ec20a81143f0e902fb05633",
 }
 
 
@@ -236,34 +216,30 @@ PINNED: dict[str, str] = {
 # than the Python pipeline's (tests/test_compiled_core.py compares the two step by step). The
 # braking barrier is not one it covers: that run is the Python pipeline's, to the bit (PINNED's).
 # Against PINNED's runs: the same collisions, goals, min h (to 1e-4) and QP outcomes, step for
-# step (e.g. 2,065 solved and 335 infeasible in stress_swap8_thesis_delay_loss, both).
+# step (e.g. 2,051 solved and 349 infeasible in stress_swap8_thesis_delay_loss, both).
 PINNED_COMPILED: dict[str, str] = {
     "case_study": "4c6a405a0a24beae68ce459a87d3173026bf40a367cdf98c78ef26eebce233f6",
     "swap_circle": "399b91b4b05937a798a1206821e4f4bad8634e6de074691f9a8f14cb4f58a71f",
     "three_d": "94adb3a13d01d149c7f117032d3bafa97d8232816ffebae8983764e397c5ef18",
     "swap_circle_predict_jitter": "9e893026be41605e140b3a24a21bf21aa47ba8f0104625b3f3c8d32c150f3afb",
     "swap_circle_robust_sensed": "8f41973bd41bc62065c4d695ed45cb41ae6e365a7e5ed7a89fc6cb6fb8eb5a67",
-    "stress_swap8_thesis_delay_loss": "e0b55934b27a251cd4b9a39606947234f9323bc38c323b568dd26ce88dfd4411",  # G
+    "stress_swap8_thesis_delay_loss": "cb028d2f1f564bfb4d52c847ea4783cbdaff1d5d1acb371823b42c537cc2e1fa",
     "stress_swap8_braking_split_bursts": PINNED["stress_swap8_braking_split_bursts"],
     # the recommended configuration (the backup barrier): the Python runs' collisions, goals,
     # QP statuses, and min h to 1e-14
-    # S, A, G
-    "stress_swap8_recommended_delay_loss": "6848d3f580ef3b6b778ecb4885f9fae893d3ce074b63c2f120a6d904bc77e1b8",
+    "stress_swap8_recommended_delay_loss": "2a01c0e8e955ad1224c5047fe3a616f76c67194c9dbd1f90e7ed5621a5dc36c6",  # S, A
     "stress_corridor_pass_recommended": "6d4d2b26ea2ad891996a3d04ed457ee4199c3696279d9fd8d43d48db4c262f3f",  # S
     "lattice_12_scoped_recommended": "a7fe9834dfcad9bc333326d7fad0a92d7c0c957116c927fab1fc9cbe4c0ac921",  # S
     # kinematic robots (agents/compiled_kinematic.py) and the dynamic unicycle (agents/compiled_guided.py):
     # PINNED's collisions, goals, QP statuses (backup steps too) and min h
-    "robotarium_like": "976949567c9fa72e7ed6ab0472e60bdfb738b9ec2c920ea6008fca6be9fe233d",  # G
+    "robotarium_like": "8e2ec4d0d8d8c0064854853c3df1e83334d913046aa839463a271360eb3eff8f",
     "case_study_unicycle": "be3811e260c43cc23e7a95134d823843d995eace2e0f943a272e4abc4650248e",
     "case_study_omni": "0cddfbf5e59950d9b9fe2ec29921e9e049159578412f76de489559f105aad4c5",
     # P
-    # G
-    "stress_swap10_unicycle_recommended_delay_loss": "43ae7161449a79d4c15a643fbeaef43adc7dbd154909a3994c797a3ead50d077",
-    # G
-    "stress_swap10_unicycle_no_ramp_delay_loss": "5c5de013317b7c8871487aa345a51c01efd2fbd72a57fc4e26d40d3afe689edc",
+    "stress_swap10_unicycle_recommended_delay_loss": "6fa8f1881cc470aad67cf2da5c065f40e94f1dae5a51110be40e7c03020a0874",
+    "stress_swap10_unicycle_no_ramp_delay_loss": "d6654057e76eb34aee5c4978749278aedadd33419c296a2beb6e17f7029e1b7e",
     "case_study_unicycle_dynamic": "d484568ee41cb1cb94bb920974f0c5e016c79e12268e10135dc21ea3c61c043c",
-    # A, G
-    "stress_swap10_dynamic_recommended_delay": "d3325363f097fd847541172bd4ca552538dc5445f493ceca80c96273e3159464",
+    "stress_swap10_dynamic_recommended_delay": "4c586066bf28ce162a9195db10c3619f868738b3b4fe9669b643e8ebe5803ef9",  # A
 }
 
 

@@ -203,7 +203,7 @@ def test_a_breaker_that_knows_the_boxes_detours_towards_the_doorway_every_time()
         assert turns == ([-1.0] * 3 if boxes is not None else [-1.0, 1.0, -1.0])
 
 
-def test_steady_progress_or_a_goal_that_moves_is_not_a_deadlock():
+def test_a_robot_moving_steadily_to_a_fixed_goal_or_after_a_moving_one_is_not_in_a_deadlock():
     from hocbf_swarm.agents.nominal import DeadlockBreaker
 
     u_nom = np.array([2.0, 0.0])

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from hocbf_swarm.geometry.obstacles import box_distance
+
 Array = npt.NDArray[np.float64]
 
 
@@ -89,14 +91,14 @@ def shorter_way_round(p: Array, goal: Array, boxes: Boxes) -> Array | None:
     the boxes (every robot does: they are the scenario's) can choose instead of a guess."""
     if len(boxes.lower) == 0 or len(p) != 2:
         return None
-    nearest = np.clip(p, boxes.lower, boxes.upper)
-    gaps = np.linalg.norm(p - nearest, axis=1)
+    gaps = box_distance(p[None, :], boxes.lower, boxes.upper)[0]
     k = int(np.argmin(gaps))
     if gaps[k] <= 0.0 or gaps[k] > BOX_CONTACT * boxes.clearance_m:
         return None
-    normal_axis = int(np.argmax(np.abs(p - nearest[k])))
+    nearest = np.clip(p, boxes.lower[k], boxes.upper[k])
+    normal_axis = int(np.argmax(np.abs(p - nearest)))
     along = 1 - normal_axis
-    into = (nearest[k] - p)[normal_axis] / gaps[k] * (goal - p)[normal_axis]
+    into = (nearest - p)[normal_axis] / gaps[k] * (goal - p)[normal_axis]
     if into <= abs((goal - p)[along]):
         return None  # the goal lies more along the face than through it: the box is beside, not in the way
     r = boxes.clearance_m

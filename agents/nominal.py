@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -61,6 +61,8 @@ def keep_right_biases(p: Array, p_nbrs: list[Array], goals: Array, gain: float, 
 
 DETOUR_PROGRESS_M = 0.25  # a detour that brought the robot less than this nearer its goal failed
 BOX_CONTACT = 1.5  # a box within this many r_safe of the robot is what it is pressed against
+STILL_WINDOWS = 3.0  # x after_s: a robot whose net motion over this long is below STILL_M is stuck too
+STILL_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -139,7 +141,13 @@ class DeadlockBreaker:
     come round the end), not for `detour_s` on end. Without the first a robot in
     `stress/doorway12` pressed to the wall took the far end first in half its stops and lost a
     detour's cycle (~5 s) to it; without the second, a robot far from its goal (whose turned PD
-    is at the input bound) raced along the wall past the doorway, and back."""
+    is at the input bound) raced along the wall past the doorway, and back.
+
+    A robot whose net motion over STILL_WINDOWS x `after_s` is below STILL_M is stuck too,
+    however it jiggles: in `stress/swap16` under bursts of loss a robot rocked at 0.01-0.25 m/s
+    for 8 s behind a neighbour parked at its goal, never slow for `after_s` on end. Over one
+    `after_s` the same test detoured a robot of `robotarium_like` eight times in its centre's
+    jam, where it had twice (last robot 27.9 -> 34.2 s); over three it does not."""
 
     after_s: float
     detour_s: float
@@ -154,6 +162,7 @@ class DeadlockBreaker:
     detour_from_m: float | None = None  # the distance to the goal when the last detour began
     boxes: Boxes | None = None
     round_box: bool = False  # this detour goes round a box: it ends where the box is no longer in the way
+    trail: list = field(default_factory=list)  # (t, p) over the last STILL_WINDOWS x after_s
 
     @classmethod
     def from_control(cls, control, goal_tolerance: float, u_max: float,
@@ -174,8 +183,16 @@ class DeadlockBreaker:
             self.detour_until = now_s  # round the box's end: the way to the goal is open, the PD takes it
         wants = u_nom if intent is None else intent
         distance = float(np.linalg.norm(goal - p))
-        stuck = (distance > 2.0 * self.goal_tolerance_m and float(np.linalg.norm(v)) < self.speed_mps
-                 and float(np.linalg.norm(wants)) > self.min_nominal)
+        self.trail.append((now_s, p.copy()))
+        window = STILL_WINDOWS * self.after_s
+        while self.trail[0][0] < now_s - window - 1e-9:
+            self.trail.pop(0)
+        still = (self.trail[-1][0] - self.trail[0][0] >= window - 1e-6
+                 and float(np.linalg.norm(p - self.trail[0][1])) < STILL_M)
+        far_and_wants = distance > 2.0 * self.goal_tolerance_m and float(np.linalg.norm(wants)) > self.min_nominal
+        if far_and_wants and still:
+            self.stuck_since = now_s - self.after_s  # still for a whole window: as stuck as any
+        stuck = far_and_wants and (float(np.linalg.norm(v)) < self.speed_mps or still)
         if not stuck:
             self.stuck_since = None
             return u_nom
@@ -184,6 +201,7 @@ class DeadlockBreaker:
         if now_s - self.stuck_since < self.after_s:
             return u_nom
         self.stuck_since = None
+        self.trail.clear()
         self.detour_until = now_s + self.detour_s
         self.detours += 1
         way = None if self.boxes is None else shorter_way_round(p, goal, self.boxes)

@@ -122,8 +122,8 @@ def test_a_robot_moving_or_at_its_goal_is_never_detoured():
 
     breaker = DeadlockBreaker(1.0, 1.5, np.pi / 2, 0.05, 0.1, 0.2)
     u_nom = np.array([2.0, 0.0])
-    for k in range(200):
-        assert np.array_equal(breaker.nominal(k * 0.02, np.zeros(2), np.array([0.3, 0.0]), u_nom,
+    for k in range(200):  # 0.3 m/s along x, where it is as well as in its speed
+        assert np.array_equal(breaker.nominal(k * 0.02, np.array([0.006 * k, 0.0]), np.array([0.3, 0.0]), u_nom,
                                               np.array([5.0, 0.0])), u_nom)
         assert np.array_equal(breaker.nominal(k * 0.02, np.zeros(2), np.zeros(2), u_nom, np.array([0.05, 0.0])),
                               u_nom)
@@ -239,3 +239,30 @@ def test_a_detour_round_a_box_ends_at_the_doorway_not_after_its_time():
     assert breaker.nominal(t, sliding, v, goal - sliding, goal) == pytest.approx([0.8, -3.4])  # turned clockwise
     opening = np.array([5.6, 4.5])  # in front of the doorway, 0.4 s into the 1.5 s detour
     assert np.array_equal(breaker.nominal(t + 0.4, opening, v, goal - opening, goal), goal - opening)
+
+
+def test_a_robot_that_jiggles_on_the_spot_is_stuck_though_never_slow_for_a_second():
+    """stress/swap16 under bursts of loss, seed 4: a robot rocked at 0.01-0.25 m/s behind a
+    neighbour parked at its goal for 8 s; its speed rose above 0.05 m/s every ~0.6 s, so the
+    speed test never ran a second on end. Its net motion over 3 s says it is stuck."""
+    from hocbf_swarm.agents.nominal import STILL_WINDOWS, DeadlockBreaker
+
+    goal, u_nom = np.array([5.0, 0.0]), np.array([2.0, 0.0])
+    rocking = DeadlockBreaker(1.0, 1.5, np.pi / 2, 0.05, 0.1, 0.2)
+    fired_at = None
+    for k in range(250):  # back and forth over 2 cm at up to 0.2 m/s, a period of 0.6 s
+        t = k * 0.02
+        p = np.array([0.01 * np.sin(2 * np.pi * t / 0.6), 0.0])
+        v = np.array([0.01 * 2 * np.pi / 0.6 * np.cos(2 * np.pi * t / 0.6), 0.0])
+        rocking.nominal(t, p, v, u_nom, goal)
+        if rocking.detours and fired_at is None:
+            fired_at = t
+    assert fired_at == pytest.approx(STILL_WINDOWS * 1.0, abs=0.05)
+    # the same speeds while it makes way (0.1 m/s on average) never look stuck
+    moving = DeadlockBreaker(1.0, 1.5, np.pi / 2, 0.05, 0.1, 0.2)
+    for k in range(250):
+        t = k * 0.02
+        p = np.array([0.1 * t + 0.01 * np.sin(2 * np.pi * t / 0.6), 0.0])
+        moving.nominal(t, p, np.array([0.1 + 0.1 * np.cos(2 * np.pi * t / 0.6), 0.0]), u_nom, goal)
+    assert moving.detours == 0
+

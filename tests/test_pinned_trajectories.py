@@ -126,8 +126,8 @@ CASES: dict[str, tuple[str, list[str]]] = {
 # 0.0318 -> 0.0261. Over the stress suite at five seeds: docs/crowds.md.
 # P (RAMP): the three hashes of the recommended cases with kinematic robots (here in PINNED and
 # PINNED_COMPILED) moved on purpose when the recommended configuration gained the speed ramp
-# (control.speed_ramp_mps2 = 2, agents/margins.kinematic_error_bound): their old hashes hold in
-# stress_swap10_unicycle_no_ramp_delay_loss and the git history. Over these 6 s, 0 collisions
+# (control.speed_ramp_mps2 = 2, agents/margins.kinematic_error_bound): their old hashes held in
+# stress_swap10_unicycle_no_ramp_delay_loss until J, and in the git history. Over these 6 s, 0 collisions
 # either way; stress_swap10_unicycle_recommended_delay_loss min h 0.527 -> 0.286 m^2 and 0 -> 31
 # infeasible steps (the neighbours' clearance shrinks: they pass nearer, and brake where the
 # QP has no answer); stress_swap10_mixed_recommended min h 0.0156 -> 0.0216, backup steps 8 -> 6.
@@ -142,6 +142,11 @@ CASES: dict[str, tuple[str, list[str]]] = {
 # 9 + 5 backup -> 21 + 1); stress_swap10_dynamic_recommended_delay min h 0.0750 -> 0.0757,
 # 170 -> 156 infeasible and 407 -> 421 backup steps. No other hash moves: the row differs only
 # where a robot sees a pair inside its derived clearance.
+# J (JIGGLE): the two hashes of stress_swap10_unicycle_no_ramp_delay_loss (in PINNED and in
+# PINNED_COMPILED) moved on purpose when the deadlock breaker took a robot whose net motion over
+# 3 s is below 5 cm for stuck, however it jiggles (agents/nominal.DeadlockBreaker, STILL_WINDOWS):
+# without the ramp these unicycles hardly move in 6 s, and at 3 s they detour. 0 collisions and
+# 0 goals either way, 0 infeasible steps, min h 0.5272 -> 0.5327. No other hash moves.
 PINNED_OSQP: dict[str, str] = {
     "case_study": "73065ad22d6d9cdf0cd7843747a6c69f869a6f5e4781cf729ae81b3afe88aca2",
     "crossing": "994d929b1eb1a6b96767c68d08142e7dfb5dff38e7ba3221c9dfc1600871c5c4",
@@ -204,7 +209,8 @@ PINNED: dict[str, str] = {
     "case_study_6s": "9d0dbb9c8d4e8bdbc4f062c616a9b4bf6641ca11f6b30f98e9bb38747466a85b",
     # P
     "stress_swap10_unicycle_recommended_delay_loss": "c8312337523f2ff3b81dbb4efda03ff2f3d0022d9e327d00f13cccc9a59a7031",
-    "stress_swap10_unicycle_no_ramp_delay_loss": "bda5f803f3aa1918e2c84cff5e04e8f5f66fd83491cf9ea72d90108b4ebbcc8d",
+    # J
+    "stress_swap10_unicycle_no_ramp_delay_loss": "8b3a4e64b9f88188f9d9773a6ee103600c32890985442f96ddbedafc3d4c95f4",
     "stress_swap10_dynamic_recommended_delay": "35de1d838cdf75f6969a8562d62b292dfb38a89e6703072ada7b549c30740131",  # A
     # P
     "stress_swap10_mixed_recommended": "a6edab5f64d2b1813d5cbf1dd497e685821396874ec20a81143f0e902fb05633",
@@ -237,7 +243,8 @@ PINNED_COMPILED: dict[str, str] = {
     "case_study_omni": "0cddfbf5e59950d9b9fe2ec29921e9e049159578412f76de489559f105aad4c5",
     # P
     "stress_swap10_unicycle_recommended_delay_loss": "6fa8f1881cc470aad67cf2da5c065f40e94f1dae5a51110be40e7c03020a0874",
-    "stress_swap10_unicycle_no_ramp_delay_loss": "d6654057e76eb34aee5c4978749278aedadd33419c296a2beb6e17f7029e1b7e",
+    # J
+    "stress_swap10_unicycle_no_ramp_delay_loss": "adfede063b437651bf991883fabbaf8eca7dede3ade3f68184c40c2d3d308c92",
     "case_study_unicycle_dynamic": "d484568ee41cb1cb94bb920974f0c5e016c79e12268e10135dc21ea3c61c043c",
     "stress_swap10_dynamic_recommended_delay": "4c586066bf28ce162a9195db10c3619f868738b3b4fe9669b643e8ebe5803ef9",  # A
 }

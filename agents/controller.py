@@ -178,7 +178,9 @@ class Controller:
         # The deadlock breaker turns the nominal's y^(r): an acceleration at relative degree 2,
         # a velocity at degree 1 (agents/nominal.py).
         bound = self.accel_bound if model.relative_degree == 2 else float(model.speed_bound)
-        self.deadlock = DeadlockBreaker.from_control(control, robots.goal_tolerance, bound, self._boxes())
+        # A door's lanes are for robots bound for goals: a formation crosses in its own shape
+        self.deadlock = DeadlockBreaker.from_control(control, robots.goal_tolerance, bound, self._boxes(),
+                                                     lanes=self.formation_law is None)
         # In a mixed swarm, neighbour j's position is its safety output, up to l_j from its
         # centre: the pair distance grows by l_j (None: no robot has an offset).
         offsets = np.array([m.output_offset_m for m in models])

@@ -120,6 +120,84 @@ def shorter_way_round(p: Array, goal: Array, boxes: Boxes) -> Array | None:
     return best
 
 
+DOOR_APPROACH_M = 1.0  # a robot this near a door's mouth, with its goal beyond the wall, takes its lane
+LANE_INSET_M = 0.1  # a lane runs this far inside the band of centres the door leaves, on the right
+LANE_EXIT_M = 1.5  # and ends this far beyond the far face grown by r_safe (or at the goal, if nearer)
+
+
+@dataclass(frozen=True)
+class Door:
+    """A gap between two boxes in line across a wall no thicker than the gap is wide (a corridor
+    is longer than wide: there the keep-right sidestep serves): a bottleneck that two streams
+    can share only in lanes, each on its right (`door_aim`)."""
+
+    normal_axis: int  # the axis a robot crosses the wall along
+    wall_lo: float  # m, the wall's faces on that axis
+    wall_hi: float
+    gap_lo: float  # m, the gap on the other axis
+    gap_hi: float
+
+
+def find_doors(boxes: Boxes) -> tuple[Door, ...]:
+    """The doors among `boxes` (`Door`): pairs of boxes that span the same extent of one axis
+    (one wall) with a gap on the other that holds two lanes (wider than 4 r_safe) and no box
+    inside it."""
+    doors = []
+    r = boxes.clearance_m
+    lower, upper = np.asarray(boxes.lower, dtype=float), np.asarray(boxes.upper, dtype=float)
+    for a in range(len(lower)):
+        for b in range(len(lower)):
+            for n in (0, 1):
+                m = 1 - n
+                if not (lower[a][n] == lower[b][n] and upper[a][n] == upper[b][n] and upper[a][m] < lower[b][m]):
+                    continue
+                gap_lo, gap_hi = float(upper[a][m]), float(lower[b][m])
+                thickness = float(upper[a][n] - lower[a][n])
+                inside = [(lower[k][m] < gap_hi and upper[k][m] > gap_lo and lower[k][n] < upper[a][n]
+                           and upper[k][n] > lower[a][n]) for k in range(len(lower)) if k not in (a, b)]
+                if gap_hi - gap_lo > 4.0 * r and thickness <= gap_hi - gap_lo and not any(inside):
+                    doors.append(Door(n, float(lower[a][n]), float(upper[a][n]), gap_lo, gap_hi))
+    return tuple(doors)
+
+
+def door_aim(p: Array, goal: Array, door: Door, clearance_m: float) -> Array | None:
+    """Where a robot at p bound for `goal` beyond `door`'s wall heads instead of its goal (the
+    end of its lane: LANE_EXIT_M past the far face grown by r_safe, or level with its goal if
+    that is nearer), or None: its goal is on its own side, it is more than DOOR_APPROACH_M
+    from the mouth, or it is through (half way along the lane's part beyond the wall; a robot
+    beyond the wall but beside the gap never came through it).
+
+    The lane is the one on the robot's right as it crosses (the hand of the keep-right
+    sidestep), LANE_INSET_M inside the band of centres [gap_lo + r_safe, gap_hi - r_safe]. Two
+    streams that meet in the door are then in different lanes; without them a robot slid along
+    the wall to the door's corner and met one from the other side, which had slid to the same
+    corner, face to face, and both backed off (`stress/doorway12` under 100 ms and 30 % loss).
+    The aim is far beyond the wall so that the PD does not slow a robot in the door, where the
+    one behind it waits."""
+    n, m = door.normal_axis, 1 - door.normal_axis
+    r = clearance_m
+    if goal[n] > door.wall_hi:
+        heading = 1.0
+    elif goal[n] < door.wall_lo:
+        heading = -1.0
+    else:
+        return None
+    face, far = (door.wall_lo, door.wall_hi) if heading > 0 else (door.wall_hi, door.wall_lo)
+    exit_m = min(r + LANE_EXIT_M, (goal[n] - far) * heading)
+    beyond = (p[n] - far) * heading  # how far past the far face
+    if beyond > 0.5 * exit_m or (beyond > 0 and not door.gap_lo <= p[m] <= door.gap_hi):
+        return None
+    before = (face - p[n]) * heading  # how far before the near face
+    along_gap = max(door.gap_lo - p[m], p[m] - door.gap_hi, 0.0)
+    if before > DOOR_APPROACH_M + r or along_gap > DOOR_APPROACH_M:
+        return None
+    right = -heading if n == 0 else heading  # the robot's right hand, on the other axis (clockwise of its heading)
+    aim = np.array(p, dtype=float)
+    aim[m] = door.gap_hi - r - LANE_INSET_M if right > 0 else door.gap_lo + r + LANE_INSET_M
+    aim[n] = far + heading * exit_m
+    return aim
+
+
 @dataclass
 class DeadlockBreaker:
     """Detours out of the standstills that conservative barriers produce (not in the thesis).
@@ -143,11 +221,15 @@ class DeadlockBreaker:
     detour's cycle (~5 s) to it; without the second, a robot far from its goal (whose turned PD
     is at the input bound) raced along the wall past the doorway, and back.
 
-    A robot whose net motion over STILL_WINDOWS x `after_s` is below STILL_M is stuck too,
-    however it jiggles: in `stress/swap16` under bursts of loss a robot rocked at 0.01-0.25 m/s
-    for 8 s behind a neighbour parked at its goal, never slow for `after_s` on end. Over one
-    `after_s` the same test detoured a robot of `robotarium_like` eight times in its centre's
-    jam, where it had twice (last robot 27.9 -> 34.2 s); over three it does not."""
+    Two more rules, each for a standstill the above left:
+    - A robot near a door (`find_doors`) with its goal beyond the wall is pulled along the lane
+      on its right (`door_aim`) instead of towards its goal: the PD's aim moves, by
+      kp (aim - goal) on its input, and the breaker judges progress by the aim.
+    - A robot whose net motion over STILL_WINDOWS x `after_s` is below STILL_M is stuck too,
+      however it jiggles: in `stress/swap16` under bursts of loss a robot rocked at 0.01-0.25 m/s
+      for 8 s behind a neighbour parked at its goal, never slow for `after_s` on end. Over one
+      `after_s` the same test detoured a robot of `robotarium_like` eight times in its centre's
+      jam, where it had twice (last robot 27.9 -> 34.2 s); over three it does not."""
 
     after_s: float
     detour_s: float
@@ -162,21 +244,32 @@ class DeadlockBreaker:
     detour_from_m: float | None = None  # the distance to the goal when the last detour began
     boxes: Boxes | None = None
     round_box: bool = False  # this detour goes round a box: it ends where the box is no longer in the way
+    kp: float = 0.0  # 1/s^2, the PD's gain (3.43): what moves its aim from the goal to a door's lane
+    doors: tuple[Door, ...] = ()
     trail: list = field(default_factory=list)  # (t, p) over the last STILL_WINDOWS x after_s
 
     @classmethod
     def from_control(cls, control, goal_tolerance: float, u_max: float,
-                     boxes: Boxes | None = None) -> DeadlockBreaker | None:
+                     boxes: Boxes | None = None, lanes: bool = True) -> DeadlockBreaker | None:
         if control.deadlock_after_s <= 0:
             return None
         return cls(control.deadlock_after_s, control.detour_s, np.deg2rad(control.detour_angle_deg),
-                   control.deadlock_speed, goal_tolerance, 0.1 * u_max, boxes=boxes)
+                   control.deadlock_speed, goal_tolerance, 0.1 * u_max, boxes=boxes, kp=control.kp,
+                   doors=find_doors(boxes) if boxes is not None and lanes else ())
 
     def nominal(self, now_s: float, p: Array, v: Array, u_nom: Array, goal: Array,
                 intent: Array | None = None) -> Array:
         """`u_nom` turned while detouring; `intent` is the nominal before any sidestep was added
         (None: `u_nom`), what "a nominal that wants to move" is judged by: a keep-right bias that
         balances the pull to the goal leaves u_nom ~ 0 where the robot is as stuck as any."""
+        for door in self.doors:
+            aim = door_aim(p, goal, door, self.boxes.clearance_m)
+            if aim is not None:  # the PD's pull moved to the lane: -kp (p - aim) = -kp (p - goal) + kp (aim - goal)
+                shift = self.kp * (aim - goal)
+                u_nom = u_nom + shift
+                intent = None if intent is None else intent + shift
+                goal = aim
+                break
         if now_s < self.detour_until:
             if not (self.round_box and shorter_way_round(p, goal, self.boxes) is None):
                 return self._turned(u_nom)

@@ -266,3 +266,60 @@ def test_a_robot_that_jiggles_on_the_spot_is_stuck_though_never_slow_for_a_secon
         moving.nominal(t, p, np.array([0.1 + 0.1 * np.cos(2 * np.pi * t / 0.6), 0.0]), u_nom, goal)
     assert moving.detours == 0
 
+
+def test_the_doorway_is_found_and_corridors_and_lone_boxes_are_not():
+    from hocbf_swarm.agents.nominal import Boxes, Door, find_doors
+
+    assert find_doors(_doorway_boxes()) == (Door(0, 5.8, 6.2, 3.25, 4.75),)
+    # stress/corridor_pass: 6 m long, 1.05 m wide, longer than wide: a corridor, not a door
+    corridor = Boxes(np.array([[3.0, 0.0], [3.0, 2.525]]), np.array([[9.0, 1.475], [9.0, 4.0]]), 0.2)
+    assert find_doors(corridor) == ()
+    # the same wall turned: a door on the other axis
+    turned = Boxes(np.array([[0.0, 5.8], [4.75, 5.8]]), np.array([[3.25, 6.2], [8.0, 6.2]]), 0.2)
+    assert find_doors(turned) == (Door(1, 5.8, 6.2, 3.25, 4.75),)
+    # a gap too narrow for two lanes (4 r_safe), or with a box in it, is not a door
+    narrow = Boxes(np.array([[5.8, 0.0], [5.8, 4.0]]), np.array([[6.2, 3.25], [6.2, 8.0]]), 0.2)
+    plugged = Boxes(np.array([[5.8, 0.0], [5.8, 4.75], [5.9, 3.9]]),
+                    np.array([[6.2, 3.25], [6.2, 8.0], [6.1, 4.1]]), 0.2)
+    assert find_doors(narrow) == () and find_doors(plugged) == ()
+
+
+def test_each_stream_through_a_door_takes_the_lane_on_its_right():
+    from hocbf_swarm.agents.nominal import LANE_EXIT_M, Door, door_aim
+
+    door, r = Door(0, 5.8, 6.2, 3.25, 4.75), 0.2
+    low, high = 3.25 + r + 0.1, 4.75 - r - 0.1  # the lanes, 0.1 m inside the band of centres
+    exit_right, exit_left = 6.2 + r + LANE_EXIT_M, 5.8 - r - LANE_EXIT_M
+    # eastbound (+x): its right is -y, the lower lane; westbound: the upper
+    assert door_aim(np.array([5.6, 3.0]), np.array([10.5, 2.0]), door, r) == pytest.approx([exit_right, low])
+    assert door_aim(np.array([6.4, 3.0]), np.array([1.5, 2.0]), door, r) == pytest.approx([exit_left, high])
+    # in the door, and in the first half of its lane beyond it, still the lane
+    assert door_aim(np.array([6.0, 4.0]), np.array([10.5, 6.0]), door, r) == pytest.approx([exit_right, low])
+    assert door_aim(np.array([7.0, 3.6]), np.array([10.5, 6.0]), door, r) == pytest.approx([exit_right, low])
+    # through, on the goal's side beside the gap, far from the mouth, or bound for this side: no lane
+    assert door_aim(np.array([7.5, 3.6]), np.array([10.5, 6.0]), door, r) is None
+    assert door_aim(np.array([6.5, 2.0]), np.array([10.5, 2.0]), door, r) is None
+    assert door_aim(np.array([4.0, 4.0]), np.array([10.5, 4.0]), door, r) is None
+    assert door_aim(np.array([5.6, 1.0]), np.array([10.5, 1.0]), door, r) is None
+    assert door_aim(np.array([3.0, 4.0]), np.array([1.5, 4.0]), door, r) is None
+    # in the mouth on its goal's side, as if it had come through: out of the doorway along its lane
+    assert door_aim(np.array([5.6, 4.0]), np.array([1.5, 4.0]), door, r) == pytest.approx([exit_left, high])
+    # a goal just beyond the wall ends the lane level with it, so the PD does not pull past it
+    assert door_aim(np.array([5.6, 4.0]), np.array([6.9, 4.0]), door, r) == pytest.approx([6.9, low])
+    # the wall turned (crossing along y): northbound's right is +x, the upper end of the gap
+    turned = Door(1, 5.8, 6.2, 3.25, 4.75)
+    assert door_aim(np.array([4.0, 5.6]), np.array([4.0, 10.0]), turned, r) == pytest.approx([high, exit_right])
+    assert door_aim(np.array([4.0, 6.4]), np.array([4.0, 1.0]), turned, r) == pytest.approx([low, exit_left])
+
+
+def test_the_breaker_pulls_a_robot_at_a_door_along_its_lane_by_moving_the_pds_aim():
+    from hocbf_swarm.agents.nominal import DeadlockBreaker, door_aim, find_doors
+
+    boxes = _doorway_boxes()
+    breaker = DeadlockBreaker(1.0, 1.5, np.pi / 2, 0.05, 0.1, 0.2, boxes=boxes, kp=1.0, doors=find_doors(boxes))
+    p, v, goal = np.array([5.6, 3.0]), np.array([0.5, 0.0]), np.array([10.5, 2.0])
+    u_nom = -1.0 * (p - goal) - 2.0 * v  # (3.43), kp = 1, kv = 2
+    aim = door_aim(p, goal, breaker.doors[0], 0.2)
+    assert breaker.nominal(0.0, p, v, u_nom, goal) == pytest.approx(-1.0 * (p - aim) - 2.0 * v)
+    far = np.array([2.0, 2.0])  # away from the door: the PD as it was
+    assert np.array_equal(breaker.nominal(0.02, far, v, -(far - goal) - 2.0 * v, goal), -(far - goal) - 2.0 * v)

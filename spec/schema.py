@@ -147,8 +147,9 @@ class Control:
     keep_right_gain: float = 0.0  # m/s^2, sidestep added to u_nom near neighbours ahead; 0 = pure (3.43)
     keep_right_radius: float = 1.5  # m, neighbours closer than this (and ahead) trigger the sidestep
     # Deadlock breaking (agents/nominal.py, DeadlockBreaker): a robot slower than deadlock_speed
-    # for deadlock_after_s while far from its goal turns its nominal by detour_angle_deg for
-    # detour_s (clockwise; see there for the other hand, and boxes). deadlock_after_s = 0 switches it off.
+    # for deadlock_after_s while far from its goal (or that moved < 5 cm in 3 x deadlock_after_s)
+    # turns its nominal by detour_angle_deg for detour_s (clockwise; see there for the other hand,
+    # boxes, and a doorway's lanes). deadlock_after_s = 0 switches it off.
     deadlock_after_s: float = 0.0  # s
     deadlock_speed: float = 0.05  # m/s
     detour_s: float = 1.5  # s

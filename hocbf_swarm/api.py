@@ -91,8 +91,9 @@ class RunResult:
 
     @property
     def health(self) -> dict[str, Any]:
-        """The run's health block (world/health.py): `verdict` ("ok" or "degraded"), `reasons`,
-        and what was measured (clock slip, braking for silence, refused messages, ...)."""
+        """The run's health block (world/health.py): `verdict` ("ok", "degraded", or "pending"
+        while it runs), `reasons`, and what was measured (clock slip, braking for silence,
+        refused messages, ...)."""
         return dict(self.summary.get("health", {}))
 
     @property

@@ -168,6 +168,15 @@ def test_health_is_ok_for_a_clean_run_and_names_each_reason_when_degraded(tmp_pa
     assert bad["refused_implausible"] == {"world": 1, "robots": 0}
 
 
+def test_a_run_still_going_is_pending_not_degraded(tmp_path):
+    """The placeholder summary of a run in progress (what a sweep's partial results.csv lists for
+    a cell being run) has no statistics yet: that is not a fault to report."""
+    w = world_of(tmp_path)
+    h = run_health(w, "running", RejectCounter(), {0, 1})
+    assert h["verdict"] == "pending" and h["reasons"] == []
+    assert run_health(w, "crashed", RejectCounter(), {0, 1})["verdict"] == "degraded"
+
+
 def test_health_leaves_out_robots_a_process_fault_hit(tmp_path):
     w = world_of(tmp_path, 'faults.process=[{robot=2, at_s=1.0, action="kill"}]')
     w.step = w.n_steps

@@ -19,6 +19,10 @@ Thresholds (decided here; the thesis has no notion of a host):
 - lockstep: a promised share given up on, a robot counted dead by the deadline alone, a share
   cell not believed (these make the trajectory depend on the host's load);
 - a status other than `completed`.
+
+A run still going (status `running`: the placeholder summary.json written at its start, which
+a sweep's results.csv lists for a cell in progress) is not judged: its verdict is `pending`,
+with no reasons, where its missing statistics would otherwise have read as a fault.
 """
 
 from __future__ import annotations
@@ -79,6 +83,9 @@ def run_health(world: World, status: str, rejects: RejectCounter,
         "implausible_cells": world.implausible_cells,
         "deadline_deaths": world.deadline_deaths if lockstep else 0,
     }
+    if status == "running":
+        h["verdict"], h["reasons"] = "pending", []
+        return h
     reasons = []
     if status != "completed":
         reasons.append(f"status {status}")

@@ -140,8 +140,8 @@ class Door:
 
 def find_doors(boxes: Boxes) -> tuple[Door, ...]:
     """The doors among `boxes` (`Door`): pairs of boxes that span the same extent of one axis
-    (one wall) with a gap on the other that holds two lanes (wider than 4 r_safe) and no box
-    inside it."""
+    (one wall, no thicker than the gap between them is wide) with a gap on the other axis that
+    holds two lanes (wider than 4 r_safe) and no box inside it."""
     doors = []
     r = boxes.clearance_m
     lower, upper = np.asarray(boxes.lower, dtype=float), np.asarray(boxes.upper, dtype=float)

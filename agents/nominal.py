@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -246,7 +247,7 @@ class DeadlockBreaker:
     round_box: bool = False  # this detour goes round a box: it ends where the box is no longer in the way
     kp: float = 0.0  # 1/s^2, the PD's gain (3.43): what moves its aim from the goal to a door's lane
     doors: tuple[Door, ...] = ()
-    trail: list = field(default_factory=list)  # (t, p) over the last STILL_WINDOWS x after_s
+    trail: deque = field(default_factory=deque)  # (t, p) over the last STILL_WINDOWS x after_s
 
     @classmethod
     def from_control(cls, control, goal_tolerance: float, u_max: float,
@@ -279,7 +280,7 @@ class DeadlockBreaker:
         self.trail.append((now_s, p.copy()))
         window = STILL_WINDOWS * self.after_s
         while self.trail[0][0] < now_s - window - 1e-9:
-            self.trail.pop(0)
+            self.trail.popleft()
         still = (self.trail[-1][0] - self.trail[0][0] >= window - 1e-6
                  and float(np.linalg.norm(p - self.trail[0][1])) < STILL_M)
         far_and_wants = distance > 2.0 * self.goal_tolerance_m and float(np.linalg.norm(wants)) > self.min_nominal

@@ -23,11 +23,13 @@ from hocbf_swarm.spec.schema import Scenario, check_apart
 from hocbf_swarm.spec.units import (
     DISTANCE_OR_AUTO,
     DURATION,
+    DURATION_OR_AUTO,
     PROBABILITY,
     SPEED_OR_AUTO,
     ModelParams,
     fail,
     parse_fraction,
+    parse_lease,
     parse_margin,
     parse_seconds,
     parse_speed_limit,
@@ -49,6 +51,8 @@ def _coerce(tp: Any, value: Any, path: str, dim: int) -> Any:
         return parse_margin(value, path)
     if unit == SPEED_OR_AUTO:
         return parse_speed_limit(value, path)
+    if unit == DURATION_OR_AUTO:
+        return parse_lease(value, path)
     if tp is ModelParams:
         if not isinstance(value, dict) or not all(isinstance(v, dict) for v in value.values()):
             fail(path, "must be a table of tables: [robots.model_params.<model>]", value)

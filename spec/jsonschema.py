@@ -24,6 +24,7 @@ DURATION = {"anyOf": [{"type": "number", "minimum": 0},
 PROBABILITY = {"anyOf": [{"type": "number", "minimum": 0, "maximum": 1},
                          {"type": "string", "pattern": r"^\s*[0-9.]+\s*%\s*$"}]}
 MARGIN = {"anyOf": [{"type": "number", "minimum": 0}, {"const": "auto"}]}
+LEASE = {"anyOf": [*DURATION["anyOf"], {"const": "auto"}]}
 SPEED_LIMIT = {"anyOf": [{"type": "number", "exclusiveMinimum": 0}, {"enum": ["auto", "off"]}]}
 
 
@@ -69,6 +70,8 @@ def _type_schema(tp: Any, defs: dict[str, Any]) -> dict[str, Any]:
         return dict(MARGIN)
     if unit == units.SPEED_OR_AUTO:
         return dict(SPEED_LIMIT)
+    if unit == units.DURATION_OR_AUTO:
+        return dict(LEASE)
     if tp is ModelParams:
         return {"type": "object", "additionalProperties": {"type": "object"}}
     if tp is bool:

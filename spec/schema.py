@@ -25,6 +25,7 @@ from hocbf_swarm.spec import registry
 from hocbf_swarm.spec.formation import Formation
 from hocbf_swarm.spec.network import Network
 from hocbf_swarm.spec.units import (
+    Lease,
     Margin,
     ModelParams,
     Points,
@@ -199,8 +200,10 @@ class WorldConfig:
     # Every actuation carries a lease: the world applies it at most this long after its stamp
     # (and command_timeout_s after it arrived), then brakes the robot (its model's `brake`).
     # Neighbours bound a silent robot's braking by it (agents/neighbours.py). None: command_timeout_s.
-    # At least two control periods, at most command_timeout_s.
-    command_lease_s: float | None = None
+    # At least two control periods, at most command_timeout_s. "auto": two control periods, so a
+    # command outlives the period its barrier rows were written for by at most one more, and a
+    # robot that misses more is braked (docs/crashes.md, "A command held past its period").
+    command_lease_s: Lease | None = None
     connect_timeout_s: float = 60.0  # how long the world waits for every robot to say hello
     progress_period_s: float = 1.0  # wall-clock period of progress lines
     record_period_s: float = 1.0  # simulated seconds between Parquet parts: what a kill -9 can lose
@@ -388,7 +391,7 @@ class Scenario:
                 fail("network.share_scope", "cells scope the shared states; with neighbour_states = 'sensed' use "
                      "'all'", self.network.share_scope)
         lease = self.world.command_lease_s
-        if lease is not None and not 2 * self.control_period_s <= lease <= self.world.command_timeout_s:
+        if lease is not None and not 2 * self.control_period_s <= self.command_lease_s <= self.world.command_timeout_s:
             fail("world.command_lease_s", f"must be in [2 control periods = {2 * self.control_period_s:g} s, "
                  f"world.command_timeout_s = {self.world.command_timeout_s:g} s]", lease)
         if self.launch.robots_per_process > 1 and self.faults.process:
@@ -421,9 +424,11 @@ class Scenario:
     @property
     def command_lease_s(self) -> float:
         """How long after its stamp the world may apply a robot's command: world.command_lease_s,
-        or command_timeout_s when that is unset."""
+        two control periods for "auto", or command_timeout_s when that is unset."""
         lease = self.world.command_lease_s
-        return self.world.command_timeout_s if lease is None else lease
+        if lease == "auto":
+            return 2 * self.control_period_s
+        return self.world.command_timeout_s if lease is None else float(lease)
 
     @property
     def steps_per_control(self) -> int:

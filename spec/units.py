@@ -3,7 +3,8 @@
 Units: metres, seconds, m/s, m/s^2, Hz, radians, as the key names say (`delay_s`, `u_max`
 in m/s^2, `rate_hz`). A duration key typed `Seconds` also takes a string with a unit
 ("50ms", "0.2s", "1500us"); a probability typed `Fraction` also takes a percentage ("20%");
-a `Margin` is a distance in metres or "auto"; a `SpeedLimit` is a speed in m/s, "auto" or "off".
+a `Margin` is a distance in metres or "auto"; a `SpeedLimit` is a speed in m/s, "auto" or "off";
+a `Lease` is a duration or "auto".
 
 Every refusal is a `ScenarioError` whose message names the dotted key and shows the value:
 `robots.d_safe: must be > 0 (got -0.4)`.
@@ -39,6 +40,7 @@ DURATION = "duration"  # the markers the builder reads off an annotated field (s
 PROBABILITY = "probability"
 DISTANCE_OR_AUTO = "distance or auto"
 SPEED_OR_AUTO = "speed, auto or off"
+DURATION_OR_AUTO = "duration or auto"
 
 # A duration: a number of seconds, or a string with a unit: "50ms", "0.2s", "1500us".
 Seconds = Annotated[float, DURATION]
@@ -48,6 +50,8 @@ Fraction = Annotated[float, PROBABILITY]
 Margin = Annotated["float | str", DISTANCE_OR_AUTO]
 # A speed limit in m/s (a number > 0), "auto" (derived from the sensing radius: models/rules.py), or "off".
 SpeedLimit = Annotated["float | str", SPEED_OR_AUTO]
+# A command lease: a duration (as `Seconds`), or "auto": two control periods (spec/schema.py).
+Lease = Annotated["float | str", DURATION_OR_AUTO]
 
 
 class ModelParams(dict):
@@ -75,6 +79,10 @@ def parse_speed_limit(value: Any, path: str) -> float | str:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
         fail(path, 'must be a speed > 0 in m/s, "auto" or "off"', value)
     return float(value)
+
+
+def parse_lease(value: Any, path: str) -> float | str:
+    return "auto" if value == "auto" else parse_seconds(value, path)
 
 
 _TIME_UNITS = {"us": 1e-6, "ms": 1e-3, "s": 1.0, "min": 60.0}

@@ -111,6 +111,25 @@ def test_the_lease_is_checked_against_the_control_period_and_the_timeout():
     with pytest.raises(ScenarioError, match=r"world\.command_lease_s.*0\.3"):
         two_robots(world={"command_lease_s": 0.3})  # above command_timeout_s
     assert two_robots().command_lease_s == two_robots().world.command_timeout_s
+    with pytest.raises(ScenarioError, match=r"world\.command_lease_s.*'soon'"):
+        two_robots(world={"command_lease_s": "soon"})
+
+
+def test_an_auto_lease_brakes_a_robot_two_control_periods_after_its_last_command(tmp_path):
+    """"auto": a command outlives the period its rows were written for by one period at most."""
+    scenario = two_robots(world={"command_lease_s": "auto"}, control={"rate_hz": 25.0})
+    assert scenario.command_lease_s == pytest.approx(0.08) == 2 * scenario.control_period_s
+    assert two_robots(world={"command_lease_s": "60ms"}).command_lease_s == pytest.approx(0.06)
+    world = World(scenario, tmp_path)
+    world.apply_commands([command(0, 1, 0.0, [1.0, 0.0], lease_s=scenario.command_lease_s),
+                          command(1, 1, 0.0, [0.0, 1.0], lease_s=1.0)])  # asks for more: cut to 0.08 s
+    braked_at = {}
+    while world.t < 0.2:
+        world.advance()
+        for i in np.nonzero(world.braked)[0]:
+            braked_at.setdefault(int(i), world.t - world.dt)
+    assert braked_at[0] == pytest.approx(0.08 + world.dt, abs=1.5 * world.dt)
+    assert braked_at[1] == pytest.approx(0.08 + world.dt, abs=1.5 * world.dt)
 
 
 def test_the_monitor_counts_a_collision_on_the_true_states(tmp_path):

@@ -35,8 +35,9 @@ from hocbf_swarm import numerics
 
 DATA = Path(__file__).parent / "data"
 THESIS = ["control.barrier=hocbf", "control.margin=0.02", "estimator=last"]
+# the stress suite's (scenarios/stress/suite.toml); the ramp last (a case drops it)
 RECOMMENDED = ["control.barrier=backup", "control.margin=auto", "estimator=split_predict", "control.speed_limit=auto",
-               "control.speed_ramp_mps2=2"]  # the stress suite's (scenarios/stress/suite.toml)
+               "world.command_lease_s=auto", "control.speed_ramp_mps2=2"]
 DELAY_LOSS = ["network.delay=100ms", "network.loss=30%"]
 BURSTS = ["network.loss_model=gilbert_elliott", "network.ge_p=5%", "network.ge_r=20%", "network.ge_1_h=100%"]
 THREE_D = ["robots.sensing_radius=10.0", "dim=3", "workspace.lower=[0.0, 0.0, 0.0]",

@@ -88,6 +88,16 @@ def test_a_robot_without_a_command_for_command_timeout_is_braked_and_counted_onc
     assert world.v[0, 0] == pytest.approx(0.0, abs=1e-12)
 
 
+def first_braked(world: World, until_s: float) -> dict[int, float]:
+    """Advance the world to `until_s`; when each robot was first braked (world time)."""
+    braked_at: dict[int, float] = {}
+    while world.t < until_s:
+        world.advance()
+        for i in np.nonzero(world.braked)[0]:
+            braked_at.setdefault(int(i), world.t - world.dt)
+    return braked_at
+
+
 def test_a_command_is_applied_within_its_lease_from_its_stamp_never_from_a_later_one(tmp_path):
     scenario = two_robots(world={"command_lease_s": 0.1})
     world = World(scenario, tmp_path)
@@ -95,11 +105,7 @@ def test_a_command_is_applied_within_its_lease_from_its_stamp_never_from_a_later
     # robot 0 asks for 0.06 s, robot 1 for an hour (cut to 0.1 s) with a stamp 1 s ahead of the
     # world's clock (counted from its arrival instead)
     world.apply_commands([command(0, 1, 0.0, [1.0, 0.0], lease_s=0.06), command(1, 1, 1.0, [0.0, 1.0], lease_s=3600)])
-    braked_at = {}
-    while world.t < 0.2:
-        world.advance()
-        for i in np.nonzero(world.braked)[0]:
-            braked_at.setdefault(int(i), world.t - world.dt)
+    braked_at = first_braked(world, until_s=0.2)
     assert braked_at[0] == pytest.approx(0.06 + world.dt, abs=1.5 * world.dt)
     assert braked_at[1] == pytest.approx(0.1 + world.dt, abs=1.5 * world.dt)
     assert world.timeouts.tolist() == [1, 1]
@@ -123,11 +129,7 @@ def test_an_auto_lease_brakes_a_robot_two_control_periods_after_its_last_command
     world = World(scenario, tmp_path)
     world.apply_commands([command(0, 1, 0.0, [1.0, 0.0], lease_s=scenario.command_lease_s),
                           command(1, 1, 0.0, [0.0, 1.0], lease_s=1.0)])  # asks for more: cut to 0.08 s
-    braked_at = {}
-    while world.t < 0.2:
-        world.advance()
-        for i in np.nonzero(world.braked)[0]:
-            braked_at.setdefault(int(i), world.t - world.dt)
+    braked_at = first_braked(world, until_s=0.2)
     assert braked_at[0] == pytest.approx(0.08 + world.dt, abs=1.5 * world.dt)
     assert braked_at[1] == pytest.approx(0.08 + world.dt, abs=1.5 * world.dt)
 

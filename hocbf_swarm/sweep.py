@@ -143,7 +143,19 @@ def write_results(rows: list[dict[str, Any]], out: Path) -> None:
         writer.writeheader()
         writer.writerows(rows)
     os.replace(tmp, out / "results.csv")
-    write_table_atomic(pa.Table.from_pylist(rows), out / "results.parquet")
+    write_table_atomic(pa.Table.from_pylist(_one_type_per_column(rows)), out / "results.parquet")
+
+
+def _one_type_per_column(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rows whose columns each hold one type: a grid key that mixes numbers and words
+    (`--grid control.margin=0.02,auto`, `world.command_lease_s=0.25,auto`) becomes a column of
+    strings ("0.02", "auto"), as the CSV has it; Parquet cannot hold both in one column."""
+    mixed = {key for key in rows[0]
+             if any(isinstance(r.get(key), str) for r in rows)
+             and any(isinstance(r.get(key), (int, float)) and not isinstance(r.get(key), bool) for r in rows)}
+    if not mixed:
+        return rows
+    return [{k: (str(v) if k in mixed and v is not None else v) for k, v in r.items()} for r in rows]
 
 
 def cell_sets(sets: list[str]) -> list[str]:

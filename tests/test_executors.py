@@ -89,6 +89,21 @@ def test_two_sweeps_writing_one_directorys_results_at_once_never_trip_over_each_
     assert not list(tmp_path.glob("*.tmp"))
 
 
+def test_a_grid_key_of_numbers_and_words_is_one_column_of_strings_in_the_parquet(tmp_path):
+    # --grid world.command_lease_s=0.25,auto (or control.margin=0.02,auto): the sweep once died
+    # writing results.parquet after its first cells, as a column may hold one type only
+    from hocbf_swarm.sweep import write_results
+
+    rows = [{"cell": "a", "world.command_lease_s": 0.25, "seed": 0, "min_h_robot": 0.1},
+            {"cell": "b", "world.command_lease_s": "auto", "seed": 1, "min_h_robot": None}]
+    write_results(rows, tmp_path)
+    table = pq.read_table(tmp_path / "results.parquet")
+    assert table.column("world.command_lease_s").to_pylist() == ["0.25", "auto"]
+    assert table.column("seed").to_pylist() == [0, 1]  # columns of one type are left alone
+    assert table.column("min_h_robot").to_pylist() == [0.1, None]
+    assert (tmp_path / "results.csv").read_text().splitlines()[2].startswith("b,auto,1,")
+
+
 def test_a_worker_running_other_code_refuses_the_cell():
     other = {**code_identity(), "version": "0.0.0-other"}
     with pytest.raises(RuntimeError, match="other code than the sweep"):
